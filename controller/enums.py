@@ -1,0 +1,40 @@
+"""Enumerations shared by the core, the wire format and the shell.
+
+Their integer values are the values of the DBC's enumerated signals
+(VAL_ tables in dbc/gimbal.dbc); change both together.
+"""
+
+from enum import IntEnum
+
+
+class Axis(IntEnum):
+    """Gimbal axes in the paper's state order X = [phi, psi, theta]."""
+
+    PHI = 0  # outer gimbal, roll about the outer X axis
+    PSI = 1  # inner gimbal, yaw about the inner Z axis
+    THETA = 2  # platform, pitch about the platform Y axis
+
+
+class Design(IntEnum):
+    """The three control designs of the paper's Sec. VI."""
+
+    PD = 0  # Design-1
+    FL = 1  # Design-2
+    UDE = 2  # Design-3, FL + UDE
+
+
+class LifecycleState(IntEnum):
+    """Controller lifecycle (ros2_control style): torque only in ACTIVE."""
+
+    INIT = 0
+    READY = 1  # reading inputs, commanding zero torque
+    ACTIVE = 2  # closed loop, torque commanded
+    FAULT = 3  # latched, zero torque until cleared and re-armed
+
+
+class DriveState(IntEnum):
+    """State of one axis drive as reported in its status frame."""
+
+    DISABLED = 0
+    ENABLED = 1
+    FAULT = 2  # latched; torque removed

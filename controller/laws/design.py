@@ -1,0 +1,91 @@
+"""Build any of the three designs from a scenario and step it through one interface."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from controller.enums import Design
+from controller.errors import ConfigError
+from controller.laws import fl, pd, ude
+from controller.laws.common import LawOutput, Measurement
+from controller.laws.gains import gains_from_spec, pd_gains_from_linearization
+from controller.model import ZERO3, GimbalParams, Vec3, mass_matrix
+from controller.scenario import ControlSpec
+
+LawParams = pd.PdParams | fl.FlParams | ude.UdeParams
+LawState = pd.PdState | fl.FlState | ude.UdeState
+
+
+def go_diagonal(nominal: GimbalParams, control: ControlSpec) -> Vec3:
+    """Diagonal of the UDE's g_o, 1/(kg m^2).
+
+    go_entries "mass_diagonal": 1 / M_ii(0) of the nominal model, the inertia each joint
+    really sees at the operating point (roll: I_ox + I_lx + I_px; yaw: I_lz + I_pz;
+    pitch: I_py). "paper": 1/I_ox, 1/I_ly, 1/I_py as printed in Sec. V.
+    go_sign "positive": + (torque and acceleration have the same sign, as M(q) is
+    positive definite); "paper": the printed minus sign.
+    """
+    if control.go_entries == "mass_diagonal":
+        m = np.diag(mass_matrix(nominal, ZERO3))
+        entries = tuple(1.0 / float(v) for v in m)
+    elif control.go_entries == "paper":
+        i_ox = nominal.outer_kgm2[0]
+        i_ly = nominal.inner_kgm2[1]
+        i_py = nominal.platform_kgm2[1]
+        entries = (1.0 / i_ox, 1.0 / i_ly, 1.0 / i_py)
+    else:
+        raise ConfigError(f"control.go_entries: unknown {control.go_entries!r}")
+    sign = -1.0 if control.go_sign == "paper" else 1.0
+    return tuple(sign * e for e in entries)  # type: ignore[return-value]
+
+
+def make_params(design: Design, nominal: GimbalParams, control: ControlSpec) -> LawParams:
+    """The law parameters of `design`, all from the nominal model and the spec."""
+    gains = gains_from_spec(control.settling_time_s, control.damping_ratio)
+    if design is Design.PD:
+        pd_gains = pd_gains_from_linearization(nominal, control.settling_time_s, control.damping_ratio)
+        return pd.PdParams(gains=pd_gains, torque_limit_nm=control.torque_limit_nm)
+    if design is Design.FL:
+        return fl.FlParams(nominal=nominal, gains=gains, torque_limit_nm=control.torque_limit_nm)
+    if design is Design.UDE:
+        return ude.UdeParams(
+            b_per_kgm2=go_diagonal(nominal, control),
+            tau_s=control.ude_tau_s,
+            gains=gains,
+            torque_limit_nm=control.torque_limit_nm,
+        )
+    raise ConfigError(f"unknown design {design!r}")
+
+
+def initial_state(params: LawParams) -> LawState:
+    """The law's state before its first sample."""
+    if isinstance(params, pd.PdParams):
+        return pd.PdState()
+    if isinstance(params, fl.FlParams):
+        return fl.FlState()
+    return ude.UdeState()
+
+
+@dataclass(frozen=True, slots=True)
+class Law:
+    """A design with its parameters: `step` dispatches to the pure law of the design."""
+
+    design: Design
+    params: LawParams
+
+    def initial_state(self) -> LawState:
+        return initial_state(self.params)
+
+    def step(self, state: LawState, meas: Measurement, period_s: float) -> tuple[LawState, LawOutput]:
+        if isinstance(self.params, pd.PdParams):
+            return pd.step(self.params, state, meas, period_s)  # type: ignore[arg-type]
+        if isinstance(self.params, fl.FlParams):
+            return fl.step(self.params, state, meas, period_s)  # type: ignore[arg-type]
+        return ude.step(self.params, state, meas, period_s)  # type: ignore[arg-type]
+
+
+def make_law(design: Design, nominal: GimbalParams, control: ControlSpec) -> Law:
+    """Convenience: parameters and dispatch in one object."""
+    return Law(design=design, params=make_params(design, nominal, control))

@@ -1,0 +1,38 @@
+"""Design-1: decentralized PD, T_i = -kd_i xd_i - kp_i x_i (paper eq. 36)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from controller.laws.common import LawOutput, Measurement, check_limits, saturate
+from controller.laws.gains import PdGains
+from controller.model import Vec3
+
+
+@dataclass(frozen=True, slots=True)
+class PdParams:
+    """gains: from gains.pd_gains_from_linearization.  torque_limit_nm: per axis, N m."""
+
+    gains: PdGains
+    torque_limit_nm: Vec3
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "torque_limit_nm", check_limits("torque_limit_nm", self.torque_limit_nm))
+
+
+@dataclass(frozen=True, slots=True)
+class PdState:
+    """PD has no memory; the empty state keeps the common step signature."""
+
+
+def step(
+    params: PdParams, state: PdState, meas: Measurement, period_s: float
+) -> tuple[PdState, LawOutput]:
+    """One sample of Design-1; `period_s` is unused (a static law)."""
+    del period_s
+    x = meas.error_rad()
+    xd = meas.rate_rad_s
+    kp, kd = params.gains.kp_nm_rad, params.gains.kd_nms_rad
+    demand = tuple(-kd[i] * xd[i] - kp[i] * x[i] for i in range(3))
+    torque, sat = saturate(demand, params.torque_limit_nm)  # type: ignore[arg-type]
+    return state, LawOutput(torque_nm=torque, saturated=sat)
