@@ -112,6 +112,24 @@ def platform_rate(q_rad: Vec3, qd_rad_s: Vec3, w_vehicle_rad_s: Vec3 = ZERO3) ->
     return np.array(gen.platform_rate(q_rad, qd_rad_s, w_vehicle_rad_s), dtype=float)
 
 
+def solve3(m: tuple, rhs: Vec3) -> Vec3:
+    """Solve the 3x3 system m x = rhs (m a nested tuple), by Cramer's rule.
+
+    Pure Python: for one 3x3 system it is several times faster than numpy.linalg.solve,
+    whose call overhead dominates at this size; used in the emulator's hot path.
+    """
+    (a, b, c), (d, e, f), (g, h, i) = m
+    co0, co1, co2 = e * i - f * h, f * g - d * i, d * h - e * g
+    det = a * co0 + b * co1 + c * co2
+    if det == 0.0 or not math.isfinite(det):
+        raise ZeroDivisionError("singular mass matrix")
+    r0, r1, r2 = rhs
+    x0 = (r0 * co0 + b * (f * r2 - r1 * i) + c * (r1 * h - e * r2)) / det
+    x1 = (a * (r1 * i - f * r2) + r0 * (f * g - d * i) + c * (d * r2 - r1 * g)) / det
+    x2 = (a * (e * r2 - r1 * h) + b * (r1 * g - d * r2) + r0 * (d * h - e * g)) / det
+    return (x0, x1, x2)
+
+
 def joint_acceleration(
     params: GimbalParams,
     q_rad: Vec3,
@@ -119,17 +137,20 @@ def joint_acceleration(
     torque_nm: Vec3,
     w_vehicle_rad_s: Vec3 = ZERO3,
     wd_vehicle_rad_s2: Vec3 = ZERO3,
-) -> np.ndarray:
+) -> Vec3:
     """Forward dynamics: qdd = M^-1 (T - D qd - h), rad/s^2.
 
     `torque_nm` is the total generalized torque (actuators plus any disturbance).
     """
-    m = mass_matrix(params, q_rad)
-    h = bias_torque(params, q_rad, qd_rad_s, w_vehicle_rad_s, wd_vehicle_rad_s2)
-    rhs = np.asarray(torque_nm, dtype=float) - np.asarray(params.friction_nms_rad) * np.asarray(
-        qd_rad_s, dtype=float
-    ) - h
-    return np.linalg.solve(m, rhs)
+    m = gen.mass_matrix(q_rad, params.inertia)
+    h = gen.bias_vector(q_rad, qd_rad_s, w_vehicle_rad_s, wd_vehicle_rad_s2, params.inertia)
+    d = params.friction_nms_rad
+    rhs = (
+        torque_nm[0] - d[0] * qd_rad_s[0] - h[0],
+        torque_nm[1] - d[1] * qd_rad_s[1] - h[1],
+        torque_nm[2] - d[2] * qd_rad_s[2] - h[2],
+    )
+    return solve3(m, rhs)
 
 
 def input_matrix(params: GimbalParams, q_rad: Vec3) -> np.ndarray:

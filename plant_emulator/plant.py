@@ -10,9 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numpy as np
-
-from controller.model import GimbalParams, Vec3, joint_acceleration, mass_matrix
+from controller.model import GimbalParams, Vec3, joint_acceleration
 from controller.scenario import DisturbanceSpec, VehicleMotionSpec
 
 
@@ -43,12 +41,6 @@ class Exogenous:
         a = self.disturbance.amplitude_nm
         return (a[0] * s, a[1] * s, a[2] * s)
 
-    def disturbance_torque_nm(self, params: GimbalParams, q_rad: Vec3, t_s: float) -> np.ndarray:
-        """Generalized disturbance torque on the joints at time t, N m."""
-        if self.disturbance.mode == "torque":
-            return np.asarray(self.disturbance_nm(t_s))
-        return mass_matrix(params, q_rad) @ np.asarray(self.disturbance_rad_s2(t_s))
-
     def vehicle_rate_rad_s(self, t_s: float) -> Vec3:
         """Case rates (p, q, r), rad/s."""
         v = self.vehicle
@@ -67,16 +59,27 @@ class Exogenous:
 
 
 def derivative(
-    params: GimbalParams, exo: Exogenous, t_s: float, y: np.ndarray, torque_nm: Vec3
-) -> np.ndarray:
-    """d/dt [q, qd] for the state vector y = [q, qd] under actuator torque `torque_nm`."""
-    q = (float(y[0]), float(y[1]), float(y[2]))
-    qd = (float(y[3]), float(y[4]), float(y[5]))
-    total = np.asarray(torque_nm, dtype=float) + exo.disturbance_torque_nm(params, q, t_s)
-    qdd = joint_acceleration(
-        params, q, qd, tuple(total), exo.vehicle_rate_rad_s(t_s), exo.vehicle_accel_rad_s2(t_s)
-    )
-    return np.concatenate((y[3:6], qdd))
+    params: GimbalParams, exo: Exogenous, t_s: float, y: tuple[float, ...], torque_nm: Vec3
+) -> tuple[float, ...]:
+    """d/dt of the state y = (q, qd) under actuator torque `torque_nm` (pure Python tuples:
+    this is the emulator's hot path)."""
+    q = (y[0], y[1], y[2])
+    qd = (y[3], y[4], y[5])
+    w, wd = exo.vehicle_rate_rad_s(t_s), exo.vehicle_accel_rad_s2(t_s)
+    if exo.disturbance.mode == "torque":
+        dist = exo.disturbance_nm(t_s)
+        total = (torque_nm[0] + dist[0], torque_nm[1] + dist[1], torque_nm[2] + dist[2])
+        qdd = joint_acceleration(params, q, qd, total, w, wd)
+    else:
+        # M^-1 (M a) = a: the imposed acceleration disturbance adds directly.
+        a = exo.disturbance_rad_s2(t_s)
+        qdd = joint_acceleration(params, q, qd, torque_nm, w, wd)
+        qdd = (qdd[0] + a[0], qdd[1] + a[1], qdd[2] + a[2])
+    return (qd[0], qd[1], qd[2], qdd[0], qdd[1], qdd[2])
+
+
+def _axpy(y: tuple[float, ...], h: float, k: tuple[float, ...]) -> tuple[float, ...]:
+    return tuple(yi + h * ki for yi, ki in zip(y, k, strict=True))
 
 
 def rk4_step(
@@ -89,26 +92,25 @@ def rk4_step(
     substeps: int,
 ) -> PlantState:
     """Advance the plant by `period_s` with the torque held, `substeps` RK4 steps."""
-    y = np.array(state.angle_rad + state.rate_rad_s, dtype=float)
+    y = state.angle_rad + state.rate_rad_s
     h = period_s / substeps
     t = t_s
     for _ in range(substeps):
         k1 = derivative(params, exo, t, y, torque_nm)
-        k2 = derivative(params, exo, t + 0.5 * h, y + 0.5 * h * k1, torque_nm)
-        k3 = derivative(params, exo, t + 0.5 * h, y + 0.5 * h * k2, torque_nm)
-        k4 = derivative(params, exo, t + h, y + h * k3, torque_nm)
-        y = y + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        k2 = derivative(params, exo, t + 0.5 * h, _axpy(y, 0.5 * h, k1), torque_nm)
+        k3 = derivative(params, exo, t + 0.5 * h, _axpy(y, 0.5 * h, k2), torque_nm)
+        k4 = derivative(params, exo, t + h, _axpy(y, h, k3), torque_nm)
+        y = tuple(
+            yi + (h / 6.0) * (a + 2.0 * b + 2.0 * c + d)
+            for yi, a, b, c, d in zip(y, k1, k2, k3, k4, strict=True)
+        )
         t += h
-    return PlantState(
-        angle_rad=(float(y[0]), float(y[1]), float(y[2])),
-        rate_rad_s=(float(y[3]), float(y[4]), float(y[5])),
-    )
+    return PlantState(angle_rad=(y[0], y[1], y[2]), rate_rad_s=(y[3], y[4], y[5]))
 
 
 def joint_accel_now(
     params: GimbalParams, exo: Exogenous, state: PlantState, t_s: float, torque_nm: Vec3
 ) -> Vec3:
     """The plant's true joint acceleration at t under `torque_nm`, rad/s^2."""
-    y = np.array(state.angle_rad + state.rate_rad_s, dtype=float)
-    d = derivative(params, exo, t_s, y, torque_nm)
+    d = derivative(params, exo, t_s, state.angle_rad + state.rate_rad_s, torque_nm)
     return (float(d[3]), float(d[4]), float(d[5]))

@@ -19,7 +19,7 @@ from controller.model import Vec3
 from controller.scenario import Scenario
 from plant_emulator.plant import Exogenous, PlantState, joint_accel_now, rk4_step
 
-DEFAULT_SUBSTEPS = 2
+DEFAULT_SUBSTEPS = 1
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,94 @@
+"""The Table-1 style report of a run, as plain data (JSON-ready) and as text."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from controller.enums import Design
+from plant_emulator.metrics import axis_metrics, estimation_metrics
+from plant_emulator.reference import Trace
+
+# The paper's Table 1: peak e_ss in degrees (phi, psi, theta).
+PAPER_TABLE1: dict[str, Any] = {
+    "pd": "unstable",
+    "fl": [0.3085, 0.2963, 0.2563],
+    "ude": [0.0069, 0.0070, 0.0075],
+}
+
+DESIGN_KEYS = {Design.PD: "pd", Design.FL: "fl", Design.UDE: "ude"}
+
+
+def _none_if_unstable(values: list[float | None]) -> list[float | None]:
+    return [None if v is None else round(float(v), 6) for v in values]
+
+
+def design_report(trace: Trace, window_start_s: float) -> dict[str, Any]:
+    """Per-design figures: lists in axis order (phi, psi, theta)."""
+    axes = [
+        axis_metrics(trace.t_s, trace.angle_rad[:, i], trace.torque_nm[:, i], window_start_s)
+        for i in range(3)
+    ]
+    unstable = any(a.peak_ess_deg is None for a in axes)
+    out: dict[str, Any] = {
+        "peak_ess_deg": "unstable" if unstable else [round(a.peak_ess_deg, 6) for a in axes],
+        "settling_time_s": _none_if_unstable([a.settling_time_s for a in axes]),
+        "overshoot_pct": _none_if_unstable([a.overshoot_pct for a in axes]),
+        "peak_torque_nm": [round(a.peak_torque_nm, 3) for a in axes],
+        "saturated_samples": [int(v) for v in np.sum(trace.saturated, axis=0)],
+    }
+    if trace.design is Design.UDE and not unstable:
+        est = estimation_metrics(trace.t_s, trace.d_true_rad_s2, trace.d_hat_rad_s2, window_start_s)
+        out["ude_estimation"] = {
+            "peak_error_rad_s2": [round(v, 6) for v in est.peak_error_rad_s2],
+            "rms_error_rad_s2": [round(v, 6) for v in est.rms_error_rad_s2],
+            "peak_d_rad_s2": [round(v, 6) for v in est.peak_d_rad_s2],
+        }
+    return out
+
+
+def _fmt3(values: Any, fmt: str) -> str:
+    if isinstance(values, str):
+        return f"{values:>30}"
+    return " ".join("       -" if v is None else format(v, fmt) for v in values)
+
+
+def format_table(designs: dict[str, dict[str, Any]], prediction: dict[str, Any] | None,
+                 window: tuple[float, float]) -> str:
+    """Human-readable Table 1 next to the paper's."""
+    lines = [
+        f"Peak steady-state error, max |angle| over t in [{window[0]:g}, {window[1]:g}] s (deg)",
+        f"{'design':<10}{'phi':>10}{'psi':>10}{'theta':>10}   |  paper: {'phi':>8}{'psi':>8}{'theta':>8}",
+    ]
+    for key, label in (("pd", "Design-1"), ("fl", "Design-2"), ("ude", "Design-3")):
+        if key not in designs:
+            continue
+        ours = designs[key]["peak_ess_deg"]
+        paper = PAPER_TABLE1[key]
+        ours_s = f"{ours:>30}" if isinstance(ours, str) else "".join(f"{v:10.4f}" for v in ours)
+        paper_s = f"{paper:>24}" if isinstance(paper, str) else "".join(f"{v:8.4f}" for v in paper)
+        lines.append(f"{label:<10}{ours_s}   |         {paper_s}")
+    if prediction:
+        lines.append("")
+        lines.append("Linear-theory prediction (sampled-data loop, deg):")
+        for key, values in prediction.items():
+            lines.append(f"{key:<10}" + "".join(f"{v:10.4f}" for v in values))
+    lines.append("")
+    lines.append(f"{'design':<10}{'settling s':>26}{'overshoot %':>26}{'peak torque N m':>30}")
+    for key in ("pd", "fl", "ude"):
+        if key not in designs:
+            continue
+        d = designs[key]
+        lines.append(
+            f"{key:<10}{_fmt3(d['settling_time_s'], '8.3f'):>26}"
+            f"{_fmt3(d['overshoot_pct'], '8.2f'):>26}{_fmt3(d['peak_torque_nm'], '9.0f'):>30}"
+        )
+    if "ude" in designs and "ude_estimation" in designs["ude"]:
+        est = designs["ude"]["ude_estimation"]
+        lines.append("")
+        lines.append("UDE estimate vs true lumped uncertainty d (rad/s^2), steady-state window:")
+        lines.append("  peak |d - d_hat| " + _fmt3(est["peak_error_rad_s2"], "9.5f"))
+        lines.append("  rms  |d - d_hat| " + _fmt3(est["rms_error_rad_s2"], "9.5f"))
+        lines.append("  peak |d|         " + _fmt3(est["peak_d_rad_s2"], "9.5f"))
+    return "\n".join(lines)
