@@ -115,7 +115,12 @@ class _Table:
 
     def _take(self, key: str) -> Any:
         if key not in self._data:
-            raise ConfigError(f"missing key {self._key(key)}")
+            # A wrong unit suffix shows as this key missing and another one unknown:
+            # name the unknown one (same stem, other suffix) too.
+            stem = key.rsplit("_", 1)[0]
+            other = sorted(k for k in self._data if k != key and k.rsplit("_", 1)[0] == stem)
+            hint = f" (unknown key {', '.join(self._key(k) for k in other)}: wrong unit?)" if other else ""
+            raise ConfigError(f"missing key {self._key(key)}{hint}")
         self._taken.add(key)
         return self._data[key]
 
