@@ -1,0 +1,88 @@
+"""`gimbal-controller`: the controller as its own process on any python-can bus.
+
+    gimbal-controller --interface socketcan --channel can0 --design ude --realtime
+    gimbal-controller -i udp_multicast -c 239.74.163.2 --design ude --duration 10 --log c.asc
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+from pathlib import Path
+
+import can
+
+from controller.bus import add_bus_arguments, open_bus
+from controller.clock import LockstepClock, RealtimeClock
+from controller.codec import OperatorCommand
+from controller.enums import Design
+from controller.errors import GimbalError
+from controller.laws.design import make_law
+from controller.loop_config import LoopConfig
+from controller.model import ZERO3
+from controller.runtime import ControllerNode
+from controller.scenario import load_scenario
+
+DESIGNS = {"pd": Design.PD, "fl": Design.FL, "ude": Design.UDE}
+
+
+def _terminate(signum, frame) -> None:  # noqa: ARG001
+    raise SystemExit(128 + signum)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="gimbal-controller", description=__doc__.splitlines()[0])
+    add_bus_arguments(p)
+    p.add_argument("--scenario", default="paper", help="scenario (controller model and spec)")
+    p.add_argument("--design", choices=sorted(DESIGNS), default="ude")
+    p.add_argument("--duration", type=float, default=None, help="run length, s")
+    p.add_argument("--realtime", action="store_true", help="wall clock (default: lockstep)")
+    p.add_argument("--arm", action="store_true", help="arm at start without an operator frame")
+    p.add_argument("--max-hold-cycles", type=int, default=3)
+    p.add_argument("--log", type=Path, default=None, help="log all traffic (format by extension)")
+    p.add_argument("--json", action="store_true", help="print the statistics as JSON")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    signal.signal(signal.SIGTERM, _terminate)
+    writer = None
+    try:
+        scenario = load_scenario(args.scenario)
+        duration = args.duration if args.duration is not None else scenario.duration_s
+        period = scenario.sample_period_s
+        loop = LoopConfig(period_s=period, input_deadline_s=0.6 * period,
+                          max_hold_cycles=args.max_hold_cycles)
+        laws = {d: make_law(d, scenario.nominal, scenario.control) for d in Design}
+        bus = open_bus(args.interface, args.channel, args.bitrate)
+        writer = can.Logger(str(args.log)) if args.log else None
+        clock = RealtimeClock() if args.realtime else LockstepClock()
+        node = ControllerNode(bus, laws, DESIGNS[args.design], loop, clock, recorder=writer)
+        if args.arm:
+            node.pending_ops.append(OperatorCommand(arm=True, disarm=False, clear_faults=False,
+                                                    design=DESIGNS[args.design], setpoint_rad=ZERO3))
+        try:
+            stats = node.run(int(round(duration / period)))
+        finally:
+            node.shutdown()
+            bus.shutdown()
+    except GimbalError as err:
+        print(f"gimbal-controller: error: {err}", file=sys.stderr)
+        return 2
+    finally:
+        if writer is not None:
+            writer.stop()
+    summary = {"state": node.state.name, "fault_bits": int(node.faults), "cycles": stats.cycles,
+               "missed_deadlines": stats.missed_deadlines, "input_misses": stats.input_misses,
+               "frames_sent": stats.frames_sent, "frames_received": stats.frames_received,
+               "last_torque_nm": list(node.last_torque_nm)}
+    print(json.dumps(summary) if args.json else
+          " ".join(f"{k}={v}" for k, v in summary.items()))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

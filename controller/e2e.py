@@ -1,0 +1,125 @@
+"""AUTOSAR E2E profile 2 protection of CAN payloads (pure functions, no state).
+
+Layout (AUTOSAR E2E profile 2, as ``cantools.autosar.end_to_end`` expects):
+
+* byte 0: CRC-8 ``CRC8H2F`` (polynomial 0x2F, init 0xFF, final XOR 0xFF; crccheck's
+  ``Crc8Autosar``), computed over payload bytes 1..DLC-1 followed by one data-ID byte;
+* low nibble of byte 1: the 4-bit alive counter ``k`` (0..15);
+* the data ID is ``data_ids[k]``, one entry of a 16-entry list per message.
+
+The data-ID lists are part of the wire contract and live in ONE place: the ``E2EDataIDs``
+message attribute of ``dbc/gimbal.dbc`` (16 comma-separated hex bytes).  They were generated
+by :func:`derive_data_ids`, ``data_ids[k] = (frame_id & 0xFF) XOR L(k)`` with ``L`` linear
+over GF(2) on the four counter bits (basis :data:`DATA_ID_BASIS`).  ``L`` was chosen (by a
+search) such that, for every payload length 2..8 bytes, the CRC syndrome of any non-zero
+corruption of byte 1 -- counter nibble included, which also switches the data ID -- is
+non-zero: every corruption of byte 1 is caught by the CRC alone (verified by
+``tests/test_e2e.py``).  Errors confined to any other single byte are always caught by a
+CRC-8 (burst length <= 8).
+
+The CRC itself is computed by :func:`cantools.autosar.end_to_end.compute_profile2_crc`
+(which delegates to ``crccheck.crc.Crc8Autosar``); nothing here invents a checksum.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from enum import Enum
+
+from cantools.autosar.end_to_end import compute_profile2_crc
+
+E2E_DATA_IDS_ATTRIBUTE = "E2EDataIDs"
+"""Name of the DBC message attribute holding the 16 data IDs (``"0x10,0xB0,..."``)."""
+
+E2E_PROFILE_ATTRIBUTE = "E2EProfile"
+"""Name of the DBC message attribute marking a message as profile-2 protected."""
+
+COUNTER_MODULUS = 16
+"""The profile-2 alive counter is 4 bits wide."""
+
+DATA_ID_BASIS: tuple[int, int, int, int] = (0xA0, 0x82, 0x47, 0xF5)
+"""``L(1), L(2), L(4), L(8)``: the images of the counter bits under the linear map ``L``."""
+
+
+class E2EStatus(Enum):
+    """Outcome of :func:`check` on one payload (stateless; counter continuity is the caller's)."""
+
+    OK = "ok"
+    TOO_SHORT = "too_short"  # fewer than 2 bytes: profile 2 cannot apply
+    WRONG_CRC = "wrong_crc"
+
+
+@dataclass(frozen=True, slots=True)
+class E2ECheck:
+    """Result of checking one payload: status, the received counter and CRCs (for the log)."""
+
+    status: E2EStatus
+    counter: int  # low nibble of byte 1, 0..15 (0 when TOO_SHORT)
+    received_crc: int  # byte 0 (0 when TOO_SHORT)
+    expected_crc: int  # CRC recomputed from bytes 1.. and the data ID (0 when TOO_SHORT)
+
+
+def derive_data_ids(frame_id: int) -> tuple[int, ...]:
+    """The 16 data IDs of a message: ``(frame_id & 0xFF) XOR L(k)`` for k = 0..15.
+
+    This is the rule that generated the ``E2EDataIDs`` attribute of the DBC; the DBC is the
+    contract, this function documents and re-derives it (tests compare both).
+    """
+    base = frame_id & 0xFF
+    ids = []
+    for k in range(COUNTER_MODULUS):
+        d = base
+        for bit, image in enumerate(DATA_ID_BASIS):
+            if (k >> bit) & 1:
+                d ^= image
+        ids.append(d)
+    return tuple(ids)
+
+
+def parse_data_ids(text: str) -> tuple[int, ...]:
+    """Parse the ``E2EDataIDs`` attribute text (16 comma-separated bytes, hex or decimal).
+
+    Raises ``ValueError`` if there are not exactly 16 values in 0..255.
+    """
+    values = tuple(int(part.strip(), 0) for part in text.split(",") if part.strip())
+    if len(values) != COUNTER_MODULUS or any(not 0 <= v <= 0xFF for v in values):
+        raise ValueError(f"E2E data-ID list must hold 16 bytes, got {text!r}")
+    return values
+
+
+def compute_crc(payload: bytes | bytearray, data_ids: Sequence[int]) -> int:
+    """Profile-2 CRC of ``payload`` (>= 2 bytes) for the data ID its counter nibble selects."""
+    counter = payload[1] & 0x0F
+    crc = compute_profile2_crc(bytes(payload), data_ids[counter])
+    if crc is None:  # pragma: no cover - guarded by the length checks of the callers
+        raise ValueError("profile 2 needs at least 2 payload bytes")
+    return crc
+
+
+def protect(payload: bytes | bytearray, counter: int, data_ids: Sequence[int]) -> bytes:
+    """Write ``counter`` (mod 16) into the low nibble of byte 1 and the CRC into byte 0.
+
+    The high nibble of byte 1 and bytes 2.. are left as given.  ``payload`` must have at
+    least 2 bytes (``ValueError`` otherwise).  Returns a new ``bytes`` object.
+    """
+    if len(payload) < 2:
+        raise ValueError("profile 2 needs at least 2 payload bytes")
+    out = bytearray(payload)
+    out[1] = (out[1] & 0xF0) | (counter % COUNTER_MODULUS)
+    out[0] = compute_crc(out, data_ids)
+    return bytes(out)
+
+
+def check(payload: bytes | bytearray, data_ids: Sequence[int]) -> E2ECheck:
+    """Check the profile-2 CRC of a received payload.  Never raises for any bytes."""
+    if len(payload) < 2:
+        return E2ECheck(E2EStatus.TOO_SHORT, 0, 0, 0)
+    expected = compute_crc(payload, data_ids)
+    status = E2EStatus.OK if expected == payload[0] else E2EStatus.WRONG_CRC
+    return E2ECheck(status, payload[1] & 0x0F, payload[0], expected)
+
+
+def counter_delta(previous: int, current: int) -> int:
+    """Forward distance from ``previous`` to ``current`` modulo 16 (0 = repeated, 1 = next)."""
+    return (current - previous) % COUNTER_MODULUS

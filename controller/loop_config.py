@@ -1,0 +1,53 @@
+"""Configuration of the controller's cycle (time semantics and fault tolerance)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from controller.errors import ConfigError
+
+INPUT_POLICIES = ("sync", "free_running")
+
+
+@dataclass(frozen=True, slots=True)
+class LoopConfig:
+    """period_s: control period T, s (cycle k starts at k T).
+    input_deadline_s: how long after t_k the loop waits for the three feedback frames, s
+    (< period_s).
+    max_hold_cycles: missing/late/stale/rejected/non-finite feedback is replaced by the last
+    good sample for at most this many consecutive cycles; one more and the loop FAULTs.
+    status_every: cycles between CTRL_STATUS heartbeats; telemetry_every: between
+    UDE_TELEMETRY frames.
+    input_policy: "sync" (drives answer SYNC(k) with feedback k) or "free_running" (drives
+    send on their own; the latest sample no older than max_sample_age_s is used).
+    lockstep_wait_s: in lockstep mode, the wall-clock bound of one wait for a peer that
+    runs in another process (a dead peer is detected after this long).
+    """
+
+    period_s: float = 0.001
+    input_deadline_s: float = 0.0006
+    max_hold_cycles: int = 3
+    status_every: int = 10
+    telemetry_every: int = 10
+    input_policy: str = "sync"
+    max_sample_age_s: float = 0.003
+    lockstep_wait_s: float = 2.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.period_s) and 0.0 < self.period_s <= 0.1):
+            raise ConfigError(f"period_s must be in (0, 0.1], got {self.period_s!r}")
+        if not (math.isfinite(self.input_deadline_s) and 0.0 < self.input_deadline_s < self.period_s):
+            raise ConfigError(
+                f"input_deadline_s must be in (0, period_s={self.period_s}), got {self.input_deadline_s!r}"
+            )
+        for name in ("max_hold_cycles", "status_every", "telemetry_every"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < (0 if name == "max_hold_cycles" else 1):
+                raise ConfigError(f"{name} must be a non-negative integer (>= 1 for rates), got {value!r}")
+        if self.input_policy not in INPUT_POLICIES:
+            raise ConfigError(f"input_policy must be one of {INPUT_POLICIES}, got {self.input_policy!r}")
+        if not (math.isfinite(self.max_sample_age_s) and self.max_sample_age_s > 0.0):
+            raise ConfigError(f"max_sample_age_s must be > 0, got {self.max_sample_age_s!r}")
+        if not (math.isfinite(self.lockstep_wait_s) and self.lockstep_wait_s > 0.0):
+            raise ConfigError(f"lockstep_wait_s must be > 0, got {self.lockstep_wait_s!r}")

@@ -1,0 +1,130 @@
+"""One-process HIL run: the controller and the emulator on python-can's virtual bus.
+
+Lockstep (default): one thread; the controller's input wait lets the emulator process
+the bus (peer_poll), so the run is as fast as possible and bit-identical every time.
+Real time: the emulator serves in its own thread, the controller runs on the wall clock.
+Every frame the controller sees (all of the bus) is recorded in memory and, with
+`log_path`, in a python-can log file whose format follows the extension.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+
+import can
+
+from controller.clock import LockstepClock, RealtimeClock
+from controller.codec import Encoder, OperatorCommand
+from controller.enums import Design, LifecycleState
+from controller.laws.design import make_law
+from controller.loop_config import LoopConfig
+from controller.model import ZERO3
+from controller.runtime import ControllerNode, CycleStats
+from controller.scenario import Scenario
+from plant_emulator.bus_trace import trace_from_frames
+from plant_emulator.emulator import EmulatorConfig, EmulatorNode, EmulatorStats
+from plant_emulator.reference import Trace
+
+_channel_ids = itertools.count()
+
+
+class MemoryRecorder(can.Listener):
+    """Keeps every frame in a list and forwards it to an optional python-can writer."""
+
+    def __init__(self, writer: can.Listener | None = None) -> None:
+        self.frames: list[can.Message] = []
+        self.writer = writer
+
+    def on_message_received(self, msg: can.Message) -> None:
+        self.frames.append(msg)
+        if self.writer is not None:
+            self.writer(msg)
+
+    def stop(self) -> None:
+        if self.writer is not None:
+            self.writer.stop()
+            self.writer = None
+
+
+@dataclass
+class RunResult:
+    """Outcome of one HIL run."""
+
+    design: Design
+    trace: Trace
+    controller: CycleStats
+    emulator: EmulatorStats
+    final_state: LifecycleState
+    fault_bits: int
+    frames: list[can.Message]
+
+
+def arm_command(design: Design) -> OperatorCommand:
+    """The operator frame that selects `design` and arms the controller at setpoint 0."""
+    return OperatorCommand(arm=True, disarm=False, clear_faults=False, design=design,
+                           setpoint_rad=ZERO3)
+
+
+def run_hil(
+    scenario: Scenario,
+    design: Design,
+    *,
+    loop: LoopConfig | None = None,
+    emulator: EmulatorConfig | None = None,
+    realtime: bool = False,
+    log_path: Path | None = None,
+    cycles: int | None = None,
+) -> RunResult:
+    """Run `design` against the emulated plant for `cycles` (default: the scenario's)."""
+    loop = loop or LoopConfig(period_s=scenario.sample_period_s)
+    emulator = emulator or EmulatorConfig(period_s=loop.period_s,
+                                          torque_limit_nm=scenario.control.torque_limit_nm)
+    cycles = scenario.cycles if cycles is None else cycles
+    channel = f"gimbal-hil-{os.getpid()}-{next(_channel_ids)}"
+    laws = {d: make_law(d, scenario.nominal, scenario.control) for d in Design}
+    writer = can.Logger(str(log_path)) if log_path is not None else None
+    recorder = MemoryRecorder(writer)
+    ctrl_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
+    emu_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
+    op_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
+    emu = EmulatorNode(emu_bus, scenario, emulator)
+    stop = threading.Event()
+    thread = None
+    try:
+        if realtime:
+            clock = RealtimeClock()
+            node = ControllerNode(ctrl_bus, laws, design, loop, clock, recorder=recorder)
+            thread = threading.Thread(target=_serve_until, args=(emu, stop), daemon=True)
+            thread.start()
+        else:
+            clock = LockstepClock()
+            node = ControllerNode(ctrl_bus, laws, design, loop, clock, recorder=recorder,
+                                  peer_poll=emu.poll)
+        op_bus.send(Encoder().encode(arm_command(design), timestamp_s=0.0).message)
+        try:
+            node.run(cycles)
+        finally:
+            node.shutdown()
+            if not realtime:
+                emu.poll()
+    finally:
+        stop.set()
+        if thread is not None:
+            thread.join(timeout=2.0)
+        recorder.stop()
+        for bus in (ctrl_bus, emu_bus, op_bus):
+            bus.shutdown()
+    trace = trace_from_frames(recorder.frames, loop.period_s, design)
+    return RunResult(design, trace, node.stats, emu.stats, node.state, int(node.faults),
+                     recorder.frames)
+
+
+def _serve_until(emu: EmulatorNode, stop: threading.Event) -> None:
+    while not stop.is_set():
+        msg = emu.bus.recv(timeout=0.05)
+        if msg is not None:
+            emu.handle(msg)

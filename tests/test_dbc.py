@@ -1,0 +1,186 @@
+"""The DBC itself: loads strictly, complete metadata, layout, priorities, resolutions."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import cantools
+import pytest
+
+from controller import e2e
+from controller.enums import Design, DriveState, LifecycleState
+
+DBC = Path(__file__).resolve().parents[1] / "dbc" / "gimbal.dbc"
+
+
+@pytest.fixture(scope="module")
+def db():
+    return cantools.database.load_file(str(DBC), strict=True)
+
+
+def _attr(db, msg, name):
+    attrs = msg.dbc.attributes
+    if name in attrs:
+        value, definition = attrs[name].value, attrs[name].definition
+    else:
+        definition = db.dbc.attribute_definitions[name]
+        value = definition.default_value
+    if definition.type_name == "ENUM" and isinstance(value, int):
+        return definition.choices[value]
+    return value
+
+
+def test_loads_strict_and_dump_succeeds(db):
+    assert len(db.messages) == 14
+    proc = subprocess.run([sys.executable, "-m", "cantools", "dump", str(DBC)],
+                          capture_output=True, text=True, timeout=60, check=False)
+    assert proc.returncode == 0, proc.stderr
+    assert "TORQUE_CMD" in proc.stdout and "AXIS_FB_THETA" in proc.stdout
+
+
+def test_bus_attributes_and_nodes(db):
+    assert db.dbc.attributes["BusType"].value == "CAN"
+    assert db.dbc.attributes["Baudrate"].value == 1_000_000
+    assert {n.name for n in db.nodes} == {
+        "CTRL", "DRV_PHI", "DRV_PSI", "DRV_THETA", "IMU", "EMU", "OPER"}
+    assert all(n.comment for n in db.nodes)
+
+
+def test_every_message_classical_base_frame_with_cycle_time_and_comment(db):
+    for msg in db.messages:
+        assert 0 <= msg.frame_id <= 0x7FF, msg.name
+        assert not msg.is_extended_frame and not msg.is_fd, msg.name
+        assert 1 <= msg.length <= 8, msg.name
+        assert "GenMsgCycleTime" in msg.dbc.attributes, msg.name
+        assert msg.cycle_time is not None and msg.cycle_time > 0, msg.name
+        assert msg.comment and len(msg.comment) > 20, msg.name
+        assert len(msg.senders) == 1, msg.name
+
+
+def test_every_signal_has_unit_min_max_comment(db):
+    for msg in db.messages:
+        for sig in msg.signals:
+            where = f"{msg.name}.{sig.name}"
+            assert sig.minimum is not None and sig.maximum is not None, where
+            assert sig.minimum < sig.maximum, where
+            assert sig.comment, where
+            assert sig.byte_order == "little_endian", where
+            if sig.unit:
+                assert sig.unit in ("rad", "rad/s", "N.m", "rad/s^2"), where
+            else:  # counters, flags, enumerations, bitfields: say so
+                assert "no unit" in sig.comment and sig.scale == 1, where
+            # the declared range is representable in the bit width
+            lo = -(1 << (sig.length - 1)) if sig.is_signed else 0
+            hi = (1 << (sig.length - 1)) - 1 if sig.is_signed else (1 << sig.length) - 1
+            assert lo * sig.scale <= sig.minimum + 1e-12, where
+            assert sig.maximum <= hi * sig.scale + 1e-12, where
+            assert sig.receivers, where
+
+
+def test_signals_fit_and_do_not_overlap(db):
+    for msg in db.messages:
+        used: set[int] = set()
+        for sig in msg.signals:
+            bits = set(range(sig.start, sig.start + sig.length))
+            assert not bits & used, f"{msg.name}.{sig.name} overlaps"
+            assert max(bits) < 8 * msg.length, f"{msg.name}.{sig.name} beyond DLC"
+            used |= bits
+
+
+def test_priority_ordering(db):
+    ids = {m.name: m.frame_id for m in db.messages}
+    fb = [ids[f"AXIS_FB_{a}"] for a in ("PHI", "PSI", "THETA")]
+    assert ids["SYNC"] < ids["TORQUE_CMD"] < min(fb)
+    others = [v for k, v in ids.items()
+              if k not in ("SYNC", "TORQUE_CMD") and not k.startswith("AXIS_FB")]
+    assert max(fb) < min(others)
+    assert ids["SYNC"] == 0x080 and ids["TORQUE_CMD"] == 0x100
+    assert fb == [0x110, 0x111, 0x112]
+
+
+def test_emulation_only_range(db):
+    emu = {m.name for m in db.messages if _attr(db, m, "EmulationOnly") == "Yes"}
+    assert emu == {"TRUTH_ANGLES", "TRUTH_DISTURBANCE"}
+    for msg in db.messages:
+        in_range = 0x700 <= msg.frame_id <= 0x77F
+        assert in_range == (msg.name in emu), msg.name
+        if in_range:
+            assert "EMULATION ONLY" in msg.comment
+            assert msg.senders == ["EMU"]
+
+
+def test_e2e_layout_and_data_ids(db):
+    protected = [m for m in db.messages if _attr(db, m, "E2EProfile") == "Profile2"]
+    assert {m.name for m in db.messages} - {m.name for m in protected} == {
+        "SYNC", "TRUTH_ANGLES", "TRUTH_DISTURBANCE"}
+    all_first_ids = set()
+    for msg in protected:
+        crc = msg.get_signal_by_name("CRC")
+        ctr = msg.get_signal_by_name("AliveCounter")
+        assert (crc.start, crc.length, crc.is_signed) == (0, 8, False)
+        assert (ctr.start, ctr.length, ctr.is_signed) == (8, 4, False)
+        ids = e2e.parse_data_ids(_attr(db, msg, "E2EDataIDs"))
+        assert ids == e2e.derive_data_ids(msg.frame_id), msg.name
+        assert len(set(ids)) == 16
+        all_first_ids.add(ids[0])
+    assert len(all_first_ids) == len(protected)  # distinct per message
+
+
+def test_torque_cmd_literal_data_ids(db):
+    msg = db.get_message_by_name("TORQUE_CMD")
+    assert _attr(db, msg, "E2EDataIDs").split(",")[:4] == ["0x00", "0xA0", "0x82", "0x22"]
+
+
+def _choices(db, msg, sig):
+    return {int(k): str(v) for k, v in
+            db.get_message_by_name(msg).get_signal_by_name(sig).choices.items()}
+
+
+def test_value_tables_are_the_enums(db):
+    def table(enum):
+        return {int(m): m.name for m in enum}
+
+    assert _choices(db, "CTRL_STATUS", "LifecycleState") == table(LifecycleState)
+    assert _choices(db, "CTRL_STATUS", "ActiveDesign") == table(Design)
+    assert _choices(db, "OPERATOR_CMD", "Design") == table(Design)
+    for ax in ("PHI", "PSI", "THETA"):
+        assert _choices(db, f"DRIVE_STATUS_{ax}", "DriveState") == table(DriveState)
+
+
+def _sig(db, msg, sig):
+    return db.get_message_by_name(msg).get_signal_by_name(sig)
+
+
+def test_resolution_and_range_requirements(db):
+    for ax in ("Phi", "Psi", "Theta"):
+        t = _sig(db, "TORQUE_CMD", f"Torque{ax}")
+        assert t.scale <= 2 and t.minimum <= -60000 and t.maximum >= 60000
+        d = _sig(db, "UDE_TELEMETRY", f"DHat{ax}")
+        assert d.scale <= 0.01 and d.minimum <= -300 and d.maximum >= 300
+        s = _sig(db, "OPERATOR_CMD", f"Setpoint{ax}")
+        assert s.scale <= 1e-4 and s.maximum >= 0.8 and s.minimum <= -0.8
+        ta = _sig(db, "TRUTH_ANGLES", f"TrueAngle{ax}")
+        assert ta.minimum <= -math.pi and ta.maximum >= math.pi
+    for ax in ("PHI", "PSI", "THETA"):
+        a = _sig(db, f"AXIS_FB_{ax}", "Angle")
+        assert a.scale <= 2e-6 and a.minimum <= -math.pi and a.maximum >= math.pi
+        r = _sig(db, f"AXIS_FB_{ax}", "Rate")
+        assert r.scale <= 1e-4 and r.minimum <= -20 and r.maximum >= 20
+        assert db.get_message_by_name(f"AXIS_FB_{ax}").length == 8
+        dt = _sig(db, f"DRIVE_STATUS_{ax}", "AppliedTorque")
+        assert (dt.scale, dt.minimum, dt.maximum) == (t.scale, t.minimum, t.maximum)
+    for r in ("RateP", "RateQ", "RateR"):
+        assert _sig(db, "VEHICLE_RATES", r).scale <= 1e-4
+
+
+def test_cycle_times(db):
+    ct = {m.name: m.cycle_time for m in db.messages}
+    for name in ("SYNC", "TORQUE_CMD", "AXIS_FB_PHI", "AXIS_FB_PSI", "AXIS_FB_THETA"):
+        assert ct[name] == 1
+        assert _attr(db, db.get_message_by_name(name), "GimbalControlCycle") == "Yes"
+    assert ct["VEHICLE_RATES"] == 5
+    assert ct["UDE_TELEMETRY"] == ct["TRUTH_ANGLES"] == ct["TRUTH_DISTURBANCE"] == 10
+    assert ct["CTRL_STATUS"] == ct["OPERATOR_CMD"] == ct["DRIVE_STATUS_PHI"] == 100
