@@ -98,13 +98,15 @@ class EmulatorNode:
     """The emulated gimbal on one bus. Call poll() (in-process) or serve() (own process)."""
 
     def __init__(self, bus: can.BusABC, scenario: Scenario, config: EmulatorConfig,
-                 *, recorder: can.Listener | None = None) -> None:
+                 *, recorder: can.Listener | None = None, exo: Exogenous | None = None) -> None:
         self.bus = bus
         self.scenario = scenario
         self.config = config
         self.recorder = recorder
         self.plant = scenario.plant
-        self.exo = Exogenous(scenario.disturbance, scenario.vehicle)
+        # exogenous inputs: the scenario's sinusoids, or anything with the same interface
+        # (e.g. vehicle motion and disturbances replayed from a field recording)
+        self.exo = exo if exo is not None else Exogenous(scenario.disturbance, scenario.vehicle)
         self.state = PlantState(scenario.initial_angle_rad, scenario.initial_rate_rad_s)
         self.encoder = Encoder()
         self.decoder = Decoder()

@@ -78,6 +78,7 @@ def run_hil(
     realtime: bool = False,
     log_path: Path | None = None,
     cycles: int | None = None,
+    exo=None,
 ) -> RunResult:
     """Run `design` against the emulated plant for `cycles` (default: the scenario's)."""
     loop = loop or LoopConfig(period_s=scenario.sample_period_s)
@@ -91,7 +92,7 @@ def run_hil(
     ctrl_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
     emu_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
     op_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
-    emu = EmulatorNode(emu_bus, scenario, emulator)
+    emu = EmulatorNode(emu_bus, scenario, emulator, exo=exo)
     stop = threading.Event()
     thread = None
     try:
