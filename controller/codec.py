@@ -122,6 +122,19 @@ def frame_id(name: str) -> int:
 # --------------------------------------------------------------------------- fault bits
 
 
+def cycle_time_s(name: str) -> float:
+    """The message's GenMsgCycleTime from the DBC, in seconds."""
+    msg = load_database().get_message_by_name(name)
+    if msg.cycle_time is None:
+        raise KeyError(f"{name} has no GenMsgCycleTime")
+    return msg.cycle_time / 1000.0
+
+
+def every_cycles(name: str, period_s: float) -> int:
+    """How many control cycles of `period_s` between two frames of `name` (>= 1)."""
+    return max(1, round(cycle_time_s(name) / period_s))
+
+
 class ControllerFault(IntFlag):
     """Latched controller fault bits (CTRL_STATUS.FaultBits)."""
 

@@ -18,7 +18,7 @@ class LoopConfig:
     max_hold_cycles: missing/late/stale/rejected/non-finite feedback is replaced by the last
     good sample for at most this many consecutive cycles; one more and the loop FAULTs.
     status_every: cycles between CTRL_STATUS heartbeats; telemetry_every: between
-    UDE_TELEMETRY frames.
+    UDE_TELEMETRY frames; 0 (default) takes them from the DBC's GenMsgCycleTime.
     input_policy: "sync" (drives answer SYNC(k) with feedback k) or "free_running" (drives
     send on their own; the latest sample no older than max_sample_age_s is used).
     lockstep_wait_s: in lockstep mode, the wall-clock bound of one wait for a peer that
@@ -28,8 +28,8 @@ class LoopConfig:
     period_s: float = 0.001
     input_deadline_s: float = 0.0006
     max_hold_cycles: int = 3
-    status_every: int = 10
-    telemetry_every: int = 10
+    status_every: int = 0
+    telemetry_every: int = 0
     input_policy: str = "sync"
     max_sample_age_s: float = 0.003
     lockstep_wait_s: float = 2.0
@@ -43,8 +43,8 @@ class LoopConfig:
             )
         for name in ("max_hold_cycles", "status_every", "telemetry_every"):
             value = getattr(self, name)
-            if not isinstance(value, int) or value < (0 if name == "max_hold_cycles" else 1):
-                raise ConfigError(f"{name} must be a non-negative integer (>= 1 for rates), got {value!r}")
+            if not isinstance(value, int) or value < 0:
+                raise ConfigError(f"{name} must be a non-negative integer, got {value!r}")
         if self.input_policy not in INPUT_POLICIES:
             raise ConfigError(f"input_policy must be one of {INPUT_POLICIES}, got {self.input_policy!r}")
         if not (math.isfinite(self.max_sample_age_s) and self.max_sample_age_s > 0.0):

@@ -37,6 +37,7 @@ from controller.codec import (
     TorqueCommand,
     UdeTelemetry,
     VehicleRates,
+    every_cycles,
 )
 from controller.enums import Axis, Design, LifecycleState
 from controller.laws.common import Measurement
@@ -120,6 +121,10 @@ class ControllerNode:
         self.pending_ops: list[OperatorCommand] = []
         self.cycle = 0
         self.free_running: dict[Axis, tuple[float, AxisFeedback]] = {}
+        self._reported: tuple | None = None
+        self.status_every = config.status_every or every_cycles("CTRL_STATUS", config.period_s)
+        self.telemetry_every = (config.telemetry_every
+                                or every_cycles("UDE_TELEMETRY", config.period_s))
 
     # ----------------------------------------------------------------- bus I/O
     def _stamp(self) -> float:
@@ -135,6 +140,7 @@ class ControllerNode:
             return
         self.stats.frames_sent += 1
         if self.recorder is not None:
+            msg.is_rx = False  # the bus has its own copy; in a log this frame is ours (Tx)
             self.recorder(msg)
 
     def _record_rx(self, msg: can.Message) -> None:
@@ -293,12 +299,15 @@ class ControllerNode:
         self.last_torque_nm, self.last_d_hat = torque, d_hat
         self._send(TorqueCommand(counter=k % 256, torque_nm=torque))
         wall2 = time.perf_counter()
-        if k % self.config.status_every == 0:
+        reported = (self.state, int(self.faults), self.design)
+        if k % self.status_every == 0 or reported != self._reported:
+            # periodic, and at once on a change of state, faults or design
+            self._reported = reported
             self._send(ControllerStatus(
                 state=self.state, design=self.design, fault_bits=int(self.faults),
                 cycle_count=k, overrun_count=self.stats.missed_deadlines,
             ))
-        if self.design is Design.UDE and k % self.config.telemetry_every == 0:
+        if self.design is Design.UDE and k % self.telemetry_every == 0:
             self._send(UdeTelemetry(d_hat_rad_s2=d_hat))
         self.stats.cycles += 1
         self.stats.input_wait_s.append(wall1 - wall0)

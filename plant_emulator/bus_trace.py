@@ -25,7 +25,8 @@ def trace_from_frames(frames: Iterable[can.Message], period_s: float, design: De
     """Per SYNC cycle: feedback angle/rate, commanded torque, last UDE telemetry (held
     between telemetry frames) and the emulation truth disturbance, as a Trace.
 
-    Cycles are counted from the first SYNC; the 8-bit counter is unwrapped.
+    Cycles are counted from the first SYNC; the 8-bit counter is unwrapped; cycles with
+    no feedback frame at all are left out.
     d_true_rad_s2 holds the external disturbance from the truth frames (the bus does not
     carry the lumped uncertainty).
     """
@@ -57,6 +58,8 @@ def trace_from_frames(frames: Iterable[can.Message], period_s: float, design: De
             rows[-1]["dist"] = list(s.disturbance_rad_s2)
         elif isinstance(s, TruthAngles):
             pass
+    # a cycle without any feedback (the shutdown cycle, a silenced drive) carries no state
+    rows = [r for r in rows if not all(np.isnan(r["angle"]))]
     t = np.array([r["k"] * period_s for r in rows])
     arr = {key: np.array([r[key] for r in rows], dtype=float).reshape(-1, 3)
            for key in ("angle", "rate", "torque", "d_hat", "dist")}

@@ -34,6 +34,7 @@ from controller.codec import (
     TruthAngles,
     TruthDisturbance,
     VehicleRates,
+    every_cycles,
 )
 from controller.enums import Axis, DriveState
 from controller.errors import ConfigError
@@ -49,7 +50,8 @@ class EmulatorConfig:
     watchdog_cycles: cycles without a valid command before torque is removed.
     substeps: RK4 steps per period.  rate_noise_rad_s: std of white encoder-rate noise
     (seeded, so runs stay deterministic).  torque_limit_nm: actuator limit per axis.
-    status_every / imu_every / truth_every: frame rates in cycles.
+    status_every / imu_every / truth_every: frame rates in cycles; 0 (default) takes them
+    from the DBC's GenMsgCycleTime.
     silence_after_cycle: testing aid: stop answering after this cycle (None = never).
     """
 
@@ -60,9 +62,9 @@ class EmulatorConfig:
     rate_noise_rad_s: float = 0.0
     noise_seed: int = 1
     torque_limit_nm: Vec3 = (60000.0, 60000.0, 60000.0)
-    status_every: int = 10
-    imu_every: int = 1
-    truth_every: int = 1
+    status_every: int = 0
+    imu_every: int = 0
+    truth_every: int = 0
     silence_after_cycle: int | None = None
 
     def __post_init__(self) -> None:
@@ -117,6 +119,11 @@ class EmulatorNode:
         self.cycle: int | None = None  # k of the last SYNC
         self.rng = np.random.default_rng(config.noise_seed)
         self.silenced = False
+        self._reported: dict[Axis, tuple[DriveState, DriveFault]] = {}
+        p = config.period_s
+        self.status_every = config.status_every or every_cycles("DRIVE_STATUS_PHI", p)
+        self.imu_every = config.imu_every or every_cycles("VEHICLE_RATES", p)
+        self.truth_every = config.truth_every or every_cycles("TRUTH_ANGLES", p)
 
     # ------------------------------------------------------------------ output
     def _send(self, sample, t_s: float) -> None:
@@ -127,6 +134,7 @@ class EmulatorNode:
             return
         self.stats.frames_sent += 1
         if self.recorder is not None:
+            msg.is_rx = False
             self.recorder(msg)
 
     # ------------------------------------------------------------------ input
@@ -227,15 +235,17 @@ class EmulatorNode:
     def _answer(self, k: int) -> None:
         t = k * self.config.period_s
         cfg = self.config
-        if k % cfg.status_every == 0:
-            for axis in Axis:
-                d = self.drives[axis]
+        for axis in Axis:
+            d = self.drives[axis]
+            # periodic, and at once on a change of state or faults (like a CANopen EMCY)
+            if k % self.status_every == 0 or self._reported.get(axis) != (d.state, d.faults):
+                self._reported[axis] = (d.state, d.faults)
                 self._send(DriveStatus(axis=axis, state=d.state, fault_bits=int(d.faults),
                                        applied_torque_nm=self.applied_nm[axis]), t)
-        if k % cfg.imu_every == 0:
+        if k % self.imu_every == 0:
             p, q, r = self.exo.vehicle_rate_rad_s(t)
             self._send(VehicleRates(p_rad_s=p, q_rad_s=q, r_rad_s=r), t)
-        if k % cfg.truth_every == 0:
+        if k % self.truth_every == 0:
             self._send(TruthAngles(angle_rad=self.state.angle_rad), t)
             self._send(TruthDisturbance(disturbance_rad_s2=self.exo.disturbance_rad_s2(t)), t)
         noise = (self.rng.normal(0.0, cfg.rate_noise_rad_s, 3) if cfg.rate_noise_rad_s > 0

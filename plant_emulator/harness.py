@@ -33,13 +33,25 @@ _channel_ids = itertools.count()
 
 
 class MemoryRecorder(can.Listener):
-    """Keeps every frame in a list and forwards it to an optional python-can writer."""
+    """Keeps every frame in a list and forwards it to an optional python-can writer.
+
+    The bus channel is dropped from recorded frames, so that a lockstep run's candump
+    (.log) or .csv file is byte-identical from run to run. (.asc and .blf files carry the
+    date they were written in their header, by their format; their frames are identical.)
+    """
 
     def __init__(self, writer: can.Listener | None = None) -> None:
         self.frames: list[can.Message] = []
         self.writer = writer
 
     def on_message_received(self, msg: can.Message) -> None:
+        if msg.channel is not None:
+            # the virtual channel's name is per process; logs must not depend on it
+            msg = can.Message(
+                timestamp=msg.timestamp, arbitration_id=msg.arbitration_id,
+                is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
+                is_error_frame=msg.is_error_frame, dlc=msg.dlc, data=msg.data, is_rx=msg.is_rx,
+            )
         self.frames.append(msg)
         if self.writer is not None:
             self.writer(msg)

@@ -24,8 +24,14 @@ def _none_if_unstable(values: list[float | None]) -> list[float | None]:
     return [None if v is None else round(float(v), 6) for v in values]
 
 
-def design_report(trace: Trace, window_start_s: float) -> dict[str, Any]:
-    """Per-design figures: lists in axis order (phi, psi, theta)."""
+def design_report(trace: Trace, window_start_s: float, *,
+                  estimation_key: str = "ude_estimation") -> dict[str, Any]:
+    """Per-design figures: lists in axis order (phi, psi, theta).
+
+    estimation_key names what d_true of the trace is: "ude_estimation" (the lumped
+    uncertainty, in-process reference) or "ude_vs_external_disturbance" (a bus trace,
+    whose truth frames carry the external disturbance only).
+    """
     axes = [
         axis_metrics(trace.t_s, trace.angle_rad[:, i], trace.torque_nm[:, i], window_start_s)
         for i in range(3)
@@ -40,7 +46,7 @@ def design_report(trace: Trace, window_start_s: float) -> dict[str, Any]:
     }
     if trace.design is Design.UDE and not unstable:
         est = estimation_metrics(trace.t_s, trace.d_true_rad_s2, trace.d_hat_rad_s2, window_start_s)
-        out["ude_estimation"] = {
+        out[estimation_key] = {
             "peak_error_rad_s2": [round(v, 6) for v in est.peak_error_rad_s2],
             "rms_error_rad_s2": [round(v, 6) for v in est.rms_error_rad_s2],
             "peak_d_rad_s2": [round(v, 6) for v in est.peak_d_rad_s2],
@@ -84,10 +90,13 @@ def format_table(designs: dict[str, dict[str, Any]], prediction: dict[str, Any] 
             f"{key:<10}{_fmt3(d['settling_time_s'], '8.3f'):>26}"
             f"{_fmt3(d['overshoot_pct'], '8.2f'):>26}{_fmt3(d['peak_torque_nm'], '9.0f'):>30}"
         )
-    if "ude" in designs and "ude_estimation" in designs["ude"]:
-        est = designs["ude"]["ude_estimation"]
+    for est_key, what in (("ude_estimation", "true lumped uncertainty d"),
+                          ("ude_vs_external_disturbance", "external disturbance (truth frames)")):
+        if "ude" not in designs or est_key not in designs["ude"]:
+            continue
+        est = designs["ude"][est_key]
         lines.append("")
-        lines.append("UDE estimate vs true lumped uncertainty d (rad/s^2), steady-state window:")
+        lines.append(f"UDE estimate vs {what} (rad/s^2), steady-state window:")
         lines.append("  peak |d - d_hat| " + _fmt3(est["peak_error_rad_s2"], "9.5f"))
         lines.append("  rms  |d - d_hat| " + _fmt3(est["rms_error_rad_s2"], "9.5f"))
         lines.append("  peak |d|         " + _fmt3(est["peak_d_rad_s2"], "9.5f"))

@@ -1,4 +1,10 @@
-"""`gimbal-hil compare`: Table 1 and Figs. 2-3 for the three designs."""
+"""`gimbal-hil compare`: Table 1 and Figs. 2-3 for the three designs.
+
+By default each design runs over the bus (controller and emulator in lockstep on
+python-can's virtual bus) and the table is computed from what crossed the bus; the
+in-process reference simulation runs beside it as the yardstick. `--reference` skips
+the bus.
+"""
 
 from __future__ import annotations
 
@@ -9,10 +15,14 @@ from typing import Any
 
 from controller.enums import Design
 from controller.scenario import load_scenario
+from plant_emulator.emulator import EmulatorConfig
 from plant_emulator.figures import figure2, figure3
+from plant_emulator.harness import run_hil
 from plant_emulator.linear_theory import predict_sampled
 from plant_emulator.reference import simulate
 from plant_emulator.report import DESIGN_KEYS, PAPER_TABLE1, design_report, format_table
+
+ACTUATION_DELAY_S = 0.0002
 
 
 def add_subparser(subparsers) -> None:
@@ -21,16 +31,16 @@ def add_subparser(subparsers) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     p.add_argument("--out", type=Path, default=None, help="directory for fig2.png and fig3.png")
     p.add_argument("--reference", action="store_true",
-                   help="in-process reference simulation (no bus)")
+                   help="only the in-process reference simulation (no bus)")
     p.set_defaults(func=_do_compare)
 
 
-def _prediction(scenario) -> dict[str, list[float]]:
-    out = {}
+def _prediction(scenario) -> dict[str, Any]:
+    out: dict[str, Any] = {}
     for design in Design:
         try:
             out[DESIGN_KEYS[design]] = [round(math.degrees(p.error_rad), 6)
-                                        for p in predict_sampled(scenario, design)]
+                                        for p in predict_sampled(scenario, design, ACTUATION_DELAY_S)]
         except ValueError:
             out[DESIGN_KEYS[design]] = "unstable"
     return out
@@ -38,29 +48,55 @@ def _prediction(scenario) -> dict[str, list[float]]:
 
 def _do_compare(args) -> int:
     scenario = load_scenario(args.scenario)
-    traces = {d: simulate(scenario, d) for d in Design}
-    designs = {DESIGN_KEYS[d]: design_report(tr, scenario.steady_state_window_s[0])
-               for d, tr in traces.items()}
+    start = scenario.steady_state_window_s[0]
+    ref_traces = {d: simulate(scenario, d, actuation_delay_s=ACTUATION_DELAY_S) for d in Design}
+    reference = {DESIGN_KEYS[d]: design_report(tr, start) for d, tr in ref_traces.items()}
+    if args.reference:
+        designs, traces, source = reference, ref_traces, "reference"
+    else:
+        emu = EmulatorConfig(period_s=scenario.sample_period_s, actuation_delay_s=ACTUATION_DELAY_S,
+                             torque_limit_nm=scenario.control.torque_limit_nm)
+        runs = {d: run_hil(scenario, d, emulator=emu) for d in Design}
+        traces = {d: r.trace for d, r in runs.items()}
+        designs = {DESIGN_KEYS[d]: design_report(r.trace, start,
+                                                 estimation_key="ude_vs_external_disturbance")
+                   for d, r in runs.items()}
+        for d, r in runs.items():
+            designs[DESIGN_KEYS[d]]["final_state"] = r.final_state.name
+            designs[DESIGN_KEYS[d]]["frames_logged"] = len(r.frames)
+        source = "bus"
     prediction = _prediction(scenario)
     result: dict[str, Any] = {
         "scenario": scenario.name,
-        "source": "reference",
+        "source": source,
         "steady_state_window_s": list(scenario.steady_state_window_s),
+        "actuation_delay_s": ACTUATION_DELAY_S,
         "designs": designs,
+        "reference": reference,
         "prediction_deg": prediction,
         "paper": PAPER_TABLE1,
     }
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
         result["figures"] = [
-            str(figure2(traces[Design.UDE], args.out / "fig2.png")),
+            str(figure2(ref_traces[Design.UDE], args.out / "fig2.png")),
             str(figure3(list(traces.values()), args.out / "fig3.png")),
         ]
     if args.json:
         print(json.dumps(result, indent=2))
-    else:
-        shown = {k: v for k, v in prediction.items() if not isinstance(v, str)}
-        print(format_table(designs, shown, scenario.steady_state_window_s))
-        for fig in result.get("figures", []):
-            print(f"wrote {fig}")
+        return 0
+    print(f"source: {source} (scenario {scenario.name}, actuation delay {ACTUATION_DELAY_S * 1e3:g} ms)")
+    shown = {k: v for k, v in prediction.items() if not isinstance(v, str)}
+    print(format_table(designs, shown, scenario.steady_state_window_s))
+    if source == "bus":
+        print("\nIn-process reference (no bus, no quantization), peak e_ss deg:")
+        for key, rep in reference.items():
+            print(f"{key:<10}" + "".join(f"{v:10.4f}" for v in rep["peak_ess_deg"])
+                  if not isinstance(rep["peak_ess_deg"], str) else f"{key:<10}unstable")
+        if "ude_estimation" in reference.get("ude", {}):
+            est = reference["ude"]["ude_estimation"]
+            print("UDE vs true lumped uncertainty (reference): peak |d - d_hat| "
+                  + " ".join(f"{v:.5f}" for v in est["peak_error_rad_s2"]) + " rad/s^2")
+    for fig in result.get("figures", []):
+        print(f"wrote {fig}")
     return 0

@@ -1,0 +1,336 @@
+"""The fixed-period loop and the emulator on python-can's virtual bus (lockstep)."""
+
+import hashlib
+from dataclasses import replace
+
+import can
+import numpy as np
+import pytest
+
+from controller.clock import LockstepClock
+from controller.codec import (
+    ControllerFault,
+    ControllerStatus,
+    Decoder,
+    DriveFault,
+    DriveStatus,
+    Encoder,
+    OperatorCommand,
+    Rejection,
+    TorqueCommand,
+    frame_id,
+)
+from controller.enums import Design, DriveState, LifecycleState
+from controller.laws.design import make_law
+from controller.loop_config import LoopConfig
+from controller.runtime import ControllerNode
+from plant_emulator.emulator import EmulatorConfig, EmulatorNode
+from plant_emulator.harness import MemoryRecorder, run_hil
+from plant_emulator.reference import simulate
+
+TORQUE_ID = frame_id("TORQUE_CMD")
+
+
+def _decoded(frames, cls):
+    dec = Decoder()
+    out = []
+    for msg in frames:
+        r = dec.decode(msg)
+        if not isinstance(r, Rejection) and isinstance(r.sample, cls):
+            out.append(r.sample)
+    return out
+
+
+def _sha(path):
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@pytest.mark.parametrize("ext", ["log", "blf", "csv"])
+def test_lockstep_logs_are_byte_identical(paper, tmp_path, ext):
+    a, b = tmp_path / f"a.{ext}", tmp_path / f"b.{ext}"
+    run_hil(paper, Design.UDE, cycles=300, log_path=a)
+    run_hil(paper, Design.UDE, cycles=300, log_path=b)
+    assert a.stat().st_size > 10_000
+    assert _sha(a) == _sha(b)
+
+
+def test_asc_frames_identical(paper, tmp_path):
+    """.asc carries the date it was written in its header; its frames are identical."""
+    a, b = tmp_path / "a.asc", tmp_path / "b.asc"
+    run_hil(paper, Design.FL, cycles=100, log_path=a)
+    run_hil(paper, Design.FL, cycles=100, log_path=b)
+    fa = [(m.timestamp, m.arbitration_id, bytes(m.data)) for m in can.LogReader(str(a))]
+    fb = [(m.timestamp, m.arbitration_id, bytes(m.data)) for m in can.LogReader(str(b))]
+    assert len(fa) > 500 and fa == fb
+
+
+@pytest.mark.parametrize("design", list(Design))
+def test_bus_run_matches_reference_within_quantization(paper, design):
+    """2 s over the bus vs the in-process reference with the same actuation delay.
+
+    Tolerance: the bus quantizes angles (1.5e-6 rad), rates (1e-4 rad/s) and torques
+    (2 N m). For PD/FL the rate LSB is nothing against k2 (a 2e-3 rad/s^2 effect);
+    for the UDE it enters d_hat through xd/tau (1e-4/0.005 = 0.02 rad/s^2 per sample
+    against a 2 rad/s^2 disturbance), measured at ~0.5 % of the peak error. We allow
+    0.2 % (PD/FL) and 1.5 % (UDE) plus two angle LSBs.
+    """
+    sc = replace(paper, duration_s=2.0)
+    delay = 0.0002
+    run = run_hil(sc, design, emulator=EmulatorConfig(actuation_delay_s=delay,
+                                                      torque_limit_nm=sc.control.torque_limit_nm))
+    ref = simulate(sc, design, actuation_delay_s=delay)
+    assert run.final_state is LifecycleState.ACTIVE
+    assert run.controller.input_misses == 0 and run.emulator.late_commands == 0
+    n = len(ref.t_s)
+    assert run.trace.angle_rad.shape == (n, 3)
+    w = ref.t_s >= 1.0
+    bus_peak = np.max(np.abs(run.trace.angle_rad[w]), axis=0)
+    ref_peak = np.max(np.abs(ref.angle_rad[w]), axis=0)
+    rel = 0.015 if design is Design.UDE else 0.002
+    np.testing.assert_allclose(bus_peak, ref_peak, rtol=rel, atol=2 * 1.5e-6)
+    # the torque history agrees sample by sample within quantization-driven drift
+    scale = np.max(np.abs(ref.torque_nm), axis=0)
+    assert np.max(np.abs(run.trace.torque_nm - ref.torque_nm) / scale) < 0.02
+
+
+def test_emulator_silenced_faults_controller_with_zero_torque(paper):
+    silence_after = 200
+    hold = 3
+    run = run_hil(paper, Design.UDE, cycles=300,
+                  loop=LoopConfig(max_hold_cycles=hold),
+                  emulator=EmulatorConfig(silence_after_cycle=silence_after,
+                                          torque_limit_nm=paper.control.torque_limit_nm))
+    assert run.final_state is LifecycleState.FAULT
+    assert run.fault_bits & ControllerFault.FEEDBACK_TIMEOUT
+    torques = _decoded(run.frames, TorqueCommand)
+    # cycles 201..203 are held, cycle 204 faults: every command from then on is zero
+    first_fault = silence_after + hold + 1
+    assert any(abs(v) > 100 for v in torques[first_fault - 1].torque_nm)
+    assert all(t.torque_nm == (0.0, 0.0, 0.0) for t in torques[first_fault:])
+    statuses = _decoded(run.frames, ControllerStatus)
+    assert statuses[-1].state is LifecycleState.FAULT
+    assert statuses[-1].fault_bits & ControllerFault.FEEDBACK_TIMEOUT
+
+
+class _DropTorque(can.BusABC):
+    """A bus wrapper that stops forwarding TORQUE_CMD after `after` commands (a hung
+    controller that still sends SYNC)."""
+
+    def __init__(self, inner, after):
+        self.inner, self.after, self.count = inner, after, 0
+        super().__init__(channel=None)
+
+    def send(self, msg, timeout=None):
+        if msg.arbitration_id == TORQUE_ID:
+            self.count += 1
+            if self.count > self.after:
+                return
+        self.inner.send(msg, timeout)
+
+    def _recv_internal(self, timeout):
+        return self.inner.recv(timeout), False
+
+    def shutdown(self):
+        self.inner.shutdown()
+        super().shutdown()
+
+
+def _pair(paper, design=Design.UDE, emu_cfg=None, ctrl_wrap=None, loop=None):
+    ch = f"test-loop-{id(paper)}-{np.random.default_rng().integers(1 << 30)}"
+    cbus = can.Bus(interface="virtual", channel=ch, preserve_timestamps=True)
+    ebus = can.Bus(interface="virtual", channel=ch, preserve_timestamps=True)
+    emu = EmulatorNode(ebus, paper, emu_cfg or EmulatorConfig())
+    laws = {d: make_law(d, paper.nominal, paper.control) for d in Design}
+    rec = MemoryRecorder()
+    bus = ctrl_wrap(cbus) if ctrl_wrap else cbus
+    node = ControllerNode(bus, laws, design, loop or LoopConfig(), LockstepClock(),
+                          recorder=rec, peer_poll=emu.poll)
+    return node, emu, rec, (bus, ebus)
+
+
+def _arm(node, design=Design.UDE, clear=False, arm=True):
+    node.pending_ops.append(OperatorCommand(arm=arm, disarm=False, clear_faults=clear,
+                                            design=design, setpoint_rad=(0.0, 0.0, 0.0)))
+
+
+def test_drive_watchdog_removes_torque_when_commands_stop(paper):
+    node, emu, rec, buses = _pair(paper, ctrl_wrap=lambda b: _DropTorque(b, after=100),
+                                  emu_cfg=EmulatorConfig(watchdog_cycles=5))
+    try:
+        _arm(node)
+        node.run(150)
+        emu.poll()
+    finally:
+        for b in buses:
+            b.shutdown()
+    assert emu.stats.watchdog_trips == 3
+    assert all(d.state is DriveState.FAULT for d in emu.drives.values())
+    assert all(d.faults & DriveFault.WATCHDOG for d in emu.drives.values())
+    assert emu.applied_nm == (0.0, 0.0, 0.0)
+    # visible on the bus: drive status frames report FAULT with zero applied torque
+    last = _decoded(rec.frames, DriveStatus)[-3:]
+    assert all(s.state is DriveState.FAULT and s.applied_torque_nm == 0.0 for s in last)
+    # and the controller sees drive_fault in the feedback: it faults too (zero torque)
+    assert node.state is LifecycleState.FAULT
+
+
+def test_lost_controller_emulator_removes_torque(paper):
+    node, emu, rec, buses = _pair(paper)
+    try:
+        _arm(node)
+        node.run(100)
+        assert any(abs(v) > 0 for v in emu.applied_nm)
+        emu.serve(idle_timeout_s=0.05)  # nothing comes any more: the controller is gone
+    finally:
+        for b in buses:
+            b.shutdown()
+    assert emu.applied_nm == (0.0, 0.0, 0.0)
+    assert emu.stats.watchdog_trips == 3
+
+
+def test_not_armed_stays_ready_with_zero_torque(paper):
+    node, emu, rec, buses = _pair(paper)
+    try:
+        node.run(50)
+    finally:
+        for b in buses:
+            b.shutdown()
+    assert node.state is LifecycleState.READY
+    torques = _decoded(rec.frames, TorqueCommand)
+    assert len(torques) == 50 and all(t.torque_nm == (0.0, 0.0, 0.0) for t in torques)
+
+
+def test_fault_is_latched_until_cleared_and_rearmed(paper):
+    node, emu, rec, buses = _pair(paper)
+    try:
+        _arm(node)
+        node.run(20)
+        assert node.state is LifecycleState.ACTIVE
+        node._fault(ControllerFault.FEEDBACK_TIMEOUT)
+        node.run_cycle(20)
+        assert node.state is LifecycleState.FAULT and node.last_torque_nm == (0.0, 0.0, 0.0)
+        _arm(node, arm=True)  # arming alone does not leave FAULT
+        node.run_cycle(21)
+        assert node.state is LifecycleState.FAULT
+        _arm(node, clear=True, arm=True)
+        node.run_cycle(22)
+        assert node.state is LifecycleState.ACTIVE and node.faults == ControllerFault(0)
+        assert any(abs(v) > 0 for v in node.last_torque_nm)
+    finally:
+        for b in buses:
+            b.shutdown()
+
+
+class _CorruptFeedback(can.BusABC):
+    """Flips one bit of every AXIS_FB_PSI frame received between cycles [a, b)."""
+
+    def __init__(self, inner, node_ref, a, b):
+        self.inner, self.node_ref, self.a, self.b = inner, node_ref, a, b
+        super().__init__(channel=None)
+
+    def send(self, msg, timeout=None):
+        self.inner.send(msg, timeout)
+
+    def _recv_internal(self, timeout):
+        msg = self.inner.recv(timeout)
+        k = self.node_ref[0].stats.cycles if self.node_ref else 0
+        if msg is not None and msg.arbitration_id == frame_id("AXIS_FB_PSI") and self.a <= k < self.b:
+            data = bytearray(msg.data)
+            data[4] ^= 0x10
+            msg = can.Message(arbitration_id=msg.arbitration_id, data=data, is_extended_id=False,
+                              timestamp=msg.timestamp)
+        return msg, False
+
+    def shutdown(self):
+        self.inner.shutdown()
+        super().shutdown()
+
+
+@pytest.mark.parametrize("bad_cycles, expect_fault", [(2, False), (6, True)])
+def test_corrupt_feedback_is_held_then_faults(paper, bad_cycles, expect_fault):
+    ref = []
+    node, emu, rec, buses = _pair(
+        paper, ctrl_wrap=lambda b: _CorruptFeedback(b, ref, 50, 50 + bad_cycles),
+        loop=LoopConfig(max_hold_cycles=3))
+    ref.append(node)
+    try:
+        _arm(node)
+        node.run(100)
+    finally:
+        for b in buses:
+            b.shutdown()
+    assert sum(node.stats.rejected.values()) == bad_cycles
+    assert node.stats.held_cycles == min(bad_cycles, 3)
+    assert (node.state is LifecycleState.FAULT) == expect_fault
+    if expect_fault:
+        assert node.faults & ControllerFault.FEEDBACK_TIMEOUT
+        assert node.faults & ControllerFault.FEEDBACK_REJECTED
+
+
+class _LateClock(LockstepClock):
+    """Virtual clock that wakes 2.5 periods late once, at cycle 10."""
+
+    def __init__(self, period):
+        super().__init__()
+        self.period = period
+
+    def sleep_until(self, deadline_s):
+        super().sleep_until(deadline_s)
+        k = round(deadline_s / self.period)
+        if k == 10:
+            self._now_s = deadline_s + 2.5 * self.period
+            return 2.5 * self.period
+        return 0.0
+
+
+def test_overrun_skips_missed_cycles_and_counts_them(paper):
+    node, emu, rec, buses = _pair(paper)
+    node.clock = _LateClock(node.config.period_s)
+    try:
+        _arm(node)
+        node.run(30)
+    finally:
+        for b in buses:
+            b.shutdown()
+    assert node.stats.missed_deadlines == 2
+    assert node.stats.cycles == 28  # two cycles skipped, not run as a burst
+    syncs = [m for m in rec.frames if m.arbitration_id == frame_id("SYNC")]
+    counters = [m.data[0] for m in syncs][:-1]  # the last is the shutdown cycle
+    assert 10 not in counters and 11 not in counters and 12 in counters
+    # the emulator held the torque through the skipped cycles; no late command
+    assert emu.stats.late_commands == 0
+    assert node.state is LifecycleState.ACTIVE
+
+
+def test_law_exception_becomes_fault_with_zero_torque(paper):
+    node, emu, rec, buses = _pair(paper)
+
+    class Boom:
+        design = Design.UDE
+
+        def initial_state(self):
+            return None
+
+        def step(self, *a):
+            raise RuntimeError("boom")
+
+    node.laws = dict(node.laws)
+    try:
+        _arm(node)
+        node.run(5)
+        node.laws[Design.UDE] = Boom()
+        node.run_cycle(5)
+    finally:
+        for b in buses:
+            b.shutdown()
+    assert node.state is LifecycleState.FAULT
+    assert node.faults & ControllerFault.INTERNAL_ERROR
+    assert _decoded(rec.frames, TorqueCommand)[-1].torque_nm == (0.0, 0.0, 0.0)
+
+
+def test_operator_frame_over_the_bus_arms_and_selects_design(paper):
+    run = run_hil(paper, Design.FL, cycles=20)
+    statuses = _decoded(run.frames, ControllerStatus)
+    assert statuses[0].state is LifecycleState.ACTIVE and statuses[0].design is Design.FL
+    assert Encoder  # the harness armed through an OPERATOR_CMD frame on the bus
+    assert any(m.arbitration_id == frame_id("OPERATOR_CMD") for m in run.frames)
