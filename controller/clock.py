@@ -59,5 +59,5 @@ class RealtimeClock:
         if remaining > self.spin_s:
             time.sleep(remaining - self.spin_s)
         while self.now_s() < deadline_s:
-            pass
+            time.sleep(0)  # spin, but let other threads (an in-process emulator) run
         return self.now_s() - deadline_s

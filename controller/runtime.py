@@ -77,8 +77,10 @@ class _Inputs:
 class ControllerNode:
     """One controller on one bus. `laws` maps each selectable design to its law.
 
-    peer_poll: in-process lockstep only, called while waiting for input to let the peer
-    (the emulator) process what is on the bus; it returns True if it sent anything.
+    peer_poll: in-process runs only, called while waiting for input to let the peer (the
+    emulator) process what is on the bus, in this thread; it returns True if it sent
+    anything. With a real-time clock the waits are still bounded by the wall-clock input
+    deadline (a cooperative single-thread HIL: no GIL hand-over between threads).
     recorder: a python-can Listener (e.g. can.Logger) that gets every frame this node sends
     or receives; in lockstep mode every recorded frame is stamped with the cycle's
     virtual time, so logs are reproducible byte for byte.
@@ -158,6 +160,12 @@ class ControllerNode:
     def _recv(self, deadline_s: float) -> can.Message | None:
         """Next frame before the deadline, or None."""
         if self.clock.realtime:
+            while self.peer_poll is not None and self.clock.now_s() < deadline_s:
+                msg = self.bus.recv(timeout=0.0)
+                if msg is not None:
+                    return msg
+                if not self.peer_poll():
+                    break
             remaining = deadline_s - self.clock.now_s()
             try:
                 return self.bus.recv(timeout=max(0.0, remaining))
@@ -236,6 +244,8 @@ class ControllerNode:
 
     # ----------------------------------------------------------------- lifecycle
     def _apply_operator(self) -> None:
+        if self.state is LifecycleState.INIT:
+            return  # nothing to act on before the first good feedback: keep them queued
         for op in self.pending_ops:
             if op.clear_faults and self.state is LifecycleState.FAULT:
                 self.faults = ControllerFault(0)

@@ -2,7 +2,10 @@
 
 Lockstep (default): one thread; the controller's input wait lets the emulator process
 the bus (peer_poll), so the run is as fast as possible and bit-identical every time.
-Real time: the emulator serves in its own thread, the controller runs on the wall clock.
+Real time: the same single thread, with the controller's cycle on wall-clock deadlines
+(a cooperative HIL: two Python threads would hand the GIL over every 5 ms and miss
+every 1 ms deadline). For a controller and an emulator in separate processes use
+`gimbal-controller` and `gimbal-emulator` on a cross-process bus.
 Every frame the controller sees (all of the bus) is recorded in memory and, with
 `log_path`, in a python-can log file whose format follows the extension.
 """
@@ -11,7 +14,6 @@ from __future__ import annotations
 
 import itertools
 import os
-import threading
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,6 +32,9 @@ from plant_emulator.emulator import EmulatorConfig, EmulatorNode, EmulatorStats
 from plant_emulator.reference import Trace
 
 _channel_ids = itertools.count()
+# sleep() overshoots by up to ~0.6 ms here (p99): sleep until this long before a deadline,
+# then spin
+REALTIME_SPIN_S = 0.0006
 
 
 class MemoryRecorder(can.Listener):
@@ -105,39 +110,20 @@ def run_hil(
     emu_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
     op_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
     emu = EmulatorNode(emu_bus, scenario, emulator, exo=exo)
-    stop = threading.Event()
-    thread = None
     try:
-        if realtime:
-            clock = RealtimeClock()
-            node = ControllerNode(ctrl_bus, laws, design, loop, clock, recorder=recorder)
-            thread = threading.Thread(target=_serve_until, args=(emu, stop), daemon=True)
-            thread.start()
-        else:
-            clock = LockstepClock()
-            node = ControllerNode(ctrl_bus, laws, design, loop, clock, recorder=recorder,
-                                  peer_poll=emu.poll)
+        clock = RealtimeClock(spin_s=REALTIME_SPIN_S) if realtime else LockstepClock()
+        node = ControllerNode(ctrl_bus, laws, design, loop, clock, recorder=recorder,
+                              peer_poll=emu.poll)
         op_bus.send(Encoder().encode(arm_command(design), timestamp_s=0.0).message)
         try:
             node.run(cycles)
         finally:
             node.shutdown()
-            if not realtime:
-                emu.poll()
+            emu.poll()
     finally:
-        stop.set()
-        if thread is not None:
-            thread.join(timeout=2.0)
         recorder.stop()
         for bus in (ctrl_bus, emu_bus, op_bus):
             bus.shutdown()
     trace = trace_from_frames(recorder.frames, loop.period_s, design)
     return RunResult(design, trace, node.stats, emu.stats, node.state, int(node.faults),
                      recorder.frames)
-
-
-def _serve_until(emu: EmulatorNode, stop: threading.Event) -> None:
-    while not stop.is_set():
-        msg = emu.bus.recv(timeout=0.05)
-        if msg is not None:
-            emu.handle(msg)

@@ -334,3 +334,24 @@ def test_operator_frame_over_the_bus_arms_and_selects_design(paper):
     assert statuses[0].state is LifecycleState.ACTIVE and statuses[0].design is Design.FL
     assert Encoder  # the harness armed through an OPERATOR_CMD frame on the bus
     assert any(m.arbitration_id == frame_id("OPERATOR_CMD") for m in run.frames)
+
+
+def test_realtime_run_without_misses_equals_lockstep(paper):
+    """Same scenario against the wall clock and in lockstep: when no deadline and no
+    input was missed, the torque frames are byte-identical (the plant's time is the SYNC
+    counter, not the wall clock). A relaxed 5 ms period keeps misses unlikely on a shared
+    machine; if one happens anyway the comparison is meaningless and the test says so."""
+    sc = replace(paper, sample_period_s=0.005, duration_s=0.25)
+    loop = LoopConfig(period_s=0.005, input_deadline_s=0.004)
+    emu = EmulatorConfig(period_s=0.005, torque_limit_nm=sc.control.torque_limit_nm)
+    rt = run_hil(sc, Design.UDE, loop=loop, emulator=emu, realtime=True)
+    if rt.controller.missed_deadlines or rt.controller.input_misses:
+        pytest.skip(f"machine too busy: {rt.controller.missed_deadlines} missed deadlines, "
+                    f"{rt.controller.input_misses} input misses")
+    ls = run_hil(sc, Design.UDE, loop=loop, emulator=emu)
+    t_rt = [bytes(m.data) for m in rt.frames if m.arbitration_id == TORQUE_ID]
+    t_ls = [bytes(m.data) for m in ls.frames if m.arbitration_id == TORQUE_ID]
+    assert len(t_rt) == sc.cycles + 1  # + the shutdown cycle's zero command
+    assert t_rt == t_ls
+    # timestamps differ: real time stamps the wall clock, lockstep the cycle time
+    assert [m.timestamp for m in rt.frames][:5] != [m.timestamp for m in ls.frames][:5]

@@ -88,8 +88,11 @@ def derive():
         expr = sp.diff(sp.diff(kin, xd), t) - sp.diff(kin, x)
         lhs.append(sp.expand(expr.subs(subs).subs(func_subs)))
     mass = sp.Matrix(3, 3, lambda i, j: sp.trigsimp(sp.diff(lhs[i], qdd_s[j])))
+    # collected on the rates before CSE: the emitted code has ~2x fewer operations
+    rates = list(qd_s) + list(w_s) + list(wd_s)
     bias = sp.Matrix([
-        sp.expand(lhs[i] - sum(mass[i, j] * qdd_s[j] for j in range(3))) for i in range(3)
+        sp.collect(sp.expand(lhs[i] - sum(mass[i, j] * qdd_s[j] for j in range(3))), rates)
+        for i in range(3)
     ])
     kin_s = sp.expand(kin.subs(subs).subs(func_subs))
     w_p_s = w_p.subs(subs).subs(func_subs)
@@ -99,7 +102,9 @@ def derive():
 
 def _emit_function(name: str, args: str, doc: str, exprs, unpack: str, out_shape: str) -> str:
     """Emit one Python function computing `exprs` with common subexpressions shared."""
-    replacements, reduced = sp.cse(list(exprs), symbols=sp.numbered_symbols("x"), optimizations="basic")
+    replacements, reduced = sp.cse(
+        list(exprs), symbols=sp.numbered_symbols("x"), optimizations="basic"
+    )
     printer = PythonCodePrinter({"standard": "python3", "fully_qualified_modules": True})
     lines = [f"def {name}({args}):", f'    """{doc}"""', unpack]
     for sym, expr in replacements:
@@ -135,6 +140,7 @@ M(q) qdd + h(q, qd, w, wd) = T - D qd  (N m).
 """
 
 import math
+
 
 '''
     funcs = [
