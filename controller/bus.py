@@ -12,11 +12,15 @@ import can
 from controller.errors import BusError
 
 
-def open_bus(interface: str | None, channel: str | None, bitrate: int | None = None,
-             **kwargs) -> can.BusABC:
+def open_bus(
+    interface: str | None, channel: str | None, bitrate: int | None = None, **kwargs
+) -> can.BusABC:
     """Open a bus; a failure is a BusError naming the interface and channel."""
-    config = {k: v for k, v in dict(interface=interface, channel=channel, bitrate=bitrate).items()
-              if v is not None}
+    config = {
+        k: v
+        for k, v in dict(interface=interface, channel=channel, bitrate=bitrate).items()
+        if v is not None
+    }
     config.update(kwargs)
     try:
         return can.Bus(**config)
@@ -26,7 +30,13 @@ def open_bus(interface: str | None, channel: str | None, bitrate: int | None = N
 
 def add_bus_arguments(parser) -> None:
     """--interface/--channel/--bitrate, like python-can's can.logger and can.player."""
-    parser.add_argument("-i", "--interface", default=None,
-                        help="python-can interface (virtual, socketcan, udp_multicast, ...)")
-    parser.add_argument("-c", "--channel", default=None, help="channel, e.g. can0, vcan0, 239.74.163.2")
+    parser.add_argument(
+        "-i",
+        "--interface",
+        default=None,
+        help="python-can interface (virtual, socketcan, udp_multicast, ...)",
+    )
+    parser.add_argument(
+        "-c", "--channel", default=None, help="channel, e.g. can0, vcan0, 239.74.163.2"
+    )
     parser.add_argument("-b", "--bitrate", type=int, default=None, help="bitrate in bit/s")

@@ -1,7 +1,7 @@
 """`gimbal-controller`: the controller as its own process on any python-can bus.
 
-    gimbal-controller --interface socketcan --channel can0 --design ude --realtime
-    gimbal-controller -i udp_multicast -c 239.74.163.2 --design ude --duration 10 --log c.asc
+gimbal-controller --interface socketcan --channel can0 --design ude --realtime
+gimbal-controller -i udp_multicast -c 239.74.163.2 --design ude --duration 10 --log c.asc
 """
 
 from __future__ import annotations
@@ -54,16 +54,24 @@ def main(argv: list[str] | None = None) -> int:
         scenario = load_scenario(args.scenario)
         duration = args.duration if args.duration is not None else scenario.duration_s
         period = scenario.sample_period_s
-        loop = LoopConfig(period_s=period, input_deadline_s=0.6 * period,
-                          max_hold_cycles=args.max_hold_cycles)
+        loop = LoopConfig(
+            period_s=period, input_deadline_s=0.6 * period, max_hold_cycles=args.max_hold_cycles
+        )
         laws = {d: make_law(d, scenario.nominal, scenario.control) for d in Design}
         bus = open_bus(args.interface, args.channel, args.bitrate)
         writer = can.Logger(str(args.log)) if args.log else None
         clock = RealtimeClock() if args.realtime else LockstepClock()
         node = ControllerNode(bus, laws, DESIGNS[args.design], loop, clock, recorder=writer)
         if args.arm:
-            node.pending_ops.append(OperatorCommand(arm=True, disarm=False, clear_faults=False,
-                                                    design=DESIGNS[args.design], setpoint_rad=ZERO3))
+            node.pending_ops.append(
+                OperatorCommand(
+                    arm=True,
+                    disarm=False,
+                    clear_faults=False,
+                    design=DESIGNS[args.design],
+                    setpoint_rad=ZERO3,
+                )
+            )
         try:
             stats = node.run(int(round(duration / period)))
         finally:
@@ -75,12 +83,17 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         if writer is not None:
             writer.stop()
-    summary = {"state": node.state.name, "fault_bits": int(node.faults), "cycles": stats.cycles,
-               "missed_deadlines": stats.missed_deadlines, "input_misses": stats.input_misses,
-               "frames_sent": stats.frames_sent, "frames_received": stats.frames_received,
-               "last_torque_nm": list(node.last_torque_nm)}
-    print(json.dumps(summary) if args.json else
-          " ".join(f"{k}={v}" for k, v in summary.items()))
+    summary = {
+        "state": node.state.name,
+        "fault_bits": int(node.faults),
+        "cycles": stats.cycles,
+        "missed_deadlines": stats.missed_deadlines,
+        "input_misses": stats.input_misses,
+        "frames_sent": stats.frames_sent,
+        "frames_received": stats.frames_received,
+        "last_torque_nm": list(node.last_torque_nm),
+    }
+    print(json.dumps(summary) if args.json else " ".join(f"{k}={v}" for k, v in summary.items()))
     return 0
 
 

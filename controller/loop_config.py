@@ -37,16 +37,21 @@ class LoopConfig:
     def __post_init__(self) -> None:
         if not (math.isfinite(self.period_s) and 0.0 < self.period_s <= 0.1):
             raise ConfigError(f"period_s must be in (0, 0.1], got {self.period_s!r}")
-        if not (math.isfinite(self.input_deadline_s) and 0.0 < self.input_deadline_s < self.period_s):
+        if not (
+            math.isfinite(self.input_deadline_s) and 0.0 < self.input_deadline_s < self.period_s
+        ):
             raise ConfigError(
-                f"input_deadline_s must be in (0, period_s={self.period_s}), got {self.input_deadline_s!r}"
+                f"input_deadline_s must be in (0, period_s={self.period_s}), "
+                f"got {self.input_deadline_s!r}"
             )
         for name in ("max_hold_cycles", "status_every", "telemetry_every"):
             value = getattr(self, name)
             if not isinstance(value, int) or value < 0:
                 raise ConfigError(f"{name} must be a non-negative integer, got {value!r}")
         if self.input_policy not in INPUT_POLICIES:
-            raise ConfigError(f"input_policy must be one of {INPUT_POLICIES}, got {self.input_policy!r}")
+            raise ConfigError(
+                f"input_policy must be one of {INPUT_POLICIES}, got {self.input_policy!r}"
+            )
         if not (math.isfinite(self.max_sample_age_s) and self.max_sample_age_s > 0.0):
             raise ConfigError(f"max_sample_age_s must be > 0, got {self.max_sample_age_s!r}")
         if not (math.isfinite(self.lockstep_wait_s) and self.lockstep_wait_s > 0.0):

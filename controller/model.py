@@ -63,9 +63,7 @@ class GimbalParams:
         for i, v in enumerate(self.friction_nms_rad):
             if not math.isfinite(v) or v < 0.0:
                 raise ConfigError(f"friction_nms_rad[{i}] must be finite and >= 0, got {v!r}")
-        object.__setattr__(
-            self, "inertia", self.outer_kgm2 + self.inner_kgm2 + self.platform_kgm2
-        )
+        object.__setattr__(self, "inertia", self.outer_kgm2 + self.inner_kgm2 + self.platform_kgm2)
 
     def scaled(self, inertia_factor: float, friction_factor: float) -> GimbalParams:
         """Every inertia times `inertia_factor`, every friction times `friction_factor`."""

@@ -28,7 +28,6 @@ from controller.codec import (
     AxisFeedback,
     ControllerFault,
     ControllerStatus,
-    Decoded,
     Decoder,
     Encoder,
     OperatorCommand,
@@ -125,8 +124,9 @@ class ControllerNode:
         self.free_running: dict[Axis, tuple[float, AxisFeedback]] = {}
         self._reported: tuple | None = None
         self.status_every = config.status_every or every_cycles("CTRL_STATUS", config.period_s)
-        self.telemetry_every = (config.telemetry_every
-                                or every_cycles("UDE_TELEMETRY", config.period_s))
+        self.telemetry_every = config.telemetry_every or every_cycles(
+            "UDE_TELEMETRY", config.period_s
+        )
 
     # ----------------------------------------------------------------- bus I/O
     def _stamp(self) -> float:
@@ -150,10 +150,15 @@ class ControllerNode:
             return
         if not self.clock.realtime:
             msg = can.Message(
-                timestamp=self.clock.now_s(), arbitration_id=msg.arbitration_id,
-                is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
-                is_error_frame=msg.is_error_frame, dlc=msg.dlc, data=msg.data,
-                channel=msg.channel, is_rx=True,
+                timestamp=self.clock.now_s(),
+                arbitration_id=msg.arbitration_id,
+                is_extended_id=msg.is_extended_id,
+                is_remote_frame=msg.is_remote_frame,
+                is_error_frame=msg.is_error_frame,
+                dlc=msg.dlc,
+                data=msg.data,
+                channel=msg.channel,
+                is_rx=True,
             )
         self.recorder(msg)
 
@@ -292,8 +297,9 @@ class ControllerNode:
         law = self.laws[self.design]
         if self.state is LifecycleState.ACTIVE and meas is not None:
             try:
-                meas = Measurement(meas.angle_rad, meas.rate_rad_s, self.vehicle_rate_rad_s,
-                                   self.setpoint_rad)
+                meas = Measurement(
+                    meas.angle_rad, meas.rate_rad_s, self.vehicle_rate_rad_s, self.setpoint_rad
+                )
                 self.law_state, out = law.step(self.law_state, meas, self.config.period_s)
                 if all(math.isfinite(v) for v in out.torque_nm):
                     torque, d_hat = out.torque_nm, out.d_hat_rad_s2
@@ -313,10 +319,15 @@ class ControllerNode:
         if k % self.status_every == 0 or reported != self._reported:
             # periodic, and at once on a change of state, faults or design
             self._reported = reported
-            self._send(ControllerStatus(
-                state=self.state, design=self.design, fault_bits=int(self.faults),
-                cycle_count=k, overrun_count=self.stats.missed_deadlines,
-            ))
+            self._send(
+                ControllerStatus(
+                    state=self.state,
+                    design=self.design,
+                    fault_bits=int(self.faults),
+                    cycle_count=k,
+                    overrun_count=self.stats.missed_deadlines,
+                )
+            )
         if self.design is Design.UDE and k % self.telemetry_every == 0:
             self._send(UdeTelemetry(d_hat_rad_s2=d_hat))
         self.stats.cycles += 1

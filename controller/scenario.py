@@ -119,7 +119,11 @@ class _Table:
             # name the unknown one (same stem, other suffix) too.
             stem = key.rsplit("_", 1)[0]
             other = sorted(k for k in self._data if k != key and k.rsplit("_", 1)[0] == stem)
-            hint = f" (unknown key {', '.join(self._key(k) for k in other)}: wrong unit?)" if other else ""
+            hint = (
+                f" (unknown key {', '.join(self._key(k) for k in other)}: wrong unit?)"
+                if other
+                else ""
+            )
             raise ConfigError(f"missing key {self._key(key)}{hint}")
         self._taken.add(key)
         return self._data[key]
@@ -135,8 +139,14 @@ class _Table:
             raise ConfigError(f"{self._key(key)} must be one of {choices}, got {value!r}")
         return value
 
-    def number(self, key: str, *, low: float | None = None, high: float | None = None,
-               low_open: bool = False) -> float:
+    def number(
+        self,
+        key: str,
+        *,
+        low: float | None = None,
+        high: float | None = None,
+        low_open: bool = False,
+    ) -> float:
         value = self._take(key)
         return _check_number(self._key(key), value, low, high, low_open)
 
@@ -156,8 +166,9 @@ class _Table:
             raise ConfigError(f"unknown key(s): {names}")
 
 
-def _check_number(name: str, value: Any, low: float | None, high: float | None,
-                  low_open: bool) -> float:
+def _check_number(
+    name: str, value: Any, low: float | None, high: float | None, low_open: bool
+) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise ConfigError(f"{name} must be a number, got {value!r}")
     value = float(value)

@@ -42,8 +42,16 @@ def trace_from_frames(frames: Iterable[can.Message], period_s: float, design: De
         if isinstance(s, Sync):
             k = 0 if last_counter is None else rows[-1]["k"] + ((s.counter - last_counter) % 256)
             last_counter = s.counter
-            rows.append({"k": k, "angle": [np.nan] * 3, "rate": [np.nan] * 3,
-                         "torque": [np.nan] * 3, "d_hat": d_hat, "dist": [0.0] * 3})
+            rows.append(
+                {
+                    "k": k,
+                    "angle": [np.nan] * 3,
+                    "rate": [np.nan] * 3,
+                    "torque": [np.nan] * 3,
+                    "d_hat": d_hat,
+                    "dist": [0.0] * 3,
+                }
+            )
         elif not rows:
             continue
         elif isinstance(s, AxisFeedback):
@@ -61,10 +69,18 @@ def trace_from_frames(frames: Iterable[can.Message], period_s: float, design: De
     # a cycle without any feedback (the shutdown cycle, a silenced drive) carries no state
     rows = [r for r in rows if not all(np.isnan(r["angle"]))]
     t = np.array([r["k"] * period_s for r in rows])
-    arr = {key: np.array([r[key] for r in rows], dtype=float).reshape(-1, 3)
-           for key in ("angle", "rate", "torque", "d_hat", "dist")}
+    arr = {
+        key: np.array([r[key] for r in rows], dtype=float).reshape(-1, 3)
+        for key in ("angle", "rate", "torque", "d_hat", "dist")
+    }
     return Trace(
-        design=design, t_s=t, angle_rad=arr["angle"], rate_rad_s=arr["rate"],
-        torque_nm=arr["torque"], d_hat_rad_s2=arr["d_hat"], d_true_rad_s2=arr["dist"],
-        disturbance_rad_s2=arr["dist"], saturated=np.zeros((len(rows), 3), dtype=bool),
+        design=design,
+        t_s=t,
+        angle_rad=arr["angle"],
+        rate_rad_s=arr["rate"],
+        torque_nm=arr["torque"],
+        d_hat_rad_s2=arr["d_hat"],
+        d_true_rad_s2=arr["dist"],
+        disturbance_rad_s2=arr["dist"],
+        saturated=np.zeros((len(rows), 3), dtype=bool),
     )

@@ -71,7 +71,9 @@ class EmulatorConfig:
         if not (math.isfinite(self.period_s) and self.period_s > 0):
             raise ConfigError(f"period_s must be > 0, got {self.period_s!r}")
         if not (0.0 <= self.actuation_delay_s < self.period_s):
-            raise ConfigError(f"actuation_delay_s must be in [0, period_s), got {self.actuation_delay_s!r}")
+            raise ConfigError(
+                f"actuation_delay_s must be in [0, period_s), got {self.actuation_delay_s!r}"
+            )
         if self.watchdog_cycles < 1 or self.substeps < 1:
             raise ConfigError("watchdog_cycles and substeps must be >= 1")
         if not (math.isfinite(self.rate_noise_rad_s) and self.rate_noise_rad_s >= 0):
@@ -99,8 +101,15 @@ class _Drive:
 class EmulatorNode:
     """The emulated gimbal on one bus. Call poll() (in-process) or serve() (own process)."""
 
-    def __init__(self, bus: can.BusABC, scenario: Scenario, config: EmulatorConfig,
-                 *, recorder: can.Listener | None = None, exo: Exogenous | None = None) -> None:
+    def __init__(
+        self,
+        bus: can.BusABC,
+        scenario: Scenario,
+        config: EmulatorConfig,
+        *,
+        recorder: can.Listener | None = None,
+        exo: Exogenous | None = None,
+    ) -> None:
         self.bus = bus
         self.scenario = scenario
         self.config = config
@@ -180,8 +189,9 @@ class EmulatorNode:
 
     def _on_sync(self, counter: int) -> bool:
         k = self._next_k(counter)
-        if self.silenced or (self.config.silence_after_cycle is not None
-                             and k > self.config.silence_after_cycle):
+        if self.silenced or (
+            self.config.silence_after_cycle is not None and k > self.config.silence_after_cycle
+        ):
             self.silenced = True
             return False
         if self.cycle is not None:
@@ -205,7 +215,10 @@ class EmulatorNode:
             target = self.applied_nm
             for drive in self.drives.values():
                 drive.missed += 1
-                if drive.missed >= self.config.watchdog_cycles and drive.state is not DriveState.FAULT:
+                if (
+                    drive.missed >= self.config.watchdog_cycles
+                    and drive.state is not DriveState.FAULT
+                ):
                     drive.state = DriveState.FAULT
                     drive.faults |= DriveFault.WATCHDOG
                     self.stats.watchdog_trips += 1
@@ -224,13 +237,27 @@ class EmulatorNode:
         new_torque = self._command_torque()
         if delay > 0.0:
             self.state = rk4_step(self.plant, self.exo, self.state, t, self.applied_nm, delay, 1)
-        self.state = rk4_step(self.plant, self.exo, self.state, t + delay, new_torque,
-                              period - delay, self.config.substeps)
+        self.state = rk4_step(
+            self.plant,
+            self.exo,
+            self.state,
+            t + delay,
+            new_torque,
+            period - delay,
+            self.config.substeps,
+        )
         self.applied_nm = new_torque
         # cycles skipped by the controller (k > k_prev + 1): hold the torque
         for j in range(k_prev + 1, k):
-            self.state = rk4_step(self.plant, self.exo, self.state, j * period, self.applied_nm,
-                                  period, self.config.substeps)
+            self.state = rk4_step(
+                self.plant,
+                self.exo,
+                self.state,
+                j * period,
+                self.applied_nm,
+                period,
+                self.config.substeps,
+            )
 
     def _answer(self, k: int) -> None:
         t = k * self.config.period_s
@@ -240,25 +267,40 @@ class EmulatorNode:
             # periodic, and at once on a change of state or faults (like a CANopen EMCY)
             if k % self.status_every == 0 or self._reported.get(axis) != (d.state, d.faults):
                 self._reported[axis] = (d.state, d.faults)
-                self._send(DriveStatus(axis=axis, state=d.state, fault_bits=int(d.faults),
-                                       applied_torque_nm=self.applied_nm[axis]), t)
+                self._send(
+                    DriveStatus(
+                        axis=axis,
+                        state=d.state,
+                        fault_bits=int(d.faults),
+                        applied_torque_nm=self.applied_nm[axis],
+                    ),
+                    t,
+                )
         if k % self.imu_every == 0:
             p, q, r = self.exo.vehicle_rate_rad_s(t)
             self._send(VehicleRates(p_rad_s=p, q_rad_s=q, r_rad_s=r), t)
         if k % self.truth_every == 0:
             self._send(TruthAngles(angle_rad=self.state.angle_rad), t)
             self._send(TruthDisturbance(disturbance_rad_s2=self.exo.disturbance_rad_s2(t)), t)
-        noise = (self.rng.normal(0.0, cfg.rate_noise_rad_s, 3) if cfg.rate_noise_rad_s > 0
-                 else (0.0, 0.0, 0.0))
+        noise = (
+            self.rng.normal(0.0, cfg.rate_noise_rad_s, 3)
+            if cfg.rate_noise_rad_s > 0
+            else (0.0, 0.0, 0.0)
+        )
         for axis in Axis:
             d = self.drives[axis]
-            self._send(AxisFeedback(
-                axis=axis, angle_rad=self.state.angle_rad[axis],
-                rate_rad_s=self.state.rate_rad_s[axis] + float(noise[axis]),
-                sync_counter=k % 256, encoder_valid=True,
-                drive_enabled=d.state is DriveState.ENABLED,
-                drive_fault=d.state is DriveState.FAULT,
-            ), t)
+            self._send(
+                AxisFeedback(
+                    axis=axis,
+                    angle_rad=self.state.angle_rad[axis],
+                    rate_rad_s=self.state.rate_rad_s[axis] + float(noise[axis]),
+                    sync_counter=k % 256,
+                    encoder_valid=True,
+                    drive_enabled=d.state is DriveState.ENABLED,
+                    drive_fault=d.state is DriveState.FAULT,
+                ),
+                t,
+            )
 
     # ------------------------------------------------------------------ own process
     def serve(self, idle_timeout_s: float, max_cycles: int | None = None) -> None:
@@ -280,8 +322,12 @@ class EmulatorNode:
             if d.state is not DriveState.FAULT:
                 d.state, d.faults = DriveState.FAULT, d.faults | DriveFault.WATCHDOG
                 self.stats.watchdog_trips += 1
-            self._send(DriveStatus(axis=axis, state=d.state, fault_bits=int(d.faults),
-                                   applied_torque_nm=0.0), t)
+            self._send(
+                DriveStatus(
+                    axis=axis, state=d.state, fault_bits=int(d.faults), applied_torque_nm=0.0
+                ),
+                t,
+            )
 
     # ------------------------------------------------------------------ free running
     def serve_free_running(self, clock, send_period_s: float, duration_s: float) -> None:
@@ -310,6 +356,13 @@ class EmulatorNode:
 
     def _advance_free(self, dt_s: float) -> None:
         new_torque = self._command_torque()
-        self.state = rk4_step(self.plant, self.exo, self.state, self.cycle * dt_s, new_torque,
-                              dt_s, self.config.substeps)
+        self.state = rk4_step(
+            self.plant,
+            self.exo,
+            self.state,
+            self.cycle * dt_s,
+            new_torque,
+            dt_s,
+            self.config.substeps,
+        )
         self.applied_nm = new_torque

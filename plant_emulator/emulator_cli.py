@@ -1,6 +1,6 @@
 """`gimbal-emulator`: the emulated gimbal drives as their own process on any python-can bus.
 
-    gimbal-emulator -i udp_multicast -c 239.74.163.2 --scenario paper --log e.asc
+gimbal-emulator -i udp_multicast -c 239.74.163.2 --scenario paper --log e.asc
 """
 
 from __future__ import annotations
@@ -28,12 +28,21 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="gimbal-emulator", description=__doc__.splitlines()[0])
     add_bus_arguments(p)
     p.add_argument("--scenario", default="paper", help="scenario (true plant, disturbances)")
-    p.add_argument("--idle-timeout", type=float, default=2.0,
-                   help="no SYNC for this long (s): the controller is gone, remove torque, exit")
+    p.add_argument(
+        "--idle-timeout",
+        type=float,
+        default=2.0,
+        help="no SYNC for this long (s): the controller is gone, remove torque, exit",
+    )
     p.add_argument("--actuation-delay", type=float, default=0.0002, help="s")
     p.add_argument("--watchdog-cycles", type=int, default=5)
-    p.add_argument("--free-running", type=float, default=None, metavar="PERIOD_S",
-                   help="do not answer SYNC: send feedback every PERIOD_S on the wall clock")
+    p.add_argument(
+        "--free-running",
+        type=float,
+        default=None,
+        metavar="PERIOD_S",
+        help="do not answer SYNC: send feedback every PERIOD_S on the wall clock",
+    )
     p.add_argument("--duration", type=float, default=None, help="free-running run length, s")
     p.add_argument("--log", type=Path, default=None, help="log what the emulator sends")
     return p
@@ -45,17 +54,20 @@ def main(argv: list[str] | None = None) -> int:
     writer = None
     try:
         scenario = load_scenario(args.scenario)
-        cfg = EmulatorConfig(period_s=args.free_running or scenario.sample_period_s,
-                             actuation_delay_s=args.actuation_delay,
-                             watchdog_cycles=args.watchdog_cycles,
-                             torque_limit_nm=scenario.control.torque_limit_nm)
+        cfg = EmulatorConfig(
+            period_s=args.free_running or scenario.sample_period_s,
+            actuation_delay_s=args.actuation_delay,
+            watchdog_cycles=args.watchdog_cycles,
+            torque_limit_nm=scenario.control.torque_limit_nm,
+        )
         bus = open_bus(args.interface, args.channel, args.bitrate)
         writer = can.Logger(str(args.log)) if args.log else None
         emu = EmulatorNode(bus, scenario, cfg, recorder=writer)
         try:
             if args.free_running:
-                emu.serve_free_running(RealtimeClock(), args.free_running,
-                                       args.duration or scenario.duration_s)
+                emu.serve_free_running(
+                    RealtimeClock(), args.free_running, args.duration or scenario.duration_s
+                )
             else:
                 emu.serve(args.idle_timeout)
         finally:
@@ -67,10 +79,19 @@ def main(argv: list[str] | None = None) -> int:
         if writer is not None:
             writer.stop()
     s = emu.stats
-    print(json.dumps({"syncs": s.syncs, "commands_applied": s.commands_applied,
-                      "late_commands": s.late_commands, "missing_commands": s.missing_commands,
-                      "watchdog_trips": s.watchdog_trips, "frames_sent": s.frames_sent,
-                      "final_angle_rad": list(emu.state.angle_rad)}))
+    print(
+        json.dumps(
+            {
+                "syncs": s.syncs,
+                "commands_applied": s.commands_applied,
+                "late_commands": s.late_commands,
+                "missing_commands": s.missing_commands,
+                "watchdog_trips": s.watchdog_trips,
+                "frames_sent": s.frames_sent,
+                "final_angle_rad": list(emu.state.angle_rad),
+            }
+        )
+    )
     return 0
 
 

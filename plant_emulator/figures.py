@@ -43,7 +43,9 @@ def figure3(traces: list[Trace], path: Path) -> Path:
     fig, grid = plt.subplots(2, 3, figsize=(13, 7), sharex=True)
     for tr in traces:
         for i in range(3):
-            grid[0, i].plot(tr.t_s, np.degrees(np.clip(tr.angle_rad[:, i], -1.0, 1.0)), label=tr.design.name)
+            grid[0, i].plot(
+                tr.t_s, np.degrees(np.clip(tr.angle_rad[:, i], -1.0, 1.0)), label=tr.design.name
+            )
             grid[1, i].plot(tr.t_s, tr.torque_nm[:, i] / 1e3, label=tr.design.name)
     for i in range(3):
         grid[0, i].set_title(f"{AXES[i]} angle")

@@ -53,9 +53,14 @@ class MemoryRecorder(can.Listener):
         if msg.channel is not None:
             # the virtual channel's name is per process; logs must not depend on it
             msg = can.Message(
-                timestamp=msg.timestamp, arbitration_id=msg.arbitration_id,
-                is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
-                is_error_frame=msg.is_error_frame, dlc=msg.dlc, data=msg.data, is_rx=msg.is_rx,
+                timestamp=msg.timestamp,
+                arbitration_id=msg.arbitration_id,
+                is_extended_id=msg.is_extended_id,
+                is_remote_frame=msg.is_remote_frame,
+                is_error_frame=msg.is_error_frame,
+                dlc=msg.dlc,
+                data=msg.data,
+                is_rx=msg.is_rx,
             )
         self.frames.append(msg)
         if self.writer is not None:
@@ -82,8 +87,9 @@ class RunResult:
 
 def arm_command(design: Design) -> OperatorCommand:
     """The operator frame that selects `design` and arms the controller at setpoint 0."""
-    return OperatorCommand(arm=True, disarm=False, clear_faults=False, design=design,
-                           setpoint_rad=ZERO3)
+    return OperatorCommand(
+        arm=True, disarm=False, clear_faults=False, design=design, setpoint_rad=ZERO3
+    )
 
 
 def run_hil(
@@ -99,8 +105,9 @@ def run_hil(
 ) -> RunResult:
     """Run `design` against the emulated plant for `cycles` (default: the scenario's)."""
     loop = loop or LoopConfig(period_s=scenario.sample_period_s)
-    emulator = emulator or EmulatorConfig(period_s=loop.period_s,
-                                          torque_limit_nm=scenario.control.torque_limit_nm)
+    emulator = emulator or EmulatorConfig(
+        period_s=loop.period_s, torque_limit_nm=scenario.control.torque_limit_nm
+    )
     cycles = scenario.cycles if cycles is None else cycles
     channel = f"gimbal-hil-{os.getpid()}-{next(_channel_ids)}"
     laws = {d: make_law(d, scenario.nominal, scenario.control) for d in Design}
@@ -112,8 +119,9 @@ def run_hil(
     emu = EmulatorNode(emu_bus, scenario, emulator, exo=exo)
     try:
         clock = RealtimeClock(spin_s=REALTIME_SPIN_S) if realtime else LockstepClock()
-        node = ControllerNode(ctrl_bus, laws, design, loop, clock, recorder=recorder,
-                              peer_poll=emu.poll)
+        node = ControllerNode(
+            ctrl_bus, laws, design, loop, clock, recorder=recorder, peer_poll=emu.poll
+        )
         op_bus.send(Encoder().encode(arm_command(design), timestamp_s=0.0).message)
         try:
             node.run(cycles)
@@ -125,5 +133,6 @@ def run_hil(
         for bus in (ctrl_bus, emu_bus, op_bus):
             bus.shutdown()
     trace = trace_from_frames(recorder.frames, loop.period_s, design)
-    return RunResult(design, trace, node.stats, emu.stats, node.state, int(node.faults),
-                     recorder.frames)
+    return RunResult(
+        design, trace, node.stats, emu.stats, node.state, int(node.faults), recorder.frames
+    )

@@ -46,9 +46,14 @@ def _axis_data(scenario: Scenario, axis: int) -> dict[str, float]:
         amp = dist.acceleration_amplitude_rad_s2()[axis]
     else:
         amp = dist.amplitude_nm[axis] / m_t
-    return dict(m_t=m_t, m_n=m_n, d_t=scenario.plant.friction_nms_rad[axis],
-                d_n=scenario.nominal.friction_nms_rad[axis], amp=amp,
-                w=2.0 * np.pi * dist.frequency_hz)
+    return dict(
+        m_t=m_t,
+        m_n=m_n,
+        d_t=scenario.plant.friction_nms_rad[axis],
+        d_n=scenario.nominal.friction_nms_rad[axis],
+        amp=amp,
+        w=2.0 * np.pi * dist.frequency_hz,
+    )
 
 
 def _control_row(params, axis: int, ax: dict[str, float]) -> tuple[np.ndarray, float]:
@@ -65,7 +70,9 @@ def _control_row(params, axis: int, ax: dict[str, float]) -> tuple[np.ndarray, f
     return np.array([-g.k1_per_s2, -g.k2_per_s - 1.0 / tau, 1.0 / tau]) / b, b
 
 
-def predict_sampled(scenario: Scenario, design: Design, actuation_delay_s: float = 0.0) -> list[AxisPrediction]:
+def predict_sampled(
+    scenario: Scenario, design: Design, actuation_delay_s: float = 0.0
+) -> list[AxisPrediction]:
     """Exact sampled-data prediction per axis (phi, psi, theta)."""
     params = make_params(design, scenario.nominal, scenario.control)
     period = scenario.sample_period_s
@@ -74,12 +81,14 @@ def predict_sampled(scenario: Scenario, design: Design, actuation_delay_s: float
         ax = _axis_data(scenario, axis)
         w = ax["w"]
         # continuous plant + exosystem, state [x, v, s, c], input T
-        a_c = np.array([
-            [0.0, 1.0, 0.0, 0.0],
-            [0.0, -ax["d_t"] / ax["m_t"], ax["amp"], 0.0],
-            [0.0, 0.0, 0.0, w],
-            [0.0, 0.0, -w, 0.0],
-        ])
+        a_c = np.array(
+            [
+                [0.0, 1.0, 0.0, 0.0],
+                [0.0, -ax["d_t"] / ax["m_t"], ax["amp"], 0.0],
+                [0.0, 0.0, 0.0, w],
+                [0.0, 0.0, -w, 0.0],
+            ]
+        )
         b_c = np.array([0.0, 1.0 / ax["m_t"], 0.0, 0.0])
 
         def zoh(h: float, a_c=a_c, b_c=b_c) -> tuple[np.ndarray, np.ndarray]:
@@ -158,8 +167,9 @@ def predict_continuous(scenario: Scenario, design: Design) -> list[AxisPredictio
     return preds
 
 
-def _steady_amplitudes(f: np.ndarray, n: int, w: float, t_row: np.ndarray,
-                       est_row: np.ndarray, *, discrete: bool) -> AxisPrediction:
+def _steady_amplitudes(
+    f: np.ndarray, n: int, w: float, t_row: np.ndarray, est_row: np.ndarray, *, discrete: bool
+) -> AxisPrediction:
     """Amplitudes of x, the estimation error and T in the sinusoidal steady state."""
     m = n - 2
     f11, f12 = f[:m, :m], f[:m, m:]

@@ -36,9 +36,13 @@ def is_unstable(x_rad: np.ndarray) -> bool:
     return bool(not np.all(np.isfinite(x_rad)) or np.max(np.abs(x_rad)) > UNSTABLE_LIMIT_RAD)
 
 
-def axis_metrics(t_s: np.ndarray, x_rad: np.ndarray, torque_nm: np.ndarray, window_start_s: float) -> AxisMetrics:
+def axis_metrics(
+    t_s: np.ndarray, x_rad: np.ndarray, torque_nm: np.ndarray, window_start_s: float
+) -> AxisMetrics:
     """Metrics of one axis from its error samples and torque samples."""
-    peak_torque = float(np.nanmax(np.abs(torque_nm))) if np.any(np.isfinite(torque_nm)) else math.inf
+    peak_torque = (
+        float(np.nanmax(np.abs(torque_nm))) if np.any(np.isfinite(torque_nm)) else math.inf
+    )
     if is_unstable(x_rad):
         return AxisMetrics(None, None, None, peak_torque)
     in_window = t_s >= window_start_s
@@ -66,8 +70,9 @@ class EstimationMetrics:
     peak_d_rad_s2: tuple[float, float, float]
 
 
-def estimation_metrics(t_s: np.ndarray, d_true: np.ndarray, d_hat: np.ndarray,
-                       window_start_s: float) -> EstimationMetrics:
+def estimation_metrics(
+    t_s: np.ndarray, d_true: np.ndarray, d_hat: np.ndarray, window_start_s: float
+) -> EstimationMetrics:
     """UDE estimation error figures over the steady-state window."""
     w = t_s >= window_start_s
     err = d_true[w] - d_hat[w]

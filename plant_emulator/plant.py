@@ -31,13 +31,17 @@ class Exogenous:
 
     def disturbance_rad_s2(self, t_s: float) -> Vec3:
         """The disturbance as joint acceleration (mode "acceleration"), rad/s^2."""
-        s = math.sin(2.0 * math.pi * self.disturbance.frequency_hz * t_s + self.disturbance.phase_rad)
+        s = math.sin(
+            2.0 * math.pi * self.disturbance.frequency_hz * t_s + self.disturbance.phase_rad
+        )
         a = self.disturbance.acceleration_amplitude_rad_s2()
         return (a[0] * s, a[1] * s, a[2] * s)
 
     def disturbance_nm(self, t_s: float) -> Vec3:
         """The disturbance amplitude_nm * sin(...) (mode "torque"), N m."""
-        s = math.sin(2.0 * math.pi * self.disturbance.frequency_hz * t_s + self.disturbance.phase_rad)
+        s = math.sin(
+            2.0 * math.pi * self.disturbance.frequency_hz * t_s + self.disturbance.phase_rad
+        )
         a = self.disturbance.amplitude_nm
         return (a[0] * s, a[1] * s, a[2] * s)
 

@@ -94,8 +94,15 @@ def simulate(
             out["dt"][k] = [qdd[i] - b[i] * torque[i] for i in range(3)]
         if actuation_delay_s > 0.0:
             state = rk4_step(plant, exo, state, t, applied, actuation_delay_s, 1)
-            state = rk4_step(plant, exo, state, t + actuation_delay_s, torque,
-                             period - actuation_delay_s, substeps)
+            state = rk4_step(
+                plant,
+                exo,
+                state,
+                t + actuation_delay_s,
+                torque,
+                period - actuation_delay_s,
+                substeps,
+            )
         else:
             state = rk4_step(plant, exo, state, t, torque, period, substeps)
         applied = torque

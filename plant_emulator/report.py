@@ -24,8 +24,9 @@ def _none_if_unstable(values: list[float | None]) -> list[float | None]:
     return [None if v is None else round(float(v), 6) for v in values]
 
 
-def design_report(trace: Trace, window_start_s: float, *,
-                  estimation_key: str = "ude_estimation") -> dict[str, Any]:
+def design_report(
+    trace: Trace, window_start_s: float, *, estimation_key: str = "ude_estimation"
+) -> dict[str, Any]:
     """Per-design figures: lists in axis order (phi, psi, theta).
 
     estimation_key names what d_true of the trace is: "ude_estimation" (the lumped
@@ -60,12 +61,16 @@ def _fmt3(values: Any, fmt: str) -> str:
     return " ".join("       -" if v is None else format(v, fmt) for v in values)
 
 
-def format_table(designs: dict[str, dict[str, Any]], prediction: dict[str, Any] | None,
-                 window: tuple[float, float]) -> str:
+def format_table(
+    designs: dict[str, dict[str, Any]],
+    prediction: dict[str, Any] | None,
+    window: tuple[float, float],
+) -> str:
     """Human-readable Table 1 next to the paper's."""
     lines = [
         f"Peak steady-state error, max |angle| over t in [{window[0]:g}, {window[1]:g}] s (deg)",
-        f"{'design':<10}{'phi':>10}{'psi':>10}{'theta':>10}   |  paper: {'phi':>8}{'psi':>8}{'theta':>8}",
+        f"{'design':<10}{'phi':>10}{'psi':>10}{'theta':>10}   |  "
+        f"paper: {'phi':>8}{'psi':>8}{'theta':>8}",
     ]
     for key, label in (("pd", "Design-1"), ("fl", "Design-2"), ("ude", "Design-3")):
         if key not in designs:
@@ -90,8 +95,10 @@ def format_table(designs: dict[str, dict[str, Any]], prediction: dict[str, Any] 
             f"{key:<10}{_fmt3(d['settling_time_s'], '8.3f'):>26}"
             f"{_fmt3(d['overshoot_pct'], '8.2f'):>26}{_fmt3(d['peak_torque_nm'], '9.0f'):>30}"
         )
-    for est_key, what in (("ude_estimation", "true lumped uncertainty d"),
-                          ("ude_vs_external_disturbance", "external disturbance (truth frames)")):
+    for est_key, what in (
+        ("ude_estimation", "true lumped uncertainty d"),
+        ("ude_vs_external_disturbance", "external disturbance (truth frames)"),
+    ):
         if "ude" not in designs or est_key not in designs["ude"]:
             continue
         est = designs["ude"][est_key]

@@ -76,8 +76,13 @@ def test_bus_run_matches_reference_within_quantization(paper, design):
     """
     sc = replace(paper, duration_s=2.0)
     delay = 0.0002
-    run = run_hil(sc, design, emulator=EmulatorConfig(actuation_delay_s=delay,
-                                                      torque_limit_nm=sc.control.torque_limit_nm))
+    run = run_hil(
+        sc,
+        design,
+        emulator=EmulatorConfig(
+            actuation_delay_s=delay, torque_limit_nm=sc.control.torque_limit_nm
+        ),
+    )
     ref = simulate(sc, design, actuation_delay_s=delay)
     assert run.final_state is LifecycleState.ACTIVE
     assert run.controller.input_misses == 0 and run.emulator.late_commands == 0
@@ -96,10 +101,15 @@ def test_bus_run_matches_reference_within_quantization(paper, design):
 def test_emulator_silenced_faults_controller_with_zero_torque(paper):
     silence_after = 200
     hold = 3
-    run = run_hil(paper, Design.UDE, cycles=300,
-                  loop=LoopConfig(max_hold_cycles=hold),
-                  emulator=EmulatorConfig(silence_after_cycle=silence_after,
-                                          torque_limit_nm=paper.control.torque_limit_nm))
+    run = run_hil(
+        paper,
+        Design.UDE,
+        cycles=300,
+        loop=LoopConfig(max_hold_cycles=hold),
+        emulator=EmulatorConfig(
+            silence_after_cycle=silence_after, torque_limit_nm=paper.control.torque_limit_nm
+        ),
+    )
     assert run.final_state is LifecycleState.FAULT
     assert run.fault_bits & ControllerFault.FEEDBACK_TIMEOUT
     torques = _decoded(run.frames, TorqueCommand)
@@ -143,19 +153,26 @@ def _pair(paper, design=Design.UDE, emu_cfg=None, ctrl_wrap=None, loop=None):
     laws = {d: make_law(d, paper.nominal, paper.control) for d in Design}
     rec = MemoryRecorder()
     bus = ctrl_wrap(cbus) if ctrl_wrap else cbus
-    node = ControllerNode(bus, laws, design, loop or LoopConfig(), LockstepClock(),
-                          recorder=rec, peer_poll=emu.poll)
+    node = ControllerNode(
+        bus, laws, design, loop or LoopConfig(), LockstepClock(), recorder=rec, peer_poll=emu.poll
+    )
     return node, emu, rec, (bus, ebus)
 
 
 def _arm(node, design=Design.UDE, clear=False, arm=True):
-    node.pending_ops.append(OperatorCommand(arm=arm, disarm=False, clear_faults=clear,
-                                            design=design, setpoint_rad=(0.0, 0.0, 0.0)))
+    node.pending_ops.append(
+        OperatorCommand(
+            arm=arm, disarm=False, clear_faults=clear, design=design, setpoint_rad=(0.0, 0.0, 0.0)
+        )
+    )
 
 
 def test_drive_watchdog_removes_torque_when_commands_stop(paper):
-    node, emu, rec, buses = _pair(paper, ctrl_wrap=lambda b: _DropTorque(b, after=100),
-                                  emu_cfg=EmulatorConfig(watchdog_cycles=5))
+    node, emu, rec, buses = _pair(
+        paper,
+        ctrl_wrap=lambda b: _DropTorque(b, after=100),
+        emu_cfg=EmulatorConfig(watchdog_cycles=5),
+    )
     try:
         _arm(node)
         node.run(150)
@@ -234,11 +251,19 @@ class _CorruptFeedback(can.BusABC):
     def _recv_internal(self, timeout):
         msg = self.inner.recv(timeout)
         k = self.node_ref[0].stats.cycles if self.node_ref else 0
-        if msg is not None and msg.arbitration_id == frame_id("AXIS_FB_PSI") and self.a <= k < self.b:
+        if (
+            msg is not None
+            and msg.arbitration_id == frame_id("AXIS_FB_PSI")
+            and self.a <= k < self.b
+        ):
             data = bytearray(msg.data)
             data[4] ^= 0x10
-            msg = can.Message(arbitration_id=msg.arbitration_id, data=data, is_extended_id=False,
-                              timestamp=msg.timestamp)
+            msg = can.Message(
+                arbitration_id=msg.arbitration_id,
+                data=data,
+                is_extended_id=False,
+                timestamp=msg.timestamp,
+            )
         return msg, False
 
     def shutdown(self):
@@ -250,8 +275,10 @@ class _CorruptFeedback(can.BusABC):
 def test_corrupt_feedback_is_held_then_faults(paper, bad_cycles, expect_fault):
     ref = []
     node, emu, rec, buses = _pair(
-        paper, ctrl_wrap=lambda b: _CorruptFeedback(b, ref, 50, 50 + bad_cycles),
-        loop=LoopConfig(max_hold_cycles=3))
+        paper,
+        ctrl_wrap=lambda b: _CorruptFeedback(b, ref, 50, 50 + bad_cycles),
+        loop=LoopConfig(max_hold_cycles=3),
+    )
     ref.append(node)
     try:
         _arm(node)
@@ -346,8 +373,10 @@ def test_realtime_run_without_misses_equals_lockstep(paper):
     emu = EmulatorConfig(period_s=0.005, torque_limit_nm=sc.control.torque_limit_nm)
     rt = run_hil(sc, Design.UDE, loop=loop, emulator=emu, realtime=True)
     if rt.controller.missed_deadlines or rt.controller.input_misses:
-        pytest.skip(f"machine too busy: {rt.controller.missed_deadlines} missed deadlines, "
-                    f"{rt.controller.input_misses} input misses")
+        pytest.skip(
+            f"machine too busy: {rt.controller.missed_deadlines} missed deadlines, "
+            f"{rt.controller.input_misses} input misses"
+        )
     ls = run_hil(sc, Design.UDE, loop=loop, emulator=emu)
     t_rt = [bytes(m.data) for m in rt.frames if m.arbitration_id == TORQUE_ID]
     t_ls = [bytes(m.data) for m in ls.frames if m.arbitration_id == TORQUE_ID]

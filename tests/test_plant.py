@@ -31,7 +31,8 @@ def test_rk4_error_far_below_encoder_resolution(paper):
         def f(t, y, torque=torque):
             q, qd = tuple(y[:3]), tuple(y[3:])
             qdd = np.asarray(joint_acceleration(plant, q, qd, torque)) + np.asarray(
-                exo.disturbance_rad_s2(t))
+                exo.disturbance_rad_s2(t)
+            )
             return np.concatenate((y[3:], qdd))
 
         sol = solve_ivp(f, (t0, t0 + period), y_ref, method="DOP853", rtol=1e-12, atol=1e-13)

@@ -30,25 +30,37 @@ from sympy.printing.pycode import PythonCodePrinter
 OUT = Path(__file__).resolve().parents[1] / "controller" / "_model_generated.py"
 
 INERTIA_NAMES = (
-    "i_ox", "i_oy", "i_oz",  # outer gimbal principal inertias
-    "i_ix", "i_iy", "i_iz",  # inner gimbal (the paper's I_l* row)
-    "i_px", "i_py", "i_pz",  # platform
+    "i_ox",
+    "i_oy",
+    "i_oz",  # outer gimbal principal inertias
+    "i_ix",
+    "i_iy",
+    "i_iz",  # inner gimbal (the paper's I_l* row)
+    "i_px",
+    "i_py",
+    "i_pz",  # platform
 )
 
 
 def body_rates(phi, psi, theta, dphi, dpsi, dtheta, p, q, r):
     """Angular velocities of the outer, inner and platform bodies in their own frames."""
-    w_o = sp.Matrix([p + dphi, q * sp.cos(phi) + r * sp.sin(phi), -q * sp.sin(phi) + r * sp.cos(phi)])
-    w_i = sp.Matrix([
-        w_o[0] * sp.cos(psi) + w_o[1] * sp.sin(psi),
-        -w_o[0] * sp.sin(psi) + w_o[1] * sp.cos(psi),
-        w_o[2] + dpsi,
-    ])
-    w_p = sp.Matrix([
-        w_i[0] * sp.cos(theta) - w_i[2] * sp.sin(theta),
-        w_i[1] + dtheta,
-        w_i[0] * sp.sin(theta) + w_i[2] * sp.cos(theta),
-    ])
+    w_o = sp.Matrix(
+        [p + dphi, q * sp.cos(phi) + r * sp.sin(phi), -q * sp.sin(phi) + r * sp.cos(phi)]
+    )
+    w_i = sp.Matrix(
+        [
+            w_o[0] * sp.cos(psi) + w_o[1] * sp.sin(psi),
+            -w_o[0] * sp.sin(psi) + w_o[1] * sp.cos(psi),
+            w_o[2] + dpsi,
+        ]
+    )
+    w_p = sp.Matrix(
+        [
+            w_i[0] * sp.cos(theta) - w_i[2] * sp.sin(theta),
+            w_i[1] + dtheta,
+            w_i[0] * sp.sin(theta) + w_i[2] * sp.cos(theta),
+        ]
+    )
     return w_o, w_i, w_p
 
 
@@ -76,10 +88,10 @@ def derive():
     w_s = sp.symbols("p q r")
     wd_s = sp.symbols("dp dq dr")
     subs = {}
-    for f, s, s1, s2 in zip(qf, q_s, qd_s, qdd_s, strict=True):
+    for f, s1, s2 in zip(qf, qd_s, qdd_s, strict=True):
         subs[sp.diff(f, t, 2)] = s2
         subs[sp.diff(f, t)] = s1
-    for f, s, s1 in zip(wf, w_s, wd_s, strict=True):
+    for f, s1 in zip(wf, wd_s, strict=True):
         subs[sp.diff(f, t)] = s1
     func_subs = dict(zip(qf, q_s, strict=True)) | dict(zip(wf, w_s, strict=True))
 
@@ -90,10 +102,12 @@ def derive():
     mass = sp.Matrix(3, 3, lambda i, j: sp.trigsimp(sp.diff(lhs[i], qdd_s[j])))
     # collected on the rates before CSE: the emitted code has ~2x fewer operations
     rates = list(qd_s) + list(w_s) + list(wd_s)
-    bias = sp.Matrix([
-        sp.collect(sp.expand(lhs[i] - sum(mass[i, j] * qdd_s[j] for j in range(3))), rates)
-        for i in range(3)
-    ])
+    bias = sp.Matrix(
+        [
+            sp.collect(sp.expand(lhs[i] - sum(mass[i, j] * qdd_s[j] for j in range(3))), rates)
+            for i in range(3)
+        ]
+    )
     kin_s = sp.expand(kin.subs(subs).subs(func_subs))
     w_p_s = w_p.subs(subs).subs(func_subs)
     syms = dict(inertia=inertia, q=q_s, qd=qd_s, qdd=qdd_s, w=w_s, wd=wd_s)
@@ -111,8 +125,10 @@ def _emit_function(name: str, args: str, doc: str, exprs, unpack: str, out_shape
         lines.append(f"    {sym} = {printer.doprint(expr)}")
     values = [printer.doprint(e) for e in reduced]
     if out_shape == "matrix3":
-        rows = [f"        ({values[3 * i]}, {values[3 * i + 1]}, {values[3 * i + 2]}),"
-                for i in range(3)]
+        rows = [
+            f"        ({values[3 * i]}, {values[3 * i + 1]}, {values[3 * i + 2]}),"
+            for i in range(3)
+        ]
         lines.append("    return (")
         lines.extend(rows)
         lines.append("    )")
@@ -145,28 +161,36 @@ import math
 '''
     funcs = [
         _emit_function(
-            "mass_matrix", "q, inertia",
+            "mass_matrix",
+            "q, inertia",
             "Generalized mass matrix M(q), kg m^2, rows/cols (phi, psi, theta).",
             [mass[i, j] for i in range(3) for j in range(3)],
-            "\n".join([inertia_unpack, q_unpack]), "matrix3",
+            "\n".join([inertia_unpack, q_unpack]),
+            "matrix3",
         ),
         _emit_function(
-            "bias_vector", "q, qd, w, wd, inertia",
+            "bias_vector",
+            "q, qd, w, wd, inertia",
             "Bias h(q, qd, w, wd), N m: all Lagrange terms except M(q) qdd.",
             list(bias),
-            "\n".join([inertia_unpack, q_unpack, qd_unpack, w_unpack, wd_unpack]), "vector3",
+            "\n".join([inertia_unpack, q_unpack, qd_unpack, w_unpack, wd_unpack]),
+            "vector3",
         ),
         _emit_function(
-            "kinetic_energy", "q, qd, w, inertia",
+            "kinetic_energy",
+            "q, qd, w, inertia",
             "Total kinetic energy of the three bodies, J.",
             [kin],
-            "\n".join([inertia_unpack, q_unpack, qd_unpack, w_unpack]), "scalar",
+            "\n".join([inertia_unpack, q_unpack, qd_unpack, w_unpack]),
+            "scalar",
         ),
         _emit_function(
-            "platform_rate", "q, qd, w",
+            "platform_rate",
+            "q, qd, w",
             "Platform angular velocity (eq. 4) in platform axes, rad/s.",
             list(w_p),
-            "\n".join([q_unpack, qd_unpack, w_unpack]), "vector3",
+            "\n".join([q_unpack, qd_unpack, w_unpack]),
+            "vector3",
         ),
     ]
     text = header + "\n\n".join(funcs)

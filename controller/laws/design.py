@@ -45,7 +45,9 @@ def make_params(design: Design, nominal: GimbalParams, control: ControlSpec) -> 
     """The law parameters of `design`, all from the nominal model and the spec."""
     gains = gains_from_spec(control.settling_time_s, control.damping_ratio)
     if design is Design.PD:
-        pd_gains = pd_gains_from_linearization(nominal, control.settling_time_s, control.damping_ratio)
+        pd_gains = pd_gains_from_linearization(
+            nominal, control.settling_time_s, control.damping_ratio
+        )
         return pd.PdParams(gains=pd_gains, torque_limit_nm=control.torque_limit_nm)
     if design is Design.FL:
         return fl.FlParams(nominal=nominal, gains=gains, torque_limit_nm=control.torque_limit_nm)
@@ -78,7 +80,9 @@ class Law:
     def initial_state(self) -> LawState:
         return initial_state(self.params)
 
-    def step(self, state: LawState, meas: Measurement, period_s: float) -> tuple[LawState, LawOutput]:
+    def step(
+        self, state: LawState, meas: Measurement, period_s: float
+    ) -> tuple[LawState, LawOutput]:
         if isinstance(self.params, pd.PdParams):
             return pd.step(self.params, state, meas, period_s)  # type: ignore[arg-type]
         if isinstance(self.params, fl.FlParams):

@@ -29,7 +29,9 @@ class FlParams:
     torque_limit_nm: Vec3
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "torque_limit_nm", check_limits("torque_limit_nm", self.torque_limit_nm))
+        object.__setattr__(
+            self, "torque_limit_nm", check_limits("torque_limit_nm", self.torque_limit_nm)
+        )
 
 
 @dataclass(frozen=True, slots=True)
@@ -50,6 +52,10 @@ def step(
     v = outer_loop(params.gains, meas.error_rad(), meas.rate_rad_s)
     m = mass_matrix(params.nominal, meas.angle_rad)
     h = bias_torque(params.nominal, meas.angle_rad, meas.rate_rad_s, meas.vehicle_rate_rad_s, ZERO3)
-    demand = m @ np.asarray(v) + h + np.asarray(params.nominal.friction_nms_rad) * np.asarray(meas.rate_rad_s)
+    demand = (
+        m @ np.asarray(v)
+        + h
+        + np.asarray(params.nominal.friction_nms_rad) * np.asarray(meas.rate_rad_s)
+    )
     torque, sat = saturate(tuple(float(t) for t in demand), params.torque_limit_nm)  # type: ignore[arg-type]
     return state, LawOutput(torque_nm=torque, saturated=sat)

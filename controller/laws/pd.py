@@ -17,7 +17,9 @@ class PdParams:
     torque_limit_nm: Vec3
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "torque_limit_nm", check_limits("torque_limit_nm", self.torque_limit_nm))
+        object.__setattr__(
+            self, "torque_limit_nm", check_limits("torque_limit_nm", self.torque_limit_nm)
+        )
 
 
 @dataclass(frozen=True, slots=True)

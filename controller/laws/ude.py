@@ -44,7 +44,9 @@ class UdeParams:
     anti_windup: bool = True
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "torque_limit_nm", check_limits("torque_limit_nm", self.torque_limit_nm))
+        object.__setattr__(
+            self, "torque_limit_nm", check_limits("torque_limit_nm", self.torque_limit_nm)
+        )
         b = tuple(float(v) for v in self.b_per_kgm2)
         if len(b) != 3 or not all(math.isfinite(v) and v != 0.0 for v in b):
             raise ConfigError(f"b_per_kgm2 must be three finite non-zero values, got {b!r}")

@@ -27,11 +27,14 @@ ACTUATION_DELAY_S = 0.0002
 
 def add_subparser(subparsers) -> None:
     p = subparsers.add_parser("compare", help="compare PD, FL and FL+UDE as in the paper's Table 1")
-    p.add_argument("--scenario", default="paper", help="scenario name or TOML path (default: paper)")
+    p.add_argument(
+        "--scenario", default="paper", help="scenario name or TOML path (default: paper)"
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     p.add_argument("--out", type=Path, default=None, help="directory for fig2.png and fig3.png")
-    p.add_argument("--reference", action="store_true",
-                   help="only the in-process reference simulation (no bus)")
+    p.add_argument(
+        "--reference", action="store_true", help="only the in-process reference simulation (no bus)"
+    )
     p.set_defaults(func=_do_compare)
 
 
@@ -39,8 +42,10 @@ def _prediction(scenario) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for design in Design:
         try:
-            out[DESIGN_KEYS[design]] = [round(math.degrees(p.error_rad), 6)
-                                        for p in predict_sampled(scenario, design, ACTUATION_DELAY_S)]
+            out[DESIGN_KEYS[design]] = [
+                round(math.degrees(p.error_rad), 6)
+                for p in predict_sampled(scenario, design, ACTUATION_DELAY_S)
+            ]
         except ValueError:
             out[DESIGN_KEYS[design]] = "unstable"
     return out
@@ -54,13 +59,19 @@ def _do_compare(args) -> int:
     if args.reference:
         designs, traces, source = reference, ref_traces, "reference"
     else:
-        emu = EmulatorConfig(period_s=scenario.sample_period_s, actuation_delay_s=ACTUATION_DELAY_S,
-                             torque_limit_nm=scenario.control.torque_limit_nm)
+        emu = EmulatorConfig(
+            period_s=scenario.sample_period_s,
+            actuation_delay_s=ACTUATION_DELAY_S,
+            torque_limit_nm=scenario.control.torque_limit_nm,
+        )
         runs = {d: run_hil(scenario, d, emulator=emu) for d in Design}
         traces = {d: r.trace for d, r in runs.items()}
-        designs = {DESIGN_KEYS[d]: design_report(r.trace, start,
-                                                 estimation_key="ude_vs_external_disturbance")
-                   for d, r in runs.items()}
+        designs = {
+            DESIGN_KEYS[d]: design_report(
+                r.trace, start, estimation_key="ude_vs_external_disturbance"
+            )
+            for d, r in runs.items()
+        }
         for d, r in runs.items():
             designs[DESIGN_KEYS[d]]["final_state"] = r.final_state.name
             designs[DESIGN_KEYS[d]]["frames_logged"] = len(r.frames)
@@ -85,18 +96,27 @@ def _do_compare(args) -> int:
     if args.json:
         print(json.dumps(result, indent=2))
         return 0
-    print(f"source: {source} (scenario {scenario.name}, actuation delay {ACTUATION_DELAY_S * 1e3:g} ms)")
+    print(
+        f"source: {source} (scenario {scenario.name}, "
+        f"actuation delay {ACTUATION_DELAY_S * 1e3:g} ms)"
+    )
     shown = {k: v for k, v in prediction.items() if not isinstance(v, str)}
     print(format_table(designs, shown, scenario.steady_state_window_s))
     if source == "bus":
         print("\nIn-process reference (no bus, no quantization), peak e_ss deg:")
         for key, rep in reference.items():
-            print(f"{key:<10}" + "".join(f"{v:10.4f}" for v in rep["peak_ess_deg"])
-                  if not isinstance(rep["peak_ess_deg"], str) else f"{key:<10}unstable")
+            print(
+                f"{key:<10}" + "".join(f"{v:10.4f}" for v in rep["peak_ess_deg"])
+                if not isinstance(rep["peak_ess_deg"], str)
+                else f"{key:<10}unstable"
+            )
         if "ude_estimation" in reference.get("ude", {}):
             est = reference["ude"]["ude_estimation"]
-            print("UDE vs true lumped uncertainty (reference): peak |d - d_hat| "
-                  + " ".join(f"{v:.5f}" for v in est["peak_error_rad_s2"]) + " rad/s^2")
+            print(
+                "UDE vs true lumped uncertainty (reference): peak |d - d_hat| "
+                + " ".join(f"{v:.5f}" for v in est["peak_error_rad_s2"])
+                + " rad/s^2"
+            )
     for fig in result.get("figures", []):
         print(f"wrote {fig}")
     return 0

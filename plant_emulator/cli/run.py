@@ -24,10 +24,16 @@ def add_subparser(subparsers) -> None:
     p.add_argument("--design", choices=sorted(DESIGNS), default="ude")
     p.add_argument("--scenario", default="paper", help="scenario name or TOML path")
     p.add_argument("--duration", type=float, default=None, help="run length, s (default: scenario)")
-    p.add_argument("--period", type=float, default=None, help="control period, s (default: scenario)")
+    p.add_argument(
+        "--period", type=float, default=None, help="control period, s (default: scenario)"
+    )
     p.add_argument("--actuation-delay", type=float, default=0.0002, help="drive actuation delay, s")
-    p.add_argument("--log", type=Path, default=None,
-                   help="log all traffic; format by extension (.blf .asc .log .csv .mf4)")
+    p.add_argument(
+        "--log",
+        type=Path,
+        default=None,
+        help="log all traffic; format by extension (.blf .asc .log .csv .mf4)",
+    )
     p.add_argument("--realtime", action="store_true", help="run against the wall clock")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
     p.set_defaults(func=_do_run)
@@ -37,35 +43,46 @@ def _percentiles(values: list[float]) -> dict[str, float]:
     if not values:
         return {"p50": 0.0, "p99": 0.0, "max": 0.0}
     a = np.asarray(values) * 1e6
-    return {"p50": round(float(np.percentile(a, 50)), 1), "p99": round(float(np.percentile(a, 99)), 1),
-            "max": round(float(a.max()), 1)}
+    return {
+        "p50": round(float(np.percentile(a, 50)), 1),
+        "p99": round(float(np.percentile(a, 99)), 1),
+        "max": round(float(a.max()), 1),
+    }
 
 
 def run_report(result: RunResult, window_start_s: float) -> dict[str, Any]:
     """The run's report as JSON-ready data."""
     rep = design_report(result.trace, window_start_s)
     c, e = result.controller, result.emulator
-    rep.update({
-        "design": result.design.name.lower(),
-        "state": result.final_state.name,
-        "fault_bits": result.fault_bits,
-        "cycles": c.cycles,
-        "missed_deadlines": c.missed_deadlines,
-        "input_misses": c.input_misses,
-        "held_cycles": c.held_cycles,
-        "timing_us": {
-            "wakeup_lateness": _percentiles(c.lateness_s),
-            "input_wait": _percentiles(c.input_wait_s),
-            "compute": _percentiles(c.compute_s),
-        },
-        "frames": {
-            "controller_sent": c.frames_sent, "controller_received": c.frames_received,
-            "rejected": c.rejected, "unknown": c.unknown_frames, "stale_feedback": c.stale_feedback,
-            "emulator_sent": e.frames_sent, "commands_applied": e.commands_applied,
-            "late_commands": e.late_commands, "missing_commands": e.missing_commands,
-            "watchdog_trips": e.watchdog_trips, "logged": len(result.frames),
-        },
-    })
+    rep.update(
+        {
+            "design": result.design.name.lower(),
+            "state": result.final_state.name,
+            "fault_bits": result.fault_bits,
+            "cycles": c.cycles,
+            "missed_deadlines": c.missed_deadlines,
+            "input_misses": c.input_misses,
+            "held_cycles": c.held_cycles,
+            "timing_us": {
+                "wakeup_lateness": _percentiles(c.lateness_s),
+                "input_wait": _percentiles(c.input_wait_s),
+                "compute": _percentiles(c.compute_s),
+            },
+            "frames": {
+                "controller_sent": c.frames_sent,
+                "controller_received": c.frames_received,
+                "rejected": c.rejected,
+                "unknown": c.unknown_frames,
+                "stale_feedback": c.stale_feedback,
+                "emulator_sent": e.frames_sent,
+                "commands_applied": e.commands_applied,
+                "late_commands": e.late_commands,
+                "missing_commands": e.missing_commands,
+                "watchdog_trips": e.watchdog_trips,
+                "logged": len(result.frames),
+            },
+        }
+    )
     return rep
 
 
@@ -77,19 +94,32 @@ def _do_run(args) -> int:
         scenario = replace(scenario, sample_period_s=args.period)
     period = scenario.sample_period_s
     loop = LoopConfig(period_s=period, input_deadline_s=0.6 * period)
-    emu = EmulatorConfig(period_s=period, actuation_delay_s=args.actuation_delay,
-                         torque_limit_nm=scenario.control.torque_limit_nm)
-    result = run_hil(scenario, DESIGNS[args.design], loop=loop, emulator=emu,
-                     realtime=args.realtime, log_path=args.log)
+    emu = EmulatorConfig(
+        period_s=period,
+        actuation_delay_s=args.actuation_delay,
+        torque_limit_nm=scenario.control.torque_limit_nm,
+    )
+    result = run_hil(
+        scenario,
+        DESIGNS[args.design],
+        loop=loop,
+        emulator=emu,
+        realtime=args.realtime,
+        log_path=args.log,
+    )
     start = min(scenario.steady_state_window_s[0], 0.5 * scenario.duration_s)
     rep = run_report(result, start)
     if args.json:
         print(json.dumps(rep, indent=2))
         return 0
-    print(f"design {rep['design']}  final state {rep['state']}  cycles {rep['cycles']}  "
-          f"missed deadlines {rep['missed_deadlines']}  input misses {rep['input_misses']}")
+    print(
+        f"design {rep['design']}  final state {rep['state']}  cycles {rep['cycles']}  "
+        f"missed deadlines {rep['missed_deadlines']}  input misses {rep['input_misses']}"
+    )
     print(f"peak e_ss (deg, t >= {start:g} s): {rep['peak_ess_deg']}")
-    print(f"settling time (s): {rep['settling_time_s']}   peak torque (N m): {rep['peak_torque_nm']}")
+    print(
+        f"settling time (s): {rep['settling_time_s']}   peak torque (N m): {rep['peak_torque_nm']}"
+    )
     if "ude_estimation" in rep:
         print(f"UDE |d_hat - d_ext| peak (rad/s^2): {rep['ude_estimation']['peak_error_rad_s2']}")
     for name, p in rep["timing_us"].items():
