@@ -1,0 +1,52 @@
+"""The second input policy: drives that do not answer SYNC (free-running feedback)."""
+
+import threading
+from dataclasses import replace
+
+import can
+
+from controller.clock import RealtimeClock
+from controller.codec import ControllerFault, OperatorCommand
+from controller.enums import Design, LifecycleState
+from controller.laws.design import make_law
+from controller.loop_config import LoopConfig
+from controller.runtime import ControllerNode
+from plant_emulator.emulator import EmulatorConfig, EmulatorNode
+
+
+def test_free_running_drives_regulate_then_fault_when_they_stop(paper):
+    """Emulator sends feedback every 4 ms on its own clock (no SYNC); the controller runs
+    at 4 ms on the wall clock and uses the latest sample no older than 12 ms. It
+    regulates while the drives talk and FAULTs with zero torque once they stop."""
+    period = 0.004
+    sc = replace(paper, sample_period_s=period)
+    ch = "test-free-running"
+    cbus = can.Bus(interface="virtual", channel=ch)
+    ebus = can.Bus(interface="virtual", channel=ch)
+    emu = EmulatorNode(ebus, sc, EmulatorConfig(period_s=period, actuation_delay_s=0.0,
+                                                torque_limit_nm=sc.control.torque_limit_nm))
+    laws = {d: make_law(d, sc.nominal, sc.control) for d in Design}
+    loop = LoopConfig(period_s=period, input_deadline_s=0.003, input_policy="free_running",
+                      max_sample_age_s=0.012, max_hold_cycles=3)
+    node = ControllerNode(cbus, laws, Design.FL, loop, RealtimeClock())
+    node.pending_ops.append(OperatorCommand(arm=True, disarm=False, clear_faults=False,
+                                            design=Design.FL, setpoint_rad=(0.0, 0.0, 0.0)))
+    drives = threading.Thread(target=emu.serve_free_running,
+                              args=(RealtimeClock(), period, 0.6), daemon=True)
+    seen_active = []
+    node.on_cycle = lambda k, n: seen_active.append(n.state is LifecycleState.ACTIVE)
+    try:
+        drives.start()
+        node.run(250)  # 1.0 s: the drives stop talking after 0.6 s
+        drives.join(timeout=2.0)
+    finally:
+        cbus.shutdown()
+        ebus.shutdown()
+    assert emu.stats.syncs >= 100  # the drives sent on their own clock (no SYNC used)
+    assert emu.stats.commands_applied > 50
+    assert sum(seen_active) > 80
+    # regulated: 3 deg initial error well reduced while the drives were talking
+    assert max(abs(a) for a in emu.state.angle_rad) < 0.5 * max(sc.initial_angle_rad)
+    assert node.state is LifecycleState.FAULT
+    assert node.faults & ControllerFault.FEEDBACK_TIMEOUT
+    assert node.last_torque_nm == (0.0, 0.0, 0.0)
