@@ -32,6 +32,14 @@ def _terminate(signum, frame) -> None:  # noqa: ARG001
     raise SystemExit(128 + signum)
 
 
+def _flush_each_cycle(writer):
+    """on_cycle hook: hand the cycle's frames to the OS, so a crash loses at most one cycle."""
+    fh = getattr(writer, "file", None)
+    if fh is None:
+        return None
+    return lambda k, node: fh.flush()  # noqa: ARG005
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="gimbal-controller", description=__doc__.splitlines()[0])
     add_bus_arguments(p)
@@ -61,7 +69,15 @@ def main(argv: list[str] | None = None) -> int:
         bus = open_bus(args.interface, args.channel, args.bitrate)
         writer = can.Logger(str(args.log)) if args.log else None
         clock = RealtimeClock() if args.realtime else LockstepClock()
-        node = ControllerNode(bus, laws, DESIGNS[args.design], loop, clock, recorder=writer)
+        node = ControllerNode(
+            bus,
+            laws,
+            DESIGNS[args.design],
+            loop,
+            clock,
+            recorder=writer,
+            on_cycle=_flush_each_cycle(writer),
+        )
         if args.arm:
             node.pending_ops.append(
                 OperatorCommand(

@@ -146,10 +146,13 @@ class ControllerNode:
             self.recorder(msg)
 
     def _record_rx(self, msg: can.Message) -> None:
+        """Record a received frame stamped with this node's clock (the cycle's virtual
+        time in lockstep, now_s() in real time): own and received frames share one time
+        base in every log (a bus's own rx stamps may be epoch time, or the sender's)."""
         if self.recorder is None:
             return
-        if not self.clock.realtime:
-            msg = can.Message(
+        self.recorder(
+            can.Message(
                 timestamp=self.clock.now_s(),
                 arbitration_id=msg.arbitration_id,
                 is_extended_id=msg.is_extended_id,
@@ -160,7 +163,7 @@ class ControllerNode:
                 channel=msg.channel,
                 is_rx=True,
             )
-        self.recorder(msg)
+        )
 
     def _recv(self, deadline_s: float) -> can.Message | None:
         """Next frame before the deadline, or None."""
@@ -190,6 +193,7 @@ class ControllerNode:
     def _handle(self, msg: can.Message, k: int, inputs: _Inputs) -> None:
         result = self.decoder.decode(msg)
         if isinstance(result, Rejection):
+            self._record_rx(msg)  # the log holds what the controller saw, rejected or not
             if result.check.name == "UNKNOWN_ID":
                 self.stats.unknown_frames += 1
             else:
@@ -350,6 +354,7 @@ class ControllerNode:
                     break
                 lateness = self.clock.sleep_until(k * period)
             self.stats.lateness_s.append(lateness)
+            self.cycle = k + 1  # shutdown() continues from here, even after an interrupt
             try:
                 self.run_cycle(k)
             except Exception:  # noqa: BLE001 - never leave the last torque applied

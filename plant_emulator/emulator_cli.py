@@ -11,13 +11,13 @@ import signal
 import sys
 from pathlib import Path
 
-import can
-
 from controller.bus import add_bus_arguments, open_bus
 from controller.clock import RealtimeClock
 from controller.errors import GimbalError
 from controller.scenario import load_scenario
 from plant_emulator.emulator import EmulatorConfig, EmulatorNode
+from plant_emulator.exo_replay import load_exogenous
+from plant_emulator.log_io import open_writer
 
 
 def _terminate(signum, frame) -> None:  # noqa: ARG001
@@ -45,6 +45,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--duration", type=float, default=None, help="free-running run length, s")
     p.add_argument("--log", type=Path, default=None, help="log what the emulator sends")
+    p.add_argument(
+        "--exo",
+        type=Path,
+        default=None,
+        metavar="LOG_OR_CSV",
+        help="plant replay: vehicle rates and disturbances from a bus log or a CSV",
+    )
     return p
 
 
@@ -61,8 +68,9 @@ def main(argv: list[str] | None = None) -> int:
             torque_limit_nm=scenario.control.torque_limit_nm,
         )
         bus = open_bus(args.interface, args.channel, args.bitrate)
-        writer = can.Logger(str(args.log)) if args.log else None
-        emu = EmulatorNode(bus, scenario, cfg, recorder=writer)
+        writer = open_writer(args.log, flush_period_s=cfg.period_s) if args.log else None
+        exo = load_exogenous(args.exo, period_s=cfg.period_s) if args.exo else None
+        emu = EmulatorNode(bus, scenario, cfg, recorder=writer, exo=exo)
         try:
             if args.free_running:
                 emu.serve_free_running(

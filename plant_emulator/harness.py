@@ -29,6 +29,7 @@ from controller.runtime import ControllerNode, CycleStats
 from controller.scenario import Scenario
 from plant_emulator.bus_trace import trace_from_frames
 from plant_emulator.emulator import EmulatorConfig, EmulatorNode, EmulatorStats
+from plant_emulator.log_io import open_writer
 from plant_emulator.reference import Trace
 
 _channel_ids = itertools.count()
@@ -40,9 +41,9 @@ REALTIME_SPIN_S = 0.0006
 class MemoryRecorder(can.Listener):
     """Keeps every frame in a list and forwards it to an optional python-can writer.
 
-    The bus channel is dropped from recorded frames, so that a lockstep run's candump
-    (.log) or .csv file is byte-identical from run to run. (.asc and .blf files carry the
-    date they were written in their header, by their format; their frames are identical.)
+    The bus channel is dropped from recorded frames, so that a lockstep run's log is
+    byte-identical from run to run (.log, .csv, .asc: log_io writes the lockstep ASC header
+    with the virtual time origin; .blf: its header renders that origin in local time).
     """
 
     def __init__(self, writer: can.Listener | None = None) -> None:
@@ -111,7 +112,11 @@ def run_hil(
     cycles = scenario.cycles if cycles is None else cycles
     channel = f"gimbal-hil-{os.getpid()}-{next(_channel_ids)}"
     laws = {d: make_law(d, scenario.nominal, scenario.control) for d in Design}
-    writer = can.Logger(str(log_path)) if log_path is not None else None
+    writer = (
+        open_writer(log_path, lockstep=not realtime, flush_period_s=loop.period_s)
+        if log_path is not None
+        else None
+    )
     recorder = MemoryRecorder(writer)
     ctrl_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
     emu_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
 
 from controller.errors import GimbalError
 
-SUBCOMMANDS = ("compare", "run", "busload")
+SUBCOMMANDS = ("compare", "run", "busload", "replay", "plot")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -22,8 +23,17 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class _Terminated(SystemExit):
+    """SIGTERM, raised in the main thread so that every finally block runs (logs closed)."""
+
+
+def _terminate(signum, frame) -> None:  # noqa: ARG001
+    raise _Terminated(128 + signum)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    previous = signal.signal(signal.SIGTERM, _terminate)
     try:
         return int(args.func(args))
     except GimbalError as err:
@@ -32,6 +42,11 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"gimbal-hil {args.command}: interrupted", file=sys.stderr)
         return 130
+    except _Terminated as term:
+        print(f"gimbal-hil {args.command}: terminated (SIGTERM)", file=sys.stderr)
+        return int(term.code)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

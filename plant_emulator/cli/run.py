@@ -13,6 +13,7 @@ from controller.enums import Design
 from controller.loop_config import LoopConfig
 from controller.scenario import load_scenario
 from plant_emulator.emulator import EmulatorConfig
+from plant_emulator.exo_replay import load_exogenous
 from plant_emulator.harness import RunResult, run_hil
 from plant_emulator.report import design_report
 
@@ -35,6 +36,15 @@ def add_subparser(subparsers) -> None:
         help="log all traffic; format by extension (.blf .asc .log .csv .mf4)",
     )
     p.add_argument("--realtime", action="store_true", help="run against the wall clock")
+    p.add_argument(
+        "--exo",
+        type=Path,
+        default=None,
+        metavar="LOG_OR_CSV",
+        help="plant replay: vehicle rates and disturbances from a bus log (VEHICLE_RATES, "
+        "TRUTH_DISTURBANCE) or a CSV (t_s,p_rad_s,q_rad_s,r_rad_s,d_phi_rad_s2,"
+        "d_psi_rad_s2,d_theta_rad_s2) instead of the scenario's sinusoids",
+    )
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
     p.set_defaults(func=_do_run)
 
@@ -99,6 +109,7 @@ def _do_run(args) -> int:
         actuation_delay_s=args.actuation_delay,
         torque_limit_nm=scenario.control.torque_limit_nm,
     )
+    exo = load_exogenous(args.exo, period_s=period) if args.exo is not None else None
     result = run_hil(
         scenario,
         DESIGNS[args.design],
@@ -106,6 +117,7 @@ def _do_run(args) -> int:
         emulator=emu,
         realtime=args.realtime,
         log_path=args.log,
+        exo=exo,
     )
     start = min(scenario.steady_state_window_s[0], 0.5 * scenario.duration_s)
     rep = run_report(result, start)

@@ -1,0 +1,279 @@
+"""Plant replay: vehicle motion and disturbances from a recording drive the emulated plant.
+
+:class:`ReplayedExogenous` has the interface of :class:`plant_emulator.plant.Exogenous`
+(``disturbance.mode``, ``disturbance_rad_s2``, ``disturbance_nm``, ``vehicle_rate_rad_s``,
+``vehicle_accel_rad_s2``), so ``EmulatorNode(exo=...)`` and ``run_hil(exo=...)`` take it.
+Sources:
+
+* a CSV with the header ``t_s,p_rad_s,q_rad_s,r_rad_s,d_phi_rad_s2,d_psi_rad_s2,
+  d_theta_rad_s2`` (a field recording: case rates from the vehicle IMU and the joint
+  disturbances as angular accelerations), times strictly increasing;
+* a bus log: VEHICLE_RATES (p, q, r) and TRUTH_DISTURBANCE frames.  With SYNC frames in the
+  log a frame's time is its control cycle's t_k = k T (exact for lockstep logs, and free of
+  the jitter of real-time stamps); without SYNC (an IMU recording), its timestamp from the
+  first frame.  A log without TRUTH_DISTURBANCE (a field log) has zero disturbance;
+  one without VEHICLE_RATES a still case.
+
+Between samples the signals are interpolated linearly; before the first and after the last
+sample they hold (zero-order).  The case acceleration is the derivative of the rates by
+central differences (one-sided at the ends), interpolated the same way, and zero outside
+the samples.  At a sample instant the value is the sample itself, so an emulator driven by
+a log re-sends the same VEHICLE_RATES / TRUTH_DISTURBANCE frames at the same cycles.
+The disturbance is imposed as joint acceleration (mode "acceleration");
+``disturbance_nm`` (only used in mode "torque") is the acceleration times
+``axis_inertia_kgm2`` when that is given.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from bisect import bisect_right
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from controller import codec
+from controller.model import Vec3
+from plant_emulator.log_io import BusLog, LogError, read_log
+
+CSV_COLUMNS = (
+    "t_s",
+    "p_rad_s",
+    "q_rad_s",
+    "r_rad_s",
+    "d_phi_rad_s2",
+    "d_psi_rad_s2",
+    "d_theta_rad_s2",
+)
+
+
+@dataclass(frozen=True, slots=True)
+class ReplayedDisturbance:
+    """Stands in for DisturbanceSpec where the plant looks: only the mode matters."""
+
+    mode: str = "acceleration"
+
+
+class _Series:
+    """Piecewise-linear 3-vector signal of time; holds outside [t0, tN]."""
+
+    def __init__(self, t: Sequence[float], v: Sequence[Vec3]) -> None:
+        self.t = list(t)
+        self.v = [tuple(x) for x in v]
+
+    def __call__(self, t_s: float) -> Vec3:
+        ts, vs = self.t, self.v
+        if not ts:
+            return (0.0, 0.0, 0.0)
+        if t_s <= ts[0]:
+            return vs[0]  # type: ignore[return-value]
+        if t_s >= ts[-1]:
+            return vs[-1]  # type: ignore[return-value]
+        i = bisect_right(ts, t_s) - 1
+        t0, t1 = ts[i], ts[i + 1]
+        a, b = vs[i], vs[i + 1]
+        if t_s == t0:
+            return a  # type: ignore[return-value]
+        w = (t_s - t0) / (t1 - t0)
+        return (a[0] + (b[0] - a[0]) * w, a[1] + (b[1] - a[1]) * w, a[2] + (b[2] - a[2]) * w)
+
+
+def _derivative(t: Sequence[float], v: Sequence[Vec3]) -> list[Vec3]:
+    n = len(t)
+    if n < 2:
+        return [(0.0, 0.0, 0.0)] * n
+    out: list[Vec3] = []
+    for i in range(n):
+        lo, hi = max(0, i - 1), min(n - 1, i + 1)
+        dt = t[hi] - t[lo]
+        out.append(tuple((v[hi][j] - v[lo][j]) / dt for j in range(3)))  # type: ignore[misc]
+    return out
+
+
+class ReplayedExogenous:
+    """Exogenous inputs from recorded samples (see the module docstring)."""
+
+    def __init__(
+        self,
+        rate_t_s: Sequence[float],
+        rate_rad_s: Sequence[Vec3],
+        dist_t_s: Sequence[float],
+        dist_rad_s2: Sequence[Vec3],
+        *,
+        axis_inertia_kgm2: Vec3 | None = None,
+        source: str = "",
+    ) -> None:
+        for name, ts in (("vehicle rate", rate_t_s), ("disturbance", dist_t_s)):
+            for a, b in zip(ts, ts[1:], strict=False):
+                if not b > a:
+                    raise LogError(
+                        f"{source or 'exogenous samples'}: {name} times must "
+                        f"increase strictly ({a!r} then {b!r})"
+                    )
+        self.disturbance = ReplayedDisturbance()
+        self.source = source
+        self.axis_inertia_kgm2 = axis_inertia_kgm2
+        self._rate = _Series(rate_t_s, rate_rad_s)
+        self._accel = _Series(rate_t_s, _derivative(rate_t_s, rate_rad_s))
+        self._dist = _Series(dist_t_s, dist_rad_s2)
+        ends = [ts[-1] for ts in (rate_t_s, dist_t_s) if ts]
+        self._t_end = max(ends) if ends else 0.0
+        self._rate_span = (rate_t_s[0], rate_t_s[-1]) if rate_t_s else None
+
+    # --- the Exogenous interface
+    def disturbance_rad_s2(self, t_s: float) -> Vec3:
+        return self._dist(t_s)
+
+    def disturbance_nm(self, t_s: float) -> Vec3:
+        if self.axis_inertia_kgm2 is None:
+            raise LogError(
+                "replayed disturbances are accelerations; disturbance_nm needs axis_inertia_kgm2"
+            )
+        a, m = self._dist(t_s), self.axis_inertia_kgm2
+        return (a[0] * m[0], a[1] * m[1], a[2] * m[2])
+
+    def vehicle_rate_rad_s(self, t_s: float) -> Vec3:
+        return self._rate(t_s)
+
+    def vehicle_accel_rad_s2(self, t_s: float) -> Vec3:
+        span = self._rate_span
+        if span is None or not span[0] <= t_s <= span[1]:
+            return (0.0, 0.0, 0.0)
+        return self._accel(t_s)
+
+    @property
+    def duration_s(self) -> float:
+        """Time of the last sample (s)."""
+        return self._t_end
+
+    # --- sources
+    @classmethod
+    def from_csv(cls, path: str | Path, **kwargs) -> ReplayedExogenous:
+        """Samples from a CSV with the columns CSV_COLUMNS (extra columns are ignored)."""
+        path = Path(path)
+        try:
+            fh = path.open("r", encoding="utf-8", newline="")
+        except OSError as err:
+            raise LogError(f"{path}: cannot open: {err}") from err
+        t: list[float] = []
+        rates: list[Vec3] = []
+        dists: list[Vec3] = []
+        with fh:
+            reader = csv.reader(fh)
+            try:
+                header = [h.strip() for h in next(reader)]
+            except StopIteration:
+                raise LogError(
+                    f"{path}: empty file (expected the header {','.join(CSV_COLUMNS)})"
+                ) from None
+            except (csv.Error, UnicodeDecodeError) as err:
+                raise LogError(f"{path}:1: not a CSV file: {err}") from None
+            missing = [c for c in CSV_COLUMNS if c not in header]
+            if missing:
+                raise LogError(
+                    f"{path}:1: missing column(s) {', '.join(missing)} (header "
+                    f"{','.join(header)!r}; expected {','.join(CSV_COLUMNS)})"
+                )
+            idx = [header.index(c) for c in CSV_COLUMNS]
+            line = 1
+            try:
+                for row in reader:
+                    line = reader.line_num
+                    if not row or all(not x.strip() for x in row):
+                        continue
+                    try:
+                        vals = [float(row[i]) for i in idx]
+                    except (ValueError, IndexError):
+                        raise LogError(
+                            f"{path}:{line}: expected {len(header)} numbers, got {','.join(row)!r}"
+                        ) from None
+                    if not all(math.isfinite(v) for v in vals):
+                        raise LogError(f"{path}:{line}: non-finite value in {','.join(row)!r}")
+                    if t and vals[0] <= t[-1]:
+                        raise LogError(
+                            f"{path}:{line}: t_s {vals[0]!r} does not increase (previous {t[-1]!r})"
+                        )
+                    t.append(vals[0])
+                    rates.append((vals[1], vals[2], vals[3]))
+                    dists.append((vals[4], vals[5], vals[6]))
+            except (csv.Error, UnicodeDecodeError) as err:
+                raise LogError(f"{path}:{line + 1}: unreadable CSV: {err}") from None
+        if not t:
+            raise LogError(f"{path}: no samples after the header")
+        return cls(t, rates, t, dists, source=str(path), **kwargs)
+
+    @classmethod
+    def from_log(
+        cls, log: BusLog | str | Path, *, period_s: float | None = None, **kwargs
+    ) -> ReplayedExogenous:
+        """Samples from the VEHICLE_RATES and TRUTH_DISTURBANCE frames of a bus log."""
+        if not isinstance(log, BusLog):
+            log = read_log(log, require_sync=False)
+        have_sync = period_s is not None and any(f.name == codec.SYNC for f in log.frames)
+        decoder = codec.Decoder()
+        t0 = log.frames[0].msg.timestamp if log.frames else 0.0
+        k: int | None = None
+        counter: int | None = None
+        rate_t: list[float] = []
+        rates: list[Vec3] = []
+        dist_t: list[float] = []
+        dists: list[Vec3] = []
+        for f in log.frames:
+            if f.name == codec.SYNC and have_sync and f.msg.data:
+                c = int(f.msg.data[0])
+                k = c if k is None else k + ((c - counter) % 256 or 256)  # type: ignore[operator]
+                counter = c
+                continue
+            if f.name not in (codec.VEHICLE_RATES, codec.TRUTH_DISTURBANCE):
+                continue
+            decoder.reset_counters()
+            result = decoder.decode(f.msg)
+            if isinstance(result, codec.Rejection):
+                continue  # a corrupted sample is left out (read_log has counted it)
+            if have_sync:
+                if k is None:
+                    continue  # before the first cycle
+                t = k * period_s  # type: ignore[operator]
+            else:
+                t = f.msg.timestamp - t0
+            s = result.sample
+            if isinstance(s, codec.VehicleRates):
+                _append(rate_t, rates, t, (s.p_rad_s, s.q_rad_s, s.r_rad_s))
+            elif isinstance(s, codec.TruthDisturbance):
+                _append(dist_t, dists, t, s.disturbance_rad_s2)
+        if not rate_t and not dist_t:
+            raise LogError(
+                f"{log.path}: no VEHICLE_RATES or TRUTH_DISTURBANCE frames: "
+                f"nothing to drive the plant with"
+            )
+        return cls(rate_t, rates, dist_t, dists, source=str(log.path), **kwargs)
+
+
+def _append(ts: list[float], vs: list[Vec3], t: float, v: Vec3) -> None:
+    """Add a sample; a second one at the same time replaces the first."""
+    if ts and t <= ts[-1]:
+        if t == ts[-1]:
+            vs[-1] = tuple(v)  # type: ignore[assignment]
+        return
+    ts.append(t)
+    vs.append(tuple(v))  # type: ignore[arg-type]
+
+
+def load_exogenous(
+    path: str | Path, *, period_s: float | None = None, **kwargs
+) -> ReplayedExogenous:
+    """A CSV (by extension .csv with the CSV_COLUMNS header) or a bus log.
+
+    A python-can CSV log (header timestamp,arbitration_id,...) is read as a bus log.
+    """
+    path = Path(path)
+    if path.suffix.lower() == ".csv":
+        try:
+            with path.open("r", encoding="utf-8") as fh:
+                first = fh.readline()
+        except (OSError, UnicodeDecodeError) as err:
+            raise LogError(f"{path}: cannot read: {err}") from err
+        if not first.startswith("timestamp,arbitration_id"):
+            return ReplayedExogenous.from_csv(path, **kwargs)
+    return ReplayedExogenous.from_log(path, period_s=period_s, **kwargs)

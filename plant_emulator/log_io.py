@@ -1,0 +1,534 @@
+"""Bus logs in and out: python-can's readers and writers, with the checks a replay needs.
+
+Reading (:func:`read_log`): the format follows the extension (.asc, .blf, .csv, .log =
+candump -L, .trc, .mf4 when asammdf is installed), read by python-can's own readers.
+Text formats are read through a line counter so every complaint names the line; binary
+formats name the frame number.  Checks, each a :class:`LogError` with a clear message,
+never a traceback:
+
+* an unreadable or corrupted line / object (python-can's parse error, a data byte that is
+  not two hex digits, fewer data bytes than the DLC);
+* a known ID whose DLC differs from ``dbc/gimbal.dbc`` (a log from another DBC version),
+  or most E2E-protected frames failing their CRC (another DBC version's data IDs);
+* timestamps going backwards (unless ``allow_backwards``);
+* no SYNC frame (unless ``require_sync=False``); an empty log.
+
+Frames with IDs the DBC does not know (and extended / FD / remote / error frames) are
+counted in :attr:`BusLog.skipped` and left out.  A log cut while it was written (the last
+line without its line end, an ASC file without ``End TriggerBlock``, a BLF whose header was
+never finalized) is read up to the last complete frame and reported in
+:attr:`BusLog.warnings`; ``strict=True`` makes that an error too.
+
+Writing (:func:`open_writer`, :func:`write_log`): python-can's writer for the extension,
+wrapped so that the file is flushed whenever the frames' time advances by a control
+period (a crash loses at most the last cycle's frames).  ``lockstep=True`` makes the ASC
+header deterministic (python-can writes the wall-clock date and the local-time rendering of
+the first timestamp; a lockstep log's time origin is the virtual t = 0, written as the
+epoch in UTC), so lockstep logs are identical byte for byte.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import can
+
+from controller import codec, e2e
+from controller.codec import Decoder, Rejection, RejectReason
+from controller.errors import GimbalError
+
+READ_SUFFIXES = (".asc", ".blf", ".csv", ".log", ".trc", ".mf4")
+WRITE_SUFFIXES = (".asc", ".blf", ".csv", ".log", ".trc", ".mf4")
+TEXT_SUFFIXES = (".asc", ".csv", ".log", ".trc")
+
+# Most protected frames failing their CRC means another DBC (E2E data IDs) rather than
+# a few corrupted frames: above this fraction (and MIN_CRC_FAILURES frames) it is an error.
+CRC_FAILURE_FRACTION = 0.5
+MIN_CRC_FAILURES = 5
+
+_EPOCH_ASC = "Thu Jan 01 00:00:00.000 1970"
+
+
+class LogError(GimbalError):
+    """A bus log cannot be read or used; the message names the file and the line/frame."""
+
+
+def dbc_version() -> str:
+    """The DBC's VERSION string (e.g. ``gimbal-hil 1``)."""
+    return str(codec.load_database().version or "")
+
+
+# --------------------------------------------------------------------------- reading
+
+
+@dataclass(frozen=True, slots=True)
+class LogFrame:
+    """One frame of a log with the DBC message it is and where it was found.
+
+    index: 0-based position among all frames of the file (unknown ones included);
+    line: 1-based line of a text log, None for binary formats.
+    """
+
+    msg: can.Message
+    name: str
+    index: int
+    line: int | None
+
+    @property
+    def where(self) -> str:
+        return f"line {self.line}" if self.line is not None else f"frame #{self.index + 1}"
+
+
+@dataclass
+class BusLog:
+    """The usable content of a log: DBC frames in file order, and what was left out."""
+
+    path: Path
+    frames: list[LogFrame]
+    total_frames: int
+    skipped: Counter[str] = field(default_factory=Counter)
+    crc_failures: int = 0
+    range_failures: int = 0
+    warnings: list[str] = field(default_factory=list)
+    complete: bool = True
+
+    @property
+    def unknown_frames(self) -> int:
+        return sum(self.skipped.values())
+
+    def messages(self) -> list[can.Message]:
+        return [f.msg for f in self.frames]
+
+    def count(self, name: str) -> int:
+        return sum(1 for f in self.frames if f.name == name)
+
+
+class _LineCounter:
+    """A text file as an iterator of lines that remembers the current line number/text."""
+
+    def __init__(self, fh: Any) -> None:
+        self._fh = fh
+        self.lineno = 0
+        self.text = ""
+
+    def __iter__(self) -> _LineCounter:
+        return self
+
+    def __next__(self) -> str:
+        line = next(self._fh)
+        self.lineno += 1
+        self.text = line
+        return line
+
+    def close(self) -> None:
+        self._fh.close()
+
+    @property
+    def closed(self) -> bool:
+        return bool(self._fh.closed)
+
+
+def _reader_class(suffix: str) -> type:
+    readers = {
+        ".asc": can.ASCReader,
+        ".blf": can.BLFReader,
+        ".csv": can.CSVReader,
+        ".log": can.CanutilsLogReader,
+        ".trc": can.TRCReader,
+    }
+    if suffix == ".mf4":
+        try:
+            import asammdf  # noqa: F401
+        except ImportError:
+            raise LogError(
+                "reading .mf4 logs needs asammdf (pip install asammdf); or record in .blf/.asc/.log"
+            ) from None
+        return can.MF4Reader
+    return readers[suffix]
+
+
+def _check_text_line(path: Path, suffix: str, lineno: int, text: str, msg: can.Message) -> None:
+    """Per-format checks python-can's text readers do not make (they accept 'A' as 0x0A)."""
+    stripped = text.strip()
+    if msg.is_error_frame or msg.is_remote_frame:
+        return
+    if suffix == ".asc":
+        parts = stripped.split()
+        try:
+            i = next(j for j, p in enumerate(parts) if p.lower() in ("rx", "tx"))
+        except StopIteration:
+            return  # CAN FD or another layout python-can understood
+        if len(parts) > i + 2 and parts[i + 1].lower() == "d":
+            try:
+                dlc = int(parts[i + 2], 16)
+            except ValueError:
+                raise LogError(
+                    f"{path}:{lineno}: corrupted DLC {parts[i + 2]!r}: {stripped!r}"
+                ) from None
+            data = parts[i + 3 : i + 3 + dlc]
+            if len(data) != dlc:
+                raise LogError(
+                    f"{path}:{lineno}: DLC {dlc} but {len(data)} data bytes: "
+                    f"truncated or corrupted frame line {stripped!r}"
+                )
+            bad = [b for b in data if len(b) != 2]
+            if bad:
+                raise LogError(
+                    f"{path}:{lineno}: corrupted frame line (data byte {bad[0]!r} "
+                    f"is not two hex digits): {stripped!r}"
+                )
+    elif suffix == ".log":
+        frame = stripped.split()[2] if len(stripped.split()) >= 3 else ""
+        payload = frame.split("#", 1)[1] if "#" in frame else ""
+        if payload and payload[0] not in "#Rr" and len(payload) % 2:
+            raise LogError(
+                f"{path}:{lineno}: corrupted frame line (odd number of hex digits "
+                f"in the data {payload!r}): {stripped!r}"
+            )
+
+
+def iter_messages(path: str | Path) -> Iterator[tuple[can.Message, int, int | None]]:
+    """(message, 0-based index, 1-based line or None) for every frame python-can reads.
+
+    Raises LogError (naming the line or frame) for anything python-can cannot parse and
+    for the data checks above; a last line without its line end is dropped silently here
+    (read_log reports it).
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in READ_SUFFIXES:
+        raise LogError(
+            f"{path}: unsupported log format {suffix or '(no extension)'!r}; "
+            f"use one of {', '.join(READ_SUFFIXES)}"
+        )
+    if not path.is_file():
+        raise LogError(f"{path}: no such log file")
+    cls = _reader_class(suffix)
+    index = 0
+    if suffix in TEXT_SUFFIXES:
+        fh = path.open("r", encoding="utf-8", newline="")
+        lines = _LineCounter(fh)
+        try:
+            reader = cls(lines)
+            it = iter(reader)
+            while True:
+                try:
+                    msg = next(it)
+                except StopIteration:
+                    break
+                except UnicodeDecodeError:
+                    raise LogError(
+                        f"{path}:{lines.lineno + 1}: not text (a binary file named {suffix}?)"
+                    ) from None
+                except Exception as err:  # noqa: BLE001 - any parse failure of a reader
+                    if lines.text and not lines.text.endswith("\n"):
+                        return  # the last line was cut while being written
+                    raise LogError(
+                        f"{path}:{lines.lineno}: cannot parse line {lines.text.strip()!r}: {err}"
+                    ) from None
+                if not lines.text.endswith("\n"):
+                    return  # cut while being written: read_log reports it
+                _check_text_line(path, suffix, lines.lineno, lines.text, msg)
+                if not msg.is_error_frame and not msg.is_remote_frame and len(msg.data) != msg.dlc:
+                    raise LogError(
+                        f"{path}:{lines.lineno}: frame 0x{msg.arbitration_id:X} "
+                        f"declares DLC {msg.dlc} but has {len(msg.data)} data "
+                        f"bytes: truncated or corrupted line "
+                        f"{lines.text.strip()!r}"
+                    )
+                yield msg, index, lines.lineno
+                index += 1
+        finally:
+            fh.close()
+        return
+    try:
+        reader = cls(str(path))
+    except Exception as err:  # noqa: BLE001
+        raise LogError(f"{path}: not a readable {suffix} file: {err}") from None
+    it = iter(reader)
+    try:
+        while True:
+            try:
+                msg = next(it)
+            except StopIteration:
+                break
+            except Exception as err:  # noqa: BLE001
+                raise LogError(
+                    f"{path}: corrupted after frame #{index} "
+                    f"({type(err).__name__}: {err or 'unexpected data'}): the file "
+                    f"is truncated or damaged"
+                ) from None
+            yield msg, index, None
+            index += 1
+    finally:
+        reader.stop()
+
+
+def _text_tail_warnings(path: Path, suffix: str) -> list[str]:
+    warnings: list[str] = []
+    with path.open("rb") as fh:
+        data = fh.read()
+    if data and not data.endswith(b"\n"):
+        n = data.count(b"\n") + 1
+        last = data.rsplit(b"\n", 1)[-1].decode("utf-8", "replace")
+        warnings.append(
+            f"{path}:{n}: incomplete last line {last!r} dropped (the log was cut "
+            f"while being written)"
+        )
+    if suffix == ".asc" and b"end triggerblock" not in data[-200:].lower():
+        warnings.append(
+            f"{path}: no 'End TriggerBlock' at the end: the recording did not "
+            f"end cleanly (crash or kill -9?); read up to the last complete frame"
+        )
+    return warnings
+
+
+def _blf_warnings(path: Path, frames_read: int) -> list[str]:
+    try:
+        with can.BLFReader(str(path)) as reader:
+            declared = reader.object_count
+    except Exception:  # noqa: BLE001 - already read once; be quiet here
+        return []
+    if declared == 0 and frames_read:
+        return [
+            f"{path}: BLF header never finalized (the recording did not end cleanly); "
+            f"read {frames_read} frames up to the end of the data"
+        ]
+    if declared and frames_read < declared:
+        return [
+            f"{path}: BLF header declares {declared} objects, {frames_read} read: the file "
+            f"is truncated"
+        ]
+    return []
+
+
+def read_log(
+    path: str | Path,
+    *,
+    allow_backwards: bool = False,
+    require_sync: bool = True,
+    strict: bool = False,
+) -> BusLog:
+    """Read and check a log (see the module docstring); LogError on bad input."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    db = codec.load_database()
+    by_id = {int(m.frame_id): m for m in db.messages}
+    decoder = Decoder()
+    frames: list[LogFrame] = []
+    skipped: Counter[str] = Counter()
+    crc_failures = range_failures = protected = 0
+    first_crc: LogFrame | None = None
+    prev: LogFrame | None = None
+    total = 0
+    for msg, index, line in iter_messages(path):
+        total += 1
+        where = f"line {line}" if line is not None else f"frame #{index + 1}"
+        if msg.is_error_frame:
+            skipped["error frame"] += 1
+            continue
+        if msg.is_remote_frame:
+            skipped["remote frame"] += 1
+            continue
+        if msg.is_extended_id:
+            skipped[f"extended ID 0x{msg.arbitration_id:08X}"] += 1
+            continue
+        if msg.is_fd:
+            skipped["CAN FD frame"] += 1
+            continue
+        definition = by_id.get(int(msg.arbitration_id))
+        if definition is None:
+            skipped[f"unknown ID 0x{msg.arbitration_id:03X}"] += 1
+            continue
+        ts = msg.timestamp
+        if ts is None or not math.isfinite(ts):
+            raise LogError(
+                f"{path} {where}: frame 0x{msg.arbitration_id:03X} has no valid timestamp ({ts!r})"
+            )
+        lf = LogFrame(msg, definition.name, index, line)
+        if prev is not None and ts < prev.msg.timestamp and not allow_backwards:
+            raise LogError(
+                f"{path} {where}: timestamp {ts:.6f} s goes backwards (previous frame, "
+                f"{prev.where}, {prev.msg.timestamp:.6f} s): the log was edited, merged or "
+                f"recorded with two time bases; replay by frame order with "
+                f"--allow-backwards"
+            )
+        if len(msg.data) != definition.length:
+            raise LogError(
+                f"{path} {where}: {definition.name} (ID 0x{definition.frame_id:03X}) has "
+                f'{len(msg.data)} data bytes, dbc/gimbal.dbc (VERSION "{dbc_version()}") says '
+                f"{definition.length}: the log was recorded with another DBC version, or is "
+                f"corrupted"
+            )
+        decoder.reset_counters()  # stateless check: counters are the replay's business
+        result = decoder.decode(msg)
+        if codec.is_protected(definition.name):
+            protected += 1
+        if isinstance(result, Rejection):
+            if result.check is RejectReason.CRC:
+                crc_failures += 1
+                first_crc = first_crc or lf
+            elif result.check is RejectReason.RANGE:
+                range_failures += 1
+        frames.append(lf)
+        prev = lf
+    log = BusLog(
+        path=path,
+        frames=frames,
+        total_frames=total,
+        skipped=skipped,
+        crc_failures=crc_failures,
+        range_failures=range_failures,
+    )
+    if suffix in TEXT_SUFFIXES:
+        log.warnings.extend(_text_tail_warnings(path, suffix))
+    elif suffix == ".blf":
+        log.warnings.extend(_blf_warnings(path, total))
+    log.complete = not log.warnings
+    if strict and log.warnings:
+        raise LogError(log.warnings[0])
+    if total == 0:
+        raise LogError(f"{path}: the log holds no frames")
+    if not frames:
+        raise LogError(
+            f"{path}: none of the {total} frames has an ID of dbc/gimbal.dbc "
+            f'(VERSION "{dbc_version()}"): {_skipped_text(skipped)}'
+        )
+    if crc_failures >= MIN_CRC_FAILURES and crc_failures >= CRC_FAILURE_FRACTION * protected:
+        assert first_crc is not None
+        raise LogError(
+            f"{path}: {crc_failures} of {protected} E2E-protected frames fail the CRC of "
+            f'dbc/gimbal.dbc (VERSION "{dbc_version()}"), the first at {first_crc.where} '
+            f"({first_crc.name}): the log was recorded with another DBC version (other E2E "
+            f"data IDs) or is corrupted"
+        )
+    if crc_failures:
+        log.warnings.append(
+            f"{path}: {crc_failures} frame(s) fail their E2E CRC, the first at "
+            f"{first_crc.where if first_crc else '?'} "
+            f"({first_crc.name if first_crc else '?'})"
+        )
+    if skipped:
+        log.warnings.append(
+            f"{path}: {sum(skipped.values())} frame(s) skipped: {_skipped_text(skipped)}"
+        )
+    if require_sync and not any(f.name == codec.SYNC for f in frames):
+        raise LogError(
+            f"{path}: no SYNC frame (ID 0x{codec.frame_id(codec.SYNC):03X}) among its "
+            f"{len(frames)} gimbal frames: the controller's cycle cannot be reconstructed "
+            f"(a log of the emulator alone, or of a bus without the controller?)"
+        )
+    return log
+
+
+def _skipped_text(skipped: Counter[str]) -> str:
+    items = skipped.most_common()
+    text = ", ".join(f"{k} x{v}" for k, v in items[:5])
+    return text + (f", ... ({len(items) - 5} more kinds)" if len(items) > 5 else "")
+
+
+# --------------------------------------------------------------------------- writing
+
+
+class _LockstepASCWriter(can.ASCWriter):
+    """ASCWriter whose header dates are the virtual time origin, not the wall clock."""
+
+    def _format_header_datetime(self, dt: Any) -> str:  # noqa: ARG002
+        return _EPOCH_ASC
+
+
+class LogWriter(can.Listener):
+    """A python-can writer (format by extension) that flushes once per control period.
+
+    The file is flushed before the first frame whose timestamp is at least
+    ``flush_period_s`` after the last flush, so at most one period's frames are ever
+    unwritten; :meth:`flush` forces it, :meth:`stop` (idempotent) closes the log.
+    """
+
+    def __init__(
+        self, path: str | Path, *, lockstep: bool = False, flush_period_s: float = 0.001
+    ) -> None:
+        path = Path(path)
+        suffix = path.suffix.lower()
+        if suffix not in WRITE_SUFFIXES:
+            raise LogError(
+                f"{path}: cannot write log format {suffix or '(no extension)'!r}; "
+                f"use one of {', '.join(WRITE_SUFFIXES)}"
+            )
+        if suffix == ".mf4":
+            try:
+                import asammdf  # noqa: F401
+            except ImportError:
+                raise LogError(
+                    "writing .mf4 logs needs asammdf (pip install asammdf); or use .blf/.asc/.log"
+                ) from None
+        try:
+            if suffix == ".asc" and lockstep:
+                self.writer: can.Listener = _LockstepASCWriter(str(path))
+            else:
+                self.writer = can.Logger(str(path))
+        except OSError as err:
+            raise LogError(f"{path}: cannot open the log for writing: {err}") from err
+        self.path = path
+        self.flush_period_s = flush_period_s
+        self._flushed_at: float | None = None
+        self._stopped = False
+
+    def on_message_received(self, msg: can.Message) -> None:
+        if self._stopped:
+            return
+        ts = msg.timestamp or 0.0
+        if self._flushed_at is None:
+            self._flushed_at = ts
+        elif ts - self._flushed_at >= self.flush_period_s * 0.999:
+            self.flush()
+            self._flushed_at = ts
+        self.writer.on_message_received(msg)
+
+    def flush(self) -> None:
+        """Write everything received so far to the OS (survives a crash of this process)."""
+        if self._stopped:
+            return
+        container = getattr(self.writer, "_flush", None)  # BLF: close the open container
+        if isinstance(self.writer, can.BLFWriter) and callable(container):
+            container()
+        fh = getattr(self.writer, "file", None)
+        if fh is not None and not fh.closed:
+            fh.flush()
+
+    def stop(self) -> None:
+        if not self._stopped:
+            self._stopped = True
+            self.writer.stop()
+
+
+def open_writer(
+    path: str | Path, *, lockstep: bool = False, flush_period_s: float = 0.001
+) -> LogWriter:
+    """A :class:`LogWriter` for ``path`` (LogError for an unknown extension, no asammdf
+    for .mf4, or a file that cannot be created)."""
+    return LogWriter(path, lockstep=lockstep, flush_period_s=flush_period_s)
+
+
+def write_log(path: str | Path, frames: Iterable[can.Message], *, lockstep: bool = True) -> Path:
+    """Write frames to a log (format by extension); deterministic ASC header if lockstep."""
+    writer = open_writer(path, lockstep=lockstep)
+    try:
+        for msg in frames:
+            writer.on_message_received(msg)
+    finally:
+        writer.stop()
+    return Path(path)
+
+
+def frame_counter(msg: can.Message) -> int | None:
+    """The E2E alive counter of a protected frame (low nibble of byte 1), else None."""
+    name = codec.load_database().get_message_by_frame_id(msg.arbitration_id).name
+    if not codec.is_protected(name) or len(msg.data) < 2:
+        return None
+    return int(msg.data[1]) & (e2e.COUNTER_MODULUS - 1)
