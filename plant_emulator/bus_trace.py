@@ -22,18 +22,19 @@ from plant_emulator.reference import Trace
 
 
 def trace_from_frames(frames: Iterable[can.Message], period_s: float, design: Design) -> Trace:
-    """Per SYNC cycle: feedback angle/rate, commanded torque, last UDE telemetry (held
+    """Per SYNC cycle: feedback angle/rate, commanded torque, last UDE telemetry (NaN
     between telemetry frames) and the emulation truth disturbance, as a Trace.
 
     Cycles are counted from the first SYNC; the 8-bit counter is unwrapped; cycles with
     no feedback frame at all are left out.
     d_true_rad_s2 holds the external disturbance from the truth frames (the bus does not
-    carry the lumped uncertainty).
+    carry the lumped uncertainty). d_hat and d_true are NaN in cycles without their frame
+    (UDE_TELEMETRY and TRUTH_DISTURBANCE run at their own DBC rates); the metrics compare
+    them only where both are present.
     """
     decoder = Decoder()
     rows: list[dict] = []
     last_counter: int | None = None
-    d_hat = (0.0, 0.0, 0.0)
     for msg in frames:
         result = decoder.decode(msg)
         if isinstance(result, Rejection):
@@ -48,8 +49,8 @@ def trace_from_frames(frames: Iterable[can.Message], period_s: float, design: De
                     "angle": [np.nan] * 3,
                     "rate": [np.nan] * 3,
                     "torque": [np.nan] * 3,
-                    "d_hat": d_hat,
-                    "dist": [0.0] * 3,
+                    "d_hat": [np.nan] * 3,
+                    "dist": [np.nan] * 3,
                 }
             )
         elif not rows:
@@ -60,8 +61,7 @@ def trace_from_frames(frames: Iterable[can.Message], period_s: float, design: De
         elif isinstance(s, TorqueCommand):
             rows[-1]["torque"] = list(s.torque_nm)
         elif isinstance(s, UdeTelemetry):
-            d_hat = s.d_hat_rad_s2
-            rows[-1]["d_hat"] = d_hat
+            rows[-1]["d_hat"] = list(s.d_hat_rad_s2)
         elif isinstance(s, TruthDisturbance):
             rows[-1]["dist"] = list(s.disturbance_rad_s2)
         elif isinstance(s, TruthAngles):

@@ -73,8 +73,11 @@ class EstimationMetrics:
 def estimation_metrics(
     t_s: np.ndarray, d_true: np.ndarray, d_hat: np.ndarray, window_start_s: float
 ) -> EstimationMetrics:
-    """UDE estimation error figures over the steady-state window."""
-    w = t_s >= window_start_s
+    """UDE estimation error figures over the steady-state window, at the samples where
+    both the estimate and the truth are known (finite)."""
+    w = (t_s >= window_start_s) & np.all(np.isfinite(d_true), axis=1) & np.all(
+        np.isfinite(d_hat), axis=1
+    )
     err = d_true[w] - d_hat[w]
     return EstimationMetrics(
         tuple(float(v) for v in np.max(np.abs(err), axis=0)),  # type: ignore[arg-type]

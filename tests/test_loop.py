@@ -384,3 +384,16 @@ def test_realtime_run_without_misses_equals_lockstep(paper):
     assert t_rt == t_ls
     # timestamps differ: real time stamps the wall clock, lockstep the cycle time
     assert [m.timestamp for m in rt.frames][:5] != [m.timestamp for m in ls.frames][:5]
+
+
+def test_bus_trace_aligns_telemetry_with_truth(paper):
+    """UDE_TELEMETRY and TRUTH_DISTURBANCE run at 10 ms: the bus trace compares them only
+    in the cycles where both were sent. The estimate follows the external disturbance
+    (2 rad/s^2) within the part of d that is not external (model error, (g - g_o) T):
+    about 0.21 rad/s^2 here; a misalignment of the two would give ~2 rad/s^2."""
+    from plant_emulator.report import design_report
+
+    run = run_hil(replace(paper, duration_s=2.0), Design.UDE)
+    est = design_report(run.trace, 1.0, estimation_key="est")["est"]
+    assert all(0.05 < e < 0.3 for e in est["peak_error_rad_s2"])
+    assert all(abs(d - 2.0) < 0.01 for d in est["peak_d_rad_s2"])
