@@ -49,6 +49,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--realtime", action="store_true", help="wall clock (default: lockstep)")
     p.add_argument("--arm", action="store_true", help="arm at start without an operator frame")
     p.add_argument("--max-hold-cycles", type=int, default=3)
+    p.add_argument(
+        "--lockstep-wait",
+        type=float,
+        default=2.0,
+        metavar="S",
+        help="lockstep: wall-clock bound of one wait for the emulator (a dead peer), s",
+    )
+    p.add_argument(
+        "--input-deadline",
+        type=float,
+        default=0.6,
+        metavar="FRACTION",
+        help="wait for the feedback up to this fraction of the period (default 0.6)",
+    )
+    p.add_argument(
+        "--busy-poll",
+        action="store_true",
+        help="real time: poll the bus without blocking (run pinned to a core: taskset -c N)",
+    )
     p.add_argument("--log", type=Path, default=None, help="log all traffic (format by extension)")
     p.add_argument("--json", action="store_true", help="print the statistics as JSON")
     return p
@@ -63,7 +82,11 @@ def main(argv: list[str] | None = None) -> int:
         duration = args.duration if args.duration is not None else scenario.duration_s
         period = scenario.sample_period_s
         loop = LoopConfig(
-            period_s=period, input_deadline_s=0.6 * period, max_hold_cycles=args.max_hold_cycles
+            period_s=period,
+            input_deadline_s=args.input_deadline * period,
+            max_hold_cycles=args.max_hold_cycles,
+            lockstep_wait_s=args.lockstep_wait,
+            busy_poll=args.busy_poll,
         )
         laws = {d: make_law(d, scenario.nominal, scenario.control) for d in Design}
         bus = open_bus(args.interface, args.channel, args.bitrate)
@@ -105,11 +128,19 @@ def main(argv: list[str] | None = None) -> int:
         "cycles": stats.cycles,
         "missed_deadlines": stats.missed_deadlines,
         "input_misses": stats.input_misses,
+        "fault_cycles": stats.fault_cycles,
         "frames_sent": stats.frames_sent,
         "frames_received": stats.frames_received,
         "last_torque_nm": list(node.last_torque_nm),
+        "timing_us": stats.timing_us(),
     }
-    print(json.dumps(summary) if args.json else " ".join(f"{k}={v}" for k, v in summary.items()))
+    if args.json:
+        print(json.dumps(summary))
+        return 0
+    timing = summary.pop("timing_us")
+    print(" ".join(f"{k}={v}" for k, v in summary.items()))
+    for name, p in timing.items():
+        print(f"{name:>16} us: p50 {p['p50']:8.1f}  p99 {p['p99']:8.1f}  max {p['max']:8.1f}")
     return 0
 
 

@@ -119,6 +119,18 @@ def frame_id(name: str) -> int:
     return int(load_database().get_message_by_name(name).frame_id)
 
 
+def frame_ids_sent_by(*nodes: str) -> frozenset[int]:
+    """IDs of the messages whose DBC sender is one of `nodes` (e.g. "CTRL"): what a node
+    transmits, so that it can drop the echoes of its own frames before decoding them."""
+    db = load_database()
+    unknown = set(nodes) - {node.name for node in db.nodes}
+    if unknown:
+        raise KeyError(f"not a node of the DBC: {sorted(unknown)}")
+    return frozenset(
+        int(m.frame_id) for m in db.messages if any(s in nodes for s in m.senders)
+    )
+
+
 # --------------------------------------------------------------------------- fault bits
 
 
@@ -545,7 +557,8 @@ def make_frame(sample: Sample, alive_counter: int, timestamp_s: float = 0.0) -> 
             counter = _as_int(alive_counter, name, _COUNTER) % e2e.COUNTER_MODULUS
         raw[_CRC] = 0
         raw[_COUNTER] = counter
-    data = spec.dbc.encode(raw, scaling=False, padding=False, strict=True)
+    # strict=False: every raw value was range-checked or clamped by _raw above
+    data = spec.dbc.encode(raw, scaling=False, padding=False, strict=False)
     if spec.protected:
         data = e2e.protect(data, raw[_COUNTER], spec.data_ids)
     frame = can.Message(timestamp=float(timestamp_s), arbitration_id=spec.frame_id,

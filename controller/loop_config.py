@@ -23,6 +23,9 @@ class LoopConfig:
     send on their own; the latest sample no older than max_sample_age_s is used).
     lockstep_wait_s: in lockstep mode, the wall-clock bound of one wait for a peer that
     runs in another process (a dead peer is detected after this long).
+    busy_poll: in real time, wait for input by polling the bus without blocking instead of
+    sleeping in the OS (a process pinned to its own core answers ~2x sooner: the kernel's
+    wake-up of a sleeping process is the larger part of a frame's latency on these VMs).
     """
 
     period_s: float = 0.001
@@ -33,6 +36,7 @@ class LoopConfig:
     input_policy: str = "sync"
     max_sample_age_s: float = 0.003
     lockstep_wait_s: float = 2.0
+    busy_poll: bool = False
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.period_s) and 0.0 < self.period_s <= 0.1):

@@ -23,6 +23,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import can
+import numpy as np
 
 from controller.codec import (
     AxisFeedback,
@@ -37,6 +38,7 @@ from controller.codec import (
     UdeTelemetry,
     VehicleRates,
     every_cycles,
+    frame_ids_sent_by,
 )
 from controller.enums import Axis, Design, LifecycleState
 from controller.laws.common import Measurement
@@ -44,8 +46,9 @@ from controller.laws.design import Law
 from controller.loop_config import LoopConfig
 from controller.model import ZERO3, Vec3
 
-# Frames this node transmits; their echoes (udp_multicast echoes) are ignored on receive.
-OWN_SAMPLES = (Sync, TorqueCommand, ControllerStatus, UdeTelemetry)
+# Frames this node transmits (DBC sender CTRL): like an acceptance filter, their IDs are
+# dropped on receive before decoding (udp_multicast echoes a node's own frames back).
+OWN_IDS = frame_ids_sent_by("CTRL")
 
 
 @dataclass
@@ -65,6 +68,26 @@ class CycleStats:
     rejected: dict[str, int] = field(default_factory=dict)
     stale_feedback: int = 0
     unknown_frames: int = 0
+    fault_cycles: list[int] = field(default_factory=list)  # cycles that latched FAULT
+
+    def timing_us(self) -> dict[str, dict[str, float]]:
+        """p50/p99/max of wake-up lateness, input wait and compute time, in microseconds."""
+        return {
+            "wakeup_lateness": _percentiles_us(self.lateness_s),
+            "input_wait": _percentiles_us(self.input_wait_s),
+            "compute": _percentiles_us(self.compute_s),
+        }
+
+
+def _percentiles_us(values_s: list[float]) -> dict[str, float]:
+    if not values_s:
+        return {"p50": 0.0, "p99": 0.0, "max": 0.0}
+    a = np.asarray(values_s) * 1e6
+    return {
+        "p50": round(float(np.percentile(a, 50)), 1),
+        "p99": round(float(np.percentile(a, 99)), 1),
+        "max": round(float(a.max()), 1),
+    }
 
 
 @dataclass
@@ -111,6 +134,7 @@ class ControllerNode:
         self.decoder = Decoder()
         self.stats = CycleStats()
         self.state = LifecycleState.INIT
+        self._cycle = 0  # k of the cycle running (or last run)
         self.faults = ControllerFault(0)
         self.law_state = laws[design].initial_state()
         self.setpoint_rad: Vec3 = ZERO3
@@ -174,8 +198,10 @@ class ControllerNode:
                     return msg
                 if not self.peer_poll():
                     break
-            remaining = deadline_s - self.clock.now_s()
             try:
+                if self.config.busy_poll:
+                    return self._poll_until(deadline_s)
+                remaining = deadline_s - self.clock.now_s()
                 return self.bus.recv(timeout=max(0.0, remaining))
             except can.CanError:
                 self.stats.send_errors += 1
@@ -189,8 +215,17 @@ class ControllerNode:
             if not self.peer_poll():
                 return None
 
+    def _poll_until(self, deadline_s: float) -> can.Message | None:
+        """Busy-poll the bus (non-blocking reads) until a frame or the deadline."""
+        while True:
+            msg = self.bus.recv(timeout=0.0)
+            if msg is not None or self.clock.now_s() >= deadline_s:
+                return msg
+
     # ----------------------------------------------------------------- inputs
     def _handle(self, msg: can.Message, k: int, inputs: _Inputs) -> None:
+        if msg.arbitration_id in OWN_IDS and not msg.is_extended_id:
+            return  # our own frame echoed back by the bus (or a conflicting node)
         result = self.decoder.decode(msg)
         if isinstance(result, Rejection):
             self._record_rx(msg)  # the log holds what the controller saw, rejected or not
@@ -204,8 +239,6 @@ class ControllerNode:
                     self.faults |= ControllerFault.FEEDBACK_REJECTED
             return
         sample = result.sample
-        if isinstance(sample, OWN_SAMPLES):
-            return  # our own frame echoed back by the bus
         self.stats.frames_received += 1
         self._record_rx(msg)
         if isinstance(sample, AxisFeedback):
@@ -271,12 +304,15 @@ class ControllerNode:
 
     def _fault(self, bit: ControllerFault) -> None:
         self.faults |= bit
+        if self.state is not LifecycleState.FAULT:
+            self.stats.fault_cycles.append(self._cycle)
         self.state = LifecycleState.FAULT
 
     # ----------------------------------------------------------------- the cycle
     def run_cycle(self, k: int) -> None:
         """One whole cycle k (the clock must already be at or past t_k)."""
         t_k = k * self.config.period_s
+        self._cycle = k
         wall0 = time.perf_counter()
         self._send(Sync(counter=k % 256))
         inputs = self._collect(k, t_k)

@@ -16,6 +16,8 @@ lockstep.
 from __future__ import annotations
 
 import math
+import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import can
@@ -35,12 +37,17 @@ from controller.codec import (
     TruthDisturbance,
     VehicleRates,
     every_cycles,
+    frame_ids_sent_by,
 )
 from controller.enums import Axis, DriveState
 from controller.errors import ConfigError
 from controller.model import ZERO3, Vec3
 from controller.scenario import Scenario
 from plant_emulator.plant import Exogenous, PlantState, rk4_step
+
+# What the emulated nodes transmit (the drives, the vehicle IMU, the emulator's truth
+# frames): dropped on receive before decoding, like a CAN controller's acceptance filter.
+OWN_IDS = frame_ids_sent_by("DRV_PHI", "DRV_PSI", "DRV_THETA", "IMU", "EMU")
 
 
 @dataclass(frozen=True, slots=True)
@@ -53,6 +60,8 @@ class EmulatorConfig:
     status_every / imu_every / truth_every: frame rates in cycles; 0 (default) takes them
     from the DBC's GenMsgCycleTime.
     silence_after_cycle: testing aid: stop answering after this cycle (None = never).
+    look_ahead: integrate a period as soon as its command arrives (see _look_ahead);
+    False integrates at the next SYNC. The frames are the same either way.
     """
 
     period_s: float = 0.001
@@ -66,6 +75,7 @@ class EmulatorConfig:
     imu_every: int = 0
     truth_every: int = 0
     silence_after_cycle: int | None = None
+    look_ahead: bool = True
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.period_s) and self.period_s > 0):
@@ -89,6 +99,7 @@ class EmulatorStats:
     rejected: int = 0
     frames_sent: int = 0
     watchdog_trips: int = 0
+    look_ahead_used: int = 0  # periods integrated before their SYNC (see _look_ahead)
 
 
 @dataclass
@@ -126,6 +137,8 @@ class EmulatorNode:
         self.applied_nm: Vec3 = ZERO3  # torque acting now
         self.pending: TorqueCommand | None = None  # valid command for the current cycle
         self.cycle: int | None = None  # k of the last SYNC
+        # (k_prev, torque before, torque after, state at t_{k_prev+1}): see _look_ahead
+        self._ahead: tuple[int, Vec3, Vec3, PlantState] | None = None
         self.rng = np.random.default_rng(config.noise_seed)
         self.silenced = False
         self._reported: dict[Axis, tuple[DriveState, DriveFault]] = {}
@@ -149,6 +162,8 @@ class EmulatorNode:
     # ------------------------------------------------------------------ input
     def handle(self, msg: can.Message) -> bool:
         """Process one frame; True if frames were sent in answer."""
+        if msg.arbitration_id in OWN_IDS and not msg.is_extended_id:
+            return False  # an echo of our own frame
         result = self.decoder.decode(msg)
         if isinstance(result, Rejection):
             if result.check.name != "UNKNOWN_ID":
@@ -178,6 +193,8 @@ class EmulatorNode:
             return
         if cmd.counter % 16 == self.cycle % 16 and self.pending is None:
             self.pending = cmd
+            if self.config.look_ahead:
+                self._look_ahead(self.cycle)
         else:
             self.stats.late_commands += 1
 
@@ -222,6 +239,10 @@ class EmulatorNode:
                     drive.state = DriveState.FAULT
                     drive.faults |= DriveFault.WATCHDOG
                     self.stats.watchdog_trips += 1
+        return self._limited(target)
+
+    def _limited(self, target: Vec3) -> Vec3:
+        """`target` as the drives apply it: clamped to the torque limit, 0 unless ENABLED."""
         out = []
         for axis, value in zip(Axis, target, strict=True):
             limit = self.config.torque_limit_nm[axis]
@@ -231,23 +252,36 @@ class EmulatorNode:
                 out.append(min(max(value, -limit), limit))
         return (out[0], out[1], out[2])
 
-    def _advance(self, k_prev: int, k: int) -> None:
+    def _integrate_period(self, k_prev: int, new_torque: Vec3) -> PlantState:
+        """The state at t_{k_prev+1}: the applied torque until t_{k_prev} + delay, then
+        new_torque (pure: reads self.state, self.applied_nm, changes nothing)."""
         period, delay = self.config.period_s, self.config.actuation_delay_s
         t = k_prev * period
-        new_torque = self._command_torque()
+        state = self.state
         if delay > 0.0:
-            self.state = rk4_step(self.plant, self.exo, self.state, t, self.applied_nm, delay, 1)
-        self.state = rk4_step(
-            self.plant,
-            self.exo,
-            self.state,
-            t + delay,
-            new_torque,
-            period - delay,
-            self.config.substeps,
+            state = rk4_step(self.plant, self.exo, state, t, self.applied_nm, delay, 1)
+        return rk4_step(
+            self.plant, self.exo, state, t + delay, new_torque, period - delay, self.config.substeps
         )
+
+    def _look_ahead(self, k_prev: int) -> None:
+        """A valid command for cycle k_prev arrived: integrate to t_{k_prev+1} now, in the
+        idle time before SYNC(k_prev+1), so that the answer to that SYNC is only frames.
+        Speculative: _advance uses it only if the torque it then applies is the same."""
+        torque = self._limited(self.pending.torque_nm)
+        self._ahead = (k_prev, self.applied_nm, torque, self._integrate_period(k_prev, torque))
+
+    def _advance(self, k_prev: int, k: int) -> None:
+        new_torque = self._command_torque()
+        ahead, self._ahead = self._ahead, None
+        if ahead is not None and ahead[:3] == (k_prev, self.applied_nm, new_torque):
+            self.state = ahead[3]
+            self.stats.look_ahead_used += 1
+        else:
+            self.state = self._integrate_period(k_prev, new_torque)
         self.applied_nm = new_torque
         # cycles skipped by the controller (k > k_prev + 1): hold the torque
+        period = self.config.period_s
         for j in range(k_prev + 1, k):
             self.state = rk4_step(
                 self.plant,
@@ -303,15 +337,31 @@ class EmulatorNode:
             )
 
     # ------------------------------------------------------------------ own process
-    def serve(self, idle_timeout_s: float, max_cycles: int | None = None) -> None:
+    def serve(
+        self,
+        idle_timeout_s: float,
+        max_cycles: int | None = None,
+        now_s: Callable[[], float] = time.monotonic,
+        busy_poll: bool = False,
+    ) -> None:
         """Blocking service loop for a separate process: returns when no SYNC came for
-        idle_timeout_s (the controller is gone: torque is removed) or after max_cycles."""
+        idle_timeout_s of `now_s` time (the controller is gone: torque is removed), or after
+        answering max_cycles SYNCs. Only SYNC resets the timeout: other nodes talking on the
+        bus do not keep a lost controller's torque applied. busy_poll: read the bus without
+        blocking in a loop (for a process on its own core: it answers sooner)."""
+        last_sync_s = now_s()
         while max_cycles is None or self.stats.syncs < max_cycles:
-            msg = self.bus.recv(timeout=idle_timeout_s)
-            if msg is None:
-                self.remove_torque()
-                return
+            msg = None
+            while msg is None:
+                remaining_s = last_sync_s + idle_timeout_s - now_s()
+                if remaining_s <= 0.0:
+                    self.remove_torque()
+                    return
+                msg = self.bus.recv(timeout=0.0 if busy_poll else remaining_s)
+            syncs = self.stats.syncs
             self.handle(msg)
+            if self.stats.syncs != syncs:
+                last_sync_s = now_s()
 
     def remove_torque(self) -> None:
         """Lost controller: drives to FAULT (WATCHDOG), torque 0, status sent once."""

@@ -34,6 +34,17 @@ def build_parser() -> argparse.ArgumentParser:
         default=2.0,
         help="no SYNC for this long (s): the controller is gone, remove torque, exit",
     )
+    p.add_argument(
+        "--max-cycles",
+        type=int,
+        default=None,
+        help="answer this many SYNCs, then exit (a drive that dies on cue, for tests)",
+    )
+    p.add_argument(
+        "--busy-poll",
+        action="store_true",
+        help="poll the bus without blocking (run pinned to a core of its own: taskset -c N)",
+    )
     p.add_argument("--actuation-delay", type=float, default=0.0002, help="s")
     p.add_argument("--watchdog-cycles", type=int, default=5)
     p.add_argument(
@@ -77,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
                     RealtimeClock(), args.free_running, args.duration or scenario.duration_s
                 )
             else:
-                emu.serve(args.idle_timeout)
+                emu.serve(args.idle_timeout, args.max_cycles, busy_poll=args.busy_poll)
         finally:
             bus.shutdown()
     except GimbalError as err:

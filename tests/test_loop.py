@@ -117,6 +117,7 @@ def test_emulator_silenced_faults_controller_with_zero_torque(paper):
     first_fault = silence_after + hold + 1
     assert any(abs(v) > 100 for v in torques[first_fault - 1].torque_nm)
     assert all(t.torque_nm == (0.0, 0.0, 0.0) for t in torques[first_fault:])
+    assert run.controller.fault_cycles == [first_fault]  # latched once, at that cycle
     statuses = _decoded(run.frames, ControllerStatus)
     assert statuses[-1].state is LifecycleState.FAULT
     assert statuses[-1].fault_bits & ControllerFault.FEEDBACK_TIMEOUT
@@ -145,8 +146,8 @@ class _DropTorque(can.BusABC):
         super().shutdown()
 
 
-def _pair(paper, design=Design.UDE, emu_cfg=None, ctrl_wrap=None, loop=None):
-    ch = f"test-loop-{id(paper)}-{np.random.default_rng().integers(1 << 30)}"
+def _pair(paper, design=Design.UDE, emu_cfg=None, ctrl_wrap=None, loop=None, channel=None):
+    ch = channel or f"test-loop-{id(paper)}-{np.random.default_rng().integers(1 << 30)}"
     cbus = can.Bus(interface="virtual", channel=ch, preserve_timestamps=True)
     ebus = can.Bus(interface="virtual", channel=ch, preserve_timestamps=True)
     emu = EmulatorNode(ebus, paper, emu_cfg or EmulatorConfig())
@@ -397,3 +398,56 @@ def test_bus_trace_aligns_telemetry_with_truth(paper):
     est = design_report(run.trace, 1.0, estimation_key="est")["est"]
     assert all(0.05 < e < 0.3 for e in est["peak_error_rad_s2"])
     assert all(abs(d - 2.0) < 0.01 for d in est["peak_d_rad_s2"])
+
+
+def _frames_with_look_ahead(paper, look_ahead, ctrl_wrap=None, cycles=300):
+    node, emu, rec, buses = _pair(
+        paper, ctrl_wrap=ctrl_wrap, emu_cfg=EmulatorConfig(look_ahead=look_ahead)
+    )
+    try:
+        _arm(node)
+        node.run(cycles)
+        emu.poll()
+    finally:
+        for b in buses:
+            b.shutdown()
+    return [(m.arbitration_id, bytes(m.data)) for m in rec.frames], emu.stats
+
+
+@pytest.mark.parametrize("drop_after", [None, 100])
+def test_look_ahead_integration_gives_the_same_frames(paper, drop_after):
+    """The emulator integrates a period when its command arrives (before the next SYNC):
+    an optimisation of the answer latency, which must not change a bit on the bus; where
+    the torque differs at the SYNC (no command: the watchdog holds or removes torque) it
+    integrates again."""
+    wrap = None if drop_after is None else (lambda b: _DropTorque(b, after=drop_after))
+    eager, eager_stats = _frames_with_look_ahead(paper, True, wrap)
+    lazy, lazy_stats = _frames_with_look_ahead(paper, False, wrap)
+    assert eager == lazy
+    assert lazy_stats.look_ahead_used == 0
+    assert eager_stats.look_ahead_used == eager_stats.commands_applied > 0
+    if drop_after is not None:
+        assert eager_stats.missing_commands > 0 and eager_stats.watchdog_trips == 3
+
+
+@pytest.mark.parametrize("busy_poll", [False, True])
+def test_serve_times_out_on_sync_only(paper, busy_poll):
+    """Another node keeps talking, the controller is gone: the emulator still removes
+    torque idle_timeout_s after the last SYNC (a fake clock, no sleeping)."""
+    node, emu, rec, buses = _pair(paper, channel="test-serve-sync-only")
+    other = can.Bus(interface="virtual", channel="test-serve-sync-only")
+    clock = iter(i * 0.01 for i in range(10_000))
+    try:
+        _arm(node)
+        node.run(50)
+        for _ in range(100):  # a frame of an ID the DBC does not define, every "10 ms"
+            other.send(can.Message(arbitration_id=0x7FF, data=b"\x00", is_extended_id=False))
+        emu.serve(idle_timeout_s=0.3, now_s=lambda: next(clock), busy_poll=busy_poll)
+        assert emu.applied_nm == (0.0, 0.0, 0.0)
+        assert emu.stats.watchdog_trips == 3
+        # it stopped after 0.3 s of fake time: frames of the other node are left unread
+        assert emu.bus.recv(timeout=0.0) is not None
+    finally:
+        other.shutdown()
+        for b in buses:
+            b.shutdown()

@@ -7,8 +7,6 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from controller.enums import Design
 from controller.loop_config import LoopConfig
 from controller.scenario import load_scenario
@@ -49,17 +47,6 @@ def add_subparser(subparsers) -> None:
     p.set_defaults(func=_do_run)
 
 
-def _percentiles(values: list[float]) -> dict[str, float]:
-    if not values:
-        return {"p50": 0.0, "p99": 0.0, "max": 0.0}
-    a = np.asarray(values) * 1e6
-    return {
-        "p50": round(float(np.percentile(a, 50)), 1),
-        "p99": round(float(np.percentile(a, 99)), 1),
-        "max": round(float(a.max()), 1),
-    }
-
-
 def run_report(result: RunResult, window_start_s: float) -> dict[str, Any]:
     """The run's report as JSON-ready data."""
     rep = design_report(result.trace, window_start_s)
@@ -72,12 +59,9 @@ def run_report(result: RunResult, window_start_s: float) -> dict[str, Any]:
             "cycles": c.cycles,
             "missed_deadlines": c.missed_deadlines,
             "input_misses": c.input_misses,
+            "fault_cycles": c.fault_cycles,
             "held_cycles": c.held_cycles,
-            "timing_us": {
-                "wakeup_lateness": _percentiles(c.lateness_s),
-                "input_wait": _percentiles(c.input_wait_s),
-                "compute": _percentiles(c.compute_s),
-            },
+            "timing_us": c.timing_us(),
             "frames": {
                 "controller_sent": c.frames_sent,
                 "controller_received": c.frames_received,

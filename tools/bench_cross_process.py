@@ -1,0 +1,114 @@
+"""Benchmark: the controller and the emulator as two OS processes in real time.
+
+    .venv/bin/python tools/bench_cross_process.py [--seconds 10] [--design ude]
+
+Each configuration runs `gimbal-emulator` and `gimbal-controller --realtime` on python-can's
+udp_multicast bus inside a private network namespace (tools/netns-run.sh), each process
+pinned to a core of its own (taskset), and prints the controller's cycle statistics and the
+emulator's counters. The configurations run one after the other in this one invocation, so
+their figures can be compared; it asserts nothing (timing belongs in benchmarks, never in
+the test suite: these machines are shared and noisy).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+GROUP = "239.74.163.2"
+CONFIGS = {
+    "blocking waits, input deadline 0.6 T": ([], []),
+    "busy-poll, input deadline 0.6 T": (["--busy-poll"], ["--busy-poll"]),
+    "busy-poll, input deadline 0.8 T": (["--busy-poll", "--input-deadline", "0.8"], ["--busy-poll"]),
+}
+SCRIPT = r"""
+set -u
+taskset -c 1 "$PY" -m plant_emulator.emulator_cli -i udp_multicast -c "$GROUP" \
+    --idle-timeout 3 $EMU_ARGS > "$OUT/emu.json" 2> "$OUT/emu.err" &
+E=$!
+# wait until the emulator has joined the group (a frame sent before is lost)
+for i in $(seq 1000); do
+    grep -q "$GROUP_HEX" /proc/net/igmp && break
+    sleep 0.01
+done
+taskset -c 0 "$PY" -m controller.cli -i udp_multicast -c "$GROUP" --realtime --arm \
+    --design "$DESIGN" --duration "$SECONDS_RUN" --json $CTRL_ARGS \
+    > "$OUT/ctrl.json" 2> "$OUT/ctrl.err"
+wait $E
+"""
+
+
+def _group_hex() -> str:
+    import socket
+
+    return f"{int.from_bytes(socket.inet_aton(GROUP), sys.byteorder):08X}"
+
+
+def run_one(ctrl_args: list[str], emu_args: list[str], seconds: float, design: str) -> dict:
+    with tempfile.TemporaryDirectory() as out:
+        env = dict(
+            os.environ,
+            PY=sys.executable,
+            GROUP=GROUP,
+            GROUP_HEX=_group_hex(),
+            OUT=out,
+            DESIGN=design,
+            SECONDS_RUN=str(seconds),
+            CTRL_ARGS=" ".join(ctrl_args),
+            EMU_ARGS=" ".join(emu_args),
+            PYTHONPATH=str(ROOT),
+        )
+        subprocess.run(
+            [str(ROOT / "tools" / "netns-run.sh"), "bash", "-c", SCRIPT],
+            env=env,
+            cwd=ROOT,
+            check=True,
+            timeout=seconds + 60,
+        )
+        texts = {n: (Path(out) / n).read_text() for n in ("ctrl.json", "emu.json")}
+        errs = (Path(out) / "ctrl.err").read_text() + (Path(out) / "emu.err").read_text()
+    if not texts["ctrl.json"].strip() or not texts["emu.json"].strip():
+        raise RuntimeError(f"a process printed no summary:\n{errs}")
+    return {
+        "controller": json.loads(texts["ctrl.json"].splitlines()[-1]),
+        "emulator": json.loads(texts["emu.json"].splitlines()[-1]),
+    }
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--design", default="ude", choices=["pd", "fl", "ude"])
+    args = ap.parse_args()
+    if shutil.which("taskset") is None or (os.cpu_count() or 1) < 2:
+        print("needs taskset and 2 cores", file=sys.stderr)
+        return 2
+    print(f"{args.seconds:g} s at 1 kHz, design {args.design}, two processes on udp_multicast")
+    for name, (ctrl_args, emu_args) in CONFIGS.items():
+        r = run_one(ctrl_args, emu_args, args.seconds, args.design)
+        c, e = r["controller"], r["emulator"]
+        print(f"\n{name}:")
+        print(
+            f"  controller: final state {c['state']} (fault bits {c['fault_bits']}, "
+            f"latched at cycle {c['fault_cycles']}), "
+            f"cycles {c['cycles']}, missed deadlines {c['missed_deadlines']}, "
+            f"input misses {c['input_misses']}"
+        )
+        for what, p in c["timing_us"].items():
+            print(f"  {what:>16} us: p50 {p['p50']:8.1f}  p99 {p['p99']:8.1f}  max {p['max']:8.1f}")
+        print(
+            f"  emulator: syncs {e['syncs']}, commands applied {e['commands_applied']}, "
+            f"late {e['late_commands']}, missing {e['missing_commands']}"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
