@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import can
 import pytest
-from cantools.autosar.end_to_end import check_profile2_crc
+from cantools.autosar.end_to_end import check_profile2_crc, compute_profile2_crc
 from crccheck.crc import Crc8Autosar
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from controller import codec, e2e
 from controller.codec import Decoder, Encoder, RejectReason, make_frame
@@ -174,3 +176,15 @@ def test_torque_counter_is_cycle_counter_mod_16():
     assert [r.counter_gap for r in (r1, r2, r3, r4)] == [0, 0, 0, 2]
     rep = dec.decode(make_frame(codec.TorqueCommand(19, (0.0, 0.0, 0.0)), 0).message)
     assert isinstance(rep, codec.Rejection) and rep.check is RejectReason.COUNTER_REPEATED
+
+
+@settings(max_examples=500, deadline=None)
+@given(
+    payload=st.binary(min_size=2, max_size=64),
+    data_ids=st.lists(st.integers(0, 255), min_size=16, max_size=16),
+)
+def test_table_crc_equals_cantools_profile2_crc(payload, data_ids):
+    """The table-driven CRC is cantools' (crccheck's bitwise) profile-2 CRC, bit for bit."""
+    expected = compute_profile2_crc(payload, data_ids[payload[1] & 0x0F])
+    assert e2e.compute_crc(payload, data_ids) == expected
+    assert e2e.compute_crc(bytearray(payload), tuple(data_ids)) == expected

@@ -26,7 +26,10 @@ GROUP = "239.74.163.2"
 CONFIGS = {
     "blocking waits, input deadline 0.6 T": ([], []),
     "busy-poll, input deadline 0.6 T": (["--busy-poll"], ["--busy-poll"]),
-    "busy-poll, input deadline 0.8 T": (["--busy-poll", "--input-deadline", "0.8"], ["--busy-poll"]),
+    "busy-poll, input deadline 0.8 T": (
+        ["--busy-poll", "--input-deadline", "0.8"],
+        ["--busy-poll"],
+    ),
 }
 SCRIPT = r"""
 set -u
