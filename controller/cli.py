@@ -22,6 +22,7 @@ from controller.errors import GimbalError
 from controller.laws.design import make_law
 from controller.loop_config import LoopConfig
 from controller.model import ZERO3
+from controller.rt_process import freeze_heap
 from controller.runtime import ControllerNode
 from controller.scenario import load_scenario
 
@@ -54,14 +55,16 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         default=2.0,
         metavar="S",
-        help="lockstep: wall-clock bound of one wait for the emulator (a dead peer), s",
+        help="lockstep: wall-clock bound of a cycle's wait for the feedback, s "
+        "(a dead emulator costs this per cycle until --max-hold-cycles runs out)",
     )
     p.add_argument(
         "--input-deadline",
         type=float,
         default=0.6,
         metavar="FRACTION",
-        help="wait for the feedback up to this fraction of the period (default 0.6)",
+        help="--realtime: wait for the feedback up to this fraction of the period "
+        "(default 0.6; lockstep waits until it has arrived)",
     )
     p.add_argument(
         "--busy-poll",
@@ -112,6 +115,7 @@ def main(argv: list[str] | None = None) -> int:
                 )
             )
         try:
+            freeze_heap()
             stats = node.run(int(round(duration / period)))
         finally:
             node.shutdown()

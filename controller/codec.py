@@ -41,9 +41,10 @@ Encoding: physical values outside the DBC ``[minimum, maximum]`` are clamped to 
 (the raw value that encodes to it) and reported in :attr:`Encoded.clamped`; NaN/inf raise
 :class:`~controller.errors.CodecError`.  Counters (SYNC counter, cycle and overrun counts)
 wrap modulo their field width; the TORQUE_CMD alive counter is the cycle counter mod 16.
-Encoding goes through cantools with raw integers (``scaling=False, strict=True``), so no
-float comparison at the range limit (cantools issue #370) and no out-of-range raw value
-that would corrupt neighbouring signals (issue #786) can occur.
+Encoding goes through cantools with raw integers (``scaling=False``), so there is no
+float comparison at the range limit (cantools issue #370); every raw value is range-checked
+or clamped here before cantools sees it (so ``strict=False``, which is 3x faster), so no
+out-of-range raw value that would corrupt neighbouring signals (issue #786) can occur.
 """
 
 from __future__ import annotations

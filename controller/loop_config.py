@@ -21,8 +21,9 @@ class LoopConfig:
     UDE_TELEMETRY frames; 0 (default) takes them from the DBC's GenMsgCycleTime.
     input_policy: "sync" (drives answer SYNC(k) with feedback k) or "free_running" (drives
     send on their own; the latest sample no older than max_sample_age_s is used).
-    lockstep_wait_s: in lockstep mode, the wall-clock bound of one wait for a peer that
-    runs in another process (a dead peer is detected after this long).
+    lockstep_wait_s: in lockstep mode against a peer in another process, the wall-clock
+    bound of a cycle's wait for its feedback, s (frames of other nodes do not extend it):
+    a dead peer costs this long per cycle until max_hold_cycles runs out and FAULT.
     busy_poll: in real time, wait for input by polling the bus without blocking instead of
     sleeping in the OS (a process pinned to its own core answers ~2x sooner: the kernel's
     wake-up of a sleeping process is the larger part of a frame's latency on these VMs).

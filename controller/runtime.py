@@ -189,8 +189,9 @@ class ControllerNode:
             )
         )
 
-    def _recv(self, deadline_s: float) -> can.Message | None:
-        """Next frame before the deadline, or None."""
+    def _recv(self, deadline_s: float, wall_deadline_s: float) -> can.Message | None:
+        """Next frame before the deadline (clock time; in lockstep with a peer in another
+        process, wall_deadline_s of time.monotonic()), or None."""
         if self.clock.realtime:
             while self.peer_poll is not None and self.clock.now_s() < deadline_s:
                 msg = self.bus.recv(timeout=0.0)
@@ -211,7 +212,14 @@ class ControllerNode:
             if msg is not None:
                 return msg
             if self.peer_poll is None:
-                return self.bus.recv(timeout=self.config.lockstep_wait_s)
+                remaining = wall_deadline_s - time.monotonic()
+                if remaining <= 0.0:
+                    return None
+                try:
+                    return self.bus.recv(timeout=remaining)
+                except can.CanError:
+                    self.stats.send_errors += 1
+                    return None
             if not self.peer_poll():
                 return None
 
@@ -258,8 +266,11 @@ class ControllerNode:
     def _collect(self, k: int, t_k: float) -> _Inputs:
         inputs = _Inputs()
         deadline = t_k + self.config.input_deadline_s
+        # lockstep against another process: one wall-clock bound for the whole wait, so
+        # that other nodes' frames do not keep a dead peer's cycle waiting
+        wall_deadline = time.monotonic() + self.config.lockstep_wait_s
         while len(inputs.feedback) < 3 or self.config.input_policy == "free_running":
-            msg = self._recv(deadline)
+            msg = self._recv(deadline, wall_deadline)
             if msg is None:
                 break
             self._handle(msg, k, inputs)

@@ -99,6 +99,7 @@ class EmulatorStats:
     rejected: int = 0
     frames_sent: int = 0
     watchdog_trips: int = 0
+    bus_errors: int = 0  # receive errors in serve()
     look_ahead_used: int = 0  # periods integrated before their SYNC (see _look_ahead)
 
 
@@ -357,7 +358,12 @@ class EmulatorNode:
                 if remaining_s <= 0.0:
                     self.remove_torque()
                     return
-                msg = self.bus.recv(timeout=0.0 if busy_poll else remaining_s)
+                try:
+                    msg = self.bus.recv(timeout=0.0 if busy_poll else remaining_s)
+                except can.CanError:  # a bus error is not a SYNC: the timeout runs on
+                    self.stats.bus_errors += 1
+                    msg = None
+                    time.sleep(min(0.001, max(remaining_s, 0.0)))
             syncs = self.stats.syncs
             self.handle(msg)
             if self.stats.syncs != syncs:

@@ -14,6 +14,7 @@ from pathlib import Path
 from controller.bus import add_bus_arguments, open_bus
 from controller.clock import RealtimeClock
 from controller.errors import GimbalError
+from controller.rt_process import freeze_heap
 from controller.scenario import load_scenario
 from plant_emulator.emulator import EmulatorConfig, EmulatorNode
 from plant_emulator.exo_replay import load_exogenous
@@ -83,6 +84,7 @@ def main(argv: list[str] | None = None) -> int:
         exo = load_exogenous(args.exo, period_s=cfg.period_s) if args.exo else None
         emu = EmulatorNode(bus, scenario, cfg, recorder=writer, exo=exo)
         try:
+            freeze_heap()
             if args.free_running:
                 emu.serve_free_running(
                     RealtimeClock(), args.free_running, args.duration or scenario.duration_s
@@ -106,6 +108,7 @@ def main(argv: list[str] | None = None) -> int:
                 "late_commands": s.late_commands,
                 "missing_commands": s.missing_commands,
                 "watchdog_trips": s.watchdog_trips,
+                "bus_errors": s.bus_errors,
                 "frames_sent": s.frames_sent,
                 "final_angle_rad": list(emu.state.angle_rad),
             }

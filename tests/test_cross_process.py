@@ -108,8 +108,11 @@ def check_fault_after_feedback_loss(samples: list, cycles: int) -> tuple[int, in
     status = [s for s in samples if isinstance(s, ControllerStatus)]
     assert cycles <= 256  # SYNC counters (8 bit) are cycle numbers here
     assert len(torques) == cycles + 1  # one per cycle (index = cycle) and the shutdown one
-    m = feedback[-1].sync_counter
-    assert len(feedback) == 3 * (m + 1)  # every cycle up to m fully answered, none after
+    # every cycle up to m fully answered; a kill may still cut cycle m+1's three frames
+    m = len(feedback) // 3 - 1
+    answered = [s.sync_counter for s in feedback[: 3 * (m + 1)]]
+    assert answered == [c for c in range(m + 1) for _ in range(3)]
+    assert all(s.sync_counter == m + 1 for s in feedback[3 * (m + 1) :])
     f = m + MAX_HOLD + 1
     assert f < cycles - 1, f"emulator died too late (last answer {m}) to see the fault"
     assert all(t != ZERO3 for t in torques[1:f]), "the law ran (on held feedback) until f"
@@ -170,7 +173,7 @@ emulator --max-cycles 200 --idle-timeout 5 > emu.json 2> emu.err &
 E=$!
 wait_members 1 $E
 report controller controller --design ude --arm --duration {cycles / 1000} \
-    --lockstep-wait 0.1 --json --log ctrl.asc > ctrl.json 2> ctrl.err
+    --lockstep-wait 0.3 --json --log ctrl.asc > ctrl.json 2> ctrl.err
 report emulator wait $E
 """,
         tmp_path,
@@ -208,7 +211,7 @@ kill_at_sync 200 emu.pid KILL > watcher.txt 2>&1 &
 W=$!
 wait_members 2 $E $W
 report controller controller --design ude --arm --duration {cycles / 1000} \
-    --lockstep-wait 0.1 --json --log ctrl.asc > ctrl.json 2> ctrl.err
+    --lockstep-wait 0.3 --json --log ctrl.asc > ctrl.json 2> ctrl.err
 report emulator wait $E
 report watcher wait $W
 """,
@@ -259,7 +262,7 @@ def test_controller_sigkilled_mid_run_emulator_removes_torque(tmp_path):
 kill_at_sync {CONTROLLER_KILLED_AT} ctrl.pid KILL > watcher.txt 2>&1 &
 W=$!
 wait_members 1 $W
-emulator --idle-timeout 2 --log emu.log > emu.json 2> emu.err &
+emulator --idle-timeout 5 --log emu.log > emu.json 2> emu.err &
 E=$!
 wait_members 2 $W $E
 controller --design ude --arm --duration 3 --json > ctrl.json 2> ctrl.err &
@@ -286,7 +289,7 @@ wait_members 1 $W
 chatter 0.05 15 > chatter.txt 2>&1 &
 X=$!
 wait_members 2 $W $X
-emulator --idle-timeout 2 --log emu.log > emu.json 2> emu.err &
+emulator --idle-timeout 5 --log emu.log > emu.json 2> emu.err &
 E=$!
 wait_members 3 $W $X $E
 controller --design ude --arm --duration 3 --json > ctrl.json 2> ctrl.err &

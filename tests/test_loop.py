@@ -451,3 +451,38 @@ def test_serve_times_out_on_sync_only(paper, busy_poll):
         other.shutdown()
         for b in buses:
             b.shutdown()
+
+
+def test_lockstep_wait_bounds_the_cycle_not_each_frame(paper):
+    """Lockstep against a peer in another process that is gone, while another node keeps
+    sending: each cycle still ends lockstep_wait_s after it began (frames of other nodes
+    do not restart the wait), so the loop goes on (and would FAULT after max_hold)."""
+    import threading
+
+    channel = "test-lockstep-wait-chatter"
+    ctrl_bus = can.Bus(interface="virtual", channel=channel)
+    other = can.Bus(interface="virtual", channel=channel)
+    stop = threading.Event()
+    sent = []
+
+    def chatter():
+        while not stop.wait(0.01) and len(sent) < 3000:  # at most ~30 s
+            other.send(can.Message(arbitration_id=0x7FF, data=b"\x01", is_extended_id=False))
+            sent.append(1)
+
+    laws = {d: make_law(d, paper.nominal, paper.control) for d in Design}
+    node = ControllerNode(
+        ctrl_bus, laws, Design.UDE, LoopConfig(lockstep_wait_s=0.2), LockstepClock()
+    )
+    thread = threading.Thread(target=chatter, daemon=True)
+    thread.start()
+    try:
+        stats = node.run(5)
+    finally:
+        stop.set()
+        thread.join()
+        ctrl_bus.shutdown()
+        other.shutdown()
+    assert stats.cycles == 5 and stats.input_misses == 5
+    assert stats.unknown_frames > 0  # the chatter did reach the controller ...
+    assert len(sent) < 3000  # ... and the run ended while it was still going on
