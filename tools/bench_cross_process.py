@@ -30,7 +30,40 @@ CONFIGS = {
         ["--busy-poll", "--input-deadline", "0.8"],
         ["--busy-poll"],
     ),
+    "busy-poll, input deadline 0.8 T, --max-hold-cycles 20": (
+        ["--busy-poll", "--input-deadline", "0.8", "--max-hold-cycles", "20"],
+        ["--busy-poll"],
+    ),
 }
+STALL_PROBE = r"""
+import sys, time
+end = time.perf_counter() + float(sys.argv[1])
+last, gaps = time.perf_counter(), []
+while last < end:
+    now = time.perf_counter()
+    if now - last > 0.001:
+        gaps.append(now - last)
+    last = now
+print(len(gaps), sum(g > 0.003 for g in gaps), max(gaps, default=0.0))
+"""
+
+
+def machine_stalls(seconds: float) -> list[tuple[int, int, float]]:
+    """A bare spin loop on each core for `seconds`: (gaps > 1 ms, gaps > 3 ms, longest s).
+    A gap is time the process did not run at all: what the machine takes from any loop."""
+    procs = [
+        subprocess.Popen(
+            ["taskset", "-c", str(core), sys.executable, "-c", STALL_PROBE, str(seconds)],
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        for core in (0, 1)
+    ]
+    out = []
+    for proc in procs:
+        n1, n3, longest = proc.communicate(timeout=seconds + 30)[0].split()
+        out.append((int(n1), int(n3), float(longest)))
+    return out
 SCRIPT = r"""
 set -u
 taskset -c 1 "$PY" -m plant_emulator.emulator_cli -i udp_multicast -c "$GROUP" \
@@ -94,6 +127,11 @@ def main() -> int:
         print("needs taskset and 2 cores", file=sys.stderr)
         return 2
     print(f"{args.seconds:g} s at 1 kHz, design {args.design}, two processes on udp_multicast")
+    for core, (n1, n3, longest) in enumerate(machine_stalls(args.seconds)):
+        print(
+            f"machine, core {core}: a bare spin loop stalled {n1} times > 1 ms, {n3} > 3 ms, "
+            f"longest {longest * 1e3:.1f} ms in {args.seconds:g} s"
+        )
     for name, (ctrl_args, emu_args) in CONFIGS.items():
         r = run_one(ctrl_args, emu_args, args.seconds, args.design)
         c, e = r["controller"], r["emulator"]

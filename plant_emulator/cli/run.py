@@ -112,6 +112,8 @@ def _do_run(args) -> int:
         f"design {rep['design']}  final state {rep['state']}  cycles {rep['cycles']}  "
         f"missed deadlines {rep['missed_deadlines']}  input misses {rep['input_misses']}"
     )
+    if rep["fault_cycles"]:
+        print(f"FAULT (bits 0x{rep['fault_bits']:02X}) latched at cycle(s) {rep['fault_cycles']}")
     print(f"peak e_ss (deg, t >= {start:g} s): {rep['peak_ess_deg']}")
     print(
         f"settling time (s): {rep['settling_time_s']}   peak torque (N m): {rep['peak_torque_nm']}"
