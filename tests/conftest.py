@@ -1,14 +1,25 @@
-"""Shared fixtures: the repository root and the paper scenario (loaded once)."""
+"""Shared fixtures: the repository root and the paper scenario (loaded once).
+
+Hypothesis runs derandomized by default (the same examples on every run and machine, so a
+red CI is a real regression, not the luck of a seed); `HYPOTHESIS_PROFILE=explore` draws
+fresh random examples on each run, to look for new failures.
+"""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 from controller.scenario import Scenario, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
+
+settings.register_profile("default", derandomize=True)
+settings.register_profile("explore", derandomize=False)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
 
 
 @pytest.fixture(scope="session")

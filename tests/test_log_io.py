@@ -274,8 +274,8 @@ def test_random_corruption_never_tracebacks(tmp_path, data):
             text.insert(i, data.draw(st.sampled_from(b"0F .\n")))
         else:
             del text[i:]
-            if not text:
-                text = bytearray(b"x")
+        if not text:  # keep something to damage further (and a file to read)
+            text = bytearray(b"x")
     path = tmp_path / "fuzz.asc"
     path.write_bytes(bytes(text))
     try:
