@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test lint venv clean
+.PHONY: demo test test-vcan lint venv clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -19,6 +19,12 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest -q
+
+# the SocketCAN tier: boots a small qemu VM with a CAN-enabled kernel and vcan0 (the host
+# kernel has no CAN); slow (software emulation), not part of `make test`
+test-vcan: $(STAMP)
+	tools/run-in-vcan-vm.sh --setup
+	tools/run-in-vcan-vm.sh -- $(PY) -m pytest -q -m vcan -p no:cacheprovider
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
