@@ -55,8 +55,8 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         default=2.0,
         metavar="S",
-        help="lockstep: wall-clock bound of a cycle's wait for the feedback, s "
-        "(a dead emulator costs this per cycle until --max-hold-cycles runs out)",
+        help="lockstep: wall-clock bound of a cycle's wait for the feedback, s; after "
+        "--max-hold-cycles without it (FAULT) cycles stop waiting",
     )
     p.add_argument(
         "--input-deadline",
@@ -135,6 +135,9 @@ def main(argv: list[str] | None = None) -> int:
         "fault_cycles": stats.fault_cycles,
         "frames_sent": stats.frames_sent,
         "frames_received": stats.frames_received,
+        "send_errors": stats.send_errors,
+        "recv_errors": stats.recv_errors,
+        "lockstep_timeouts": stats.lockstep_timeouts,
         "last_torque_nm": list(node.last_torque_nm),
         "timing_us": stats.timing_us(),
     }

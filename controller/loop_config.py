@@ -22,8 +22,10 @@ class LoopConfig:
     input_policy: "sync" (drives answer SYNC(k) with feedback k) or "free_running" (drives
     send on their own; the latest sample no older than max_sample_age_s is used).
     lockstep_wait_s: in lockstep mode against a peer in another process, the wall-clock
-    bound of a cycle's wait for its feedback, s (frames of other nodes do not extend it):
-    a dead peer costs this long per cycle until max_hold_cycles runs out and FAULT.
+    bound of a cycle's wait for its feedback, s (frames of other nodes do not extend it).
+    Once the feedback has been missing for more than max_hold_cycles (FAULT,
+    FEEDBACK_TIMEOUT), later cycles only poll, until feedback or a ClearFaults returns;
+    in INIT (no feedback yet: the peer may still be starting) every cycle waits.
     busy_poll: in real time, wait for input by polling the bus without blocking instead of
     sleeping in the OS (a process pinned to its own core answers ~2x sooner: the kernel's
     wake-up of a sleeping process is the larger part of a frame's latency on these VMs).

@@ -65,6 +65,8 @@ class CycleStats:
     frames_sent: int = 0
     frames_received: int = 0
     send_errors: int = 0
+    recv_errors: int = 0  # can.CanError from bus.recv (counted; the wait goes on)
+    lockstep_timeouts: int = 0  # lockstep cycles whose wait for a peer process ran out
     rejected: dict[str, int] = field(default_factory=dict)
     stale_feedback: int = 0
     unknown_frames: int = 0
@@ -141,6 +143,7 @@ class ControllerNode:
         self.vehicle_rate_rad_s: Vec3 = ZERO3
         self.last_good: Measurement | None = None
         self.hold_count = 0
+        self.missed_in_row = 0  # consecutive cycles without a good measurement
         self.last_torque_nm: Vec3 = ZERO3
         self.last_d_hat: Vec3 = ZERO3
         self.pending_ops: list[OperatorCommand] = []
@@ -191,7 +194,23 @@ class ControllerNode:
 
     def _recv(self, deadline_s: float, wall_deadline_s: float) -> can.Message | None:
         """Next frame before the deadline (clock time; in lockstep with a peer in another
-        process, wall_deadline_s of time.monotonic()), or None."""
+        process, wall_deadline_s of time.monotonic()), or None. A bus error is not a frame:
+        it is counted (recv_errors) and the wait goes on until the deadline."""
+        while True:
+            try:
+                return self._recv_unguarded(deadline_s, wall_deadline_s)
+            except can.CanError:
+                self.stats.recv_errors += 1
+                if self._wait_over(deadline_s, wall_deadline_s):
+                    return None
+                time.sleep(0.0005)
+
+    def _wait_over(self, deadline_s: float, wall_deadline_s: float) -> bool:
+        if self.clock.realtime:
+            return self.clock.now_s() >= deadline_s
+        return time.monotonic() >= wall_deadline_s
+
+    def _recv_unguarded(self, deadline_s: float, wall_deadline_s: float) -> can.Message | None:
         if self.clock.realtime:
             while self.peer_poll is not None and self.clock.now_s() < deadline_s:
                 msg = self.bus.recv(timeout=0.0)
@@ -199,27 +218,16 @@ class ControllerNode:
                     return msg
                 if not self.peer_poll():
                     break
-            try:
-                if self.config.busy_poll:
-                    return self._poll_until(deadline_s)
-                remaining = deadline_s - self.clock.now_s()
-                return self.bus.recv(timeout=max(0.0, remaining))
-            except can.CanError:
-                self.stats.send_errors += 1
-                return None
+            if self.config.busy_poll:
+                return self._poll_until(deadline_s)
+            return self.bus.recv(timeout=max(0.0, deadline_s - self.clock.now_s()))
         while True:
             msg = self.bus.recv(timeout=0.0)
             if msg is not None:
                 return msg
             if self.peer_poll is None:
                 remaining = wall_deadline_s - time.monotonic()
-                if remaining <= 0.0:
-                    return None
-                try:
-                    return self.bus.recv(timeout=remaining)
-                except can.CanError:
-                    self.stats.send_errors += 1
-                    return None
+                return self.bus.recv(timeout=remaining) if remaining > 0.0 else None
             if not self.peer_poll():
                 return None
 
@@ -267,11 +275,17 @@ class ControllerNode:
         inputs = _Inputs()
         deadline = t_k + self.config.input_deadline_s
         # lockstep against another process: one wall-clock bound for the whole wait, so
-        # that other nodes' frames do not keep a dead peer's cycle waiting
-        wall_deadline = time.monotonic() + self.config.lockstep_wait_s
+        # that other nodes' frames do not keep a dead peer's cycle waiting; once the
+        # feedback has been lost for good (FAULT latched on it), cycles no longer wait
+        peer_lost = self.missed_in_row > self.config.max_hold_cycles and (
+            self.faults & ControllerFault.FEEDBACK_TIMEOUT
+        )
+        wall_deadline = time.monotonic() + (0.0 if peer_lost else self.config.lockstep_wait_s)
         while len(inputs.feedback) < 3 or self.config.input_policy == "free_running":
             msg = self._recv(deadline, wall_deadline)
             if msg is None:
+                if not (self.clock.realtime or peer_lost or self.peer_poll is not None):
+                    self.stats.lockstep_timeouts += 1
                 break
             self._handle(msg, k, inputs)
         if self.config.input_policy == "free_running":
@@ -331,6 +345,7 @@ class ControllerNode:
         meas = self._measurement(inputs)
         if meas is None:
             self.stats.input_misses += 1
+            self.missed_in_row += 1
             if self.last_good is not None and self.hold_count < self.config.max_hold_cycles:
                 self.hold_count += 1
                 self.stats.held_cycles += 1
@@ -339,6 +354,7 @@ class ControllerNode:
                 self._fault(ControllerFault.FEEDBACK_TIMEOUT)
         else:
             self.hold_count = 0
+            self.missed_in_row = 0
             self.last_good = meas
             if self.state is LifecycleState.INIT:
                 self.state = LifecycleState.READY

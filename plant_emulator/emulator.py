@@ -99,7 +99,7 @@ class EmulatorStats:
     rejected: int = 0
     frames_sent: int = 0
     watchdog_trips: int = 0
-    bus_errors: int = 0  # receive errors in serve()
+    bus_errors: int = 0  # receive errors in serve() / serve_free_running()
     look_ahead_used: int = 0  # periods integrated before their SYNC (see _look_ahead)
 
 
@@ -396,7 +396,7 @@ class EmulatorNode:
         age = 0
         while k * send_period_s < duration_s:
             clock.sleep_until(k * send_period_s)
-            while (msg := self.bus.recv(timeout=0.0)) is not None:
+            while (msg := self._recv_nowait()) is not None:
                 result = self.decoder.decode(msg)
                 if not isinstance(result, Rejection) and isinstance(result.sample, TorqueCommand):
                     latest, age = result.sample, 0
@@ -409,6 +409,14 @@ class EmulatorNode:
             self._answer(k)
             age += 1
             k += 1
+
+    def _recv_nowait(self) -> can.Message | None:
+        """A waiting frame or None; a bus error is counted and reads as no frame."""
+        try:
+            return self.bus.recv(timeout=0.0)
+        except can.CanError:
+            self.stats.bus_errors += 1
+            return None
 
     def _advance_free(self, dt_s: float) -> None:
         new_torque = self._command_torque()

@@ -486,3 +486,92 @@ def test_lockstep_wait_bounds_the_cycle_not_each_frame(paper):
     assert stats.cycles == 5 and stats.input_misses == 5
     assert stats.unknown_frames > 0  # the chatter did reach the controller ...
     assert len(sent) < 3000  # ... and the run ended while it was still going on
+
+
+class _FlakyRecv(can.BusABC):
+    """A bus wrapper whose recv raises can.CanError `n` times, from its `start`-th call on
+    (a transient bus error: a driver hiccup, an error frame flood)."""
+
+    def __init__(self, inner, start, n):
+        self.inner, self.start, self.n, self.calls = inner, start, n, 0
+        super().__init__(channel=None)
+
+    def send(self, msg, timeout=None):
+        self.inner.send(msg, timeout)
+
+    def _recv_internal(self, timeout):
+        self.calls += 1
+        if self.start <= self.calls < self.start + self.n:
+            raise can.CanOperationError("transient receive error (test)")
+        return self.inner.recv(timeout), False
+
+    def shutdown(self):
+        self.inner.shutdown()
+        super().shutdown()
+
+
+def _torques(paper, ctrl_wrap=None, cycles=120):
+    node, emu, rec, buses = _pair(paper, ctrl_wrap=ctrl_wrap)
+    try:
+        _arm(node)
+        stats = node.run(cycles)
+    finally:
+        for b in buses:
+            b.shutdown()
+    return [t.torque_nm for t in _decoded(rec.frames, TorqueCommand)], node, stats
+
+
+def test_transient_receive_errors_are_counted_and_lose_nothing(paper):
+    """Three CanErrors from recv in the middle of a lockstep run: counted, and the cycle
+    waits on for its feedback, so every torque frame is that of the clean run."""
+    clean, _, _ = _torques(paper)
+    flaky, node, stats = _torques(paper, ctrl_wrap=lambda b: _FlakyRecv(b, start=400, n=3))
+    assert stats.recv_errors == 3
+    assert node.state is LifecycleState.ACTIVE and stats.input_misses == 0
+    assert flaky == clean
+
+
+def test_emulator_serve_survives_receive_errors(paper):
+    """The emulator's own-process loop: a bus that only raises is no SYNC, so the idle
+    timeout runs out and torque is removed (a lost bus ends like a lost controller)."""
+    node, emu, rec, buses = _pair(paper)
+    try:
+        _arm(node)
+        node.run(30)
+        emu.bus = _FlakyRecv(emu.bus, start=1, n=10**9)
+        clock = iter(i * 0.01 for i in range(10_000))
+        emu.serve(idle_timeout_s=0.2, now_s=lambda: next(clock))
+    finally:
+        for b in (*buses, emu.bus):
+            b.shutdown()
+    assert emu.stats.bus_errors > 0
+    assert emu.applied_nm == (0.0, 0.0, 0.0) and emu.stats.watchdog_trips == 3
+
+
+def test_lockstep_stops_waiting_for_a_peer_once_feedback_is_lost(paper):
+    """Lockstep against an emulator in another thread (its own serve() loop, as in another
+    process) that answers 20 SYNCs and stops: cycles 20..23 each wait lockstep_wait_s
+    (20..22 on held feedback, 23 latches FAULT); from then on cycles only poll."""
+    import threading
+
+    channel = "test-lockstep-peer-lost"
+    ctrl_bus = can.Bus(interface="virtual", channel=channel)
+    emu_bus = can.Bus(interface="virtual", channel=channel)
+    limits = EmulatorConfig(torque_limit_nm=paper.control.torque_limit_nm)
+    emu = EmulatorNode(emu_bus, paper, limits)
+    laws = {d: make_law(d, paper.nominal, paper.control) for d in Design}
+    loop = LoopConfig(lockstep_wait_s=0.2, max_hold_cycles=3)
+    node = ControllerNode(ctrl_bus, laws, Design.UDE, loop, LockstepClock())
+    _arm(node)
+    peer = threading.Thread(target=emu.serve, args=(5.0, 20), daemon=True)
+    peer.start()
+    try:
+        stats = node.run(60)
+    finally:
+        peer.join()
+        ctrl_bus.shutdown()
+        emu_bus.shutdown()
+    assert emu.stats.syncs == 20
+    assert stats.fault_cycles == [23]
+    assert stats.lockstep_timeouts == 4  # cycles 20..23, none after the fault
+    assert stats.input_misses == 40

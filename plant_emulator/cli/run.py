@@ -68,6 +68,8 @@ def run_report(result: RunResult, window_start_s: float) -> dict[str, Any]:
                 "rejected": c.rejected,
                 "unknown": c.unknown_frames,
                 "stale_feedback": c.stale_feedback,
+                "send_errors": c.send_errors,
+                "recv_errors": c.recv_errors,
                 "emulator_sent": e.frames_sent,
                 "commands_applied": e.commands_applied,
                 "late_commands": e.late_commands,
