@@ -22,15 +22,11 @@ from controller.errors import GimbalError
 from controller.laws.design import make_law
 from controller.loop_config import LoopConfig
 from controller.model import ZERO3
-from controller.rt_process import freeze_heap
+from controller.rt_process import StopRequest, freeze_heap
 from controller.runtime import ControllerNode
 from controller.scenario import load_scenario
 
 DESIGNS = {"pd": Design.PD, "fl": Design.FL, "ude": Design.UDE}
-
-
-def _terminate(signum, frame) -> None:  # noqa: ARG001
-    raise SystemExit(128 + signum)
 
 
 def _flush_each_cycle(writer):
@@ -78,7 +74,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    signal.signal(signal.SIGTERM, _terminate)
+    stop = StopRequest()
+    with stop.installed():
+        return _run(args, stop)
+
+
+def _run(args: argparse.Namespace, stop: StopRequest) -> int:
     writer = None
     try:
         scenario = load_scenario(args.scenario)
@@ -103,6 +104,7 @@ def main(argv: list[str] | None = None) -> int:
             clock,
             recorder=writer,
             on_cycle=_flush_each_cycle(writer),
+            should_stop=stop.requested,
         )
         if args.arm:
             node.pending_ops.append(
@@ -141,14 +143,18 @@ def main(argv: list[str] | None = None) -> int:
         "last_torque_nm": list(node.last_torque_nm),
         "timing_us": stats.timing_us(),
     }
+    code = 0 if stop.signum is None else 128 + stop.signum
+    if stop.signum is not None:
+        name = signal.Signals(stop.signum).name
+        print(f"gimbal-controller: stopped by {name} after {stats.cycles} cycles", file=sys.stderr)
     if args.json:
         print(json.dumps(summary))
-        return 0
+        return code
     timing = summary.pop("timing_us")
     print(" ".join(f"{k}={v}" for k, v in summary.items()))
     for name, p in timing.items():
         print(f"{name:>16} us: p50 {p['p50']:8.1f}  p99 {p['p99']:8.1f}  max {p['max']:8.1f}")
-    return 0
+    return code
 
 
 if __name__ == "__main__":

@@ -71,6 +71,7 @@ class CycleStats:
     stale_feedback: int = 0
     unknown_frames: int = 0
     fault_cycles: list[int] = field(default_factory=list)  # cycles that latched FAULT
+    stopped: bool = False  # run() ended early: should_stop() (a stop signal) said so
 
     def timing_us(self) -> dict[str, dict[str, float]]:
         """p50/p99/max of wake-up lateness, input wait and compute time, in microseconds."""
@@ -105,6 +106,8 @@ class ControllerNode:
     emulator) process what is on the bus, in this thread; it returns True if it sent
     anything. With a real-time clock the waits are still bounded by the wall-clock input
     deadline (a cooperative single-thread HIL: no GIL hand-over between threads).
+    should_stop: polled before every cycle; True ends run() there (a stop signal: see
+    controller.rt_process.StopRequest), and shutdown() then sends the zero-torque cycle.
     recorder: a python-can Listener (e.g. can.Logger) that gets every frame this node sends
     or receives; in lockstep mode every recorded frame is stamped with the cycle's
     virtual time, so logs are reproducible byte for byte.
@@ -121,6 +124,7 @@ class ControllerNode:
         recorder: can.Listener | None = None,
         peer_poll: Callable[[], bool] | None = None,
         on_cycle: Callable[[int, ControllerNode], None] | None = None,
+        should_stop: Callable[[], bool] | None = None,
     ) -> None:
         if design not in laws:
             raise ValueError(f"design {design!r} has no law")
@@ -132,6 +136,7 @@ class ControllerNode:
         self.recorder = recorder
         self.peer_poll = peer_poll
         self.on_cycle = on_cycle
+        self.should_stop = should_stop
         self.encoder = Encoder()
         self.decoder = Decoder()
         self.stats = CycleStats()
@@ -408,6 +413,9 @@ class ControllerNode:
         period = self.config.period_s
         k = 0
         while k < cycles:
+            if self.should_stop is not None and self.should_stop():
+                self.stats.stopped = True
+                break
             lateness = self.clock.sleep_until(k * period)
             if lateness >= period:
                 skipped = int(lateness // period)

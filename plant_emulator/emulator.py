@@ -344,22 +344,30 @@ class EmulatorNode:
         max_cycles: int | None = None,
         now_s: Callable[[], float] = time.monotonic,
         busy_poll: bool = False,
+        should_stop: Callable[[], bool] | None = None,
     ) -> None:
         """Blocking service loop for a separate process: returns when no SYNC came for
         idle_timeout_s of `now_s` time (the controller is gone: torque is removed), or after
         answering max_cycles SYNCs. Only SYNC resets the timeout: other nodes talking on the
         bus do not keep a lost controller's torque applied. busy_poll: read the bus without
-        blocking in a loop (for a process on its own core: it answers sooner)."""
+        blocking in a loop (for a process on its own core: it answers sooner).
+        should_stop: polled at least every 0.1 s; True removes torque and returns."""
         last_sync_s = now_s()
         while max_cycles is None or self.stats.syncs < max_cycles:
             msg = None
             while msg is None:
                 remaining_s = last_sync_s + idle_timeout_s - now_s()
-                if remaining_s <= 0.0:
+                if remaining_s <= 0.0 or (should_stop is not None and should_stop()):
                     self.remove_torque()
                     return
+                if busy_poll:
+                    timeout_s = 0.0
+                elif should_stop is not None:
+                    timeout_s = min(remaining_s, 0.1)
+                else:
+                    timeout_s = remaining_s
                 try:
-                    msg = self.bus.recv(timeout=0.0 if busy_poll else remaining_s)
+                    msg = self.bus.recv(timeout=timeout_s)
                 except can.CanError:  # a bus error is not a SYNC: the timeout runs on
                     self.stats.bus_errors += 1
                     msg = None
@@ -386,7 +394,13 @@ class EmulatorNode:
             )
 
     # ------------------------------------------------------------------ free running
-    def serve_free_running(self, clock, send_period_s: float, duration_s: float) -> None:
+    def serve_free_running(
+        self,
+        clock,
+        send_period_s: float,
+        duration_s: float,
+        should_stop: Callable[[], bool] | None = None,
+    ) -> None:
         """Drives that do not answer SYNC: every send_period_s of `clock` time the plant
         advances with the latest valid command (any counter) and the three feedback frames
         go out with the drive's own counter. A command older than watchdog_cycles send
@@ -395,6 +409,9 @@ class EmulatorNode:
         latest: TorqueCommand | None = None
         age = 0
         while k * send_period_s < duration_s:
+            if should_stop is not None and should_stop():
+                self.remove_torque()
+                return
             clock.sleep_until(k * send_period_s)
             while (msg := self._recv_nowait()) is not None:
                 result = self.decoder.decode(msg)

@@ -14,15 +14,11 @@ from pathlib import Path
 from controller.bus import add_bus_arguments, open_bus
 from controller.clock import RealtimeClock
 from controller.errors import GimbalError
-from controller.rt_process import freeze_heap
+from controller.rt_process import StopRequest, freeze_heap
 from controller.scenario import load_scenario
 from plant_emulator.emulator import EmulatorConfig, EmulatorNode
 from plant_emulator.exo_replay import load_exogenous
 from plant_emulator.log_io import open_writer
-
-
-def _terminate(signum, frame) -> None:  # noqa: ARG001
-    raise SystemExit(128 + signum)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -69,7 +65,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    signal.signal(signal.SIGTERM, _terminate)
+    stop = StopRequest()
+    with stop.installed():
+        return _run(args, stop)
+
+
+def _run(args: argparse.Namespace, stop: StopRequest) -> int:
     writer = None
     try:
         scenario = load_scenario(args.scenario)
@@ -87,10 +88,18 @@ def main(argv: list[str] | None = None) -> int:
             freeze_heap()
             if args.free_running:
                 emu.serve_free_running(
-                    RealtimeClock(), args.free_running, args.duration or scenario.duration_s
+                    RealtimeClock(),
+                    args.free_running,
+                    args.duration or scenario.duration_s,
+                    should_stop=stop.requested,
                 )
             else:
-                emu.serve(args.idle_timeout, args.max_cycles, busy_poll=args.busy_poll)
+                emu.serve(
+                    args.idle_timeout,
+                    args.max_cycles,
+                    busy_poll=args.busy_poll,
+                    should_stop=stop.requested,
+                )
         finally:
             bus.shutdown()
     except GimbalError as err:
@@ -114,6 +123,10 @@ def main(argv: list[str] | None = None) -> int:
             }
         )
     )
+    if stop.signum is not None:
+        name = signal.Signals(stop.signum).name
+        print(f"gimbal-emulator: stopped by {name}: torque removed", file=sys.stderr)
+        return 128 + stop.signum
     return 0
 
 

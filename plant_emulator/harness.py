@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import itertools
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -103,8 +104,10 @@ def run_hil(
     log_path: Path | None = None,
     cycles: int | None = None,
     exo=None,
+    should_stop: Callable[[], bool] | None = None,
 ) -> RunResult:
-    """Run `design` against the emulated plant for `cycles` (default: the scenario's)."""
+    """Run `design` against the emulated plant for `cycles` (default: the scenario's);
+    should_stop (polled every cycle) ends it early, cleanly (result.controller.stopped)."""
     loop = loop or LoopConfig(period_s=scenario.sample_period_s)
     emulator = emulator or EmulatorConfig(
         period_s=loop.period_s, torque_limit_nm=scenario.control.torque_limit_nm
@@ -125,7 +128,14 @@ def run_hil(
     try:
         clock = RealtimeClock(spin_s=REALTIME_SPIN_S) if realtime else LockstepClock()
         node = ControllerNode(
-            ctrl_bus, laws, design, loop, clock, recorder=recorder, peer_poll=emu.poll
+            ctrl_bus,
+            laws,
+            design,
+            loop,
+            clock,
+            recorder=recorder,
+            peer_poll=emu.poll,
+            should_stop=should_stop,
         )
         op_bus.send(Encoder().encode(arm_command(design), timestamp_s=0.0).message)
         try:

@@ -307,3 +307,44 @@ report watcher wait $W
     assert res.status == expected, res.diagnostics()
     check_torque_removed(res)
     assert CHATTER_ID not in {frame_id(name) for name in MESSAGE_NAMES}
+
+
+def test_sigterm_stops_both_processes_cleanly(tmp_path):
+    """SIGTERM is a request (controller.rt_process.StopRequest): the emulator, TERMed at
+    SYNC(200), removes torque, closes its log and exits 143; the controller, TERMed once
+    its FAULT is latched, sends its zero-torque shutdown cycle, prints its summary and
+    exits 143."""
+    res = run_script(
+        """
+emulator --idle-timeout 5 --log emu.log > emu.json 2> emu.err &
+E=$!
+echo $E > emu.pid
+wait_members 1 $E
+kill_at_sync 200 emu.pid TERM > watcher.txt 2>&1 &
+W=$!
+wait_members 2 $E $W
+controller --design ude --arm --duration 30 --lockstep-wait 0.3 --json --log ctrl.asc \
+    > ctrl.json 2> ctrl.err &
+C=$!
+echo $C > ctrl.pid
+report emulator wait $E
+report watcher wait $W
+sleep 2  # the controller runs on: FAULT, then cycles without waiting
+kill -TERM $C
+report controller wait $C
+""",
+        tmp_path,
+    )
+    assert res.status == {"emulator": 143, "watcher": 0, "controller": 143}, res.diagnostics()
+    assert "stopped by SIGTERM: torque removed" in res.text("emu.err")
+    emu_frames = read_log(tmp_path / "emu.log")
+    last = decode(emu_frames)[-3:]
+    assert {m.arbitration_id for m in emu_frames[-3:]} == DRIVE_STATUS_IDS
+    assert all(s.state is DriveState.FAULT and s.applied_torque_nm == 0.0 for s in last)
+    ctrl = summary(res, "ctrl.json")
+    assert ctrl["state"] == "FAULT" and ctrl["fault_bits"] & ControllerFault.FEEDBACK_TIMEOUT
+    assert ctrl["last_torque_nm"] == [0.0, 0.0, 0.0]
+    assert "stopped by SIGTERM" in res.text("ctrl.err")
+    frames = read_log(tmp_path / "ctrl.asc")  # complete: python-can reads it to the end
+    torques = [s for s in decode(frames) if isinstance(s, TorqueCommand)]
+    assert torques[-1].torque_nm == ZERO3 and len(torques) == ctrl["cycles"] + 1

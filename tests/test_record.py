@@ -51,24 +51,22 @@ def test_every_format_is_read_back_by_python_can(tmp_path, short, suffix):
 
 
 def test_mf4_when_asammdf_is_installed(tmp_path, short):
-    pytest.importorskip("asammdf")
-    path = tmp_path / "run.mf4"  # pragma: no cover - depends on the environment
+    pytest.importorskip("asammdf")  # optional (python-can[mf4]): it adds ~0.6 s to `import can`
+    path = tmp_path / "run.mf4"
     result = run_hil(short, Design.PD, log_path=path)
     assert len(list(can.LogReader(str(path)))) == len(result.frames)
 
 
 def test_mf4_without_asammdf_is_a_clear_cli_error(tmp_path):
-    try:
-        import asammdf  # noqa: F401
-    except ImportError:
-        pass
-    else:  # pragma: no cover
-        pytest.skip("asammdf installed")
+    """Where asammdf is not installed (hidden here, if it is, by a None in
+    sys.modules, which makes every `import asammdf` fail), .mf4 is a clear error."""
+    hide = (
+        "import sys; sys.modules['asammdf'] = None; "
+        "from plant_emulator.cli import main; sys.exit(main(sys.argv[1:]))"
+    )
+    args = ["run", "--duration", "0.01", "--log", str(tmp_path / "x.mf4")]
     proc = subprocess.run(
-        [str(BIN / "gimbal-hil"), "run", "--duration", "0.01", "--log", str(tmp_path / "x.mf4")],
-        capture_output=True,
-        text=True,
-        timeout=60,
+        [sys.executable, "-c", hide, *args], capture_output=True, text=True, timeout=60
     )
     assert proc.returncode == 2, proc.stderr
     assert "needs asammdf" in proc.stderr and "Traceback" not in proc.stderr

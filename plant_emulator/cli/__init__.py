@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import signal
 import sys
 
 from controller.errors import GimbalError
+from controller.rt_process import StopRequest, Terminated
 
 SUBCOMMANDS = ("compare", "run", "busload", "replay", "plot")
 
@@ -23,30 +23,21 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-class _Terminated(SystemExit):
-    """SIGTERM, raised in the main thread so that every finally block runs (logs closed)."""
-
-
-def _terminate(signum, frame) -> None:  # noqa: ARG001
-    raise _Terminated(128 + signum)
-
-
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    previous = signal.signal(signal.SIGTERM, _terminate)
-    try:
-        return int(args.func(args))
-    except GimbalError as err:
-        print(f"gimbal-hil {args.command}: error: {err}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"gimbal-hil {args.command}: interrupted", file=sys.stderr)
-        return 130
-    except _Terminated as term:
-        print(f"gimbal-hil {args.command}: terminated (SIGTERM)", file=sys.stderr)
-        return int(term.code)
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+    stop = StopRequest()
+    args.stop = stop  # long runs poll stop.requested() and end cleanly (see StopRequest)
+    with stop.installed():
+        try:
+            code = int(args.func(args))
+            stop.raise_if_requested()
+            return code
+        except GimbalError as err:
+            print(f"gimbal-hil {args.command}: error: {err}", file=sys.stderr)
+            return 2
+        except Terminated as term:
+            print(f"gimbal-hil {args.command}: terminated ({term.signal_name})", file=sys.stderr)
+            return int(term.code)
 
 
 if __name__ == "__main__":

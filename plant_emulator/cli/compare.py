@@ -64,7 +64,10 @@ def _do_compare(args) -> int:
             actuation_delay_s=ACTUATION_DELAY_S,
             torque_limit_nm=scenario.control.torque_limit_nm,
         )
-        runs = {d: run_hil(scenario, d, emulator=emu) for d in Design}
+        runs = {}
+        for d in Design:
+            runs[d] = run_hil(scenario, d, emulator=emu, should_stop=args.stop.requested)
+            args.stop.raise_if_requested()
         traces = {d: r.trace for d, r in runs.items()}
         designs = {
             DESIGN_KEYS[d]: design_report(

@@ -104,7 +104,9 @@ def _do_run(args) -> int:
         realtime=args.realtime,
         log_path=args.log,
         exo=exo,
+        should_stop=args.stop.requested,
     )
+    args.stop.raise_if_requested()  # a partial run has no report; its log is complete
     start = min(scenario.steady_state_window_s[0], 0.5 * scenario.duration_s)
     rep = run_report(result, start)
     if args.json:
