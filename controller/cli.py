@@ -75,7 +75,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     stop = StopRequest()
-    with stop.installed():
+    # the whole run defers stop signals: its loop polls them and ends with zero torque
+    with stop.installed(), stop.deferred():
         return _run(args, stop)
 
 

@@ -32,19 +32,22 @@ class Terminated(SystemExit):
 
 
 class StopRequest:
-    """SIGTERM and SIGINT as a request to stop, not an exception at a random point.
+    """SIGTERM and SIGINT: raised at once as :class:`Terminated`, except inside
+    :meth:`deferred`, where they are only recorded.
 
     A handler that raises (SystemExit, KeyboardInterrupt) can do so while the main thread
     holds a lock -- inside queue.Queue.put of python-can's virtual bus, say -- and the
-    shutdown that follows then blocks on that lock forever. This handler only records the
-    signal; the loops poll :meth:`requested` once per cycle (or per frame), end cleanly,
-    and the caller raises :class:`Terminated` with :meth:`raise_if_requested` once the
-    bus and the log are closed. A second signal raises at once (a loop that never polls
-    still stops).
+    zero-torque shutdown that follows then blocks on that lock for ever. So a loop that
+    talks on a bus runs inside ``deferred()``: a signal only sets the flag, the loop polls
+    :meth:`requested` once per cycle (or at least every 0.1 s while it waits), ends, sends
+    its zero-torque cycle and closes its log -- a second signal cannot cut that short --
+    and the caller then exits 128 + signal (:meth:`raise_if_requested`). Outside it (set-up,
+    pure computation, tools that never poll) a signal stops the program at once.
     """
 
     def __init__(self) -> None:
         self.signum: int | None = None
+        self._deferring = 0
 
     def requested(self) -> bool:
         return self.signum is not None
@@ -54,16 +57,31 @@ class StopRequest:
             raise Terminated(self.signum)
 
     def _handle(self, signum: int, frame) -> None:  # noqa: ARG002
-        if self.signum is not None:
+        if self.signum is None:
+            self.signum = signum
+        if not self._deferring:
             raise Terminated(signum)
-        self.signum = signum
 
     @contextmanager
-    def installed(self) -> Iterator[Callable[[], bool]]:
-        """Install the handler for STOP_SIGNALS inside the block; yields `requested`."""
-        previous = {s: signal.signal(s, self._handle) for s in STOP_SIGNALS}
+    def deferred(self) -> Iterator[Callable[[], bool]]:
+        """Inside the block signals are only recorded; yields `requested` to poll."""
+        self._deferring += 1
         try:
             yield self.requested
+        finally:
+            self._deferring -= 1
+
+    @contextmanager
+    def installed(self) -> Iterator[StopRequest]:
+        """Install the handler for STOP_SIGNALS inside the block (not for a signal the
+        process was started with ignored, e.g. SIGINT of a background job)."""
+        previous = {
+            s: signal.signal(s, self._handle)
+            for s in STOP_SIGNALS
+            if signal.getsignal(s) is not signal.SIG_IGN
+        }
+        try:
+            yield self
         finally:
             for s, handler in previous.items():
                 signal.signal(s, handler)

@@ -106,8 +106,9 @@ class ControllerNode:
     emulator) process what is on the bus, in this thread; it returns True if it sent
     anything. With a real-time clock the waits are still bounded by the wall-clock input
     deadline (a cooperative single-thread HIL: no GIL hand-over between threads).
-    should_stop: polled before every cycle; True ends run() there (a stop signal: see
-    controller.rt_process.StopRequest), and shutdown() then sends the zero-torque cycle.
+    should_stop: polled before every cycle and at least every 0.1 s of a wait for a peer;
+    True ends run() (a stop signal: see controller.rt_process.StopRequest), and
+    shutdown() then sends the zero-torque cycle.
     recorder: a python-can Listener (e.g. can.Logger) that gets every frame this node sends
     or receives; in lockstep mode every recorded frame is stamped with the cycle's
     virtual time, so logs are reproducible byte for byte.
@@ -231,10 +232,20 @@ class ControllerNode:
             if msg is not None:
                 return msg
             if self.peer_poll is None:
-                remaining = wall_deadline_s - time.monotonic()
-                return self.bus.recv(timeout=remaining) if remaining > 0.0 else None
+                return self._wait_for_peer(wall_deadline_s)
             if not self.peer_poll():
                 return None
+
+    def _wait_for_peer(self, wall_deadline_s: float) -> can.Message | None:
+        """Lockstep against another process: block until a frame or the wall deadline,
+        looking at should_stop at least every 0.1 s."""
+        while True:
+            remaining = wall_deadline_s - time.monotonic()
+            if remaining <= 0.0 or (self.should_stop is not None and self.should_stop()):
+                return None
+            msg = self.bus.recv(timeout=min(remaining, 0.1))
+            if msg is not None:
+                return msg
 
     def _poll_until(self, deadline_s: float) -> can.Message | None:
         """Busy-poll the bus (non-blocking reads) until a frame or the deadline."""

@@ -409,10 +409,15 @@ class EmulatorNode:
         latest: TorqueCommand | None = None
         age = 0
         while k * send_period_s < duration_s:
+            target_s = k * send_period_s
+            while should_stop is not None and clock.now_s() < target_s - 0.1:
+                if should_stop():
+                    break
+                clock.sleep_until(clock.now_s() + 0.1)
             if should_stop is not None and should_stop():
                 self.remove_torque()
                 return
-            clock.sleep_until(k * send_period_s)
+            clock.sleep_until(target_s)
             while (msg := self._recv_nowait()) is not None:
                 result = self.decoder.decode(msg)
                 if not isinstance(result, Rejection) and isinstance(result.sample, TorqueCommand):

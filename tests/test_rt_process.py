@@ -3,9 +3,14 @@
 from __future__ import annotations
 
 import itertools
+import json
 import os
 import signal
+import subprocess
+import sys
+import time
 
+import can
 import pytest
 
 from controller.codec import Decoder, Rejection, TorqueCommand
@@ -15,20 +20,34 @@ from controller.rt_process import StopRequest, Terminated
 from plant_emulator.harness import run_hil
 
 
-def test_first_signal_is_recorded_second_raises_and_handlers_are_restored():
-    before = signal.getsignal(signal.SIGTERM)
+def test_signals_raise_outside_deferred_and_are_only_recorded_inside():
+    before = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGINT)}
     stop = StopRequest()
-    with stop.installed() as requested:
-        assert not requested()
-        os.kill(os.getpid(), signal.SIGTERM)  # delivered to this (main) thread
-        assert requested() and stop.signum == signal.SIGTERM
-        with pytest.raises(Terminated) as err:
-            os.kill(os.getpid(), signal.SIGINT)
+    with stop.installed():
+        with pytest.raises(Terminated) as err:  # set-up, pure computation: stop at once
+            os.kill(os.getpid(), signal.SIGINT)  # delivered to this (main) thread
         assert err.value.code == 128 + signal.SIGINT and err.value.signal_name == "SIGINT"
-        with pytest.raises(Terminated) as err:
-            stop.raise_if_requested()
-        assert err.value.code == 128 + signal.SIGTERM
-    assert signal.getsignal(signal.SIGTERM) is before
+    stop = StopRequest()
+    with stop.installed(), stop.deferred() as requested:
+        assert not requested()
+        os.kill(os.getpid(), signal.SIGTERM)
+        os.kill(os.getpid(), signal.SIGINT)  # a second one cannot cut the shutdown short
+        assert requested() and stop.signum == signal.SIGTERM
+    with pytest.raises(Terminated) as err:
+        stop.raise_if_requested()
+    assert err.value.code == 128 + signal.SIGTERM
+    assert {s: signal.getsignal(s) for s in before} == before
+
+
+def test_an_ignored_signal_stays_ignored():
+    """A background job (`cmd &` in a script) starts with SIGINT ignored: keep it so."""
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        with StopRequest().installed():
+            assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+            assert signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def test_should_stop_ends_the_run_cleanly_with_zero_torque(paper):
@@ -43,3 +62,48 @@ def test_should_stop_ends_the_run_cleanly_with_zero_torque(paper):
             torques.append(r.sample.torque_nm)
     assert len(torques) == 121  # cycles 0..119 and the shutdown cycle
     assert torques[119] != ZERO3 and torques[120] == ZERO3
+
+
+def test_sigterm_stops_a_controller_waiting_for_an_absent_peer(tmp_path):
+    """Lockstep, no emulator, --lockstep-wait 60: each cycle would wait a minute for
+    feedback (INIT: the peer may still be starting); SIGTERM must still end the run
+    within 0.1 s of polling, with its zero-torque shutdown cycle, exit 143."""
+    log = tmp_path / "c.log"
+    proc = subprocess.Popen(
+        [
+            sys.executable, "-m", "controller.cli", "-i", "virtual", "-c", "nobody-here",
+            "--lockstep-wait", "60", "--duration", "10", "--log", str(log), "--json",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        deadline = time.monotonic() + 30
+        while not _catches_sigterm(proc.pid):  # its StopRequest handler is installed
+            assert proc.poll() is None and time.monotonic() < deadline, "never ready"
+            time.sleep(0.05)
+        time.sleep(0.5)  # most likely in cycle 0's wait by now (either way it must stop)
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=20)  # far less than the 60 s wait
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 128 + signal.SIGTERM, err
+    assert "stopped by SIGTERM after" in err and "Traceback" not in err
+    frames = [m.arbitration_id for m in can.LogReader(str(log))]
+    assert frames[-2:] == [0x080, 0x100]  # the shutdown cycle: SYNC, zero TORQUE_CMD
+    assert frames.count(0x080) <= 2  # cycle 0 at most (its wait cut short), then shutdown
+    summary = json.loads(out)
+    assert summary["state"] == "INIT" and summary["cycles"] <= 1
+
+
+def _catches_sigterm(pid: int) -> bool:
+    """Whether the process has a handler for SIGTERM (Linux: SigCgt in /proc/PID/status)."""
+    try:
+        status = open(f"/proc/{pid}/status").read()
+    except OSError:
+        return False
+    mask = next(line.split()[1] for line in status.splitlines() if line.startswith("SigCgt"))
+    caught = int(mask, 16)
+    return bool(caught >> (signal.SIGTERM - 1) & 1)

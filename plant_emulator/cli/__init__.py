@@ -26,12 +26,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     stop = StopRequest()
-    args.stop = stop  # long runs poll stop.requested() and end cleanly (see StopRequest)
+    args.stop = stop  # bus runs defer stop signals, poll them, and end cleanly
     with stop.installed():
         try:
-            code = int(args.func(args))
-            stop.raise_if_requested()
-            return code
+            return int(args.func(args))
         except GimbalError as err:
             print(f"gimbal-hil {args.command}: error: {err}", file=sys.stderr)
             return 2

@@ -66,7 +66,8 @@ def _do_compare(args) -> int:
         )
         runs = {}
         for d in Design:
-            runs[d] = run_hil(scenario, d, emulator=emu, should_stop=args.stop.requested)
+            with args.stop.deferred() as should_stop:
+                runs[d] = run_hil(scenario, d, emulator=emu, should_stop=should_stop)
             args.stop.raise_if_requested()
         traces = {d: r.trace for d, r in runs.items()}
         designs = {

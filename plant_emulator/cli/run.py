@@ -96,7 +96,15 @@ def _do_run(args) -> int:
         torque_limit_nm=scenario.control.torque_limit_nm,
     )
     exo = load_exogenous(args.exo, period_s=period) if args.exo is not None else None
-    result = run_hil(
+    with args.stop.deferred() as should_stop:
+        result = _run_hil(args, scenario, loop, emu, exo, should_stop)
+    args.stop.raise_if_requested()  # a partial run has no report; its log is complete
+    start = min(scenario.steady_state_window_s[0], 0.5 * scenario.duration_s)
+    return _print_report(args, result, start)
+
+
+def _run_hil(args, scenario, loop, emu, exo, should_stop) -> RunResult:
+    return run_hil(
         scenario,
         DESIGNS[args.design],
         loop=loop,
@@ -104,10 +112,11 @@ def _do_run(args) -> int:
         realtime=args.realtime,
         log_path=args.log,
         exo=exo,
-        should_stop=args.stop.requested,
+        should_stop=should_stop,
     )
-    args.stop.raise_if_requested()  # a partial run has no report; its log is complete
-    start = min(scenario.steady_state_window_s[0], 0.5 * scenario.duration_s)
+
+
+def _print_report(args, result: RunResult, start: float) -> int:
     rep = run_report(result, start)
     if args.json:
         print(json.dumps(rep, indent=2))
