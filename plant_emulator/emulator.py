@@ -351,7 +351,8 @@ class EmulatorNode:
         answering max_cycles SYNCs. Only SYNC resets the timeout: other nodes talking on the
         bus do not keep a lost controller's torque applied. busy_poll: read the bus without
         blocking in a loop (for a process on its own core: it answers sooner).
-        should_stop: polled at least every 0.1 s; True removes torque and returns."""
+        should_stop: polled at least every 0.1 s; True removes torque and returns. A bus
+        error is not a SYNC: it is counted (bus_errors) and the timeout runs on."""
         last_sync_s = now_s()
         while max_cycles is None or self.stats.syncs < max_cycles:
             msg = None
@@ -360,18 +361,7 @@ class EmulatorNode:
                 if remaining_s <= 0.0 or (should_stop is not None and should_stop()):
                     self.remove_torque()
                     return
-                if busy_poll:
-                    timeout_s = 0.0
-                elif should_stop is not None:
-                    timeout_s = min(remaining_s, 0.1)
-                else:
-                    timeout_s = remaining_s
-                try:
-                    msg = self.bus.recv(timeout=timeout_s)
-                except can.CanError:  # a bus error is not a SYNC: the timeout runs on
-                    self.stats.bus_errors += 1
-                    msg = None
-                    time.sleep(min(0.001, max(remaining_s, 0.0)))
+                msg = self._recv(0.0 if busy_poll else min(remaining_s, 0.1))
             syncs = self.stats.syncs
             self.handle(msg)
             if self.stats.syncs != syncs:
@@ -409,16 +399,10 @@ class EmulatorNode:
         latest: TorqueCommand | None = None
         age = 0
         while k * send_period_s < duration_s:
-            target_s = k * send_period_s
-            while should_stop is not None and clock.now_s() < target_s - 0.1:
-                if should_stop():
-                    break
-                clock.sleep_until(clock.now_s() + 0.1)
-            if should_stop is not None and should_stop():
+            if not _sleep_until(clock, k * send_period_s, should_stop):
                 self.remove_torque()
                 return
-            clock.sleep_until(target_s)
-            while (msg := self._recv_nowait()) is not None:
+            while (msg := self._recv(0.0)) is not None:
                 result = self.decoder.decode(msg)
                 if not isinstance(result, Rejection) and isinstance(result.sample, TorqueCommand):
                     latest, age = result.sample, 0
@@ -432,12 +416,14 @@ class EmulatorNode:
             age += 1
             k += 1
 
-    def _recv_nowait(self) -> can.Message | None:
-        """A waiting frame or None; a bus error is counted and reads as no frame."""
+    def _recv(self, timeout_s: float) -> can.Message | None:
+        """The next frame within timeout_s, or None; a bus error is counted (bus_errors)
+        and reads as no frame (after a pause of up to 1 ms, so a dead bus is no spin)."""
         try:
-            return self.bus.recv(timeout=0.0)
+            return self.bus.recv(timeout=timeout_s)
         except can.CanError:
             self.stats.bus_errors += 1
+            time.sleep(min(timeout_s, 0.001))
             return None
 
     def _advance_free(self, dt_s: float) -> None:
@@ -452,3 +438,17 @@ class EmulatorNode:
             self.config.substeps,
         )
         self.applied_nm = new_torque
+
+
+def _sleep_until(clock, deadline_s: float, should_stop: Callable[[], bool] | None) -> bool:
+    """clock.sleep_until(deadline_s), looking at should_stop at least every 0.1 s on the
+    way; False (and at once) if it asked to stop."""
+    while should_stop is not None:
+        if should_stop():
+            return False
+        now = clock.now_s()
+        if now >= deadline_s - 0.1:
+            break
+        clock.sleep_until(now + 0.1)
+    clock.sleep_until(deadline_s)
+    return True
