@@ -23,7 +23,7 @@ from controller.laws.design import make_law
 from controller.loop_config import LoopConfig
 from controller.model import ZERO3
 from controller.rt_process import StopRequest, freeze_heap
-from controller.runtime import ControllerNode
+from controller.runtime import ControllerNode, format_timing_us
 from controller.scenario import load_scenario
 
 DESIGNS = {"pd": Design.PD, "fl": Design.FL, "ude": Design.UDE}
@@ -153,8 +153,7 @@ def _run(args: argparse.Namespace, stop: StopRequest) -> int:
         return code
     timing = summary.pop("timing_us")
     print(" ".join(f"{k}={v}" for k, v in summary.items()))
-    for name, p in timing.items():
-        print(f"{name:>16} us: p50 {p['p50']:8.1f}  p99 {p['p99']:8.1f}  max {p['max']:8.1f}")
+    print("\n".join(format_timing_us(timing)))
     return code
 
 

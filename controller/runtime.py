@@ -82,6 +82,14 @@ class CycleStats:
         }
 
 
+def format_timing_us(timing: dict[str, dict[str, float]]) -> list[str]:
+    """CycleStats.timing_us() as text, a line per quantity."""
+    return [
+        f"{name:>16} us: p50 {p['p50']:8.1f}  p99 {p['p99']:8.1f}  max {p['max']:8.1f}"
+        for name, p in timing.items()
+    ]
+
+
 def _percentiles_us(values_s: list[float]) -> dict[str, float]:
     if not values_s:
         return {"p50": 0.0, "p99": 0.0, "max": 0.0}

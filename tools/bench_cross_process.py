@@ -21,6 +21,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+from controller.runtime import format_timing_us
+
 ROOT = Path(__file__).resolve().parents[1]
 GROUP = "239.74.163.2"
 CONFIGS = {
@@ -142,8 +144,8 @@ def main() -> int:
             f"cycles {c['cycles']}, missed deadlines {c['missed_deadlines']}, "
             f"input misses {c['input_misses']}"
         )
-        for what, p in c["timing_us"].items():
-            print(f"  {what:>16} us: p50 {p['p50']:8.1f}  p99 {p['p99']:8.1f}  max {p['max']:8.1f}")
+        for line in format_timing_us(c["timing_us"]):
+            print(f"  {line}")
         print(
             f"  emulator: syncs {e['syncs']}, commands applied {e['commands_applied']}, "
             f"late {e['late_commands']}, missing {e['missing_commands']}"

@@ -9,6 +9,7 @@ from typing import Any
 
 from controller.enums import Design
 from controller.loop_config import LoopConfig
+from controller.runtime import format_timing_us
 from controller.scenario import load_scenario
 from plant_emulator.emulator import EmulatorConfig
 from plant_emulator.exo_replay import load_exogenous
@@ -133,8 +134,7 @@ def _print_report(args, result: RunResult, start: float) -> int:
     )
     if "ude_estimation" in rep:
         print(f"UDE |d_hat - d_ext| peak (rad/s^2): {rep['ude_estimation']['peak_error_rad_s2']}")
-    for name, p in rep["timing_us"].items():
-        print(f"{name:>16} us: p50 {p['p50']:8.1f}  p99 {p['p99']:8.1f}  max {p['max']:8.1f}")
+    print("\n".join(format_timing_us(rep["timing_us"])))
     print(f"frames: {rep['frames']}")
     if args.log:
         print(f"log: {args.log}")
