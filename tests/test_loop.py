@@ -453,6 +453,13 @@ def test_serve_times_out_on_sync_only(paper, busy_poll):
             b.shutdown()
 
 
+def _lockstep_controller(paper, bus, loop):
+    """A UDE controller in lockstep with no in-process peer_poll: it waits on the bus,
+    as against a peer in another process."""
+    laws = {d: make_law(d, paper.nominal, paper.control) for d in Design}
+    return ControllerNode(bus, laws, Design.UDE, loop, LockstepClock())
+
+
 def test_lockstep_wait_bounds_the_cycle_not_each_frame(paper):
     """Lockstep against a peer in another process that is gone, while another node keeps
     sending: each cycle still ends lockstep_wait_s after it began (frames of other nodes
@@ -470,10 +477,7 @@ def test_lockstep_wait_bounds_the_cycle_not_each_frame(paper):
             other.send(can.Message(arbitration_id=0x7FF, data=b"\x01", is_extended_id=False))
             sent.append(1)
 
-    laws = {d: make_law(d, paper.nominal, paper.control) for d in Design}
-    node = ControllerNode(
-        ctrl_bus, laws, Design.UDE, LoopConfig(lockstep_wait_s=0.2), LockstepClock()
-    )
+    node = _lockstep_controller(paper, ctrl_bus, LoopConfig(lockstep_wait_s=0.2))
     thread = threading.Thread(target=chatter, daemon=True)
     thread.start()
     try:
@@ -559,9 +563,7 @@ def test_lockstep_stops_waiting_for_a_peer_once_feedback_is_lost(paper):
     emu_bus = can.Bus(interface="virtual", channel=channel)
     limits = EmulatorConfig(torque_limit_nm=paper.control.torque_limit_nm)
     emu = EmulatorNode(emu_bus, paper, limits)
-    laws = {d: make_law(d, paper.nominal, paper.control) for d in Design}
-    loop = LoopConfig(lockstep_wait_s=0.2, max_hold_cycles=3)
-    node = ControllerNode(ctrl_bus, laws, Design.UDE, loop, LockstepClock())
+    node = _lockstep_controller(paper, ctrl_bus, LoopConfig(lockstep_wait_s=0.2, max_hold_cycles=3))
     _arm(node)
     peer = threading.Thread(target=emu.serve, args=(5.0, 20), daemon=True)
     peer.start()
