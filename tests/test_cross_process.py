@@ -44,8 +44,8 @@ from controller.codec import (
 )
 from controller.enums import Design, DriveState, LifecycleState
 from controller.model import ZERO3
-from plant_emulator.emulator import EmulatorConfig
-from plant_emulator.harness import RunResult, run_hil
+from plant_emulator.bench.harness import RunResult, run_hil
+from plant_emulator.plant.emulator import EmulatorConfig
 
 CYCLES = 500  # 0.5 s at 1 kHz
 MAX_HOLD = 3  # gimbal-controller's default --max-hold-cycles

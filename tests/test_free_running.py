@@ -11,7 +11,7 @@ from controller.enums import Design, LifecycleState
 from controller.laws.design import make_law
 from controller.loop_config import LoopConfig
 from controller.runtime import ControllerNode
-from plant_emulator.emulator import EmulatorConfig, EmulatorNode
+from plant_emulator.plant.emulator import EmulatorConfig, EmulatorNode
 
 
 def test_free_running_drives_regulate_then_fault_when_they_stop(paper):

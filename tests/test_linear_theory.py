@@ -14,8 +14,8 @@ from controller.enums import Design
 from controller.laws.gains import gains_from_spec
 from controller.model import ZERO3, mass_matrix
 from controller.scenario import with_overrides
-from plant_emulator.linear_theory import predict_continuous, predict_sampled
-from plant_emulator.reference import simulate
+from plant_emulator.bench.reference import simulate
+from plant_emulator.bench.theory import predict_continuous, predict_sampled
 
 DESIGNS = (Design.FL, Design.UDE)
 

@@ -24,9 +24,9 @@ from controller.enums import Design, DriveState, LifecycleState
 from controller.laws.design import make_law
 from controller.loop_config import LoopConfig
 from controller.runtime import ControllerNode
-from plant_emulator.emulator import EmulatorConfig, EmulatorNode
-from plant_emulator.harness import MemoryRecorder, run_hil
-from plant_emulator.reference import simulate
+from plant_emulator.bench.harness import MemoryRecorder, run_hil
+from plant_emulator.bench.reference import simulate
+from plant_emulator.plant.emulator import EmulatorConfig, EmulatorNode
 
 TORQUE_ID = frame_id("TORQUE_CMD")
 
@@ -392,7 +392,7 @@ def test_bus_trace_aligns_telemetry_with_truth(paper):
     in the cycles where both were sent. The estimate follows the external disturbance
     (2 rad/s^2) within the part of d that is not external (model error, (g - g_o) T):
     about 0.21 rad/s^2 here; a misalignment of the two would give ~2 rad/s^2."""
-    from plant_emulator.report import design_report
+    from plant_emulator.bench.report import design_report
 
     run = run_hil(replace(paper, duration_s=2.0), Design.UDE)
     est = design_report(run.trace, 1.0, estimation_key="est")["est"]

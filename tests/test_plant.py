@@ -7,8 +7,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from controller.model import joint_acceleration
-from plant_emulator.metrics import UNSTABLE_LIMIT_RAD, axis_metrics
-from plant_emulator.plant import Exogenous, PlantState, rk4_step
+from plant_emulator.bench.metrics import UNSTABLE_LIMIT_RAD, axis_metrics
+from plant_emulator.plant.dynamics import Exogenous, PlantState, rk4_step
 
 ANGLE_LSB_RAD = 2e-6  # the encoder resolution the wire format must at least meet
 

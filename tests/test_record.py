@@ -21,9 +21,9 @@ from controller import cli as controller_cli
 from controller import codec
 from controller.enums import Design
 from controller.scenario import load_scenario
-from plant_emulator.emulator import EmulatorConfig, EmulatorNode
-from plant_emulator.harness import run_hil
+from plant_emulator.bench.harness import run_hil
 from plant_emulator.log_io import read_log
+from plant_emulator.plant.emulator import EmulatorConfig, EmulatorNode
 from plant_emulator.replay import ReplayOptions, replay_controller, split_cycles
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -15,10 +15,10 @@ from controller import codec, e2e
 from controller.enums import Design
 from controller.errors import GimbalError
 from controller.scenario import load_scenario
+from plant_emulator.bench.harness import run_hil
 from plant_emulator.cli import main
-from plant_emulator.exo_replay import ReplayedExogenous, load_exogenous
-from plant_emulator.harness import run_hil
 from plant_emulator.log_io import LogError, read_log, write_log
+from plant_emulator.plant.exogenous import ReplayedExogenous, load_exogenous
 from plant_emulator.replay import ReplayOptions, replay_controller, split_cycles
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -17,7 +17,7 @@ from controller.codec import Decoder, Rejection, TorqueCommand
 from controller.enums import Design, LifecycleState
 from controller.model import ZERO3
 from controller.rt_process import StopRequest, Terminated
-from plant_emulator.harness import run_hil
+from plant_emulator.bench.harness import run_hil
 
 
 def test_signals_raise_outside_deferred_and_are_only_recorded_inside():

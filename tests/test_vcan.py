@@ -24,8 +24,8 @@ import pytest
 from controller.codec import AXIS_FB, OPERATOR_CMD, SYNC, TORQUE_CMD, Decoder, frame_id
 from controller.enums import Design
 from controller.model import ZERO3
-from plant_emulator.emulator import EmulatorConfig
-from plant_emulator.harness import run_hil
+from plant_emulator.bench.harness import run_hil
+from plant_emulator.plant.emulator import EmulatorConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 RCVLIST = Path("/proc/net/can/rcvlist_all")
@@ -73,7 +73,7 @@ def _cross_process(tmp_path: Path, emu_args: list[str], ctrl_args: list[str]):
     # --idle-timeout: a safety net only (start-up in the guest takes ~20 s); every test
     # ends the emulator with --max-cycles
     emu_args = ["--idle-timeout", "120", *emu_args]
-    emu = _start("plant_emulator.emulator_cli", emu_args, tmp_path / "emu")
+    emu = _start("plant_emulator.cli.emulator", emu_args, tmp_path / "emu")
     try:
         _emulator_listening(emu, before)
         ctrl = _start(

@@ -68,7 +68,7 @@ def machine_stalls(seconds: float) -> list[tuple[int, int, float]]:
     return out
 SCRIPT = r"""
 set -u
-taskset -c 1 "$PY" -m plant_emulator.emulator_cli -i udp_multicast -c "$GROUP" \
+taskset -c 1 "$PY" -m plant_emulator.cli.emulator -i udp_multicast -c "$GROUP" \
     --idle-timeout 3 $EMU_ARGS > "$OUT/emu.json" 2> "$OUT/emu.err" &
 E=$!
 # wait until the emulator has joined the group (a frame sent before is lost)

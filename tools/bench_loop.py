@@ -21,8 +21,8 @@ from controller.laws.design import make_law
 from controller.loop_config import LoopConfig
 from controller.model import bias_torque, joint_acceleration
 from controller.scenario import load_scenario
-from plant_emulator.harness import run_hil
-from plant_emulator.plant import Exogenous, PlantState, rk4_step
+from plant_emulator.bench.harness import run_hil
+from plant_emulator.plant.dynamics import Exogenous, PlantState, rk4_step
 
 
 def _us(fn, number: int) -> float:

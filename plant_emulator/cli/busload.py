@@ -22,11 +22,21 @@ def add_subparser(subparsers: Any) -> argparse.ArgumentParser:
             "(+ floor((34 + 8*DLC - 1)/4), Davis et al. 2007) for classical CAN base frames."
         ),
     )
-    parser.add_argument("--period", type=float, default=None, metavar="S",
-                        help="control period in s for the per-cycle messages (SYNC, TORQUE_CMD, "
-                             "AXIS_FB_*); default: their GenMsgCycleTime (1 ms)")
-    parser.add_argument("--bitrate", type=int, default=None, metavar="B",
-                        help="bus bit rate in bit/s; default: the DBC Baudrate (1000000)")
+    parser.add_argument(
+        "--period",
+        type=float,
+        default=None,
+        metavar="S",
+        help="control period in s for the per-cycle messages (SYNC, TORQUE_CMD, "
+        "AXIS_FB_*); default: their GenMsgCycleTime (1 ms)",
+    )
+    parser.add_argument(
+        "--bitrate",
+        type=int,
+        default=None,
+        metavar="B",
+        help="bus bit rate in bit/s; default: the DBC Baudrate (1000000)",
+    )
     parser.add_argument("--json", action="store_true", help="print the report as JSON")
     parser.set_defaults(func=_do_busload)
     return parser
@@ -35,8 +45,9 @@ def add_subparser(subparsers: Any) -> argparse.ArgumentParser:
 def _do_busload(args: argparse.Namespace) -> int:
     """Print the bus-load report; 0 on success, 2 on an invalid period or bit rate."""
     try:
-        report = compute_busload(load_database(), bitrate=args.bitrate,
-                                 control_period_s=args.period)
+        report = compute_busload(
+            load_database(), bitrate=args.bitrate, control_period_s=args.period
+        )
     except ValueError as exc:
         print(f"gimbal-hil busload: error: {exc}", file=sys.stderr)
         return 2

@@ -15,12 +15,12 @@ from typing import Any
 
 from controller.enums import Design
 from controller.scenario import load_scenario
-from plant_emulator.emulator import EmulatorConfig
-from plant_emulator.figures import figure2, figure3
-from plant_emulator.harness import run_hil
-from plant_emulator.linear_theory import predict_sampled
-from plant_emulator.reference import simulate
-from plant_emulator.report import DESIGN_KEYS, PAPER_TABLE1, design_report, format_table
+from plant_emulator.bench.figures import figure2, figure3
+from plant_emulator.bench.harness import run_hil
+from plant_emulator.bench.reference import simulate
+from plant_emulator.bench.report import DESIGN_KEYS, PAPER_TABLE1, design_report, format_table
+from plant_emulator.bench.theory import predict_sampled
+from plant_emulator.plant.emulator import EmulatorConfig
 
 ACTUATION_DELAY_S = 0.0002
 

@@ -11,10 +11,10 @@ from controller.enums import Design
 from controller.loop_config import LoopConfig
 from controller.runtime import format_timing_us
 from controller.scenario import load_scenario
-from plant_emulator.emulator import EmulatorConfig
-from plant_emulator.exo_replay import load_exogenous
-from plant_emulator.harness import RunResult, run_hil
-from plant_emulator.report import design_report
+from plant_emulator.bench.harness import RunResult, run_hil
+from plant_emulator.bench.report import design_report
+from plant_emulator.plant.emulator import EmulatorConfig
+from plant_emulator.plant.exogenous import load_exogenous
 
 DESIGNS = {"pd": Design.PD, "fl": Design.FL, "ude": Design.UDE}
 

@@ -43,7 +43,7 @@ from controller.enums import Axis, DriveState
 from controller.errors import ConfigError
 from controller.model import ZERO3, Vec3
 from controller.scenario import Scenario
-from plant_emulator.plant import Exogenous, PlantState, rk4_step
+from plant_emulator.plant.dynamics import Exogenous, PlantState, rk4_step
 
 # What the emulated nodes transmit (the drives, the vehicle IMU, the emulator's truth
 # frames): dropped on receive before decoding, like a CAN controller's acceptance filter.

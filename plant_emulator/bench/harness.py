@@ -28,10 +28,10 @@ from controller.loop_config import LoopConfig
 from controller.model import ZERO3
 from controller.runtime import ControllerNode, CycleStats
 from controller.scenario import Scenario
-from plant_emulator.bus_trace import trace_from_frames
-from plant_emulator.emulator import EmulatorConfig, EmulatorNode, EmulatorStats
+from plant_emulator.bench.bus_trace import trace_from_frames
+from plant_emulator.bench.reference import Trace
 from plant_emulator.log_io import open_writer
-from plant_emulator.reference import Trace
+from plant_emulator.plant.emulator import EmulatorConfig, EmulatorNode, EmulatorStats
 
 _channel_ids = itertools.count()
 # sleep() overshoots by up to ~0.6 ms here (p99): sleep until this long before a deadline,

@@ -10,7 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from plant_emulator.reference import Trace  # noqa: E402
+from plant_emulator.bench.reference import Trace  # noqa: E402
 
 AXES = ("phi (roll)", "psi (yaw)", "theta (pitch)")
 

@@ -18,7 +18,7 @@ from controller.codec import (
     UdeTelemetry,
 )
 from controller.enums import Design
-from plant_emulator.reference import Trace
+from plant_emulator.bench.reference import Trace
 
 
 def trace_from_frames(frames: Iterable[can.Message], period_s: float, design: Design) -> Trace:

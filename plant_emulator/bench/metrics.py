@@ -75,8 +75,10 @@ def estimation_metrics(
 ) -> EstimationMetrics:
     """UDE estimation error figures over the steady-state window, at the samples where
     both the estimate and the truth are known (finite)."""
-    w = (t_s >= window_start_s) & np.all(np.isfinite(d_true), axis=1) & np.all(
-        np.isfinite(d_hat), axis=1
+    w = (
+        (t_s >= window_start_s)
+        & np.all(np.isfinite(d_true), axis=1)
+        & np.all(np.isfinite(d_hat), axis=1)
     )
     err = d_true[w] - d_hat[w]
     return EstimationMetrics(

@@ -16,9 +16,9 @@ from controller.clock import RealtimeClock
 from controller.errors import GimbalError
 from controller.rt_process import StopRequest, freeze_heap
 from controller.scenario import load_scenario
-from plant_emulator.emulator import EmulatorConfig, EmulatorNode
-from plant_emulator.exo_replay import load_exogenous
 from plant_emulator.log_io import open_writer
+from plant_emulator.plant.emulator import EmulatorConfig, EmulatorNode
+from plant_emulator.plant.exogenous import load_exogenous
 
 
 def build_parser() -> argparse.ArgumentParser:

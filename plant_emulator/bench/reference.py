@@ -17,7 +17,7 @@ from controller.laws.common import Measurement
 from controller.laws.design import Law, make_law
 from controller.model import Vec3
 from controller.scenario import Scenario
-from plant_emulator.plant import Exogenous, PlantState, joint_accel_now, rk4_step
+from plant_emulator.plant.dynamics import Exogenous, PlantState, joint_accel_now, rk4_step
 
 DEFAULT_SUBSTEPS = 1
 

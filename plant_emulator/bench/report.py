@@ -7,8 +7,8 @@ from typing import Any
 import numpy as np
 
 from controller.enums import Design
-from plant_emulator.metrics import axis_metrics, estimation_metrics
-from plant_emulator.reference import Trace
+from plant_emulator.bench.metrics import axis_metrics, estimation_metrics
+from plant_emulator.bench.reference import Trace
 
 # The paper's Table 1: peak e_ss in degrees (phi, psi, theta).
 PAPER_TABLE1: dict[str, Any] = {

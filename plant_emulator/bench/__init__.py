@@ -1,0 +1,1 @@
+"""The bench: HIL harness, in-process reference, linear theory, metrics, reports, figures."""

@@ -1,0 +1,81 @@
+"""Closed-loop what-if: the changed controller against the emulated plant driven by a
+log's recorded vehicle motion and disturbances."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import can
+
+from controller import codec
+from controller.enums import Design
+from controller.loop_config import LoopConfig
+from plant_emulator.log_io import BusLog, LogError, LogFrame
+from plant_emulator.replay.compare import Comparison, compare_cycles
+from plant_emulator.replay.controller import ReplayOptions, _name, _recorded_design
+from plant_emulator.replay.cycles import Cycle, split_cycles
+from plant_emulator.replay.frames import decode_signals
+
+
+@dataclass
+class ClosedLoopResult:
+    design: Design
+    comparison: Comparison
+    frames: list[can.Message]
+    peak_angle_deg: tuple[float, float, float]
+    recorded_peak_angle_deg: tuple[float, float, float]
+    cycles: int
+
+
+def closed_loop_whatif(
+    log: BusLog, options: ReplayOptions, run: Callable[..., Any] | None = None
+) -> ClosedLoopResult:
+    """The changed controller against the emulated plant driven by the log's recorded
+    vehicle motion and disturbances (plant replay), compared with the recording."""
+    from plant_emulator.bench.harness import run_hil
+    from plant_emulator.plant.exogenous import ReplayedExogenous
+
+    run = run or run_hil
+    scenario = options.scenario
+    period = options.period_s or scenario.sample_period_s
+    recorded = split_cycles(log.frames, period).cycles
+    if recorded and recorded[-1].looks_like_shutdown:
+        recorded = recorded[:-1]
+    if options.max_cycles is not None:
+        recorded = recorded[: options.max_cycles]
+    if not recorded:
+        raise LogError(f"{log.path}: no control cycle to compare with")
+    rec_design, _ = _recorded_design(recorded)
+    design = next((d for d in (options.design, rec_design) if d is not None), Design.UDE)
+    exo = ReplayedExogenous.from_log(log, period_s=period)
+    loop = options.loop or LoopConfig(period_s=period, input_deadline_s=0.6 * period)
+    result = run(scenario, design, loop=loop, cycles=recorded[-1].k + 1, exo=exo)
+    frames = [LogFrame(m, _name(m), i, None) for i, m in enumerate(result.frames)]
+    replayed = split_cycles(frames, period).cycles
+    comparison = compare_cycles(recorded, replayed, options.messages, period)
+    return ClosedLoopResult(
+        design,
+        comparison,
+        result.frames,
+        _peak_angles(replayed),
+        _peak_angles(recorded),
+        len(recorded),
+    )
+
+
+def _peak_angles(cycles: Sequence[Cycle]) -> tuple[float, float, float]:
+    """max |encoder angle| (deg) per axis over the second half of the cycles (after the
+    initial transient, like the paper's steady-state window)."""
+    peak = [0.0, 0.0, 0.0]
+    names = (codec.AXIS_FB_PHI, codec.AXIS_FB_PSI, codec.AXIS_FB_THETA)
+    for c in cycles[len(cycles) // 2 :]:
+        for f in c.inputs:
+            if f.name in names:
+                sig = decode_signals(f.msg)
+                if sig is not None:
+                    i = names.index(f.name)
+                    peak[i] = max(peak[i], abs(math.degrees(float(sig["Angle"]))))
+    return (peak[0], peak[1], peak[2])
