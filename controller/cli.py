@@ -10,23 +10,26 @@ import argparse
 import json
 import signal
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import can
 
 from controller.bus import add_bus_arguments, open_bus
 from controller.clock import LockstepClock, RealtimeClock
-from controller.codec import OperatorCommand
-from controller.enums import Design
+from controller.enums import Design, OperatorCommandKind
 from controller.errors import GimbalError
 from controller.laws.design import make_law
 from controller.loop_config import LoopConfig
 from controller.model import ZERO3
+from controller.operator import OperatorEvent, OperatorGate
 from controller.rt_process import StopRequest, freeze_heap
 from controller.runtime import ControllerNode, format_timing_us
 from controller.scenario import load_scenario
+from controller.secoc import load_key
+from controller.supervision_config import SupervisionConfig
 
-DESIGNS = {"pd": Design.PD, "fl": Design.FL, "ude": Design.UDE}
+DESIGNS = {d.name.lower(): d for d in Design}
 
 
 def _flush_each_cycle(writer):
@@ -44,7 +47,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--design", choices=sorted(DESIGNS), default="ude")
     p.add_argument("--duration", type=float, default=None, help="run length, s")
     p.add_argument("--realtime", action="store_true", help="wall clock (default: lockstep)")
-    p.add_argument("--arm", action="store_true", help="arm at start without an operator frame")
+    p.add_argument(
+        "--arm",
+        action="store_true",
+        help="bench: arm at start without an operator frame, and run without the operator "
+        "heartbeat (there is no operator)",
+    )
+    p.add_argument("--key-file", type=Path, default=None, help="operator key file (mode 0600)")
+    p.add_argument("--key-kcv", default="", help="the key's check value (hex, 6 digits)")
+    p.add_argument(
+        "--bench",
+        action="store_true",
+        help="accept the committed bench key on a bus other than 'virtual' (bench only)",
+    )
     p.add_argument("--max-hold-cycles", type=int, default=3)
     p.add_argument(
         "--lockstep-wait",
@@ -97,26 +112,30 @@ def _run(args: argparse.Namespace, stop: StopRequest) -> int:
         bus = open_bus(args.interface, args.channel, args.bitrate)
         writer = can.Logger(str(args.log)) if args.log else None
         clock = RealtimeClock() if args.realtime else LockstepClock()
+        key = None
+        if args.key_file is not None:
+            key = load_key(
+                args.key_file,
+                expected_kcv_hex=args.key_kcv,
+                allow_bench_key=args.bench or args.interface == "virtual",
+            )
+        supervision = SupervisionConfig.bench(scenario.control.torque_limit_nm, scenario.nominal)
+        if args.arm:
+            supervision = replace(supervision, operator_timeout_s=None)
         node = ControllerNode(
             bus,
             laws,
             DESIGNS[args.design],
             loop,
             clock,
+            supervision=supervision,
+            operator=OperatorGate(key),
             recorder=writer,
             on_cycle=_flush_each_cycle(writer),
             should_stop=stop.requested,
         )
         if args.arm:
-            node.pending_ops.append(
-                OperatorCommand(
-                    arm=True,
-                    disarm=False,
-                    clear_faults=False,
-                    design=DESIGNS[args.design],
-                    setpoint_rad=ZERO3,
-                )
-            )
+            node.request(OperatorEvent(OperatorCommandKind.ARM, DESIGNS[args.design], ZERO3, 0))
         try:
             freeze_heap()
             stats = node.run(int(round(duration / period)))

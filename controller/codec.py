@@ -18,13 +18,17 @@ AXIS_FB_*          SyncCounter   8   1           0 .. 255                    --
 AXIS_FB_*          3 flags       1   --          EncoderValid/DriveEnabled/  --
                                                  DriveFault
 VEHICLE_RATES      RateP/Q/R    16   1e-4        +/-3.2767                   rad/s
-OPERATOR_CMD       Setpoint*    15   1e-4        +/-1.6383                   rad
-OPERATOR_CMD       Design        2   --          PD / FL / UDE               --
-OPERATOR_CMD       3 flags       1   --          Arm / Disarm / ClearFaults  --
+OPERATOR_SETPOINT  Setpoint*    15   1e-4        +/-1.6383                   rad
+OPERATOR_AUTH      Command       4   --          OperatorCommandKind         --
+OPERATOR_AUTH      Design        4   --          PD / FL / UDE / UDE2        --
+OPERATOR_AUTH      FreshnessLow 24   1           low bits of a 64-bit count  --
+OPERATOR_AUTH      Mac          32   --          truncated AES-CMAC          --
 CTRL_STATUS        CycleCount   24   1           0 .. 2**24-1 (wraps)        --
-CTRL_STATUS        OverrunCount 16   1           0 .. 2**16-1 (wraps)        --
-CTRL_STATUS        FaultBits     8   bitmask     :class:`ControllerFault`    --
+CTRL_STATUS        FaultBits    16   bitmask     :class:`ControllerFault`    --
+CTRL_STATUS        WarningBits   8   bitmask     :class:`ControllerWarning`  --
 CTRL_STATUS        state/design  2   --          LifecycleState / Design     --
+CTRL_COUNTERS      Count0..2    16   1           group per COUNTER_GROUPS    --
+IDENTITY_*         Version/Hash 8/32 --          protocol_version/wire_hash  --
 DRIVE_STATUS_*     AppliedTorq. 16   2           +/-65534                    N.m
 DRIVE_STATUS_*     FaultBits     8   bitmask     :class:`DriveFault`         --
 DRIVE_STATUS_*     DriveState    2   --          DriveState                  --
@@ -33,6 +37,8 @@ TRUTH_ANGLES       TrueAngle*   21   3e-6        +/-3.141594                 rad
 TRUTH_DISTURBANCE  TrueDist*    16   0.01        +/-327.67                   rad/s^2
 =================  ==========  ====  ==========  ==========================  =======
 
+TORQUE_CMD and AXIS_FB_* add the implicit cycle freshness to their CRC (see :class:`Decoder`).
+OPERATOR_AUTH is protected by its MAC (controller.secoc), not by E2E.
 SYNC, TRUTH_ANGLES and TRUTH_DISTURBANCE are not E2E protected (CAN CRC-15 only); the two
 TRUTH frames are EMULATION ONLY (IDs 0x700-0x77F).  The truth state is two frames, hence
 two sample classes :class:`TruthAngles` and :class:`TruthDisturbance`.
@@ -49,6 +55,8 @@ out-of-range raw value that would corrupt neighbouring signals (issue #786) can 
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 import operator
 from collections import Counter
@@ -65,7 +73,7 @@ from cantools.database.can import Database
 from cantools.database.can import Message as DbcMessage
 
 from controller import e2e
-from controller.enums import Axis, Design, DriveState, LifecycleState
+from controller.enums import Axis, Design, DriveState, LifecycleState, OperatorCommandKind
 from controller.errors import CodecError
 
 DBC_PATH = Path(__file__).resolve().parents[1] / "dbc" / "gimbal.dbc"
@@ -77,12 +85,19 @@ AXIS_FB_PHI = "AXIS_FB_PHI"
 AXIS_FB_PSI = "AXIS_FB_PSI"
 AXIS_FB_THETA = "AXIS_FB_THETA"
 VEHICLE_RATES = "VEHICLE_RATES"
-OPERATOR_CMD = "OPERATOR_CMD"
+OPERATOR_SETPOINT = "OPERATOR_SETPOINT"
+OPERATOR_AUTH = "OPERATOR_AUTH"
 CTRL_STATUS = "CTRL_STATUS"
+CTRL_COUNTERS = "CTRL_COUNTERS"
 DRIVE_STATUS_PHI = "DRIVE_STATUS_PHI"
 DRIVE_STATUS_PSI = "DRIVE_STATUS_PSI"
 DRIVE_STATUS_THETA = "DRIVE_STATUS_THETA"
 UDE_TELEMETRY = "UDE_TELEMETRY"
+IDENTITY_CTRL = "IDENTITY_CTRL"
+IDENTITY_DRV_PHI = "IDENTITY_DRV_PHI"
+IDENTITY_DRV_PSI = "IDENTITY_DRV_PSI"
+IDENTITY_DRV_THETA = "IDENTITY_DRV_THETA"
+IDENTITY_OPER = "IDENTITY_OPER"
 TRUTH_ANGLES = "TRUTH_ANGLES"
 TRUTH_DISTURBANCE = "TRUTH_DISTURBANCE"
 
@@ -96,11 +111,35 @@ DRIVE_STATUS: Mapping[Axis, str] = {
     Axis.PSI: DRIVE_STATUS_PSI,
     Axis.THETA: DRIVE_STATUS_THETA,
 }
+IDENTITY: Mapping[str, str] = {  # DBC node -> its identity message
+    "CTRL": IDENTITY_CTRL,
+    "DRV_PHI": IDENTITY_DRV_PHI,
+    "DRV_PSI": IDENTITY_DRV_PSI,
+    "DRV_THETA": IDENTITY_DRV_THETA,
+    "OPER": IDENTITY_OPER,
+}
+DRIVE_NODES: Mapping[Axis, str] = {
+    Axis.PHI: "DRV_PHI",
+    Axis.PSI: "DRV_PSI",
+    Axis.THETA: "DRV_THETA",
+}
 MESSAGE_NAMES: tuple[str, ...] = (
-    SYNC, TORQUE_CMD, AXIS_FB_PHI, AXIS_FB_PSI, AXIS_FB_THETA, VEHICLE_RATES, OPERATOR_CMD,
-    CTRL_STATUS, DRIVE_STATUS_PHI, DRIVE_STATUS_PSI, DRIVE_STATUS_THETA, UDE_TELEMETRY,
-    TRUTH_ANGLES, TRUTH_DISTURBANCE,
+    SYNC, TORQUE_CMD, AXIS_FB_PHI, AXIS_FB_PSI, AXIS_FB_THETA, VEHICLE_RATES,
+    OPERATOR_SETPOINT, OPERATOR_AUTH, CTRL_STATUS, CTRL_COUNTERS, DRIVE_STATUS_PHI,
+    DRIVE_STATUS_PSI, DRIVE_STATUS_THETA, UDE_TELEMETRY, IDENTITY_CTRL, IDENTITY_DRV_PHI,
+    IDENTITY_DRV_PSI, IDENTITY_DRV_THETA, IDENTITY_OPER, TRUTH_ANGLES, TRUTH_DISTURBANCE,
 )
+CYCLE_MODULUS = 1 << 24
+"""The implicit E2E freshness (E2EFreshness = Cycle24) is the cycle number k mod 2**24."""
+COUNTER_GROUPS: tuple[tuple[str, str, str], ...] = (
+    ("feedback_rejected", "samples_held", "input_misses"),
+    ("deadline_misses", "torque_saturated_cycles", "implausible_samples"),
+    ("frozen_trips", "auth_rejected", "intrusions"),
+    ("imu_timeouts", "operator_lost", "drive_fault_events"),
+    ("fault_latches", "send_errors", "recv_errors"),
+    ("unknown_frames", "stale_feedback", "slew_limited_cycles"),
+)
+"""CTRL_COUNTERS: the three counters each CounterGroup value carries (the DBC comment)."""
 
 _CRC = "CRC"
 _COUNTER = "AliveCounter"
@@ -149,20 +188,41 @@ def every_cycles(name: str, period_s: float) -> int:
 
 
 class ControllerFault(IntFlag):
-    """Latched controller fault bits (CTRL_STATUS.FaultBits)."""
+    """Latched controller fault bits (CTRL_STATUS.FaultBits, 16 bits): torque off or a
+    controlled stop (see the README's reaction table); cleared only by CLEAR_FAULTS."""
 
-    FEEDBACK_TIMEOUT = 0x01  # an AXIS_FB frame missing for the current cycle
-    FEEDBACK_REJECTED = 0x02  # an AXIS_FB frame failed E2E / range / counter checks
-    NONFINITE_INPUT = 0x04  # a NaN/inf reached the control law
-    OVERRUN = 0x08  # a control cycle missed its deadline
-    TORQUE_SATURATED = 0x10  # the torque command hit its limit
-    INTERNAL_ERROR = 0x20  # an exception inside the cycle (e.g. in a law): zero torque
-    DRIVE_FAULT = 0x40  # a drive reported DriveFault / FAULT state
-    IMU_TIMEOUT = 0x80  # VEHICLE_RATES missing beyond its timeout
+    FEEDBACK_TIMEOUT = 0x0001  # AXIS_FB missing for more than max_hold_cycles
+    FEEDBACK_IMPLAUSIBLE = 0x0002  # angle step vs rate, or rate vs acceleration limit
+    NONFINITE_INPUT = 0x0004  # a NaN/inf reached the control law
+    OVERRUN = 0x0008  # deadlines missed beyond the configured limit
+    FEEDBACK_FROZEN = 0x0010  # angle and rate bit-identical for N cycles under torque
+    INTERNAL_ERROR = 0x0020  # an exception inside the cycle (e.g. in a law): zero torque
+    DRIVE_FAULT = 0x0040  # a drive disabled, faulted or absent while ACTIVE
+    ESTIMATOR_UNHEALTHY = 0x0080  # |d_hat| or its rate beyond the plausible uncertainty
+    TRAVEL_LIMIT = 0x0100  # an angle beyond its travel limit
+    FOLLOWING_ERROR = 0x0200  # |setpoint - angle| beyond the following-error limit
+    INTRUSION = 0x0400  # a frame with one of the controller's IDs it did not send
+    PROTOCOL_MISMATCH = 0x0800  # a node's IDENTITY has another protocol version / wire hash
+    CONFIG = 0x1000  # a configuration check failed at run time
+
+
+class ControllerWarning(IntFlag):
+    """Controller warning bits (CTRL_STATUS.WarningBits, 8 bits): never latching; a bit is
+    set if its condition happened since the previous CTRL_STATUS (IMU_TIMEOUT: while the IMU
+    is silent)."""
+
+    FEEDBACK_REJECTED = 0x01  # an AXIS_FB frame failed E2E / range / counter / plausibility
+    TORQUE_SATURATED = 0x02  # the torque command hit its limit
+    IMU_TIMEOUT = 0x04  # VEHICLE_RATES missing beyond its timeout: zero vehicle rates used
+    OPERATOR_LOST = 0x08  # no verified OPERATOR_AUTH within the heartbeat timeout: disarmed
+    AUTH_REJECTED = 0x10  # an OPERATOR_AUTH failed its MAC or freshness
+    SETPOINT_LIMITED = 0x20  # a setpoint was clamped to the envelope or rate limited
+    DEADLINE_MISSED = 0x40  # a cycle woke a period or more late
+    SAMPLE_HELD = 0x80  # a missing or rejected sample was replaced by the last good one
 
 
 class DriveFault(IntFlag):
-    """Latched drive fault bits (DRIVE_STATUS_*.FaultBits); bits 6..7 reserved."""
+    """Latched drive fault bits (DRIVE_STATUS_*.FaultBits)."""
 
     WATCHDOG = 0x01  # no valid TORQUE_CMD within the watchdog timeout
     LATE_COMMAND = 0x02  # TORQUE_CMD arrived after its cycle's deadline
@@ -170,6 +230,8 @@ class DriveFault(IntFlag):
     ENCODER = 0x08  # encoder reading invalid
     OVER_SPEED = 0x10  # axis rate beyond the drive's limit
     COMMAND_REJECTED = 0x20  # TORQUE_CMD failed the E2E check
+    DOUBLE_COMMAND = 0x40  # two different TORQUE_CMD for one cycle (another sender)
+    PROTOCOL_MISMATCH = 0x80  # the controller's IDENTITY differs from the drive's
 
 
 # --------------------------------------------------------------------------- samples
@@ -184,12 +246,17 @@ class Sync:
 
 @dataclass(frozen=True, slots=True)
 class AxisFeedback:
-    """AXIS_FB_<axis>: encoder angle (rad, [-pi, pi]), rate (rad/s), SYNC counter answered."""
+    """AXIS_FB_<axis>: encoder angle (rad, [-pi, pi]), rate (rad/s), the cycle answered.
+
+    ``cycle`` is the number k of the cycle (the SYNC) this sample answers: on the wire as
+    SyncCounter = k mod 256 and, in full (mod 2**24), in the CRC's implicit freshness; a
+    decoded sample carries the k the receiver rebuilt (see :class:`Decoder`).
+    """
 
     axis: Axis
     angle_rad: float
     rate_rad_s: float
-    sync_counter: int
+    cycle: int
     encoder_valid: bool
     drive_enabled: bool
     drive_fault: bool
@@ -199,11 +266,12 @@ class AxisFeedback:
 class TorqueCommand:
     """TORQUE_CMD: torques (N.m) for (phi, psi, theta).
 
-    ``counter`` is the cycle counter 0..255 on encode; it goes on the wire modulo 16 as the
-    E2E alive counter, so a decoded command carries the 0..15 value.
+    ``cycle`` is the number k of the control cycle: on the wire as the E2E alive counter
+    k mod 16 and, in full (mod 2**24), in the CRC's implicit freshness; a decoded command
+    carries the k the receiver rebuilt from its own cycle (see :class:`Decoder`).
     """
 
-    counter: int
+    cycle: int
     torque_nm: tuple[float, float, float]
 
 
@@ -220,15 +288,25 @@ class VehicleRates:
 class ControllerStatus:
     """CTRL_STATUS heartbeat.
 
-    ``fault_bits`` is a :class:`ControllerFault` mask (8 bits); ``cycle_count`` wraps modulo
-    2**24 and ``overrun_count`` modulo 2**16 on encode.
+    ``fault_bits``: a :class:`ControllerFault` mask (16 bits); ``warning_bits``: a
+    :class:`ControllerWarning` mask (8 bits); ``cycle_count``: the cycle k, wraps modulo
+    2**24 on encode.
     """
 
     state: LifecycleState
     design: Design
     fault_bits: int
+    warning_bits: int
     cycle_count: int
-    overrun_count: int
+
+
+@dataclass(frozen=True, slots=True)
+class ControllerCounters:
+    """CTRL_COUNTERS: counter group ``group`` (0..5, :data:`COUNTER_GROUPS`) and its three
+    counts (each wraps modulo 2**16 on encode)."""
+
+    group: int
+    counts: tuple[int, int, int]
 
 
 @dataclass(frozen=True, slots=True)
@@ -249,14 +327,31 @@ class UdeTelemetry:
 
 
 @dataclass(frozen=True, slots=True)
-class OperatorCommand:
-    """OPERATOR_CMD: arm/disarm/clear requests, design selection, setpoints (rad, +/-1.6383)."""
+class OperatorSetpoint:
+    """OPERATOR_SETPOINT: angle setpoints (rad, +/-1.6383) for (phi, psi, theta); acted on
+    only when a verified :class:`OperatorAuth` covers them."""
 
-    arm: bool
-    disarm: bool
-    clear_faults: bool
-    design: Design
     setpoint_rad: tuple[float, float, float]
+
+
+@dataclass(frozen=True, slots=True)
+class OperatorAuth:
+    """OPERATOR_AUTH: command, design, the low 24 bits of the freshness, the 32-bit MAC
+    (as an unsigned integer of the frame's bytes 4..7, little-endian)."""
+
+    command: OperatorCommandKind
+    design: Design
+    freshness_low: int
+    mac: int
+
+
+@dataclass(frozen=True, slots=True)
+class Identity:
+    """IDENTITY_<node>: the node's protocol version and wire hash (:func:`wire_hash`)."""
+
+    node: str
+    protocol_version: int
+    wire_hash: int
 
 
 @dataclass(frozen=True, slots=True)
@@ -274,8 +369,9 @@ class TruthDisturbance:
 
 
 Sample = (
-    Sync | AxisFeedback | TorqueCommand | VehicleRates | ControllerStatus | DriveStatus
-    | UdeTelemetry | OperatorCommand | TruthAngles | TruthDisturbance
+    Sync | AxisFeedback | TorqueCommand | VehicleRates | ControllerStatus | ControllerCounters
+    | DriveStatus | UdeTelemetry | OperatorSetpoint | OperatorAuth | Identity | TruthAngles
+    | TruthDisturbance
 )
 
 
@@ -352,6 +448,9 @@ class _MessageSpec:
     data_ids: tuple[int, ...]
     signals: Mapping[str, _SignalSpec]
     dbc: DbcMessage
+    # implicit freshness (E2EFreshness = Cycle24): the signal that carries k's low bits
+    # (start bit, width) or None
+    freshness: tuple[int, int] | None = None
 
 
 def _signal_spec(sig: Any) -> _SignalSpec:
@@ -392,9 +491,16 @@ def _specs() -> Mapping[str, _MessageSpec]:
         protected = _attr_value(msg, e2e.E2E_PROFILE_ATTRIBUTE) == "Profile2"
         data_ids = (e2e.parse_data_ids(str(_attr_value(msg, e2e.E2E_DATA_IDS_ATTRIBUTE)))
                     if protected else ())
+        freshness = None
+        if protected and _attr_value(msg, e2e.E2E_FRESHNESS_ATTRIBUTE) == "Cycle24":
+            low = msg.get_signal_by_name(str(_attr_value(msg, e2e.E2E_FRESHNESS_LOW_ATTRIBUTE)))
+            if low.byte_order != "little_endian" or low.is_signed:
+                raise CodecError(f"{msg.name}: freshness signal {low.name} must be unsigned Intel")
+            freshness = (int(low.start), int(low.length))
         specs[msg.name] = _MessageSpec(
             name=msg.name, frame_id=int(msg.frame_id), dlc=int(msg.length), protected=protected,
-            data_ids=data_ids, signals={s.name: _signal_spec(s) for s in msg.signals}, dbc=msg)
+            data_ids=data_ids, signals={s.name: _signal_spec(s) for s in msg.signals}, dbc=msg,
+            freshness=freshness)
     return specs
 
 
@@ -411,6 +517,50 @@ def data_ids(name: str) -> tuple[int, ...]:
 def is_protected(name: str) -> bool:
     """True if message ``name`` is AUTOSAR E2E profile-2 protected."""
     return _specs()[name].protected
+
+
+def has_cycle_freshness(name: str) -> bool:
+    """True if message ``name``'s CRC covers the implicit 24-bit cycle number."""
+    return _specs()[name].freshness is not None
+
+
+def freshness_bytes(cycle: int) -> bytes:
+    """The implicit freshness of cycle ``cycle``: k mod 2**24 as 3 bytes, little-endian."""
+    return (cycle % CYCLE_MODULUS).to_bytes(3, "little")
+
+
+def rebuild_cycle(reference: int, low: int, bits: int) -> int:
+    """The latest cycle k <= ``reference`` whose low ``bits`` bits are ``low``."""
+    return reference - ((reference - low) % (1 << bits))
+
+
+def protocol_version() -> int:
+    """The DBC's network attribute ProtocolVersion."""
+    return int(load_database().dbc.attributes["ProtocolVersion"].value)
+
+
+@lru_cache(maxsize=1)
+def wire_hash() -> int:
+    """32-bit hash of the wire contract: the first 4 bytes (little-endian) of SHA-256 over a
+    canonical description of every message (name, ID, DLC, senders, E2E attributes, cycle
+    time) and signal (name, start, length, byte order, signedness, scale, offset, range,
+    value table, receivers), in ID order.  Comments do not count: a comment edit is not a
+    protocol change; any change of layout, scaling or protection is."""
+    rows = []
+    for msg in sorted(load_database().messages, key=lambda m: m.frame_id):
+        attrs = [str(_attr_value(msg, a)) for a in (
+            e2e.E2E_PROFILE_ATTRIBUTE, e2e.E2E_DATA_IDS_ATTRIBUTE, e2e.E2E_FRESHNESS_ATTRIBUTE,
+            e2e.E2E_FRESHNESS_LOW_ATTRIBUTE)]
+        rows.append([msg.name, int(msg.frame_id), int(msg.length), sorted(msg.senders), attrs,
+                     msg.cycle_time])
+        for sig in sorted(msg.signals, key=lambda x: x.start):
+            choices = sorted((int(k), str(v)) for k, v in (sig.choices or {}).items())
+            rows.append([sig.name, sig.start, sig.length, sig.byte_order, sig.is_signed,
+                         repr(sig.scale), repr(sig.offset), repr(sig.minimum), repr(sig.maximum),
+                         choices, sorted(sig.receivers)])
+    rows.append(["ProtocolVersion", protocol_version()])
+    digest = hashlib.sha256(json.dumps(rows, separators=(",", ":")).encode()).digest()
+    return int.from_bytes(digest[:4], "little")
 
 
 # --------------------------------------------------------------------------- encoding
@@ -458,7 +608,7 @@ def _fields(sample: Sample) -> tuple[str, dict[str, _Field]]:
         return name, {
             "Angle": ("phys", sample.angle_rad),
             "Rate": ("phys", sample.rate_rad_s),
-            "SyncCounter": ("wrap", sample.sync_counter),
+            "SyncCounter": ("wrap", sample.cycle),
             "EncoderValid": ("bool", sample.encoder_valid),
             "DriveEnabled": ("bool", sample.drive_enabled),
             "DriveFault": ("bool", sample.drive_fault),
@@ -471,9 +621,14 @@ def _fields(sample: Sample) -> tuple[str, dict[str, _Field]]:
             "LifecycleState": ("int", sample.state),
             "ActiveDesign": ("int", sample.design),
             "FaultBits": ("int", sample.fault_bits),
+            "WarningBits": ("int", sample.warning_bits),
             "CycleCount": ("wrap", sample.cycle_count),
-            "OverrunCount": ("wrap", sample.overrun_count),
         }
+    if isinstance(sample, ControllerCounters):
+        c = _triple(sample.counts, CTRL_COUNTERS, "counts")
+        fields = {"CounterGroup": ("int", sample.group)}
+        fields.update({f"Count{i}": ("wrap", v) for i, v in enumerate(c)})
+        return CTRL_COUNTERS, fields
     if isinstance(sample, DriveStatus):
         name = DRIVE_STATUS[_axis(sample.axis, "DRIVE_STATUS")]
         return name, {
@@ -485,16 +640,24 @@ def _fields(sample: Sample) -> tuple[str, dict[str, _Field]]:
         d = _triple(sample.d_hat_rad_s2, UDE_TELEMETRY, "d_hat_rad_s2")
         return UDE_TELEMETRY, {f"DHat{s}": ("phys", v)
                                for s, v in zip(_AXIS_SUFFIX, d, strict=True)}
-    if isinstance(sample, OperatorCommand):
-        sp = _triple(sample.setpoint_rad, OPERATOR_CMD, "setpoint_rad")
-        fields: dict[str, _Field] = {
-            "Arm": ("bool", sample.arm),
-            "Disarm": ("bool", sample.disarm),
-            "ClearFaults": ("bool", sample.clear_faults),
+    if isinstance(sample, OperatorSetpoint):
+        sp = _triple(sample.setpoint_rad, OPERATOR_SETPOINT, "setpoint_rad")
+        return OPERATOR_SETPOINT, {f"Setpoint{s}": ("phys", v)
+                                   for s, v in zip(_AXIS_SUFFIX, sp, strict=True)}
+    if isinstance(sample, OperatorAuth):
+        return OPERATOR_AUTH, {
+            "Command": ("int", sample.command),
             "Design": ("int", sample.design),
+            "FreshnessLow": ("wrap", sample.freshness_low),
+            "Mac": ("int", sample.mac),
         }
-        fields.update({f"Setpoint{s}": ("phys", v) for s, v in zip(_AXIS_SUFFIX, sp, strict=True)})
-        return OPERATOR_CMD, fields
+    if isinstance(sample, Identity):
+        if sample.node not in IDENTITY:
+            raise CodecError(f"IDENTITY: unknown node {sample.node!r}")
+        return IDENTITY[sample.node], {
+            "ProtocolVersion": ("int", sample.protocol_version),
+            "WireHash": ("int", sample.wire_hash),
+        }
     if isinstance(sample, TruthAngles):
         a = _triple(sample.angle_rad, TRUTH_ANGLES, "angle_rad")
         return TRUTH_ANGLES, {f"TrueAngle{s}": ("phys", v)
@@ -537,8 +700,10 @@ def make_frame(sample: Sample, alive_counter: int, timestamp_s: float = 0.0) -> 
     """Build the frame of one sample (pure; no state).
 
     ``alive_counter`` (taken mod 16) is the E2E counter of a protected message; it is ignored
-    for TORQUE_CMD, whose E2E counter is ``sample.counter % 16``, and for the unprotected
-    SYNC/TRUTH_* messages.  ``timestamp_s`` (s) becomes ``can.Message.timestamp``.
+    for TORQUE_CMD, whose E2E counter is ``sample.cycle % 16``, and for the unprotected
+    SYNC/OPERATOR_AUTH/TRUTH_* messages.  TORQUE_CMD and AXIS_FB_* (E2EFreshness = Cycle24)
+    add ``sample.cycle`` mod 2**24 to their CRC (:func:`freshness_bytes`).
+    ``timestamp_s`` (s) becomes ``can.Message.timestamp``.
     Raises :class:`CodecError` (naming message and signal) for NaN/inf or unrepresentable
     values.
     """
@@ -553,7 +718,7 @@ def make_frame(sample: Sample, alive_counter: int, timestamp_s: float = 0.0) -> 
             clamped.append(signal_name)
     if spec.protected:
         if isinstance(sample, TorqueCommand):
-            counter = _as_int(sample.counter, name, "counter") % e2e.COUNTER_MODULUS
+            counter = _as_int(sample.cycle, name, "cycle") % e2e.COUNTER_MODULUS
         else:
             counter = _as_int(alive_counter, name, _COUNTER) % e2e.COUNTER_MODULUS
         raw[_CRC] = 0
@@ -561,7 +726,11 @@ def make_frame(sample: Sample, alive_counter: int, timestamp_s: float = 0.0) -> 
     # strict=False: every raw value was range-checked or clamped by _raw above
     data = spec.dbc.encode(raw, scaling=False, padding=False, strict=False)
     if spec.protected:
-        data = e2e.protect(data, raw[_COUNTER], spec.data_ids)
+        fresh = b""
+        if spec.freshness is not None:
+            cycle = sample.cycle  # type: ignore[union-attr]
+            fresh = freshness_bytes(_as_int(cycle, name, "cycle"))
+        data = e2e.protect(data, raw[_COUNTER], spec.data_ids, fresh)
     frame = can.Message(timestamp=float(timestamp_s), arbitration_id=spec.frame_id,
                         is_extended_id=False, is_fd=False, dlc=spec.dlc, data=data)
     return Encoded(frame, tuple(clamped))
@@ -606,26 +775,32 @@ def _triple_phys(spec: _MessageSpec, raw: Mapping[str, int], prefix: str) -> tup
     return tuple(_phys(spec.signals[prefix + s], raw[prefix + s]) for s in _AXIS_SUFFIX)
 
 
-def _build(spec: _MessageSpec, raw: Mapping[str, int]) -> Sample:
-    """Sample from range-checked raw values."""
+_IDENTITY_NODE = {message: node for node, message in IDENTITY.items()}
+
+
+def _build(spec: _MessageSpec, raw: Mapping[str, int], cycle: int) -> Sample:
+    """Sample from range-checked raw values (``cycle``: the rebuilt k of a Cycle24 frame)."""
     n = spec.name
     s = spec.signals
     if n == SYNC:
         return Sync(raw["SyncCounter"])
     if n == TORQUE_CMD:
         t = _triple_phys(spec, raw, "Torque")
-        return TorqueCommand(raw[_COUNTER], (t[0], t[1], t[2]))
+        return TorqueCommand(cycle, (t[0], t[1], t[2]))
     if n in (AXIS_FB_PHI, AXIS_FB_PSI, AXIS_FB_THETA):
         axis = next(a for a, m in AXIS_FB.items() if m == n)
         return AxisFeedback(axis, _phys(s["Angle"], raw["Angle"]), _phys(s["Rate"], raw["Rate"]),
-                            raw["SyncCounter"], bool(raw["EncoderValid"]),
+                            cycle, bool(raw["EncoderValid"]),
                             bool(raw["DriveEnabled"]), bool(raw["DriveFault"]))
     if n == VEHICLE_RATES:
         p, q, r = (_phys(s[k], raw[k]) for k in ("RateP", "RateQ", "RateR"))
         return VehicleRates(p, q, r)
     if n == CTRL_STATUS:
         return ControllerStatus(LifecycleState(raw["LifecycleState"]), Design(raw["ActiveDesign"]),
-                                raw["FaultBits"], raw["CycleCount"], raw["OverrunCount"])
+                                raw["FaultBits"], raw["WarningBits"], raw["CycleCount"])
+    if n == CTRL_COUNTERS:
+        counts = (raw["Count0"], raw["Count1"], raw["Count2"])
+        return ControllerCounters(raw["CounterGroup"], counts)
     if n in (DRIVE_STATUS_PHI, DRIVE_STATUS_PSI, DRIVE_STATUS_THETA):
         axis = next(a for a, m in DRIVE_STATUS.items() if m == n)
         return DriveStatus(axis, DriveState(raw["DriveState"]), raw["FaultBits"],
@@ -633,10 +808,14 @@ def _build(spec: _MessageSpec, raw: Mapping[str, int]) -> Sample:
     if n == UDE_TELEMETRY:
         d = _triple_phys(spec, raw, "DHat")
         return UdeTelemetry((d[0], d[1], d[2]))
-    if n == OPERATOR_CMD:
+    if n == OPERATOR_SETPOINT:
         sp = _triple_phys(spec, raw, "Setpoint")
-        return OperatorCommand(bool(raw["Arm"]), bool(raw["Disarm"]), bool(raw["ClearFaults"]),
-                               Design(raw["Design"]), (sp[0], sp[1], sp[2]))
+        return OperatorSetpoint((sp[0], sp[1], sp[2]))
+    if n == OPERATOR_AUTH:
+        return OperatorAuth(OperatorCommandKind(raw["Command"]), Design(raw["Design"]),
+                            raw["FreshnessLow"], raw["Mac"])
+    if n in _IDENTITY_NODE:
+        return Identity(_IDENTITY_NODE[n], raw["ProtocolVersion"], raw["WireHash"])
     if n == TRUTH_ANGLES:
         a = _triple_phys(spec, raw, "TrueAngle")
         return TruthAngles((a[0], a[1], a[2]))
@@ -649,18 +828,30 @@ def _build(spec: _MessageSpec, raw: Mapping[str, int]) -> Sample:
 class Decoder:
     """Checks and decodes received frames; never raises on any frame content.
 
-    Checks, in order: frame kind (remote/error, extended ID, FD), known ID, DLC, E2E CRC,
-    alive-counter continuity per message (a repeated counter is rejected; a skip is
-    accepted and reported as :attr:`Decoded.counter_gap`), then every signal's raw value
-    against the DBC range and VAL_ table.  A frame that passes the CRC but fails the range
-    check still consumes its counter.  The first frame of a message after construction or
-    :meth:`reset_counters` is accepted with any counter.
+    Checks, in order: frame kind (remote/error, extended ID, FD), known ID, DLC, E2E CRC
+    (for TORQUE_CMD / AXIS_FB_* with the implicit cycle freshness), alive-counter
+    continuity per message (a repeated counter is rejected; a skip is accepted and reported
+    as :attr:`Decoded.counter_gap`), then every signal's raw value against the DBC range and
+    VAL_ table.  A frame that passes the CRC but fails the range check still consumes its
+    counter.  The first frame of a message after construction or :meth:`reset_counters` is
+    accepted with any counter.
+
+    Freshness: :attr:`cycle` is the receiver's own cycle number k.  A node that is the time
+    master (the controller) sets it every cycle; any other decoder follows the bus: a SYNC
+    advances it to the next k with that 8-bit counter, a CTRL_STATUS resyncs it to its
+    CycleCount.  A Cycle24 frame's k is rebuilt from its low bits (TORQUE_CMD: the alive
+    counter, 4 bits; AXIS_FB: SyncCounter, 8 bits) as the latest k' <= :attr:`cycle`, and
+    its CRC is checked with k'; a frame from 16 (TORQUE_CMD) or 256 (AXIS_FB) cycles ago, or
+    any replay, fails it.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, *, follow_bus: bool = True) -> None:
         self._last_counter: dict[int, int] = {}
         self.unknown_count: int = 0
         self.rejection_counts: Counter[RejectReason] = Counter()
+        self.cycle: int = 0
+        self.follow_bus = follow_bus
+        self._synced = False
 
     def reset_counters(self) -> None:
         """Forget the last alive counter of every message (next frame starts afresh)."""
@@ -673,7 +864,21 @@ class Decoder:
             self.rejection_counts[result.check] += 1
             if result.check is RejectReason.UNKNOWN_ID:
                 self.unknown_count += 1
+        elif self.follow_bus:
+            self._follow(result.sample)
         return result
+
+    def _follow(self, sample: Sample) -> None:
+        if isinstance(sample, Sync):
+            if not self._synced:
+                self.cycle = sample.counter  # a bus starts at cycle 0 (or resyncs below)
+                self._synced = True
+            else:
+                self.cycle += (sample.counter - self.cycle) % 256
+        elif isinstance(sample, ControllerStatus):
+            # the status of cycle k, sent after that cycle's SYNC: k's high bits
+            self.cycle = sample.cycle_count  # mod 2**24, as the freshness is
+            self._synced = True
 
     def _decode(self, msg: can.Message) -> Decoded | Rejection:
         fid = int(msg.arbitration_id)
@@ -692,12 +897,20 @@ class Decoder:
             return Rejection(fid, spec.name, RejectReason.DLC,
                              f"DLC {msg.dlc} / {len(data)} data bytes, expected {spec.dlc}")
         gap = 0
+        cycle = 0
         if spec.protected:
-            chk = e2e.check(data, spec.data_ids)
+            fresh = b""
+            if spec.freshness is not None:
+                start, bits = spec.freshness
+                low = (int.from_bytes(data, "little") >> start) & ((1 << bits) - 1)
+                cycle = rebuild_cycle(self.cycle, low, bits)
+                fresh = freshness_bytes(cycle)
+            chk = e2e.check(data, spec.data_ids, fresh)
             if chk.status is not e2e.E2EStatus.OK:
                 return Rejection(fid, spec.name, RejectReason.CRC,
                                  f"CRC 0x{chk.received_crc:02X}, expected 0x{chk.expected_crc:02X} "
-                                 f"for counter {chk.counter}")
+                                 f"for counter {chk.counter}"
+                                 + (f" and cycle {cycle}" if fresh else ""))
             last = self._last_counter.get(fid)
             if last is not None:
                 delta = e2e.counter_delta(last, chk.counter)
@@ -719,6 +932,5 @@ class Decoder:
                                  f"{sig.raw_lo}..{sig.raw_hi}"
                                  + ("" if sig.choices is None
                                     else f" or not in {sorted(sig.choices)}"))
-        sample = _build(spec, {k: int(v) for k, v in raw.items()})
+        sample = _build(spec, {k: int(v) for k, v in raw.items()}, cycle)
         return Decoded(sample, float(msg.timestamp), gap)
-

@@ -38,6 +38,12 @@ E2E_DATA_IDS_ATTRIBUTE = "E2EDataIDs"
 E2E_PROFILE_ATTRIBUTE = "E2EProfile"
 """Name of the DBC message attribute marking a message as profile-2 protected."""
 
+E2E_FRESHNESS_ATTRIBUTE = "E2EFreshness"
+"""Name of the DBC message attribute marking an implicit freshness in the CRC ("Cycle24")."""
+
+E2E_FRESHNESS_LOW_ATTRIBUTE = "E2EFreshnessLowBits"
+"""Name of the DBC message attribute naming the signal that carries the freshness' low bits."""
+
 COUNTER_MODULUS = 16
 """The profile-2 alive counter is 4 bits wide."""
 
@@ -104,9 +110,12 @@ def parse_data_ids(text: str) -> tuple[int, ...]:
     return values
 
 
-def compute_crc(payload: bytes | bytearray, data_ids: Sequence[int]) -> int:
+def compute_crc(
+    payload: bytes | bytearray, data_ids: Sequence[int], freshness: bytes = b""
+) -> int:
     """Profile-2 CRC of ``payload`` (>= 2 bytes) for the data ID its counter nibble selects:
-    CRC-8/AUTOSAR over bytes 1.. followed by the data-ID byte."""
+    CRC-8/AUTOSAR over bytes 1.. followed by the data-ID byte, then the implicit
+    ``freshness`` bytes (never sent; empty for plain profile 2)."""
     if len(payload) < 2:
         raise ValueError("profile 2 needs at least 2 payload bytes")
     table = _CRC_TABLE
@@ -114,10 +123,14 @@ def compute_crc(payload: bytes | bytearray, data_ids: Sequence[int]) -> int:
     for byte in memoryview(payload)[1:]:
         crc = table[crc ^ byte]
     crc = table[crc ^ data_ids[payload[1] & 0x0F]]
+    for byte in freshness:
+        crc = table[crc ^ byte]
     return crc ^ _CRC_XOR_OUT
 
 
-def protect(payload: bytes | bytearray, counter: int, data_ids: Sequence[int]) -> bytes:
+def protect(
+    payload: bytes | bytearray, counter: int, data_ids: Sequence[int], freshness: bytes = b""
+) -> bytes:
     """Write ``counter`` (mod 16) into the low nibble of byte 1 and the CRC into byte 0.
 
     The high nibble of byte 1 and bytes 2.. are left as given.  ``payload`` must have at
@@ -127,15 +140,18 @@ def protect(payload: bytes | bytearray, counter: int, data_ids: Sequence[int]) -
         raise ValueError("profile 2 needs at least 2 payload bytes")
     out = bytearray(payload)
     out[1] = (out[1] & 0xF0) | (counter % COUNTER_MODULUS)
-    out[0] = compute_crc(out, data_ids)
+    out[0] = compute_crc(out, data_ids, freshness)
     return bytes(out)
 
 
-def check(payload: bytes | bytearray, data_ids: Sequence[int]) -> E2ECheck:
-    """Check the profile-2 CRC of a received payload.  Never raises for any bytes."""
+def check(
+    payload: bytes | bytearray, data_ids: Sequence[int], freshness: bytes = b""
+) -> E2ECheck:
+    """Check the profile-2 CRC of a received payload (with the implicit ``freshness`` the
+    receiver expects).  Never raises for any bytes."""
     if len(payload) < 2:
         return E2ECheck(E2EStatus.TOO_SHORT, 0, 0, 0)
-    expected = compute_crc(payload, data_ids)
+    expected = compute_crc(payload, data_ids, freshness)
     status = E2EStatus.OK if expected == payload[0] else E2EStatus.WRONG_CRC
     return E2ECheck(status, payload[1] & 0x0F, payload[0], expected)
 

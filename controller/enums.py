@@ -16,11 +16,12 @@ class Axis(IntEnum):
 
 
 class Design(IntEnum):
-    """The three control designs of the paper's Sec. VI."""
+    """The paper's three designs (Sec. VI) and Design-4 (this project's)."""
 
     PD = 0  # Design-1
     FL = 1  # Design-2
-    UDE = 2  # Design-3, FL + UDE
+    UDE = 2  # Design-3, FL + UDE (first-order UDE filter)
+    UDE2 = 3  # Design-4, FL + UDE with a second-order (type-2) filter
 
 
 class LifecycleState(IntEnum):
@@ -38,3 +39,13 @@ class DriveState(IntEnum):
     DISABLED = 0
     ENABLED = 1
     FAULT = 2  # latched; torque removed
+
+
+class OperatorCommandKind(IntEnum):
+    """OPERATOR_AUTH.Command: what one verified operator frame asks for (edge-triggered)."""
+
+    HEARTBEAT = 0  # liveness only
+    ARM = 1  # READY -> ACTIVE
+    DISARM = 2  # ACTIVE -> READY (controlled)
+    CLEAR_FAULTS = 3  # FAULT -> READY
+    SELECT_DESIGN = 4  # switch to OPERATOR_AUTH.Design (bumpless), from READY or ACTIVE

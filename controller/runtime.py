@@ -2,16 +2,25 @@
 
 Cycle k (period T, t_k = k T on the injected clock):
 1. wait until t_k (real time: absolute deadline; an overrun skips the missed cycles and
-   counts them, it never runs a burst); send SYNC(k mod 256);
+   counts them, it never runs a burst; skipping more than max_hold_cycles periods latches
+   OVERRUN); send SYNC(k mod 256) (and IDENTITY_CTRL at start and every 1000 ms);
 2. read frames until the three AXIS_FB answering SYNC(k) are in, or until the input
-   deadline t_k + input_deadline_s; IMU rates and operator commands are taken on the way;
-3. validate: missing, late, stale, rejected or non-finite feedback is replaced by the last
-   good sample for at most max_hold_cycles cycles, then the loop latches FAULT;
-4. lifecycle: INIT -> READY (first good feedback; zero torque) -> ACTIVE (operator arm;
-   the law runs) -> FAULT (latched; zero torque until the operator clears faults and
-   re-arms). Outside ACTIVE the law's state is reset so it starts clean when armed;
-5. send TORQUE_CMD(k) (zero outside ACTIVE), then CTRL_STATUS / UDE_TELEMETRY at their
-   rates; bookkeeping.
+   deadline t_k + input_deadline_s; on the way: IMU rates, operator setpoint and
+   authenticated command frames, drive status, identities; a frame with one of the
+   controller's own IDs that it did not send is an INTRUSION;
+3. validate the feedback: E2E with the implicit cycle freshness (the codec), the flags,
+   finiteness, then the plausibility checks of :mod:`controller.supervision`; a missing or
+   rejected sample is replaced by the last good one for at most max_hold_cycles cycles,
+   then the loop latches FAULT (FEEDBACK_TIMEOUT, or FEEDBACK_IMPLAUSIBLE if the samples
+   were there but implausible);
+4. lifecycle: INIT -> READY (first good feedback, every drive's identity seen and equal to
+   ours; zero torque) -> ACTIVE (an authenticated ARM; the law runs) -> FAULT (latched;
+   zero torque, or a controlled stop first where the feedback is still good, until an
+   authenticated CLEAR_FAULTS and a new ARM).  Commands are edge-triggered: one verified
+   OPERATOR_AUTH acts once.  An operator heartbeat lost beyond its timeout disarms through
+   a controlled stop.  Every transition is bumpless (:mod:`controller.transitions`);
+5. send TORQUE_CMD(k) (zero outside ACTIVE), then CTRL_STATUS / CTRL_COUNTERS /
+   UDE_TELEMETRY at their rates; bookkeeping.
 An exception inside a cycle becomes a latched FAULT with a zero-torque command.
 """
 
@@ -20,17 +29,23 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import can
 
+from controller import codec
 from controller.codec import (
     AxisFeedback,
+    ControllerCounters,
     ControllerFault,
     ControllerStatus,
+    ControllerWarning,
     Decoder,
+    DriveStatus,
     Encoder,
-    OperatorCommand,
+    Identity,
+    OperatorAuth,
+    OperatorSetpoint,
     Rejection,
     Sync,
     TorqueCommand,
@@ -39,27 +54,45 @@ from controller.codec import (
     every_cycles,
     frame_ids_sent_by,
 )
-from controller.enums import Axis, Design, LifecycleState
+from controller.enums import Axis, Design, DriveState, LifecycleState, OperatorCommandKind
+from controller.errors import ConfigError
+from controller.intrusion import SentLedger, Verdict
 from controller.laws.common import Measurement
-from controller.laws.design import Law
+from controller.laws.design import Law, handover_state
 from controller.loop_config import LoopConfig
 from controller.model import ZERO3, Vec3
+from controller.operator import OperatorEvent, OperatorGate
+from controller.secoc import AuthReject
 from controller.stats import CycleStats, format_timing_us  # noqa: F401 (re-exported)
+from controller.supervision_config import SupervisionConfig
+from controller.supervisor import Supervisor
 
-# Frames this node transmits (DBC sender CTRL): like an acceptance filter, their IDs are
-# dropped on receive before decoding (udp_multicast echoes a node's own frames back).
+# Frames this node transmits (DBC sender CTRL).  A frame received with one of these IDs is
+# an echo of ours (udp_multicast, SocketCAN with receive_own_messages) when the ledger of
+# what we sent has it, and a foreign sender's otherwise.
 OWN_IDS = frame_ids_sent_by("CTRL")
+DRIVE_IDENTITIES = frozenset(codec.IDENTITY[codec.DRIVE_NODES[a]] for a in Axis)
+# a fault that leaves the feedback good gets a controlled stop before torque off
+_CONTROLLED_STOP = (
+    ControllerFault.INTRUSION | ControllerFault.PROTOCOL_MISMATCH | ControllerFault.CONFIG
+)
+_ARM_BLOCKERS = "no feedback", "a drive is disabled or faulted", "drive identity missing"
 
 
 @dataclass
 class _Inputs:
     feedback: dict[Axis, AxisFeedback] = field(default_factory=dict)
-    bad: bool = False
+    bad: bool = False  # an AXIS_FB of this cycle was rejected by the codec
+    events: list[OperatorEvent] = field(default_factory=list)
 
 
 class ControllerNode:
     """One controller on one bus. `laws` maps each selectable design to its law.
 
+    supervision: thresholds, limits and timeouts (controller.supervision_config); None
+    takes SupervisionConfig.bench() for the laws' torque limit.
+    operator: the gate that verifies authenticated operator frames (None: a gate without a
+    key, so nothing can arm the loop but :meth:`request`, the in-process bench's door).
     peer_poll: in-process runs only, called while waiting for input to let the peer (the
     emulator) process what is on the bus, in this thread; it returns True if it sent
     anything. With a real-time clock the waits are still bounded by the wall-clock input
@@ -80,13 +113,16 @@ class ControllerNode:
         config: LoopConfig,
         clock,
         *,
+        supervision: SupervisionConfig | None = None,
+        operator: OperatorGate | None = None,
         recorder: can.Listener | None = None,
         peer_poll: Callable[[], bool] | None = None,
         on_cycle: Callable[[int, ControllerNode], None] | None = None,
         should_stop: Callable[[], bool] | None = None,
     ) -> None:
         if design not in laws:
-            raise ValueError(f"design {design!r} has no law")
+            raise ConfigError(f"design {design!r} has no law")
+        _check_torque_limits(laws)
         self.bus = bus
         self.laws = laws
         self.design = design
@@ -96,28 +132,45 @@ class ControllerNode:
         self.peer_poll = peer_poll
         self.on_cycle = on_cycle
         self.should_stop = should_stop
+        limit = laws[design].params.torque_limit_nm
+        self.supervision = supervision or SupervisionConfig.bench(torque_limit_nm=limit)
+        self.supervisor = Supervisor(self.supervision, config.period_s)
+        self.operator = operator if operator is not None else OperatorGate(None)
         self.encoder = Encoder()
-        self.decoder = Decoder()
+        self.decoder = Decoder(follow_bus=False)  # we are the time master: k is ours
+        self.ledger = SentLedger(OWN_IDS)
         self.stats = CycleStats()
+        self.counts: dict[str, int] = {n: 0 for g in codec.COUNTER_GROUPS for n in g}
         self.state = LifecycleState.INIT
         self._cycle = 0  # k of the cycle running (or last run)
         self.faults = ControllerFault(0)
+        self.warnings = ControllerWarning(0)  # since the last CTRL_STATUS
         self.law_state = laws[design].initial_state()
-        self.setpoint_rad: Vec3 = ZERO3
+        self.setpoint_rad: Vec3 = ZERO3  # the operator's (authenticated) setpoint
         self.vehicle_rate_rad_s: Vec3 = ZERO3
+        self.last_imu_s: float | None = None
+        self.imu_lost = False
         self.last_good: Measurement | None = None
         self.hold_count = 0
         self.missed_in_row = 0  # consecutive cycles without a good measurement
+        self.implausible_in_row = 0  # of those, cycles whose samples were implausible
         self.last_torque_nm: Vec3 = ZERO3
         self.last_d_hat: Vec3 = ZERO3
-        self.pending_ops: list[OperatorCommand] = []
+        self.pending_events: list[OperatorEvent] = []
         self.cycle = 0
         self.free_running: dict[Axis, tuple[float, AxisFeedback]] = {}
+        self.drive_ok: dict[Axis, bool] = dict.fromkeys(Axis, False)
+        self.identities: dict[str, tuple[int, int]] = {}
+        self.stop_until_k: int | None = None  # a controlled stop runs until this cycle
+        self.started_s = clock.now_s()
         self._reported: tuple | None = None
+        self._status_frames = 0
         self.status_every = config.status_every or every_cycles("CTRL_STATUS", config.period_s)
         self.telemetry_every = config.telemetry_every or every_cycles(
             "UDE_TELEMETRY", config.period_s
         )
+        self.identity_every = every_cycles(codec.IDENTITY_CTRL, config.period_s)
+        self.stop_cycles = max(1, round(self.supervision.controlled_stop_s / config.period_s))
 
     # ----------------------------------------------------------------- bus I/O
     def _stamp(self) -> float:
@@ -126,10 +179,12 @@ class ControllerNode:
     def _send(self, sample) -> None:
         encoded = self.encoder.encode(sample, timestamp_s=self._stamp())
         msg = encoded.message
+        self.ledger.record(msg.arbitration_id, msg.data)
         try:
             self.bus.send(msg)
         except can.CanError:
             self.stats.send_errors += 1
+            self.counts["send_errors"] += 1
             return
         self.stats.frames_sent += 1
         if self.recorder is not None:
@@ -165,6 +220,7 @@ class ControllerNode:
                 return self._recv_unguarded(deadline_s, wall_deadline_s)
             except can.CanError:
                 self.stats.recv_errors += 1
+                self.counts["recv_errors"] += 1
                 if self._wait_over(deadline_s, wall_deadline_s):
                     return None
                 time.sleep(0.0005)
@@ -214,19 +270,26 @@ class ControllerNode:
 
     # ----------------------------------------------------------------- inputs
     def _handle(self, msg: can.Message, k: int, inputs: _Inputs) -> None:
-        if msg.arbitration_id in OWN_IDS and not msg.is_extended_id:
-            return  # our own frame echoed back by the bus (or a conflicting node)
+        fid = msg.arbitration_id
+        if fid in OWN_IDS and not msg.is_extended_id:
+            if self.ledger.observe(fid, bytes(msg.data)) is Verdict.FOREIGN:
+                self._record_rx(msg)
+                self.counts["intrusions"] += 1
+                self._fault(ControllerFault.INTRUSION)
+            return  # our own frame echoed back by the bus, or a foreign one (counted)
         result = self.decoder.decode(msg)
         if isinstance(result, Rejection):
             self._record_rx(msg)  # the log holds what the controller saw, rejected or not
             if result.check.name == "UNKNOWN_ID":
                 self.stats.unknown_frames += 1
+                self.counts["unknown_frames"] += 1
             else:
                 key = f"{result.message_name}:{result.check.name}"
                 self.stats.rejected[key] = self.stats.rejected.get(key, 0) + 1
                 if result.message_name and result.message_name.startswith("AXIS_FB"):
                     inputs.bad = True
-                    self.faults |= ControllerFault.FEEDBACK_REJECTED
+                    self.counts["feedback_rejected"] += 1
+                    self.warnings |= ControllerWarning.FEEDBACK_REJECTED
             return
         sample = result.sample
         self.stats.frames_received += 1
@@ -234,16 +297,40 @@ class ControllerNode:
         if isinstance(sample, AxisFeedback):
             if self.config.input_policy == "free_running":
                 self.free_running[sample.axis] = (self.clock.now_s(), sample)
-            elif sample.sync_counter == k % 256:
+            elif sample.cycle == k:
                 inputs.feedback[sample.axis] = sample
             else:
                 self.stats.stale_feedback += 1
+                self.counts["stale_feedback"] += 1
         elif isinstance(sample, VehicleRates):
             rates = (sample.p_rad_s, sample.q_rad_s, sample.r_rad_s)
             if all(math.isfinite(v) for v in rates):
                 self.vehicle_rate_rad_s = rates
-        elif isinstance(sample, OperatorCommand):
-            self.pending_ops.append(sample)
+                self.last_imu_s = self.clock.now_s()
+        elif isinstance(sample, OperatorSetpoint):
+            self.operator.on_setpoint(bytes(msg.data), sample)
+        elif isinstance(sample, OperatorAuth):
+            verdict = self.operator.on_auth(bytes(msg.data), sample, self.clock.now_s())
+            if isinstance(verdict, AuthReject):
+                self.counts["auth_rejected"] += 1
+                self.warnings |= ControllerWarning.AUTH_REJECTED
+                key = f"OPERATOR_AUTH:{verdict.name}"
+                self.stats.rejected[key] = self.stats.rejected.get(key, 0) + 1
+            else:
+                inputs.events.append(verdict)
+        elif isinstance(sample, DriveStatus):
+            if sample.state is not DriveState.ENABLED:
+                self._drive_bad(sample.axis)
+        elif isinstance(sample, Identity):
+            self.identities[codec.IDENTITY[sample.node]] = (
+                sample.protocol_version,
+                sample.wire_hash,
+            )
+            if (sample.protocol_version, sample.wire_hash) != (
+                codec.protocol_version(),
+                codec.wire_hash(),
+            ):
+                self._fault(ControllerFault.PROTOCOL_MISMATCH)
 
     def _collect(self, k: int, t_k: float) -> _Inputs:
         inputs = _Inputs()
@@ -269,93 +356,259 @@ class ControllerNode:
                     inputs.feedback[axis] = sample
         return inputs
 
-    def _measurement(self, inputs: _Inputs) -> Measurement | None:
-        """A good measurement from this cycle's feedback, or None."""
+    def _drive_bad(self, axis: Axis) -> None:
+        """A drive is disabled or faulted: no torque can be applied on its axis."""
+        if self.drive_ok[axis]:
+            self.counts["drive_fault_events"] += 1
+        self.drive_ok[axis] = False
+        if self.state is LifecycleState.ACTIVE:
+            self._fault(ControllerFault.DRIVE_FAULT)
+
+    def _measurement(self, inputs: _Inputs, k: int) -> Measurement | None:
+        """A good measurement from this cycle's feedback, or None (then held or FAULT)."""
         if len(inputs.feedback) < 3:
             return None
         fb = [inputs.feedback[a] for a in Axis]
-        if not all(f.encoder_valid and not f.drive_fault for f in fb):
+        for f in fb:
+            if f.drive_enabled and not f.drive_fault:
+                self.drive_ok[f.axis] = True
+            else:
+                self._drive_bad(f.axis)
+        if not all(f.encoder_valid for f in fb):
             return None
-        angle = tuple(f.angle_rad for f in fb)
-        rate = tuple(f.rate_rad_s for f in fb)
+        angle = (fb[0].angle_rad, fb[1].angle_rad, fb[2].angle_rad)
+        rate = (fb[0].rate_rad_s, fb[1].rate_rad_s, fb[2].rate_rad_s)
         if not all(math.isfinite(v) for v in angle + rate):
-            self.faults |= ControllerFault.NONFINITE_INPUT
+            self._fault(ControllerFault.NONFINITE_INPUT)
             return None
-        return Measurement(angle, rate, self.vehicle_rate_rad_s, self.setpoint_rad)  # type: ignore[arg-type]
+        verdict = self.supervisor.check_feedback(
+            angle, rate, self.last_torque_nm, active=self.state is LifecycleState.ACTIVE
+        )
+        if verdict.latch:
+            self._fault(verdict.latch)
+        if verdict.rejected:
+            self.counts["implausible_samples"] += 1
+            self.warnings |= ControllerWarning.FEEDBACK_REJECTED
+            self.implausible_in_row += 1
+            return None
+        self.implausible_in_row = 0
+        return Measurement(angle, rate, self.vehicle_rate_rad_s, self.setpoint_rad)
 
     # ----------------------------------------------------------------- lifecycle
-    def _apply_operator(self) -> None:
+    def request(self, event: OperatorEvent) -> None:
+        """Queue an operator event without a frame: the in-process bench and replay's door
+        (a bench that arms a log segment); on the bus only verified frames reach here."""
+        self.pending_events.append(event)
+
+    def _arm_blocker(self) -> str | None:
+        """Why the loop cannot arm now (None: it can)."""
+        if self.last_good is None or self.hold_count:
+            return _ARM_BLOCKERS[0]
+        if not all(self.drive_ok.values()):
+            return _ARM_BLOCKERS[1]
+        if not DRIVE_IDENTITIES <= self.identities.keys():
+            return _ARM_BLOCKERS[2]
+        return None
+
+    def _apply_operator(self, meas: Measurement | None) -> None:
         if self.state is LifecycleState.INIT:
             return  # nothing to act on before the first good feedback: keep them queued
-        for op in self.pending_ops:
-            if op.clear_faults and self.state is LifecycleState.FAULT:
-                self.faults = ControllerFault(0)
-                self.hold_count = 0
-                self.state = LifecycleState.READY if self.last_good else LifecycleState.INIT
-            if op.disarm and self.state is LifecycleState.ACTIVE:
-                self.state = LifecycleState.READY
-            if self.state is not LifecycleState.ACTIVE and op.design in self.laws:
-                self.design = op.design
-            self.setpoint_rad = tuple(op.setpoint_rad)  # type: ignore[assignment]
-            if op.arm and self.state is LifecycleState.READY:
-                self.state = LifecycleState.ACTIVE
-        self.pending_ops.clear()
+        for ev in self.pending_events:
+            if ev.command is OperatorCommandKind.CLEAR_FAULTS:
+                if self.state is LifecycleState.FAULT:
+                    self.faults = ControllerFault(0)
+                    self.hold_count = 0
+                    self.stop_until_k = None
+                    self.state = LifecycleState.READY if self.last_good else LifecycleState.INIT
+            elif ev.command is OperatorCommandKind.DISARM:
+                if self.state is LifecycleState.ACTIVE:
+                    self._begin_stop()
+            elif ev.command is OperatorCommandKind.SELECT_DESIGN:
+                self._switch_design(ev.design, meas)
+            elif ev.command is OperatorCommandKind.ARM:
+                if self.state is LifecycleState.READY and self._arm_blocker() is None:
+                    self._arm(meas)
+            self.setpoint_rad = ev.setpoint_rad
+        self.pending_events.clear()
+
+    def _arm(self, meas: Measurement | None) -> None:
+        """READY -> ACTIVE from the current measured state (soft start, setpoint ramp)."""
+        self.state = LifecycleState.ACTIVE
+        self.law_state = self.laws[self.design].initial_state()
+        self.supervisor.on_arm(meas.angle_rad if meas else ZERO3, self.last_torque_nm)
+
+    def _switch_design(self, design: Design, meas: Measurement | None) -> None:
+        """A bumpless design switch (READY or ACTIVE): the new law's state from the old
+        one where it means the same thing (the UDE estimate), else a fresh state; the
+        torque slew limit bounds the step."""
+        if design not in self.laws or design is self.design:
+            return
+        if self.state is LifecycleState.ACTIVE and meas is not None:
+            self.law_state = handover_state(
+                self.laws[self.design], self.law_state, self.laws[design], meas
+            )
+        else:
+            self.law_state = self.laws[design].initial_state()
+        self.design = design
+
+    def _begin_stop(self) -> None:
+        """Disarm through a controlled stop: hold the measured angles for controlled_stop_s,
+        then READY (or FAULT if a fault asked for the stop)."""
+        if self.stop_until_k is None:
+            self.stop_until_k = self._cycle + self.stop_cycles
+            if self.last_good is not None:
+                self.supervisor.hold_at(self.last_good.angle_rad)
 
     def _fault(self, bit: ControllerFault) -> None:
+        new = bit & ~self.faults
         self.faults |= bit
+        if new:
+            self.counts["fault_latches"] += 1
+        if (
+            self.state is LifecycleState.ACTIVE
+            and not (bit & ~_CONTROLLED_STOP)
+            and self.last_good is not None
+        ):
+            self._begin_stop()  # commands compromised, feedback good: stop, then torque off
+            return
         if self.state is not LifecycleState.FAULT:
             self.stats.fault_cycles.append(self._cycle)
         self.state = LifecycleState.FAULT
+        self.stop_until_k = None
+
+    def _supervise_timeouts(self, now_s: float) -> None:
+        """IMU and operator heartbeat timeouts (the node's clock)."""
+        cfg = self.supervision
+        imu_silent = now_s - (self.last_imu_s if self.last_imu_s is not None else self.started_s)
+        if imu_silent > cfg.imu_timeout_s:
+            if not self.imu_lost:
+                self.counts["imu_timeouts"] += 1
+            self.imu_lost = True
+            self.vehicle_rate_rad_s = ZERO3  # documented fallback: a still vehicle
+        else:
+            self.imu_lost = False
+        if self.imu_lost:
+            self.warnings |= ControllerWarning.IMU_TIMEOUT
+        timeout = cfg.operator_timeout_s
+        if (
+            timeout is not None
+            and self.state is LifecycleState.ACTIVE
+            and self.stop_until_k is None
+            and self.operator.silent_for_s(now_s, self.started_s) > timeout
+        ):
+            self.counts["operator_lost"] += 1
+            self.warnings |= ControllerWarning.OPERATOR_LOST
+            self._begin_stop()
 
     # ----------------------------------------------------------------- the cycle
-    def run_cycle(self, k: int) -> None:
-        """One whole cycle k (the clock must already be at or past t_k)."""
-        t_k = k * self.config.period_s
-        self._cycle = k
-        wall0 = time.perf_counter()
-        self._send(Sync(counter=k % 256))
-        inputs = self._collect(k, t_k)
-        wall1 = time.perf_counter()
-        meas = self._measurement(inputs)
-        if meas is None:
-            self.stats.input_misses += 1
-            self.missed_in_row += 1
-            if self.last_good is not None and self.hold_count < self.config.max_hold_cycles:
-                self.hold_count += 1
-                self.stats.held_cycles += 1
-                meas = self.last_good
-            elif self.state is not LifecycleState.INIT:
-                self._fault(ControllerFault.FEEDBACK_TIMEOUT)
-        else:
+    def _feedback(self, inputs: _Inputs, k: int) -> Measurement | None:
+        meas = self._measurement(inputs, k)
+        if meas is not None:
             self.hold_count = 0
             self.missed_in_row = 0
             self.last_good = meas
             if self.state is LifecycleState.INIT:
                 self.state = LifecycleState.READY
-        self._apply_operator()
-        torque: Vec3 = ZERO3
-        d_hat: Vec3 = ZERO3
+            return meas
+        self.stats.input_misses += 1
+        self.counts["input_misses"] += 1
+        self.missed_in_row += 1
+        if self.last_good is not None and self.hold_count < self.config.max_hold_cycles:
+            self.hold_count += 1
+            self.stats.held_cycles += 1
+            self.counts["samples_held"] += 1
+            self.warnings |= ControllerWarning.SAMPLE_HELD
+            return self.last_good
+        if self.state is not LifecycleState.INIT:
+            implausible = self.implausible_in_row > self.config.max_hold_cycles
+            self._fault(
+                ControllerFault.FEEDBACK_IMPLAUSIBLE
+                if implausible
+                else ControllerFault.FEEDBACK_TIMEOUT
+            )
+            self.state = LifecycleState.FAULT  # feedback lost: torque off, no stop
+            self.stop_until_k = None
+        return None
+
+    def _control(self, meas: Measurement | None, k: int) -> tuple[Vec3, Vec3]:
+        """This cycle's torque and d_hat (zero outside ACTIVE)."""
         law = self.laws[self.design]
-        if self.state is LifecycleState.ACTIVE and meas is not None:
-            try:
-                meas = Measurement(
-                    meas.angle_rad, meas.rate_rad_s, self.vehicle_rate_rad_s, self.setpoint_rad
-                )
-                self.law_state, out = law.step(self.law_state, meas, self.config.period_s)
-                if all(math.isfinite(v) for v in out.torque_nm):
-                    torque, d_hat = out.torque_nm, out.d_hat_rad_s2
-                    if any(out.saturated):
-                        self.faults |= ControllerFault.TORQUE_SATURATED
-                else:
-                    self._fault(ControllerFault.NONFINITE_INPUT)
-            except Exception:  # noqa: BLE001 - a law error must become a fault, not a crash
-                self._fault(ControllerFault.INTERNAL_ERROR)
-        if self.state is not LifecycleState.ACTIVE:
+        if self.state is not LifecycleState.ACTIVE or meas is None:
             self.law_state = law.initial_state()
-            torque = ZERO3
+            return ZERO3, ZERO3
+        stopping = self.stop_until_k is not None
+        setpoint, limited = self.supervisor.setpoint(self.setpoint_rad, stopping)
+        if limited:
+            self.warnings |= ControllerWarning.SETPOINT_LIMITED
+        bounds = self.supervisor.torque_bounds(self.last_torque_nm)
+        meas = replace(
+            meas,
+            vehicle_rate_rad_s=self.vehicle_rate_rad_s,
+            setpoint_rad=setpoint,
+            torque_bounds_nm=bounds,
+        )
+        try:
+            self.law_state, out = law.step(self.law_state, meas, self.config.period_s)
+        except Exception:  # noqa: BLE001 - a law error must become a fault, not a crash
+            self._fault(ControllerFault.INTERNAL_ERROR)
+            self.state = LifecycleState.FAULT
+            return ZERO3, ZERO3
+        if not all(math.isfinite(v) for v in out.torque_nm + out.d_hat_rad_s2):
+            self._fault(ControllerFault.NONFINITE_INPUT)
+            self.state = LifecycleState.FAULT
+            return ZERO3, ZERO3
+        if any(out.saturated):
+            self.warnings |= ControllerWarning.TORQUE_SATURATED
+            self.counts["torque_saturated_cycles"] += 1
+            if bounds is not None and self.supervisor.slew_limited(out.torque_nm, bounds):
+                self.counts["slew_limited_cycles"] += 1
+        latch = self.supervisor.check_estimator(out.d_hat_rad_s2) | self.supervisor.check_tracking(
+            meas.angle_rad, setpoint
+        )
+        if latch:
+            self._fault(latch)
+            if self.state is not LifecycleState.ACTIVE:
+                return ZERO3, ZERO3
+        return out.torque_nm, out.d_hat_rad_s2
+
+    def _end_stop(self, k: int) -> None:
+        if self.stop_until_k is not None and k >= self.stop_until_k:
+            self.stop_until_k = None
+            if self.faults & _CONTROLLED_STOP:
+                self.stats.fault_cycles.append(k)
+                self.state = LifecycleState.FAULT
+            else:
+                self.state = LifecycleState.READY
+
+    def run_cycle(self, k: int) -> None:
+        """One whole cycle k (the clock must already be at or past t_k)."""
+        t_k = k * self.config.period_s
+        self._cycle = k
+        self.decoder.cycle = k
+        wall0 = time.perf_counter()
+        self._send(Sync(counter=k % 256))
+        if k % self.identity_every == 0:
+            self._send(Identity("CTRL", codec.protocol_version(), codec.wire_hash()))
+        inputs = self._collect(k, t_k)
+        wall1 = time.perf_counter()
+        self.pending_events.extend(inputs.events)
+        meas = self._feedback(inputs, k)
+        self._supervise_timeouts(self.clock.now_s())
+        self._apply_operator(meas)
+        torque, d_hat = self._control(meas, k)
+        self._end_stop(k)
+        if self.state is not LifecycleState.ACTIVE:
+            torque, d_hat = ZERO3, ZERO3
         self.last_torque_nm, self.last_d_hat = torque, d_hat
-        self._send(TorqueCommand(counter=k % 256, torque_nm=torque))
+        self._send(TorqueCommand(cycle=k, torque_nm=torque))
         wall2 = time.perf_counter()
+        self._send_status(k, d_hat)
+        self.stats.cycles += 1
+        self.stats.record_cycle(wall1 - wall0, wall2 - wall1)
+        if self.on_cycle is not None:
+            self.on_cycle(k, self)
+
+    def _send_status(self, k: int, d_hat: Vec3) -> None:
         reported = (self.state, int(self.faults), self.design)
         if k % self.status_every == 0 or reported != self._reported:
             # periodic, and at once on a change of state, faults or design
@@ -365,17 +618,17 @@ class ControllerNode:
                     state=self.state,
                     design=self.design,
                     fault_bits=int(self.faults),
+                    warning_bits=int(self.warnings),
                     cycle_count=k,
-                    overrun_count=self.stats.missed_deadlines,
                 )
             )
-        if self.design is Design.UDE and k % self.telemetry_every == 0:
+            self.warnings = ControllerWarning(0)
+        if k % self.status_every == 0:
+            group = (k // self.status_every) % len(codec.COUNTER_GROUPS)
+            names = codec.COUNTER_GROUPS[group]
+            self._send(ControllerCounters(group, tuple(self.counts[n] for n in names)))
+        if self.design in (Design.UDE, Design.UDE2) and k % self.telemetry_every == 0:
             self._send(UdeTelemetry(d_hat_rad_s2=d_hat))
-        self.stats.cycles += 1
-        self.stats.input_wait_s.append(wall1 - wall0)
-        self.stats.compute_s.append(wall2 - wall1)
-        if self.on_cycle is not None:
-            self.on_cycle(k, self)
 
     def run(self, cycles: int) -> CycleStats:
         """Run `cycles` cycles from k = 0 against the injected clock."""
@@ -389,17 +642,22 @@ class ControllerNode:
             if lateness >= period:
                 skipped = int(lateness // period)
                 self.stats.missed_deadlines += skipped
+                self.counts["deadline_misses"] += skipped
+                self.warnings |= ControllerWarning.DEADLINE_MISSED
+                if skipped > self.config.max_hold_cycles:
+                    self._fault(ControllerFault.OVERRUN)
                 k += skipped
                 if k >= cycles:
                     break
                 lateness = self.clock.sleep_until(k * period)
-            self.stats.lateness_s.append(lateness)
+            self.stats.record_lateness(lateness)
             self.cycle = k + 1  # shutdown() continues from here, even after an interrupt
             try:
                 self.run_cycle(k)
             except Exception:  # noqa: BLE001 - never leave the last torque applied
                 self._fault(ControllerFault.INTERNAL_ERROR)
-                self._send(TorqueCommand(counter=k % 256, torque_nm=ZERO3))
+                self.state = LifecycleState.FAULT
+                self._send(TorqueCommand(cycle=k, torque_nm=ZERO3))
             k += 1
         self.cycle = k
         return self.stats
@@ -408,5 +666,20 @@ class ControllerNode:
         """A last cycle that commands zero torque (called on every exit path)."""
         k = self.cycle
         self._send(Sync(counter=k % 256))
-        self._send(TorqueCommand(counter=k % 256, torque_nm=ZERO3))
+        self._send(TorqueCommand(cycle=k, torque_nm=ZERO3))
         self.last_torque_nm = ZERO3
+
+
+def _check_torque_limits(laws: dict[Design, Law]) -> None:
+    """A law's torque limit above what TORQUE_CMD can carry is a configuration error (the
+    codec would clamp silently and the UDE would integrate torque never applied)."""
+    spec = codec.load_database().get_message_by_name(codec.TORQUE_CMD)
+    for design, law in laws.items():
+        for axis, name in zip(Axis, ("TorquePhi", "TorquePsi", "TorqueTheta"), strict=True):
+            wire_max = float(spec.get_signal_by_name(name).maximum)
+            limit = law.params.torque_limit_nm[axis]
+            if limit > wire_max:
+                raise ConfigError(
+                    f"{design.name} torque_limit_nm[{axis.name.lower()}] = {limit} N m exceeds "
+                    f"the wire range of TORQUE_CMD.{name} ({wire_max} N m)"
+                )

@@ -31,7 +31,7 @@ either; lockstep runs and golden logs use no clock (start 1, +1 per frame).
 Key file: 32 hex characters (16 bytes) on one line, ``#`` comment lines and blank lines
 allowed; mode 0600 or stricter; checked against a configured key check value (KCV, the
 first 3 bytes of AES-CMAC(key, 16 zero bytes), hex).  The key bytes never appear in a
-repr, str, log line or exception text.  The committed bench key (``tests/data/bench.key``,
+repr, str, log line or exception text.  The committed bench key (``plant_emulator/bench/bench.key``,
 :data:`BENCH_KEY_KCV`) is recognised by its KCV, wherever it was copied, and refused unless
 ``allow_bench_key`` (the controller allows it on the ``virtual`` interface or with an
 explicit bench flag).  Git does not keep mode 0600: tests copy the bench key into a
@@ -90,7 +90,7 @@ _HALF_RANGE = 1 << (FRESHNESS_LOW_BITS - 1)
 _FRESHNESS_MAX = (1 << FRESHNESS_BITS) - 1
 
 BENCH_KEY_KCV = "e59e33"
-"""KCV of the committed bench key ``tests/data/bench.key`` (the 16 ASCII bytes
+"""KCV of the committed bench key ``plant_emulator/bench/bench.key`` (the 16 ASCII bytes
 ``GIMBAL-HIL BENCH``): not a secret, refused outside the bench."""
 
 
@@ -175,7 +175,7 @@ def _normalized_kcv(kcv_hex: str) -> str:
     return text
 
 
-def _parse_key_text(text: str, source: str) -> bytes:
+def parse_key_text(text: str, source: str) -> bytes:
     lines = [(n, line.strip()) for n, line in enumerate(text.splitlines(), start=1)]
     data = [(n, line) for n, line in lines if line and not line.startswith("#")]
     if len(data) != 1:
@@ -223,7 +223,7 @@ def load_key(path: str | os.PathLike[str], *, expected_kcv_hex: str,
         text = raw.decode("ascii")
     except UnicodeDecodeError:
         raise KeyFileError(f"{source}: not an ASCII text file") from None
-    key = OperatorKey.from_bytes(_parse_key_text(text, source), source=source)
+    key = OperatorKey.from_bytes(parse_key_text(text, source), source=source)
     if not hmac.compare_digest(key.kcv_hex, expected):
         raise KeyFileError(f"{source}: key check value {key.kcv_hex} differs from the "
                            f"configured {expected}: wrong key file")

@@ -29,6 +29,15 @@ class CycleStats:
     fault_cycles: list[int] = field(default_factory=list)  # cycles that latched FAULT
     stopped: bool = False  # run() ended early: should_stop() (a stop signal) said so
 
+    def record_lateness(self, lateness_s: float) -> None:
+        """The wake-up lateness of one cycle, s."""
+        self.lateness_s.append(lateness_s)
+
+    def record_cycle(self, input_wait_s: float, compute_s: float) -> None:
+        """One cycle's input wait and compute time, s."""
+        self.input_wait_s.append(input_wait_s)
+        self.compute_s.append(compute_s)
+
     def timing_us(self) -> dict[str, dict[str, float]]:
         """p50/p99/max of wake-up lateness, input wait and compute time, in microseconds."""
         return {

@@ -34,7 +34,7 @@ from controller.secoc import (
     wall_clock_ticks,
 )
 
-BENCH_KEY_FILE = Path(__file__).parent / "data" / "bench.key"
+BENCH_KEY_FILE = Path(__file__).parents[1] / "plant_emulator" / "bench" / "bench.key"
 BENCH_KEY_HEX = "47494d42414c2d48494c2042454e4348"  # b"GIMBAL-HIL BENCH"
 OTHER_KEY = bytes(range(0x10, 0x20))
 AUTH_ID = 0x181  # OPERATOR_AUTH of the v2 contract (the DBC will be the truth)

@@ -31,7 +31,7 @@ ROOT = Path(__file__).resolve().parents[1]
 DATA_DIR = ROOT / "tests" / "data"
 DURATION_S = 0.5
 ACTUATION_DELAY_S = 0.0002  # gimbal-hil run's default
-DESIGNS = {"pd": Design.PD, "fl": Design.FL, "ude": Design.UDE}
+DESIGNS = {d.name.lower(): d for d in Design}
 
 
 def golden_path(design: str) -> Path:

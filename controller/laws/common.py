@@ -16,12 +16,16 @@ class Measurement:
     angle_rad / rate_rad_s: joint angles and rates (phi, psi, theta) from the encoders.
     vehicle_rate_rad_s: case rates (p, q, r) from the IMU, case axes.
     setpoint_rad: the commanded joint angles.
+    torque_bounds_nm: this cycle's (lower, upper) torque bounds per axis, N m, inside
+    +/- the law's limit (the loop's slew limit and soft start), or None for +/- the limit.
+    A law saturates into them, so its anti-windup integrates the torque really commanded.
     """
 
     angle_rad: Vec3
     rate_rad_s: Vec3
     vehicle_rate_rad_s: Vec3 = ZERO3
     setpoint_rad: Vec3 = ZERO3
+    torque_bounds_nm: tuple[Vec3, Vec3] | None = None
 
     def error_rad(self) -> Vec3:
         """Regulation error x = angle - setpoint, rad."""
@@ -51,12 +55,18 @@ def check_limits(name: str, limits_nm: Vec3) -> Vec3:
     return values  # type: ignore[return-value]
 
 
-def saturate(demand_nm: Vec3, limits_nm: Vec3) -> tuple[Vec3, tuple[bool, bool, bool]]:
-    """Clamp each axis torque to +/- its limit; report which axes were clamped."""
+def saturate(
+    demand_nm: Vec3, limits_nm: Vec3, bounds_nm: tuple[Vec3, Vec3] | None = None
+) -> tuple[Vec3, tuple[bool, bool, bool]]:
+    """Clamp each axis torque to +/- its limit, and into ``bounds_nm`` (lower, upper) when
+    given; report which axes were clamped."""
     out = []
     sat = []
-    for value, limit in zip(demand_nm, limits_nm, strict=True):
-        clamped = min(max(value, -limit), limit)
+    lower, upper = bounds_nm if bounds_nm is not None else (limits_nm, limits_nm)
+    for i, (value, limit) in enumerate(zip(demand_nm, limits_nm, strict=True)):
+        lo = -limit if bounds_nm is None else max(-limit, lower[i])
+        hi = limit if bounds_nm is None else min(limit, upper[i])
+        clamped = min(max(value, lo), hi)
         out.append(clamped)
         sat.append(clamped != value)
     return (out[0], out[1], out[2]), (sat[0], sat[1], sat[2])

@@ -93,3 +93,14 @@ class Law:
 def make_law(design: Design, nominal: GimbalParams, control: ControlSpec) -> Law:
     """Convenience: parameters and dispatch in one object."""
     return Law(design=design, params=make_params(design, nominal, control))
+
+
+def handover_state(old: Law, old_state: LawState, new: Law, meas: Measurement) -> LawState:  # noqa: ARG001
+    """The new law's state at a bumpless design switch: carried over where it means the
+    same thing (between UDE designs the integrator z holds the disturbance estimate,
+    d_hat = (xd - z) / tau), else the new law's fresh state (PD and FL keep none that
+    another design could fill; the loop's torque slew limit bounds the step)."""
+    if isinstance(old.params, ude.UdeParams) and isinstance(new.params, ude.UdeParams):
+        if isinstance(old_state, ude.UdeState):
+            return old_state
+    return new.initial_state()

@@ -57,5 +57,6 @@ def step(
         + h
         + np.asarray(params.nominal.friction_nms_rad) * np.asarray(meas.rate_rad_s)
     )
-    torque, sat = saturate(tuple(float(t) for t in demand), params.torque_limit_nm)  # type: ignore[arg-type]
+    demand_nm = (float(demand[0]), float(demand[1]), float(demand[2]))
+    torque, sat = saturate(demand_nm, params.torque_limit_nm, meas.torque_bounds_nm)
     return state, LawOutput(torque_nm=torque, saturated=sat)

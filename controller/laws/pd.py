@@ -36,5 +36,5 @@ def step(
     xd = meas.rate_rad_s
     kp, kd = params.gains.kp_nm_rad, params.gains.kd_nms_rad
     demand = tuple(-kd[i] * xd[i] - kp[i] * x[i] for i in range(3))
-    torque, sat = saturate(demand, params.torque_limit_nm)  # type: ignore[arg-type]
+    torque, sat = saturate(demand, params.torque_limit_nm, meas.torque_bounds_nm)  # type: ignore[arg-type]
     return state, LawOutput(torque_nm=torque, saturated=sat)

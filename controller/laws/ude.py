@@ -73,7 +73,7 @@ def step(
     d_hat = tuple((xd[i] - z[i]) / tau for i in range(3))
     v = outer_loop(params.gains, meas.error_rad(), xd)
     demand = tuple((v[i] - d_hat[i]) / b[i] for i in range(3))
-    torque, sat = saturate(demand, params.torque_limit_nm)  # type: ignore[arg-type]
+    torque, sat = saturate(demand, params.torque_limit_nm, meas.torque_bounds_nm)  # type: ignore[arg-type]
     if params.anti_windup:
         integrand = tuple(b[i] * torque[i] + d_hat[i] for i in range(3))
     else:

@@ -21,14 +21,15 @@ from pathlib import Path
 import can
 
 from controller.clock import LockstepClock, RealtimeClock
-from controller.codec import Encoder, OperatorCommand
 from controller.enums import Design, LifecycleState
 from controller.laws.design import make_law
 from controller.loop_config import LoopConfig
-from controller.model import ZERO3
+from controller.operator import OperatorGate
 from controller.runtime import ControllerNode, CycleStats
 from controller.scenario import Scenario
+from controller.supervision_config import SupervisionConfig
 from plant_emulator.bench.bus_trace import trace_from_frames
+from plant_emulator.bench.operator import BenchOperator, bench_key
 from plant_emulator.bench.reference import Trace
 from plant_emulator.log_io import open_writer
 from plant_emulator.plant.emulator import EmulatorConfig, EmulatorNode, EmulatorStats
@@ -87,13 +88,6 @@ class RunResult:
     frames: list[can.Message]
 
 
-def arm_command(design: Design) -> OperatorCommand:
-    """The operator frame that selects `design` and arms the controller at setpoint 0."""
-    return OperatorCommand(
-        arm=True, disarm=False, clear_faults=False, design=design, setpoint_rad=ZERO3
-    )
-
-
 def run_hil(
     scenario: Scenario,
     design: Design,
@@ -105,6 +99,7 @@ def run_hil(
     cycles: int | None = None,
     exo=None,
     should_stop: Callable[[], bool] | None = None,
+    supervision: SupervisionConfig | None = None,
 ) -> RunResult:
     """Run `design` against the emulated plant for `cycles` (default: the scenario's);
     should_stop (polled every cycle) ends it early, cleanly (result.controller.stopped)."""
@@ -125,6 +120,7 @@ def run_hil(
     emu_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
     op_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
     emu = EmulatorNode(emu_bus, scenario, emulator, exo=exo)
+    operator = BenchOperator(op_bus, design, loop.period_s)
     try:
         clock = RealtimeClock(spin_s=REALTIME_SPIN_S) if realtime else LockstepClock()
         node = ControllerNode(
@@ -133,11 +129,15 @@ def run_hil(
             design,
             loop,
             clock,
+            supervision=supervision
+            or SupervisionConfig.bench(scenario.control.torque_limit_nm, scenario.nominal),
+            operator=OperatorGate(bench_key()),
             recorder=recorder,
             peer_poll=emu.poll,
+            on_cycle=operator.on_cycle,
             should_stop=should_stop,
         )
-        op_bus.send(Encoder().encode(arm_command(design), timestamp_s=0.0).message)
+        operator.arm()
         try:
             node.run(cycles)
         finally:

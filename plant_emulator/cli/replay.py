@@ -45,7 +45,7 @@ from plant_emulator.replay import (
     select_frames,
 )
 
-DESIGNS = {"pd": Design.PD, "fl": Design.FL, "ude": Design.UDE}
+DESIGNS = {d.name.lower(): d for d in Design}
 
 
 def add_subparser(subparsers) -> None:

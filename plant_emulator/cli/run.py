@@ -16,7 +16,7 @@ from plant_emulator.bench.report import design_report
 from plant_emulator.plant.emulator import EmulatorConfig
 from plant_emulator.plant.exogenous import load_exogenous
 
-DESIGNS = {"pd": Design.PD, "fl": Design.FL, "ude": Design.UDE}
+DESIGNS = {d.name.lower(): d for d in Design}
 
 
 def add_subparser(subparsers) -> None:

@@ -23,13 +23,15 @@ from dataclasses import dataclass, field
 import can
 import numpy as np
 
+from controller import codec
 from controller.codec import (
     AxisFeedback,
+    ControllerStatus,
     Decoder,
     DriveFault,
     DriveStatus,
     Encoder,
-    OperatorCommand,
+    Identity,
     Rejection,
     Sync,
     TorqueCommand,
@@ -39,7 +41,7 @@ from controller.codec import (
     every_cycles,
     frame_ids_sent_by,
 )
-from controller.enums import Axis, DriveState
+from controller.enums import Axis, DriveState, LifecycleState
 from controller.errors import ConfigError
 from controller.model import ZERO3, Vec3
 from controller.scenario import Scenario
@@ -142,11 +144,13 @@ class EmulatorNode:
         self._ahead: tuple[int, Vec3, Vec3, PlantState] | None = None
         self.rng = np.random.default_rng(config.noise_seed)
         self.silenced = False
+        self._ctrl_status: ControllerStatus | None = None
         self._reported: dict[Axis, tuple[DriveState, DriveFault]] = {}
         p = config.period_s
         self.status_every = config.status_every or every_cycles("DRIVE_STATUS_PHI", p)
         self.imu_every = config.imu_every or every_cycles("VEHICLE_RATES", p)
         self.truth_every = config.truth_every or every_cycles("TRUTH_ANGLES", p)
+        self.identity_every = every_cycles(codec.IDENTITY_DRV_PHI, p)
 
     # ------------------------------------------------------------------ output
     def _send(self, sample, t_s: float) -> None:
@@ -172,13 +176,36 @@ class EmulatorNode:
             return False
         sample = result.sample
         if isinstance(sample, Sync):
-            return self._on_sync(sample.counter)
+            return self._on_sync(self.decoder.cycle)  # the decoder unwrapped the counter
         if isinstance(sample, TorqueCommand):
             self._on_command(sample)
-        elif isinstance(sample, OperatorCommand) and sample.clear_faults:
+        elif isinstance(sample, ControllerStatus):
+            self._on_controller_status(sample)
+        elif isinstance(sample, Identity) and sample.node == "CTRL":
+            if (sample.protocol_version, sample.wire_hash) != (
+                codec.protocol_version(),
+                codec.wire_hash(),
+            ):
+                self._latch_all(DriveFault.PROTOCOL_MISMATCH)
+        return False
+
+    def _on_controller_status(self, status: ControllerStatus) -> None:
+        """Drive faults are cleared by the master: when the controller leaves FAULT (an
+        authenticated CLEAR_FAULTS) or has restarted (its cycle count went back) and
+        reports no fault, the latched drives enable again, at zero torque."""
+        previous, self._ctrl_status = self._ctrl_status, status
+        cleared = previous is not None and (
+            (previous.state is LifecycleState.FAULT and status.state is not LifecycleState.FAULT)
+            or status.cycle_count < previous.cycle_count
+        )
+        if cleared and status.fault_bits == 0:
             for drive in self.drives.values():
                 drive.state, drive.faults, drive.missed = DriveState.ENABLED, DriveFault(0), 0
-        return False
+
+    def _latch_all(self, fault: DriveFault) -> None:
+        for drive in self.drives.values():
+            drive.state = DriveState.FAULT
+            drive.faults |= fault
 
     def poll(self) -> bool:
         """Handle every frame waiting on the bus (no blocking); True if anything was sent."""
@@ -192,21 +219,14 @@ class EmulatorNode:
     def _on_command(self, cmd: TorqueCommand) -> None:
         if self.cycle is None:
             return
-        if cmd.counter % 16 == self.cycle % 16 and self.pending is None:
+        if cmd.cycle == self.cycle and self.pending is None:
             self.pending = cmd
             if self.config.look_ahead:
                 self._look_ahead(self.cycle)
         else:
             self.stats.late_commands += 1
 
-    def _next_k(self, counter: int) -> int:
-        """Unwrap the 8-bit SYNC counter into the cycle index."""
-        if self.cycle is None:
-            return counter
-        return self.cycle + ((counter - self.cycle) % 256)
-
-    def _on_sync(self, counter: int) -> bool:
-        k = self._next_k(counter)
+    def _on_sync(self, k: int) -> bool:
         if self.silenced or (
             self.config.silence_after_cycle is not None and k > self.config.silence_after_cycle
         ):
@@ -297,6 +317,10 @@ class EmulatorNode:
     def _answer(self, k: int) -> None:
         t = k * self.config.period_s
         cfg = self.config
+        if k % self.identity_every == 0:
+            for axis in Axis:
+                node = codec.DRIVE_NODES[axis]
+                self._send(Identity(node, codec.protocol_version(), codec.wire_hash()), t)
         for axis in Axis:
             d = self.drives[axis]
             # periodic, and at once on a change of state or faults (like a CANopen EMCY)
@@ -329,7 +353,7 @@ class EmulatorNode:
                     axis=axis,
                     angle_rad=self.state.angle_rad[axis],
                     rate_rad_s=self.state.rate_rad_s[axis] + float(noise[axis]),
-                    sync_counter=k % 256,
+                    cycle=self.decoder.cycle,  # the SYNC answered (free running: the last)
                     encoder_valid=True,
                     drive_enabled=d.state is DriveState.ENABLED,
                     drive_fault=d.state is DriveState.FAULT,

@@ -31,8 +31,12 @@ Fidelity and its limits:
   segment, or ``gimbal-controller --arm``) is armed at the first cycle.  What cannot be
   resynced is the law's internal state (UDE integrator, previous error): a segment's
   torques converge to the recorded ones only after the law's transient.
-* What-if: another design (``design``: every recorded OPERATOR_CMD is re-encoded with
-  it) or other gains (``scenario``).  The inputs are the recorded ones, so this is an
+* Operator frames are authenticated (OPERATOR_AUTH): the replayed controller verifies
+  them with the key that signed them (``key``: the bench key by default, as golden logs
+  and bench runs use it; a vehicle log needs the vehicle key).
+* What-if: another design (``design``: every verified operator command is taken as if it
+  named that design; the frames themselves are replayed unchanged, their MAC intact) or
+  other gains (``scenario``).  The inputs are the recorded ones, so this is an
   open-loop what-if: it shows what the changed controller would have commanded in the
   recorded situation; the plant does not react to it (for that, see
   :func:`closed_loop_whatif`, which drives the emulated plant with the log's vehicle
@@ -51,21 +55,23 @@ import can
 from controller import codec
 from controller.clock import LockstepClock
 from controller.codec import (
+    ControllerCounters,
     ControllerFault,
     ControllerStatus,
-    Decoder,
-    OperatorCommand,
-    Rejection,
+    Identity,
     TorqueCommand,
     UdeTelemetry,
-    make_frame,
 )
-from controller.enums import Design, LifecycleState
+from controller.enums import Design, LifecycleState, OperatorCommandKind
 from controller.laws.design import make_law
 from controller.loop_config import LoopConfig
 from controller.model import ZERO3
+from controller.operator import OperatorEvent, OperatorGate
 from controller.runtime import ControllerNode
 from controller.scenario import Scenario
+from controller.secoc import AuthReject, OperatorKey
+from controller.supervision_config import SupervisionConfig
+from plant_emulator.bench.operator import bench_key
 from plant_emulator.log_io import BusLog, LogError, LogFrame, frame_counter
 from plant_emulator.replay.compare import Comparison, compare_cycles
 from plant_emulator.replay.cycles import Cycle, split_cycles
@@ -78,7 +84,9 @@ class ReplayOptions:
     """scenario: the controller's model and gains (make_law); design: override of the
     recorded design (None: as recorded); messages: controller messages to compare;
     period_s: control period (None: the scenario's); max_cycles: replay only the first N
-    recorded cycles; arm: arm at the first cycle (None: automatic, see module docstring)."""
+    recorded cycles; arm: arm at the first cycle (None: automatic, see module docstring);
+    key: the operator key that signed the log's OPERATOR_AUTH frames (None: the bench key);
+    supervision: the controller's supervision settings (None: the bench's, as run_hil)."""
 
     scenario: Scenario
     design: Design | None = None
@@ -87,6 +95,8 @@ class ReplayOptions:
     max_cycles: int | None = None
     arm: bool | None = None
     loop: LoopConfig | None = None
+    key: OperatorKey | None = None
+    supervision: SupervisionConfig | None = None
 
 
 @dataclass
@@ -123,10 +133,11 @@ def _recorded_design(cycles: Sequence[Cycle]) -> tuple[Design | None, str]:
                 return Design(int(sig["ActiveDesign"])), f"CTRL_STATUS at {f.where}"
     for c in cycles:
         for f in c.inputs:
-            if f.name == codec.OPERATOR_CMD:
-                sig = decode_signals(f.msg)
-                if sig is not None and int(sig["Design"]) in iter(Design):
-                    return Design(int(sig["Design"])), f"OPERATOR_CMD at {f.where}"
+            sig = decode_signals(f.msg) if f.name == codec.OPERATOR_AUTH else None
+            if sig is not None and int(sig["Command"]) in (
+                OperatorCommandKind.ARM, OperatorCommandKind.SELECT_DESIGN
+            ) and int(sig["Design"]) in iter(Design):
+                return Design(int(sig["Design"])), f"OPERATOR_AUTH at {f.where}"
     return None, ""
 
 
@@ -135,10 +146,9 @@ def _needs_arm(cycles: Sequence[Cycle]) -> int | None:
     armed = False
     for c in cycles:
         for f in c.inputs:
-            if f.name == codec.OPERATOR_CMD:
-                sig = decode_signals(f.msg)
-                if sig is not None and sig.get("Arm"):
-                    armed = True
+            sig = decode_signals(f.msg) if f.name == codec.OPERATOR_AUTH else None
+            if sig is not None and int(sig["Command"]) == OperatorCommandKind.ARM:
+                armed = True
         for f in c.output(codec.CTRL_STATUS):
             sig = decode_signals(f.msg)
             if sig is not None and int(sig["LifecycleState"]) == LifecycleState.ACTIVE:
@@ -146,42 +156,29 @@ def _needs_arm(cycles: Sequence[Cycle]) -> int | None:
     return None
 
 
-def _rewrite_design(msg: can.Message, design: Design) -> can.Message:
-    """The OPERATOR_CMD frame with its Design replaced (same alive counter, new CRC)."""
-    result = Decoder().decode(msg)
-    if isinstance(result, Rejection) or not isinstance(result.sample, OperatorCommand):
-        return msg
-    sample = replace(result.sample, design=design)
-    counter = frame_counter(msg) or 0
-    new = make_frame(sample, counter, timestamp_s=msg.timestamp).message
-    new.channel = msg.channel
-    return new
+class _DesignOverride(OperatorGate):
+    """A gate whose verified events name ``design`` (the what-if of another design)."""
+
+    def __init__(self, key: OperatorKey, design: Design) -> None:
+        super().__init__(key)
+        self._design = design
+
+    def on_auth(self, data, sample, now_s, clock_ticks=0) -> OperatorEvent | AuthReject:
+        event = super().on_auth(data, sample, now_s, clock_ticks)
+        return replace(event, design=self._design) if isinstance(event, OperatorEvent) else event
 
 
 def _seed_encoder(node: ControllerNode, seeds: dict[str, int]) -> None:
     """Advance the node's alive counters (through its public encoder) to the seeds."""
     dummies = {
         codec.CTRL_STATUS: ControllerStatus(LifecycleState.INIT, Design.PD, 0, 0, 0),
+        codec.CTRL_COUNTERS: ControllerCounters(0, (0, 0, 0)),
         codec.UDE_TELEMETRY: UdeTelemetry(ZERO3),
+        codec.IDENTITY_CTRL: Identity("CTRL", 0, 0),
     }
     for name, n in seeds.items():
         for _ in range(n % 16):
             node.encoder.encode(dummies[name])
-
-
-def _initial_overruns(cycles: Sequence[Cycle]) -> int:
-    """missed_deadlines before the first replayed cycle, so OverrunCount matches."""
-    prev = None
-    skips = 0
-    for c in cycles:
-        if prev is not None:
-            skips += c.k - prev - 1
-        prev = c.k
-        for f in c.output(codec.CTRL_STATUS):
-            sig = decode_signals(f.msg)
-            if sig is not None:
-                return max(0, int(sig["OverrunCount"]) - skips)
-    return cycles[0].k if cycles else 0
 
 
 def _drive(node: ControllerNode, clock: LockstepClock, ks: Sequence[int], period_s: float) -> None:
@@ -192,12 +189,12 @@ def _drive(node: ControllerNode, clock: LockstepClock, ks: Sequence[int], period
             node.stats.missed_deadlines += k - prev - 1
         prev = k
         clock.sleep_until(k * period_s)
-        node.stats.lateness_s.append(0.0)
+        node.stats.record_lateness(0.0)
         try:
             node.run_cycle(k)
         except Exception:  # noqa: BLE001 - mirror ControllerNode.run
             node._fault(ControllerFault.INTERNAL_ERROR)
-            node._send(TorqueCommand(counter=k % 256, torque_nm=ZERO3))
+            node._send(TorqueCommand(cycle=k, torque_nm=ZERO3))
     node.cycle = (ks[-1] + 1) if ks else 0
 
 
@@ -234,17 +231,7 @@ def replay_controller(log: BusLog, options: ReplayOptions) -> ReplayResult:
         design, design_source = recorded_design, source
     else:
         design, design_source = Design.UDE, "default (nothing in the log says)"
-    inputs: dict[int, list[can.Message]] = {}
-    for c in cycles:
-        msgs = [f.msg for f in c.inputs]
-        if options.design is not None:
-            msgs = [
-                _rewrite_design(m, design)
-                if m.arbitration_id == codec.frame_id(codec.OPERATOR_CMD)
-                else m
-                for m in msgs
-            ]
-        inputs[c.k] = msgs
+    inputs: dict[int, list[can.Message]] = {c.k: [f.msg for f in c.inputs] for c in cycles}
     run = _Pass(options, period, design, cycles, shutdown, inputs)
     seeds = _first_counters(cycles)
     replayed = run.once(seeds, notes)
@@ -268,7 +255,7 @@ def replay_controller(log: BusLog, options: ReplayOptions) -> ReplayResult:
     )
 
 
-_SEEDED = (codec.CTRL_STATUS, codec.UDE_TELEMETRY)
+_SEEDED = (codec.CTRL_STATUS, codec.CTRL_COUNTERS, codec.UDE_TELEMETRY, codec.IDENTITY_CTRL)
 
 
 def _is_segment(cycles: Sequence[Cycle]) -> bool:
@@ -348,23 +335,27 @@ class _Pass:
         collector = _Collector()
         clock = LockstepClock(start_s=ks[0] * period)
         peer = ReplayPeer(peer_bus, {k: list(v) for k, v in self.inputs.items()}, order)
+        key = options.key or bench_key()
+        gate = _DesignOverride(key, options.design) if options.design else OperatorGate(key)
+        supervision = options.supervision or SupervisionConfig.bench(
+            scenario.control.torque_limit_nm, scenario.nominal
+        )
         try:
             node = ControllerNode(
-                ctrl_bus, laws, design, loop, clock, recorder=collector, peer_poll=peer.poll
+                ctrl_bus, laws, design, loop, clock, supervision=supervision, operator=gate,
+                recorder=collector, peer_poll=peer.poll,
             )
+            node.started_s = clock.now_s()
             _seed_encoder(node, seeds)
-            node.stats.missed_deadlines = _initial_overruns(cycles)
             arm_at = _needs_arm(cycles) if options.arm is None else (ks[0] if options.arm else None)
             if arm_at is not None:
-                node.pending_ops.append(
-                    OperatorCommand(
-                        arm=True,
-                        disarm=False,
-                        clear_faults=False,
-                        design=design,
-                        setpoint_rad=ZERO3,
+                node.request(OperatorEvent(OperatorCommandKind.ARM, design, ZERO3, 0))
+                # the recorded controller was ACTIVE: it had seen the drives' identities
+                for axis_node in codec.DRIVE_NODES.values():
+                    node.identities[codec.IDENTITY[axis_node]] = (
+                        codec.protocol_version(),
+                        codec.wire_hash(),
                     )
-                )
                 if options.arm is None:
                     notes.append(
                         f"the recorded controller is ACTIVE at cycle {arm_at} without "

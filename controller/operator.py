@@ -1,0 +1,142 @@
+"""The operator path on the bus: authenticated, edge-triggered commands and the heartbeat.
+
+An operator update is two frames: OPERATOR_SETPOINT (E2E profile 2, never acted on alone)
+and OPERATOR_AUTH (command, design, 24 freshness bits, a 32-bit truncated AES-CMAC over the
+command, the setpoint frame's bytes 2..7 and the full 64-bit freshness: the pure rules are
+in :mod:`controller.secoc`).  :class:`OperatorGate` is the controller's end: it keeps the
+latest setpoint frame and the authenticator's state; a verified OPERATOR_AUTH yields one
+:class:`OperatorEvent` (its command acts once: a repeated or replayed frame has a stale
+freshness and is rejected) and refreshes the heartbeat.  :class:`OperatorSender` is the
+console's end (the bench's operator, the honest counterpart of tools/attacker.py).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import can
+
+from controller import secoc
+from controller.codec import (
+    OPERATOR_AUTH,
+    Encoder,
+    OperatorAuth,
+    OperatorSetpoint,
+    frame_id,
+    make_frame,
+)
+from controller.enums import Design, OperatorCommandKind
+from controller.secoc import AuthReject, OperatorKey
+
+
+@dataclass(frozen=True, slots=True)
+class OperatorEvent:
+    """One verified operator frame: what it asks for, and the setpoints it covers (rad)."""
+
+    command: OperatorCommandKind
+    design: Design
+    setpoint_rad: tuple[float, float, float]
+    freshness: int
+
+
+class OperatorGate:
+    """Verifies OPERATOR_AUTH frames (the controller's side).
+
+    key: the loaded operator key (None: no operator can be accepted; every OPERATOR_AUTH is
+    rejected as BAD_MAC and only :meth:`ControllerNode.request` can arm: the bench's door).
+    verifier: the freshness floor (secoc.FreshnessVerifier(); 0 in lockstep and golden logs,
+    from the wall clock in real use so that frames recorded before a restart are stale).
+    """
+
+    def __init__(
+        self, key: OperatorKey | None, *, verifier: secoc.FreshnessVerifier | None = None
+    ) -> None:
+        self._auth = (
+            secoc.OperatorAuthenticator(
+                key, frame_id(OPERATOR_AUTH), verifier or secoc.FreshnessVerifier()
+            )
+            if key is not None
+            else None
+        )
+        self._setpoint: tuple[bytes, OperatorSetpoint] | None = None
+        self.last_accept_s: float | None = None  # node clock time of the last verified frame
+
+    def __repr__(self) -> str:  # the key's repr shows its KCV only
+        key = self._auth.key if self._auth is not None else None
+        return f"OperatorGate(key={key!r})"
+
+    def on_setpoint(self, data: bytes, sample: OperatorSetpoint) -> None:
+        """Remember the latest (E2E-valid) setpoint frame; it acts only once authenticated."""
+        self._setpoint = (bytes(data), sample)
+
+    def on_auth(
+        self, data: bytes, sample: OperatorAuth, now_s: float, clock_ticks: int = 0
+    ) -> OperatorEvent | AuthReject:
+        """Verify one OPERATOR_AUTH; on success the event, else why not."""
+        if self._auth is None:
+            return AuthReject.BAD_MAC
+        mac = bytes(data[4:8])
+        setpoint_data = self._setpoint[0] if self._setpoint else None
+        result = self._auth.authenticate(
+            setpoint_data, sample.command, sample.design, sample.freshness_low, mac, clock_ticks
+        )
+        if not result.accepted:
+            assert result.reason is not None
+            return result.reason
+        self._auth = result.authenticator
+        self.last_accept_s = now_s
+        assert self._setpoint is not None
+        return OperatorEvent(
+            OperatorCommandKind(int(result.command)),
+            Design(sample.design),
+            self._setpoint[1].setpoint_rad,
+            result.freshness,
+        )
+
+    def silent_for_s(self, now_s: float, started_s: float) -> float:
+        """Time since the last verified frame (or since ``started_s`` if none yet), s."""
+        last = self.last_accept_s if self.last_accept_s is not None else started_s
+        return now_s - last
+
+
+class OperatorSender:
+    """Builds authenticated operator frames (the operator console's side).
+
+    counter: the freshness counter (secoc.FreshnessCounter(): starts at 1 and advances by
+    one per frame, so a lockstep bench run is reproducible byte for byte; a real console
+    passes one that follows the wall clock).
+    """
+
+    def __init__(self, key: OperatorKey, counter: secoc.FreshnessCounter | None = None) -> None:
+        self._key = key
+        self._auth_id = frame_id(OPERATOR_AUTH)
+        self.counter = counter or secoc.FreshnessCounter()
+        self.encoder = Encoder()
+
+    def __repr__(self) -> str:
+        return f"OperatorSender(key={self._key!r}, last={self.counter.last})"
+
+    def frames(
+        self,
+        command: OperatorCommandKind,
+        design: Design,
+        setpoint_rad: tuple[float, float, float],
+        timestamp_s: float = 0.0,
+    ) -> tuple[can.Message, can.Message]:
+        """The OPERATOR_SETPOINT and OPERATOR_AUTH frames of one update (in that order)."""
+        if not all(math.isfinite(v) for v in setpoint_rad):
+            raise ValueError(f"setpoint must be finite, got {setpoint_rad!r}")
+        sp = self.encoder.encode(OperatorSetpoint(setpoint_rad), timestamp_s).message
+        signed = secoc.sign_operator(
+            self._key,
+            self._auth_id,
+            secoc.AuthCommand(int(command)),
+            int(design),
+            bytes(sp.data),
+            self.counter.next(),
+        )
+        auth = OperatorAuth(
+            command, design, signed.freshness_low, int.from_bytes(signed.mac, "little")
+        )
+        return sp, make_frame(auth, 0, timestamp_s).message

@@ -1,0 +1,66 @@
+"""The bench's operator console: the committed bench key and a console that arms a design
+and sends its heartbeat, in process (the HIL harness, replay) or on any bus.
+
+The bench key (``bench.key`` beside this file, KCV ``secoc.BENCH_KEY_KCV``) is public: the
+controller accepts it only on the virtual bus or with an explicit bench flag.
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+
+import can
+
+from controller import secoc
+from controller.enums import Design, OperatorCommandKind
+from controller.model import ZERO3, Vec3
+from controller.operator import OperatorSender
+from controller.secoc import OperatorKey
+
+HEARTBEAT_EVERY_S = 0.1  # OPERATOR_AUTH's GenMsgCycleTime
+
+
+def bench_key_path():
+    """Where the bench key file is (package data)."""
+    return resources.files("plant_emulator.bench").joinpath("bench.key")
+
+
+def bench_key() -> OperatorKey:
+    """The committed bench key (read without the 0600 mode check: it is public)."""
+    text = bench_key_path().read_text()
+    return OperatorKey.from_bytes(secoc.parse_key_text(text, "bench.key"), source="bench.key")
+
+
+class BenchOperator:
+    """Arms ``design`` at ``setpoint_rad`` with its first frames, then sends a HEARTBEAT
+    every ``every_cycles`` cycles (the controller's operator timeout watches them)."""
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        design: Design,
+        period_s: float,
+        *,
+        setpoint_rad: Vec3 = ZERO3,
+        key: OperatorKey | None = None,
+    ) -> None:
+        self.bus = bus
+        self.design = design
+        self.setpoint_rad = setpoint_rad
+        self.sender = OperatorSender(key or bench_key())
+        self.every_cycles = max(1, round(HEARTBEAT_EVERY_S / period_s))
+        self.period_s = period_s
+
+    def send(self, command: OperatorCommandKind, t_s: float = 0.0) -> None:
+        for msg in self.sender.frames(command, self.design, self.setpoint_rad, t_s):
+            self.bus.send(msg)
+
+    def arm(self) -> None:
+        """The arm at t = 0 (selects the design first, so the arm is of that design)."""
+        self.send(OperatorCommandKind.SELECT_DESIGN)
+        self.send(OperatorCommandKind.ARM)
+
+    def on_cycle(self, k: int, node=None) -> None:  # noqa: ARG002 - ControllerNode.on_cycle
+        """The heartbeat, sent at the end of every every_cycles-th cycle."""
+        if k % self.every_cycles == self.every_cycles - 1:
+            self.send(OperatorCommandKind.HEARTBEAT, (k + 1) * self.period_s)
