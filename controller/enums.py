@@ -16,11 +16,12 @@ class Axis(IntEnum):
 
 
 class Design(IntEnum):
-    """The three control designs of the paper's Sec. VI."""
+    """The paper's three control designs (Sec. VI) and Design-4."""
 
     PD = 0  # Design-1
     FL = 1  # Design-2
-    UDE = 2  # Design-3, FL + UDE
+    UDE = 2  # Design-3, FL + UDE (first-order filter)
+    UDE2 = 3  # Design-4, FL + UDE with the filter order of control.ude2_filter_order (2)
 
 
 class LifecycleState(IntEnum):

@@ -22,6 +22,7 @@ SCENARIO_DIR = Path(__file__).resolve().parents[1] / "scenarios"
 GO_SIGNS = ("positive", "paper")
 GO_ENTRIES = ("mass_diagonal", "paper")
 DISTURBANCE_MODES = ("acceleration", "torque")
+UDE2_FILTER_ORDERS = (1, 2)
 
 
 @dataclass(frozen=True, slots=True)
@@ -56,7 +57,11 @@ class VehicleMotionSpec:
 
 @dataclass(frozen=True, slots=True)
 class ControlSpec:
-    """Controller design data (Sec. V): spec, UDE filter, g_o choice, limits."""
+    """Controller design data (Sec. V): spec, UDE filter, g_o choice, limits.
+
+    ude2_filter_order: the UDE filter order of Design-4 (`Design.UDE2`), 1 or 2; optional
+    key, default 2. Design-3 (`Design.UDE`) is the paper's and always of order 1.
+    """
 
     settling_time_s: float
     damping_ratio: float
@@ -64,6 +69,14 @@ class ControlSpec:
     go_sign: str
     go_entries: str
     torque_limit_nm: Vec3
+    ude2_filter_order: int = 2
+
+    def __post_init__(self) -> None:
+        order = self.ude2_filter_order
+        if isinstance(order, bool) or order not in UDE2_FILTER_ORDERS:
+            raise ConfigError(
+                f"control.ude2_filter_order must be one of {UDE2_FILTER_ORDERS}, got {order!r}"
+            )
 
 
 @dataclass(frozen=True, slots=True)
@@ -159,6 +172,15 @@ class _Table:
             for i, v in enumerate(value)
         )
 
+    def optional_integer(self, key: str, choices: tuple[int, ...], default: int) -> int:
+        """An optional integer key (absent: `default`), one of `choices`."""
+        if key not in self._data:
+            return default
+        value = self._take(key)
+        if isinstance(value, bool) or not isinstance(value, int) or value not in choices:
+            raise ConfigError(f"{self._key(key)} must be one of {choices}, got {value!r}")
+        return value
+
     def close(self) -> None:
         unknown = sorted(set(self._data) - self._taken)
         if unknown:
@@ -238,6 +260,7 @@ def scenario_from_dict(data: dict[str, Any]) -> Scenario:
         go_sign=ctl.string("go_sign", GO_SIGNS),
         go_entries=ctl.string("go_entries", GO_ENTRIES),
         torque_limit_nm=ctl.vec3("torque_limit_nm", low=0.0, low_open=True),
+        ude2_filter_order=ctl.optional_integer("ude2_filter_order", UDE2_FILTER_ORDERS, 2),
     )
     ctl.close()
 

@@ -1,4 +1,4 @@
-"""Build any of the three designs from a scenario and step it through one interface."""
+"""Build any of the four designs from a scenario and step it through one interface."""
 
 from __future__ import annotations
 
@@ -41,6 +41,16 @@ def go_diagonal(nominal: GimbalParams, control: ControlSpec) -> Vec3:
     return tuple(sign * e for e in entries)  # type: ignore[return-value]
 
 
+def ude_filter_order(design: Design, control: ControlSpec) -> int:
+    """The UDE filter order of `design`: 1 for Design-3 (the paper's), the spec's
+    ude2_filter_order (default 2) for Design-4."""
+    if design is Design.UDE:
+        return 1
+    if design is Design.UDE2:
+        return control.ude2_filter_order
+    raise ConfigError(f"{design!r} has no UDE")
+
+
 def make_params(design: Design, nominal: GimbalParams, control: ControlSpec) -> LawParams:
     """The law parameters of `design`, all from the nominal model and the spec."""
     gains = gains_from_spec(control.settling_time_s, control.damping_ratio)
@@ -51,12 +61,13 @@ def make_params(design: Design, nominal: GimbalParams, control: ControlSpec) -> 
         return pd.PdParams(gains=pd_gains, torque_limit_nm=control.torque_limit_nm)
     if design is Design.FL:
         return fl.FlParams(nominal=nominal, gains=gains, torque_limit_nm=control.torque_limit_nm)
-    if design is Design.UDE:
+    if design in (Design.UDE, Design.UDE2):
         return ude.UdeParams(
             b_per_kgm2=go_diagonal(nominal, control),
             tau_s=control.ude_tau_s,
             gains=gains,
             torque_limit_nm=control.torque_limit_nm,
+            filter_order=ude_filter_order(design, control),
         )
     raise ConfigError(f"unknown design {design!r}")
 
@@ -67,7 +78,7 @@ def initial_state(params: LawParams) -> LawState:
         return pd.PdState()
     if isinstance(params, fl.FlParams):
         return fl.FlState()
-    return ude.UdeState()
+    return ude.initial_state(params)
 
 
 @dataclass(frozen=True, slots=True)

@@ -19,11 +19,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm, solve_sylvester
+from scipy.linalg import solve_sylvester
 
 from controller.enums import Design
 from controller.laws import fl, pd, ude
 from controller.laws.design import make_params
+from controller.laws.linear import loop_poles, sampled_loop
 from controller.model import ZERO3, mass_matrix
 from controller.scenario import Scenario
 
@@ -56,119 +57,134 @@ def _axis_data(scenario: Scenario, axis: int) -> dict[str, float]:
     )
 
 
-def _control_row(params, axis: int, ax: dict[str, float]) -> tuple[np.ndarray, float]:
-    """Torque as a row over [x, v, z] (z only for UDE) and the UDE's b."""
+def _control_row(params, axis: int, ax: dict[str, float]) -> tuple[np.ndarray, np.ndarray, float]:
+    """Continuous law on one axis over [x, v, z, q] (z, q: the UDE's states; q only for
+    the order-2 filter): the torque row, the estimate's row and the UDE's b (0: no UDE)."""
     if isinstance(params, pd.PdParams):
         g = params.gains
-        return np.array([-g.kp_nm_rad[axis], -g.kd_nms_rad[axis], 0.0]), 0.0
+        return np.array([-g.kp_nm_rad[axis], -g.kd_nms_rad[axis], 0.0, 0.0]), np.zeros(4), 0.0
     if isinstance(params, fl.FlParams):
         g = params.gains
-        return np.array([-ax["m_n"] * g.k1_per_s2, -ax["m_n"] * g.k2_per_s + ax["d_n"], 0.0]), 0.0
+        row = [-ax["m_n"] * g.k1_per_s2, -ax["m_n"] * g.k2_per_s + ax["d_n"], 0.0, 0.0]
+        return np.array(row), np.zeros(4), 0.0
     assert isinstance(params, ude.UdeParams)
     g, b, tau = params.gains, params.b_per_kgm2[axis], params.tau_s
-    # d_hat = (v - z)/tau ; T = (-k1 x - k2 v - d_hat)/b
-    return np.array([-g.k1_per_s2, -g.k2_per_s - 1.0 / tau, 1.0 / tau]) / b, b
+    if params.filter_order == 1:
+        d_hat = np.array([0.0, 1.0 / tau, -1.0 / tau, 0.0])  # (v - z)/tau
+    else:
+        d_hat = np.array([0.0, 2.0 / tau, -2.0 / tau, 1.0])  # 2 (v - z)/tau + q
+    # T = (-k1 x - k2 v - d_hat)/b
+    return (np.array([-g.k1_per_s2, -g.k2_per_s, 0.0, 0.0]) - d_hat) / b, d_hat, b
+
+
+def _disturbance_amplitudes(scenario: Scenario) -> tuple[float, float, float]:
+    amps = [_axis_data(scenario, axis)["amp"] for axis in range(3)]
+    return (amps[0], amps[1], amps[2])
+
+
+def sampled_loop_of(
+    scenario: Scenario, design: Design, actuation_delay_s: float = 0.0, *, disturbance: bool
+):
+    """The linearized sampled loop (controller.laws.linear) of `design` on the scenario's
+    true plant at q = 0, with the scenario's disturbance as exosystem if asked."""
+    params = make_params(design, scenario.nominal, scenario.control)
+    return sampled_loop(
+        params,
+        scenario.plant,
+        ZERO3,
+        scenario.sample_period_s,
+        actuation_delay_s,
+        disturbance_rad_s2=_disturbance_amplitudes(scenario) if disturbance else None,
+        disturbance_w_rad_s=2.0 * np.pi * scenario.disturbance.frequency_hz,
+    )
+
+
+def closed_loop_poles(
+    scenario: Scenario, design: Design, actuation_delay_s: float = 0.0
+) -> np.ndarray:
+    """Poles (z-plane) of the sampled loop of `design` at q = 0 with the actuation delay
+    (s, any length): all three axes; the loop is stable when every |pole| < 1."""
+    return loop_poles(sampled_loop_of(scenario, design, actuation_delay_s, disturbance=False))
 
 
 def predict_sampled(
     scenario: Scenario, design: Design, actuation_delay_s: float = 0.0
 ) -> list[AxisPrediction]:
-    """Exact sampled-data prediction per axis (phi, psi, theta)."""
-    params = make_params(design, scenario.nominal, scenario.control)
-    period = scenario.sample_period_s
+    """Exact sampled-data prediction per axis (phi, psi, theta).
+
+    The plant is sampled exactly with the actuation delay (any length), the law is the
+    discrete law as implemented (controller.laws.linear.law_realization, checked against
+    the `step` functions by the tests), the disturbance is an exosystem; the steady state
+    is s = Pi e, from a discrete Sylvester equation."""
+    loop = sampled_loop_of(scenario, design, actuation_delay_s, disturbance=True)
+    f = loop.closed
+    n = f.shape[0]
+    w = 2.0 * np.pi * scenario.disturbance.frequency_hz
     preds = []
     for axis in range(3):
-        ax = _axis_data(scenario, axis)
-        w = ax["w"]
-        # continuous plant + exosystem, state [x, v, s, c], input T
-        a_c = np.array(
-            [
-                [0.0, 1.0, 0.0, 0.0],
-                [0.0, -ax["d_t"] / ax["m_t"], ax["amp"], 0.0],
-                [0.0, 0.0, 0.0, w],
-                [0.0, 0.0, -w, 0.0],
-            ]
+        preds.append(
+            _steady_amplitudes(
+                f,
+                n,
+                w * scenario.sample_period_s,
+                loop.c[axis],
+                loop.est_rows[axis],
+                discrete=True,
+                x_row=loop.x_rows[axis],
+            )
         )
-        b_c = np.array([0.0, 1.0 / ax["m_t"], 0.0, 0.0])
-
-        def zoh(h: float, a_c=a_c, b_c=b_c) -> tuple[np.ndarray, np.ndarray]:
-            big = np.zeros((5, 5))
-            big[:4, :4], big[:4, 4] = a_c, b_c
-            e = expm(big * h)
-            return e[:4, :4], e[:4, 4]
-
-        phi1, gam1 = zoh(actuation_delay_s)
-        phi2, gam2 = zoh(period - actuation_delay_s)
-        row, b = _control_row(params, axis, ax)
-        # closed-loop state s = [x, v, z, T_prev, s, c]
-        n = 6
-        # T_k as a row over s
-        t_row = np.zeros(n)
-        t_row[0], t_row[1], t_row[2] = row
-        f = np.zeros((n, n))
-        # plant: y+ = phi2 (phi1 y + gam1 T_prev) + gam2 T_k, y = [x, v, s, c]
-        idx = [0, 1, 4, 5]
-        p12 = phi2 @ phi1
-        for r_i, r in enumerate(idx):
-            for c_i, c in enumerate(idx):
-                f[r, c] += p12[r_i, c_i]
-            f[r, 3] += (phi2 @ gam1)[r_i]
-            f[r] += gam2[r_i] * t_row
-        # UDE integrator: z+ = z + T (b T_k + d_hat_k), d_hat = (v - z)/tau
-        if b != 0.0:
-            tau = params.tau_s
-            f[2] = 0.0
-            f[2, 2] = 1.0
-            f[2] += period * (b * t_row)
-            f[2, 1] += period / tau
-            f[2, 2] -= period / tau
-        f[3] = t_row  # T_prev+ = T_k
-        est_row = np.zeros(n)
-        if b != 0.0:
-            # d_true - d_hat at t_k+: (-d_t v + T)/m_t + a - b T - (v - z)/tau
-            est_row[1] = -ax["d_t"] / ax["m_t"] - 1.0 / params.tau_s
-            est_row[2] = 1.0 / params.tau_s
-            est_row += (1.0 / ax["m_t"] - b) * t_row
-            est_row[4] += ax["amp"]
-        preds.append(_steady_amplitudes(f, n, w * period, t_row, est_row, discrete=True))
     return preds
 
 
 def predict_continuous(scenario: Scenario, design: Design) -> list[AxisPrediction]:
-    """Continuous-time prediction per axis (the paper's analysis, no sampling)."""
+    """Continuous-time prediction per axis (the paper's analysis, no sampling).
+
+    UDE: z' = b T + d_hat (the integral of the applied torque), d_hat = (v - z)/tau for
+    the order-1 filter; d_hat = 2 (v - z)/tau + q, q' = (v - z)/tau^2 for order 2, i.e.
+    d_hat = (2 tau s + 1)/(tau s + 1)^2 d."""
     params = make_params(design, scenario.nominal, scenario.control)
     preds = []
     for axis in range(3):
         ax = _axis_data(scenario, axis)
         w = ax["w"]
-        row, b = _control_row(params, axis, ax)
-        n = 5  # [x, v, z, s, c]
+        row, d_hat, b = _control_row(params, axis, ax)
+        n = 6  # [x, v, z, q, s, c]
         t_row = np.zeros(n)
-        t_row[:3] = row
+        t_row[:4] = row
         a = np.zeros((n, n))
         a[0, 1] = 1.0
         a[1, 1] = -ax["d_t"] / ax["m_t"]
         a[1] += t_row / ax["m_t"]
-        a[1, 3] += ax["amp"]
-        a[3, 4], a[4, 3] = w, -w
+        a[1, 4] += ax["amp"]
+        a[4, 5], a[5, 4] = w, -w
         est_row = np.zeros(n)
         if b != 0.0:
             tau = params.tau_s
             a[2] = b * t_row
-            a[2, 1] += 1.0 / tau
-            a[2, 2] -= 1.0 / tau
-            est_row[1] = -ax["d_t"] / ax["m_t"] - 1.0 / tau
-            est_row[2] = 1.0 / tau
+            a[2, :4] += d_hat
+            if params.filter_order == 2:
+                a[3, 1], a[3, 2] = 1.0 / tau**2, -1.0 / tau**2
+            else:
+                a[3, 3] = -1.0  # order 1: q is a decoupled, stable dummy state
+            est_row[1] = -ax["d_t"] / ax["m_t"]
+            est_row[:4] -= d_hat
             est_row += (1.0 / ax["m_t"] - b) * t_row
-            est_row[3] += ax["amp"]
+            est_row[4] += ax["amp"]
         else:
-            a[2, 2] = -1.0  # no UDE: z is a decoupled, stable dummy state
+            a[2, 2] = a[3, 3] = -1.0  # no UDE: z and q are decoupled, stable dummy states
         preds.append(_steady_amplitudes(a, n, w, t_row, est_row, discrete=False))
     return preds
 
 
 def _steady_amplitudes(
-    f: np.ndarray, n: int, w: float, t_row: np.ndarray, est_row: np.ndarray, *, discrete: bool
+    f: np.ndarray,
+    n: int,
+    w: float,
+    t_row: np.ndarray,
+    est_row: np.ndarray,
+    *,
+    discrete: bool,
+    x_row: np.ndarray | None = None,
 ) -> AxisPrediction:
     """Amplitudes of x, the estimation error and T in the sinusoidal steady state."""
     m = n - 2
@@ -186,8 +202,9 @@ def _steady_amplitudes(
             raise ValueError("closed loop is unstable: no steady state")
         pi = solve_sylvester(-f11, rot, f12)
     full = np.vstack((pi, np.eye(2)))
+    x = full[0] if x_row is None else x_row @ full
     return AxisPrediction(
-        error_rad=float(np.linalg.norm(full[0])),
+        error_rad=float(np.linalg.norm(x)),
         estimation_error_rad_s2=float(np.linalg.norm(est_row @ full)),
         torque_nm=float(np.linalg.norm(t_row @ full)),
     )

@@ -1,0 +1,264 @@
+"""The sampled, delayed loop of every design, linearized: a few states, numpy only.
+
+Linearized about a joint configuration q0 with qd = 0 and a still case, the plant is
+M_t(q0) xdd + D_t xd = T (+ M_t a(t) for an imposed acceleration a): h is quadratic in
+the rates and drops out, and the model has no gravity. Per sample period Ts the laws are
+linear while they do not saturate; this module gives
+
+* `law_realization`: each design as a discrete state space from the measurement
+  y_k = [x_k (3), xd_k (3)] (rad, rad/s) to the torque T_k (N m, 3) and, for the UDE, to
+  its estimate d_hat_k (rad/s^2, 3), exactly the arithmetic of the `step` functions;
+* `sampled_loop`: the plant sampled exactly (matrix exponential) with a per-axis
+  actuation delay of any length (a torque computed at t_k acts from t_k + delay_j on,
+  held), an optional sinusoidal exosystem for the disturbance, and the law, as one
+  discrete system with the loop open at the actuator input (u_k = torque entering the
+  drives, T_k = the law's output) and closed (u = T).
+
+Axis order (phi, psi, theta) everywhere; torque positive about the positive joint axis.
+Used by the linear theory (plant_emulator.bench.theory) and the margins
+(controller.laws.margins); no scipy so that the controller's `check` can use it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from controller.errors import ConfigError
+from controller.laws import fl, pd, ude
+from controller.model import GimbalParams, Vec3, mass_matrix
+
+LawParams = pd.PdParams | fl.FlParams | ude.UdeParams
+
+# Pade(13) coefficients of Higham (2005), "The scaling and squaring method for the matrix
+# exponential revisited", the algorithm behind scipy.linalg.expm.
+_PADE13 = (
+    64764752532480000.0, 32382376266240000.0, 7771770303897600.0, 1187353796428800.0,
+    129060195264000.0, 10559470521600.0, 670442572800.0, 33522128640.0, 1323241920.0,
+    40840800.0, 960960.0, 16380.0, 182.0, 1.0,
+)  # fmt: skip
+_THETA13 = 5.371920351148152
+
+
+def expm(a: np.ndarray) -> np.ndarray:
+    """Matrix exponential e^a (scaling and squaring with a Pade(13) approximant)."""
+    a = np.asarray(a, dtype=float)
+    n = a.shape[0]
+    norm = float(np.max(np.sum(np.abs(a), axis=0))) if n else 0.0
+    s = max(0, int(math.ceil(math.log2(norm / _THETA13)))) if norm > _THETA13 else 0
+    a = a / (2.0**s)
+    b = _PADE13
+    ident = np.eye(n)
+    a2 = a @ a
+    a4 = a2 @ a2
+    a6 = a4 @ a2
+    u = a @ (a6 @ (b[13] * a6 + b[11] * a4 + b[9] * a2) + b[7] * a6 + b[5] * a4 + b[3] * a2 + b[1] * ident)
+    v = a6 @ (b[12] * a6 + b[10] * a4 + b[8] * a2) + b[6] * a6 + b[4] * a4 + b[2] * a2 + b[0] * ident
+    r = np.linalg.solve(v - u, v + u)
+    for _ in range(s):
+        r = r @ r
+    return r
+
+
+@dataclass(frozen=True, slots=True)
+class LinearLaw:
+    """xi_{k+1} = a xi_k + b y_k;  T_k = c xi_k + d y_k;  d_hat_k = c_est xi_k + d_est y_k.
+
+    y_k = [x (3), xd (3)] with x = angle - setpoint (rad) and xd the rate (rad/s); T_k in
+    N m; d_hat_k in rad/s^2 (zero rows for PD and FL). Arrays of shapes (n, n), (n, 6),
+    (3, n), (3, 6), (3, n), (3, 6); n = 0 (PD, FL), 3 (UDE order 1) or 6 (order 2).
+    """
+
+    a: np.ndarray
+    b: np.ndarray
+    c: np.ndarray
+    d: np.ndarray
+    c_est: np.ndarray
+    d_est: np.ndarray
+
+    @property
+    def order(self) -> int:
+        return int(self.a.shape[0])
+
+
+def law_realization(params: LawParams, q0_rad: Vec3, period_s: float) -> LinearLaw:
+    """The unsaturated law of `params` linearized at q0 (only FL depends on it) as a
+    discrete state space at sample period `period_s` (s); see LinearLaw."""
+    zeros = np.zeros((3, 6))
+    if isinstance(params, pd.PdParams):
+        g = params.gains
+        d = np.hstack((-np.diag(g.kp_nm_rad), -np.diag(g.kd_nms_rad)))
+        return LinearLaw(np.zeros((0, 0)), np.zeros((0, 6)), np.zeros((3, 0)), d, np.zeros((3, 0)), zeros)
+    if isinstance(params, fl.FlParams):
+        g = params.gains
+        m_n = mass_matrix(params.nominal, q0_rad)
+        d_n = np.diag(params.nominal.friction_nms_rad)
+        d = np.hstack((-g.k1_per_s2 * m_n, -g.k2_per_s * m_n + d_n))
+        return LinearLaw(np.zeros((0, 0)), np.zeros((0, 6)), np.zeros((3, 0)), d, np.zeros((3, 0)), zeros)
+    if not isinstance(params, ude.UdeParams):
+        raise ConfigError(f"no linear realization for {type(params).__name__}")
+    if not params.anti_windup:
+        raise ConfigError("the linear realization assumes anti_windup = True")
+    g, tau, ts = params.gains, params.tau_s, period_s
+    eye = np.eye(3)
+    inv_b = np.diag([1.0 / v for v in params.b_per_kgm2])
+    v_row = np.hstack((-g.k1_per_s2 * eye, -g.k2_per_s * eye))  # v = v_row y
+    rate = np.hstack((np.zeros((3, 3)), eye))  # xd = rate y
+    if params.filter_order == 1:
+        # d_hat = (xd - z)/tau; z+ = z + Ts (b T + d_hat) = z + Ts v (unsaturated)
+        c_est, d_est = -eye / tau, rate / tau
+        a, b = eye.copy(), ts * v_row
+    else:
+        # xi = [z, q]; nu = xd - z; d_hat = 2 nu/tau + q; z+ = z + Ts v; q+ = q + Ts/tau^2 nu
+        c_est = np.hstack((-2.0 * eye / tau, eye))
+        d_est = 2.0 * rate / tau
+        c2 = ts / (tau * tau)
+        a = np.block([[eye, np.zeros((3, 3))], [-c2 * eye, eye]])
+        b = np.vstack((ts * v_row, c2 * rate))
+    # T = (v - d_hat) / b
+    c = -inv_b @ c_est
+    d = inv_b @ (v_row - d_est)
+    return LinearLaw(a, b, c, d, c_est, d_est)
+
+
+def _delays(actuation_delay_s: float | Vec3, period_s: float) -> tuple[list[int], list[float]]:
+    delays = (
+        (float(actuation_delay_s),) * 3
+        if isinstance(actuation_delay_s, int | float)
+        else tuple(float(v) for v in actuation_delay_s)
+    )
+    if len(delays) != 3 or not all(math.isfinite(v) and v >= 0.0 for v in delays):
+        raise ConfigError(f"actuation_delay_s must be finite and >= 0, got {actuation_delay_s!r}")
+    whole = [int(math.floor(v / period_s + 1e-12)) for v in delays]
+    frac = [max(0.0, v - n * period_s) for v, n in zip(delays, whole, strict=True)]
+    return whole, frac
+
+
+@dataclass(frozen=True, slots=True)
+class SampledLoop:
+    """The linearized sampled loop as one discrete system, opened at the actuator input.
+
+    State s_k = [x (3), xd (3), u_{k-1}, ..., u_{k-L} (3 each), xi (law), e (2, exosystem:
+    sin, cos of w t_k; absent without a disturbance)].  Open loop: s_{k+1} = a s_k + b u_k,
+    T_k = c s_k (the law's torque; no feedthrough: the law reads the state at t_k).
+    Closed loop u = T: `closed` = a + b c.  Rows: `x_rows` (3, x_k), `est_rows` (3, the UDE's
+    estimation error d - d_hat at t_k with T_k applied, zero for PD/FL) over s.
+    """
+
+    a: np.ndarray
+    b: np.ndarray
+    c: np.ndarray
+    est_rows: np.ndarray
+    n_exo: int
+    period_s: float
+
+    @property
+    def closed(self) -> np.ndarray:
+        return self.a + self.b @ self.c
+
+    @property
+    def x_rows(self) -> np.ndarray:
+        rows = np.zeros((3, self.a.shape[0]))
+        rows[:, :3] = np.eye(3)
+        return rows
+
+
+def sampled_loop(
+    params: LawParams,
+    plant: GimbalParams,
+    q0_rad: Vec3,
+    period_s: float,
+    actuation_delay_s: float | Vec3 = 0.0,
+    *,
+    disturbance_rad_s2: Vec3 | None = None,
+    disturbance_w_rad_s: float = 0.0,
+) -> SampledLoop:
+    """The loop of law `params` on the true `plant` linearized at q0, sampled at
+    `period_s` (s) with the drives' actuation delay (s, one value or one per axis, any
+    length >= 0). With `disturbance_rad_s2` (amplitudes A_j, rad/s^2) the acceleration
+    A_j sin(w t) (w = `disturbance_w_rad_s`) acts on every joint (an exosystem of 2 states)."""
+    if not (math.isfinite(period_s) and period_s > 0.0):
+        raise ConfigError(f"period_s must be finite and > 0, got {period_s!r}")
+    law = law_realization(params, q0_rad, period_s)
+    whole, frac = _delays(actuation_delay_s, period_s)
+    n_lag = max(whole) + 1  # u_{k-1} .. u_{k-n_lag}
+    m_t = mass_matrix(plant, q0_rad)
+    m_inv = np.linalg.inv(m_t)
+    n_exo = 0 if disturbance_rad_s2 is None else 2
+    # continuous [x, xd, e] with the torque input
+    nc = 6 + n_exo
+    a_c = np.zeros((nc, nc))
+    a_c[0:3, 3:6] = np.eye(3)
+    a_c[3:6, 3:6] = -m_inv @ np.diag(plant.friction_nms_rad)
+    if n_exo:
+        a_c[3:6, 6] = np.asarray(disturbance_rad_s2, dtype=float)
+        w = disturbance_w_rad_s
+        a_c[6, 7], a_c[7, 6] = w, -w
+    b_c = np.zeros((nc, 3))
+    b_c[3:6] = m_inv
+
+    def psi(h: float) -> tuple[np.ndarray, np.ndarray]:
+        """e^{A h} and int_0^h e^{A s} ds B."""
+        big = np.zeros((nc + 3, nc + 3))
+        big[:nc, :nc], big[:nc, nc:] = a_c, b_c
+        e = expm(big * h)
+        return e[:nc, :nc], e[:nc, nc:]
+
+    phi, psi_full = psi(period_s)
+    # a torque held from t_k + frac_j: the part over [t_k + frac_j, t_{k+1}] is the new one
+    g_new = np.zeros((nc, 3))
+    g_old = np.zeros((nc, 3))
+    for j in range(3):
+        _, psi_part = psi(period_s - frac[j])
+        g_new[:, j] = psi_part[:, j]
+        g_old[:, j] = psi_full[:, j] - psi_part[:, j]
+    n_hist = 3 * n_lag
+    n = 6 + n_hist + law.order + n_exo
+    i_hist, i_xi, i_exo = 6, 6 + n_hist, 6 + n_hist + law.order
+    plant_idx = list(range(6)) + list(range(i_exo, i_exo + n_exo))
+    a = np.zeros((n, n))
+    b = np.zeros((n, 3))
+    a[np.ix_(plant_idx, plant_idx)] = phi
+    # u_{k-l} lives at i_hist + 3 (l - 1) + j; lag 0 is the input u_k itself
+    for j in range(3):
+        for lag, g in ((whole[j], g_new), (whole[j] + 1, g_old)):
+            if lag == 0:
+                b[plant_idx, j] += g[:, j]
+            else:
+                a[plant_idx, i_hist + 3 * (lag - 1) + j] += g[:, j]
+    b[i_hist : i_hist + 3] = np.eye(3)
+    for lag in range(2, n_lag + 1):
+        dst = i_hist + 3 * (lag - 1)
+        a[dst : dst + 3, dst - 3 : dst] = np.eye(3)
+    # the law reads y = [x, xd] = s[0:6]
+    if law.order:
+        a[i_xi:i_exo, 0:6] = law.b
+        a[i_xi:i_exo, i_xi:i_exo] = law.a
+    c = np.zeros((3, n))
+    c[:, 0:6] = law.d
+    c[:, i_xi:i_exo] = law.c
+    # estimation error d - d_hat at t_k: d = qdd - b T with qdd from T_k (as the reference
+    # simulation computes it), i.e. (M^-1 - B) T - M^-1 D xd + a(t_k)
+    est = np.zeros((3, n))
+    if isinstance(params, ude.UdeParams):
+        b_o = np.diag(params.b_per_kgm2)
+        est[:, 3:6] = -m_inv @ np.diag(plant.friction_nms_rad)
+        if n_exo:
+            est[:, i_exo] = np.asarray(disturbance_rad_s2, dtype=float)
+        est += (m_inv - b_o) @ c
+        est[:, 0:6] -= law.d_est
+        est[:, i_xi:i_exo] -= law.c_est
+    return SampledLoop(a=a, b=b, c=c, est_rows=est, n_exo=n_exo, period_s=period_s)
+
+
+def spectral_radius(matrix: np.ndarray) -> float:
+    """max |eigenvalue|: the sampled loop is stable when it is < 1."""
+    return float(np.max(np.abs(np.linalg.eigvals(matrix)))) if matrix.size else 0.0
+
+
+def loop_poles(loop: SampledLoop) -> np.ndarray:
+    """Closed-loop poles (z-plane) of the loop without its exosystem."""
+    n = loop.a.shape[0] - loop.n_exo
+    return np.linalg.eigvals(loop.closed[:n, :n])
