@@ -17,6 +17,14 @@ from controller.scenario import ControlSpec
 LawParams = pd.PdParams | fl.FlParams | ude.UdeParams
 LawState = pd.PdState | fl.FlState | ude.UdeState
 
+# The designs by their command-line / report name (one table for every CLI and report).
+DESIGN_NAMES: dict[str, Design] = {
+    "pd": Design.PD,
+    "fl": Design.FL,
+    "ude": Design.UDE,
+    "ude2": Design.UDE2,
+}
+
 
 def go_diagonal(nominal: GimbalParams, control: ControlSpec) -> Vec3:
     """Diagonal of the UDE's g_o, 1/(kg m^2).

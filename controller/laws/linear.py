@@ -54,8 +54,20 @@ def expm(a: np.ndarray) -> np.ndarray:
     a2 = a @ a
     a4 = a2 @ a2
     a6 = a4 @ a2
-    u = a @ (a6 @ (b[13] * a6 + b[11] * a4 + b[9] * a2) + b[7] * a6 + b[5] * a4 + b[3] * a2 + b[1] * ident)
-    v = a6 @ (b[12] * a6 + b[10] * a4 + b[8] * a2) + b[6] * a6 + b[4] * a4 + b[2] * a2 + b[0] * ident
+    u = a @ (
+        a6 @ (b[13] * a6 + b[11] * a4 + b[9] * a2)
+        + b[7] * a6
+        + b[5] * a4
+        + b[3] * a2
+        + b[1] * ident
+    )
+    v = (
+        a6 @ (b[12] * a6 + b[10] * a4 + b[8] * a2)
+        + b[6] * a6
+        + b[4] * a4
+        + b[2] * a2
+        + b[0] * ident
+    )
     r = np.linalg.solve(v - u, v + u)
     for _ in range(s):
         r = r @ r
@@ -90,13 +102,17 @@ def law_realization(params: LawParams, q0_rad: Vec3, period_s: float) -> LinearL
     if isinstance(params, pd.PdParams):
         g = params.gains
         d = np.hstack((-np.diag(g.kp_nm_rad), -np.diag(g.kd_nms_rad)))
-        return LinearLaw(np.zeros((0, 0)), np.zeros((0, 6)), np.zeros((3, 0)), d, np.zeros((3, 0)), zeros)
+        return LinearLaw(
+            np.zeros((0, 0)), np.zeros((0, 6)), np.zeros((3, 0)), d, np.zeros((3, 0)), zeros
+        )
     if isinstance(params, fl.FlParams):
         g = params.gains
         m_n = mass_matrix(params.nominal, q0_rad)
         d_n = np.diag(params.nominal.friction_nms_rad)
         d = np.hstack((-g.k1_per_s2 * m_n, -g.k2_per_s * m_n + d_n))
-        return LinearLaw(np.zeros((0, 0)), np.zeros((0, 6)), np.zeros((3, 0)), d, np.zeros((3, 0)), zeros)
+        return LinearLaw(
+            np.zeros((0, 0)), np.zeros((0, 6)), np.zeros((3, 0)), d, np.zeros((3, 0)), zeros
+        )
     if not isinstance(params, ude.UdeParams):
         raise ConfigError(f"no linear realization for {type(params).__name__}")
     if not params.anti_windup:

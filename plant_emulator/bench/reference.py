@@ -4,6 +4,10 @@ Sampled-data loop at the scenario's period T: at t_k = k T the law sees the exac
 state (optionally quantized like the encoders), its torque is applied from
 t_k + actuation_delay_s until the next one is applied (zero-order hold), and the plant is
 integrated with RK4 in between. This is the yardstick for the bus-level runs.
+
+The actuation delay may be longer than a period (the robustness sweep): the torque computed
+at t_k then acts from t_k + delay on. Optional white sensor noise (`SensorNoise`, seeded)
+is added to the measured angles and rates before any quantization.
 """
 
 from __future__ import annotations
@@ -20,6 +24,22 @@ from controller.scenario import Scenario
 from plant_emulator.plant.dynamics import Exogenous, PlantState, joint_accel_now, rk4_step
 
 DEFAULT_SUBSTEPS = 1
+
+
+@dataclass(frozen=True, slots=True)
+class SensorNoise:
+    """White Gaussian noise on the measurement: standard deviations of the angle (rad) and
+    rate (rad/s) samples, independent per axis and sample; `seed` makes a run repeatable."""
+
+    angle_std_rad: float
+    rate_std_rad_s: float
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("angle_std_rad", "rate_std_rad_s"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0.0):
+                raise ValueError(f"{name} must be finite and >= 0, got {v!r}")
 
 
 @dataclass(frozen=True)
@@ -59,6 +79,7 @@ def simulate(
     angle_lsb_rad: float | None = None,
     rate_lsb_rad_s: float | None = None,
     torque_lsb_nm: float | None = None,
+    noise: SensorNoise | None = None,
 ) -> Trace:
     """Run `design` on `scenario` for scenario.cycles samples and return the trace."""
     law = law or make_law(design, scenario.nominal, scenario.control)
@@ -66,8 +87,15 @@ def simulate(
     exo = Exogenous(scenario.disturbance, scenario.vehicle)
     period = scenario.sample_period_s
     n = scenario.cycles
-    if not 0.0 <= actuation_delay_s < period:
-        raise ValueError(f"actuation_delay_s must be in [0, {period}), got {actuation_delay_s}")
+    if not (np.isfinite(actuation_delay_s) and actuation_delay_s >= 0.0):
+        raise ValueError(f"actuation_delay_s must be finite and >= 0, got {actuation_delay_s}")
+    whole = int(np.floor(actuation_delay_s / period + 1e-12))  # whole periods of delay
+    frac = max(0.0, actuation_delay_s - whole * period)
+    commanded: list[Vec3] = []
+    if noise is not None:
+        rng = np.random.default_rng(noise.seed)
+        angle_noise = rng.normal(0.0, noise.angle_std_rad, (n, 3))
+        rate_noise = rng.normal(0.0, noise.rate_std_rad_s, (n, 3))
     b = getattr(law.params, "b_per_kgm2", None)
 
     out = {k: np.zeros((n, 3)) for k in ("q", "qd", "T", "dh", "dt", "dist")}
@@ -78,9 +106,13 @@ def simulate(
     applied: Vec3 = (0.0, 0.0, 0.0)
     for k in range(n):
         t = k * period
+        angle, rate = state.angle_rad, state.rate_rad_s
+        if noise is not None:
+            angle = tuple(float(v) for v in np.add(angle, angle_noise[k]))  # type: ignore[assignment]
+            rate = tuple(float(v) for v in np.add(rate, rate_noise[k]))  # type: ignore[assignment]
         meas = Measurement(
-            angle_rad=_quantize(state.angle_rad, angle_lsb_rad),
-            rate_rad_s=_quantize(state.rate_rad_s, rate_lsb_rad_s),
+            angle_rad=_quantize(angle, angle_lsb_rad),
+            rate_rad_s=_quantize(rate, rate_lsb_rad_s),
             vehicle_rate_rad_s=exo.vehicle_rate_rad_s(t),
         )
         law_state, cmd = law.step(law_state, meas, period)
@@ -92,6 +124,18 @@ def simulate(
         if b is not None:
             qdd = joint_accel_now(plant, exo, state, t, torque)
             out["dt"][k] = [qdd[i] - b[i] * torque[i] for i in range(3)]
+        if whole > 0:
+            commanded.append(torque)
+            # the torque commanded `whole` periods ago (zero before the first) acts from
+            # t + frac on; the one before it until then
+            new = commanded[k - whole] if k >= whole else (0.0, 0.0, 0.0)
+            if frac > 0.0:
+                state = rk4_step(plant, exo, state, t, applied, frac, 1)
+                state = rk4_step(plant, exo, state, t + frac, new, period - frac, substeps)
+            else:
+                state = rk4_step(plant, exo, state, t, new, period, substeps)
+            applied = new
+            continue
         if actuation_delay_s > 0.0:
             state = rk4_step(plant, exo, state, t, applied, actuation_delay_s, 1)
             state = rk4_step(

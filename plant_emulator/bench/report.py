@@ -7,6 +7,7 @@ from typing import Any
 import numpy as np
 
 from controller.enums import Design
+from controller.laws.design import DESIGN_NAMES
 from plant_emulator.bench.metrics import axis_metrics, estimation_metrics
 from plant_emulator.bench.reference import Trace
 
@@ -17,7 +18,9 @@ PAPER_TABLE1: dict[str, Any] = {
     "ude": [0.0069, 0.0070, 0.0075],
 }
 
-DESIGN_KEYS = {Design.PD: "pd", Design.FL: "fl", Design.UDE: "ude"}
+DESIGN_KEYS = {design: name for name, design in DESIGN_NAMES.items()}
+DESIGN_LABELS = {"pd": "Design-1", "fl": "Design-2", "ude": "Design-3", "ude2": "Design-4"}
+UDE_DESIGNS = (Design.UDE, Design.UDE2)
 
 
 def _none_if_unstable(values: list[float | None]) -> list[float | None]:
@@ -45,7 +48,7 @@ def design_report(
         "peak_torque_nm": [round(a.peak_torque_nm, 3) for a in axes],
         "saturated_samples": [int(v) for v in np.sum(trace.saturated, axis=0)],
     }
-    if trace.design is Design.UDE and not unstable:
+    if trace.design in UDE_DESIGNS and not unstable:
         est = estimation_metrics(trace.t_s, trace.d_true_rad_s2, trace.d_hat_rad_s2, window_start_s)
         out[estimation_key] = {
             "peak_error_rad_s2": [round(v, 6) for v in est.peak_error_rad_s2],
@@ -72,11 +75,11 @@ def format_table(
         f"{'design':<10}{'phi':>10}{'psi':>10}{'theta':>10}   |  "
         f"paper: {'phi':>8}{'psi':>8}{'theta':>8}",
     ]
-    for key, label in (("pd", "Design-1"), ("fl", "Design-2"), ("ude", "Design-3")):
+    for key, label in DESIGN_LABELS.items():
         if key not in designs:
             continue
         ours = designs[key]["peak_ess_deg"]
-        paper = PAPER_TABLE1[key]
+        paper = PAPER_TABLE1.get(key, "(not in the paper)")
         ours_s = f"{ours:>30}" if isinstance(ours, str) else "".join(f"{v:10.4f}" for v in ours)
         paper_s = f"{paper:>24}" if isinstance(paper, str) else "".join(f"{v:8.4f}" for v in paper)
         lines.append(f"{label:<10}{ours_s}   |         {paper_s}")
@@ -87,7 +90,7 @@ def format_table(
             lines.append(f"{key:<10}" + "".join(f"{v:10.4f}" for v in values))
     lines.append("")
     lines.append(f"{'design':<10}{'settling s':>26}{'overshoot %':>26}{'peak torque N m':>30}")
-    for key in ("pd", "fl", "ude"):
+    for key in DESIGN_LABELS:
         if key not in designs:
             continue
         d = designs[key]
@@ -99,12 +102,13 @@ def format_table(
         ("ude_estimation", "true lumped uncertainty d"),
         ("ude_vs_external_disturbance", "external disturbance (truth frames)"),
     ):
-        if "ude" not in designs or est_key not in designs["ude"]:
-            continue
-        est = designs["ude"][est_key]
-        lines.append("")
-        lines.append(f"UDE estimate vs {what} (rad/s^2), steady-state window:")
-        lines.append("  peak |d - d_hat| " + _fmt3(est["peak_error_rad_s2"], "9.5f"))
-        lines.append("  rms  |d - d_hat| " + _fmt3(est["rms_error_rad_s2"], "9.5f"))
-        lines.append("  peak |d|         " + _fmt3(est["peak_d_rad_s2"], "9.5f"))
+        for key in ("ude", "ude2"):
+            if key not in designs or est_key not in designs[key]:
+                continue
+            est = designs[key][est_key]
+            lines.append("")
+            lines.append(f"{DESIGN_LABELS[key]} estimate vs {what} (rad/s^2), steady-state window:")
+            lines.append("  peak |d - d_hat| " + _fmt3(est["peak_error_rad_s2"], "9.5f"))
+            lines.append("  rms  |d - d_hat| " + _fmt3(est["rms_error_rad_s2"], "9.5f"))
+            lines.append("  peak |d|         " + _fmt3(est["peak_d_rad_s2"], "9.5f"))
     return "\n".join(lines)

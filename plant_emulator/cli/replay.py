@@ -30,8 +30,8 @@ from dataclasses import replace
 from pathlib import Path
 
 from controller.bus import add_bus_arguments, open_bus
-from controller.enums import Design
 from controller.errors import ConfigError
+from controller.laws.design import DESIGN_NAMES
 from controller.scenario import load_scenario
 from plant_emulator.log_io import read_log, write_log
 from plant_emulator.replay import (
@@ -45,7 +45,7 @@ from plant_emulator.replay import (
     select_frames,
 )
 
-DESIGNS = {"pd": Design.PD, "fl": Design.FL, "ude": Design.UDE}
+DESIGNS = DESIGN_NAMES
 
 
 def add_subparser(subparsers) -> None:

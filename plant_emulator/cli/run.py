@@ -7,7 +7,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from controller.enums import Design
+from controller.laws.design import DESIGN_NAMES
 from controller.loop_config import LoopConfig
 from controller.runtime import format_timing_us
 from controller.scenario import load_scenario
@@ -16,7 +16,7 @@ from plant_emulator.bench.report import design_report
 from plant_emulator.plant.emulator import EmulatorConfig
 from plant_emulator.plant.exogenous import load_exogenous
 
-DESIGNS = {"pd": Design.PD, "fl": Design.FL, "ude": Design.UDE}
+DESIGNS = DESIGN_NAMES
 
 
 def add_subparser(subparsers) -> None:

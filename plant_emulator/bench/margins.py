@@ -1,0 +1,229 @@
+"""Stability margins of every design on the scenario's plant: at q = 0, over the working
+envelope, and the extra delay and inertia error each design survives.
+
+The loop is the sampled, delayed loop of controller.laws.linear, broken at one axis's
+actuator input (controller.laws.margins). M(q) depends on psi and theta only (not on
+phi), so the envelope is a grid over psi and theta; the default, +/-30 deg on both, is a
+stabilized gimbal's working range well clear of gimbal lock (psi = +/-90 deg).
+
+* "extra delay survived": the largest extra actuation delay on one axis (all else as in
+  the scenario) that keeps the sampled loop stable, exact (bisection on the poles), at q = 0;
+* "inertia survived": the range of plant/nominal inertia ratios (every inertia of the
+  plant scaled, friction as in the scenario) over which the loop at q = 0 stays stable.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from controller.enums import Design
+from controller.errors import ConfigError
+from controller.laws.design import make_params
+from controller.laws.linear import sampled_loop, spectral_radius
+from controller.laws.margins import AxisMargins, delay_limit_s, margins
+from controller.model import ZERO3, Vec3
+from controller.scenario import Scenario
+from plant_emulator.bench.report import DESIGN_KEYS
+
+AXES = ("phi", "psi", "theta")
+
+
+@dataclass(frozen=True, slots=True)
+class Envelope:
+    """Joint configurations (deg) over which the margins are evaluated: the grid
+    psi_deg x theta_deg at phi = 0 (M(q) does not depend on phi)."""
+
+    psi_deg: tuple[float, ...] = (-30.0, -15.0, 0.0, 15.0, 30.0)
+    theta_deg: tuple[float, ...] = (-30.0, -15.0, 0.0, 15.0, 30.0)
+
+    def __post_init__(self) -> None:
+        for name in ("psi_deg", "theta_deg"):
+            values = tuple(float(v) for v in getattr(self, name))
+            if not values or not all(math.isfinite(v) and abs(v) < 90.0 for v in values):
+                raise ConfigError(f"envelope {name} must be finite angles within +/-90 deg")
+            object.__setattr__(self, name, values)
+
+    @classmethod
+    def symmetric(cls, half_range_deg: float, points: int = 5) -> Envelope:
+        """psi and theta each on `points` equally spaced values in +/- half_range_deg."""
+        if points < 1:
+            raise ConfigError(f"envelope points must be >= 1, got {points}")
+        if points == 1:
+            grid: tuple[float, ...] = (0.0,)
+        else:
+            step = 2.0 * half_range_deg / (points - 1)
+            grid = tuple(-half_range_deg + i * step for i in range(points))
+        return cls(grid, grid)
+
+    def configurations_rad(self) -> list[Vec3]:
+        return [
+            (0.0, math.radians(psi), math.radians(theta))
+            for psi in self.psi_deg
+            for theta in self.theta_deg
+        ]
+
+
+def _axis_dict(m: AxisMargins) -> dict[str, Any]:
+    def r(v: float | None, nd: int) -> float | str | None:
+        if v is None:
+            return None
+        return "inf" if math.isinf(v) else round(v, nd)
+
+    return {
+        "gain_margin_db": r(m.gain_margin_db, 2),
+        "gain_margin_low_db": r(m.gain_margin_low_db, 2),
+        "phase_margin_deg": r(m.phase_margin_deg, 2),
+        "delay_margin_ms": r(m.delay_margin_s * 1e3, 4),
+        "crossover_hz": r(m.crossover_rad_s / (2.0 * math.pi), 3),
+        "stable": m.stable,
+    }
+
+
+def inertia_limits(
+    scenario: Scenario, design: Design, actuation_delay_s: float
+) -> tuple[float, float]:
+    """(low, high): the plant/nominal inertia ratios at which the loop at q = 0 loses
+    stability (bisection; 0 or inf when it is stable down to 1e-3 or up to 1e3)."""
+    params = make_params(design, scenario.nominal, scenario.control)
+    friction = 1.0 + scenario.friction_fraction
+
+    def stable(factor: float) -> bool:
+        plant = scenario.nominal.scaled(factor, friction)
+        loop = sampled_loop(params, plant, ZERO3, scenario.sample_period_s, actuation_delay_s)
+        return spectral_radius(loop.closed) < 1.0
+
+    def edge(inside: float, outside: float) -> float:
+        for _ in range(50):
+            mid = math.sqrt(inside * outside)
+            inside, outside = (mid, outside) if stable(mid) else (inside, mid)
+        return inside
+
+    if not stable(1.0 + scenario.inertia_fraction):
+        return (math.nan, math.nan)
+    start = 1.0 + scenario.inertia_fraction
+    low = 0.0 if stable(1e-3) else edge(start, 1e-3)
+    high = math.inf if stable(1e3) else edge(start, 1e3)
+    return (low, high)
+
+
+def design_margins(
+    scenario: Scenario,
+    design: Design,
+    actuation_delay_s: float,
+    envelope: Envelope,
+    *,
+    limits: bool = True,
+) -> dict[str, Any]:
+    """Margins of one design (JSON-ready): per axis at q = 0, the worst over the envelope
+    (and where), and with `limits` the extra delay and inertia ratios survived."""
+    params = make_params(design, scenario.nominal, scenario.control)
+    period = scenario.sample_period_s
+    at_zero = margins(params, scenario.plant, ZERO3, period, actuation_delay_s)
+    worst: list[dict[str, Any]] = []
+    per_q = [
+        (q, margins(params, scenario.plant, q, period, actuation_delay_s))
+        for q in envelope.configurations_rad()
+    ]
+    for axis in range(3):
+        rows = [(q, m[axis]) for q, m in per_q]
+        q_dm, m_dm = min(rows, key=lambda r: r[1].delay_margin_s)
+        worst.append(
+            {
+                "gain_margin_db": round(min(m.gain_margin_db for _, m in rows), 2),
+                "phase_margin_deg": round(min(m.phase_margin_deg for _, m in rows), 2),
+                "delay_margin_ms": round(m_dm.delay_margin_s * 1e3, 4),
+                "delay_margin_at_deg": [round(math.degrees(v), 1) for v in q_dm],
+                "stable": all(m.stable for _, m in rows),
+            }
+        )
+    out: dict[str, Any] = {
+        "at_q0": {AXES[i]: _axis_dict(at_zero[i]) for i in range(3)},
+        "envelope_worst": {AXES[i]: worst[i] for i in range(3)},
+    }
+    if limits:
+        out["extra_delay_survived_ms"] = {
+            AXES[i]: round(
+                delay_limit_s(params, scenario.plant, ZERO3, period, actuation_delay_s, i) * 1e3,
+                4,
+            )
+            for i in range(3)
+        }
+        low, high = inertia_limits(scenario, design, actuation_delay_s)
+        out["inertia_ratio_survived"] = [
+            round(low, 4),
+            "inf" if math.isinf(high) else round(high, 3),
+        ]
+    return out
+
+
+def margins_report(
+    scenario: Scenario,
+    actuation_delay_s: float,
+    envelope: Envelope | None = None,
+    designs: tuple[Design, ...] = tuple(Design),
+    *,
+    limits: bool = True,
+) -> dict[str, Any]:
+    """Margins of `designs` on the scenario's true plant with the drives' delay."""
+    envelope = envelope or Envelope()
+    return {
+        "scenario": scenario.name,
+        "sample_period_s": scenario.sample_period_s,
+        "actuation_delay_s": actuation_delay_s,
+        "plant_inertia_ratio": 1.0 + scenario.inertia_fraction,
+        "envelope_deg": {
+            "phi": [0.0],
+            "psi": list(envelope.psi_deg),
+            "theta": list(envelope.theta_deg),
+        },
+        "designs": {
+            DESIGN_KEYS[d]: design_margins(scenario, d, actuation_delay_s, envelope, limits=limits)
+            for d in designs
+        },
+    }
+
+
+def _f(v: Any, fmt: str) -> str:
+    """A number in `fmt` ("7.2f"), or a text ("inf", None as "-") right-aligned as wide."""
+    if v is None or isinstance(v, str):
+        return format("-" if v is None else v, ">" + fmt.split(".")[0])
+    return format(v, fmt)
+
+
+def format_margins(report: dict[str, Any]) -> str:
+    """The margins report as text: one line per design and axis."""
+    env = report["envelope_deg"]
+    lines = [
+        f"Margins of the sampled loop (Ts {report['sample_period_s'] * 1e3:g} ms, actuation "
+        f"delay {report['actuation_delay_s'] * 1e3:g} ms, plant inertia "
+        f"{report['plant_inertia_ratio']:g} x nominal), loop broken at one axis",
+        f"{'':<13}{'at q = 0':<48}| worst over psi, theta in "
+        f"[{min(env['psi']):g}, {max(env['psi']):g}] deg",
+        f"{'design':<7}{'axis':<6}{'GM dB':>7}{'GMlow dB':>9}{'PM deg':>8}{'DM ms':>8}"
+        f"{'fc Hz':>8}{'':>8}| {'GM dB':>7}{'PM deg':>8}{'DM ms':>8}",
+    ]
+    for key, rep in report["designs"].items():
+        for axis in AXES:
+            a, w = rep["at_q0"][axis], rep["envelope_worst"][axis]
+            lines.append(
+                f"{key:<7}{axis:<6}{_f(a['gain_margin_db'], '7.2f')}"
+                f"{_f(a['gain_margin_low_db'], '9.2f')}{_f(a['phase_margin_deg'], '8.2f')}"
+                f"{_f(a['delay_margin_ms'], '8.3f')}{_f(a['crossover_hz'], '8.2f')}{'':>8}| "
+                f"{_f(w['gain_margin_db'], '7.2f')}{_f(w['phase_margin_deg'], '8.2f')}"
+                f"{_f(w['delay_margin_ms'], '8.3f')}"
+            )
+    if any("extra_delay_survived_ms" in rep for rep in report["designs"].values()):
+        lines.append("")
+        lines.append(
+            "What each design survives at q = 0 (exact, from the poles): extra actuation delay "
+            "on one axis (ms), plant/nominal inertia ratio"
+        )
+        for key, rep in report["designs"].items():
+            if "extra_delay_survived_ms" not in rep:
+                continue
+            delays = " ".join(f"{rep['extra_delay_survived_ms'][a]:8.3f}" for a in AXES)
+            low, high = rep["inertia_ratio_survived"]
+            lines.append(f"{key:<7}delay {delays}    inertia {low:g} .. {high}")
+    return "\n".join(lines)
