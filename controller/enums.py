@@ -16,12 +16,12 @@ class Axis(IntEnum):
 
 
 class Design(IntEnum):
-    """The paper's three designs (Sec. VI) and Design-4 (this project's)."""
+    """The paper's three control designs (Sec. VI) and Design-4."""
 
     PD = 0  # Design-1
     FL = 1  # Design-2
-    UDE = 2  # Design-3, FL + UDE (first-order UDE filter)
-    UDE2 = 3  # Design-4, FL + UDE with a second-order (type-2) filter
+    UDE = 2  # Design-3, FL + UDE (first-order filter)
+    UDE2 = 3  # Design-4, FL + UDE with the filter order of control.ude2_filter_order (2)
 
 
 class LifecycleState(IntEnum):
@@ -42,10 +42,11 @@ class DriveState(IntEnum):
 
 
 class OperatorCommandKind(IntEnum):
-    """OPERATOR_AUTH.Command: what one verified operator frame asks for (edge-triggered)."""
+    """OPERATOR_AUTH.Command: what one verified operator frame asks for (edge-triggered;
+    the same values as controller.secoc.AuthCommand, which the MAC covers)."""
 
     HEARTBEAT = 0  # liveness only
     ARM = 1  # READY -> ACTIVE
-    DISARM = 2  # ACTIVE -> READY (controlled)
+    DISARM = 2  # ACTIVE -> READY (through a controlled stop)
     CLEAR_FAULTS = 3  # FAULT -> READY
     SELECT_DESIGN = 4  # switch to OPERATOR_AUTH.Design (bumpless), from READY or ACTIVE
