@@ -149,9 +149,9 @@ def _play(paper, attacks, cycles, *, arm=True, design=Design.UDE,
         run.seen.append(tuple(node.last_good.angle_rad) if node.last_good else (0.0,) * 3)
         cycle_ref[0] = k + 1
 
+    peers = chain_polls(genuine.poll, attacker.poll, drives)
     node = ControllerNode(ctrl_bus, laws, design, LoopConfig(), LockstepClock(),
-                          recorder=MemoryRecorder(), peer_poll=chain_polls(genuine.poll, attacker.poll, drives),
-                          on_cycle=on_cycle)
+                          recorder=MemoryRecorder(), peer_poll=peers, on_cycle=on_cycle)
     run.node = node
     operator = bus()
     if arm:  # the genuine operator arms once at t = 0, then says nothing more (v1 allows it)
