@@ -9,6 +9,8 @@ at which each attack took effect is asserted, so the numbers in the report are t
 
 from __future__ import annotations
 
+import argparse
+import importlib.util
 import math
 import os
 from collections.abc import Callable
@@ -316,3 +318,63 @@ def test_v1_node_from_another_dbc_version_runs_unnoticed(paper):
     # its loop settles the angle it sees: the true error is twice the one it believes in
     assert _max_abs_deg(run, 0, 500, 1000) == pytest.approx(
         2 * max(abs(v[0]) for v in run.seen[500:1000]) / DEG, rel=0.01)
+
+
+# ------------------------------------------------------------------ the tool
+
+
+def _tool(root):
+    spec = importlib.util.spec_from_file_location("attacker_tool", root / "tools" / "attacker.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_attacker_serve_answers_sync_with_a_forged_command_on_its_bus():
+    """Own-process mode: the frames are queued before serve() starts, so no timing matters."""
+    ch = f"test-attacks-serve-{os.getpid()}-{next(_channels)}"
+    victim = can.Bus(interface="virtual", channel=ch)
+    attacker_bus = can.Bus(interface="virtual", channel=ch)
+    try:
+        attacker = Attacker(attacker_bus, [torque_hijack(3, 2, (0.0, 1000.0, -1000.0))])
+        sync = frame_id("SYNC")
+        for k in range(6):
+            victim.send(can.Message(arbitration_id=sync, data=[k], is_extended_id=False))
+        attacker.serve(0.3)
+        got = []
+        while (msg := victim.recv(timeout=0.0)) is not None:
+            got.append(msg)
+    finally:
+        victim.shutdown()
+        attacker_bus.shutdown()
+    assert [r.cycle for r in attacker.sent] == [3, 4]
+    assert [m.arbitration_id for m in got] == [frame_id("TORQUE_CMD")] * 2
+    decoded = [load_database().decode_message(m.arbitration_id, m.data) for m in got]
+    assert [d["AliveCounter"] for d in decoded] == [3, 4]
+    assert decoded[0]["TorquePsi"] == 1000.0 and decoded[0]["TorqueTheta"] == -1000.0
+
+
+@pytest.mark.parametrize(
+    "argv, kind",
+    [
+        (["disarm", "--at", "5"], ForgeOnce),
+        (["arm"], ForgeOnce),
+        (["clear-rearm"], ForgeOnce),
+        (["design", "--at", "5", "--design", "fl"], ForgeOnce),
+        (["setpoint", "--at", "5"], ForgeOnce),
+        (["replay", "--replay-at", "9"], ReplayOnce),
+        (["silence"], SilenceProbe),
+    ],
+)
+def test_tool_builds_each_attack(repo_root, argv, kind):
+    tool = _tool(repo_root)
+    parser = argparse.ArgumentParser()
+    tool._add_subparsers(parser.add_subparsers(dest="command", required=True))
+    attacks = tool.build_attacks(parser.parse_args(argv), tool.atk.Forger())
+    assert len(attacks) == 1 and isinstance(attacks[0], kind)
+
+
+def test_tool_runs_end_to_end_on_a_quiet_bus(repo_root, capsys):
+    ch = f"test-attacks-tool-{os.getpid()}-{next(_channels)}"
+    assert _tool(repo_root).main(["-i", "virtual", "-c", ch, "silence", "--duration", "0.05"]) == 0
+    assert "controller ACTIVE 0 cycles" in capsys.readouterr().out
