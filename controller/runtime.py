@@ -159,6 +159,7 @@ class ControllerNode:
         self.pending_events: list[OperatorEvent] = []
         self.cycle = 0
         self.free_running: dict[Axis, tuple[float, AxisFeedback]] = {}
+        self._last_feedback: tuple[int, ...] = ()
         self.drive_ok: dict[Axis, bool] = dict.fromkeys(Axis, False)
         self.identities: dict[str, tuple[int, int]] = {}
         self.stop_until_k: int | None = None  # a controlled stop runs until this cycle
@@ -369,6 +370,13 @@ class ControllerNode:
         if len(inputs.feedback) < 3:
             return None
         fb = [inputs.feedback[a] for a in Axis]
+        if self.config.input_policy == "free_running":
+            key = tuple(id(f) for f in fb)
+            if key == self._last_feedback and self.last_good is not None:
+                # free-running drives: the latest samples again (no newer one yet); they
+                # were judged when they arrived
+                return self.last_good
+            self._last_feedback = key
         for f in fb:
             if f.drive_enabled and not f.drive_fault:
                 self.drive_ok[f.axis] = True
@@ -382,7 +390,7 @@ class ControllerNode:
             self._fault(ControllerFault.NONFINITE_INPUT)
             return None
         verdict = self.supervisor.check_feedback(
-            angle, rate, self.last_torque_nm, active=self.state is LifecycleState.ACTIVE
+            k, angle, rate, self.last_torque_nm, active=self.state is LifecycleState.ACTIVE
         )
         if verdict.latch:
             self._fault(verdict.latch)

@@ -31,8 +31,10 @@ class SupervisionConfig:
 
     Plausibility (controller.supervisor): max_accel_rad_s2 bounds |angle step - rate T| by
     a_max T^2 / 2 and |rate step| by a_max T (plus quantization: angle_lsb_rad,
-    rate_lsb_rad_s, and 4 sigma of rate_noise_rad_s); frozen_cycles identical samples while
-    the commanded torque changed by more than frozen_torque_change_nm trip FEEDBACK_FROZEN;
+    rate_lsb_rad_s, and 4 sigma of rate_noise_rad_s); FEEDBACK_FROZEN trips when samples
+    stay bit-identical while their own rate says the angle must have moved by 4 LSB, or
+    for frozen_cycles cycles while every commanded torque exceeded frozen_torque_nm (more
+    than any plausible disturbance can balance, so the axis must accelerate);
     estimator_limit_rad_s2 bounds |d_hat|; travel_limit_rad bounds |angle|;
     following_error_rad bounds |effective setpoint - angle| while ACTIVE.
     Transitions (0 = off): torque_slew_nm_s, soft_start_s (torque limit ramp after an arm),
@@ -48,8 +50,8 @@ class SupervisionConfig:
     angle_lsb_rad: float = 1.5e-6
     rate_lsb_rad_s: float = 1e-4
     rate_noise_rad_s: float = 0.0
-    frozen_cycles: int = 20
-    frozen_torque_change_nm: Vec3 = (100.0, 100.0, 100.0)
+    frozen_cycles: int = 100
+    frozen_torque_nm: Vec3 = (60000.0, 60000.0, 60000.0)
     estimator_limit_rad_s2: Vec3 = (200.0, 200.0, 200.0)
     travel_limit_rad: Vec3 = (math.pi, math.radians(85.0), math.pi)
     following_error_rad: float = math.radians(20.0)
@@ -110,7 +112,9 @@ def derive(nominal: GimbalParams | None, torque_limit_nm: Vec3) -> SupervisionCo
     """Thresholds from physics: a_max_i = T_lim_i / (INERTIA_FACTOR M_ii(0)) + the
     disturbance allowance (M: the nominal mass matrix; without a model, 1000 kg m^2, the
     order of the paper's smallest axis inertia); |d_hat| may not exceed a_max (an estimate
-    beyond what the actuator and the disturbance together explain is unhealthy)."""
+    beyond what the actuator and the disturbance together explain is unhealthy);the
+    frozen-encoder torque is what the largest disturbance can balance on the heaviest
+    plausible axis, 1.5 M_ii times the allowance."""
     if nominal is not None:
         m_ii = tuple(float(v) for v in np.diag(mass_matrix(nominal, ZERO3)))
     else:
@@ -123,4 +127,5 @@ def derive(nominal: GimbalParams | None, torque_limit_nm: Vec3) -> SupervisionCo
         torque_limit_nm=tuple(float(t) for t in torque_limit_nm),  # type: ignore[arg-type]
         max_accel_rad_s2=a_max,  # type: ignore[arg-type]
         estimator_limit_rad_s2=a_max,  # type: ignore[arg-type]
+        frozen_torque_nm=tuple(1.5 * m * DISTURBANCE_ALLOWANCE_RAD_S2 for m in m_ii),  # type: ignore[arg-type]
     )

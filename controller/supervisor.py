@@ -61,11 +61,10 @@ class Supervisor:
             "following": 0.0,
             "travel": 0.0,
         }
-        self._ref: tuple[Vec3, Vec3] | None = None  # last accepted (angle, rate)
-        self._age = 1  # cycles since the reference
+        self._ref: tuple[int, Vec3, Vec3] | None = None  # last accepted (k, angle, rate)
         self._same: tuple[Vec3, Vec3] | None = None
         self._same_run = [0, 0, 0]
-        self._torque_peak = [0.0, 0.0, 0.0]
+        self._torque_peak = [math.inf, math.inf, math.inf]  # min |T| over the run
         self._setpoint: list[float] | None = None  # the ramped effective setpoint
         self._hold: Vec3 | None = None  # controlled stop: hold these angles
         self._since_arm = 0
@@ -74,9 +73,9 @@ class Supervisor:
     def reset(self) -> None:
         """Forget the reference sample (after CLEAR_FAULTS: start the checks afresh)."""
         self._ref = None
-        self._age = 1
         self._same = None
         self._same_run = [0, 0, 0]
+        self._torque_peak = [math.inf, math.inf, math.inf]
 
     def _ratio(self, name: str, value: float, bound: float) -> float:
         r = value / bound
@@ -85,9 +84,11 @@ class Supervisor:
         return r
 
     def check_feedback(
-        self, angle: Vec3, rate: Vec3, torque_nm: Vec3, *, active: bool
+        self, k: int, angle: Vec3, rate: Vec3, torque_nm: Vec3, *, active: bool
     ) -> FeedbackVerdict:
-        """Judge one finite sample (angle rad, rate rad/s; torque_nm: the last command)."""
+        """Judge one finite sample of cycle k (angle rad, rate rad/s; torque_nm: the last
+        command); the reference is the last accepted sample, n = k - k_ref cycles before
+        (held or missing cycles in between widen the bounds)."""
         cfg = self.cfg
         latch = ControllerFault(0)
         for i in range(3):
@@ -95,8 +96,8 @@ class Supervisor:
                 latch |= ControllerFault.TRAVEL_LIMIT
         latch |= self._frozen(angle, rate, torque_nm, active)
         if self._ref is not None:
-            dt = self._age * self.period_s
-            ref_angle, ref_rate = self._ref
+            k_ref, ref_angle, ref_rate = self._ref
+            dt = max(1, k - k_ref) * self.period_s
             noise = 4.0 * cfg.rate_noise_rad_s
             for i in range(3):
                 a = cfg.max_accel_rad_s2[i]
@@ -110,7 +111,6 @@ class Supervisor:
                     self._ratio("angle_step", step, step_bound) > 1.0
                     or self._ratio("rate_step", rate_step, rate_bound) > 1.0
                 ):
-                    self._age += 1
                     return FeedbackVerdict(
                         True,
                         latch,
@@ -118,30 +118,31 @@ class Supervisor:
                         f"(bound {step_bound:.3g}), rate step {rate_step:.3g} "
                         f"rad/s (bound {rate_bound:.3g})",
                     )
-        self._ref = (angle, rate)
-        self._age = 1
+        self._ref = (k, angle, rate)
         return FeedbackVerdict(False, latch) if latch else _ACCEPT
 
     def _frozen(self, angle: Vec3, rate: Vec3, torque_nm: Vec3, active: bool) -> ControllerFault:
-        """Bit-identical samples for frozen_cycles cycles while a torque above
-        frozen_torque_change_nm was commanded on that axis: a real axis under torque moves
-        (T / M changes the rate by more than an LSB within a few cycles), a stuck encoder
-        does not."""
+        """A stuck encoder: samples bit-identical (angle and rate) for n cycles while (a)
+        their own rate says the angle moved by more than 4 angle LSBs, |rate| n T > 4 LSB
+        (n >= 3), or (b) n >= frozen_cycles and every torque commanded meanwhile exceeded
+        frozen_torque_nm (no plausible disturbance balances it: the axis must accelerate).
+        A live axis held still (rate 0, angle within an LSB, a disturbance balanced)
+        trips neither; the UDE's estimator check covers a stuck encoder at rest."""
         cfg = self.cfg
         same = self._same
         self._same = (angle, rate)
         tripped = False
         for i in range(3):
-            if same is not None and same[0][i] == angle[i] and same[1][i] == rate[i] and active:
+            if active and same is not None and same[0][i] == angle[i] and same[1][i] == rate[i]:
                 self._same_run[i] += 1
-                self._torque_peak[i] = max(self._torque_peak[i], abs(torque_nm[i]))
+                self._torque_peak[i] = min(self._torque_peak[i], abs(torque_nm[i]))
             else:
                 self._same_run[i] = 0
-                self._torque_peak[i] = 0.0
-            if (
-                self._same_run[i] >= cfg.frozen_cycles
-                and self._torque_peak[i] > cfg.frozen_torque_change_nm[i]
-            ):
+                self._torque_peak[i] = math.inf
+            n = self._same_run[i]
+            moved = abs(rate[i]) * n * self.period_s > 4 * cfg.angle_lsb_rad
+            pushed = n >= cfg.frozen_cycles and self._torque_peak[i] > cfg.frozen_torque_nm[i]
+            if (n >= 3 and moved) or pushed:
                 tripped = True
         return ControllerFault.FEEDBACK_FROZEN if tripped else ControllerFault(0)
 

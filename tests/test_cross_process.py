@@ -29,7 +29,8 @@ from controller.codec import (
     AXIS_FB,
     DRIVE_STATUS,
     MESSAGE_NAMES,
-    OPERATOR_CMD,
+    OPERATOR_AUTH,
+    OPERATOR_SETPOINT,
     SYNC,
     TORQUE_CMD,
     AxisFeedback,
@@ -39,6 +40,7 @@ from controller.codec import (
     Decoder,
     DriveFault,
     DriveStatus,
+    RejectReason,
     TorqueCommand,
     frame_id,
 )
@@ -54,6 +56,7 @@ COMPARED_IDS = frozenset(
 )
 DRIVE_STATUS_IDS = frozenset(frame_id(name) for name in DRIVE_STATUS.values())
 CONTROLLER_KILLED_AT = 200  # SYNC seen by the watcher
+OPERATOR_IDS = frozenset({frame_id(OPERATOR_SETPOINT), frame_id(OPERATOR_AUTH)})
 
 
 @pytest.fixture(autouse=True)
@@ -81,11 +84,14 @@ def wire(frames, ids=COMPARED_IDS) -> list[tuple[int, bytes]]:
 
 
 def decode(frames) -> list:
-    """Samples of all frames, through one Decoder in log order (E2E CRC and counters too)."""
+    """Samples of all frames, through one Decoder in log order (E2E CRC and counters too);
+    frames of IDs the DBC does not know (another node chattering) are skipped."""
     decoder = Decoder()
     samples = []
     for msg in frames:
         result = decoder.decode(msg)
+        if getattr(result, "check", None) is RejectReason.UNKNOWN_ID:
+            continue
         assert isinstance(result, Decoded), f"log frame rejected: {result}"
         samples.append(result.sample)
     return samples
@@ -110,9 +116,9 @@ def check_fault_after_feedback_loss(samples: list, cycles: int) -> tuple[int, in
     assert len(torques) == cycles + 1  # one per cycle (index = cycle) and the shutdown one
     # every cycle up to m fully answered; a kill may still cut cycle m+1's three frames
     m = len(feedback) // 3 - 1
-    answered = [s.sync_counter for s in feedback[: 3 * (m + 1)]]
+    answered = [s.cycle for s in feedback[: 3 * (m + 1)]]
     assert answered == [c for c in range(m + 1) for _ in range(3)]
-    assert all(s.sync_counter == m + 1 for s in feedback[3 * (m + 1) :])
+    assert all(s.cycle == m + 1 for s in feedback[3 * (m + 1) :])
     f = m + MAX_HOLD + 1
     assert f < cycles - 1, f"emulator died too late (last answer {m}) to see the fault"
     assert all(t != ZERO3 for t in torques[1:f]), "the law ran (on held feedback) until f"
@@ -154,8 +160,8 @@ report emulator wait $E
     assert len(wire(got)) == len(wire(reference.frames)) == 5 * CYCLES + 2
     assert wire(got) == wire(reference.frames)
     # everything else matches too (statuses, telemetry, IMU, truth), but for the operator
-    # frame: run_hil arms through OPERATOR_CMD, `gimbal-controller --arm` arms locally
-    everything = frozenset(m.arbitration_id for m in reference.frames) - {frame_id(OPERATOR_CMD)}
+    # frames: run_hil arms through OPERATOR_AUTH, `gimbal-controller --arm` arms locally
+    everything = frozenset(m.arbitration_id for m in reference.frames) - OPERATOR_IDS
     assert wire(got, everything) == wire(reference.frames, everything)
     emu, ref = summary(res, "emu.json"), reference.emulator
     keys = ("syncs", "commands_applied", "late_commands", "missing_commands")
@@ -194,7 +200,7 @@ report emulator wait $E
     )
     ref = run_hil(paper, Design.UDE, cycles=cycles, emulator=silenced)
     assert ref.final_state is LifecycleState.FAULT
-    everything = frozenset(m.arbitration_id for m in ref.frames) - {frame_id(OPERATOR_CMD)}
+    everything = frozenset(m.arbitration_id for m in ref.frames) - OPERATOR_IDS
     assert wire(got, everything) == wire(ref.frames, everything)
 
 
@@ -240,7 +246,7 @@ def check_torque_removed(res: ScriptResult) -> None:
     frames = read_log(res.out / "emu.log")
     samples = decode(frames)
     feedback = [s for s in samples if isinstance(s, AxisFeedback)]
-    assert feedback[-1].sync_counter == (emu["syncs"] - 1) % 256
+    assert feedback[-1].cycle == emu["syncs"] - 1
     # the log ends with the three drives' status: FAULT (WATCHDOG), zero torque ...
     assert {m.arbitration_id for m in frames[-3:]} == DRIVE_STATUS_IDS
     for s in samples[-3:]:

@@ -4,12 +4,15 @@ import threading
 from dataclasses import replace
 
 import can
+from bench_nodes import no_operator_supervision
 
 from controller.clock import RealtimeClock
-from controller.codec import ControllerFault, OperatorCommand
-from controller.enums import Design, LifecycleState
+from controller.codec import ControllerFault
+from controller.enums import Design, LifecycleState, OperatorCommandKind
 from controller.laws.design import make_law
 from controller.loop_config import LoopConfig
+from controller.model import ZERO3
+from controller.operator import OperatorEvent
 from controller.runtime import ControllerNode
 from plant_emulator.plant.emulator import EmulatorConfig, EmulatorNode
 
@@ -28,9 +31,9 @@ def test_free_running_drives_regulate_then_fault_when_they_stop(paper):
     laws = {d: make_law(d, sc.nominal, sc.control) for d in Design}
     loop = LoopConfig(period_s=period, input_deadline_s=0.003, input_policy="free_running",
                       max_sample_age_s=0.012, max_hold_cycles=3)
-    node = ControllerNode(cbus, laws, Design.FL, loop, RealtimeClock())
-    node.pending_ops.append(OperatorCommand(arm=True, disarm=False, clear_faults=False,
-                                            design=Design.FL, setpoint_rad=(0.0, 0.0, 0.0)))
+    node = ControllerNode(cbus, laws, Design.FL, loop, RealtimeClock(),
+                          supervision=no_operator_supervision(sc))
+    node.request(OperatorEvent(OperatorCommandKind.ARM, Design.FL, ZERO3, 0))
     drives = threading.Thread(target=emu.serve_free_running,
                               args=(RealtimeClock(), period, 0.6), daemon=True)
     seen_active = []

@@ -6,23 +6,25 @@ from dataclasses import replace
 import can
 import numpy as np
 import pytest
+from bench_nodes import no_operator_supervision
 
 from controller.clock import LockstepClock
 from controller.codec import (
     ControllerFault,
     ControllerStatus,
+    ControllerWarning,
     Decoder,
     DriveFault,
     DriveStatus,
-    Encoder,
-    OperatorCommand,
     Rejection,
     TorqueCommand,
     frame_id,
 )
-from controller.enums import Design, DriveState, LifecycleState
+from controller.enums import Design, DriveState, LifecycleState, OperatorCommandKind
 from controller.laws.design import make_law
 from controller.loop_config import LoopConfig
+from controller.model import ZERO3
+from controller.operator import OperatorEvent
 from controller.runtime import ControllerNode
 from plant_emulator.bench.harness import MemoryRecorder, run_hil
 from plant_emulator.bench.reference import simulate
@@ -155,17 +157,21 @@ def _pair(paper, design=Design.UDE, emu_cfg=None, ctrl_wrap=None, loop=None, cha
     rec = MemoryRecorder()
     bus = ctrl_wrap(cbus) if ctrl_wrap else cbus
     node = ControllerNode(
-        bus, laws, design, loop or LoopConfig(), LockstepClock(), recorder=rec, peer_poll=emu.poll
+        bus, laws, design, loop or LoopConfig(), LockstepClock(), recorder=rec,
+        peer_poll=emu.poll, supervision=no_operator_supervision(paper),
     )
     return node, emu, rec, (bus, ebus)
 
 
 def _arm(node, design=Design.UDE, clear=False, arm=True):
-    node.pending_ops.append(
-        OperatorCommand(
-            arm=arm, disarm=False, clear_faults=clear, design=design, setpoint_rad=(0.0, 0.0, 0.0)
-        )
-    )
+    """The bench's door (ControllerNode.request): the events a verified operator frame
+    would give, without the frame."""
+    if clear:
+        node.request(OperatorEvent(OperatorCommandKind.CLEAR_FAULTS, design, ZERO3, 0))
+    if design is not node.design:
+        node.request(OperatorEvent(OperatorCommandKind.SELECT_DESIGN, design, ZERO3, 0))
+    if arm:
+        node.request(OperatorEvent(OperatorCommandKind.ARM, design, ZERO3, 0))
 
 
 def test_drive_watchdog_removes_torque_when_commands_stop(paper):
@@ -283,7 +289,7 @@ def test_corrupt_feedback_is_held_then_faults(paper, bad_cycles, expect_fault):
     ref.append(node)
     try:
         _arm(node)
-        node.run(100)
+        node.run(101)  # CTRL_STATUS at k = 100 reports the warning
     finally:
         for b in buses:
             b.shutdown()
@@ -292,7 +298,11 @@ def test_corrupt_feedback_is_held_then_faults(paper, bad_cycles, expect_fault):
     assert (node.state is LifecycleState.FAULT) == expect_fault
     if expect_fault:
         assert node.faults & ControllerFault.FEEDBACK_TIMEOUT
-        assert node.faults & ControllerFault.FEEDBACK_REJECTED
+    # a rejected sample is a warning (self-clearing), in the next CTRL_STATUS (k = 100 at
+    # the latest)
+    statuses = _decoded(rec.frames, ControllerStatus)
+    warned = [bool(s.warning_bits & ControllerWarning.FEEDBACK_REJECTED) for s in statuses]
+    assert any(warned) and not warned[0]
 
 
 class _LateClock(LockstepClock):
@@ -360,8 +370,8 @@ def test_operator_frame_over_the_bus_arms_and_selects_design(paper):
     run = run_hil(paper, Design.FL, cycles=20)
     statuses = _decoded(run.frames, ControllerStatus)
     assert statuses[0].state is LifecycleState.ACTIVE and statuses[0].design is Design.FL
-    assert Encoder  # the harness armed through an OPERATOR_CMD frame on the bus
-    assert any(m.arbitration_id == frame_id("OPERATOR_CMD") for m in run.frames)
+    # the harness armed through authenticated operator frames on the bus
+    assert any(m.arbitration_id == frame_id("OPERATOR_AUTH") for m in run.frames)
 
 
 def test_realtime_run_without_misses_equals_lockstep(paper):
@@ -457,7 +467,9 @@ def _lockstep_controller(paper, bus, loop):
     """A UDE controller in lockstep with no in-process peer_poll: it waits on the bus,
     as against a peer in another process."""
     laws = {d: make_law(d, paper.nominal, paper.control) for d in Design}
-    return ControllerNode(bus, laws, Design.UDE, loop, LockstepClock())
+    return ControllerNode(
+        bus, laws, Design.UDE, loop, LockstepClock(), supervision=no_operator_supervision(paper)
+    )
 
 
 def test_lockstep_wait_bounds_the_cycle_not_each_frame(paper):

@@ -21,7 +21,15 @@ from pathlib import Path
 import can
 import pytest
 
-from controller.codec import AXIS_FB, OPERATOR_CMD, SYNC, TORQUE_CMD, Decoder, frame_id
+from controller.codec import (
+    AXIS_FB,
+    OPERATOR_AUTH,
+    OPERATOR_SETPOINT,
+    SYNC,
+    TORQUE_CMD,
+    Decoder,
+    frame_id,
+)
 from controller.enums import Design
 from controller.model import ZERO3
 from plant_emulator.bench.harness import run_hil
@@ -30,6 +38,7 @@ from plant_emulator.plant.emulator import EmulatorConfig
 ROOT = Path(__file__).resolve().parents[1]
 RCVLIST = Path("/proc/net/can/rcvlist_all")
 CYCLES = 200
+OPERATOR_IDS = frozenset({frame_id(OPERATOR_SETPOINT), frame_id(OPERATOR_AUTH)})
 pytestmark = [
     pytest.mark.vcan,
     pytest.mark.skipif(
@@ -98,7 +107,7 @@ def test_socketcan_processes_equal_one_process_run(tmp_path, paper):
     core = {frame_id(SYNC), frame_id(TORQUE_CMD), *(frame_id(n) for n in AXIS_FB.values())}
     assert len(_wire(got, core)) == 5 * CYCLES + 2
     assert _wire(got, core) == _wire(ref.frames, core)
-    everything = {m.arbitration_id for m in ref.frames} - {frame_id(OPERATOR_CMD)}
+    everything = {m.arbitration_id for m in ref.frames} - OPERATOR_IDS
     assert _wire(got, everything) == _wire(ref.frames, everything)
 
 
@@ -116,7 +125,7 @@ def test_socketcan_emulator_stops_controller_faults_to_zero_torque(tmp_path, pap
     )
     ref = run_hil(paper, Design.UDE, cycles=cycles, emulator=silenced)
     assert ref.controller.fault_cycles == [answered - 1 + 3 + 1]
-    everything = {m.arbitration_id for m in ref.frames} - {frame_id(OPERATOR_CMD)}
+    everything = {m.arbitration_id for m in ref.frames} - OPERATOR_IDS
     assert _wire(got, everything) == _wire(ref.frames, everything)
     decoder = Decoder()
     torques = [

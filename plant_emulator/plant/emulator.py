@@ -164,12 +164,32 @@ class EmulatorNode:
             msg.is_rx = False
             self.recorder(msg)
 
+    def _record_rx(self, msg: can.Message) -> None:
+        """Record a received frame (a drive's log holds the SYNCs and commands it saw, so
+        that it can be checked on its own: the implicit freshness needs the SYNCs),
+        stamped with the cycle's plant time, like the frames it sends."""
+        if self.recorder is None:
+            return
+        self.recorder(
+            can.Message(
+                timestamp=self.decoder.cycle * self.config.period_s,
+                arbitration_id=msg.arbitration_id,
+                is_extended_id=msg.is_extended_id,
+                is_remote_frame=msg.is_remote_frame,
+                is_error_frame=msg.is_error_frame,
+                dlc=msg.dlc,
+                data=msg.data,
+                is_rx=True,
+            )
+        )
+
     # ------------------------------------------------------------------ input
     def handle(self, msg: can.Message) -> bool:
         """Process one frame; True if frames were sent in answer."""
         if msg.arbitration_id in OWN_IDS and not msg.is_extended_id:
             return False  # an echo of our own frame
         result = self.decoder.decode(msg)
+        self._record_rx(msg)
         if isinstance(result, Rejection):
             if result.check.name != "UNKNOWN_ID":
                 self.stats.rejected += 1
