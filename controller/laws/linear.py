@@ -160,7 +160,10 @@ class SampledLoop:
     sin, cos of w t_k; absent without a disturbance)].  Open loop: s_{k+1} = a s_k + b u_k,
     T_k = c s_k (the law's torque; no feedthrough: the law reads the state at t_k).
     Closed loop u = T: `closed` = a + b c.  Rows: `x_rows` (3, x_k), `est_rows` (3, the UDE's
-    estimation error d - d_hat at t_k with T_k applied, zero for PD/FL) over s.
+    estimation error d - d_hat at t_k with T_k applied, zero for PD/FL), `dhat_rows` (3, the
+    estimate d_hat_k) over s.  Measurement noise n_k = [angle (3), rate (3)] added to what
+    the law reads enters the closed loop as s_{k+1} += noise_b n_k, T_k += noise_torque n_k,
+    d_hat_k += noise_dhat n_k.
     """
 
     a: np.ndarray
@@ -169,6 +172,10 @@ class SampledLoop:
     est_rows: np.ndarray
     n_exo: int
     period_s: float
+    dhat_rows: np.ndarray
+    noise_b: np.ndarray
+    noise_torque: np.ndarray
+    noise_dhat: np.ndarray
 
     @property
     def closed(self) -> np.ndarray:
@@ -266,7 +273,23 @@ def sampled_loop(
         est += (m_inv - b_o) @ c
         est[:, 0:6] -= law.d_est
         est[:, i_xi:i_exo] -= law.c_est
-    return SampledLoop(a=a, b=b, c=c, est_rows=est, n_exo=n_exo, period_s=period_s)
+    dhat = np.zeros((3, n))
+    dhat[:, 0:6] = law.d_est
+    dhat[:, i_xi:i_exo] = law.c_est
+    noise_b = b @ law.d
+    noise_b[i_xi:i_exo] += law.b
+    return SampledLoop(
+        a=a,
+        b=b,
+        c=c,
+        est_rows=est,
+        n_exo=n_exo,
+        period_s=period_s,
+        dhat_rows=dhat,
+        noise_b=noise_b,
+        noise_torque=law.d,
+        noise_dhat=law.d_est,
+    )
 
 
 def spectral_radius(matrix: np.ndarray) -> float:

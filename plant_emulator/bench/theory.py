@@ -136,6 +136,58 @@ def predict_sampled(
     return preds
 
 
+@dataclass(frozen=True, slots=True)
+class NoiseResponse:
+    """Steady-state RMS per axis of the estimate d_hat (rad/s^2), the torque (N m) and the
+    angle error (rad) caused by white measurement noise alone (the linear loop)."""
+
+    d_hat_rms_rad_s2: tuple[float, float, float]
+    torque_rms_nm: tuple[float, float, float]
+    angle_rms_rad: tuple[float, float, float]
+
+
+def _lyapunov_doubling(f: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Sigma = sum_k F^k Q F^k' (F stable) by doubling: robust to the loop's badly scaled
+    states (rad next to N m), where a Kronecker solve is ill-conditioned."""
+    sigma, a = q.copy(), f.copy()
+    for _ in range(64):
+        sigma = sigma + a @ sigma @ a.T
+        a = a @ a
+        if not np.any(np.abs(a) > 1e-300) or np.max(np.abs(a)) < 1e-18:
+            break
+    return sigma
+
+
+def noise_response(
+    scenario: Scenario,
+    design: Design,
+    actuation_delay_s: float,
+    angle_std_rad: float,
+    rate_std_rad_s: float,
+) -> NoiseResponse:
+    """RMS responses to white noise of the given standard deviations on the measured angles
+    and rates, from the discrete Lyapunov equation of the closed sampled loop at q = 0.
+    Divided by rate_std_rad_s, d_hat_rms is the estimator's noise amplification (1/s)."""
+    loop = sampled_loop_of(scenario, design, actuation_delay_s, disturbance=False)
+    f, g = loop.closed, loop.noise_b
+    w = np.diag([angle_std_rad**2] * 3 + [rate_std_rad_s**2] * 3)
+    if np.max(np.abs(np.linalg.eigvals(f))) >= 1.0:
+        raise ValueError("closed loop is unstable: no steady state")
+    sigma = _lyapunov_doubling(f, g @ w @ g.T)
+
+    def rms(rows: np.ndarray, feed: np.ndarray) -> tuple[float, float, float]:
+        var = np.einsum("ij,jk,ik->i", rows, sigma, rows) + np.einsum(
+            "ij,jk,ik->i", feed, w, feed
+        )
+        return tuple(float(v) for v in np.sqrt(np.maximum(var, 0.0)))  # type: ignore[return-value]
+
+    return NoiseResponse(
+        d_hat_rms_rad_s2=rms(loop.dhat_rows, loop.noise_dhat),
+        torque_rms_nm=rms(loop.c, loop.noise_torque),
+        angle_rms_rad=rms(loop.x_rows, np.zeros((3, 6))),
+    )
+
+
 def predict_continuous(scenario: Scenario, design: Design) -> list[AxisPrediction]:
     """Continuous-time prediction per axis (the paper's analysis, no sampling).
 

@@ -1,0 +1,80 @@
+"""`gimbal-hil sweep`: peak steady-state error and stability of each design over plant
+inertia errors and actuation delays, with sensor noise, as a table and a PNG
+(plant_emulator.bench.sweep; in-process reference, on local cores)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from controller.laws.design import DESIGN_NAMES
+from controller.scenario import load_scenario
+from plant_emulator.bench.reference import SensorNoise
+from plant_emulator.bench.sweep import SweepSpec, format_sweep, run_sweep, sweep_figure
+
+_DEFAULT = SweepSpec()
+
+
+def _floats(text: str) -> tuple[float, ...]:
+    return tuple(float(v) for v in text.split(",") if v.strip())
+
+
+def add_subparser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "sweep", help="robustness sweep over inertia errors and actuation delays (table + PNG)"
+    )
+    p.add_argument("--scenario", default="paper", help="scenario name or TOML path")
+    p.add_argument(
+        "--design", choices=sorted(DESIGN_NAMES), action="append", default=None,
+        help="only this design (repeatable; default: all)",
+    )  # fmt: skip
+    p.add_argument(
+        "--inertia-errors", type=_floats, default=_DEFAULT.inertia_errors, metavar="LIST",
+        help="plant inertia / nominal - 1, comma-separated (default -0.5,-0.25,0,0.1,0.5,1)",
+    )  # fmt: skip
+    p.add_argument(
+        "--delays-ms", type=_floats, default=tuple(d * 1e3 for d in _DEFAULT.delays_s),
+        metavar="LIST", help="actuation delays, ms, comma-separated (default 0.2,1,2,3)",
+    )  # fmt: skip
+    p.add_argument("--duration", type=float, default=_DEFAULT.duration_s, help="run length, s")
+    p.add_argument(
+        "--window-start", type=float, default=_DEFAULT.window_start_s,
+        help="start of the steady-state window, s",
+    )  # fmt: skip
+    p.add_argument(
+        "--rate-noise", type=float, default=1e-4, help="rate noise, rad/s (1 sigma; 0: none)"
+    )
+    p.add_argument("--angle-noise", type=float, default=1.5e-6, help="angle noise, rad (1 sigma)")
+    p.add_argument("--seed", type=int, default=1, help="noise seed")
+    p.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    p.add_argument(
+        "--png", type=Path, default=Path("out/sweep.png"), help="figure (default out/sweep.png)"
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=_do_sweep)
+
+
+def _do_sweep(args) -> int:
+    scenario = load_scenario(args.scenario)
+    noise = (
+        None
+        if args.rate_noise == 0.0 and args.angle_noise == 0.0
+        else SensorNoise(args.angle_noise, args.rate_noise, args.seed)
+    )
+    spec = SweepSpec(
+        inertia_errors=args.inertia_errors,
+        delays_s=tuple(d * 1e-3 for d in args.delays_ms),
+        designs=tuple(DESIGN_NAMES[n] for n in (args.design or DESIGN_NAMES)),
+        duration_s=args.duration,
+        window_start_s=args.window_start,
+        noise=noise,
+        workers=args.workers,
+    )
+    result = run_sweep(scenario, spec)
+    result["figure"] = str(sweep_figure(result, args.png))
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return 0
+    print(format_sweep(result))
+    print(f"\nwrote {result['figure']}")
+    return 0
