@@ -171,20 +171,22 @@ def step(
     return new_state, LawOutput(torque_nm=torque, saturated=sat, d_hat_rad_s2=d_hat)  # type: ignore[arg-type]
 
 
-def handover_state(params: UdeParams, old: UdeState) -> UdeState:
-    """The state with which the UDE of `params` takes over from `old` (any order), so
-    that the estimate d_hat carries over without a bump.
+def handover_state(params: UdeParams, old: UdeState, period_s: float) -> UdeState:
+    """The state with which the UDE of `params` takes over from `old` (any order, the
+    state after its last `step` at sample period `period_s`, s), so that the estimate
+    d_hat carries over without a bump.
 
-    A state before its first sample (z None) hands over as a fresh start. The expected
-    next innovation nu = y - z differs between the orders: in the order-1 filter it is
-    tau d_hat (d_hat = nu / tau), in the order-2 filter about 0 (q carries the estimate).
-    The new state keeps the old prediction of the rate up to that difference:
+    Each new state gives, at the rate the old filter expects next (its innovation
+    nu = y - z, rad/s, barely changes from one sample to the next), the estimate the old
+    filter would have given. The innovation differs between the orders: in the order-1
+    filter nu = tau d_hat, in the order-2 filter nu is small (q carries the estimate).
 
-    * 1 -> 2: q = d_hat, z' = z + tau d_hat: at the expected rate nu' = 0 and the first
-      estimate is q = d_hat; the bump is the change of the order-1 d_hat over one sample.
-    * 2 -> 1: z' = z - tau q: at the expected rate the first estimate is q; the bump is
-      nu / tau (nu the order-2 innovation, ~0 in steady state).
-    * same order: the state itself.
+    * 1 -> 2: q' = d_hat, z' = z + tau d_hat (so nu' ~ 0): the first estimate is
+      2 d_hat(k+1) - d_hat(k), i.e. off by about one sample's change of d_hat;
+    * 2 -> 1: z' = z - tau q - nu_k, with nu_k = (d_hat_k - q_{k+1}) / (2/tau - Ts/tau^2)
+      the last innovation recovered from the state: the first estimate is off by
+      (nu_k - nu_{k+1}) / tau, one sample's change of the innovation;
+    * same order: the state itself; a state before its first sample: a fresh start.
     All in rad/s (z) and rad/s^2 (q, d_hat), per axis.
     """
     if old.z_rad_s is None:
@@ -198,5 +200,7 @@ def handover_state(params: UdeParams, old: UdeState) -> UdeState:
         return UdeState(z_rad_s=z_new, q_rad_s2=d_hat, d_hat_rad_s2=d_hat)  # type: ignore[arg-type]
     q = old.q_rad_s2
     assert q is not None
-    z_new = tuple(z[i] - tau * q[i] for i in range(3))
+    gain = 2.0 / tau - period_s / (tau * tau)  # d_hat_k - q_{k+1} = gain nu_k
+    nu = tuple((d_hat[i] - q[i]) / gain for i in range(3))
+    z_new = tuple(z[i] - tau * q[i] - nu[i] for i in range(3))
     return UdeState(z_rad_s=z_new, q_rad_s2=None, d_hat_rad_s2=d_hat)  # type: ignore[arg-type]

@@ -80,14 +80,14 @@ def format_table(
             continue
         ours = designs[key]["peak_ess_deg"]
         paper = PAPER_TABLE1.get(key, "(not in the paper)")
-        ours_s = f"{ours:>30}" if isinstance(ours, str) else "".join(f"{v:10.4f}" for v in ours)
+        ours_s = f"{ours:>30}" if isinstance(ours, str) else "".join(f"{v:10.5f}" for v in ours)
         paper_s = f"{paper:>24}" if isinstance(paper, str) else "".join(f"{v:8.4f}" for v in paper)
         lines.append(f"{label:<10}{ours_s}   |         {paper_s}")
     if prediction:
         lines.append("")
         lines.append("Linear-theory prediction (sampled-data loop, deg):")
         for key, values in prediction.items():
-            lines.append(f"{key:<10}" + "".join(f"{v:10.4f}" for v in values))
+            lines.append(f"{key:<10}" + "".join(f"{v:10.5f}" for v in values))
     lines.append("")
     lines.append(f"{'design':<10}{'settling s':>26}{'overshoot %':>26}{'peak torque N m':>30}")
     for key in DESIGN_LABELS:

@@ -326,7 +326,10 @@ def sweep_figure(result: dict[str, Any], path: Path) -> Path:
     delays = result["delays_s"]
     errs = result["inertia_errors"]
     designs = list(dict.fromkeys(p["design"] for p in result["points"]))
-    fig, axes = plt.subplots(1, len(designs), figsize=(3.6 * len(designs), 3.6), squeeze=False)
+    fig, axes = plt.subplots(
+        1, len(designs), figsize=(3.4 * len(designs) + 1.2, 3.8), squeeze=False,
+        sharey=True, layout="constrained",
+    )  # fmt: skip
     values = [p["peak_ess_deg"] for p in result["points"] if p["peak_ess_deg"] is not None]
     vmin = math.log10(max(min(values), 1e-6)) if values else -4.0
     vmax = math.log10(max(values)) if values else 0.0
@@ -345,7 +348,8 @@ def sweep_figure(result: dict[str, Any], path: Path) -> Path:
         ax.set_xticks(range(len(delays)), [f"{d * 1e3:g}" for d in delays])
         ax.set_yticks(range(len(errs)), [f"{e * 100:+.0f}" for e in errs])
         ax.set_xlabel("actuation delay, ms")
-        ax.set_ylabel("plant inertia error, %")
+        if ax is axes[0][0]:
+            ax.set_ylabel("plant inertia error, %")
         ax.set_title(key)
     if image is not None:
         fig.colorbar(image, ax=axes[0].tolist(), label="log10 peak e_ss, deg")

@@ -1,9 +1,11 @@
-"""`gimbal-hil compare`: Table 1 and Figs. 2-3 for the three designs.
+"""`gimbal-hil compare`: Table 1 and Figs. 2-3 for the four designs, with their margins.
 
 By default each design runs over the bus (controller and emulator in lockstep on
 python-can's virtual bus) and the table is computed from what crossed the bus; the
 in-process reference simulation runs beside it as the yardstick. `--reference` skips
-the bus.
+the bus. A design whose Design value the DBC does not carry yet (Design-4 before the DBC
+v2) is shown from the in-process reference and says so. Below the table: the margins of
+each design's sampled loop at q = 0 and the worst over the envelope (bench.margins).
 """
 
 from __future__ import annotations
@@ -13,10 +15,12 @@ import math
 from pathlib import Path
 from typing import Any
 
+from controller.codec import load_database
 from controller.enums import Design
 from controller.scenario import load_scenario
 from plant_emulator.bench.figures import figure2, figure3
 from plant_emulator.bench.harness import run_hil
+from plant_emulator.bench.margins import AXES, margins_report
 from plant_emulator.bench.reference import simulate
 from plant_emulator.bench.report import DESIGN_KEYS, PAPER_TABLE1, design_report, format_table
 from plant_emulator.bench.theory import predict_sampled
@@ -36,6 +40,39 @@ def add_subparser(subparsers) -> None:
         "--reference", action="store_true", help="only the in-process reference simulation (no bus)"
     )
     p.set_defaults(func=_do_compare)
+
+
+def design_on_bus(design: Design) -> bool:
+    """Whether the DBC's Design enumeration (CTRL_STATUS.ActiveDesign) has this value."""
+    sig = load_database().get_message_by_name("CTRL_STATUS").get_signal_by_name("ActiveDesign")
+    return sig.choices is not None and int(design) in sig.choices
+
+
+def format_margins_brief(report: dict[str, Any]) -> str:
+    """One line per design: the smallest margins over the three axes, at q = 0 and over
+    the envelope (the full table: `gimbal-hil margins`)."""
+    env = report["envelope_deg"]
+    lines = [
+        f"Margins of the sampled loop (actuation delay {report['actuation_delay_s'] * 1e3:g} ms), "
+        "smallest over the axes; `gimbal-hil margins` for the full table",
+        f"{'':<10}{'at q = 0':<32}   | worst over psi, theta in "
+        f"[{min(env['psi']):g}, {max(env['psi']):g}] deg",
+        f"{'design':<10}{'GM dB':>8}{'PM deg':>8}{'DM ms':>8}{'fc Hz':>8}   |"
+        f"{'GM dB':>8}{'PM deg':>8}{'DM ms':>8}",
+    ]
+    for key, rep in report["designs"].items():
+        q0 = [rep["at_q0"][a] for a in AXES]
+        worst = [rep["envelope_worst"][a] for a in AXES]
+        lines.append(
+            f"{key:<10}{min(a['gain_margin_db'] for a in q0):8.2f}"
+            f"{min(a['phase_margin_deg'] for a in q0):8.2f}"
+            f"{min(a['delay_margin_ms'] for a in q0):8.3f}"
+            f"{max(a['crossover_hz'] for a in q0):8.2f}   |"
+            f"{min(w['gain_margin_db'] for w in worst):8.2f}"
+            f"{min(w['phase_margin_deg'] for w in worst):8.2f}"
+            f"{min(w['delay_margin_ms'] for w in worst):8.3f}"
+        )
+    return "\n".join(lines)
 
 
 def _prediction(scenario) -> dict[str, Any]:
@@ -66,6 +103,8 @@ def _do_compare(args) -> int:
         )
         runs = {}
         for d in Design:
+            if not design_on_bus(d):
+                continue
             with args.stop.deferred() as should_stop:
                 runs[d] = run_hil(scenario, d, emulator=emu, should_stop=should_stop)
             args.stop.raise_if_requested()
@@ -79,8 +118,14 @@ def _do_compare(args) -> int:
         for d, r in runs.items():
             designs[DESIGN_KEYS[d]]["final_state"] = r.final_state.name
             designs[DESIGN_KEYS[d]]["frames_logged"] = len(r.frames)
+        for d in Design:
+            if d not in runs:  # not on this DBC's wire yet: the in-process reference
+                designs[DESIGN_KEYS[d]] = reference[DESIGN_KEYS[d]] | {"source": "reference"}
+                traces[d] = ref_traces[d]
+        designs = {DESIGN_KEYS[d]: designs[DESIGN_KEYS[d]] for d in Design}
         source = "bus"
     prediction = _prediction(scenario)
+    margins = margins_report(scenario, ACTUATION_DELAY_S, limits=False)
     result: dict[str, Any] = {
         "scenario": scenario.name,
         "source": source,
@@ -90,6 +135,7 @@ def _do_compare(args) -> int:
         "reference": reference,
         "prediction_deg": prediction,
         "paper": PAPER_TABLE1,
+        "margins": margins,
     }
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
@@ -106,18 +152,28 @@ def _do_compare(args) -> int:
     )
     shown = {k: v for k, v in prediction.items() if not isinstance(v, str)}
     print(format_table(designs, shown, scenario.steady_state_window_s))
+    off_bus = [k for k, v in designs.items() if v.get("source") == "reference"]
+    if source == "bus" and off_bus:
+        print(
+            f"({', '.join(off_bus)}: in-process reference; the DBC's Design enumeration has no "
+            "value for it yet)"
+        )
+    print()
+    print(format_margins_brief(margins))
     if source == "bus":
         print("\nIn-process reference (no bus, no quantization), peak e_ss deg:")
         for key, rep in reference.items():
             print(
-                f"{key:<10}" + "".join(f"{v:10.4f}" for v in rep["peak_ess_deg"])
+                f"{key:<10}" + "".join(f"{v:10.5f}" for v in rep["peak_ess_deg"])
                 if not isinstance(rep["peak_ess_deg"], str)
                 else f"{key:<10}unstable"
             )
-        if "ude_estimation" in reference.get("ude", {}):
-            est = reference["ude"]["ude_estimation"]
+        for key in ("ude", "ude2"):
+            if "ude_estimation" not in reference.get(key, {}):
+                continue
+            est = reference[key]["ude_estimation"]
             print(
-                "UDE vs true lumped uncertainty (reference): peak |d - d_hat| "
+                f"{key} vs true lumped uncertainty (reference): peak |d - d_hat| "
                 + " ".join(f"{v:.5f}" for v in est["peak_error_rad_s2"])
                 + " rad/s^2"
             )
