@@ -411,6 +411,7 @@ class RejectReason(Enum):
     COUNTER_SKIPPED = "counter_skipped"
     RANGE = "range"
     MALFORMED = "malformed"  # cantools could not unpack the payload (should not happen)
+    NOT_SYNCED = "not_synced"  # a Cycle24 frame before any SYNC: its freshness is unknown
 
 
 @dataclass(frozen=True, slots=True)
@@ -851,7 +852,8 @@ class Decoder:
         self.rejection_counts: Counter[RejectReason] = Counter()
         self.cycle: int = 0
         self.follow_bus = follow_bus
-        self._synced = False
+        self._synced = not follow_bus  # a time master knows its cycle from the start
+        self.resynced = not follow_bus  # the cycle's high bits came from a CTRL_STATUS
 
     def reset_counters(self) -> None:
         """Forget the last alive counter of every message (next frame starts afresh)."""
@@ -878,7 +880,7 @@ class Decoder:
         elif isinstance(sample, ControllerStatus):
             # the status of cycle k, sent after that cycle's SYNC: k's high bits
             self.cycle = sample.cycle_count  # mod 2**24, as the freshness is
-            self._synced = True
+            self._synced = self.resynced = True
 
     def _decode(self, msg: can.Message) -> Decoded | Rejection:
         fid = int(msg.arbitration_id)
@@ -901,6 +903,9 @@ class Decoder:
         if spec.protected:
             fresh = b""
             if spec.freshness is not None:
+                if not self._synced:
+                    return Rejection(fid, spec.name, RejectReason.NOT_SYNCED,
+                                     "no SYNC seen yet: the cycle freshness is unknown")
                 start, bits = spec.freshness
                 low = (int.from_bytes(data, "little") >> start) & ((1 << bits) - 1)
                 cycle = rebuild_cycle(self.cycle, low, bits)

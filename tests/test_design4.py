@@ -26,7 +26,6 @@ from plant_emulator.bench.theory import (
     predict_continuous,
     predict_sampled,
 )
-from plant_emulator.cli.compare import design_on_bus
 
 DELAY_S = 0.0002
 
@@ -62,14 +61,10 @@ def _frames(result):
     return [(m.arbitration_id, bytes(m.data)) for m in result.frames]
 
 
-@pytest.mark.xfail(
-    not design_on_bus(Design.UDE2),
-    reason="the DBC has no Design value 3 (UDE2) yet: runs once the lead's DBC v2 is merged",
-    strict=False,
-)
 def test_order_1_reproduces_design_3_frame_for_frame_on_the_bus(paper):
     """Every frame of the order-1 Design-4 run equals Design-3's, but the CTRL_STATUS
-    frames (they name the active design); those equal it in every other signal."""
+    frames (they name the active design; equal in every other signal) and the operator's
+    OPERATOR_AUTH (it names the design it arms, under its MAC)."""
     from controller.codec import Decoder, frame_id
     from plant_emulator.bench.harness import run_hil
 
@@ -77,16 +72,16 @@ def test_order_1_reproduces_design_3_frame_for_frame_on_the_bus(paper):
     a = run_hil(sc, Design.UDE, cycles=400)
     b = run_hil(sc, Design.UDE2, cycles=400)
     assert a.final_state is b.final_state is LifecycleState.ACTIVE
-    status = frame_id("CTRL_STATUS")
-    fa = [f for f in _frames(a) if f[0] != status]
-    fb = [f for f in _frames(b) if f[0] != status]
+    status, auth = frame_id("CTRL_STATUS"), frame_id("OPERATOR_AUTH")
+    fa = [f for f in _frames(a) if f[0] not in (status, auth)]
+    fb = [f for f in _frames(b) if f[0] not in (status, auth)]
     assert len(fa) > 2000 and fa == fb
-    dec = Decoder()
-    sa = [dec.decode(m) for m in a.frames if m.arbitration_id == status]
-    sb = [dec.decode(m) for m in b.frames if m.arbitration_id == status]
+    dec_a, dec_b = Decoder(follow_bus=False), Decoder(follow_bus=False)
+    sa = [dec_a.decode(m) for m in a.frames if m.arbitration_id == status]
+    sb = [dec_b.decode(m) for m in b.frames if m.arbitration_id == status]
     assert len(sa) == len(sb) > 0
     for x, y in zip(sa, sb, strict=True):
-        x, y = x.value, y.value
+        x, y = x.sample, y.sample
         assert x.design is Design.UDE and y.design is Design.UDE2
         assert dataclasses.replace(y, design=Design.UDE) == x
 

@@ -214,7 +214,7 @@ def test_gimbal_controller_logs_a_replayable_run(tmp_path, monkeypatch):
         emu_bus.shutdown()
     assert rc == 0
     log = read_log(path, strict=True)
-    assert log.count(codec.OPERATOR_CMD) == 0
+    assert log.count(codec.OPERATOR_AUTH) == 0 and log.count(codec.OPERATOR_SETPOINT) == 0
     result = replay_controller(log, ReplayOptions(scenario))
     assert result.identical, [d.describe() for d in result.comparison.divergences[:5]]
     assert result.design is Design.FL

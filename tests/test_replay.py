@@ -116,13 +116,14 @@ def test_regen_tool_check_mode(capsys):
 def test_regen_tool_reports_a_stale_log(tmp_path, monkeypatch, capsys):
     stale = tmp_path / "golden_pd.asc"
     lines = regen.golden_path("pd").read_text().splitlines(keepends=True)
-    lines[300] = lines[300].replace("Rx", "Tx")
+    i = next(n for n in range(300, len(lines)) if " Rx " in lines[n])
+    lines[i] = lines[i].replace(" Rx ", " Tx ")
     stale.write_text("".join(lines))
     monkeypatch.setattr(regen, "DATA_DIR", tmp_path)
     monkeypatch.setattr(regen, "golden_path", lambda d: tmp_path / f"golden_{d}.asc")
     assert regen.main(["--check", "--design", "pd"]) == 1
     out = capsys.readouterr().out
-    assert "golden_pd.asc is stale: 1 line(s) differ" in out and "line 301" in out
+    assert "golden_pd.asc is stale: 1 line(s) differ" in out and f"line {i + 1}" in out
     assert "tools/regen_golden.py" in out
 
 
@@ -256,7 +257,8 @@ def test_interrupted_log_drops_the_unfinished_cycle(tmp_path, capsys):
             {"CRC": 0, "AliveCounter": 201 % 16, "TorquePhi": 0, "TorquePsi": 0, "TorqueTheta": 0}
         )
     )
-    data = e2e.protect(bytes(data), 201 % 16, codec.data_ids(codec.TORQUE_CMD))
+    fresh = codec.freshness_bytes(201)  # v2: the CRC covers the cycle number
+    data = e2e.protect(bytes(data), 201 % 16, codec.data_ids(codec.TORQUE_CMD), fresh)
     shutdown[1] = f" 0.200000 1  100             Tx   d 8 {data.hex(' ').upper()}\n"
     path = tmp_path / "int.asc"
     path.write_text("".join(lines[: n + 3] + shutdown + ["End TriggerBlock\n"]))
@@ -375,7 +377,11 @@ def test_live_replay_filtered_by_sender(capsys):
         rx.shutdown()
     assert rc == 0, out
     ids = {m.arbitration_id for m in got}
-    assert ids == {codec.frame_id(codec.VEHICLE_RATES), codec.frame_id(codec.OPERATOR_CMD)}
+    assert ids == {
+        codec.frame_id(codec.VEHICLE_RATES),
+        codec.frame_id(codec.OPERATOR_SETPOINT),
+        codec.frame_id(codec.OPERATOR_AUTH),
+    }
     assert f"sent {len(got)} of" in out
 
 

@@ -79,6 +79,9 @@ class BusLog:
     crc_failures: int = 0
     range_failures: int = 0
     warnings: list[str] = field(default_factory=list)
+    # TORQUE_CMD / AXIS_FB frames before the first SYNC / CTRL_STATUS: their CRC covers the
+    # cycle number, which a reader of a log segment learns only from those frames
+    unchecked: int = 0
     complete: bool = True
 
     @property
@@ -306,7 +309,7 @@ def read_log(
     decoder = Decoder()
     frames: list[LogFrame] = []
     skipped: Counter[str] = Counter()
-    crc_failures = range_failures = protected = 0
+    crc_failures = range_failures = protected = unsynced = plain_failures = 0
     first_crc: LogFrame | None = None
     prev: LogFrame | None = None
     total = 0
@@ -351,12 +354,16 @@ def read_log(
             )
         decoder.reset_counters()  # stateless check: counters are the replay's business
         result = decoder.decode(msg)
-        if codec.is_protected(definition.name):
+        fresh = codec.has_cycle_freshness(definition.name)
+        if codec.is_protected(definition.name) and not fresh:
             protected += 1
         if isinstance(result, Rejection):
-            if result.check is RejectReason.CRC:
+            if result.check is RejectReason.CRC and not (fresh and not decoder.resynced):
                 crc_failures += 1
+                plain_failures += not fresh
                 first_crc = first_crc or lf
+            elif result.check in (RejectReason.CRC, RejectReason.NOT_SYNCED):
+                unsynced += 1  # a segment's frames before its first SYNC / CTRL_STATUS
             elif result.check is RejectReason.RANGE:
                 range_failures += 1
         frames.append(lf)
@@ -368,6 +375,7 @@ def read_log(
         skipped=skipped,
         crc_failures=crc_failures,
         range_failures=range_failures,
+        unchecked=unsynced,
     )
     if suffix in TEXT_SUFFIXES:
         log.warnings.extend(_text_tail_warnings(path, suffix))
@@ -383,10 +391,12 @@ def read_log(
             f"{path}: none of the {total} frames has an ID of dbc/gimbal.dbc "
             f'(VERSION "{dbc_version()}"): {_skipped_text(skipped)}'
         )
-    if crc_failures >= MIN_CRC_FAILURES and crc_failures >= CRC_FAILURE_FRACTION * protected:
+    # the DBC-version check looks at the frames whose CRC does not cover the cycle number
+    # (those also fail when a log lacks its SYNC frames, which the caller reports)
+    if plain_failures >= MIN_CRC_FAILURES and plain_failures >= CRC_FAILURE_FRACTION * protected:
         assert first_crc is not None
         raise LogError(
-            f"{path}: {crc_failures} of {protected} E2E-protected frames fail the CRC of "
+            f"{path}: {plain_failures} of {protected} E2E-protected frames fail the CRC of "
             f'dbc/gimbal.dbc (VERSION "{dbc_version()}"), the first at {first_crc.where} '
             f"({first_crc.name}): the log was recorded with another DBC version (other E2E "
             f"data IDs) or is corrupted"

@@ -336,7 +336,11 @@ class _Pass:
         clock = LockstepClock(start_s=ks[0] * period)
         peer = ReplayPeer(peer_bus, {k: list(v) for k, v in self.inputs.items()}, order)
         key = options.key or bench_key()
-        gate = _DesignOverride(key, options.design) if options.design else OperatorGate(key)
+        gate = (
+            _DesignOverride(key, options.design)
+            if options.design is not None
+            else OperatorGate(key)
+        )
         supervision = options.supervision or SupervisionConfig.bench(
             scenario.control.torque_limit_nm, scenario.nominal
         )
