@@ -41,10 +41,12 @@ Encoding: physical values outside the DBC ``[minimum, maximum]`` are clamped to 
 (the raw value that encodes to it) and reported in :attr:`Encoded.clamped`; NaN/inf raise
 :class:`~controller.errors.CodecError`.  Counters (SYNC counter, cycle and overrun counts)
 wrap modulo their field width; the TORQUE_CMD alive counter is the cycle counter mod 16.
-Encoding goes through cantools with raw integers (``scaling=False``), so there is no
-float comparison at the range limit (cantools issue #370); every raw value is range-checked
-or clamped here before cantools sees it (so ``strict=False``, which is 3x faster), so no
-out-of-range raw value that would corrupt neighbouring signals (issue #786) can occur.
+Encoding and decoding go through raw integers, so there is no float comparison at the
+range limit (cantools issue #370); every raw value is range-checked or clamped here before
+it is packed, so no out-of-range raw value that would corrupt neighbouring signals (issue
+#786) can occur.  The packing itself is :mod:`controller.wire_compiled`, compiled from the
+same cantools objects at load (the same bytes as cantools ``encode(..., scaling=False,
+strict=False)``, several times faster).
 """
 
 from __future__ import annotations
@@ -64,7 +66,7 @@ import cantools
 from cantools.database.can import Database
 from cantools.database.can import Message as DbcMessage
 
-from controller import e2e
+from controller import e2e, wire_compiled
 from controller.enums import Axis, Design, DriveState, LifecycleState
 from controller.errors import CodecError
 
@@ -352,19 +354,15 @@ class _MessageSpec:
     data_ids: tuple[int, ...]
     signals: Mapping[str, _SignalSpec]
     dbc: DbcMessage
+    wire: wire_compiled.MessageCodec  # raw <-> bytes, compiled from `dbc` at load
 
 
 def _signal_spec(sig: Any) -> _SignalSpec:
     scale = sig.scale
     offset = sig.offset
-    if sig.is_signed:
-        bit_lo, bit_hi = -(1 << (sig.length - 1)), (1 << (sig.length - 1)) - 1
-    else:
-        bit_lo, bit_hi = 0, (1 << sig.length) - 1
-    minimum = sig.minimum if sig.minimum is not None else bit_lo * scale + offset
-    maximum = sig.maximum if sig.maximum is not None else bit_hi * scale + offset
-    raw_lo = max(bit_lo, math.ceil((minimum - offset) / scale - 1e-6))
-    raw_hi = min(bit_hi, math.floor((maximum - offset) / scale + 1e-6))
+    raw_lo, raw_hi = wire_compiled.raw_limits(sig)
+    minimum = sig.minimum if sig.minimum is not None else raw_lo * scale + offset
+    maximum = sig.maximum if sig.maximum is not None else raw_hi * scale + offset
     choices = frozenset(int(k) for k in sig.choices) if sig.choices else None
     return _SignalSpec(sig.name, scale, offset, float(minimum), float(maximum),
                        raw_lo, raw_hi, sig.length, choices)
@@ -394,7 +392,8 @@ def _specs() -> Mapping[str, _MessageSpec]:
                     if protected else ())
         specs[msg.name] = _MessageSpec(
             name=msg.name, frame_id=int(msg.frame_id), dlc=int(msg.length), protected=protected,
-            data_ids=data_ids, signals={s.name: _signal_spec(s) for s in msg.signals}, dbc=msg)
+            data_ids=data_ids, signals={s.name: _signal_spec(s) for s in msg.signals}, dbc=msg,
+            wire=wire_compiled.compile_message(msg))
     return specs
 
 
@@ -558,8 +557,9 @@ def make_frame(sample: Sample, alive_counter: int, timestamp_s: float = 0.0) -> 
             counter = _as_int(alive_counter, name, _COUNTER) % e2e.COUNTER_MODULUS
         raw[_CRC] = 0
         raw[_COUNTER] = counter
-    # strict=False: every raw value was range-checked or clamped by _raw above
-    data = spec.dbc.encode(raw, scaling=False, padding=False, strict=False)
+    # every raw value was range-checked or clamped by _raw above (the compiled codec, like
+    # cantools with strict=False, does not check)
+    data = spec.wire.encode(raw)
     if spec.protected:
         data = e2e.protect(data, raw[_COUNTER], spec.data_ids)
     frame = can.Message(timestamp=float(timestamp_s), arbitration_id=spec.frame_id,
@@ -707,18 +707,17 @@ class Decoder:
                 gap = delta - 1
             self._last_counter[fid] = chk.counter
         try:
-            raw = spec.dbc.decode(data, decode_choices=False, scaling=False)
+            raw = spec.wire.decode(data)
         except Exception as exc:  # noqa: BLE001 - never raise on received bytes
             return Rejection(fid, spec.name, RejectReason.MALFORMED, repr(exc))
-        for signal_name, sig in spec.signals.items():
-            value = int(raw[signal_name])
-            if not sig.raw_lo <= value <= sig.raw_hi or (sig.choices is not None
-                                                         and value not in sig.choices):
-                return Rejection(fid, spec.name, RejectReason.RANGE,
-                                 f"{signal_name} raw {value} outside "
-                                 f"{sig.raw_lo}..{sig.raw_hi}"
-                                 + ("" if sig.choices is None
-                                    else f" or not in {sorted(sig.choices)}"))
-        sample = _build(spec, {k: int(v) for k, v in raw.items()})
+        signal_name = spec.wire.out_of_range(raw)
+        if signal_name is not None:
+            sig = spec.signals[signal_name]
+            return Rejection(fid, spec.name, RejectReason.RANGE,
+                             f"{signal_name} raw {raw[signal_name]} outside "
+                             f"{sig.raw_lo}..{sig.raw_hi}"
+                             + ("" if sig.choices is None
+                                else f" or not in {sorted(sig.choices)}"))
+        sample = _build(spec, raw)
         return Decoded(sample, float(msg.timestamp), gap)
 
