@@ -3,15 +3,38 @@
 Time t is in seconds from the start of the run. Between two control samples the joint
 torque is held constant (zero-order hold); the disturbance and the vehicle motion are
 evaluated continuously inside the integrator.
+
+Two implementations of one right-hand side: :func:`derivative` is the plain one (the
+reference), :class:`Dynamics` the emulator's hot path, specialized once per plant and set
+of inputs, with the same floating-point operations in the same order, so the trajectory is
+the same to the last bit (``tests/test_plant.py`` compares the bits):
+
+* still vehicle (the paper's case: every rate amplitude or frequency 0, so w = wdot = 0 at
+  all times): no vehicle-motion terms at all.  The bias h(q, qd, 0, 0) is the generated
+  ``bias_vector`` with every term in w or wdot folded away exactly
+  (:mod:`plant_emulator.plant.zero_fold`): ~5x cheaper, and the vehicle rates are never
+  evaluated.  Other inputs (a moving case, replayed recordings) take the still bias in any
+  evaluation where the rates they give are zero;
+* the time-only part (disturbance, vehicle rates) is evaluated once per distinct stage time:
+  RK4's two mid-point stages share it, and so do the end of the actuation-delay step and
+  the start of the rest of the period (:meth:`Dynamics.step_split`): 5 evaluations per
+  period instead of 8.  The 8 state evaluations of the split remain: each RK4 stage is at
+  another state.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
-from controller.model import GimbalParams, Vec3, joint_acceleration
+from controller import _model_generated as gen
+from controller.model import ZERO3, GimbalParams, Vec3, joint_acceleration, solve3
 from controller.scenario import DisturbanceSpec, VehicleMotionSpec
+from plant_emulator.plant.zero_fold import specialize_zero
+
+# h(q, qd, 0, 0): the generated bias with the vehicle-motion terms folded away (exact)
+bias_vector_still = specialize_zero(gen.bias_vector, ("w", "wd"), "bias_vector_still")
 
 
 @dataclass(frozen=True, slots=True)
@@ -24,49 +47,73 @@ class PlantState:
 
 @dataclass(frozen=True, slots=True)
 class Exogenous:
-    """The plant's exogenous inputs as functions of time (pure)."""
+    """The plant's exogenous inputs as functions of time (pure).
+
+    The sinusoids' angular frequencies and amplitudes are computed once, at construction,
+    by the same operations as before (``2.0 * math.pi * f`` first), so every value is the
+    same float as ``amplitude * sin(2.0 * math.pi * f * t + phase)``.
+    """
 
     disturbance: DisturbanceSpec
     vehicle: VehicleMotionSpec
+    still_vehicle: bool = field(init=False, repr=False, compare=False)
+    _omega_rad_s: float = field(init=False, repr=False, compare=False)
+    _accel_amplitude: Vec3 = field(init=False, repr=False, compare=False)
+    _vehicle_omega_rad_s: Vec3 = field(init=False, repr=False, compare=False)
+    _vehicle_accel_amplitude: Vec3 = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        v = self.vehicle
+        pairs = tuple(zip(v.rate_amplitude_rad_s, v.rate_frequency_hz, strict=True))
+        # w(t) = a sin(2 pi f t) and its derivative are 0 at all t iff a = 0 or f = 0
+        object.__setattr__(self, "still_vehicle", all(a == 0.0 or f == 0.0 for a, f in pairs))
+        object.__setattr__(self, "_omega_rad_s", 2.0 * math.pi * self.disturbance.frequency_hz)
+        object.__setattr__(
+            self, "_accel_amplitude", self.disturbance.acceleration_amplitude_rad_s2()
+        )
+        object.__setattr__(self, "_vehicle_omega_rad_s", tuple(2.0 * math.pi * f for _, f in pairs))
+        object.__setattr__(
+            self, "_vehicle_accel_amplitude", tuple(a * 2.0 * math.pi * f for a, f in pairs)
+        )
 
     def disturbance_rad_s2(self, t_s: float) -> Vec3:
         """The disturbance as joint acceleration (mode "acceleration"), rad/s^2."""
-        s = math.sin(
-            2.0 * math.pi * self.disturbance.frequency_hz * t_s + self.disturbance.phase_rad
-        )
-        a = self.disturbance.acceleration_amplitude_rad_s2()
+        s = math.sin(self._omega_rad_s * t_s + self.disturbance.phase_rad)
+        a = self._accel_amplitude
         return (a[0] * s, a[1] * s, a[2] * s)
 
     def disturbance_nm(self, t_s: float) -> Vec3:
         """The disturbance amplitude_nm * sin(...) (mode "torque"), N m."""
-        s = math.sin(
-            2.0 * math.pi * self.disturbance.frequency_hz * t_s + self.disturbance.phase_rad
-        )
+        s = math.sin(self._omega_rad_s * t_s + self.disturbance.phase_rad)
         a = self.disturbance.amplitude_nm
         return (a[0] * s, a[1] * s, a[2] * s)
 
     def vehicle_rate_rad_s(self, t_s: float) -> Vec3:
         """Case rates (p, q, r), rad/s."""
-        v = self.vehicle
+        if self.still_vehicle:
+            return ZERO3
         return tuple(  # type: ignore[return-value]
-            a * math.sin(2.0 * math.pi * f * t_s)
-            for a, f in zip(v.rate_amplitude_rad_s, v.rate_frequency_hz, strict=True)
+            a * math.sin(w * t_s)
+            for a, w in zip(self.vehicle.rate_amplitude_rad_s, self._vehicle_omega_rad_s,
+                            strict=True)
         )
 
     def vehicle_accel_rad_s2(self, t_s: float) -> Vec3:
         """Time derivative of the case rates, rad/s^2."""
-        v = self.vehicle
+        if self.still_vehicle:
+            return ZERO3
         return tuple(  # type: ignore[return-value]
-            a * 2.0 * math.pi * f * math.cos(2.0 * math.pi * f * t_s)
-            for a, f in zip(v.rate_amplitude_rad_s, v.rate_frequency_hz, strict=True)
+            c * math.cos(w * t_s)
+            for c, w in zip(self._vehicle_accel_amplitude, self._vehicle_omega_rad_s,
+                            strict=True)
         )
 
 
 def derivative(
     params: GimbalParams, exo: Exogenous, t_s: float, y: tuple[float, ...], torque_nm: Vec3
 ) -> tuple[float, ...]:
-    """d/dt of the state y = (q, qd) under actuator torque `torque_nm` (pure Python tuples:
-    this is the emulator's hot path)."""
+    """d/dt of the state y = (q, qd) under actuator torque `torque_nm`: the plain right-hand
+    side, for any exogenous inputs (the reference of :class:`Dynamics`)."""
     q = (y[0], y[1], y[2])
     qd = (y[3], y[4], y[5])
     w, wd = exo.vehicle_rate_rad_s(t_s), exo.vehicle_accel_rad_s2(t_s)
@@ -82,8 +129,160 @@ def derivative(
     return (qd[0], qd[1], qd[2], qdd[0], qdd[1], qdd[2])
 
 
-def _axpy(y: tuple[float, ...], h: float, k: tuple[float, ...]) -> tuple[float, ...]:
-    return tuple(yi + h * ki for yi, ki in zip(y, k, strict=True))
+# An acceleration function: (q, qd, torque, env) -> qdd, where env is the time-only part
+# that the same Dynamics computes for the stage's time.
+_Accel = Callable[[Vec3, Vec3, Vec3, object], Vec3]
+
+
+def _still_acceleration(params: GimbalParams) -> _Accel:
+    """qdd on a still case with an acceleration disturbance; env = a(t), rad/s^2.
+    The operations of joint_acceleration + a, in its order, with h(q, qd, 0, 0)."""
+    inertia = params.inertia
+    d0, d1, d2 = params.friction_nms_rad
+    mass, bias = gen.mass_matrix, bias_vector_still
+
+    def accel(q: Vec3, qd: Vec3, torque: Vec3, a) -> Vec3:
+        h = bias(q, qd, None, None, inertia)
+        x = solve3(
+            mass(q, inertia),
+            (
+                torque[0] - d0 * qd[0] - h[0],
+                torque[1] - d1 * qd[1] - h[1],
+                torque[2] - d2 * qd[2] - h[2],
+            ),
+        )
+        return (x[0] + a[0], x[1] + a[1], x[2] + a[2])
+
+    return accel
+
+
+def _general_acceleration(params: GimbalParams, torque_mode: bool) -> _Accel:
+    """qdd for any inputs; env = (w, wdot, disturbance) at the stage's time.  The still
+    bias wherever w and wdot are zero (the same floats: zero_fold)."""
+    inertia = params.inertia
+    d0, d1, d2 = params.friction_nms_rad
+    mass, full, still = gen.mass_matrix, gen.bias_vector, bias_vector_still
+
+    def accel(q: Vec3, qd: Vec3, torque: Vec3, env) -> Vec3:
+        w, wd, dist = env
+        if torque_mode:
+            torque = (torque[0] + dist[0], torque[1] + dist[1], torque[2] + dist[2])
+        bias = still if w == ZERO3 and wd == ZERO3 else full
+        h = bias(q, qd, w, wd, inertia)
+        x = solve3(
+            mass(q, inertia),
+            (
+                torque[0] - d0 * qd[0] - h[0],
+                torque[1] - d1 * qd[1] - h[1],
+                torque[2] - d2 * qd[2] - h[2],
+            ),
+        )
+        if torque_mode:
+            return x
+        return (x[0] + dist[0], x[1] + dist[1], x[2] + dist[2])
+
+    return accel
+
+
+class Dynamics:
+    """RK4 of one plant under one set of exogenous inputs, specialized at construction
+    (see the module docstring).  `exo` is an :class:`Exogenous` or anything with its
+    interface (e.g. :class:`plant_emulator.plant.exogenous.ReplayedExogenous`)."""
+
+    __slots__ = ("params", "exo", "_env", "_accel")
+
+    def __init__(self, params: GimbalParams, exo: Exogenous) -> None:
+        self.params = params
+        self.exo = exo
+        torque_mode = exo.disturbance.mode == "torque"
+        if isinstance(exo, Exogenous) and exo.still_vehicle and not torque_mode:
+            self._env: Callable[[float], object] = exo.disturbance_rad_s2
+            self._accel = _still_acceleration(params)
+        else:
+            dist = exo.disturbance_nm if torque_mode else exo.disturbance_rad_s2
+            rate, accel = exo.vehicle_rate_rad_s, exo.vehicle_accel_rad_s2
+            self._env = lambda t: (rate(t), accel(t), dist(t))
+            self._accel = _general_acceleration(params, torque_mode)
+
+    def _rk4(
+        self, y: tuple[Vec3, Vec3], t: float, torque: Vec3, h: float, substeps: int, env0
+    ) -> tuple[tuple[Vec3, Vec3], object]:
+        """`substeps` RK4 steps of h from y = (q, qd) at t; env0 = the env at t (or None).
+        Returns the new (q, qd) and the env at its time."""
+        accel, env = self._accel, self._env
+        hh = 0.5 * h
+        h6 = h / 6.0
+        q, qd = y
+        e0 = env(t) if env0 is None else env0
+        for _ in range(substeps):
+            e_mid = env(t + 0.5 * h)
+            e_end = env(t + h)
+            a1 = accel(q, qd, torque, e0)
+            q2 = (q[0] + hh * qd[0], q[1] + hh * qd[1], q[2] + hh * qd[2])
+            qd2 = (qd[0] + hh * a1[0], qd[1] + hh * a1[1], qd[2] + hh * a1[2])
+            a2 = accel(q2, qd2, torque, e_mid)
+            q3 = (q[0] + hh * qd2[0], q[1] + hh * qd2[1], q[2] + hh * qd2[2])
+            qd3 = (qd[0] + hh * a2[0], qd[1] + hh * a2[1], qd[2] + hh * a2[2])
+            a3 = accel(q3, qd3, torque, e_mid)
+            q4 = (q[0] + h * qd3[0], q[1] + h * qd3[1], q[2] + h * qd3[2])
+            qd4 = (qd[0] + h * a3[0], qd[1] + h * a3[1], qd[2] + h * a3[2])
+            a4 = accel(q4, qd4, torque, e_end)
+            q = (
+                q[0] + h6 * (qd[0] + 2.0 * qd2[0] + 2.0 * qd3[0] + qd4[0]),
+                q[1] + h6 * (qd[1] + 2.0 * qd2[1] + 2.0 * qd3[1] + qd4[1]),
+                q[2] + h6 * (qd[2] + 2.0 * qd2[2] + 2.0 * qd3[2] + qd4[2]),
+            )
+            qd = (
+                qd[0] + h6 * (a1[0] + 2.0 * a2[0] + 2.0 * a3[0] + a4[0]),
+                qd[1] + h6 * (a1[1] + 2.0 * a2[1] + 2.0 * a3[1] + a4[1]),
+                qd[2] + h6 * (a1[2] + 2.0 * a2[2] + 2.0 * a3[2] + a4[2]),
+            )
+            t += h
+            e0 = e_end
+        return (q, qd), e0
+
+    def step(
+        self, state: PlantState, t_s: float, torque_nm: Vec3, period_s: float, substeps: int
+    ) -> PlantState:
+        """Advance by `period_s` with the torque held, `substeps` RK4 steps (rk4_step)."""
+        (q, qd), _ = self._rk4(
+            (state.angle_rad, state.rate_rad_s), t_s, torque_nm, period_s / substeps, substeps,
+            None,
+        )
+        return PlantState(angle_rad=q, rate_rad_s=qd)
+
+    def step_split(
+        self,
+        state: PlantState,
+        t_s: float,
+        held_nm: Vec3,
+        delay_s: float,
+        torque_nm: Vec3,
+        period_s: float,
+        substeps: int,
+    ) -> PlantState:
+        """One period with an actuation delay: `held_nm` for one RK4 step of `delay_s`
+        (none if 0), then `torque_nm` for `substeps` steps over the rest of `period_s`;
+        the inputs at t + delay are evaluated once for both."""
+        y = (state.angle_rad, state.rate_rad_s)
+        env = None
+        if delay_s > 0.0:
+            y, env = self._rk4(y, t_s, held_nm, delay_s, 1, None)
+        rest = period_s - delay_s
+        (q, qd), _ = self._rk4(y, t_s + delay_s, torque_nm, rest / substeps, substeps, env)
+        return PlantState(angle_rad=q, rate_rad_s=qd)
+
+
+_cached: Dynamics | None = None
+
+
+def dynamics_for(params: GimbalParams, exo: Exogenous) -> Dynamics:
+    """The Dynamics of (params, exo), reused while the same two objects come back."""
+    global _cached
+    d = _cached
+    if d is None or d.params is not params or d.exo is not exo:
+        d = _cached = Dynamics(params, exo)
+    return d
 
 
 def rk4_step(
@@ -96,20 +295,24 @@ def rk4_step(
     substeps: int,
 ) -> PlantState:
     """Advance the plant by `period_s` with the torque held, `substeps` RK4 steps."""
-    y = state.angle_rad + state.rate_rad_s
-    h = period_s / substeps
-    t = t_s
-    for _ in range(substeps):
-        k1 = derivative(params, exo, t, y, torque_nm)
-        k2 = derivative(params, exo, t + 0.5 * h, _axpy(y, 0.5 * h, k1), torque_nm)
-        k3 = derivative(params, exo, t + 0.5 * h, _axpy(y, 0.5 * h, k2), torque_nm)
-        k4 = derivative(params, exo, t + h, _axpy(y, h, k3), torque_nm)
-        y = tuple(
-            yi + (h / 6.0) * (a + 2.0 * b + 2.0 * c + d)
-            for yi, a, b, c, d in zip(y, k1, k2, k3, k4, strict=True)
-        )
-        t += h
-    return PlantState(angle_rad=(y[0], y[1], y[2]), rate_rad_s=(y[3], y[4], y[5]))
+    return dynamics_for(params, exo).step(state, t_s, torque_nm, period_s, substeps)
+
+
+def rk4_split_step(
+    params: GimbalParams,
+    exo: Exogenous,
+    state: PlantState,
+    t_s: float,
+    held_nm: Vec3,
+    delay_s: float,
+    torque_nm: Vec3,
+    period_s: float,
+    substeps: int,
+) -> PlantState:
+    """One period with an actuation delay (see :meth:`Dynamics.step_split`)."""
+    return dynamics_for(params, exo).step_split(
+        state, t_s, held_nm, delay_s, torque_nm, period_s, substeps
+    )
 
 
 def joint_accel_now(

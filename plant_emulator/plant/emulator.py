@@ -43,7 +43,7 @@ from controller.enums import Axis, DriveState
 from controller.errors import ConfigError
 from controller.model import ZERO3, Vec3
 from controller.scenario import Scenario
-from plant_emulator.plant.dynamics import Exogenous, PlantState, rk4_step
+from plant_emulator.plant.dynamics import Exogenous, PlantState, rk4_split_step, rk4_step
 
 # What the emulated nodes transmit (the drives, the vehicle IMU, the emulator's truth
 # frames): dropped on receive before decoding, like a CAN controller's acceptance filter.
@@ -257,12 +257,9 @@ class EmulatorNode:
         """The state at t_{k_prev+1}: the applied torque until t_{k_prev} + delay, then
         new_torque (pure: reads self.state, self.applied_nm, changes nothing)."""
         period, delay = self.config.period_s, self.config.actuation_delay_s
-        t = k_prev * period
-        state = self.state
-        if delay > 0.0:
-            state = rk4_step(self.plant, self.exo, state, t, self.applied_nm, delay, 1)
-        return rk4_step(
-            self.plant, self.exo, state, t + delay, new_torque, period - delay, self.config.substeps
+        return rk4_split_step(
+            self.plant, self.exo, self.state, k_prev * period, self.applied_nm, delay,
+            new_torque, period, self.config.substeps,
         )
 
     def _look_ahead(self, k_prev: int) -> None:
