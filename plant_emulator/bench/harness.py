@@ -1,4 +1,4 @@
-"""One-process HIL run: the controller and the emulator on python-can's virtual bus.
+"""One-process HIL run: the controller and the emulator on one in-process CAN bus.
 
 Lockstep (default): one thread; the controller's input wait lets the emulator process
 the bus (peer_poll), so the run is as fast as possible and bit-identical every time.
@@ -8,6 +8,13 @@ every 1 ms deadline). For a controller and an emulator in separate processes use
 `gimbal-controller` and `gimbal-emulator` on a cross-process bus.
 Every frame the controller sees (all of the bus) is recorded in memory and, with
 `log_path`, in a python-can log file whose format follows the extension.
+
+The bus is any python-can interface that connects buses within one process: "inproc"
+(default: plant_emulator.bench.inproc_bus, no copy of a frame) or "virtual" (python-can's,
+a deep copy per frame and bus); both give the same frames.  The operator's bus sends its
+arm frame and leaves, so no bus keeps a queue that nobody reads.  The trace is built from
+the samples the two nodes decoded during the run (bus_trace.SampleTap), in bus order: no
+frame is decoded twice.
 """
 
 from __future__ import annotations
@@ -28,7 +35,7 @@ from controller.loop_config import LoopConfig
 from controller.model import ZERO3
 from controller.runtime import ControllerNode, CycleStats
 from controller.scenario import Scenario
-from plant_emulator.bench.bus_trace import trace_from_frames
+from plant_emulator.bench.bus_trace import SampleTap, trace_from_samples
 from plant_emulator.bench.reference import Trace
 from plant_emulator.log_io import open_writer
 from plant_emulator.plant.emulator import EmulatorConfig, EmulatorNode, EmulatorStats
@@ -37,6 +44,8 @@ _channel_ids = itertools.count()
 # sleep() overshoots by up to ~0.6 ms here (p99): sleep until this long before a deadline,
 # then spin
 REALTIME_SPIN_S = 0.0006
+DEFAULT_INTERFACE = "inproc"
+"""The python-can interface of run_hil's bus ("virtual" works the same, slower)."""
 
 
 class MemoryRecorder(can.Listener):
@@ -105,9 +114,11 @@ def run_hil(
     cycles: int | None = None,
     exo=None,
     should_stop: Callable[[], bool] | None = None,
+    interface: str = DEFAULT_INTERFACE,
 ) -> RunResult:
     """Run `design` against the emulated plant for `cycles` (default: the scenario's);
-    should_stop (polled every cycle) ends it early, cleanly (result.controller.stopped)."""
+    should_stop (polled every cycle) ends it early, cleanly (result.controller.stopped).
+    interface: the python-can interface of the in-process bus ("inproc" or "virtual")."""
     loop = loop or LoopConfig(period_s=scenario.sample_period_s)
     emulator = emulator or EmulatorConfig(
         period_s=loop.period_s, torque_limit_nm=scenario.control.torque_limit_nm
@@ -121,10 +132,12 @@ def run_hil(
         else None
     )
     recorder = MemoryRecorder(writer)
-    ctrl_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
-    emu_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
-    op_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
+    ctrl_bus = can.Bus(interface=interface, channel=channel, preserve_timestamps=True)
+    emu_bus = can.Bus(interface=interface, channel=channel, preserve_timestamps=True)
+    op_bus = can.Bus(interface=interface, channel=channel, preserve_timestamps=True)
     emu = EmulatorNode(emu_bus, scenario, emulator, exo=exo)
+    samples: list = []  # what the two nodes decode, in bus order: the trace's input
+    emu.decoder = SampleTap(emu.decoder, samples)  # type: ignore[assignment]
     try:
         clock = RealtimeClock(spin_s=REALTIME_SPIN_S) if realtime else LockstepClock()
         node = ControllerNode(
@@ -137,7 +150,9 @@ def run_hil(
             peer_poll=emu.poll,
             should_stop=should_stop,
         )
+        node.decoder = SampleTap(node.decoder, samples)  # type: ignore[assignment]
         op_bus.send(Encoder().encode(arm_command(design), timestamp_s=0.0).message)
+        op_bus.shutdown()  # the operator has said all it says: it reads nothing
         try:
             node.run(cycles)
         finally:
@@ -147,7 +162,7 @@ def run_hil(
         recorder.stop()
         for bus in (ctrl_bus, emu_bus, op_bus):
             bus.shutdown()
-    trace = trace_from_frames(recorder.frames, loop.period_s, design)
+    trace = trace_from_samples(samples, loop.period_s, design)
     return RunResult(
         design, trace, node.stats, emu.stats, node.state, int(node.faults), recorder.frames
     )

@@ -1,0 +1,145 @@
+"""A deterministic in-process CAN bus for lockstep runs: python-can interface ``inproc``.
+
+``can.Bus(interface="inproc", channel="x")`` (registered through the ``can.interface``
+entry point in pyproject.toml, so code that builds buses from configuration takes it
+unchanged).  Buses opened on the same channel in one process see each other's frames, like
+python-can's ``virtual`` bus, with what a single-threaded lockstep HIL does not need left
+out:
+
+* no copy: a sent :class:`can.Message` is put, as it is, into the receive queue of every
+  other open bus of the channel (python-can's ``virtual`` deep-copies it once per bus, which
+  was a fifth of a lockstep cycle).  So a frame is immutable once sent, as on a real bus;
+  what a reader wants to change (its own timestamp, say) it copies first;
+* timestamps are never rewritten (``virtual`` with ``preserve_timestamps=True``): the
+  sender's stamp, the virtual time of its cycle in lockstep, arrives as it was sent;
+* ``msg.channel`` is left as the sender set it (``virtual`` writes its channel id in);
+* a closed bus gets nothing (a bus that only sends, like the bench operator, should be
+  shut down once its frames are out, or its queue grows);
+* ``recv(timeout=0)`` is a deque pop; a blocking ``recv`` (another thread sending) waits
+  on a condition, notified only when someone waits.
+
+Receive filters (``can_filters``, ``set_filters``) are honoured as by every python-can bus.
+Order is global per channel: frames arrive in the order they were sent.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from collections.abc import Hashable
+from typing import Any
+
+import can
+from can import CanOperationError
+from can.bus import CanProtocol
+
+_channels: dict[Hashable, list[InProcessBus]] = {}
+_channels_lock = threading.Lock()
+
+
+class InProcessBus(can.BusABC):
+    """One node's connection to an in-process channel (see the module docstring).
+
+    channel: any hashable name; receive_own_messages: also queue this bus's own frames;
+    preserve_timestamps: accepted for compatibility with ``virtual`` (True only: this bus
+    never restamps a frame).
+    """
+
+    def __init__(
+        self,
+        channel: Hashable = "inproc-0",
+        receive_own_messages: bool = False,
+        preserve_timestamps: bool = True,
+        can_filters: can.typechecking.CanFilters | None = None,
+        **kwargs: Any,
+    ) -> None:
+        if not preserve_timestamps:
+            raise ValueError("inproc bus: frames keep the sender's timestamp "
+                             "(preserve_timestamps=False is not supported)")
+        super().__init__(channel=channel, can_filters=can_filters, **kwargs)
+        self.channel_id = channel
+        self.channel_info = f"in-process bus channel {channel!r}"
+        self.receive_own_messages = receive_own_messages
+        self._can_protocol = CanProtocol.CAN_20
+        self._queue: deque[can.Message] = deque()
+        self._waiters = 0
+        self._ready = threading.Condition(threading.Lock())
+        self._open = True
+        with _channels_lock:
+            self._peers = _channels.setdefault(channel, [])
+            self._peers.append(self)
+
+    # ---------------------------------------------------------------- sending
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        """Queue `msg` (the object itself) for every other open bus of the channel."""
+        if not self._open:
+            raise CanOperationError("Cannot operate on a closed bus")
+        for bus in self._peers:
+            if bus is self and not self.receive_own_messages:
+                continue
+            bus._queue.append(msg)
+            if bus._waiters:
+                with bus._ready:
+                    bus._ready.notify_all()
+
+    # ---------------------------------------------------------------- receiving
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        """The next frame (filters applied), or None after `timeout` s (None: wait)."""
+        if self._filters is None and self._open:
+            try:
+                return self._queue.popleft()  # the lockstep fast path
+            except IndexError:
+                if timeout == 0.0:
+                    return None
+        return super().recv(timeout)
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        if not self._open:
+            raise CanOperationError("Cannot operate on a closed bus")
+        queue = self._queue
+        try:
+            return queue.popleft(), False
+        except IndexError:
+            pass
+        if timeout is not None and timeout <= 0.0:
+            return None, False
+        deadline = None if timeout is None else time.monotonic() + timeout
+        with self._ready:
+            self._waiters += 1
+            try:
+                while not queue and self._open:
+                    remaining = None if deadline is None else deadline - time.monotonic()
+                    if remaining is not None and remaining <= 0.0:
+                        return None, False
+                    self._ready.wait(remaining)
+            finally:
+                self._waiters -= 1
+        if not self._open:
+            raise CanOperationError("Cannot operate on a closed bus")
+        return queue.popleft(), False
+
+    # ---------------------------------------------------------------- lifecycle
+    def shutdown(self) -> None:
+        """Leave the channel (idempotent); a waiting recv() raises CanOperationError."""
+        super().shutdown()
+        if not self._open:
+            return
+        self._open = False
+        with _channels_lock:
+            self._peers.remove(self)
+            if not self._peers:
+                del _channels[self.channel_id]
+        with self._ready:
+            self._ready.notify_all()
+        self._queue.clear()
+
+    @property
+    def pending(self) -> int:
+        """Frames queued for this bus and not read yet."""
+        return len(self._queue)
+
+    @staticmethod
+    def _detect_available_configs() -> list[can.typechecking.AutoDetectedConfig]:
+        with _channels_lock:
+            return [{"interface": "inproc", "channel": c} for c in _channels]
