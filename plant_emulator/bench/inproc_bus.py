@@ -85,13 +85,20 @@ class InProcessBus(can.BusABC):
 
     # ---------------------------------------------------------------- receiving
     def recv(self, timeout: float | None = None) -> can.Message | None:
-        """The next frame (filters applied), or None after `timeout` s (None: wait)."""
-        if self._filters is None and self._open:
+        """The next frame (filters applied), or None after `timeout` s (None: wait).
+        Frames already queued are read without a clock or a lock (the lockstep path)."""
+        if not self._open:
+            raise CanOperationError("Cannot operate on a closed bus")
+        queue, filters = self._queue, self._filters
+        while True:
             try:
-                return self._queue.popleft()  # the lockstep fast path
+                msg = queue.popleft()
             except IndexError:
-                if timeout == 0.0:
-                    return None
+                break
+            if filters is None or self._matches_filters(msg):
+                return msg
+        if timeout is not None and timeout <= 0.0:
+            return None
         return super().recv(timeout)
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:

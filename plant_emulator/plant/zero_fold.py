@@ -23,6 +23,7 @@ from __future__ import annotations
 import ast
 import inspect
 import math
+import textwrap
 from collections.abc import Callable, Iterable
 from typing import Any
 
@@ -93,19 +94,26 @@ def _target_names(target: ast.expr) -> list[str]:
 
 
 def specialize_source(func: Callable[..., Any], zero_args: Iterable[str], name: str) -> str:
-    """The source of `func` specialized for the tuple arguments `zero_args` all zero.
+    """The source of `func` specialized for the arguments `zero_args` all zero (see
+    :func:`specialize_text`)."""
+    return specialize_text(textwrap.dedent(inspect.getsource(func)), zero_args, name)
 
-    `func` must be straight-line: a docstring, assignments, one ``return``.  A statement
-    ``a, b, c = w`` that unpacks a zero argument ``w`` makes ``a, b, c`` zero from there on
-    (the generated code reuses names: ``q`` is the joint angles, then the vehicle rate q).
-    The specialized function keeps the signature of `func` and ignores `zero_args`.
+
+def specialize_text(source: str, zero_args: Iterable[str], name: str) -> str:
+    """The function defined by `source`, specialized for `zero_args` all zero, as text.
+
+    It must be straight-line: a docstring, assignments, one ``return``.  A zero argument
+    is a number or a tuple of numbers; a statement ``a, b, c = w`` that unpacks a zero
+    argument ``w`` makes ``a, b, c`` zero from there on (the generated code reuses names:
+    ``q`` is the joint angles, then the vehicle rate q).  The specialized function keeps
+    the signature and ignores `zero_args`.
     """
     zero_args = set(zero_args)
-    tree = ast.parse(inspect.getsource(func))
+    tree = ast.parse(source)
     fdef = tree.body[0]
     if not isinstance(fdef, ast.FunctionDef):
         raise ValueError("specialize_zero: not a function")
-    zeros: set[str] = set()
+    zeros: set[str] = set(zero_args)
     body: list[ast.stmt] = []
     for stmt in fdef.body:
         if isinstance(stmt, ast.Expr) and isinstance(stmt.value, ast.Constant):
@@ -140,7 +148,7 @@ def specialize_source(func: Callable[..., Any], zero_args: Iterable[str], name: 
             live |= _names(stmt)
         kept.append(stmt)
     kept.reverse()
-    doc = f"{func.__name__} specialized for {', '.join(sorted(zero_args))} = 0 (zero_fold)."
+    doc = f"{fdef.name} specialized for {', '.join(sorted(zero_args))} = 0 (zero_fold)."
     new = ast.FunctionDef(
         name=name,
         args=fdef.args,
