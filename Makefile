@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-vcan lint venv clean
+.PHONY: demo test test-vcan lint venv clean bench bench-quick
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -25,6 +25,15 @@ test: $(STAMP)
 test-vcan: $(STAMP)
 	tools/run-in-vcan-vm.sh --setup
 	tools/run-in-vcan-vm.sh -- $(PY) -m pytest -q -m vcan -p no:cacheprovider
+
+# the hot path's figures, this tree beside BENCH_BASE (the commit before the fast path;
+# BENCH_BASE= measures this tree alone): one table; tools/bench.py --json for machines
+BENCH_BASE ?= ee1c46a
+bench: $(STAMP)
+	$(PY) tools/bench.py $(if $(BENCH_BASE),--base $(BENCH_BASE)) --profile --out out/bench/bench.json
+
+bench-quick: $(STAMP)
+	$(PY) tools/bench.py --quick $(if $(BENCH_BASE),--base $(BENCH_BASE)) --out out/bench/quick.json
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

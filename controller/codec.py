@@ -509,15 +509,22 @@ def _raw(spec: _SignalSpec, kind: str, value: Any, message: str) -> tuple[int, b
     """Raw integer for one field and whether it was clamped."""
     if kind == "phys":
         try:
-            x = float(value)
+            x = value if type(value) is float else float(value)
         except (TypeError, ValueError):
             raise CodecError(f"{message}.{spec.name}: expected a number, got {value!r}") from None
         if not math.isfinite(x):
             raise CodecError(f"{message}.{spec.name}: non-finite value {x!r}")
-        clamped = x < spec.minimum or x > spec.maximum
-        x = min(max(x, spec.minimum), spec.maximum)
+        clamped = False
+        if x < spec.minimum:
+            x, clamped = spec.minimum, True
+        elif x > spec.maximum:
+            x, clamped = spec.maximum, True
         raw = round((x - spec.offset) / spec.scale)
-        return min(max(raw, spec.raw_lo), spec.raw_hi), clamped
+        if raw < spec.raw_lo:
+            raw = spec.raw_lo
+        elif raw > spec.raw_hi:
+            raw = spec.raw_hi
+        return raw, clamped
     if kind == "wrap":
         return _as_int(value, message, spec.name) % (1 << spec.length), False
     if kind == "bool":
@@ -542,6 +549,11 @@ def make_frame(sample: Sample, alive_counter: int, timestamp_s: float = 0.0) -> 
     values.
     """
     name, fields = _fields(sample)
+    return _frame(name, fields, sample, alive_counter, timestamp_s)
+
+
+def _frame(name: str, fields: dict[str, _Field], sample: Sample, alive_counter: int,
+           timestamp_s: float) -> Encoded:
     spec = _specs()[name]
     raw: dict[str, int] = {}
     clamped: list[str] = []
@@ -584,9 +596,9 @@ class Encoder:
 
     def encode(self, sample: Sample, timestamp_s: float = 0.0) -> Encoded:
         """Build the next frame for ``sample`` (see :func:`make_frame`)."""
-        name = message_name_of(sample)
+        name, fields = _fields(sample)
         counter = self._counters.get(name, 0)
-        encoded = make_frame(sample, counter, timestamp_s)
+        encoded = _frame(name, fields, sample, counter, timestamp_s)
         self._counters[name] = (counter + 1) % e2e.COUNTER_MODULUS
         return encoded
 

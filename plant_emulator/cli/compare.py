@@ -15,11 +15,9 @@ from typing import Any
 
 from controller.enums import Design
 from controller.scenario import load_scenario
-from plant_emulator.bench.figures import figure2, figure3
 from plant_emulator.bench.harness import run_hil
 from plant_emulator.bench.reference import simulate
 from plant_emulator.bench.report import DESIGN_KEYS, PAPER_TABLE1, design_report, format_table
-from plant_emulator.bench.theory import predict_sampled
 from plant_emulator.plant.emulator import EmulatorConfig
 
 ACTUATION_DELAY_S = 0.0002
@@ -39,6 +37,8 @@ def add_subparser(subparsers) -> None:
 
 
 def _prediction(scenario) -> dict[str, Any]:
+    from plant_emulator.bench.theory import predict_sampled  # scipy: only when used
+
     out: dict[str, Any] = {}
     for design in Design:
         try:
@@ -92,6 +92,8 @@ def _do_compare(args) -> int:
         "paper": PAPER_TABLE1,
     }
     if args.out is not None:
+        from plant_emulator.bench.figures import figure2, figure3  # matplotlib: only here
+
         args.out.mkdir(parents=True, exist_ok=True)
         result["figures"] = [
             str(figure2(ref_traces[Design.UDE], args.out / "fig2.png")),

@@ -1,0 +1,346 @@
+"""`make bench`: the hot path's figures in one table, this tree beside a base commit.
+
+    .venv/bin/python tools/bench.py                    # this tree alone
+    .venv/bin/python tools/bench.py --base ee1c46a     # before/after, interleaved
+    .venv/bin/python tools/bench.py --quick --json     # a short run, machine-readable
+
+Every figure is the median of --reps repetitions; each repetition runs every contender
+(the base commit, extracted with `git archive` into out/bench/, and this tree) one after
+the other, each measurement in a fresh process (tools/bench_worker.py, with PYTHONPATH at
+the contender's tree and this venv's interpreter), so both see the same machine load.
+Ratios are quoted beside the absolute times; on a shared machine only they mean much.
+Nothing here asserts a time: timing belongs in this tool, never in the test suite.
+
+Figures: controller cycle per design (the law alone; the whole node cycle, on the lockstep
+bus and on python-can's virtual bus) p50/p99; the codec per message (cantools and the
+compiled codec on raw values, the project codec on samples); lockstep bus-level HIL per
+design at 1 and 2 kHz, beside scipy solve_ivp of the same closed loop (RK45, zero-order
+hold, no bus) and the in-process reference; start-up of each CLI (--help); run cost and
+resident-set growth against run length; `gimbal-hil compare` (what `make demo` runs).
+--profile adds where a lockstep UDE cycle of this tree goes (py-spy, by function).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+WORKER = ROOT / "tools" / "bench_worker.py"
+DESIGNS = ("pd", "fl", "ude")
+CLIS = {
+    "gimbal-controller": "controller.cli",
+    "gimbal-emulator": "plant_emulator.cli.emulator",
+    "gimbal-hil": "plant_emulator.cli",
+}
+
+
+class Contender:
+    """A tree of the project measured with this interpreter."""
+
+    def __init__(self, name: str, tree: Path) -> None:
+        self.name, self.tree = name, tree
+
+    def env(self) -> dict[str, str]:
+        env = dict(os.environ)
+        env["PYTHONPATH"] = str(self.tree)
+        env.pop("PYTHONHASHSEED", None)
+        return env
+
+    def worker(self, *args: str) -> dict[str, Any]:
+        out = subprocess.run(
+            [sys.executable, str(WORKER), *args], cwd=self.tree, env=self.env(),
+            capture_output=True, text=True, check=False,
+        )
+        if out.returncode != 0:
+            raise RuntimeError(f"{self.name}: worker {args} failed:\n{out.stderr[-2000:]}")
+        result = json.loads(out.stdout.strip().splitlines()[-1])
+        if Path(result.pop("_tree")) != self.tree.resolve():
+            raise RuntimeError(f"{self.name}: measured the wrong tree")
+        return result
+
+    def wall(self, argv: list[str]) -> dict[str, float]:
+        """Wall time of a command and the CPU time (user + system) it used, s."""
+        r0 = os.times()
+        t0 = time.perf_counter()
+        subprocess.run(argv, cwd=self.tree, env=self.env(), capture_output=True, check=True)
+        wall = time.perf_counter() - t0
+        r1 = os.times()
+        cpu = (r1.children_user - r0.children_user) + (r1.children_system - r0.children_system)
+        return {"wall_s": wall, "cpu_s": cpu}
+
+
+def extract_base(rev: str) -> Path:
+    """The tree of commit `rev` under out/bench/ (git archive: no worktree, no checkout)."""
+    sha = subprocess.run(["git", "rev-parse", "--verify", f"{rev}^{{commit}}"], cwd=ROOT,
+                         capture_output=True, text=True, check=True).stdout.strip()
+    dest = ROOT / "out" / "bench" / f"base-{sha[:10]}"
+    if not (dest / "controller").is_dir():
+        dest.mkdir(parents=True, exist_ok=True)
+        archive = subprocess.run(["git", "archive", sha], cwd=ROOT, capture_output=True,
+                                 check=True).stdout
+        subprocess.run(["tar", "-x", "-C", str(dest)], input=archive, check=True)
+    return dest
+
+
+def machine() -> dict[str, Any]:
+    cpu = platform.processor() or ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    def rev(tree: Path) -> str:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=tree,
+                              capture_output=True, text=True).stdout.strip()
+    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
+                           capture_output=True, text=True).stdout.strip()
+    return {
+        "cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(),
+        "implementation": platform.python_implementation(), "platform": platform.platform(),
+        "load_average_start": os.getloadavg(), "tree": rev(ROOT) + ("+dirty" if dirty else ""),
+        "date": time.strftime("%Y-%m-%d %H:%M:%S"),
+    }
+
+
+def median(values: list[float]) -> float:
+    return statistics.median(values)
+
+
+def run(args) -> dict[str, Any]:
+    contenders = [Contender("new", ROOT)]
+    if args.base:
+        contenders.insert(0, Contender(f"base {args.base}", extract_base(args.base)))
+    quick = args.quick
+    hil_s = 0.5 if quick else 2.0
+    node_cycles = 1500 if quick else 5000
+    durations = (1.0, 3.0) if quick else (1.0, 10.0, 60.0)
+    jobs: list[tuple[str, tuple[str, ...], bool]] = []  # (key, worker args, all contenders)
+    for d in DESIGNS:
+        jobs.append((f"law/{d}", ("law", d, str(node_cycles)), True))
+        jobs.append((f"node/{d}/inproc", ("node", d, str(node_cycles), "inproc"), False))
+        jobs.append((f"node/{d}/virtual", ("node", d, str(node_cycles), "virtual"), True))
+        for rate in ("1000", "2000"):
+            jobs.append((f"hil/{d}/{rate}", ("hil", d, rate, str(hil_s)), True))
+            jobs.append((f"reference/{d}/{rate}", ("reference", d, rate, str(hil_s)), True))
+            jobs.append((f"ivp/{d}/{rate}", ("ivp", d, rate, str(hil_s)), False))
+    jobs.append(("codec", ("codec", "300" if quick else "2000"), True))
+    for dur in durations:
+        jobs.append((f"duration/{dur:g}", ("duration", str(dur)), True))
+    samples: dict[str, dict[str, list[dict[str, Any]]]] = {}
+    for rep in range(args.reps):
+        for key, wargs, everyone in jobs:
+            if key.startswith("duration/") and float(key.split("/")[1]) > 10 and rep > 0:
+                continue  # the long runs once: they are long, and their spread is small
+            for c in contenders if everyone else contenders[-1:]:
+                if not everyone and c is not contenders[-1]:
+                    continue
+                samples.setdefault(key, {}).setdefault(c.name, []).append(c.worker(*wargs))
+            print(f"  rep {rep + 1}/{args.reps} {key}", file=sys.stderr)
+        for cli, module in CLIS.items():
+            argv = [sys.executable, "-c",
+                    f"import sys; sys.argv = ['{cli}', '--help']; from {module} import main; "
+                    "sys.exit(main())"]
+            for c in contenders:
+                samples.setdefault(f"startup/{cli}", {}).setdefault(c.name, []).append(
+                    c.wall(argv))
+        if not quick and rep == 0:
+            with tempfile.TemporaryDirectory() as tmp:
+                for c in contenders:
+                    argv = [sys.executable, "-c", "import sys; from plant_emulator.cli import "
+                            f"main; sys.exit(main(['compare', '--out', '{tmp}/{len(c.name)}']))"]
+                    samples.setdefault("demo", {}).setdefault(c.name, []).append(c.wall(argv))
+    result = {"machine": machine(), "reps": args.reps, "quick": quick, "hil_seconds": hil_s,
+              "node_cycles": node_cycles, "contenders": [c.name for c in contenders],
+              "figures": aggregate(samples)}
+    result["machine"]["load_average_end"] = os.getloadavg()
+    if args.profile:
+        result["profile"] = profile(quick)
+    return result
+
+
+def aggregate(samples) -> dict[str, Any]:
+    """Median over repetitions of every numeric field; digests must agree."""
+    out: dict[str, Any] = {}
+    for key, per in samples.items():
+        out[key] = {}
+        for name, runs in per.items():
+            agg: dict[str, Any] = {}
+            for field, value in runs[0].items():
+                if isinstance(value, dict):  # the codec's per-message rows
+                    agg[field] = {
+                        f: median([r[field][f] for r in runs]) for f in value
+                    }
+                elif isinstance(value, int | float):
+                    agg[field] = median([r[field] for r in runs])
+                else:
+                    vals = {r[field] for r in runs}
+                    agg[field] = vals.pop() if len(vals) == 1 else sorted(vals)
+            agg["runs"] = len(runs)
+            out[key][name] = agg
+    return out
+
+
+def profile(quick: bool) -> list[tuple[str, float, float]]:
+    """py-spy of one lockstep UDE run of this tree: (function, inclusive %, self %)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        raw = Path(tmp) / "raw.txt"
+        code = ("from controller.scenario import load_scenario; from controller.enums import "
+                "Design; from plant_emulator.bench.harness import run_hil; "
+                f"run_hil(load_scenario('paper'), Design.UDE, cycles={2000 if quick else 8000})")
+        subprocess.run(["py-spy", "record", "-r", "400", "-f", "raw", "-o", str(raw), "--",
+                        sys.executable, "-c", code], cwd=ROOT, capture_output=True, check=True,
+                       env={**os.environ, "PATH": f"{Path(sys.executable).parent}:"
+                                                   f"{os.environ.get('PATH', '')}"})
+        incl: dict[str, int] = {}
+        self_: dict[str, int] = {}
+        total = 0
+        for line in raw.read_text().splitlines():
+            if not line.strip():
+                continue
+            stack, n = line.rsplit(" ", 1)
+            frames = [f.rsplit(":", 1)[0] + ")" if f.endswith(")") else f
+                      for f in stack.split(";")]
+            total += int(n)
+            for f in set(frames):
+                incl[f] = incl.get(f, 0) + int(n)
+            self_[frames[-1]] = self_.get(frames[-1], 0) + int(n)
+    rows = sorted(incl, key=incl.get, reverse=True)
+    return [(f, 100 * incl[f] / total, 100 * self_.get(f, 0) / total)
+            for f in rows if "importlib" not in f][:40]
+
+
+# ------------------------------------------------------------------ the table
+def _fmt(v: float | None, unit: str = "") -> str:
+    if v is None:
+        return "-"
+    if unit == "x":
+        return f"{v:.2f}x"
+    return f"{v:.3g}" if abs(v) < 100 else f"{v:.0f}"
+
+
+def table(res: dict[str, Any]) -> str:
+    m, fig, names = res["machine"], res["figures"], res["contenders"]
+    new = names[-1]
+    base = names[0] if len(names) > 1 else None
+    lines = [
+        f"make bench: {m['date']}  tree {m['tree']}  {m['implementation']} {m['python']}  "
+        f"{m['cpu']} ({m['cores']} cores)",
+        f"load average {m['load_average_start'][0]:.2f} at start, "
+        f"{m['load_average_end'][0]:.2f} at end; median of {res['reps']} interleaved reps"
+        + (" (--quick)" if res["quick"] else ""),
+        "contenders: " + ", ".join(names),
+        "",
+    ]
+
+    def get(key, name, field):
+        return fig.get(key, {}).get(name, {}).get(field)
+
+    def row(label, key, field, unit="", better="lower"):
+        vals = [get(key, n, field) for n in names]
+        cells = [f"{_fmt(v):>10}" for v in vals]
+        ratio = ""
+        if base is not None and vals[0] and vals[-1]:
+            r = vals[0] / vals[-1] if better == "lower" else vals[-1] / vals[0]
+            ratio = f"{r:8.2f}x"
+        lines.append(f"  {label:<44}{''.join(cells)}{ratio:>10}  {unit}")
+
+    head = "".join(f"{n[:10]:>10}" for n in names)
+    lines.append(f"  {'figure':<44}{head}{'speed-up' if base else '':>10}")
+    lines.append("controller cycle (us of CPU time per cycle; wall-clock percentiles in --json)")
+    for d in DESIGNS:
+        for p in ("p50_us", "p99_us"):
+            row(f"{d} law only {p[:3]}", f"law/{d}", p, "us")
+        for p in ("p50_us", "p99_us"):
+            row(f"{d} node cycle, virtual bus {p[:3]}", f"node/{d}/virtual", p, "us")
+        for p in ("p50_us", "p99_us"):
+            row(f"{d} node cycle, inproc bus {p[:3]}", f"node/{d}/inproc", p, "us")
+    lines.append(f"lockstep HIL, {res['hil_seconds']:g} s runs "
+                 "(simulated s per CPU s: x real time)")
+    for d in DESIGNS:
+        for rate in ("1000", "2000"):
+            row(f"{d} {int(rate) // 1000} kHz bus-level", f"hil/{d}/{rate}", "realtime_factor",
+                "x real time", better="higher")
+            row(f"{d} {int(rate) // 1000} kHz in-process reference", f"reference/{d}/{rate}",
+                "realtime_factor", "x real time", better="higher")
+            ivp = get(f"ivp/{d}/{rate}", new, "realtime_factor")
+            hil = get(f"hil/{d}/{rate}", new, "realtime_factor")
+            lines.append(f"  {d + ' ' + rate[0] + ' kHz scipy solve_ivp RK45 (no bus)':<44}"
+                         f"{'':>{10 * (len(names) - 1)}}{_fmt(ivp):>10}"
+                         f"{(f'{hil / ivp:8.2f}x' if ivp and hil else ''):>10}  "
+                         "x real time (ratio: bus-level / solve_ivp)")
+            digests = {get(f"hil/{d}/{rate}", n, "digest") for n in names}
+            if base is not None and len(digests) > 1:
+                lines.append(f"  !! {d} {rate} Hz: the frames differ between contenders")
+    lines.append("codec per message (us of CPU per call, best of 5; project = Encoder/Decoder "
+                 "with E2E and checks)")
+    codec = fig.get("codec", {})
+    for msg, r in codec.get(new, {}).items():
+        if not isinstance(r, dict):
+            continue
+        cells = (f"cantools {r['cantools_encode_us']:.2f}/{r['cantools_decode_us']:.2f}  "
+                 f"compiled {r.get('compiled_encode_us', 0):.2f}/"
+                 f"{r.get('compiled_decode_us', 0):.2f} "
+                 f"({r['cantools_encode_us'] / r['compiled_encode_us']:.1f}x/"
+                 f"{r['cantools_decode_us'] / r['compiled_decode_us']:.1f}x)")
+        if "project_encode_us" in r:
+            cells += f"  project {r['project_encode_us']:.2f}/{r['project_decode_us']:.2f}"
+            b = codec.get(base, {}).get(msg) if base else None
+            if b and "project_encode_us" in b:
+                cells += (f" (base {b['project_encode_us']:.2f}/{b['project_decode_us']:.2f})")
+        lines.append(f"  {msg:<19} enc/dec {cells}")
+    lines.append("start-up, --help (s)")
+    for cli in CLIS:
+        row(f"{cli} CPU", f"startup/{cli}", "cpu_s", "s")
+        row(f"{cli} wall", f"startup/{cli}", "wall_s", "s")
+    lines.append("run cost against run length (UDE, 1 kHz, frames kept as `gimbal-hil run`)")
+    for key in sorted((k for k in fig if k.startswith("duration/")),
+                      key=lambda k: float(k.split("/")[1])):
+        dur = key.split("/")[1]
+        row(f"{dur} s run, CPU", key, "cpu_s", "s")
+        row(f"{dur} s run, wall", key, "wall_s", "s")
+        row(f"{dur} s run, resident set growth", key, "rss_growth_mib", "MiB")
+    if "demo" in fig:
+        lines.append("make demo")
+        row("gimbal-hil compare --out, CPU", "demo", "cpu_s", "s")
+        row("gimbal-hil compare --out, wall", "demo", "wall_s", "s")
+    if "profile" in res:
+        lines.append("profile of a lockstep UDE run of this tree (py-spy; inclusive %, self %)")
+        for f, inc, own in res["profile"][:30]:
+            lines.append(f"  {inc:5.1f} {own:5.1f}  {f[:100]}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--base", default=None, metavar="REV",
+                    help="also measure this commit (git archive), interleaved")
+    ap.add_argument("--reps", type=int, default=None, help="repetitions (default 3)")
+    ap.add_argument("--quick", action="store_true", help="short runs, fewer repetitions")
+    ap.add_argument("--json", action="store_true", help="print one JSON object, no table")
+    ap.add_argument("--profile", action="store_true", help="add a py-spy profile of this tree")
+    ap.add_argument("--out", type=Path, default=None, help="also write the JSON here")
+    args = ap.parse_args(argv)
+    if args.reps is None:
+        args.reps = 3
+    res = run(args)
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(res, indent=1))
+    print(json.dumps(res, indent=1) if args.json else table(res))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

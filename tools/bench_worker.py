@@ -1,0 +1,367 @@
+"""One measurement of tools/bench.py, in a fresh process, printed as one JSON line.
+
+    python tools/bench_worker.py TASK [ARGS...]     (run by tools/bench.py, not by hand)
+
+The code measured is whatever `controller` / `plant_emulator` this interpreter imports
+(tools/bench.py points PYTHONPATH at the tree of each contender), so this file uses only
+what every measured version has (the base commit too) and looks for the rest.
+"""
+
+from __future__ import annotations
+
+import gc
+import json
+import math
+import resource
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]  # the tree this worker ships with (golden logs)
+DESIGN_NAMES = ("pd", "fl", "ude")
+
+
+def _design(name: str):
+    from controller.enums import Design
+
+    return {"pd": Design.PD, "fl": Design.FL, "ude": Design.UDE}[name]
+
+
+def _scenario(period_s: float, duration_s: float):
+    from controller.scenario import load_scenario
+
+    return replace(load_scenario("paper"), sample_period_s=period_s, duration_s=duration_s)
+
+
+def _configs(scenario):
+    """Loop and emulator as `gimbal-hil run --period P` builds them."""
+    from controller.loop_config import LoopConfig
+    from plant_emulator.plant.emulator import EmulatorConfig
+
+    period = scenario.sample_period_s
+    loop = LoopConfig(period_s=period, input_deadline_s=0.6 * period)
+    emu = EmulatorConfig(
+        period_s=period, actuation_delay_s=0.0002, torque_limit_nm=scenario.control.torque_limit_nm
+    )
+    return loop, emu
+
+
+def _percentiles_us(wall_ns: list[int], cpu_ns: list[int]) -> dict[str, float]:
+    """p50/p99 of the CPU time per call (this thread's: another process's load does not
+    count), and of the wall time."""
+    out: dict[str, float] = {"n": len(wall_ns)}
+    for prefix, samples in (("", cpu_ns), ("wall_", wall_ns)):
+        s = sorted(samples)
+        for p in (50, 99):
+            out[f"{prefix}p{p}_us"] = s[min(len(s) - 1, p * len(s) // 100)] / 1e3
+    return out
+
+
+def _timed(fn, *args) -> tuple[Any, float, float]:
+    """fn(*args), its wall time and this process's CPU time, s."""
+    c0, t0 = time.process_time(), time.perf_counter()
+    result = fn(*args)
+    return result, time.perf_counter() - t0, time.process_time() - c0
+
+
+def _frames_digest(frames) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    for m in frames:
+        h.update(m.arbitration_id.to_bytes(4, "little") + bytes(m.data))
+        h.update(repr(m.timestamp).encode())
+    return h.hexdigest()[:16]
+
+
+def _warm_up() -> None:
+    """A few cycles first: the DBC is parsed (and, where there is one, the codec compiled)
+    once per process; a run's figure is its cycles, not that."""
+    from plant_emulator.bench.harness import run_hil
+
+    sc = _scenario(0.001, 0.02)
+    loop, emu = _configs(sc)
+    run_hil(sc, _design("ude"), loop=loop, emulator=emu)
+
+
+# ------------------------------------------------------------------ tasks
+def task_hil(design: str, rate_hz: str, duration_s: str) -> dict[str, Any]:
+    """A lockstep bus-level run as `gimbal-hil run` does it: wall time, real-time factor."""
+    from plant_emulator.bench.harness import run_hil
+
+    sc = _scenario(1.0 / float(rate_hz), float(duration_s))
+    loop, emu = _configs(sc)
+    _warm_up()
+    gc.collect()
+    r, wall, cpu = _timed(lambda: run_hil(sc, _design(design), loop=loop, emulator=emu))
+    return {
+        "wall_s": wall,
+        "cpu_s": cpu,
+        "realtime_factor": sc.duration_s / cpu,
+        "wall_realtime_factor": sc.duration_s / wall,
+        "us_per_cycle": cpu / sc.cycles * 1e6,
+        "frames": len(r.frames),
+        "digest": _frames_digest(r.frames),
+        "state": r.final_state.name,
+    }
+
+
+def task_reference(design: str, rate_hz: str, duration_s: str) -> dict[str, Any]:
+    """The in-process reference simulation (no bus), as `gimbal-hil compare` runs it."""
+    from plant_emulator.bench.reference import simulate
+
+    sc = _scenario(1.0 / float(rate_hz), float(duration_s))
+    simulate(replace(sc, duration_s=0.02), _design(design))  # warm up
+    c0, t0 = time.process_time(), time.perf_counter()
+    simulate(sc, _design(design), actuation_delay_s=0.0002)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return {"wall_s": wall, "cpu_s": cpu, "realtime_factor": sc.duration_s / cpu}
+
+
+def task_ivp(design: str, rate_hz: str, duration_s: str) -> dict[str, Any]:
+    """The same closed loop without any bus, as a user would write it with scipy: the law
+    at every sample on the exact state, its torque held (zero-order) from t_k + 0.2 ms,
+    solve_ivp RK45 (default tolerances) over each piece of constant torque."""
+    import numpy as np
+    from scipy.integrate import solve_ivp
+
+    from controller.laws.common import Measurement
+    from controller.laws.design import make_law
+    from controller.model import joint_acceleration
+
+    sc = _scenario(1.0 / float(rate_hz), float(duration_s))
+    law = make_law(_design(design), sc.nominal, sc.control)
+    plant, dist = sc.plant, sc.disturbance
+    amp = np.array(dist.acceleration_amplitude_rad_s2())
+    omega = 2.0 * math.pi * dist.frequency_hz
+    delay, period = 0.0002, sc.sample_period_s
+
+    def rhs(t, y, torque):
+        qdd = joint_acceleration(plant, tuple(y[:3]), tuple(y[3:]), torque)
+        return np.concatenate((y[3:], np.asarray(qdd) + amp * math.sin(omega * t + dist.phase_rad)))
+
+    y = np.array(sc.initial_angle_rad + sc.initial_rate_rad_s, dtype=float)
+    state = law.initial_state()
+    applied = (0.0, 0.0, 0.0)
+    worst = 0.0
+    c0, t0 = time.process_time(), time.perf_counter()
+    for k in range(sc.cycles):
+        t = k * period
+        state, out = law.step(state, Measurement(tuple(y[:3]), tuple(y[3:])), period)
+        for a, b, torque in ((t, t + delay, applied), (t + delay, t + period, out.torque_nm)):
+            y = solve_ivp(rhs, (a, b), y, method="RK45", args=(torque,)).y[:, -1]
+        applied = out.torque_nm
+        if t >= 0.5 * sc.duration_s:
+            worst = max(worst, float(np.max(np.abs(y[:3]))))
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return {"wall_s": wall, "cpu_s": cpu, "realtime_factor": sc.duration_s / cpu,
+            "peak_late_deg": math.degrees(worst)}
+
+
+def task_law(design: str, samples: str) -> dict[str, Any]:
+    """The control law alone, per sample, on the states of a reference run."""
+    from controller.laws.common import Measurement
+    from controller.laws.design import make_law
+    from plant_emulator.bench.reference import simulate
+
+    n = int(samples)
+    sc = _scenario(0.001, n * 0.001)
+    trace = simulate(sc, _design(design))
+    law = make_law(_design(design), sc.nominal, sc.control)
+    meas = [
+        Measurement(tuple(map(float, a)), tuple(map(float, r)))
+        for a, r in zip(trace.angle_rad, trace.rate_rad_s, strict=True)
+    ]
+    state = law.initial_state()
+    step = law.step
+    clock, cpu = time.perf_counter_ns, time.thread_time_ns
+    wall_ns, cpu_ns = [], []
+    gc.collect()
+    gc.freeze()
+    for m in meas:
+        c0, t0 = cpu(), clock()
+        state, _ = step(state, m, 0.001)
+        t1, c1 = clock(), cpu()
+        wall_ns.append(t1 - t0)
+        cpu_ns.append(c1 - c0)
+    return _percentiles_us(wall_ns[10:], cpu_ns[10:])
+
+
+def task_node(design: str, cycles: str, interface: str) -> dict[str, Any]:
+    """The controller's whole node cycle (SYNC out, decode 3 feedback frames and the IMU,
+    law, torque and status out; no recorder), fed the inputs of a recorded lockstep run by
+    a peer whose own time is taken out."""
+    import can
+
+    from controller.clock import LockstepClock
+    from controller.codec import SYNC, frame_id
+    from controller.enums import Design
+    from controller.laws.design import make_law
+    from plant_emulator.bench.harness import run_hil
+    from plant_emulator.replay.peer import ReplayPeer
+
+    n = int(cycles)
+    sc = _scenario(0.001, n * 0.001)
+    loop, emu = _configs(sc)
+    run = run_hil(sc, _design(design), loop=loop, emulator=emu)
+    sync_id = frame_id(SYNC)
+    inputs: dict[int, list] = {}
+    k = -1
+    for m in run.frames:
+        if m.arbitration_id == sync_id and not m.is_rx:
+            k += 1
+        elif m.is_rx and k >= 0:
+            inputs.setdefault(k, []).append(m)
+    channel = f"bench-node-{design}"
+    kwargs = {"preserve_timestamps": True}
+    ctrl_bus = can.Bus(interface=interface, channel=channel, **kwargs)
+    peer_bus = can.Bus(interface=interface, channel=channel, **kwargs)
+    peer = ReplayPeer(peer_bus, inputs, list(range(n)))
+    clock_ns, cpu_clock = time.perf_counter_ns, time.thread_time_ns
+    peer_ns = [0, 0]
+
+    def timed_poll() -> bool:
+        c0, t0 = cpu_clock(), clock_ns()
+        sent = peer.poll()
+        t1, c1 = clock_ns(), cpu_clock()
+        peer_ns[0] += t1 - t0
+        peer_ns[1] += c1 - c0
+        return sent
+
+    from controller.runtime import ControllerNode
+
+    laws = {d: make_law(d, sc.nominal, sc.control) for d in Design}
+    clock = LockstepClock()
+    node = ControllerNode(ctrl_bus, laws, _design(design), loop, clock, peer_poll=timed_poll)
+    wall_ns, cpu_ns = [], []
+    gc.collect()
+    gc.freeze()
+    try:
+        for k in range(n):
+            clock.sleep_until(k * loop.period_s)
+            peer_ns[0] = peer_ns[1] = 0
+            c0, t0 = cpu_clock(), clock_ns()
+            node.run_cycle(k)
+            t1, c1 = clock_ns(), cpu_clock()
+            wall_ns.append(t1 - t0 - peer_ns[0])
+            cpu_ns.append(c1 - c0 - peer_ns[1])
+    finally:
+        ctrl_bus.shutdown()
+        peer_bus.shutdown()
+    res = _percentiles_us(wall_ns[20:], cpu_ns[20:])
+    res["state"] = node.state.name
+    return res
+
+
+def task_codec(number: str) -> dict[str, Any]:
+    """Per message: cantools and (where this tree has one) the compiled codec on raw values
+    (encode raw -> bytes, decode bytes -> raw); the project codec on samples (Encoder.encode
+    sample -> frame with E2E, Decoder.decode frame -> sample with checks)."""
+    import timeit
+
+    from controller import codec
+    from plant_emulator.log_io import read_log
+
+    reps = int(number)
+    db = codec.load_database()
+    try:
+        from controller import wire_compiled
+
+        compiled = wire_compiled.compile_database(db.messages)
+    except ImportError:
+        compiled = None
+    frames: dict[int, Any] = {}
+    for path in sorted((ROOT / "tests" / "data").glob("golden_*.asc")):
+        for f in read_log(path).frames:
+            frames.setdefault(f.msg.arbitration_id, f.msg)
+    def us(fn) -> float:  # CPU time per call, the best of 5 (timeit's advice)
+        timer = timeit.Timer(fn, timer=time.process_time)
+        return min(timer.repeat(repeat=5, number=reps)) / reps * 1e6
+
+    out: dict[str, Any] = {}
+    for msg in db.messages:
+        frame = frames.get(msg.frame_id)
+        if frame is None:
+            continue
+        data = bytes(frame.data)
+        raw = dict(msg.decode(data, decode_choices=False, scaling=False))
+        row = {
+            "cantools_encode_us": us(lambda m=msg, r=raw: m.encode(r, scaling=False,
+                                                                  padding=False, strict=False)),
+            "cantools_decode_us": us(lambda m=msg, d=data: m.decode(d, decode_choices=False,
+                                                                   scaling=False)),
+        }
+        if compiled is not None:
+            c = compiled[msg.name]
+            row["compiled_encode_us"] = us(lambda c=c, r=raw: c.encode(r))
+            row["compiled_decode_us"] = us(lambda c=c, d=data: c.decode(d))
+        decoder = codec.Decoder()
+        result = decoder.decode(frame)
+        if isinstance(result, codec.Decoded):
+            encoder = codec.Encoder()
+            sample = result.sample
+            row["project_encode_us"] = us(lambda e=encoder, s=sample: e.encode(s))
+
+            def decode_once(dec=decoder, fr=frame):
+                dec.reset_counters()
+                return dec.decode(fr)
+
+            row["project_decode_us"] = us(decode_once)
+        out[msg.name] = row
+    return out
+
+
+def task_duration(duration_s: str) -> dict[str, Any]:
+    """A UDE run of `duration_s` as `gimbal-hil run` does it (frames kept in memory, as the
+    run report needs them): wall time and how much the resident set grew."""
+    from plant_emulator.bench.harness import run_hil
+
+    sc = _scenario(0.001, float(duration_s))
+    loop, emu = _configs(sc)
+    _warm_up()
+    gc.collect()
+    rss0 = _rss_mib()
+    peak0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    r, wall, cpu = _timed(lambda: run_hil(sc, _design("ude"), loop=loop, emulator=emu))
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    return {
+        "wall_s": wall,
+        "cpu_s": cpu,
+        "realtime_factor": sc.duration_s / cpu,
+        "rss_growth_mib": _rss_mib() - rss0,
+        "peak_growth_mib": peak - peak0,
+        "frames": len(r.frames),
+    }
+
+
+def _rss_mib() -> float:
+    with open("/proc/self/statm") as fh:
+        pages = int(fh.read().split()[1])
+    return pages * resource.getpagesize() / 2**20
+
+
+TASKS = {
+    "hil": task_hil,
+    "reference": task_reference,
+    "ivp": task_ivp,
+    "law": task_law,
+    "node": task_node,
+    "codec": task_codec,
+    "duration": task_duration,
+}
+
+
+def main(argv: list[str]) -> int:
+    task, *args = argv
+    result = TASKS[task](*args)
+    import controller
+
+    result["_tree"] = str(Path(controller.__file__).resolve().parents[1])
+    print(json.dumps(result))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
