@@ -1,0 +1,72 @@
+"""tools/bench.py's bookkeeping (no timing is asserted anywhere: these check the medians,
+the ratios and the worker's contract on made-up and tiny inputs)."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+_spec = importlib.util.spec_from_file_location("bench", ROOT / "tools" / "bench.py")
+bench = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(bench)
+
+
+def _machine():
+    return {"date": "d", "tree": "t", "implementation": "CPython", "python": "3.11",
+            "cpu": "cpu", "cores": 2, "load_average_start": (1.0, 1.0, 1.0),
+            "load_average_end": (2.0, 2.0, 2.0)}
+
+
+def test_aggregate_takes_medians_and_keeps_agreeing_digests():
+    samples = {
+        "hil/ude/1000": {
+            "base": [{"realtime_factor": r, "digest": "abc"} for r in (1.0, 3.0, 2.0)],
+            "new": [{"realtime_factor": r, "digest": "abc"} for r in (9.0, 4.0, 5.0)],
+        },
+        "codec": {"new": [{"SYNC": {"x": 1.0}}, {"SYNC": {"x": 3.0}}, {"SYNC": {"x": 2.0}}]},
+        "odd": {"new": [{"digest": "a"}, {"digest": "b"}]},
+    }
+    agg = bench.aggregate(samples)
+    assert agg["hil/ude/1000"]["base"]["realtime_factor"] == 2.0
+    assert agg["hil/ude/1000"]["new"] == {"realtime_factor": 5.0, "digest": "abc", "runs": 3}
+    assert agg["codec"]["new"]["SYNC"] == {"x": 2.0}
+    assert agg["odd"]["new"]["digest"] == ["a", "b"]  # disagreement is shown, not hidden
+
+
+def test_table_puts_the_speed_up_beside_the_figures():
+    figures = {
+        "law/ude": {"base": {"p50_us": 8.0, "p99_us": 20.0}, "new": {"p50_us": 4.0,
+                                                                      "p99_us": 10.0}},
+        "hil/ude/1000": {"base": {"realtime_factor": 2.0, "digest": "x"},
+                         "new": {"realtime_factor": 6.0, "digest": "y"}},
+        "ivp/ude/1000": {"new": {"realtime_factor": 3.0}},
+    }
+    res = {"machine": _machine(), "figures": figures, "contenders": ["base", "new"],
+           "reps": 3, "quick": True, "hil_seconds": 0.5}
+    text = bench.table(res)
+    law = next(line for line in text.splitlines() if "ude law only p50" in line)
+    assert law.split()[-4:] == ["8", "4", "2.00x", "us"]  # base, new, lower is better
+    hil = next(line for line in text.splitlines() if "ude 1 kHz bus-level" in line)
+    assert "3.00x" in hil  # higher is better: new / base
+    ivp = next(line for line in text.splitlines() if "solve_ivp" in line and "ude 1" in line)
+    assert "2.00x" in ivp  # bus-level 6 against solve_ivp 3
+    assert "frames differ" in text  # digests x != y
+
+
+@pytest.mark.slow
+def test_worker_reports_a_run_of_this_tree():
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "tools" / "bench_worker.py"), "hil", "pd", "1000", "0.05"],
+        cwd=ROOT, capture_output=True, text=True, check=True,
+    )
+    result = json.loads(out.stdout.strip().splitlines()[-1])
+    assert result["state"] == "ACTIVE" and result["frames"] > 250
+    assert result["_tree"] == str(ROOT)
+    assert result["cpu_s"] > 0 and result["realtime_factor"] > 0
