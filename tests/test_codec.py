@@ -1,10 +1,12 @@
-"""Codec: golden bytes, round trips, clamping, non-finite values, decoder checks."""
+"""Codec: golden bytes, round trips, clamping, non-finite values, decoder checks (wire v2)."""
 
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import can
+import cantools
 import pytest
 from crccheck.crc import Crc8Autosar
 from hypothesis import given, settings
@@ -13,14 +15,18 @@ from hypothesis import strategies as st
 from controller import codec, e2e
 from controller.codec import (
     AxisFeedback,
+    ControllerCounters,
     ControllerFault,
     ControllerStatus,
+    ControllerWarning,
     Decoded,
     Decoder,
     DriveFault,
     DriveStatus,
     Encoder,
-    OperatorCommand,
+    Identity,
+    OperatorAuth,
+    OperatorSetpoint,
     Rejection,
     RejectReason,
     Sync,
@@ -32,29 +38,36 @@ from controller.codec import (
     frame_id,
     make_frame,
 )
-from controller.enums import Axis, Design, DriveState, LifecycleState
+from controller.enums import Axis, Design, DriveState, LifecycleState, OperatorCommandKind
 from controller.errors import CodecError
 
 PI = math.pi
+DBC = Path(__file__).resolve().parents[1] / "dbc" / "gimbal.dbc"
 
-# (sample, alive counter, message, expected payload) -- bytes computed once and checked by
-# hand against the DBC layout (see test_golden_by_hand); written out literally.
+# (sample, alive counter, message, expected payload) -- written out literally; every payload
+# is re-derived below by an implementation independent of the codec (test_golden_independent)
+# and the interesting ones by hand (test_golden_by_hand).  TORQUE_CMD and AXIS_FB_* carry
+# the implicit cycle freshness in their CRC, so their cycles have non-zero high bytes.
 GOLDEN = [
     (Sync(counter=0xA5), 0, "SYNC", "a5"),
-    (TorqueCommand(counter=0x2B, torque_nm=(100.0, -2.0, 65534.0)), 0, "TORQUE_CMD",
-     "b5 0b 32 00 ff ff ff 7f"),
-    (AxisFeedback(Axis.PHI, 0.5, -1.25, 17, True, True, False), 0, "AXIS_FB_PHI",
-     "34 b0 88 0a 8b 82 e5 f9"),
-    (AxisFeedback(Axis.PSI, -3.0, 20.0, 0xFF, False, True, True), 7, "AXIS_FB_PSI",
-     "aa e7 7f c0 bd 10 a8 61"),
-    (AxisFeedback(Axis.THETA, 1.5e-6, -1e-4, 0, True, False, False), 15, "AXIS_FB_THETA",
-     "45 1f 80 00 00 e0 ff ff"),
+    (TorqueCommand(cycle=0x12342B, torque_nm=(100.0, -2.0, 65534.0)), 0, "TORQUE_CMD",
+     "a5 0b 32 00 ff ff ff 7f"),
+    (AxisFeedback(Axis.PHI, 0.5, -1.25, 0x000111, True, True, False), 0, "AXIS_FB_PHI",
+     "a6 b0 88 0a 8b 82 e5 f9"),
+    (AxisFeedback(Axis.PSI, -3.0, 20.0, 0xABCDFF, False, True, True), 7, "AXIS_FB_PSI",
+     "2d e7 7f c0 bd 10 a8 61"),
+    (AxisFeedback(Axis.THETA, 1.5e-6, -1e-4, 0xFFFF00, True, False, False), 15, "AXIS_FB_THETA",
+     "ab 1f 80 00 00 e0 ff ff"),
     (VehicleRates(0.1, -0.2, 3.2767), 1, "VEHICLE_RATES", "82 01 e8 03 30 f8 ff 7f"),
-    (OperatorCommand(True, False, True, Design.UDE, (0.1, -0.2, 1.6383)), 2, "OPERATOR_CMD",
-     "9e 52 d1 07 30 f8 ff 1f"),
-    (ControllerStatus(LifecycleState.ACTIVE, Design.UDE,
-                      ControllerFault.OVERRUN | ControllerFault.FEEDBACK_TIMEOUT, 123456, 7),
-     3, "CTRL_STATUS", "42 a3 09 40 e2 01 07 00"),
+    (OperatorSetpoint((0.1, -0.2, 1.6383)), 2, "OPERATOR_SETPOINT", "1e 02 d0 07 30 f8 ff 1f"),
+    (OperatorAuth(OperatorCommandKind.SELECT_DESIGN, Design.UDE2, 0x123456, 0xDEADBEEF), 0,
+     "OPERATOR_AUTH", "34 56 34 12 ef be ad de"),
+    (ControllerStatus(LifecycleState.ACTIVE, Design.UDE2,
+                      ControllerFault.OVERRUN | ControllerFault.FEEDBACK_TIMEOUT
+                      | ControllerFault.CONFIG,
+                      ControllerWarning.TORQUE_SATURATED | ControllerWarning.SAMPLE_HELD, 123456),
+     3, "CTRL_STATUS", "bc e3 09 10 82 40 e2 01"),
+    (ControllerCounters(5, (1, 0xFFFF, 0x1234)), 9, "CTRL_COUNTERS", "36 59 01 00 ff ff 34 12"),
     (DriveStatus(Axis.PHI, DriveState.ENABLED, 0, 200.0), 4, "DRIVE_STATUS_PHI",
      "3b 14 00 64 00"),
     (DriveStatus(Axis.PSI, DriveState.FAULT, DriveFault.WATCHDOG | DriveFault.ENCODER, -65534.0),
@@ -62,20 +75,77 @@ GOLDEN = [
     (DriveStatus(Axis.THETA, DriveState.DISABLED, 0, 0.0), 6, "DRIVE_STATUS_THETA",
      "52 06 00 00 00"),
     (UdeTelemetry((1.5, -2.25, 300.0)), 8, "UDE_TELEMETRY", "15 08 96 00 1f ff 30 75"),
+    (Identity("CTRL", 2, 0x89ABCDEF), 10, "IDENTITY_CTRL", "a1 0a 02 ef cd ab 89"),
+    (Identity("DRV_PHI", 2, 0), 11, "IDENTITY_DRV_PHI", "98 0b 02 00 00 00 00"),
+    (Identity("DRV_PSI", 2, 0xFFFFFFFF), 12, "IDENTITY_DRV_PSI", "f3 0c 02 ff ff ff ff"),
+    (Identity("DRV_THETA", 255, 1), 13, "IDENTITY_DRV_THETA", "53 0d ff 01 00 00 00"),
+    (Identity("OPER", 0, 0x01020304), 14, "IDENTITY_OPER", "a2 0e 00 04 03 02 01"),
     (TruthAngles((0.1, -PI, PI)), 0, "TRUTH_ANGLES", "35 82 40 ac 00 7a ea 3f"),
     (TruthDisturbance((1.0, -2.0, 327.67)), 0, "TRUTH_DISTURBANCE", "64 00 38 ff ff 7f"),
 ]
 
+# The same frames described by DBC signal values only (physical units, as cantools takes
+# them), with the alive counter and, for the Cycle24 messages, the cycle k.
+INDEPENDENT = {
+    "SYNC": ({"SyncCounter": 0xA5}, 0, None),
+    "TORQUE_CMD": ({"TorquePhi": 100, "TorquePsi": -2, "TorqueTheta": 65534}, 0xB, 0x12342B),
+    "AXIS_FB_PHI": ({"Angle": 0.5, "Rate": -1.25, "SyncCounter": 0x11, "EncoderValid": 1,
+                     "DriveEnabled": 1, "DriveFault": 0}, 0, 0x000111),
+    "AXIS_FB_PSI": ({"Angle": -3.0, "Rate": 20.0, "SyncCounter": 0xFF, "EncoderValid": 0,
+                     "DriveEnabled": 1, "DriveFault": 1}, 7, 0xABCDFF),
+    "AXIS_FB_THETA": ({"Angle": 1.5e-6, "Rate": -1e-4, "SyncCounter": 0, "EncoderValid": 1,
+                       "DriveEnabled": 0, "DriveFault": 0}, 15, 0xFFFF00),
+    "VEHICLE_RATES": ({"RateP": 0.1, "RateQ": -0.2, "RateR": 3.2767}, 1, None),
+    "OPERATOR_SETPOINT": ({"SetpointPhi": 0.1, "SetpointPsi": -0.2, "SetpointTheta": 1.6383},
+                          2, None),
+    "OPERATOR_AUTH": ({"Command": 4, "Design": 3, "FreshnessLow": 0x123456, "Mac": 0xDEADBEEF},
+                      0, None),
+    "CTRL_STATUS": ({"LifecycleState": 2, "ActiveDesign": 3, "FaultBits": 0x1009,
+                     "WarningBits": 0x82, "CycleCount": 123456}, 3, None),
+    "CTRL_COUNTERS": ({"CounterGroup": 5, "Count0": 1, "Count1": 0xFFFF, "Count2": 0x1234}, 9,
+                      None),
+    "DRIVE_STATUS_PHI": ({"DriveState": 1, "FaultBits": 0, "AppliedTorque": 200}, 4, None),
+    "DRIVE_STATUS_PSI": ({"DriveState": 2, "FaultBits": 9, "AppliedTorque": -65534}, 5, None),
+    "DRIVE_STATUS_THETA": ({"DriveState": 0, "FaultBits": 0, "AppliedTorque": 0}, 6, None),
+    "UDE_TELEMETRY": ({"DHatPhi": 1.5, "DHatPsi": -2.25, "DHatTheta": 300.0}, 8, None),
+    "IDENTITY_CTRL": ({"ProtocolVersion": 2, "WireHash": 0x89ABCDEF}, 10, None),
+    "IDENTITY_DRV_PHI": ({"ProtocolVersion": 2, "WireHash": 0}, 11, None),
+    "IDENTITY_DRV_PSI": ({"ProtocolVersion": 2, "WireHash": 0xFFFFFFFF}, 12, None),
+    "IDENTITY_DRV_THETA": ({"ProtocolVersion": 255, "WireHash": 1}, 13, None),
+    "IDENTITY_OPER": ({"ProtocolVersion": 0, "WireHash": 0x01020304}, 14, None),
+    "TRUTH_ANGLES": ({"TrueAnglePhi": 0.1, "TrueAnglePsi": -PI, "TrueAngleTheta": PI}, 0, None),
+    "TRUTH_DISTURBANCE": ({"TrueDistPhi": 1.0, "TrueDistPsi": -2.0, "TrueDistTheta": 327.67}, 0,
+                          None),
+}
+
 IDS = {
     "SYNC": 0x080, "TORQUE_CMD": 0x100, "AXIS_FB_PHI": 0x110, "AXIS_FB_PSI": 0x111,
-    "AXIS_FB_THETA": 0x112, "VEHICLE_RATES": 0x120, "OPERATOR_CMD": 0x180, "CTRL_STATUS": 0x240,
+    "AXIS_FB_THETA": 0x112, "VEHICLE_RATES": 0x120, "OPERATOR_SETPOINT": 0x180,
+    "OPERATOR_AUTH": 0x181, "CTRL_STATUS": 0x240, "CTRL_COUNTERS": 0x241,
     "DRIVE_STATUS_PHI": 0x250, "DRIVE_STATUS_PSI": 0x251, "DRIVE_STATUS_THETA": 0x252,
-    "UDE_TELEMETRY": 0x360, "TRUTH_ANGLES": 0x700, "TRUTH_DISTURBANCE": 0x701,
+    "UDE_TELEMETRY": 0x360,
+    # the DBC has BO_ 1680..1684 = 0x690..0x694 (the brief says 0x680..0x684: see the report)
+    "IDENTITY_CTRL": 0x690, "IDENTITY_DRV_PHI": 0x691, "IDENTITY_DRV_PSI": 0x692,
+    "IDENTITY_DRV_THETA": 0x693, "IDENTITY_OPER": 0x694,
+    "TRUTH_ANGLES": 0x700, "TRUTH_DISTURBANCE": 0x701,
 }
+CYCLE24 = {"TORQUE_CMD", "AXIS_FB_PHI", "AXIS_FB_PSI", "AXIS_FB_THETA"}
+
+
+def _decoder_at(cycle: int) -> Decoder:
+    """A decoder whose own cycle is ``cycle`` (the time master's view: it never follows)."""
+    dec = Decoder(follow_bus=False)
+    dec.cycle = cycle
+    return dec
+
+
+def _cycle_of(sample) -> int:
+    return sample.cycle if isinstance(sample, (TorqueCommand, AxisFeedback)) else 0
 
 
 def test_golden_covers_every_message():
-    assert {g[2] for g in GOLDEN} == set(codec.MESSAGE_NAMES) == set(IDS)
+    assert {g[2] for g in GOLDEN} == set(codec.MESSAGE_NAMES) == set(IDS) == set(INDEPENDENT)
+    assert {n for n in IDS if codec.is_protected(n) and codec.has_cycle_freshness(n)} == CYCLE24
 
 
 @pytest.mark.parametrize(("sample", "counter", "name", "payload"), GOLDEN,
@@ -92,41 +162,96 @@ def test_golden_bytes(sample, counter, name, payload):
     assert codec.message_name_of(sample) == name
 
 
+# --- an implementation of the wire format independent of the codec ------------------------
+
+_INDEPENDENT_DB = cantools.database.load_file(str(DBC), database_format="dbc", strict=True)
+
+
+def _dbc_attr(msg, name):
+    attrs = msg.dbc.attributes
+    if name in attrs:
+        value, definition = attrs[name].value, attrs[name].definition
+    else:
+        definition = _INDEPENDENT_DB.dbc.attribute_definitions[name]
+        value = definition.default_value
+    if definition.type_name == "ENUM" and isinstance(value, int):
+        return definition.choices[value]
+    return value
+
+
+def independent_frame(name: str, signals: dict, counter: int, cycle: int | None) -> bytes:
+    """cantools' own (scaled, strict) encoding, then E2E profile 2 by crccheck: CRC-8/AUTOSAR
+    over data[1:] + the data ID the counter selects (from the DBC attribute text) + the 3
+    little-endian bytes of the cycle k for E2EFreshness = Cycle24 messages."""
+    msg = _INDEPENDENT_DB.get_message_by_name(name)
+    protected = _dbc_attr(msg, "E2EProfile") == "Profile2"
+    values = dict(signals)
+    if protected:
+        values.update({"CRC": 0, "AliveCounter": counter})
+    data = bytearray(msg.encode(values, scaling=True, strict=True))
+    if protected:
+        ids = [int(x, 16) for x in _dbc_attr(msg, "E2EDataIDs").split(",")]
+        fresh = b""
+        if _dbc_attr(msg, "E2EFreshness") == "Cycle24":
+            assert cycle is not None
+            fresh = (cycle % (1 << 24)).to_bytes(3, "little")
+        data[0] = Crc8Autosar.calc(bytes(data[1:]) + bytes([ids[counter]]) + fresh)
+    return bytes(data)
+
+
+@pytest.mark.parametrize(("sample", "counter", "name", "payload"), GOLDEN,
+                         ids=[g[2] for g in GOLDEN])
+def test_golden_independent(sample, counter, name, payload):
+    signals, alive, cycle = INDEPENDENT[name]
+    assert independent_frame(name, signals, alive, cycle) == bytes.fromhex(payload)
+    if name in CYCLE24:  # the freshness is in the CRC: another cycle, another CRC byte
+        other = independent_frame(name, signals, alive, cycle + 256)
+        assert other[1:] == bytes.fromhex(payload)[1:] and other[0] != bytes.fromhex(payload)[0]
+
+
 @pytest.mark.parametrize(("sample", "counter", "name", "payload"), GOLDEN,
                          ids=[g[2] for g in GOLDEN])
 def test_golden_decodes(sample, counter, name, payload):
     frame = can.Message(arbitration_id=IDS[name], is_extended_id=False,
                         data=bytes.fromhex(payload), timestamp=3.0)
-    result = Decoder().decode(frame)
+    result = _decoder_at(_cycle_of(sample)).decode(frame)
     assert isinstance(result, Decoded), result
     assert result.timestamp_s == 3.0 and result.counter_gap == 0
     got = result.sample
     assert type(got) is type(sample)
-    if isinstance(sample, TorqueCommand):
-        assert got.counter == sample.counter % 16
     for field in sample.__slots__:
-        if field == "counter" and isinstance(sample, TorqueCommand):
-            continue
         want, have = getattr(sample, field), getattr(got, field)
         if isinstance(want, tuple):
             assert have == pytest.approx(want, abs=2e-6), field
         elif isinstance(want, float):
             assert have == pytest.approx(want, abs=1e-6), field
         else:
-            assert have == want, field
+            assert have == want, field  # cycle included: the decoder rebuilt k in full
 
 
 def test_golden_by_hand():
     # TORQUE_CMD: raw 50 = 0x0032, -1 = 0xFFFF, 32767 = 0x7FFF little endian; counter
-    # 0x2B mod 16 = 0xB; data ID = 0x00 ^ L(1) ^ L(2) ^ L(8) = 0xA0 ^ 0x82 ^ 0xF5 = 0xD7.
+    # 0x12342B mod 16 = 0xB; data ID = 0x00 ^ L(1) ^ L(2) ^ L(8) = 0xA0 ^ 0x82 ^ 0xF5 = 0xD7;
+    # freshness = k as 3 bytes little endian = 2B 34 12.
     body = bytes.fromhex("0b 32 00 ff ff ff 7f")
-    assert Crc8Autosar.calc(body + bytes([0xD7])) == 0xB5
+    assert Crc8Autosar.calc(body + bytes([0xD7]) + bytes.fromhex("2b 34 12")) == 0xA5
+    assert Crc8Autosar.calc(body + bytes([0xD7])) != 0xA5  # v1 (no freshness) differs
     # AXIS_FB_THETA: counter 15 | EncoderValid (bit 12) = 0x1F; SyncCounter 0; angle raw 1 at
-    # bit 23 -> byte 2 = 0x80; rate raw -1 (19 ones) from bit 45 -> 0xE0 0xFF 0xFF.
-    assert bytes.fromhex(GOLDEN[4][3])[1:] == bytes([0x1F, 0x80, 0x00, 0x00, 0xE0, 0xFF, 0xFF])
+    # bit 23 -> byte 2 = 0x80; rate raw -1 (19 ones) from bit 45 -> 0xE0 0xFF 0xFF; data ID
+    # of counter 15 = 0x12 ^ 0xA0 ^ 0x82 ^ 0x47 ^ 0xF5 = 0x82; freshness 00 FF FF.
+    theta = bytes.fromhex(GOLDEN[4][3])
+    assert theta[1:] == bytes([0x1F, 0x80, 0x00, 0x00, 0xE0, 0xFF, 0xFF])
+    assert Crc8Autosar.calc(theta[1:] + bytes([0x82]) + bytes.fromhex("00 ff ff")) == theta[0]
+    # OPERATOR_AUTH (no CRC): Command 4 | Design 3 << 4 = 0x34; FreshnessLow 56 34 12; Mac LE.
+    assert bytes.fromhex(GOLDEN[7][3]) == bytes([0x34, 0x56, 0x34, 0x12, 0xEF, 0xBE, 0xAD, 0xDE])
+    # CTRL_STATUS: counter 3 | ACTIVE (2) << 4 | UDE2 (3) << 6 = 0xE3; FaultBits 0x1009 LE;
+    # WarningBits 0x82; CycleCount 123456 = 0x01E240 LE.
+    assert bytes.fromhex(GOLDEN[8][3])[1:] == bytes([0xE3, 0x09, 0x10, 0x82, 0x40, 0xE2, 0x01])
     # DRIVE_STATUS_PSI: counter 5 | state FAULT (2) << 4 = 0x25; faults 0x09; -65534/2 = -32767.
-    assert bytes.fromhex(GOLDEN[9][3])[1:] == bytes([0x25, 0x09]) + (-32767).to_bytes(
+    assert bytes.fromhex(GOLDEN[11][3])[1:] == bytes([0x25, 0x09]) + (-32767).to_bytes(
         2, "little", signed=True)
+    # IDENTITY_CTRL: counter 10; version 2 in byte 2; hash LE in bytes 3..6.
+    assert bytes.fromhex(GOLDEN[14][3])[1:] == bytes([0x0A, 0x02, 0xEF, 0xCD, 0xAB, 0x89])
 
 
 # --- round trips ---------------------------------------------------------------------
@@ -135,7 +260,7 @@ def test_golden_by_hand():
 def _roundtrip(sample):
     enc = make_frame(sample, 0)
     assert enc.clamped == ()
-    res = Decoder().decode(enc.message)
+    res = _decoder_at(_cycle_of(sample)).decode(enc.message)
     assert isinstance(res, Decoded), res
     return res.sample
 
@@ -144,22 +269,25 @@ def finite(lo, hi):
     return st.floats(min_value=lo, max_value=hi, allow_nan=False, allow_infinity=False)
 
 
+CYCLES = st.integers(0, 2**24 - 1)
+
+
 @settings(max_examples=150, deadline=None)
 @given(st.sampled_from(list(Axis)), finite(-3.141594, 3.141594), finite(-26.2143, 26.2143),
-       st.integers(0, 255), st.booleans(), st.booleans(), st.booleans())
-def test_axis_feedback_roundtrip(axis, angle, rate, sync, ev, de, df):
-    got = _roundtrip(AxisFeedback(axis, angle, rate, sync, ev, de, df))
-    assert got.axis is axis and got.sync_counter == sync
+       CYCLES, st.booleans(), st.booleans(), st.booleans())
+def test_axis_feedback_roundtrip(axis, angle, rate, cycle, ev, de, df):
+    got = _roundtrip(AxisFeedback(axis, angle, rate, cycle, ev, de, df))
+    assert got.axis is axis and got.cycle == cycle
     assert (got.encoder_valid, got.drive_enabled, got.drive_fault) == (ev, de, df)
     assert abs(got.angle_rad - angle) <= 0.75e-6 + 1e-12
     assert abs(got.rate_rad_s - rate) <= 0.5e-4 + 1e-12
 
 
 @settings(max_examples=100, deadline=None)
-@given(st.integers(0, 255), st.tuples(*[finite(-65534, 65534)] * 3))
-def test_torque_roundtrip(counter, torque):
-    got = _roundtrip(TorqueCommand(counter, torque))
-    assert got.counter == counter % 16
+@given(CYCLES, st.tuples(*[finite(-65534, 65534)] * 3))
+def test_torque_roundtrip(cycle, torque):
+    got = _roundtrip(TorqueCommand(cycle, torque))
+    assert got.cycle == cycle
     assert all(abs(a - b) <= 1.0 for a, b in zip(got.torque_nm, torque, strict=True))
 
 
@@ -173,10 +301,17 @@ def test_vehicle_rates_roundtrip(pqr):
 
 @settings(max_examples=100, deadline=None)
 @given(st.sampled_from(list(LifecycleState)), st.sampled_from(list(Design)),
-       st.integers(0, 255), st.integers(0, 2**24 - 1), st.integers(0, 2**16 - 1))
-def test_controller_status_roundtrip(state, design, faults, cycles, overruns):
-    got = _roundtrip(ControllerStatus(state, design, faults, cycles, overruns))
-    assert got == ControllerStatus(state, design, faults, cycles, overruns)
+       st.integers(0, 2**16 - 1), st.integers(0, 255), CYCLES)
+def test_controller_status_roundtrip(state, design, faults, warnings, cycles):
+    got = _roundtrip(ControllerStatus(state, design, faults, warnings, cycles))
+    assert got == ControllerStatus(state, design, faults, warnings, cycles)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.integers(0, len(codec.COUNTER_GROUPS) - 1),
+       st.tuples(*[st.integers(0, 2**16 - 1)] * 3))
+def test_controller_counters_roundtrip(group, counts):
+    assert _roundtrip(ControllerCounters(group, counts)) == ControllerCounters(group, counts)
 
 
 @settings(max_examples=100, deadline=None)
@@ -205,12 +340,25 @@ def test_truth_angles_roundtrip(a):
 
 
 @settings(max_examples=100, deadline=None)
-@given(st.booleans(), st.booleans(), st.booleans(), st.sampled_from(list(Design)),
-       st.tuples(*[finite(-1.6383, 1.6383)] * 3))
-def test_operator_roundtrip(arm, disarm, clear, design, sp):
-    got = _roundtrip(OperatorCommand(arm, disarm, clear, design, sp))
-    assert (got.arm, got.disarm, got.clear_faults, got.design) == (arm, disarm, clear, design)
+@given(st.tuples(*[finite(-1.6383, 1.6383)] * 3))
+def test_operator_setpoint_roundtrip(sp):
+    got = _roundtrip(OperatorSetpoint(sp))
     assert all(abs(x - y) <= 0.5e-4 + 1e-12 for x, y in zip(got.setpoint_rad, sp, strict=True))
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.sampled_from(list(OperatorCommandKind)), st.sampled_from(list(Design)), CYCLES,
+       st.integers(0, 2**32 - 1))
+def test_operator_auth_roundtrip(command, design, fresh, mac):
+    got = _roundtrip(OperatorAuth(command, design, fresh, mac))
+    assert got == OperatorAuth(command, design, fresh, mac)
+    assert type(got.command) is OperatorCommandKind and type(got.design) is Design
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.sampled_from(sorted(codec.IDENTITY)), st.integers(0, 255), st.integers(0, 2**32 - 1))
+def test_identity_roundtrip(node, version, wire_hash):
+    assert _roundtrip(Identity(node, version, wire_hash)) == Identity(node, version, wire_hash)
 
 
 # --- limits, clamping, non-finite ------------------------------------------------------
@@ -228,8 +376,8 @@ LIMITS = [
      lambda s: s.applied_torque_nm),
     (lambda v: UdeTelemetry((0.0, 0.0, v)), "DHatTheta", 327.67, 0.01,
      lambda s: s.d_hat_rad_s2[2]),
-    (lambda v: OperatorCommand(False, False, False, Design.PD, (0.0, v, 0.0)), "SetpointPsi",
-     1.6383, 1e-4, lambda s: s.setpoint_rad[1]),
+    (lambda v: OperatorSetpoint((0.0, v, 0.0)), "SetpointPsi", 1.6383, 1e-4,
+     lambda s: s.setpoint_rad[1]),
     (lambda v: TruthAngles((v, 0.0, 0.0)), "TrueAnglePhi", 3.141594, 3e-6,
      lambda s: s.angle_rad[0]),
     (lambda v: TruthDisturbance((0.0, v, 0.0)), "TrueDistPsi", 327.67, 0.01,
@@ -270,36 +418,60 @@ def test_non_finite_raises_naming_message_and_signal(make, signal, vmax, lsb, ge
 
 
 def test_clamping_one_signal_leaves_neighbours_intact():
-    enc = make_frame(AxisFeedback(Axis.PHI, 1e3, -1e3, 0xAB, True, False, True), 0)
+    enc = make_frame(AxisFeedback(Axis.PHI, 1e3, -1e3, 0x5432AB, True, False, True), 0)
     assert enc.clamped == ("Angle", "Rate")
-    res = Decoder().decode(enc.message)
+    res = _decoder_at(0x5432AB).decode(enc.message)
     assert isinstance(res, Decoded)
     s = res.sample
-    assert (s.sync_counter, s.encoder_valid, s.drive_enabled, s.drive_fault) == (
-        0xAB, True, False, True)
+    assert (s.cycle, s.encoder_valid, s.drive_enabled, s.drive_fault) == (
+        0x5432AB, True, False, True)
     assert s.angle_rad == pytest.approx(3.141594) and s.rate_rad_s == pytest.approx(-26.2143)
 
 
 def test_counters_wrap_modulo_field_width():
     s = Decoder().decode(make_frame(ControllerStatus(
-        LifecycleState.READY, Design.PD, 0, 2**24 + 5, 2**16 + 7), 0).message).sample
-    assert (s.cycle_count, s.overrun_count) == (5, 7)
+        LifecycleState.READY, Design.PD, 0, 0, 2**24 + 5), 0).message).sample
+    assert s.cycle_count == 5
+    c = Decoder().decode(make_frame(ControllerCounters(1, (2**16 + 7, 2**17, -1)),
+                                    0).message).sample
+    assert c.counts == (7, 0, 0xFFFF)
+    a = Decoder().decode(make_frame(OperatorAuth(OperatorCommandKind.ARM, Design.PD, 2**24 + 9,
+                                                 0), 0).message).sample
+    assert a.freshness_low == 9
     assert make_frame(Sync(256), 0).message.data == b"\x00"
     assert make_frame(Sync(-1), 0).message.data == b"\xff"
-    fb = Decoder().decode(make_frame(AxisFeedback(Axis.PHI, 0.0, 0.0, 300, True, True, False),
-                                     0).message).sample
-    assert fb.sync_counter == 300 % 256
+    # AXIS_FB: SyncCounter = k mod 256 on the wire, k in full in the CRC
+    msg = make_frame(AxisFeedback(Axis.PHI, 0.0, 0.0, 300, True, True, False), 0).message
+    assert (int.from_bytes(msg.data, "little") >> 15) & 0xFF == 300 % 256
+    assert _decoder_at(300).decode(msg).sample.cycle == 300
+    # a cycle beyond 2**24 is the same frame as its value mod 2**24
+    big = make_frame(TorqueCommand(2**24 + 0x37, (0.0, 0.0, 0.0)), 0).message
+    assert big.data == make_frame(TorqueCommand(0x37, (0.0, 0.0, 0.0)), 0).message.data
 
 
 @pytest.mark.parametrize("sample", [
-    ControllerStatus(LifecycleState.READY, Design.PD, 256, 0, 0),
-    ControllerStatus(LifecycleState.READY, 3, 0, 0, 0),  # type: ignore[arg-type]
+    ControllerStatus(LifecycleState.READY, Design.PD, 2**16, 0, 0),
+    ControllerStatus(LifecycleState.READY, Design.PD, -1, 0, 0),
+    ControllerStatus(LifecycleState.READY, Design.PD, 0, 256, 0),
+    ControllerStatus(LifecycleState.READY, 4, 0, 0, 0),  # type: ignore[arg-type]
+    ControllerCounters(len(codec.COUNTER_GROUPS), (0, 0, 0)),
+    ControllerCounters(0, (0, 0)),  # type: ignore[arg-type]
     DriveStatus(Axis.PHI, DriveState.ENABLED, -1, 0.0),
+    DriveStatus(Axis.PHI, DriveState.ENABLED, 256, 0.0),
     DriveStatus(Axis.PHI, 7, 0, 0.0),  # type: ignore[arg-type]
     DriveStatus(5, DriveState.ENABLED, 0, 0.0),  # type: ignore[arg-type]
-    OperatorCommand(True, False, False, Design.PD, (0.0, 0.0)),  # type: ignore[arg-type]
+    OperatorSetpoint((0.0, 0.0)),  # type: ignore[arg-type]
+    OperatorAuth(5, Design.PD, 0, 0),  # type: ignore[arg-type]
+    OperatorAuth(OperatorCommandKind.ARM, 4, 0, 0),  # type: ignore[arg-type]
+    OperatorAuth(OperatorCommandKind.ARM, Design.PD, 0, 2**32),
+    OperatorAuth(OperatorCommandKind.ARM, Design.PD, 0, -1),
+    Identity("IMU", 2, 0),
+    Identity("CTRL", 256, 0),
+    Identity("CTRL", 2, 2**32),
     Sync(1.5),  # type: ignore[arg-type]
     TorqueCommand(0, (0.0, "x", 0.0)),  # type: ignore[arg-type]
+    TorqueCommand(1.5, (0.0, 0.0, 0.0)),  # type: ignore[arg-type]
+    AxisFeedback(Axis.PHI, 0.0, 0.0, "k", True, True, False),  # type: ignore[arg-type]
     "not a sample",  # type: ignore[list-item]
 ])
 def test_unrepresentable_raises_codec_error(sample):
@@ -318,15 +490,22 @@ def test_encoder_counters():
     with pytest.raises(CodecError):
         enc.encode(VehicleRates(math.nan, 0.0, 0.0))
     assert enc.encode(VehicleRates(0.0, 0.0, 0.0)).message.data[1] & 0x0F == 2
-    # TORQUE_CMD: cycle counter mod 16, whatever the history
+    # TORQUE_CMD: cycle mod 16, whatever the history
     assert enc.encode(TorqueCommand(0x37, (0.0, 0.0, 0.0))).message.data[1] & 0x0F == 7
     assert enc.encode(TorqueCommand(0x37, (0.0, 0.0, 0.0))).message.data[1] & 0x0F == 7
+    # AXIS_FB: its own alive counter, independent of the cycle it answers
+    fb = [enc.encode(AxisFeedback(Axis.PSI, 0.0, 0.0, 99, True, True, False)).message.data[1]
+          & 0x0F for _ in range(3)]
+    assert fb == [0, 1, 2]
+    # OPERATOR_AUTH has no alive counter: the same sample, the same frame
+    auth = OperatorAuth(OperatorCommandKind.HEARTBEAT, Design.PD, 1, 2)
+    assert enc.encode(auth).message.data == enc.encode(auth).message.data
     enc.reset_counters()
     assert enc.encode(VehicleRates(0.0, 0.0, 0.0)).message.data[1] & 0x0F == 0
 
 
 def test_make_frame_is_pure():
-    s = OperatorCommand(False, True, False, Design.FL, (0.0, 0.0, 0.0))
+    s = OperatorSetpoint((0.0, 0.0, 0.0))
     assert make_frame(s, 4).message.data == make_frame(s, 4).message.data
     assert make_frame(s, 4).message.data == make_frame(s, 20).message.data  # mod 16
     assert make_frame(s, 4).message.data != make_frame(s, 5).message.data
@@ -342,11 +521,11 @@ def _frame(fid, data, **kw):
 
 def test_unknown_id_counted_not_raised():
     dec = Decoder()
-    for fid in (0x000, 0x7FF, 0x101):
+    for fid in (0x000, 0x7FF, 0x101, 0x6FF):
         r = dec.decode(_frame(fid, b"\x01\x02"))
         assert isinstance(r, Rejection) and r.check is RejectReason.UNKNOWN_ID
         assert r.message_name is None and r.frame_id == fid
-    assert dec.unknown_count == 3
+    assert dec.unknown_count == 4
 
 
 def test_frame_kind_rejections():
@@ -373,9 +552,17 @@ def test_wrong_dlc_rejected(length):
     assert r.message_name == "VEHICLE_RATES" and "expected 8" in r.detail
 
 
-def _protected(name, raw_body: bytes, counter=0):
-    """A frame with a valid E2E CRC around hand-made signal bytes."""
-    return _frame(frame_id(name), e2e.protect(raw_body, counter, codec.data_ids(name)))
+def test_identity_wrong_dlc_rejected():
+    good = make_frame(Identity("CTRL", 2, 5), 0).message
+    r = Decoder().decode(_frame(good.arbitration_id, bytes(good.data) + b"\x00"))
+    assert isinstance(r, Rejection) and r.check is RejectReason.DLC and "expected 7" in r.detail
+
+
+def _protected(name, raw_body: bytes, counter=0, cycle=0):
+    """A frame with a valid E2E CRC (and the freshness of ``cycle`` for the Cycle24 messages)
+    around hand-made signal bytes."""
+    fresh = codec.freshness_bytes(cycle) if codec.has_cycle_freshness(name) else b""
+    return _frame(frame_id(name), e2e.protect(raw_body, counter, codec.data_ids(name), fresh))
 
 
 def test_range_rejections_with_valid_crc():
@@ -383,23 +570,33 @@ def test_range_rejections_with_valid_crc():
     r = Decoder().decode(_protected("TORQUE_CMD", bytes.fromhex("00 00 00 80 00 00 00 00")))
     assert isinstance(r, Rejection) and r.check is RejectReason.RANGE
     assert "TorquePhi" in r.detail and "-32768" in r.detail
-    # OPERATOR_CMD Design = 3 (bits 15..16): not in the VAL_ table
-    r = Decoder().decode(_protected("OPERATOR_CMD", bytes.fromhex("00 80 01 00 00 00 00 00")))
+    # OPERATOR_SETPOINT SetpointPhi raw -16384 (bits 17..31) below -1.6383 rad
+    r = Decoder().decode(_protected("OPERATOR_SETPOINT", (0x4000 << 17).to_bytes(8, "little")))
+    assert r.check is RejectReason.RANGE and "SetpointPhi" in r.detail
+    # OPERATOR_AUTH (no CRC): Command 5 and Design 4 are not in their VAL_ tables
+    r = Decoder().decode(_frame(0x181, bytes.fromhex("05 00 00 00 00 00 00 00")))
+    assert r.check is RejectReason.RANGE and "Command" in r.detail
+    r = Decoder().decode(_frame(0x181, bytes.fromhex("40 00 00 00 00 00 00 00")))
     assert r.check is RejectReason.RANGE and "Design" in r.detail
+    # CTRL_COUNTERS CounterGroup 6 (bits 12..15): no such group
+    r = Decoder().decode(_protected("CTRL_COUNTERS", bytes.fromhex("00 60 00 00 00 00 00 00")))
+    assert r.check is RejectReason.RANGE and "CounterGroup" in r.detail
     # DRIVE_STATUS DriveState = 3
     r = Decoder().decode(_protected("DRIVE_STATUS_PSI", bytes.fromhex("00 30 00 00 00")))
     assert r.check is RejectReason.RANGE and "DriveState" in r.detail
-    # AXIS_FB angle raw max (2097151) beyond +3.141594
-    r = Decoder().decode(_protected("AXIS_FB_THETA", (2097151 << 23).to_bytes(8, "little")))
+    # AXIS_FB angle raw max (2097151) beyond +3.141594 (cycle 0x20000: SyncCounter 0)
+    r = _decoder_at(0x20000).decode(
+        _protected("AXIS_FB_THETA", (2097151 << 23).to_bytes(8, "little"), cycle=0x20000))
     assert r.check is RejectReason.RANGE and "Angle" in r.detail
 
 
 def test_range_rejected_frame_consumes_counter():
-    dec = Decoder()
-    bad = _protected("TORQUE_CMD", bytes.fromhex("00 00 00 80 00 00 00 00"), counter=4)
+    dec = _decoder_at(4)
+    bad = _protected("TORQUE_CMD", bytes.fromhex("00 00 00 80 00 00 00 00"), counter=4, cycle=4)
     assert dec.decode(bad).check is RejectReason.RANGE
+    dec.cycle = 5
     ok = dec.decode(make_frame(TorqueCommand(5, (0.0, 0.0, 0.0)), 0).message)
-    assert isinstance(ok, Decoded) and ok.counter_gap == 0
+    assert isinstance(ok, Decoded) and ok.counter_gap == 0 and ok.sample.cycle == 5
 
 
 def test_unprotected_sync_accepts_any_byte():
@@ -409,25 +606,44 @@ def test_unprotected_sync_accepts_any_byte():
 
 
 @settings(max_examples=300, deadline=None)
-@given(st.integers(0, 0x7FF), st.binary(min_size=0, max_size=8), st.booleans())
-def test_decoder_never_raises_on_any_bytes(fid, data, ext):
-    dec = Decoder()
+@given(st.integers(0, 0x7FF), st.binary(min_size=0, max_size=8), st.booleans(), CYCLES)
+def test_decoder_never_raises_on_any_bytes(fid, data, ext, cycle):
+    dec = _decoder_at(cycle)
     fid = fid if not ext else fid | 0x1000000
     r = dec.decode(can.Message(arbitration_id=fid, data=data, is_extended_id=ext))
     assert isinstance(r, (Decoded, Rejection))
 
 
 @settings(max_examples=300, deadline=None)
-@given(st.sampled_from(sorted(IDS.values())), st.binary(min_size=0, max_size=8))
-def test_decoder_never_raises_on_known_ids(fid, data):
+@given(st.sampled_from(sorted(IDS.values())), st.binary(min_size=0, max_size=8),
+       st.integers(-(2**25), 2**25))
+def test_decoder_never_raises_on_known_ids(fid, data, cycle):
     r = Decoder().decode(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+    assert isinstance(r, (Decoded, Rejection))
+    r = _decoder_at(cycle).decode(can.Message(arbitration_id=fid, data=data,
+                                              is_extended_id=False))
     assert isinstance(r, (Decoded, Rejection))
 
 
 def test_fault_flags():
-    assert int(ControllerFault.FEEDBACK_TIMEOUT) == 1 and int(ControllerFault.IMU_TIMEOUT) == 0x80
-    assert int(DriveFault.WATCHDOG) == 1 and int(DriveFault.COMMAND_REJECTED) == 0x20
-    assert len(ControllerFault) == 8 and len(DriveFault) == 6
+    """Names and values as the brief's wire contract v2 lists them (the DBC comments are
+    checked against the same enums in test_wire_v2)."""
+    assert {f.name: int(f) for f in ControllerFault} == {
+        "FEEDBACK_TIMEOUT": 1 << 0, "FEEDBACK_IMPLAUSIBLE": 1 << 1, "NONFINITE_INPUT": 1 << 2,
+        "OVERRUN": 1 << 3, "FEEDBACK_FROZEN": 1 << 4, "INTERNAL_ERROR": 1 << 5,
+        "DRIVE_FAULT": 1 << 6, "ESTIMATOR_UNHEALTHY": 1 << 7, "TRAVEL_LIMIT": 1 << 8,
+        "FOLLOWING_ERROR": 1 << 9, "INTRUSION": 1 << 10, "PROTOCOL_MISMATCH": 1 << 11,
+        "CONFIG": 1 << 12}
+    assert {f.name: int(f) for f in ControllerWarning} == {
+        "FEEDBACK_REJECTED": 1 << 0, "TORQUE_SATURATED": 1 << 1, "IMU_TIMEOUT": 1 << 2,
+        "OPERATOR_LOST": 1 << 3, "AUTH_REJECTED": 1 << 4, "SETPOINT_LIMITED": 1 << 5,
+        "DEADLINE_MISSED": 1 << 6, "SAMPLE_HELD": 1 << 7}
+    assert {f.name: int(f) for f in DriveFault} == {
+        "WATCHDOG": 1 << 0, "LATE_COMMAND": 1 << 1, "OVER_TORQUE": 1 << 2, "ENCODER": 1 << 3,
+        "OVER_SPEED": 1 << 4, "COMMAND_REJECTED": 1 << 5, "DOUBLE_COMMAND": 1 << 6,
+        "PROTOCOL_MISMATCH": 1 << 7}
+    assert len(ControllerFault) == 13 and len(ControllerWarning) == 8 and len(DriveFault) == 8
+    assert int(Design.UDE2) == 3
 
 
 def test_database_loaded_once():

@@ -11,7 +11,7 @@ import cantools
 import pytest
 
 from controller import e2e
-from controller.enums import Design, DriveState, LifecycleState
+from controller.enums import Design, DriveState, LifecycleState, OperatorCommandKind
 
 DBC = Path(__file__).resolve().parents[1] / "dbc" / "gimbal.dbc"
 
@@ -34,7 +34,9 @@ def _attr(db, msg, name):
 
 
 def test_loads_strict_and_dump_succeeds(db):
-    assert len(db.messages) == 14
+    assert len(db.messages) == 21
+    assert db.version == "gimbal-hil 2"
+    assert db.dbc.attributes["ProtocolVersion"].value == 2
     proc = subprocess.run([sys.executable, "-m", "cantools", "dump", str(DBC)],
                           capture_output=True, text=True, timeout=60, check=False)
     assert proc.returncode == 0, proc.stderr
@@ -99,6 +101,19 @@ def test_priority_ordering(db):
     assert max(fb) < min(others)
     assert ids["SYNC"] == 0x080 and ids["TORQUE_CMD"] == 0x100
     assert fb == [0x110, 0x111, 0x112]
+    # the order the DBC comment states: ... < VEHICLE_RATES < OPERATOR_* < status <
+    # telemetry < identity < emulation only
+    operator = [ids["OPERATOR_SETPOINT"], ids["OPERATOR_AUTH"]]
+    status = [ids[n] for n in ("CTRL_STATUS", "CTRL_COUNTERS", "DRIVE_STATUS_PHI",
+                               "DRIVE_STATUS_PSI", "DRIVE_STATUS_THETA")]
+    identity = [v for k, v in ids.items() if k.startswith("IDENTITY_")]
+    emulation = [ids["TRUTH_ANGLES"], ids["TRUTH_DISTURBANCE"]]
+    assert max(fb) < ids["VEHICLE_RATES"] < min(operator)
+    assert max(operator) < min(status) and max(status) < ids["UDE_TELEMETRY"]
+    assert ids["UDE_TELEMETRY"] < min(identity) and max(identity) < min(emulation)
+    assert len(identity) == 5 and max(identity) < 0x700
+    # the setpoint frame precedes the OPERATOR_AUTH that covers it (lower ID wins arbitration)
+    assert ids["OPERATOR_SETPOINT"] < ids["OPERATOR_AUTH"]
 
 
 def test_emulation_only_range(db):
@@ -115,7 +130,7 @@ def test_emulation_only_range(db):
 def test_e2e_layout_and_data_ids(db):
     protected = [m for m in db.messages if _attr(db, m, "E2EProfile") == "Profile2"]
     assert {m.name for m in db.messages} - {m.name for m in protected} == {
-        "SYNC", "TRUTH_ANGLES", "TRUTH_DISTURBANCE"}
+        "SYNC", "OPERATOR_AUTH", "TRUTH_ANGLES", "TRUTH_DISTURBANCE"}
     all_first_ids = set()
     for msg in protected:
         crc = msg.get_signal_by_name("CRC")
@@ -127,6 +142,61 @@ def test_e2e_layout_and_data_ids(db):
         assert len(set(ids)) == 16
         all_first_ids.add(ids[0])
     assert len(all_first_ids) == len(protected)  # distinct per message
+
+
+def test_implicit_freshness_attributes(db):
+    """E2EFreshness = Cycle24 exactly on the per-cycle frames TORQUE_CMD / AXIS_FB_*, with the
+    low bits of k in AliveCounter (4 bits) / SyncCounter (8 bits), and the 24 bits of k on
+    the bus in CTRL_STATUS.CycleCount (the drives' resync)."""
+    fresh = {m.name: _attr(db, m, "E2EFreshnessLowBits") for m in db.messages
+             if _attr(db, m, "E2EFreshness") == "Cycle24"}
+    assert fresh == {"TORQUE_CMD": "AliveCounter", "AXIS_FB_PHI": "SyncCounter",
+                     "AXIS_FB_PSI": "SyncCounter", "AXIS_FB_THETA": "SyncCounter"}
+    for name, low_name in fresh.items():
+        msg = db.get_message_by_name(name)
+        assert _attr(db, msg, "E2EProfile") == "Profile2"
+        low = msg.get_signal_by_name(low_name)
+        assert low.byte_order == "little_endian" and not low.is_signed and low.scale == 1
+        assert low.length == (4 if name == "TORQUE_CMD" else 8)
+        assert (low.minimum, low.maximum) == (0, (1 << low.length) - 1)
+    for msg in db.messages:
+        if _attr(db, msg, "E2EFreshness") != "Cycle24":
+            assert _attr(db, msg, "E2EFreshnessLowBits") == "", msg.name
+    sync = _sig(db, "SYNC", "SyncCounter")
+    assert (sync.start, sync.length) == (0, 8)
+    cycle = _sig(db, "CTRL_STATUS", "CycleCount")
+    assert cycle.length == 24 and (cycle.minimum, cycle.maximum) == (0, 2**24 - 1)
+
+
+def test_v2_layouts(db):
+    """CTRL_STATUS, CTRL_COUNTERS, OPERATOR_AUTH and IDENTITY_* as the brief lists them."""
+
+    def layout(name):
+        return {s.name: (s.start, s.length, s.is_signed)
+                for s in db.get_message_by_name(name).signals}
+
+    assert layout("CTRL_STATUS") == {
+        "CRC": (0, 8, False), "AliveCounter": (8, 4, False), "LifecycleState": (12, 2, False),
+        "ActiveDesign": (14, 2, False), "FaultBits": (16, 16, False),
+        "WarningBits": (32, 8, False), "CycleCount": (40, 24, False)}
+    assert layout("CTRL_COUNTERS") == {
+        "CRC": (0, 8, False), "AliveCounter": (8, 4, False), "CounterGroup": (12, 4, False),
+        "Count0": (16, 16, False), "Count1": (32, 16, False), "Count2": (48, 16, False)}
+    assert layout("OPERATOR_AUTH") == {
+        "Command": (0, 4, False), "Design": (4, 4, False), "FreshnessLow": (8, 24, False),
+        "Mac": (32, 32, False)}
+    assert db.get_message_by_name("OPERATOR_AUTH").length == 8
+    sp = layout("OPERATOR_SETPOINT")
+    assert {k: v for k, v in sp.items() if k.startswith("Setpoint")} == {
+        "SetpointPhi": (17, 15, True), "SetpointPsi": (32, 15, True),
+        "SetpointTheta": (47, 15, True)}
+    for node in ("CTRL", "DRV_PHI", "DRV_PSI", "DRV_THETA", "OPER"):
+        msg = db.get_message_by_name(f"IDENTITY_{node}")
+        assert msg.senders == [node] and msg.length == 7
+        assert layout(msg.name) == {
+            "CRC": (0, 8, False), "AliveCounter": (8, 4, False),
+            "ProtocolVersion": (16, 8, False), "WireHash": (24, 32, False)}
+        assert node not in msg.get_signal_by_name("WireHash").receivers
 
 
 def test_torque_cmd_literal_data_ids(db):
@@ -145,7 +215,9 @@ def test_value_tables_are_the_enums(db):
 
     assert _choices(db, "CTRL_STATUS", "LifecycleState") == table(LifecycleState)
     assert _choices(db, "CTRL_STATUS", "ActiveDesign") == table(Design)
-    assert _choices(db, "OPERATOR_CMD", "Design") == table(Design)
+    assert _choices(db, "OPERATOR_AUTH", "Design") == table(Design)
+    assert _choices(db, "OPERATOR_AUTH", "Command") == table(OperatorCommandKind)
+    assert table(Design)[3] == "UDE2"
     for ax in ("PHI", "PSI", "THETA"):
         assert _choices(db, f"DRIVE_STATUS_{ax}", "DriveState") == table(DriveState)
 
@@ -160,7 +232,7 @@ def test_resolution_and_range_requirements(db):
         assert t.scale <= 2 and t.minimum <= -60000 and t.maximum >= 60000
         d = _sig(db, "UDE_TELEMETRY", f"DHat{ax}")
         assert d.scale <= 0.01 and d.minimum <= -300 and d.maximum >= 300
-        s = _sig(db, "OPERATOR_CMD", f"Setpoint{ax}")
+        s = _sig(db, "OPERATOR_SETPOINT", f"Setpoint{ax}")
         assert s.scale <= 1e-4 and s.maximum >= 0.8 and s.minimum <= -0.8
         ta = _sig(db, "TRUTH_ANGLES", f"TrueAngle{ax}")
         assert ta.minimum <= -math.pi and ta.maximum >= math.pi
@@ -183,4 +255,9 @@ def test_cycle_times(db):
         assert _attr(db, db.get_message_by_name(name), "GimbalControlCycle") == "Yes"
     assert ct["VEHICLE_RATES"] == 5
     assert ct["UDE_TELEMETRY"] == ct["TRUTH_ANGLES"] == ct["TRUTH_DISTURBANCE"] == 10
-    assert ct["CTRL_STATUS"] == ct["OPERATOR_CMD"] == ct["DRIVE_STATUS_PHI"] == 100
+    for name in ("CTRL_STATUS", "CTRL_COUNTERS", "OPERATOR_SETPOINT", "OPERATOR_AUTH",
+                 "DRIVE_STATUS_PHI", "DRIVE_STATUS_PSI", "DRIVE_STATUS_THETA"):
+        assert ct[name] == 100, name
+    for node in ("CTRL", "DRV_PHI", "DRV_PSI", "DRV_THETA", "OPER"):
+        assert ct[f"IDENTITY_{node}"] == 1000, node
+    assert len(ct) == 21

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import can
 import pytest
 from cantools.autosar.end_to_end import check_profile2_crc, compute_profile2_crc
@@ -79,21 +81,74 @@ def test_every_byte1_corruption_changes_crc(length):
             assert e2e.check(bad, ids).status is e2e.E2EStatus.WRONG_CRC, (counter, value)
 
 
+@pytest.mark.parametrize("length", range(2, 9))
+def test_every_byte1_corruption_changes_crc_with_a_fixed_freshness(length):
+    """The same with implicit freshness bytes both sides agree on (the receiver's k does not
+    depend on the corrupted byte): appending them keeps every syndrome non-zero."""
+    ids = e2e.derive_data_ids(0x100)
+    base = bytes(range(0x30, 0x30 + length))
+    for fresh in (b"\x00\x00\x00", b"\x2b\x34\x12", b"\xff\xff\xff"):
+        for counter in range(16):
+            good = e2e.protect(base, counter, ids, fresh)
+            assert e2e.check(good, ids, fresh).status is e2e.E2EStatus.OK
+            for value in range(256):
+                if value == good[1]:
+                    continue
+                bad = bytearray(good)
+                bad[1] = value
+                assert e2e.check(bad, ids, fresh).status is e2e.E2EStatus.WRONG_CRC, (
+                    fresh, counter, value)
+
+
+def test_freshness_is_appended_after_the_data_id():
+    ids = e2e.derive_data_ids(0x110)
+    payload = bytes.fromhex("00 b3 88 0a 8b 82 e5 f9")
+    fresh = bytes.fromhex("11 01 00")
+    assert e2e.compute_crc(payload, ids, fresh) == Crc8Autosar.calc(
+        payload[1:] + bytes([ids[3]]) + fresh)
+    assert e2e.compute_crc(payload, ids) == compute_profile2_crc(payload, ids[3])
+    out = e2e.protect(payload, 3, ids, fresh)
+    assert e2e.check(out, ids, fresh).status is e2e.E2EStatus.OK
+    assert e2e.check(out, ids).status is e2e.E2EStatus.WRONG_CRC  # v1 view: no freshness
+    assert e2e.check(out, ids, bytes.fromhex("11 02 00")).status is e2e.E2EStatus.WRONG_CRC
+
+
 # --- via the Decoder: every protected message's golden frame --------------------------
 
 PROTECTED_SAMPLES = [
-    codec.TorqueCommand(counter=0x2B, torque_nm=(100.0, -2.0, 65534.0)),
-    codec.AxisFeedback(codec.Axis.PHI, 0.5, -1.25, 17, True, True, False),
-    codec.AxisFeedback(codec.Axis.PSI, -3.0, 20.0, 0xFF, False, True, True),
-    codec.AxisFeedback(codec.Axis.THETA, 1.5e-6, -1e-4, 0, True, False, False),
+    codec.TorqueCommand(cycle=0x12342B, torque_nm=(100.0, -2.0, 65534.0)),
+    codec.AxisFeedback(codec.Axis.PHI, 0.5, -1.25, 0x000111, True, True, False),
+    codec.AxisFeedback(codec.Axis.PSI, -3.0, 20.0, 0xABCDFF, False, True, True),
+    codec.AxisFeedback(codec.Axis.THETA, 1.5e-6, -1e-4, 0xFFFF00, True, False, False),
     codec.VehicleRates(0.1, -0.2, 3.2767),
-    codec.OperatorCommand(True, False, True, codec.Design.UDE, (0.1, -0.2, 1.6383)),
-    codec.ControllerStatus(codec.LifecycleState.ACTIVE, codec.Design.UDE, 9, 123456, 7),
+    codec.OperatorSetpoint((0.1, -0.2, 1.6383)),
+    codec.ControllerStatus(codec.LifecycleState.ACTIVE, codec.Design.UDE2, 0x1009, 0x82, 123456),
+    codec.ControllerCounters(5, (1, 0xFFFF, 0x1234)),
     codec.DriveStatus(codec.Axis.PHI, codec.DriveState.ENABLED, 0, 200.0),
     codec.DriveStatus(codec.Axis.PSI, codec.DriveState.FAULT, 9, -65534.0),
     codec.DriveStatus(codec.Axis.THETA, codec.DriveState.DISABLED, 0, 0.0),
     codec.UdeTelemetry((1.5, -2.25, 300.0)),
+    codec.Identity("CTRL", 2, 0x89ABCDEF),
+    codec.Identity("DRV_PHI", 2, 0),
+    codec.Identity("DRV_PSI", 2, 0xFFFFFFFF),
+    codec.Identity("DRV_THETA", 255, 1),
+    codec.Identity("OPER", 0, 0x01020304),
 ]
+_SAMPLE_IDS = [codec.message_name_of(s) for s in PROTECTED_SAMPLES]
+
+
+def test_protected_samples_cover_every_protected_message():
+    assert set(_SAMPLE_IDS) == {n for n in codec.MESSAGE_NAMES if codec.is_protected(n)}
+
+
+def _cycle(sample) -> int:
+    return sample.cycle if isinstance(sample, (codec.TorqueCommand, codec.AxisFeedback)) else 0
+
+
+def _decoder_at(cycle: int) -> Decoder:
+    dec = Decoder(follow_bus=False)
+    dec.cycle = cycle
+    return dec
 
 
 def _with_data(msg, data):
@@ -102,42 +157,114 @@ def _with_data(msg, data):
 
 
 def _primed_decoder(sample, counter):
-    """A decoder that has accepted the frame before (counter - 1), so continuity is live."""
-    dec = Decoder()
-    assert not isinstance(dec.decode(make_frame(sample, counter - 1).message), codec.Rejection)
+    """A decoder at the sample's cycle that has accepted the frame before (counter - 1), so
+    continuity is live.  For TORQUE_CMD the frame before is the previous cycle's."""
+    if isinstance(sample, codec.TorqueCommand):
+        dec = _decoder_at(sample.cycle - 1)
+        previous = dataclasses.replace(sample, cycle=sample.cycle - 1)
+    else:
+        dec = _decoder_at(_cycle(sample))
+        previous = sample
+    assert not isinstance(dec.decode(make_frame(previous, counter - 1).message), codec.Rejection)
+    dec.cycle = _cycle(sample)
     return dec
 
 
-@pytest.mark.parametrize("sample", PROTECTED_SAMPLES, ids=lambda s: type(s).__name__)
+def _freshness_seen(name, data, k_now):
+    """The implicit freshness a receiver at cycle ``k_now`` uses for these (maybe corrupted)
+    bytes: k rebuilt from the low bits the frame carries (b"" without Cycle24)."""
+    if not codec.has_cycle_freshness(name):
+        return b""
+    start, bits = (8, 4) if name == "TORQUE_CMD" else (15, 8)
+    low = (int.from_bytes(data, "little") >> start) & ((1 << bits) - 1)
+    return codec.freshness_bytes(codec.rebuild_cycle(k_now, low, bits))
+
+
+@pytest.mark.parametrize("sample", PROTECTED_SAMPLES, ids=_SAMPLE_IDS)
 def test_every_single_bit_flip_rejected(sample):
+    name = codec.message_name_of(sample)
     good = make_frame(sample, 5).message
-    ids = codec.data_ids(codec.message_name_of(sample))
+    ids = codec.data_ids(name)
     counter = good.data[1] & 0x0F
+    assert not isinstance(_decoder_at(_cycle(sample)).decode(good), codec.Rejection)
     for bit in range(8 * len(good.data)):
         bad = bytearray(good.data)
         bad[bit // 8] ^= 1 << (bit % 8)
-        assert e2e.check(bad, ids).status is e2e.E2EStatus.WRONG_CRC, bit
-        for dec in (Decoder(), _primed_decoder(sample, counter)):
+        fresh = _freshness_seen(name, bad, _cycle(sample))
+        assert e2e.check(bad, ids, fresh).status is e2e.E2EStatus.WRONG_CRC, bit
+        for dec in (_decoder_at(_cycle(sample)), _primed_decoder(sample, counter)):
             result = dec.decode(_with_data(good, bad))
             assert isinstance(result, codec.Rejection), bit
             assert result.check is RejectReason.CRC, bit
 
 
-@pytest.mark.parametrize("sample", PROTECTED_SAMPLES, ids=lambda s: type(s).__name__)
+# The bytes that carry the low bits of the implicit freshness: a corruption there also moves
+# the k the receiver rebuilds, so the CRC-8 no longer catches every such corruption (see
+# test_wire_v2 and the report); everything else keeps the v1 guarantee.
+_FRESHNESS_BYTES = {"TORQUE_CMD": {1}, "AXIS_FB_PHI": {1, 2}, "AXIS_FB_PSI": {1, 2},
+                    "AXIS_FB_THETA": {1, 2}}
+
+
+@pytest.mark.parametrize("sample", PROTECTED_SAMPLES, ids=_SAMPLE_IDS)
 def test_every_single_byte_corruption_rejected(sample):
+    name = codec.message_name_of(sample)
     good = make_frame(sample, 9).message
-    dec = Decoder()
+    dec = _decoder_at(_cycle(sample))
+    skip = _FRESHNESS_BYTES.get(name, set())
+    checked = 0
     for index in range(len(good.data)):
+        if index in skip:
+            continue
         for value in range(256):
             if value == good.data[index]:
                 continue
             bad = bytearray(good.data)
             bad[index] = value
             result = dec.decode(_with_data(good, bad))
+            checked += 1
             assert isinstance(result, codec.Rejection), (index, value)
             assert result.check is RejectReason.CRC, (index, value)
-    assert dec.rejection_counts[RejectReason.CRC] == 255 * len(good.data)
+    assert dec.rejection_counts[RejectReason.CRC] == checked == 255 * (len(good.data) - len(skip))
     assert not isinstance(dec.decode(good), codec.Rejection)  # the good frame still passes
+
+
+@pytest.mark.parametrize("sample", PROTECTED_SAMPLES[:4], ids=_SAMPLE_IDS[:4])
+def test_freshness_byte_corruption_rejected_or_of_another_cycle(sample):
+    """What v2 still guarantees for the bytes carrying the freshness' low bits: a corrupted
+    frame is rejected by its CRC, or it decodes as a frame of ANOTHER cycle (which a node
+    that requires ``sample.cycle == k`` discards); never as a frame of the right cycle."""
+    name = codec.message_name_of(sample)
+    good = make_frame(sample, 9).message
+    for index in sorted(_FRESHNESS_BYTES[name]):
+        for value in range(256):
+            if value == good.data[index]:
+                continue
+            bad = bytearray(good.data)
+            bad[index] = value
+            result = _decoder_at(sample.cycle).decode(_with_data(good, bad))
+            if isinstance(result, codec.Decoded):
+                assert result.sample.cycle != sample.cycle, (index, value)
+            else:
+                assert result.check is RejectReason.CRC, (index, value)
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "v2 regression: TORQUE_CMD / AXIS_FB_* rebuild their implicit freshness from the low "
+    "bits they carry, so a corruption of those bits also changes the freshness and some "
+    "pass the CRC-8 (e.g. TORQUE_CMD k=0x12342B byte 1 0x0B -> 0x04 decodes as k-7; "
+    "AXIS_FB_PHI k=0x111 byte 2 -> 0x69 decodes as k-62)"))
+@pytest.mark.parametrize("sample", PROTECTED_SAMPLES[:2], ids=_SAMPLE_IDS[:2])
+def test_freshness_byte_corruption_rejected_by_crc_as_in_v1(sample):
+    name = codec.message_name_of(sample)
+    good = make_frame(sample, 9).message
+    for index in sorted(_FRESHNESS_BYTES[name]):
+        for value in range(256):
+            if value == good.data[index]:
+                continue
+            bad = bytearray(good.data)
+            bad[index] = value
+            result = _decoder_at(sample.cycle).decode(_with_data(good, bad))
+            assert isinstance(result, codec.Rejection), (index, hex(value))
 
 
 def test_replay_rejected_and_skip_reported():
@@ -166,16 +293,22 @@ def test_counter_wraps_without_gap():
     assert all(isinstance(g, codec.Decoded) and g.counter_gap == 0 for g in gaps)
 
 
-def test_torque_counter_is_cycle_counter_mod_16():
-    dec = Decoder()
-    r1 = dec.decode(make_frame(codec.TorqueCommand(254, (0.0, 0.0, 0.0)), 0).message)
-    r2 = dec.decode(make_frame(codec.TorqueCommand(255, (0.0, 0.0, 0.0)), 0).message)
-    r3 = dec.decode(make_frame(codec.TorqueCommand(0, (0.0, 0.0, 0.0)), 0).message)
-    r4 = dec.decode(make_frame(codec.TorqueCommand(3, (0.0, 0.0, 0.0)), 0).message)
-    assert [r.sample.counter for r in (r1, r2, r3, r4)] == [14, 15, 0, 3]
-    assert [r.counter_gap for r in (r1, r2, r3, r4)] == [0, 0, 0, 2]
-    rep = dec.decode(make_frame(codec.TorqueCommand(19, (0.0, 0.0, 0.0)), 0).message)
+def test_torque_counter_is_cycle_mod_16():
+    dec = _decoder_at(0)
+    results = []
+    for k in (254, 255, 256, 259):
+        dec.cycle = k
+        frame = make_frame(codec.TorqueCommand(k, (0.0, 0.0, 0.0)), 0).message
+        assert frame.data[1] & 0x0F == k % 16
+        results.append(dec.decode(frame))
+    assert [r.sample.cycle for r in results] == [254, 255, 256, 259]
+    assert [r.counter_gap for r in results] == [0, 0, 0, 2]
+    dec.cycle = 259 + 16  # the same counter 16 cycles on: the new command of that cycle
+    rep = dec.decode(make_frame(codec.TorqueCommand(259 + 16, (0.0, 0.0, 0.0)), 0).message)
     assert isinstance(rep, codec.Rejection) and rep.check is RejectReason.COUNTER_REPEATED
+    # and the old frame of cycle 259, replayed 16 cycles on, fails its CRC (freshness)
+    old = make_frame(codec.TorqueCommand(259, (0.0, 0.0, 0.0)), 0).message
+    assert _decoder_at(259 + 16).decode(old).check is RejectReason.CRC
 
 
 @settings(max_examples=500, deadline=None)

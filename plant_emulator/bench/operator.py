@@ -63,4 +63,6 @@ class BenchOperator:
     def on_cycle(self, k: int, node=None) -> None:  # noqa: ARG002 - ControllerNode.on_cycle
         """The heartbeat, sent at the end of every every_cycles-th cycle."""
         if k % self.every_cycles == self.every_cycles - 1:
+            while self.bus.recv(timeout=0.0) is not None:
+                pass  # the console reads nothing: drop what queued up (bounded memory)
             self.send(OperatorCommandKind.HEARTBEAT, (k + 1) * self.period_s)

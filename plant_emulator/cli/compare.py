@@ -18,12 +18,10 @@ from typing import Any
 from controller.codec import load_database
 from controller.enums import Design
 from controller.scenario import load_scenario
-from plant_emulator.bench.figures import figure2, figure3
 from plant_emulator.bench.harness import run_hil
 from plant_emulator.bench.margins import AXES, margins_report
 from plant_emulator.bench.reference import simulate
 from plant_emulator.bench.report import DESIGN_KEYS, PAPER_TABLE1, design_report, format_table
-from plant_emulator.bench.theory import predict_sampled
 from plant_emulator.plant.emulator import EmulatorConfig
 
 ACTUATION_DELAY_S = 0.0002
@@ -76,6 +74,8 @@ def format_margins_brief(report: dict[str, Any]) -> str:
 
 
 def _prediction(scenario) -> dict[str, Any]:
+    from plant_emulator.bench.theory import predict_sampled  # scipy: only when used
+
     out: dict[str, Any] = {}
     for design in Design:
         try:
@@ -138,6 +138,8 @@ def _do_compare(args) -> int:
         "margins": margins,
     }
     if args.out is not None:
+        from plant_emulator.bench.figures import figure2, figure3  # matplotlib: only here
+
         args.out.mkdir(parents=True, exist_ok=True)
         result["figures"] = [
             str(figure2(ref_traces[Design.UDE], args.out / "fig2.png")),
