@@ -523,9 +523,12 @@ def has_cycle_freshness(name: str) -> bool:
     return _specs()[name].freshness is not None
 
 
-def freshness_bytes(cycle: int) -> bytes:
-    """The implicit freshness of cycle ``cycle``: k mod 2**24 as 3 bytes, little-endian."""
-    return (cycle % CYCLE_MODULUS).to_bytes(3, "little")
+def freshness_bytes(cycle: int, low_bits: int) -> bytes:
+    """The implicit freshness of cycle ``cycle`` for a frame that carries its ``low_bits``
+    low bits: the bits it does not carry, (k mod 2**24) >> low_bits, as 3 bytes LE.  Only
+    the unsent bits enter the CRC: a corruption of the sent low bits then cannot also
+    change the freshness into one that the corrupted frame matches."""
+    return ((cycle % CYCLE_MODULUS) >> low_bits).to_bytes(3, "little")
 
 
 def rebuild_cycle(reference: int, low: int, bits: int) -> int:
@@ -708,7 +711,8 @@ def make_frame(sample: Sample, alive_counter: int, timestamp_s: float = 0.0) -> 
     ``alive_counter`` (taken mod 16) is the E2E counter of a protected message; it is ignored
     for TORQUE_CMD, whose E2E counter is ``sample.cycle % 16``, and for the unprotected
     SYNC/OPERATOR_AUTH/TRUTH_* messages.  TORQUE_CMD and AXIS_FB_* (E2EFreshness = Cycle24)
-    add ``sample.cycle`` mod 2**24 to their CRC (:func:`freshness_bytes`).
+    add the bits of ``sample.cycle`` mod 2**24 they do not carry to their CRC
+    (:func:`freshness_bytes`).
     ``timestamp_s`` (s) becomes ``can.Message.timestamp``.
     Raises :class:`CodecError` (naming message and signal) for NaN/inf or unrepresentable
     values.
@@ -741,7 +745,7 @@ def _frame(name: str, fields: dict[str, _Field], sample: Sample, alive_counter: 
         fresh = b""
         if spec.freshness is not None:
             cycle = sample.cycle  # type: ignore[union-attr]
-            fresh = freshness_bytes(_as_int(cycle, name, "cycle"))
+            fresh = freshness_bytes(_as_int(cycle, name, "cycle"), spec.freshness[1])
         data = e2e.protect(data, raw[_COUNTER], spec.data_ids, fresh)
     frame = can.Message(timestamp=float(timestamp_s), arbitration_id=spec.frame_id,
                         is_extended_id=False, is_fd=False, dlc=spec.dlc, data=data)
@@ -890,7 +894,12 @@ class Decoder:
                 self.cycle += (sample.counter - self.cycle) % 256
         elif isinstance(sample, ControllerStatus):
             # the status of cycle k, sent after that cycle's SYNC: k's high bits
-            self.cycle = sample.cycle_count  # mod 2**24, as the freshness is
+            # the status of cycle k, sent after SYNC(k) (late: after a later SYNC): keep a
+            # cycle that is at most 255 ahead of it (and the 2**24 wraps already counted),
+            # else (a restarted controller, a lost sync) take its count
+            behind = rebuild_cycle(self.cycle, sample.cycle_count, 24)
+            if not (self._synced and self.cycle - behind < 256):
+                self.cycle = sample.cycle_count
             self._synced = self.resynced = True
 
     def _decode(self, msg: can.Message) -> Decoded | Rejection:
@@ -920,7 +929,7 @@ class Decoder:
                 start, bits = spec.freshness
                 low = (int.from_bytes(data, "little") >> start) & ((1 << bits) - 1)
                 cycle = rebuild_cycle(self.cycle, low, bits)
-                fresh = freshness_bytes(cycle)
+                fresh = freshness_bytes(cycle, bits)
             chk = e2e.check(data, spec.data_ids, fresh)
             if chk.status is not e2e.E2EStatus.OK:
                 return Rejection(fid, spec.name, RejectReason.CRC,

@@ -427,6 +427,7 @@ class ControllerNode:
                     self.faults = ControllerFault(0)
                     self.hold_count = 0
                     self.stop_until_k = None
+                    self.supervisor.reset()
                     self.state = LifecycleState.READY if self.last_good else LifecycleState.INIT
             elif ev.command is OperatorCommandKind.DISARM:
                 if self.state is LifecycleState.ACTIVE:
@@ -453,7 +454,7 @@ class ControllerNode:
             return
         if self.state is LifecycleState.ACTIVE and meas is not None:
             self.law_state = handover_state(
-                self.laws[self.design], self.law_state, self.laws[design], meas
+                self.laws[self.design], self.law_state, self.laws[design], self.config.period_s
             )
         else:
             self.law_state = self.laws[design].initial_state()

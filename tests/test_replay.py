@@ -257,7 +257,7 @@ def test_interrupted_log_drops_the_unfinished_cycle(tmp_path, capsys):
             {"CRC": 0, "AliveCounter": 201 % 16, "TorquePhi": 0, "TorquePsi": 0, "TorqueTheta": 0}
         )
     )
-    fresh = codec.freshness_bytes(201)  # v2: the CRC covers the cycle number
+    fresh = codec.freshness_bytes(201, 4)  # v2: the CRC covers the unsent cycle bits
     data = e2e.protect(bytes(data), 201 % 16, codec.data_ids(codec.TORQUE_CMD), fresh)
     shutdown[1] = f" 0.200000 1  100             Tx   d 8 {data.hex(' ').upper()}\n"
     path = tmp_path / "int.asc"

@@ -149,10 +149,14 @@ def test_out_of_range_names_the_first_bad_signal():
     assert c.out_of_range({**good, "Angle": 2094397}) == "Angle"
     assert c.out_of_range({**good, "Angle": -2094397, "Rate": -262144}) == "Angle"
     assert c.out_of_range({**good, "Rate": -262144}) == "Rate"
-    status = CODECS["CTRL_STATUS"]  # VAL_ tables: ActiveDesign 0..2 in a 2-bit field
-    base = dict.fromkeys(status.signal_names, 0)
-    assert status.out_of_range(base) is None
-    assert status.out_of_range({**base, "ActiveDesign": 3}) == "ActiveDesign"
+    counters = CODECS["CTRL_COUNTERS"]  # range: CounterGroup 0..5 in a 4-bit field
+    base = dict.fromkeys(counters.signal_names, 0)
+    assert counters.out_of_range(base) is None
+    assert counters.out_of_range({**base, "CounterGroup": 6}) == "CounterGroup"
+    auth = CODECS["OPERATOR_AUTH"]  # VAL_ table: Command 0..4 in a 4-bit field
+    base = dict.fromkeys(auth.signal_names, 0)
+    assert auth.out_of_range(base) is None
+    assert auth.out_of_range({**base, "Command": 5}) == "Command"
     # through cantools (multiplexed), the same rule
     assert OTHER_CODECS["MUXED"].out_of_range({"Sel": 2, "ValA": 0}) == "Sel"
 

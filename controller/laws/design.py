@@ -114,12 +114,15 @@ def make_law(design: Design, nominal: GimbalParams, control: ControlSpec) -> Law
     return Law(design=design, params=make_params(design, nominal, control))
 
 
-def handover_state(old: Law, old_state: LawState, new: Law, meas: Measurement) -> LawState:  # noqa: ARG001
-    """The new law's state at a bumpless design switch: carried over where it means the
-    same thing (between UDE designs the integrator z holds the disturbance estimate,
-    d_hat = (xd - z) / tau), else the new law's fresh state (PD and FL keep none that
-    another design could fill; the loop's torque slew limit bounds the step)."""
-    if isinstance(old.params, ude.UdeParams) and isinstance(new.params, ude.UdeParams):
-        if isinstance(old_state, ude.UdeState):
-            return old_state
+def handover_state(old: Law, old_state: LawState, new: Law, period_s: float) -> LawState:
+    """The new law's state at a bumpless design switch: between UDE designs (any filter
+    orders) the disturbance estimate carries over (ude.handover_state); otherwise the new
+    law's fresh state (PD and FL keep no state another design could fill; the loop's
+    torque slew limit bounds the step)."""
+    if (
+        isinstance(old.params, ude.UdeParams)
+        and isinstance(new.params, ude.UdeParams)
+        and isinstance(old_state, ude.UdeState)
+    ):
+        return ude.handover_state(new.params, old_state, period_s)
     return new.initial_state()
