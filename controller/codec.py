@@ -56,7 +56,6 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from enum import Enum, IntFlag
 from functools import lru_cache
-from pathlib import Path
 from typing import Any
 
 import can
@@ -67,8 +66,9 @@ from cantools.database.can import Message as DbcMessage
 from controller import e2e
 from controller.enums import Axis, Design, DriveState, LifecycleState
 from controller.errors import CodecError
+from controller.resources import dbc_path
 
-DBC_PATH = Path(__file__).resolve().parents[1] / "dbc" / "gimbal.dbc"
+DBC_PATH = dbc_path()  # package data (controller.wire), see controller/resources.py
 
 # --- message names (the only identifiers used outside the DBC; IDs come from frame_id) ---
 SYNC = "SYNC"

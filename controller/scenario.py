@@ -16,8 +16,9 @@ from typing import Any
 
 from controller.errors import ConfigError
 from controller.model import GimbalParams, Vec3
+from controller.resources import SCENARIO_PACKAGE, package_dir
 
-SCENARIO_DIR = Path(__file__).resolve().parents[1] / "scenarios"
+SCENARIO_DIR = package_dir(SCENARIO_PACKAGE)  # package data, see controller/resources.py
 
 GO_SIGNS = ("positive", "paper")
 GO_ENTRIES = ("mass_diagonal", "paper")
@@ -185,6 +186,37 @@ def _deg3(values: Vec3) -> Vec3:
     return tuple(math.radians(v) for v in values)  # type: ignore[return-value]
 
 
+def nominal_from_table(plant: _Table) -> GimbalParams:
+    """The nominal model from a table with ``friction_nms_rad`` and an ``inertia``
+    sub-table (outer/inner/platform_kgm2); takes those keys, leaves the table open.
+    Shared by the scenario's [plant] and the deployment configuration's [design.model]."""
+    body = plant.table("inertia")
+    nominal = GimbalParams(
+        outer_kgm2=body.vec3("outer_kgm2", low=0.0, low_open=True),
+        inner_kgm2=body.vec3("inner_kgm2", low=0.0, low_open=True),
+        platform_kgm2=body.vec3("platform_kgm2", low=0.0, low_open=True),
+        friction_nms_rad=plant.vec3("friction_nms_rad", low=0.0),
+    )
+    body.close()
+    return nominal
+
+
+def control_from_table(ctl: _Table) -> ControlSpec:
+    """The validated design specification (a whole table, closed here). Shared by the
+    scenario's [control] and the deployment configuration's [design.control], so that
+    both select a design through the same checks."""
+    control = ControlSpec(
+        settling_time_s=ctl.number("settling_time_s", low=0.0, low_open=True),
+        damping_ratio=ctl.number("damping_ratio", low=0.0, high=0.999, low_open=True),
+        ude_tau_s=ctl.number("ude_tau_s", low=0.0, low_open=True),
+        go_sign=ctl.string("go_sign", GO_SIGNS),
+        go_entries=ctl.string("go_entries", GO_ENTRIES),
+        torque_limit_nm=ctl.vec3("torque_limit_nm", low=0.0, low_open=True),
+    )
+    ctl.close()
+    return control
+
+
 def scenario_from_dict(data: dict[str, Any]) -> Scenario:
     """Build and validate a Scenario from parsed TOML."""
     root = _Table(data, "")
@@ -195,14 +227,7 @@ def scenario_from_dict(data: dict[str, Any]) -> Scenario:
     sc.close()
 
     plant = root.table("plant")
-    body = plant.table("inertia")
-    nominal = GimbalParams(
-        outer_kgm2=body.vec3("outer_kgm2", low=0.0, low_open=True),
-        inner_kgm2=body.vec3("inner_kgm2", low=0.0, low_open=True),
-        platform_kgm2=body.vec3("platform_kgm2", low=0.0, low_open=True),
-        friction_nms_rad=plant.vec3("friction_nms_rad", low=0.0),
-    )
-    body.close()
+    nominal = nominal_from_table(plant)
     unc = plant.table("uncertainty")
     inertia_fraction = unc.number("inertia_fraction", low=-0.9, high=10.0)
     friction_fraction = unc.number("friction_fraction", low=-1.0, high=10.0)
@@ -230,16 +255,7 @@ def scenario_from_dict(data: dict[str, Any]) -> Scenario:
     )
     veh.close()
 
-    ctl = root.table("control")
-    control = ControlSpec(
-        settling_time_s=ctl.number("settling_time_s", low=0.0, low_open=True),
-        damping_ratio=ctl.number("damping_ratio", low=0.0, high=0.999, low_open=True),
-        ude_tau_s=ctl.number("ude_tau_s", low=0.0, low_open=True),
-        go_sign=ctl.string("go_sign", GO_SIGNS),
-        go_entries=ctl.string("go_entries", GO_ENTRIES),
-        torque_limit_nm=ctl.vec3("torque_limit_nm", low=0.0, low_open=True),
-    )
-    ctl.close()
+    control = control_from_table(root.table("control"))
 
     met = root.table("metrics")
     start = met.number("steady_state_start_s", low=0.0)

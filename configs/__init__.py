@@ -1,0 +1,1 @@
+"""Example deployment configurations as package data: installs as ``controller.configs``."""

@@ -1,0 +1,409 @@
+"""The deployment configuration (TOML): what the controller needs on the vehicle.
+
+Separate from the bench scenario (which also describes the true plant, the disturbance and
+the metrics window), and strict: every table and key must be there, spelt as below, each
+physical key with its unit in its name; an unknown, missing or wrongly typed key, or a
+value out of range, is a :class:`~controller.errors.ConfigError` naming ``table.key``.
+
+Tables (see ``configs/vehicle-can0.toml`` for a complete, commented example):
+
+* ``[bus]`` -> :class:`BusConfig` (python-can interface, channel, bit rate, filters, extra
+  python-can keyword arguments in ``[bus.options]``);
+* ``[loop]`` -> :class:`controller.loop_config.LoopConfig` (period, input deadline, hold
+  cycles, input policy, ...; the status and telemetry rates come from the DBC);
+* ``[design]`` -> :class:`DesignConfig`: the design and its gains specification
+  (``[design.control]``, the scenario's validated :class:`~controller.scenario.ControlSpec`)
+  and the nominal model (``[design.model]``);
+* ``[watchdogs]`` -> :class:`WatchdogConfig`, ``[realtime]`` -> :class:`RealtimeConfig`,
+  ``[logging]`` -> :class:`LoggingConfig`.
+
+A table maps onto a frozen dataclass by its field names, the types from its annotations
+(:func:`table_from_dict`); adding a table is one field of :class:`DeploymentConfig`, adding
+a key is one field of its dataclass. Validation stays in each dataclass's
+``__post_init__``; a message that starts with a field name is prefixed with the table.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+import tomllib
+import types
+import typing
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from controller.enums import Design
+from controller.errors import ConfigError
+from controller.loop_config import LoopConfig
+from controller.model import GimbalParams
+from controller.resources import CONFIG_PACKAGE, config_path, names
+from controller.scenario import ControlSpec, _Table, control_from_table, nominal_from_table
+
+LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR")
+# python-can interfaces whose bit rate is not set by the program: SocketCAN's is the
+# kernel's (`ip link set can0 type can bitrate ...`), the software buses have none
+BITRATE_NOT_APPLIED = {
+    "socketcan": "set by the kernel: ip link set {channel} type can bitrate {bitrate}",
+    "virtual": "a software bus has no bit rate (used for the bus-load figure only)",
+    "udp_multicast": "a software bus has no bit rate (used for the bus-load figure only)",
+}
+
+
+@dataclass(frozen=True, slots=True)
+class BusConfig:
+    """[bus]: the CAN bus, as python-can names it.
+
+    interface: python-can interface (socketcan, virtual, udp_multicast, pcan, ...).
+    channel: its channel (can0, vcan0, a multicast group, ...).
+    bitrate_bit_s: the bus's bit rate, bit/s: passed to interfaces that set it, compared
+    with the kernel's on socketcan (``check``), and the base of the bus-load figure.
+    receive_filters: install acceptance filters (python-can ``can_filters``; in the kernel
+    on socketcan) for the frames the controller reads and its own IDs (a frame of an own
+    ID that this node did not send is foreign: the filters must admit them).
+    options: further python-can keyword arguments ([bus.options]), e.g.
+    ``receive_own_messages = false``.
+    """
+
+    interface: str
+    channel: str
+    bitrate_bit_s: int
+    receive_filters: bool
+    options: Mapping[str, str | int | float | bool]
+
+    def __post_init__(self) -> None:
+        if not self.interface:
+            raise ConfigError("interface must not be empty")
+        if not 10_000 <= self.bitrate_bit_s <= 1_000_000:
+            raise ConfigError(
+                f"bitrate_bit_s must be in [10000, 1000000] (classical CAN), "
+                f"got {self.bitrate_bit_s!r}"
+            )
+        reserved = sorted({"interface", "channel", "bitrate", "can_filters"} & set(self.options))
+        if reserved:
+            raise ConfigError(f"options: {reserved} have their own keys in [bus]")
+
+    def bitrate_note(self) -> str | None:
+        """Why bitrate_bit_s is not applied by python-can on this interface, or None."""
+        note = BITRATE_NOT_APPLIED.get(self.interface)
+        return None if note is None else note.format(
+            channel=self.channel, bitrate=self.bitrate_bit_s
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class DesignConfig:
+    """[design]: design (pd, fl, ude, ... as the Design enumeration names them), the gains
+    specification [design.control] and the nominal model [design.model] the laws use."""
+
+    design: Design
+    control: ControlSpec
+    nominal: GimbalParams
+
+
+@dataclass(frozen=True, slots=True)
+class WatchdogConfig:
+    """[watchdogs]: the supervision of this process and of its peers.
+
+    service_watchdog: feed systemd's watchdog (WATCHDOG=1 on $NOTIFY_SOCKET, every half
+    of $WATCHDOG_USEC) from the cycles that run; without WatchdogSec= in the unit it is
+    inert.
+    drive_seen_timeout_s: ``check`` waits this long (s, wall clock) for every drive's
+    feedback and status frames, running SYNC and zero-torque cycles (never arming).
+    """
+
+    service_watchdog: bool
+    drive_seen_timeout_s: float
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.drive_seen_timeout_s) and 0.0 < self.drive_seen_timeout_s <= 60):
+            raise ConfigError(
+                f"drive_seen_timeout_s must be in (0, 60] s, got {self.drive_seen_timeout_s!r}"
+            )
+
+
+@dataclass(frozen=True, slots=True)
+class RealtimeConfig:
+    """[realtime]: the process set-up before the first cycle (controller.rt_setup); each is
+    optional, each is reported at start (applied, or why not).
+
+    sched_fifo_priority: SCHED_FIFO priority 1..99; 0 keeps SCHED_OTHER. Under SCHED_FIFO
+    the loop must block in its waits (busy_poll false) unless the kernel's RT throttling
+    (/proc/sys/kernel/sched_rt_runtime_us) is configured on purpose.
+    cpu_affinity: CPUs the process may run on ([] = any).
+    lock_memory: mlockall(MCL_CURRENT | MCL_FUTURE): no page faults in the loop.
+    gc_freeze: collect, then gc.freeze() everything alive before the loop.
+    gc_collect_every_cycles: 0 leaves the automatic collector on; N > 0 disables it and
+    collects the youngest generation after every N-th cycle, when that cycle's frames are
+    out (so a collection never runs between reading the feedback and sending torque).
+    """
+
+    sched_fifo_priority: int
+    cpu_affinity: tuple[int, ...]
+    lock_memory: bool
+    gc_freeze: bool
+    gc_collect_every_cycles: int
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.sched_fifo_priority <= 99:
+            raise ConfigError(
+                f"sched_fifo_priority must be 0 (off) or 1..99, got {self.sched_fifo_priority!r}"
+            )
+        if any(c < 0 for c in self.cpu_affinity) or len(set(self.cpu_affinity)) != len(
+            self.cpu_affinity
+        ):
+            raise ConfigError(f"cpu_affinity must be distinct CPU numbers, got {self.cpu_affinity}")
+        if self.gc_collect_every_cycles < 0:
+            raise ConfigError(
+                f"gc_collect_every_cycles must be >= 0, got {self.gc_collect_every_cycles!r}"
+            )
+
+
+@dataclass(frozen=True, slots=True)
+class LoggingConfig:
+    """[logging]: level: the `logging` level of the process's own lines (stderr / journal).
+    bus_log: a bus log of every frame sent and received ("" = none), the format by its
+    extension, flushed once per control period (controller.bus_log), stamped in epoch time
+    in real time. bus_log_max_bytes: start a new numbered file past this size (0 = one
+    file). stats_interval_s: a cycle-statistics line every this many seconds (0 = only at
+    the end)."""
+
+    level: str
+    bus_log: str
+    bus_log_max_bytes: int
+    stats_interval_s: float
+
+    def __post_init__(self) -> None:
+        if self.level not in LOG_LEVELS:
+            raise ConfigError(f"level must be one of {LOG_LEVELS}, got {self.level!r}")
+        if self.bus_log_max_bytes < 0:
+            raise ConfigError(f"bus_log_max_bytes must be >= 0, got {self.bus_log_max_bytes!r}")
+        if not (math.isfinite(self.stats_interval_s) and self.stats_interval_s >= 0.0):
+            raise ConfigError(f"stats_interval_s must be >= 0, got {self.stats_interval_s!r}")
+
+
+def _design_from_table(data: Any, path: str) -> DesignConfig:
+    """[design] through the scenario's own validation of the model and the spec."""
+    table = _Table(data, path)
+    name = table.string("design", tuple(d.name.lower() for d in Design))
+    model = table.table("model")
+    nominal = nominal_from_table(model)
+    model.close()
+    control = control_from_table(table.table("control"))
+    table.close()
+    return DesignConfig(design=Design[name.upper()], control=control, nominal=nominal)
+
+
+@dataclass(frozen=True, slots=True)
+class DeploymentConfig:
+    """The whole file: one field per table (metadata "exclude": fields of the table's
+    dataclass that are not configured here; "parse": a parser of its own)."""
+
+    bus: BusConfig
+    loop: LoopConfig = field(metadata={"exclude": ("status_every", "telemetry_every")})
+    design: DesignConfig = field(metadata={"parse": _design_from_table})
+    watchdogs: WatchdogConfig
+    realtime: RealtimeConfig
+    logging: LoggingConfig
+
+
+# ----------------------------------------------------------------------------- mapping
+
+
+def _type_name(tp: Any) -> str:
+    return getattr(tp, "__name__", None) or str(tp).replace("typing.", "")
+
+
+def _convert(path: str, value: Any, tp: Any) -> Any:
+    """value (parsed TOML) as type tp, or ConfigError naming path."""
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if origin in (typing.Union, types.UnionType):
+        for arg in args:
+            try:
+                return _convert(path, value, arg)
+            except ConfigError:
+                continue
+        raise ConfigError(f"{path} must be {' or '.join(_type_name(a) for a in args)}, "
+                          f"got {value!r}")
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{path} must be true or false, got {value!r}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{path} must be an integer, got {value!r}")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"{path} must be a number, got {value!r}")
+        if not math.isfinite(value):
+            raise ConfigError(f"{path} must be finite, got {value!r}")
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{path} must be a string, got {value!r}")
+        return value
+    if tp is Path:
+        return Path(_convert(path, value, str))
+    if isinstance(tp, type) and issubclass(tp, enum.Enum):
+        text = _convert(path, value, str)
+        choices = {m.name.lower(): m for m in tp}
+        if text.lower() not in choices:
+            raise ConfigError(f"{path} must be one of {tuple(choices)}, got {value!r}")
+        return choices[text.lower()]
+    if origin is typing.Literal:
+        if value not in args:
+            raise ConfigError(f"{path} must be one of {args}, got {value!r}")
+        return value
+    if origin is tuple:
+        if not isinstance(value, list):
+            raise ConfigError(f"{path} must be a list, got {value!r}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(f"{path}[{i}]", v, args[0]) for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise ConfigError(f"{path} must be a list of {len(args)}, got {value!r}")
+        return tuple(_convert(f"{path}[{i}]", v, a) for i, (v, a) in enumerate(zip(value, args)))
+    if origin in (dict, Mapping, typing.Mapping) or tp in (dict, Mapping):
+        if not isinstance(value, dict):
+            raise ConfigError(f"{path} must be a table, got {value!r}")
+        value_type = args[1] if len(args) == 2 else Any
+        out = {
+            str(k): v if value_type is Any else _convert(f"{path}.{k}", v, value_type)
+            for k, v in value.items()
+        }
+        return types.MappingProxyType(out)
+    if dataclasses.is_dataclass(tp):
+        return table_from_dict(tp, value, path)
+    raise ConfigError(f"{path}: no TOML form for type {_type_name(tp)}")  # a programming error
+
+
+def _configured_fields(cls: type, exclude: tuple[str, ...] = ()) -> list[dataclasses.Field]:
+    return [f for f in dataclasses.fields(cls) if f.init and f.name not in exclude]
+
+
+def table_from_dict(cls: type, data: Any, path: str, exclude: tuple[str, ...] = ()) -> Any:
+    """The frozen dataclass `cls` from the TOML table `data` named `path`: one key per
+    field (except `exclude`, left at their defaults), typed by the annotations; a field
+    typed ``X | None`` may be left out (None). Unknown and missing keys, wrong types and
+    the dataclass's own validation errors are ConfigError naming ``path.key``."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path} must be a table, got {data!r}")
+    hints = typing.get_type_hints(cls)
+    wanted = _configured_fields(cls, exclude)
+    names_ = {f.name for f in wanted}
+    unknown = sorted(set(data) - names_)
+    if unknown:
+        raise ConfigError(f"unknown key(s): {', '.join(f'{path}.{k}' for k in unknown)} "
+                          f"(known: {', '.join(sorted(names_))})")
+    kwargs: dict[str, Any] = {}
+    for f in wanted:
+        tp = hints[f.name]
+        key = f"{path}.{f.name}"
+        if f.name not in data:
+            if type(None) in typing.get_args(tp):
+                kwargs[f.name] = None
+                continue
+            raise ConfigError(f"missing key {key}")
+        kwargs[f.name] = _convert(key, data[f.name], tp)
+    try:
+        return cls(**kwargs)
+    except (ConfigError, ValueError, TypeError) as err:
+        text = str(err)
+        for f in wanted:
+            if text.startswith(f.name):
+                raise ConfigError(f"{path}.{text}") from err
+        raise ConfigError(f"{path}: {text}") from err
+
+
+def config_from_dict(data: dict[str, Any]) -> DeploymentConfig:
+    """Build and validate a DeploymentConfig from parsed TOML."""
+    if not isinstance(data, dict):
+        raise ConfigError("a configuration must be a TOML table")
+    tables = dataclasses.fields(DeploymentConfig)
+    known = {f.name for f in tables}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise ConfigError(f"unknown table(s): {', '.join(f'[{t}]' for t in unknown)} "
+                          f"(known: {', '.join(sorted(known))})")
+    hints = typing.get_type_hints(DeploymentConfig)
+    kwargs = {}
+    for f in tables:
+        if f.name not in data:
+            raise ConfigError(f"missing table [{f.name}]")
+        parse = f.metadata.get("parse")
+        if parse is not None:
+            kwargs[f.name] = parse(data[f.name], f.name)
+        else:
+            kwargs[f.name] = table_from_dict(
+                hints[f.name], data[f.name], f.name, f.metadata.get("exclude", ())
+            )
+    return DeploymentConfig(**kwargs)
+
+
+def resolve_config_path(name_or_path: str | Path) -> Path:
+    """A file path, or the name of a shipped example (``emulator``, ``vehicle-can0``)."""
+    path = Path(name_or_path)
+    if path.suffix or path.exists() or any(sep in str(name_or_path) for sep in "/\\"):
+        return path
+    if str(name_or_path) not in names(CONFIG_PACKAGE):
+        raise ConfigError(
+            f"no configuration file {name_or_path!r} and no shipped example of that name "
+            f"(examples: {', '.join(names(CONFIG_PACKAGE))})"
+        )
+    return config_path(str(name_or_path))
+
+
+def load_raw(name_or_path: str | Path) -> tuple[Path, dict[str, Any]]:
+    """The parsed TOML of a configuration (file path or shipped example name)."""
+    path = resolve_config_path(name_or_path)
+    try:
+        with path.open("rb") as fh:
+            return path, tomllib.load(fh)
+    except FileNotFoundError as err:
+        raise ConfigError(f"configuration file not found: {path}") from err
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"{path}: not valid TOML: {err}") from err
+
+
+def set_key(data: dict[str, Any], dotted: str, value: Any) -> None:
+    """Override ``table.key`` (or ``table.sub.key``) of parsed TOML in place; the tables on
+    the way must exist (a misspelt table is an error here, a misspelt key at validation)."""
+    *tables, key = dotted.split(".")
+    if not tables or not key:
+        raise ConfigError(f"an override names table.key, got {dotted!r}")
+    node = data
+    for i, name in enumerate(tables):
+        node = node.get(name) if isinstance(node, dict) else None
+        if not isinstance(node, dict):
+            raise ConfigError(f"override {dotted}: no table [{'.'.join(tables[: i + 1])}]")
+    node[key] = value
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """``table.key=VALUE`` with VALUE in TOML syntax (``loop.period_s=0.002``,
+    ``bus.channel="can1"``; a bare word is taken as a string)."""
+    dotted, sep, value_text = text.partition("=")
+    if not sep:
+        raise ConfigError(f"an override is table.key=VALUE, got {text!r}")
+    try:
+        value = tomllib.loads(f"v = {value_text}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = value_text
+    return dotted.strip(), value
+
+
+def load_config(
+    name_or_path: str | Path, overrides: list[tuple[str, Any]] | None = None
+) -> tuple[Path, DeploymentConfig]:
+    """Load, override (``(table.key, value)`` pairs, applied in order) and validate."""
+    path, data = load_raw(name_or_path)
+    try:
+        for dotted, value in overrides or ():
+            set_key(data, dotted, value)
+        return path, config_from_dict(data)
+    except ConfigError as err:
+        raise ConfigError(f"{path}: {err}") from err

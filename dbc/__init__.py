@@ -1,0 +1,1 @@
+"""The wire format as package data: installs as ``controller.wire`` (see pyproject.toml)."""

@@ -1,0 +1,1 @@
+"""Shipped bench scenarios as package data: installs as ``controller.scenarios``."""
