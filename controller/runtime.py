@@ -380,6 +380,9 @@ class ControllerNode:
     def run(self, cycles: int) -> CycleStats:
         """Run `cycles` cycles from k = 0 against the injected clock."""
         period = self.config.period_s
+        start = getattr(self.clock, "start", None)
+        if start is not None:
+            start()  # t = 0 after all set-up: the first cycle is on time
         k = 0
         while k < cycles:
             if self.should_stop is not None and self.should_stop():

@@ -5,22 +5,15 @@ from __future__ import annotations
 import can
 
 from controller import codec, e2e
-from controller.errors import GimbalError
+from controller.bus_log import _EPOCH_ASC, WRITE_SUFFIXES, LogError  # noqa: F401 (re-exported)
 
 READ_SUFFIXES = (".asc", ".blf", ".csv", ".log", ".trc", ".mf4")
-WRITE_SUFFIXES = (".asc", ".blf", ".csv", ".log", ".trc", ".mf4")
 TEXT_SUFFIXES = (".asc", ".csv", ".log", ".trc")
 
 # Most protected frames failing their CRC means another DBC (E2E data IDs) rather than
 # a few corrupted frames: above this fraction (and MIN_CRC_FAILURES frames) it is an error.
 CRC_FAILURE_FRACTION = 0.5
 MIN_CRC_FAILURES = 5
-
-_EPOCH_ASC = "Thu Jan 01 00:00:00.000 1970"
-
-
-class LogError(GimbalError):
-    """A bus log cannot be read or used; the message names the file and the line/frame."""
 
 
 def dbc_version() -> str:
