@@ -39,7 +39,11 @@ def open_bus(
     try:
         return can.Bus(**config)
     except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as err:
-        raise BusError(f"cannot open CAN bus {config}: {err}") from err
+        shown = {k: (f"{len(v)} filters" if k == "can_filters" else v) for k, v in config.items()}
+        hint = ""
+        if getattr(err, "errno", None) == 97 or "Address family not supported" in str(err):
+            hint = " (this kernel has no CAN: modprobe can-raw, or a kernel with CAN)"
+        raise BusError(f"cannot open CAN bus {shown}: {err}{hint}") from err
 
 
 def add_bus_arguments(parser) -> None:
@@ -194,6 +198,8 @@ def open_configured_bus(cfg, *, node: str = "CTRL") -> tuple[can.BusABC, list[st
         try:
             link = socketcan_link(cfg.channel)
         except BusError as err:
+            if "does not exist" in str(err):
+                raise BusError(f"no CAN interface {cfg.channel}: {err}") from err
             notes.append(f"bitrate not checked ({err}); {note}")
         else:
             problem = bitrate_problem(link, cfg.bitrate_bit_s)

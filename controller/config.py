@@ -97,11 +97,12 @@ class BusConfig:
 @dataclass(frozen=True, slots=True)
 class DesignConfig:
     """[design]: design (pd, fl, ude, ... as the Design enumeration names them), the gains
-    specification [design.control] and the nominal model [design.model] the laws use."""
+    specification [design.control] and the nominal model [design.model] the laws use
+    (friction_nms_rad, and [design.model.inertia] as a scenario's [plant.inertia])."""
 
     design: Design
     control: ControlSpec
-    nominal: GimbalParams
+    model: GimbalParams
 
 
 @dataclass(frozen=True, slots=True)
@@ -194,7 +195,7 @@ def _design_from_table(data: Any, path: str) -> DesignConfig:
     model.close()
     control = control_from_table(table.table("control"))
     table.close()
-    return DesignConfig(design=Design[name.upper()], control=control, nominal=nominal)
+    return DesignConfig(design=Design[name.upper()], control=control, model=nominal)
 
 
 @dataclass(frozen=True, slots=True)
@@ -266,7 +267,9 @@ def _convert(path: str, value: Any, tp: Any) -> Any:
             return tuple(_convert(f"{path}[{i}]", v, args[0]) for i, v in enumerate(value))
         if len(value) != len(args):
             raise ConfigError(f"{path} must be a list of {len(args)}, got {value!r}")
-        return tuple(_convert(f"{path}[{i}]", v, a) for i, (v, a) in enumerate(zip(value, args)))
+        return tuple(
+            _convert(f"{path}[{i}]", v, a) for i, (v, a) in enumerate(zip(value, args, strict=True))
+        )
     if origin in (dict, Mapping, typing.Mapping) or tp in (dict, Mapping):
         if not isinstance(value, dict):
             raise ConfigError(f"{path} must be a table, got {value!r}")

@@ -57,7 +57,8 @@ def _limit(res: int) -> str:
 
 def set_affinity(cpus: tuple[int, ...]) -> SetupStep:
     if not cpus:
-        return SetupStep("cpu_affinity", False, False, f"any CPU of {sorted(os.sched_getaffinity(0))}")
+        cpus_now = sorted(os.sched_getaffinity(0))
+        return SetupStep("cpu_affinity", False, False, f"any CPU of {cpus_now}")
     try:
         os.sched_setaffinity(0, cpus)
     except (OSError, ValueError) as err:

@@ -413,3 +413,18 @@ class ControllerNode:
         self._send(Sync(counter=k % 256))
         self._send(TorqueCommand(counter=k % 256, torque_nm=ZERO3))
         self.last_torque_nm = ZERO3
+
+    def final_status(self) -> None:
+        """A last CTRL_STATUS after shutdown(), for a process that exits: the stop
+        disarmed the loop (ACTIVE is reported as READY: torque is off), faults as latched."""
+        if self.state is LifecycleState.ACTIVE:
+            self.state = LifecycleState.READY
+        self._send(
+            ControllerStatus(
+                state=self.state,
+                design=self.design,
+                fault_bits=int(self.faults),
+                cycle_count=self.cycle,
+                overrun_count=self.stats.missed_deadlines,
+            )
+        )

@@ -38,12 +38,13 @@ class Notifier:
             self._sock.setblocking(False)
 
     @classmethod
-    def from_env(cls, env: Mapping[str, str] | None = None) -> Notifier:
+    def from_env(cls, env: Mapping[str, str] | None = None, *, watchdog: bool = True) -> Notifier:
         """From $NOTIFY_SOCKET and $WATCHDOG_USEC (honouring $WATCHDOG_PID: a watchdog
-        meant for another process is not ours to feed)."""
+        meant for another process is not ours to feed); watchdog=False never feeds it
+        (READY, STATUS and STOPPING still go out)."""
         env = os.environ if env is None else env
         usec_text = env.get("WATCHDOG_USEC", "")
-        usec = int(usec_text) if usec_text.isdigit() else 0
+        usec = int(usec_text) if usec_text.isdigit() and watchdog else 0
         pid = env.get("WATCHDOG_PID", "")
         if pid.isdigit() and int(pid) != os.getpid():
             usec = 0

@@ -6,8 +6,9 @@ hard wall timeout (the whole session is SIGKILLed when it runs out); the prelude
 
 * `$PY` (this interpreter), `$GROUP` (the IPv4 multicast group), `$OUT` (a directory for
   the outputs), and the checkout under test first on PYTHONPATH;
-* `controller ARGS` / `emulator ARGS`: `gimbal-controller` / `gimbal-emulator` of this
-  checkout on udp_multicast `$GROUP` (run as `python -m`, so no PATH or install matters);
+* `controller ARGS` / `emulator ARGS`: `gimbal-controller run --config emulator --lockstep`
+  / `gimbal-emulator` of this checkout on udp_multicast `$GROUP` (run as `python -m`, so
+  no PATH or install matters);
   started with `&`, `$!` is the program's own pid (the job execs it), so it can be killed;
 * `wait_members N [PID...]`: block until N sockets have joined `$GROUP` (read from
   /proc/net/igmp of the namespace), i.e. until N bus members listen: a frame sent before
@@ -53,7 +54,7 @@ set -u
 trap 'kill -9 $(jobs -p) 2>/dev/null' EXIT
 # in a background job (a subshell) exec the program, so that $! is its pid, not a shell's
 run() { if [[ $BASHPID != "$$" ]]; then exec "$@"; else "$@"; fi; }
-controller() { run "$PY" -m controller.cli -i udp_multicast -c "$GROUP" "$@"; }
+controller() { run "$PY" -m controller.cli run --config emulator --lockstep -i udp_multicast -c "$GROUP" "$@"; }
 emulator() { run "$PY" -m plant_emulator.cli.emulator -i udp_multicast -c "$GROUP" "$@"; }
 # the watcher must not lag the lockstep pair it watches: higher priority where permitted
 kill_at_sync() { run nice -n -10 "$PY" "$NETNS_HELPER" kill-at-sync "$GROUP" "$@"; }

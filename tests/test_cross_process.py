@@ -25,13 +25,17 @@ import can
 import pytest
 from netns import CHATTER_ID, ScriptResult, run_script, unavailable
 
+from controller.bus import receive_filters
 from controller.codec import (
     AXIS_FB,
+    CTRL_STATUS,
     DRIVE_STATUS,
     MESSAGE_NAMES,
     OPERATOR_CMD,
     SYNC,
     TORQUE_CMD,
+    TRUTH_ANGLES,
+    TRUTH_DISTURBANCE,
     AxisFeedback,
     ControllerFault,
     ControllerStatus,
@@ -125,6 +129,20 @@ def check_fault_after_feedback_loss(samples: list, cycles: int) -> tuple[int, in
     return m, f
 
 
+def assert_same_admitted_frames(got: list[can.Message], ref: list[can.Message]) -> None:
+    """Every frame the controller's receive filters admit is as in the one-process run
+    (but the operator frame: run_hil arms through OPERATOR_CMD, `--arm` arms locally),
+    and the process's log ends with a final CTRL_STATUS after its zero-torque cycle."""
+    admitted = {f["can_id"] for f in receive_filters("CTRL")}
+    ids = frozenset(m.arbitration_id for m in ref if m.arbitration_id in admitted)
+    ids -= {frame_id(OPERATOR_CMD)}
+    assert wire(got, ids)[:-1] == wire(ref, ids)
+    assert wire(got, ids)[-1][0] == frame_id(CTRL_STATUS)
+    truth = {frame_id(TRUTH_ANGLES), frame_id(TRUTH_DISTURBANCE)}
+    assert truth & {m.arbitration_id for m in ref} == truth  # the bus carried them ...
+    assert not truth & {m.arbitration_id for m in got}  # ... the filters kept them out
+
+
 def check_final_json(ctrl: dict, cycles: int) -> None:
     assert ctrl["state"] == "FAULT"
     assert ctrl["fault_bits"] & ControllerFault.FEEDBACK_TIMEOUT
@@ -153,10 +171,11 @@ report emulator wait $E
     # SYNC + TORQUE_CMD + 3 AXIS_FB per cycle, and the shutdown SYNC + TORQUE_CMD
     assert len(wire(got)) == len(wire(reference.frames)) == 5 * CYCLES + 2
     assert wire(got) == wire(reference.frames)
-    # everything else matches too (statuses, telemetry, IMU, truth), but for the operator
-    # frame: run_hil arms through OPERATOR_CMD, `gimbal-controller --arm` arms locally
-    everything = frozenset(m.arbitration_id for m in reference.frames) - {frame_id(OPERATOR_CMD)}
-    assert wire(got, everything) == wire(reference.frames, everything)
+    # everything else the controller admits matches too (statuses, telemetry, IMU; its
+    # receive filters keep the emulator's truth frames out), but for the operator frame:
+    # run_hil arms through OPERATOR_CMD, `gimbal-controller --arm` arms locally; and the
+    # process ends with a final CTRL_STATUS after its zero-torque cycle
+    assert_same_admitted_frames(got, reference.frames)
     emu, ref = summary(res, "emu.json"), reference.emulator
     keys = ("syncs", "commands_applied", "late_commands", "missing_commands")
     assert [emu[k] for k in keys] == [ref.syncs, ref.commands_applied, 0, 0]
@@ -194,8 +213,7 @@ report emulator wait $E
     )
     ref = run_hil(paper, Design.UDE, cycles=cycles, emulator=silenced)
     assert ref.final_state is LifecycleState.FAULT
-    everything = frozenset(m.arbitration_id for m in ref.frames) - {frame_id(OPERATOR_CMD)}
-    assert wire(got, everything) == wire(ref.frames, everything)
+    assert_same_admitted_frames(got, ref.frames)
 
 
 def test_emulator_sigkilled_mid_run_controller_faults_to_zero_torque(tmp_path, reference):

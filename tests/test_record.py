@@ -195,6 +195,10 @@ def test_gimbal_controller_logs_a_replayable_run(tmp_path, monkeypatch):
     try:
         rc = controller_cli.main(
             [
+                "run",
+                "--config",
+                "emulator",
+                "--lockstep",
                 "-i",
                 "virtual",
                 "-c",

@@ -71,7 +71,8 @@ def test_sigterm_stops_a_controller_waiting_for_an_absent_peer(tmp_path):
     log = tmp_path / "c.log"
     proc = subprocess.Popen(
         [
-            sys.executable, "-m", "controller.cli", "-i", "virtual", "-c", "nobody-here",
+            sys.executable, "-m", "controller.cli", "run", "--config", "emulator", "--lockstep",
+            "-i", "virtual", "-c", "nobody-here",
             "--lockstep-wait", "60", "--duration", "10", "--log", str(log), "--json",
         ],
         stdout=subprocess.PIPE,
@@ -92,7 +93,8 @@ def test_sigterm_stops_a_controller_waiting_for_an_absent_peer(tmp_path):
     assert proc.returncode == 128 + signal.SIGTERM, err
     assert "stopped by SIGTERM after" in err and "Traceback" not in err
     frames = [m.arbitration_id for m in can.LogReader(str(log))]
-    assert frames[-2:] == [0x080, 0x100]  # the shutdown cycle: SYNC, zero TORQUE_CMD
+    # the shutdown cycle: SYNC, zero TORQUE_CMD, then the final CTRL_STATUS
+    assert frames[-3:] == [0x080, 0x100, 0x240]
     assert frames.count(0x080) <= 2  # cycle 0 at most (its wait cut short), then shutdown
     summary = json.loads(out)
     assert summary["state"] == "INIT" and summary["cycles"] <= 1

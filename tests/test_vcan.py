@@ -78,7 +78,8 @@ def _cross_process(tmp_path: Path, emu_args: list[str], ctrl_args: list[str]):
         _emulator_listening(emu, before)
         ctrl = _start(
             "controller.cli",
-            ["--design", "ude", "--arm", "--log", str(tmp_path / "ctrl.log"), "--json", *ctrl_args],
+            ["--config", "emulator", "--lockstep", "--design", "ude", "--arm",
+             "--log", str(tmp_path / "ctrl.log"), "--json", *ctrl_args],
             tmp_path / "ctrl",
         )
         assert ctrl.wait(timeout=600) == 0, (tmp_path / "ctrl.err").read_text()

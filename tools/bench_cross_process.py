@@ -2,7 +2,7 @@
 
     .venv/bin/python tools/bench_cross_process.py [--seconds 10] [--design ude]
 
-Each configuration runs `gimbal-emulator` and `gimbal-controller --realtime` on python-can's
+Each configuration runs `gimbal-emulator` and `gimbal-controller run` (wall clock) on python-can's
 udp_multicast bus inside a private network namespace (tools/netns-run.sh), each process
 pinned to a core of its own (taskset), and prints the controller's cycle statistics and the
 emulator's counters. The configurations run one after the other in this one invocation, so
@@ -76,7 +76,7 @@ for i in $(seq 1000); do
     grep -q "$GROUP_HEX" /proc/net/igmp && break
     sleep 0.01
 done
-taskset -c 0 "$PY" -m controller.cli -i udp_multicast -c "$GROUP" --realtime --arm \
+taskset -c 0 "$PY" -m controller.cli run --config emulator -i udp_multicast -c "$GROUP" --arm \
     --design "$DESIGN" --duration "$SECONDS_RUN" --json $CTRL_ARGS \
     > "$OUT/ctrl.json" 2> "$OUT/ctrl.err"
 wait $E

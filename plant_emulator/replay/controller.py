@@ -382,6 +382,8 @@ class _Pass:
                 clock.sleep_until(shutdown.k * period)
                 node.cycle = shutdown.k
                 node.shutdown()
+                if shutdown.has_final_status:
+                    node.final_status()
         finally:
             ctrl_bus.shutdown()
             peer_bus.shutdown()

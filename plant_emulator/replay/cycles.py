@@ -29,9 +29,16 @@ class Cycle:
         return any(f.name == codec.TORQUE_CMD for f in self.outputs)
 
     @property
+    def has_final_status(self) -> bool:
+        """The shutdown cycle ends with the process's final CTRL_STATUS."""
+        return [f.name for f in self.outputs][-1:] == [codec.CTRL_STATUS]
+
+    @property
     def looks_like_shutdown(self) -> bool:
-        """ControllerNode.shutdown(): SYNC + a zero TORQUE_CMD, nothing read."""
-        if self.inputs or [f.name for f in self.outputs] != [codec.TORQUE_CMD]:
+        """ControllerNode.shutdown(): SYNC + a zero TORQUE_CMD, nothing read (and, from a
+        `gimbal-controller` process, its final_status(): a CTRL_STATUS after it)."""
+        names = [f.name for f in self.outputs]
+        if self.inputs or names not in ([codec.TORQUE_CMD], [codec.TORQUE_CMD, codec.CTRL_STATUS]):
             return False
         sig = decode_signals(self.outputs[0].msg) or {}
         return all(sig.get(f"Torque{a}") == 0 for a in ("Phi", "Psi", "Theta"))

@@ -1,0 +1,270 @@
+"""`gimbal-controller check --config FILE`: is this deployment ready to run?
+
+In order, each a line that says OK, WARN or FAIL: the configuration (every effective
+value with its unit), the wire (DBC version and hash), the bus load at the configured
+period and bit rate, the closed-loop poles of the chosen design (numpy, nominal model),
+the real-time set-up this process can get, the bus (opened with its filters; on SocketCAN
+the kernel's link state and bit rate), and every drive's frames within
+watchdogs.drive_seen_timeout_s -- seen by running the READY protocol (SYNC and zero
+torque, never arming) for at most that long. Exit 0 when nothing failed; 2 for a
+configuration that does not load (the message names the key); 3 when a check failed
+(the summary names it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import time
+from collections.abc import Iterator, Mapping
+from typing import Any
+
+from controller.cli.common import add_config_arguments, load_from_args, make_laws, wire_identity
+
+BUSLOAD_BUDGET = 0.70  # worst-case fraction of the bus (README: the 70 % budget)
+
+# unit suffixes of configuration keys -> unit text (longest first)
+UNITS = (
+    ("_nms_rad", "N m s/rad"),
+    ("_kgm2", "kg m^2"),
+    ("_bit_s", "bit/s"),
+    ("_rad_s", "rad/s"),
+    ("_nm", "N m"),
+    ("_rad", "rad"),
+    ("_s", "s"),
+    ("_cycles", "cycles"),
+    ("_bytes", "bytes"),
+)
+
+
+def add_subparser(sub, name: str) -> None:
+    p = sub.add_parser(name, help="validate a configuration and the bus, see the drives",
+                       description=__doc__)
+    add_config_arguments(p)
+    p.add_argument("--offline", action="store_true",
+                   help="do not open the bus (configuration, wire, load, poles only)")
+    p.set_defaults(func=_do)
+
+
+def unit_of(key: str) -> str:
+    for suffix, unit in UNITS:
+        if key.endswith(suffix):
+            return unit
+    return ""
+
+
+def _fmt(value: Any) -> str:
+    if hasattr(value, "name") and hasattr(value, "value"):  # an enum member
+        return value.name.lower()
+    if isinstance(value, tuple):
+        return "[" + ", ".join(_fmt(v) for v in value) + "]"
+    if isinstance(value, str):
+        return f'"{value}"'
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return str(value)
+
+
+def effective_values(obj: Any, prefix: str = "") -> Iterator[str]:
+    """`table.key = value unit` for every configured value (recursively)."""
+    from controller.config import DeploymentConfig
+    from controller.model import GimbalParams
+
+    for f in dataclasses.fields(obj):
+        if not f.init:
+            continue  # derived, not configured
+        value = getattr(obj, f.name)
+        key = f"{prefix}{f.name}"
+        excluded = f.metadata.get("exclude", ()) if isinstance(obj, DeploymentConfig) else ()
+        if isinstance(value, GimbalParams):  # as [design.model] spells it
+            yield f"{key}.friction_nms_rad = {_fmt(value.friction_nms_rad)} N m s/rad"
+            for body in ("outer_kgm2", "inner_kgm2", "platform_kgm2"):
+                yield f"{key}.inertia.{body} = {_fmt(getattr(value, body))} kg m^2"
+        elif dataclasses.is_dataclass(value):
+            for line in effective_values(value, f"{key}."):
+                leaf = line.split(" = ")[0].rsplit(".", 1)[-1]
+                yield line + ("   (from the DBC)" if leaf in excluded else "")
+        elif isinstance(value, Mapping):
+            if not value:
+                yield f"{key} = {{}}"
+            for k, v in value.items():
+                yield f"{key}.{k} = {_fmt(v)}"
+        else:
+            unit = unit_of(f.name)
+            yield f"{key} = {_fmt(value)}" + (f" {unit}" if unit else "")
+
+
+class Report:
+    def __init__(self) -> None:
+        self.failed: list[str] = []
+        self.warned: list[str] = []
+
+    def line(self, name: str, status: str, text: str) -> None:
+        print(f"{name + ':':<10} {status:<4} {text}")
+        if status == "FAIL":
+            self.failed.append(name)
+        elif status == "WARN":
+            self.warned.append(name)
+
+
+def _do(args: argparse.Namespace) -> int:
+    from controller.errors import ConfigError
+
+    try:
+        path, cfg = load_from_args(args)
+    except ConfigError as err:
+        print(f"config:    FAIL {err}")
+        print("check: FAIL (config)")
+        return 2
+    rep = Report()
+    print(f"gimbal-controller check: {path}")
+    rep.line("config", "OK", "every key present and valid; effective values:")
+    for line in effective_values(cfg):
+        print(f"    {line}")
+    _wire(rep)
+    _busload(rep, cfg)
+    _poles(rep, cfg)
+    _realtime(rep, cfg)
+    if args.offline:
+        rep.line("bus", "WARN", "not opened (--offline)")
+    else:
+        _bus_and_drives(rep, cfg)
+    if rep.failed:
+        print(f"check: FAIL ({', '.join(rep.failed)})")
+        return 3
+    print("check: PASS" + (f" (warnings: {', '.join(rep.warned)})" if rep.warned else ""))
+    return 0
+
+
+def _wire(rep: Report) -> None:
+    version, label, digest = wire_identity()
+    rep.line("wire", "OK", f'DBC VERSION "{version}", {label} {digest}')
+
+
+def _busload(rep: Report, cfg) -> None:
+    from controller.busload import compute_busload
+    from controller.codec import load_database
+
+    load = compute_busload(load_database(), cfg.bus.bitrate_bit_s, cfg.loop.period_s)
+    text = (f"{load.total_nominal * 100:.1f} % nominal, {load.total_worst_case * 100:.1f} % "
+            f"worst-case stuffing at {load.bitrate} bit/s with a {cfg.loop.period_s * 1e3:g} ms "
+            f"period (budget {BUSLOAD_BUDGET * 100:.0f} %)")
+    status = ("FAIL" if load.total_worst_case > 1.0
+              else "WARN" if load.total_worst_case > BUSLOAD_BUDGET else "OK")
+    rep.line("busload", status, text)
+
+
+def _poles(rep: Report, cfg) -> None:
+    from controller.loop_poles import closed_loop_poles, spectral_radius, unique_poles
+
+    design = cfg.design.design
+    law = make_laws(cfg)[design]
+    poles = closed_loop_poles(law, cfg.design.model, cfg.loop.period_s)
+    radius = spectral_radius(poles)
+    status = "OK" if radius < 1.0 else "FAIL"
+    rep.line("poles", status,
+             f"design {design.name.lower()}: sampled loop on the nominal model at q = 0, "
+             f"T = {cfg.loop.period_s * 1e3:g} ms: max |z| = {radius:.6f} "
+             f"({'stable' if radius < 1.0 else 'UNSTABLE'})")
+    for p, count in unique_poles(poles):
+        z = p.z
+        print(f"    z = {z.real:+.6f} {z.imag:+.6f}j  x{count}   "
+              f"wn {p.natural_frequency_rad_s:8.3f} rad/s  zeta {p.damping_ratio:.4f}")
+
+
+def _realtime(rep: Report, cfg) -> None:
+    from controller.rt_setup import apply_realtime, restore_gc
+
+    steps = apply_realtime(cfg.realtime, busy_poll=cfg.loop.busy_poll)
+    restore_gc()
+    missing = [s.name for s in steps if s.requested and not s.applied]
+    rep.line("realtime", "WARN" if missing else "OK",
+             "this process could not get: " + ", ".join(missing) if missing
+             else "every requested step applies in this process")
+    for s in steps:
+        print(f"    {s.line()}")
+
+
+def _bus_and_drives(rep: Report, cfg) -> None:
+    from controller.bus import open_configured_bus
+    from controller.errors import BusError
+
+    try:
+        bus, notes = open_configured_bus(cfg.bus)
+    except BusError as err:
+        rep.line("bus", "FAIL", str(err))
+        return
+    try:
+        rep.line("bus", "OK", f"{cfg.bus.interface} {cfg.bus.channel} opened")
+        for note in notes:
+            print(f"    {note}")
+        _drives(rep, cfg, bus)
+    finally:
+        bus.shutdown()
+
+
+def drive_frames() -> dict[str, dict[int, str]]:
+    """Every drive node of the DBC and the IDs (with names) it sends."""
+    from controller.codec import load_database
+
+    out: dict[str, dict[int, str]] = {}
+    for m in load_database().messages:
+        for sender in m.senders:
+            if sender.startswith("DRV_"):
+                out.setdefault(sender, {})[m.frame_id] = m.name
+    return dict(sorted(out.items()))
+
+
+def _drives(rep: Report, cfg, bus) -> None:
+    import can
+
+    from controller.clock import RealtimeClock
+    from controller.enums import LifecycleState
+    from controller.runtime import ControllerNode
+
+    wanted = drive_frames()
+    ids = {i for frames in wanted.values() for i in frames}
+    first_seen: dict[int, float] = {}
+    t0 = time.monotonic()
+
+    class Seen(can.Listener):
+        def on_message_received(self, msg: can.Message) -> None:
+            if msg.is_rx and msg.arbitration_id in ids:
+                first_seen.setdefault(msg.arbitration_id, time.monotonic() - t0)
+
+    timeout = cfg.watchdogs.drive_seen_timeout_s
+
+    def done() -> bool:
+        return len(first_seen) == len(ids) or time.monotonic() - t0 >= timeout
+
+    node = ControllerNode(bus, make_laws(cfg), cfg.design.design, cfg.loop, RealtimeClock(),
+                          recorder=Seen(), should_stop=done)
+    try:
+        node.run(int(timeout / cfg.loop.period_s) + 1)  # READY protocol: never armed
+    finally:
+        node.shutdown()
+    missing = []
+    for drive, frames in wanted.items():
+        parts = []
+        for i, name in sorted(frames.items()):
+            if i in first_seen:
+                parts.append(f"{name} after {first_seen[i] * 1e3:.1f} ms")
+            else:
+                parts.append(f"{name} NOT seen")
+                missing.append(name)
+        print(f"    {drive}: {', '.join(parts)}")
+    s = node.stats
+    print(f"    READY protocol: {s.cycles} cycles, state {node.state.name}, "
+          f"{s.frames_received} frames received, rejected {dict(s.rejected) or 0}, "
+          f"input misses {s.input_misses}")
+    if missing:
+        rep.line("drives", "FAIL",
+                 f"not seen within {timeout} s (watchdogs.drive_seen_timeout_s): "
+                 f"{', '.join(missing)}")
+    elif node.state is not LifecycleState.READY:
+        rep.line("drives", "FAIL", f"every drive answered, but the loop is {node.state.name}")
+    else:
+        rep.line("drives", "OK", f"every drive answered within {timeout} s; loop READY, "
+                 "zero torque, never armed")
+    sys.stdout.flush()

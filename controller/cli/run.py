@@ -1,0 +1,212 @@
+"""`gimbal-controller run`: the controller's loop on its bus, from a deployment config.
+
+Vehicle-safe defaults: the wall clock, until stopped (SIGTERM / Ctrl-C: a last
+zero-torque cycle and a final CTRL_STATUS, exit 128 + signal). The lockstep clock
+(``--lockstep``) and a fixed length (``--duration``) are explicit bench options.
+It starts in INIT, stays in READY (zero torque) until an operator arm (or ``--arm``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import time
+from pathlib import Path
+
+from controller.cli.common import (
+    add_config_arguments,
+    kv,
+    load_from_args,
+    log,
+    make_laws,
+    setup_logging,
+    wire_identity,
+)
+
+RUN_FOREVER_CYCLES = 2**62  # "until stopped": 1.4e11 years at 1 kHz
+
+
+def add_subparser(sub, name: str) -> None:
+    p = sub.add_parser(name, help="run the controller (wall clock, until stopped)",
+                       description=__doc__)
+    add_config_arguments(p)
+    p.add_argument("--lockstep", action="store_true",
+                   help="bench: the lockstep clock (each cycle waits for the feedback)")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="bench: stop after this long (s; default: run until stopped)")
+    p.add_argument("--arm", action="store_true",
+                   help="bench: arm at start without an operator frame")
+    p.add_argument("--log", type=Path, default=None,
+                   help="log all traffic (format by extension; overrides logging.bus_log)")
+    p.add_argument("--json", action="store_true", help="print the statistics as JSON")
+    p.set_defaults(func=_do)
+
+
+class CycleHooks:
+    """Called after every cycle that ran: state and fault lines, the service watchdog,
+    the collector in the slack, the periodic statistics line."""
+
+    def __init__(self, notifier, collector, stats_every_cycles: int) -> None:
+        self.notifier = notifier
+        self.collector = collector
+        self.stats_every = stats_every_cycles
+        self._last: tuple | None = None
+
+    def __call__(self, k: int, node) -> None:
+        now = (node.state, int(node.faults), node.design)
+        if now != self._last:
+            self._changed(k, node, now)
+        self.notifier.cycle(time.monotonic())
+        self.collector.cycle()
+        if self.stats_every and k and k % self.stats_every == 0:
+            log.info(stats_line(node))
+
+    def _changed(self, k: int, node, now: tuple) -> None:
+        from controller.codec import ControllerFault
+
+        state, faults, design = now
+        old_state, old_faults, old_design = self._last or (None, 0, None)
+        self._last = now
+        log.info(kv("state", cycle=k, state=state.name,
+                    previous=old_state.name if old_state is not None else "-",
+                    design=design.name, faults=f"0x{faults:02X}"))
+        new = faults & ~old_faults
+        if new:
+            names = "|".join(f.name for f in ControllerFault if f & new and f.name)
+            log.warning(kv("fault", cycle=k, bits=f"0x{new:02X}", names=names,
+                           state=state.name))
+        self.notifier.status(f"{state.name} design={design.name} faults=0x{faults:02X} "
+                             f"cycle={k}")
+
+
+def stats_line(node) -> str:
+    s = node.stats
+    late = s.lateness_s.summary_us()
+    comp = s.compute_s.summary_us()
+    return kv("stats", cycles=s.cycles, state=node.state.name,
+              missed_deadlines=s.missed_deadlines, input_misses=s.input_misses,
+              held=s.held_cycles, send_errors=s.send_errors, recv_errors=s.recv_errors,
+              lateness_p99_us=late["p99"], lateness_max_us=late["max"],
+              compute_p99_us=comp["p99"], compute_max_us=comp["max"])
+
+
+def _do(args: argparse.Namespace) -> int:
+    from controller.errors import GimbalError
+    from controller.rt_process import StopRequest
+
+    stop = StopRequest()
+    # the whole run defers stop signals: its loop polls them and ends with zero torque
+    with stop.installed(), stop.deferred():
+        try:
+            return _run(args, stop)
+        except GimbalError as err:
+            print(f"gimbal-controller: error: {err}", file=sys.stderr)
+            return 2
+
+
+def _run(args: argparse.Namespace, stop) -> int:
+    from controller.bus import open_configured_bus
+    from controller.bus_log import open_writer
+    from controller.cli import version_text
+    from controller.clock import LockstepClock, RealtimeClock
+    from controller.codec import OperatorCommand
+    from controller.model import ZERO3
+    from controller.rt_setup import SlackCollector, apply_realtime
+    from controller.runtime import ControllerNode, format_timing_us
+    from controller.sdnotify import Notifier
+
+    path, cfg = load_from_args(args)
+    setup_logging(cfg.logging.level)
+    period = cfg.loop.period_s
+    lockstep = args.lockstep
+    version, hash_label, digest = wire_identity()
+    log.info(kv("start", version=version_text().split()[-1], config=path, dbc=version,
+                **{hash_label.replace(" ", "_").replace("-", "_").lower(): digest[:16]},
+                design=cfg.design.design.name, period_s=period,
+                clock="lockstep" if lockstep else "realtime",
+                duration_s=args.duration if args.duration is not None else "until-stopped",
+                bus=f"{cfg.bus.interface}:{cfg.bus.channel}"))
+    notifier = Notifier.from_env(watchdog=cfg.watchdogs.service_watchdog)
+    bus, notes = open_configured_bus(cfg.bus)
+    for note in notes:
+        log.info(kv("bus", note=note))
+    writer = None
+    node = None
+    try:
+        clock = LockstepClock() if lockstep else RealtimeClock()
+        if cfg.logging.bus_log:
+            writer = open_writer(
+                cfg.logging.bus_log,
+                lockstep=lockstep,
+                flush_period_s=period,
+                time_offset_s=None if lockstep else (lambda: clock.epoch_origin_s),
+                max_bytes=cfg.logging.bus_log_max_bytes,
+            )
+            log.info(kv("bus_log", path=cfg.logging.bus_log,
+                        stamps="virtual" if lockstep else "epoch",
+                        max_bytes=cfg.logging.bus_log_max_bytes))
+        collector = SlackCollector(cfg.realtime.gc_collect_every_cycles)
+        stats_every = int(round(cfg.logging.stats_interval_s / period))
+        node = ControllerNode(
+            bus,
+            make_laws(cfg),
+            cfg.design.design,
+            cfg.loop,
+            clock,
+            recorder=writer,
+            on_cycle=CycleHooks(notifier, collector, stats_every),
+            should_stop=stop.requested,
+        )
+        if args.arm:
+            node.pending_ops.append(OperatorCommand(
+                arm=True, disarm=False, clear_faults=False, design=cfg.design.design,
+                setpoint_rad=ZERO3))
+        for step in apply_realtime(cfg.realtime, busy_poll=cfg.loop.busy_poll):
+            (log.info if step.applied or not step.requested else log.warning)(step.line())
+        cycles = (RUN_FOREVER_CYCLES if args.duration is None
+                  else int(round(args.duration / period)))
+        notifier.ready(f"running {cfg.design.design.name} at {1 / period:.0f} Hz")
+        try:
+            stats = node.run(cycles)
+        finally:
+            final_state = node.state  # the loop's, before the stop disarms it
+            node.shutdown()
+            node.final_status()
+            notifier.stopping("zero torque sent")
+    finally:
+        if writer is not None:
+            writer.stop()
+        bus.shutdown()
+        notifier.close()
+    reason = signal.Signals(stop.signum).name if stop.signum is not None else "duration"
+    log.info(kv("stop", reason=reason, cycles=stats.cycles, state=final_state.name,
+                faults=f"0x{int(node.faults):02X}", missed_deadlines=stats.missed_deadlines,
+                input_misses=stats.input_misses))
+    summary = {
+        "state": final_state.name,
+        "fault_bits": int(node.faults),
+        "cycles": stats.cycles,
+        "missed_deadlines": stats.missed_deadlines,
+        "input_misses": stats.input_misses,
+        "fault_cycles": list(stats.fault_cycles),
+        "frames_sent": stats.frames_sent,
+        "frames_received": stats.frames_received,
+        "send_errors": stats.send_errors,
+        "recv_errors": stats.recv_errors,
+        "lockstep_timeouts": stats.lockstep_timeouts,
+        "last_torque_nm": list(node.last_torque_nm),
+        "timing_us": stats.timing_us(),
+    }
+    code = 0 if stop.signum is None else 128 + stop.signum
+    if stop.signum is not None:
+        print(f"gimbal-controller: stopped by {reason} after {stats.cycles} cycles",
+              file=sys.stderr)
+    if args.json:
+        print(json.dumps(summary))
+        return code
+    timing = summary.pop("timing_us")
+    print(" ".join(f"{k}={v}" for k, v in summary.items()))
+    print("\n".join(format_timing_us(timing)))
+    return code
