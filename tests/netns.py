@@ -54,7 +54,9 @@ set -u
 trap 'kill -9 $(jobs -p) 2>/dev/null' EXIT
 # in a background job (a subshell) exec the program, so that $! is its pid, not a shell's
 run() { if [[ $BASHPID != "$$" ]]; then exec "$@"; else "$@"; fi; }
-controller() { run "$PY" -m controller.cli run --config emulator --lockstep -i udp_multicast -c "$GROUP" "$@"; }
+controller() {
+    run "$PY" -m controller.cli run --config emulator --lockstep -i udp_multicast -c "$GROUP" "$@"
+}
 emulator() { run "$PY" -m plant_emulator.cli.emulator -i udp_multicast -c "$GROUP" "$@"; }
 # the watcher must not lag the lockstep pair it watches: higher priority where permitted
 kill_at_sync() { run nice -n -10 "$PY" "$NETNS_HELPER" kill-at-sync "$GROUP" "$@"; }
