@@ -138,6 +138,7 @@ def run_hil(
             should_stop=should_stop,
         )
         op_bus.send(Encoder().encode(arm_command(design), timestamp_s=0.0).message)
+        op_bus.shutdown()  # a bus nobody reads would queue every frame of the run
         try:
             node.run(cycles)
         finally:

@@ -15,11 +15,9 @@ from typing import Any
 
 from controller.enums import Design
 from controller.scenario import load_scenario
-from plant_emulator.bench.figures import figure2, figure3
 from plant_emulator.bench.harness import run_hil
 from plant_emulator.bench.reference import simulate
 from plant_emulator.bench.report import DESIGN_KEYS, PAPER_TABLE1, design_report, format_table
-from plant_emulator.bench.theory import predict_sampled
 from plant_emulator.plant.emulator import EmulatorConfig
 
 ACTUATION_DELAY_S = 0.0002
@@ -39,6 +37,8 @@ def add_subparser(subparsers) -> None:
 
 
 def _prediction(scenario) -> dict[str, Any]:
+    from plant_emulator.bench.theory import predict_sampled  # scipy: the bench extra
+
     out: dict[str, Any] = {}
     for design in Design:
         try:
@@ -52,6 +52,8 @@ def _prediction(scenario) -> dict[str, Any]:
 
 
 def _do_compare(args) -> int:
+    from plant_emulator.bench.figures import figure2, figure3  # matplotlib: the bench extra
+
     scenario = load_scenario(args.scenario)
     start = scenario.steady_state_window_s[0]
     ref_traces = {d: simulate(scenario, d, actuation_delay_s=ACTUATION_DELAY_S) for d in Design}
