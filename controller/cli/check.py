@@ -236,7 +236,10 @@ def _drives(rep: Report, cfg, bus) -> None:
     timeout = cfg.watchdogs.drive_seen_timeout_s
 
     def done() -> bool:
-        return len(first_seen) == len(ids) or time.monotonic() - t0 >= timeout
+        ready = node is not None and node.state is LifecycleState.READY
+        return (ready and len(first_seen) == len(ids)) or time.monotonic() - t0 >= timeout
+
+    node = None
 
     node = ControllerNode(bus, make_laws(cfg), cfg.design.design, cfg.loop, RealtimeClock(),
                           recorder=Seen(), should_stop=done)
