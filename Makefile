@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-vcan lint venv clean
+.PHONY: demo test test-vcan lint venv clean wheel wheel-check wheelhouse
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -26,8 +26,19 @@ test-vcan: $(STAMP)
 	tools/run-in-vcan-vm.sh --setup
 	tools/run-in-vcan-vm.sh -- $(PY) -m pytest -q -m vcan -p no:cacheprovider
 
+# the clean install: dist/gimbal_hil-*.whl; the same wheel checked in a fresh venv outside
+# the tree (.ci/run does it); a hash-pinned offline wheelhouse for the vehicle
+wheel: $(STAMP)
+	$(PY) -m pip wheel --quiet --no-deps -w dist .
+
+wheel-check: $(STAMP)
+	bash .ci/wheel-check
+
+wheelhouse: $(STAMP)
+	packaging/make-wheelhouse.sh wheelhouse $(PY)
+
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 
 clean:
-	rm -rf $(VENV) out .pytest_cache
+	rm -rf $(VENV) out .pytest_cache dist wheelhouse

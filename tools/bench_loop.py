@@ -12,8 +12,6 @@ import argparse
 import time
 import timeit
 
-import numpy as np
-
 from controller.codec import AxisFeedback, Decoder, Encoder, TorqueCommand
 from controller.enums import Axis, Design
 from controller.laws.common import Measurement
@@ -83,11 +81,9 @@ def realtime(scenario, seconds: float, period_s: float) -> None:
     )
     c = r.controller
 
-    def pct(v):
-        a = np.asarray(v) * 1e6
-        return (
-            f"p50 {np.percentile(a, 50):8.1f}  p99 {np.percentile(a, 99):8.1f}  max {a.max():8.1f}"
-        )
+    def pct(hist):  # a controller.stats.Histogram
+        p = hist.summary_us()
+        return f"p50 {p['p50']:8.1f}  p99 {p['p99']:8.1f}  max {p['max']:8.1f}"
 
     print(
         f"real time {seconds:g} s at {1 / period_s:g} Hz (one thread, emulator in the input wait):"
