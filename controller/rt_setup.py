@@ -165,6 +165,30 @@ def apply_realtime(cfg: RealtimeConfig, *, busy_poll: bool = False) -> list[Setu
     ]
 
 
+def probe_realtime(cfg: RealtimeConfig, *, busy_poll: bool = False) -> list[SetupStep]:
+    """apply_realtime in a forked child, which then exits: what this process could get,
+    without changing it (`check` must not leave itself SCHED_FIFO or memory-locked)."""
+    import json
+
+    read_fd, write_fd = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: apply, report, exit at once
+        try:
+            os.close(read_fd)
+            steps = apply_realtime(cfg, busy_poll=busy_poll)
+            payload = json.dumps([[s.name, s.requested, s.applied, s.detail] for s in steps])
+            os.write(write_fd, payload.encode())
+        finally:
+            os._exit(0)
+    os.close(write_fd)
+    chunks = []
+    while chunk := os.read(read_fd, 65536):
+        chunks.append(chunk)
+    os.close(read_fd)
+    os.waitpid(pid, 0)
+    return [SetupStep(*row) for row in json.loads(b"".join(chunks) or b"[]")]
+
+
 class SlackCollector:
     """After every `every` cycles (their frames sent), collect generation 0: the
     collector's work happens in the cycle's slack, never between input and output."""

@@ -238,11 +238,12 @@ def test_check_fails_naming_the_drives_when_nobody_answers(capsys):
 
 
 def test_check_on_the_vehicle_config(capsys):
+    affinity, policy = os.sched_getaffinity(0), os.sched_getscheduler(0)
     rc = controller_main(["check", "--config", "vehicle-can0", "--offline"])
-    restore_gc()
-    os.sched_setaffinity(0, range(os.cpu_count() or 1))
-    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
     out = capsys.readouterr().out
+    # the set-up is tried in a child: this process is left as it was
+    assert (os.sched_getaffinity(0), os.sched_getscheduler(0)) == (affinity, policy)
+    assert re.search(r"rt sched_fifo: (applied: SCHED_FIFO priority 80|NOT applied)", out)
     assert rc == 0, out
     assert 'bus.interface = "socketcan"' in out and "bus.bitrate_bit_s = 1000000 bit/s" in out
 

@@ -174,14 +174,13 @@ def _poles(rep: Report, cfg) -> None:
 
 
 def _realtime(rep: Report, cfg) -> None:
-    from controller.rt_setup import apply_realtime, restore_gc
+    from controller.rt_setup import probe_realtime
 
-    steps = apply_realtime(cfg.realtime, busy_poll=cfg.loop.busy_poll)
-    restore_gc()
+    steps = probe_realtime(cfg.realtime, busy_poll=cfg.loop.busy_poll)
     missing = [s.name for s in steps if s.requested and not s.applied]
     rep.line("realtime", "WARN" if missing else "OK",
-             "this process could not get: " + ", ".join(missing) if missing
-             else "every requested step applies in this process")
+             "a process like this one could not get: " + ", ".join(missing) if missing
+             else "every requested step applies (tried in a child process)")
     for s in steps:
         print(f"    {s.line()}")
 
