@@ -79,6 +79,21 @@ def _rebuild(template, values: np.ndarray):
 
 def closed_loop_matrix(law: Law, nominal: GimbalParams, period_s: float) -> np.ndarray:
     """F of X_{k+1} = F X_k, X = [q, qd, law states]."""
+    phi, gam, jac_t, jac_s = _linear_parts(law, nominal, period_s)
+    n = jac_t.shape[1]
+    f = np.zeros((n, n))
+    f[0:6, 0:6] = phi
+    f[0:6, :] += gam @ jac_t
+    if n > 6:
+        f[6:, :] = jac_s
+    return f
+
+
+def _linear_parts(
+    law: Law, nominal: GimbalParams, period_s: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(Phi, Gamma) of the plant and the law's Jacobians: torque T_k = Jt X_k and law
+    state s_{k+1} - s0 = Js X_k, X = [q, qd, s - s0]."""
     zero = Measurement(ZERO3, ZERO3, ZERO3, ZERO3)
     # the operating state: the law's state after one sample at rest (initialised)
     state0, _ = law.step(law.initial_state(), zero, period_s)
@@ -110,12 +125,93 @@ def closed_loop_matrix(law: Law, nominal: GimbalParams, period_s: float) -> np.n
     b = np.zeros((6, 3))
     b[3:6, :] = m_inv
     phi, gam = zoh(a, b, period_s)
-    f = np.zeros((n, n))
-    f[0:6, 0:6] = phi
-    f[0:6, :] += gam @ jac_t
-    if ns:
-        f[6:, :] = jac_s
-    return f
+    return phi, gam, jac_t, jac_s
+
+
+@dataclass(frozen=True, slots=True)
+class AxisMargins:
+    """Stability margins of one axis, the loop broken at the drive's torque input
+    (negative-feedback convention, 1e-3 rad/s up to Nyquist pi/T).
+    gain_margin: factor the loop gain may grow by before instability (inf: none), at
+    phase_crossover_rad_s. gain_reduction_margin: factor it may shrink to (0: any; a
+    value > 0 means conditionally stable, e.g. the UDE's estimator loop), at
+    reduction_crossover_rad_s. phase_margin_deg at crossover_rad_s. delay_margin_s: extra
+    delay the loop tolerates at the crossover (phase margin / crossover frequency)."""
+
+    gain_margin: float
+    phase_crossover_rad_s: float
+    gain_reduction_margin: float
+    reduction_crossover_rad_s: float
+    phase_margin_deg: float
+    crossover_rad_s: float
+    delay_margin_s: float
+
+    @property
+    def gain_margin_db(self) -> float:
+        return 20.0 * math.log10(self.gain_margin) if math.isfinite(self.gain_margin) else math.inf
+
+
+def loop_frequency_response(
+    law: Law, nominal: GimbalParams, period_s: float, w_rad_s: np.ndarray
+) -> np.ndarray:
+    """G(e^{jwT}) per axis, shape (3, len(w)): the loop gain seen from the torque input
+    (u -> plant -> law -> T, sign flipped to the negative-feedback convention)."""
+    phi, gam, jac_t, jac_s = _linear_parts(law, nominal, period_s)
+    n = jac_t.shape[1]
+    a = np.zeros((n, n))
+    a[0:6, 0:6] = phi
+    if n > 6:
+        a[6:, :] = jac_s
+    b = np.zeros((n, 3))
+    b[0:6, :] = gam
+    out = np.zeros((3, len(w_rad_s)), dtype=complex)
+    eye = np.eye(n)
+    for i, w in enumerate(w_rad_s):
+        z = cmath.exp(1j * w * period_s)
+        resp = jac_t @ np.linalg.solve(z * eye - a, b)  # 3 x 3
+        out[:, i] = -np.diag(resp)
+    return out
+
+
+def loop_margins(
+    law: Law, nominal: GimbalParams, period_s: float, points: int = 4000
+) -> list[AxisMargins]:
+    """Gain, phase and delay margins per axis (phi, psi, theta), numerically on a
+    logarithmic frequency grid from 1e-3 rad/s to just below Nyquist."""
+    nyquist = math.pi / period_s
+    w = np.append(np.logspace(-3, math.log10(nyquist), points)[:-1], nyquist)
+    g = loop_frequency_response(law, nominal, period_s, w)
+    margins = []
+    for axis in range(3):
+        gains = g[axis]
+        # phase crossovers: G crosses the negative real axis (Im changes sign, Re < 0);
+        # at Nyquist G is real, so a negative value there is one too
+        gm, w_pc, gr, w_r = math.inf, math.nan, 0.0, math.nan
+        im = gains.imag
+        for i in range(len(w) - 1):
+            if not (im[i] * im[i + 1] < 0.0 or im[i + 1] == 0.0):
+                continue
+            frac = 1.0 if im[i + 1] == 0.0 else im[i] / (im[i] - im[i + 1])
+            re = gains[i].real + frac * (gains[i + 1].real - gains[i].real)
+            if re >= 0.0:
+                continue
+            factor, w_x = 1.0 / -re, float(w[i] + frac * (w[i + 1] - w[i]))
+            if factor >= 1.0 and factor < gm:
+                gm, w_pc = factor, w_x
+            elif factor < 1.0 and factor > gr:
+                gr, w_r = factor, w_x
+        # gain crossovers: |G| crosses 1; the phase margin is the angle to -180 deg
+        mag = np.abs(gains)
+        pm, w_c = math.inf, math.nan
+        for i in np.nonzero(np.diff(np.sign(mag - 1.0)))[0]:
+            frac = (1.0 - mag[i]) / (mag[i + 1] - mag[i])
+            point = gains[i] + frac * (gains[i + 1] - gains[i])
+            margin = 180.0 - abs(math.degrees(cmath.phase(point)))
+            if margin < pm:
+                pm, w_c = margin, float(w[i] + frac * (w[i + 1] - w[i]))
+        delay = math.radians(pm) / w_c if math.isfinite(pm) and w_c > 0 else math.inf
+        margins.append(AxisMargins(float(gm), w_pc, float(gr), w_r, float(pm), w_c, float(delay)))
+    return margins
 
 
 @dataclass(frozen=True, slots=True)

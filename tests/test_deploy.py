@@ -306,6 +306,35 @@ def test_poles_match_python_control_for_pd_and_the_ude_axis_model():
         assert np.allclose(got, want, atol=1e-7), (got, want)
 
 
+@pytest.mark.parametrize("design", list(Design))
+def test_margins_match_python_control(design):
+    control = pytest.importorskip("control")
+    from controller.loop_poles import _linear_parts, loop_margins
+
+    _, cfg = load_config("emulator")
+    period = cfg.loop.period_s
+    law = make_law(design, cfg.design.model, cfg.design.control)
+    phi, gam, jt, js = _linear_parts(law, cfg.design.model, period)
+    n = jt.shape[1]
+    a = np.zeros((n, n))
+    a[:6, :6] = phi
+    if n > 6:
+        a[6:, :] = js
+    b = np.zeros((n, 3))
+    b[:6] = gam
+    for axis, m in enumerate(loop_margins(law, cfg.design.model, period)):
+        idx = [axis, 3 + axis] + ([6 + axis] if n > 6 else [])  # the axis alone (decoupled)
+        sysd = control.ss(a[np.ix_(idx, idx)], b[idx][:, [axis]], -jt[[axis]][:, idx], 0,
+                          period)
+        gm, pm, wg, wp = (float(v) for v in control.margin(sysd))
+        assert m.phase_margin_deg == pytest.approx(pm, abs=0.01)
+        assert m.crossover_rad_s == pytest.approx(wp, rel=1e-3)
+        if gm > 1e-6:  # python-control gives the smallest factor: the reduction margin
+            assert m.gain_reduction_margin == pytest.approx(gm, rel=1e-3)
+            assert m.reduction_crossover_rad_s == pytest.approx(wg, rel=1e-3)
+        assert m.delay_margin_s == pytest.approx(math.radians(pm) / wp, rel=1e-3)
+
+
 def test_poles_flag_an_unstable_design():
     _, cfg = load_config("emulator")
     spec = dataclasses.replace(cfg.design.control, go_sign="paper")  # the printed minus

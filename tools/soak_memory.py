@@ -140,7 +140,8 @@ def soak_lockstep(args) -> int:
 
 def soak_process(args) -> int:
     _, cfg = load_config("emulator", [("bus.interface", "udp_multicast"),
-                                      ("bus.channel", GROUP)])
+                                      ("bus.channel", GROUP),
+                                      ("loop.max_hold_cycles", args.max_hold_cycles)])
     period = cfg.loop.period_s
     emu = subprocess.Popen(
         [sys.executable, "-m", "plant_emulator.cli.emulator", "-i", "udp_multicast",
@@ -191,6 +192,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seconds", type=float, default=3600.0, help="simulated/wall time, s")
     p.add_argument("--every", type=float, default=300.0, help="report interval, s")
     p.add_argument("--tracemalloc", action="store_true", help="trace allocations (slower)")
+    p.add_argument("--max-hold-cycles", type=int, default=3,
+                   help="process: loop.max_hold_cycles (a memory soak may ride out the "
+                   "stalls of a shared machine in ACTIVE instead of latching FAULT)")
     args = p.parse_args(argv)
     return soak_lockstep(args) if args.mode == "lockstep" else soak_process(args)
 

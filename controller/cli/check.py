@@ -171,6 +171,23 @@ def _poles(rep: Report, cfg) -> None:
         z = p.z
         print(f"    z = {z.real:+.6f} {z.imag:+.6f}j  x{count}   "
               f"wn {p.natural_frequency_rad_s:8.3f} rad/s  zeta {p.damping_ratio:.4f}")
+    if radius >= 1.0:
+        return
+    from controller.loop_poles import loop_margins
+
+    worst = None
+    for axis, m in zip(("phi", "psi", "theta"), loop_margins(law, cfg.design.model,
+                                                            cfg.loop.period_s), strict=True):
+        up = "inf" if m.gain_margin == float("inf") else f"x{m.gain_margin:.3g}"
+        down = (f", gain may drop to x{m.gain_reduction_margin:.3g} (at "
+                f"{m.reduction_crossover_rad_s:.1f} rad/s)" if m.gain_reduction_margin else "")
+        print(f"    {axis:<5} margins at the torque input: phase {m.phase_margin_deg:.1f} deg at "
+              f"{m.crossover_rad_s:.1f} rad/s, delay {m.delay_margin_s * 1e3:.2f} ms, "
+              f"gain {up}{down}")
+        worst = m if worst is None or m.delay_margin_s < worst.delay_margin_s else worst
+    if worst is not None and worst.delay_margin_s < cfg.loop.period_s:
+        rep.line("margins", "WARN", f"delay margin {worst.delay_margin_s * 1e3:.2f} ms is less "
+                 f"than one period")
 
 
 def _realtime(rep: Report, cfg) -> None:
