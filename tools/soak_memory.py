@@ -13,7 +13,9 @@ virtual bus with the lockstep clock: the simulated time is the cycle count. `pro
 runs the controller loop here on the wall clock and `gimbal-emulator` as a second process
 on udp_multicast, and also reports the emulator's RSS. With --tracemalloc (slower, ~3x)
 each line gives the traced memory and its growth in bytes per cycle since the first
-interval (a flat loop: ~0), and the top growth by source line; without, RSS only.
+interval (a flat loop: ~0), and the top growth by source line; every line gives RSS and
+the allocated blocks (sys.getallocatedblocks, after a collection) with their growth per
+cycle since the first line, which costs nothing to trace.
 The statistics are the bounded histograms of controller/stats.py; no log is written
 (logs stream to disk and are not in memory either way).
 """
@@ -63,6 +65,7 @@ class Probe:
         self.base = None  # (cycle, snapshot, traced bytes, rss)
         self.t0 = time.monotonic()
         self.first_rss = rss_kib()
+        self.first_blocks: tuple[int, int] | None = None
         self.lines: list[str] = []  # one per interval: bounded by seconds / every
 
     def __call__(self, k: int, node) -> None:
@@ -77,6 +80,14 @@ class Probe:
             f"RSS {rss / 1024:7.2f} MiB",
             f"state {node.state.name}",
         ]
+        gc.collect()
+        blocks = sys.getallocatedblocks()  # pymalloc blocks alive: cheap, no tracing
+        if self.first_blocks is None:
+            self.first_blocks = (cycles, blocks)
+            parts.append(f"blocks {blocks}")
+        else:
+            c0, b0 = self.first_blocks
+            parts.append(f"blocks {blocks} ({(blocks - b0) / (cycles - c0):+.5f}/cycle)")
         if self.peer_pid is not None:
             try:
                 parts.append(f"emulator RSS {rss_kib(self.peer_pid) / 1024:7.2f} MiB")
@@ -84,7 +95,6 @@ class Probe:
                 parts.append("emulator gone")
         top = []
         if self.trace:
-            gc.collect()
             snap = tracemalloc.take_snapshot().filter_traces(
                 [tracemalloc.Filter(False, tracemalloc.__file__)]
             )
