@@ -43,9 +43,11 @@ class SetupStep:
     requested: bool
     applied: bool
     detail: str
+    info: bool = False  # a report of the machine, nothing to apply
 
     def line(self) -> str:
         status = "applied" if self.applied else ("NOT applied" if self.requested else "off")
+        status = "info" if self.info else status
         return f"rt {self.name}: {status}: {self.detail}"
 
 
@@ -139,7 +141,7 @@ def rt_throttling() -> tuple[int, int] | None:
 def throttling_step(cfg: RealtimeConfig, busy_poll: bool) -> SetupStep:
     rt = rt_throttling()
     if rt is None:
-        return SetupStep("rt_throttling", False, False, f"{RT_RUNTIME} not readable")
+        return SetupStep("rt_throttling", False, False, f"{RT_RUNTIME} not readable", True)
     runtime_us, period_us = rt
     if runtime_us < 0:
         detail = "sched_rt_runtime_us = -1: no RT throttling (a spinning FIFO task owns its CPU)"
@@ -151,7 +153,7 @@ def throttling_step(cfg: RealtimeConfig, busy_poll: bool) -> SetupStep:
         )
         if cfg.sched_fifo_priority and busy_poll:
             detail += "; WARNING: busy_poll under SCHED_FIFO will be throttled"
-    return SetupStep("rt_throttling", False, False, detail)
+    return SetupStep("rt_throttling", False, False, detail, True)
 
 
 def apply_realtime(cfg: RealtimeConfig, *, busy_poll: bool = False) -> list[SetupStep]:
@@ -176,7 +178,8 @@ def probe_realtime(cfg: RealtimeConfig, *, busy_poll: bool = False) -> list[Setu
         try:
             os.close(read_fd)
             steps = apply_realtime(cfg, busy_poll=busy_poll)
-            payload = json.dumps([[s.name, s.requested, s.applied, s.detail] for s in steps])
+            rows = [[s.name, s.requested, s.applied, s.detail, s.info] for s in steps]
+            payload = json.dumps(rows)
             os.write(write_fd, payload.encode())
         finally:
             os._exit(0)
