@@ -66,11 +66,13 @@ class Probe:
         self.t0 = time.monotonic()
         self.first_rss = rss_kib()
         self.first_blocks: tuple[int, int] | None = None
+        self.next_report = every
         self.lines: list[str] = []  # one per interval: bounded by seconds / every
 
     def __call__(self, k: int, node) -> None:
-        if k == 0 or (k + 1) % self.every:
+        if k + 1 < self.next_report:  # >=: in real time skipped cycles jump over k
             return
+        self.next_report = (k + 1) // self.every * self.every + self.every
         cycles = k + 1
         rss = rss_kib()
         parts = [
