@@ -584,3 +584,15 @@ def test_data_is_found_through_the_package():
 
     assert set(EXAMPLES) <= set(names(CONFIG_PACKAGE)) and "paper" in names(SCENARIO_PACKAGE)
     assert dataclasses.is_dataclass(DeploymentConfig)
+
+
+def test_soak_tool_prints_rss_and_blocks_per_cycle():
+    res = subprocess.run(
+        [sys.executable, "tools/soak_memory.py", "lockstep", "--seconds", "0.3", "--every", "0.1"],
+        cwd=ROOT, capture_output=True, text=True, timeout=120,
+    )
+    assert res.returncode == 0, res.stderr
+    lines = [ln for ln in res.stdout.splitlines() if ln.startswith("t_sim")]
+    assert len(lines) == 3 and all("RSS" in ln and "state ACTIVE" in ln for ln in lines)
+    assert re.search(r"blocks \d+ \([+-][0-9.]+/cycle\)", lines[-1]), lines
+    assert res.stdout.splitlines()[-1].startswith("end: RSS")
