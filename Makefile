@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-vcan lint venv clean bench bench-quick
+.PHONY: demo test test-vcan lint venv clean bench bench-quick wheel wheel-check wheelhouse
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -35,8 +35,19 @@ bench: $(STAMP)
 bench-quick: $(STAMP)
 	$(PY) tools/bench.py --quick $(if $(BENCH_BASE),--base $(BENCH_BASE)) --out out/bench/quick.json
 
+# the clean install: dist/gimbal_hil-*.whl; the same wheel checked in a fresh venv outside
+# the tree (.ci/run does it); a hash-pinned offline wheelhouse for the vehicle
+wheel: $(STAMP)
+	$(PY) -m pip wheel --quiet --no-deps -w dist .
+
+wheel-check: $(STAMP)
+	bash .ci/wheel-check
+
+wheelhouse: $(STAMP)
+	packaging/make-wheelhouse.sh wheelhouse $(PY)
+
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 
 clean:
-	rm -rf $(VENV) out .pytest_cache
+	rm -rf $(VENV) out .pytest_cache dist wheelhouse

@@ -642,6 +642,9 @@ class ControllerNode:
     def run(self, cycles: int) -> CycleStats:
         """Run `cycles` cycles from k = 0 against the injected clock."""
         period = self.config.period_s
+        start = getattr(self.clock, "start", None)
+        if start is not None:
+            start()  # t = 0 after all set-up: the first cycle is on time
         k = 0
         while k < cycles:
             if self.should_stop is not None and self.should_stop():
@@ -677,6 +680,21 @@ class ControllerNode:
         self._send(Sync(counter=k % 256))
         self._send(TorqueCommand(cycle=k, torque_nm=ZERO3))
         self.last_torque_nm = ZERO3
+
+    def final_status(self) -> None:
+        """A last CTRL_STATUS after shutdown(), for a process that exits: the stop
+        disarmed the loop (ACTIVE is reported as READY: torque is off), faults as latched."""
+        if self.state is LifecycleState.ACTIVE:
+            self.state = LifecycleState.READY
+        self._send(
+            ControllerStatus(
+                state=self.state,
+                design=self.design,
+                fault_bits=int(self.faults),
+                warning_bits=int(self.warnings),
+                cycle_count=self.cycle,
+            )
+        )
 
 
 def _check_torque_limits(laws: dict[Design, Law]) -> None:

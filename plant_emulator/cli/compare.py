@@ -74,7 +74,7 @@ def format_margins_brief(report: dict[str, Any]) -> str:
 
 
 def _prediction(scenario) -> dict[str, Any]:
-    from plant_emulator.bench.theory import predict_sampled  # scipy: only when used
+    from plant_emulator.bench.theory import predict_sampled  # scipy: the bench extra
 
     out: dict[str, Any] = {}
     for design in Design:
@@ -89,6 +89,8 @@ def _prediction(scenario) -> dict[str, Any]:
 
 
 def _do_compare(args) -> int:
+    from plant_emulator.bench.figures import figure2, figure3  # matplotlib: the bench extra
+
     scenario = load_scenario(args.scenario)
     start = scenario.steady_state_window_s[0]
     ref_traces = {d: simulate(scenario, d, actuation_delay_s=ACTUATION_DELAY_S) for d in Design}
