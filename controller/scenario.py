@@ -10,8 +10,10 @@ from __future__ import annotations
 
 import math
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 
 from controller.errors import ConfigError
@@ -88,6 +90,7 @@ class Scenario:
     vehicle: VehicleMotionSpec
     control: ControlSpec
     steady_state_window_s: tuple[float, float]
+    faults: Mapping[str, Any] | None = None  # raw [faults]: plant_emulator.faults.spec parses it
 
     @property
     def plant(self) -> GimbalParams:
@@ -125,6 +128,13 @@ class _Table:
                 else ""
             )
             raise ConfigError(f"missing key {self._key(key)}{hint}")
+        self._taken.add(key)
+        return self._data[key]
+
+    def raw_optional(self, key: str) -> Any:
+        """The value of an optional key, unvalidated (None if absent)."""
+        if key not in self._data:
+            return None
         self._taken.add(key)
         return self._data[key]
 
@@ -244,6 +254,7 @@ def scenario_from_dict(data: dict[str, Any]) -> Scenario:
     met = root.table("metrics")
     start = met.number("steady_state_start_s", low=0.0)
     met.close()
+    faults = root.raw_optional("faults")
     root.close()
     if start >= duration_s:
         raise ConfigError(
@@ -262,6 +273,7 @@ def scenario_from_dict(data: dict[str, Any]) -> Scenario:
         vehicle=vehicle,
         control=control,
         steady_state_window_s=(start, duration_s),
+        faults=MappingProxyType(faults) if isinstance(faults, dict) else faults,
     )
 
 

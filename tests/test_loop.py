@@ -172,7 +172,7 @@ def test_drive_watchdog_removes_torque_when_commands_stop(paper):
     node, emu, rec, buses = _pair(
         paper,
         ctrl_wrap=lambda b: _DropTorque(b, after=100),
-        emu_cfg=EmulatorConfig(watchdog_cycles=5),
+        emu_cfg=EmulatorConfig(command_timeout_s=0.005),
     )
     try:
         _arm(node)

@@ -15,7 +15,7 @@ from __future__ import annotations
 import itertools
 import os
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import can
@@ -28,8 +28,10 @@ from controller.loop_config import LoopConfig
 from controller.model import ZERO3
 from controller.runtime import ControllerNode, CycleStats
 from controller.scenario import Scenario
+from plant_emulator.bench import fault_run
 from plant_emulator.bench.bus_trace import trace_from_frames
 from plant_emulator.bench.reference import Trace
+from plant_emulator.faults import FaultPlan
 from plant_emulator.log_io import open_writer
 from plant_emulator.plant.emulator import EmulatorConfig, EmulatorNode, EmulatorStats
 
@@ -85,6 +87,8 @@ class RunResult:
     final_state: LifecycleState
     fault_bits: int
     frames: list[can.Message]
+    faults: dict[str, int] = field(default_factory=dict)  # frames affected per fault
+    drives: dict[str, dict] = field(default_factory=dict)  # per axis: state, fault bits
 
 
 def arm_command(design: Design) -> OperatorCommand:
@@ -105,9 +109,12 @@ def run_hil(
     cycles: int | None = None,
     exo=None,
     should_stop: Callable[[], bool] | None = None,
+    faults: FaultPlan | None = None,
 ) -> RunResult:
     """Run `design` against the emulated plant for `cycles` (default: the scenario's);
-    should_stop (polled every cycle) ends it early, cleanly (result.controller.stopped)."""
+    should_stop (polled every cycle) ends it early, cleanly (result.controller.stopped).
+    faults: injected at the emulator, on the controller's sends, and as process kills
+    (see bench.fault_run)."""
     loop = loop or LoopConfig(period_s=scenario.sample_period_s)
     emulator = emulator or EmulatorConfig(
         period_s=loop.period_s, torque_limit_nm=scenario.control.torque_limit_nm
@@ -124,30 +131,48 @@ def run_hil(
     ctrl_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
     emu_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
     op_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
-    emu = EmulatorNode(emu_bus, scenario, emulator, exo=exo)
+    faults = faults or FaultPlan()
+    clock = RealtimeClock(spin_s=REALTIME_SPIN_S) if realtime else LockstepClock()
+    emu = EmulatorNode(
+        emu_bus, scenario, emulator, exo=exo, clock=clock if realtime else None, faults=faults
+    )
+    ctrl_side = fault_run.controller_bus(ctrl_bus, faults, loop.period_s, clock)
     try:
-        clock = RealtimeClock(spin_s=REALTIME_SPIN_S) if realtime else LockstepClock()
         node = ControllerNode(
-            ctrl_bus,
+            ctrl_side,
             laws,
             design,
             loop,
             clock,
             recorder=recorder,
-            peer_poll=emu.poll,
+            peer_poll=fault_run.emulator_poll(emu, clock, faults),
             should_stop=should_stop,
         )
         op_bus.send(Encoder().encode(arm_command(design), timestamp_s=0.0).message)
+        alive = fault_run.controller_cycles(faults, loop.period_s, cycles)
         try:
-            node.run(cycles)
+            node.run(alive)
         finally:
-            node.shutdown()
-            emu.poll()
+            if alive == cycles:
+                node.shutdown()
+                emu.poll()
+        fault_run.run_on_without_controller(emu, clock, loop.period_s, alive, cycles)
     finally:
         recorder.stop()
-        for bus in (ctrl_bus, emu_bus, op_bus):
+        for bus in (ctrl_side, emu.bus, op_bus):
             bus.shutdown()
     trace = trace_from_frames(recorder.frames, loop.period_s, design)
     return RunResult(
-        design, trace, node.stats, emu.stats, node.state, int(node.faults), recorder.frames
+        design,
+        trace,
+        node.stats,
+        emu.stats,
+        node.state,
+        int(node.faults),
+        recorder.frames,
+        faults=emu.injector.counts() if emu.injector is not None else {},
+        drives={
+            a.name.lower(): {"state": d.state.name, "fault_bits": int(d.faults)}
+            for a, d in emu.drives.items()
+        },
     )

@@ -1,21 +1,36 @@
 """`gimbal-emulator`: the emulated gimbal drives as their own process on any python-can bus.
 
 gimbal-emulator -i udp_multicast -c 239.74.163.2 --scenario paper --log e.asc
+gimbal-emulator -i socketcan -c vcan0 --realtime \
+    --fault stuck_encoder,target=psi,start_s=2,duration_s=1
+
+Lockstep (default, for `gimbal-controller` in lockstep): the drives' clock is the SYNC
+time, so runs are deterministic; a controller that stops stops that clock, and
+--idle-timeout (wall clock) removes torque. --realtime (for `gimbal-controller
+--realtime`): the drives' clock is the wall clock, and their command watchdog removes
+torque --command-timeout after the last command, whether SYNC comes or not.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import signal
 import sys
 from pathlib import Path
 
 from controller.bus import add_bus_arguments, open_bus
 from controller.clock import RealtimeClock
-from controller.errors import GimbalError
+from controller.errors import ConfigError, GimbalError
 from controller.rt_process import StopRequest, freeze_heap
 from controller.scenario import load_scenario
+from plant_emulator.cli.fault_args import (
+    add_fault_arguments,
+    fault_plan,
+    nonnegative_seconds,
+    positive_seconds,
+)
 from plant_emulator.log_io import open_writer
 from plant_emulator.plant.emulator import EmulatorConfig, EmulatorNode
 from plant_emulator.plant.exogenous import load_exogenous
@@ -27,7 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", default="paper", help="scenario (true plant, disturbances)")
     p.add_argument(
         "--idle-timeout",
-        type=float,
+        type=positive_seconds,
         default=2.0,
         help="no SYNC for this long (s): the controller is gone, remove torque, exit",
     )
@@ -42,16 +57,30 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="poll the bus without blocking (run pinned to a core of its own: taskset -c N)",
     )
-    p.add_argument("--actuation-delay", type=float, default=0.0002, help="s")
-    p.add_argument("--watchdog-cycles", type=int, default=5)
+    p.add_argument("--actuation-delay", type=nonnegative_seconds, default=0.0002, help="s")
+    p.add_argument(
+        "--command-timeout",
+        type=positive_seconds,
+        default=None,
+        metavar="S",
+        help="drive command watchdog: no valid TORQUE_CMD for S s removes torque "
+        "(default 5 periods)",
+    )
+    p.add_argument(
+        "--realtime",
+        action="store_true",
+        help="the drives' clock is the wall clock (default: lockstep, the SYNC time)",
+    )
     p.add_argument(
         "--free-running",
-        type=float,
+        type=positive_seconds,
         default=None,
         metavar="PERIOD_S",
         help="do not answer SYNC: send feedback every PERIOD_S on the wall clock",
     )
-    p.add_argument("--duration", type=float, default=None, help="free-running run length, s")
+    p.add_argument(
+        "--duration", type=positive_seconds, default=None, help="free-running run length, s"
+    )
     p.add_argument("--log", type=Path, default=None, help="log what the emulator sends")
     p.add_argument(
         "--exo",
@@ -60,6 +89,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="LOG_OR_CSV",
         help="plant replay: vehicle rates and disturbances from a bus log or a CSV",
     )
+    add_fault_arguments(p)
     return p
 
 
@@ -78,13 +108,18 @@ def _run(args: argparse.Namespace, stop: StopRequest) -> int:
         cfg = EmulatorConfig(
             period_s=args.free_running or scenario.sample_period_s,
             actuation_delay_s=args.actuation_delay,
-            watchdog_cycles=args.watchdog_cycles,
+            command_timeout_s=args.command_timeout,
             torque_limit_nm=scenario.control.torque_limit_nm,
         )
+        faults = fault_plan(args, scenario)
+        if faults.kill_time_s("kill_controller") is not None:
+            raise ConfigError("kill_controller: the emulator cannot kill the controller")
         bus = open_bus(args.interface, args.channel, args.bitrate)
         writer = open_writer(args.log, flush_period_s=cfg.period_s) if args.log else None
         exo = load_exogenous(args.exo, period_s=cfg.period_s) if args.exo else None
-        emu = EmulatorNode(bus, scenario, cfg, recorder=writer, exo=exo)
+        clock = RealtimeClock() if args.realtime else None
+        emu = EmulatorNode(bus, scenario, cfg, recorder=writer, exo=exo, clock=clock, faults=faults)
+        should_stop = _killer(emu, faults.kill_time_s("kill_emulator"), stop.requested)
         try:
             freeze_heap()
             if args.free_running:
@@ -92,14 +127,14 @@ def _run(args: argparse.Namespace, stop: StopRequest) -> int:
                     RealtimeClock(),
                     args.free_running,
                     args.duration or scenario.duration_s,
-                    should_stop=stop.requested,
+                    should_stop=should_stop,
                 )
             else:
                 emu.serve(
                     args.idle_timeout,
                     args.max_cycles,
                     busy_poll=args.busy_poll,
-                    should_stop=stop.requested,
+                    should_stop=should_stop,
                 )
         finally:
             bus.shutdown()
@@ -118,8 +153,17 @@ def _run(args: argparse.Namespace, stop: StopRequest) -> int:
                 "late_commands": s.late_commands,
                 "missing_commands": s.missing_commands,
                 "watchdog_trips": s.watchdog_trips,
+                "rejected_commands": s.rejected_commands,
+                "duplicate_commands": s.duplicate_commands,
+                "double_commands": s.double_commands,
                 "bus_errors": s.bus_errors,
+                "send_errors": s.send_errors,
                 "frames_sent": s.frames_sent,
+                "drives": {
+                    a.name.lower(): {"state": d.state.name, "fault_bits": int(d.faults)}
+                    for a, d in emu.drives.items()
+                },
+                "faults": emu.injector.counts() if emu.injector is not None else {},
                 "final_angle_rad": list(emu.state.angle_rad),
             }
         )
@@ -129,6 +173,20 @@ def _run(args: argparse.Namespace, stop: StopRequest) -> int:
         print(f"gimbal-emulator: stopped by {name}: torque removed", file=sys.stderr)
         return 128 + stop.signum
     return 0
+
+
+def _killer(emu: EmulatorNode, kill_s: float | None, requested):
+    """should_stop for the service loop; with a kill_emulator fault, the process SIGKILLs
+    itself once the node's clock reaches kill_s (no torque removal, no log flush: a kill)."""
+    if kill_s is None:
+        return requested
+
+    def should_stop() -> bool:
+        if emu.now_s() >= kill_s:
+            os.kill(os.getpid(), signal.SIGKILL)
+        return requested()
+
+    return should_stop
 
 
 if __name__ == "__main__":

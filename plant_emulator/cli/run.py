@@ -13,6 +13,7 @@ from controller.runtime import format_timing_us
 from controller.scenario import load_scenario
 from plant_emulator.bench.harness import RunResult, run_hil
 from plant_emulator.bench.report import design_report
+from plant_emulator.cli.fault_args import add_fault_arguments, fault_plan
 from plant_emulator.plant.emulator import EmulatorConfig
 from plant_emulator.plant.exogenous import load_exogenous
 
@@ -45,6 +46,7 @@ def add_subparser(subparsers) -> None:
         "d_psi_rad_s2,d_theta_rad_s2) instead of the scenario's sinusoids",
     )
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
+    add_fault_arguments(p)
     p.set_defaults(func=_do_run)
 
 
@@ -78,6 +80,8 @@ def run_report(result: RunResult, window_start_s: float) -> dict[str, Any]:
                 "watchdog_trips": e.watchdog_trips,
                 "logged": len(result.frames),
             },
+            "faults": result.faults,
+            "drives": result.drives,
         }
     )
     return rep
@@ -97,14 +101,17 @@ def _do_run(args) -> int:
         torque_limit_nm=scenario.control.torque_limit_nm,
     )
     exo = load_exogenous(args.exo, period_s=period) if args.exo is not None else None
+    faults = fault_plan(args, scenario)
     with args.stop.deferred() as should_stop:
-        result = _run_hil(args, scenario, loop, emu, exo, should_stop)
+        result = _run_hil(args, scenario, loop, emu, exo, should_stop, faults)
     args.stop.raise_if_requested()  # a partial run has no report; its log is complete
-    start = min(scenario.steady_state_window_s[0], 0.5 * scenario.duration_s)
+    # a run cut short (a killed controller) is measured over the second half of its trace
+    t_end = float(result.trace.t_s[-1]) if len(result.trace.t_s) else scenario.duration_s
+    start = min(scenario.steady_state_window_s[0], 0.5 * scenario.duration_s, 0.5 * t_end)
     return _print_report(args, result, start)
 
 
-def _run_hil(args, scenario, loop, emu, exo, should_stop) -> RunResult:
+def _run_hil(args, scenario, loop, emu, exo, should_stop, faults) -> RunResult:
     return run_hil(
         scenario,
         DESIGNS[args.design],
@@ -114,6 +121,7 @@ def _run_hil(args, scenario, loop, emu, exo, should_stop) -> RunResult:
         log_path=args.log,
         exo=exo,
         should_stop=should_stop,
+        faults=faults,
     )
 
 
@@ -136,6 +144,9 @@ def _print_report(args, result: RunResult, start: float) -> int:
         print(f"UDE |d_hat - d_ext| peak (rad/s^2): {rep['ude_estimation']['peak_error_rad_s2']}")
     print("\n".join(format_timing_us(rep["timing_us"])))
     print(f"frames: {rep['frames']}")
+    if rep["faults"]:
+        print(f"faults injected (frames affected): {rep['faults']}")
+        print(f"drives: {rep['drives']}")
     if args.log:
         print(f"log: {args.log}")
     return 0

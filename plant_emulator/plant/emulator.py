@@ -4,13 +4,26 @@ emulation-only truth, answering like the real gimbal's drives.
 Time semantics (SYNC policy): the emulated plant's time is the SYNC counter. On SYNC(k)
 the emulator advances the plant from t_{k-1} to t_k = k T: the torque of the previous
 command holds until t_{k-1} + actuation_delay_s, then TORQUE_CMD(k-1) applies if it
-arrived before SYNC(k); a later one is counted late and not applied, the drive keeps the
-last torque, and after watchdog_cycles cycles without a valid command it removes torque
-and latches WATCHDOG (CiA 402 style communication supervision). Then it samples the
-encoders at t_k and answers: drive status, IMU and truth frames at their rates first, the
-three AXIS_FB(k) last (so a reader that has all three feedback frames has everything of
-cycle k). A run whose deadlines are met thus gives the same frames in real time and in
-lockstep.
+arrived before SYNC(k); a later one is LATE_COMMAND and not applied, and the drive keeps
+the last torque. Then it samples the encoders at t_k and answers: drive status, IMU and
+truth frames at their rates first, the three AXIS_FB(k) last (so a reader that has all
+three feedback frames has everything of cycle k). A run whose deadlines are met thus
+gives the same frames in real time and in lockstep.
+
+Drive supervision (plant_emulator.plant.drive: every DRIVE_STATUS fault bit, its condition
+and reaction) runs on the node's clock, not on SYNC counts: `clock` (a RealtimeClock:
+the wall clock) in real time; without one, lockstep virtual time, t_k of the last SYNC,
+which a bench can move on with advance_time() when the controller is gone. The command
+watchdog trips command_timeout_s after the last valid TORQUE_CMD was received: checked
+at every actuation instant t_j + delay (skipped cycles included) and between frames
+(serve() wakes up for it), so torque goes off within the timeout even when SYNC stops;
+the status goes out at once. In lockstep without a bench clock, time stops with SYNC,
+and so does the plant: the torque that stays on then acts on nothing, and serve()'s
+idle timeout (wall clock) removes it.
+
+Faults (plant_emulator.faults): a FaultPlan's frame faults act on the frames the node
+sends and receives (a FaultBus around its bus); its node faults (drive_disable,
+encoder_fail) act on the drive model at each sample instant.
 """
 
 from __future__ import annotations
@@ -24,6 +37,7 @@ import can
 import numpy as np
 
 from controller.codec import (
+    TORQUE_CMD,
     AxisFeedback,
     Decoder,
     DriveFault,
@@ -31,6 +45,7 @@ from controller.codec import (
     Encoder,
     OperatorCommand,
     Rejection,
+    RejectReason,
     Sync,
     TorqueCommand,
     TruthAngles,
@@ -40,21 +55,45 @@ from controller.codec import (
     frame_ids_sent_by,
 )
 from controller.enums import Axis, DriveState
-from controller.errors import ConfigError
+from controller.errors import CodecError, ConfigError
 from controller.model import ZERO3, Vec3
 from controller.scenario import Scenario
+from plant_emulator.faults.bus import FaultBus
+from plant_emulator.faults.injector import FaultInjector
+from plant_emulator.faults.spec import FaultPlan
+from plant_emulator.plant.drive import (
+    DOUBLE_COMMAND,
+    Drive,
+    encoder_rate_range_rad_s,
+    expired,
+    over_speed,
+    over_torque,
+    wrap_angle_rad,
+)
 from plant_emulator.plant.dynamics import Exogenous, PlantState, rk4_step
 
 # What the emulated nodes transmit (the drives, the vehicle IMU, the emulator's truth
 # frames): dropped on receive before decoding, like a CAN controller's acceptance filter.
 OWN_IDS = frame_ids_sent_by("DRV_PHI", "DRV_PSI", "DRV_THETA", "IMU", "EMU")
+DEFAULT_TIMEOUT_PERIODS = 5
+
+
+def check_timeout(name: str, value_s: float) -> float:
+    """A timeout or period in seconds must be finite and > 0 (ConfigError naming it)."""
+    if isinstance(value_s, bool) or not isinstance(value_s, int | float):
+        raise ConfigError(f"{name} must be a number of seconds, got {value_s!r}")
+    if not (math.isfinite(value_s) and value_s > 0.0):
+        raise ConfigError(f"{name} must be finite and > 0 s, got {value_s!r}")
+    return float(value_s)
 
 
 @dataclass(frozen=True, slots=True)
 class EmulatorConfig:
     """period_s: SYNC period the plant time is derived from, s.
     actuation_delay_s: command k applies from t_k + delay, s (< period_s).
-    watchdog_cycles: cycles without a valid command before torque is removed.
+    command_timeout_s: the drives' command watchdog, s of the node's clock without a valid
+    TORQUE_CMD before torque is removed (> period_s; None: 5 periods).
+    max_rate_rad_s: over-speed limit of the drives (default: the AXIS_FB Rate range).
     substeps: RK4 steps per period.  rate_noise_rad_s: std of white encoder-rate noise
     (seeded, so runs stay deterministic).  torque_limit_nm: actuator limit per axis.
     status_every / imu_every / truth_every: frame rates in cycles; 0 (default) takes them
@@ -66,7 +105,8 @@ class EmulatorConfig:
 
     period_s: float = 0.001
     actuation_delay_s: float = 0.0002
-    watchdog_cycles: int = 5
+    command_timeout_s: float | None = None
+    max_rate_rad_s: float = field(default_factory=encoder_rate_range_rad_s)
     substeps: int = 1
     rate_noise_rad_s: float = 0.0
     noise_seed: int = 1
@@ -78,16 +118,28 @@ class EmulatorConfig:
     look_ahead: bool = True
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.period_s) and self.period_s > 0):
-            raise ConfigError(f"period_s must be > 0, got {self.period_s!r}")
+        check_timeout("period_s", self.period_s)
         if not (0.0 <= self.actuation_delay_s < self.period_s):
             raise ConfigError(
                 f"actuation_delay_s must be in [0, period_s), got {self.actuation_delay_s!r}"
             )
-        if self.watchdog_cycles < 1 or self.substeps < 1:
-            raise ConfigError("watchdog_cycles and substeps must be >= 1")
+        if self.command_timeout_s is None:
+            object.__setattr__(self, "command_timeout_s", DEFAULT_TIMEOUT_PERIODS * self.period_s)
+        check_timeout("command_timeout_s", self.command_timeout_s)
+        if self.command_timeout_s <= self.period_s:
+            raise ConfigError(
+                f"command_timeout_s must be > period_s ({self.period_s} s: a command per "
+                f"period), got {self.command_timeout_s!r}"
+            )
+        check_timeout("max_rate_rad_s", self.max_rate_rad_s)
+        if self.substeps < 1:
+            raise ConfigError("substeps must be >= 1")
         if not (math.isfinite(self.rate_noise_rad_s) and self.rate_noise_rad_s >= 0):
             raise ConfigError(f"rate_noise_rad_s must be >= 0, got {self.rate_noise_rad_s!r}")
+        if not all(math.isfinite(v) and v > 0 for v in self.torque_limit_nm):
+            raise ConfigError(
+                f"torque_limit_nm must be finite and > 0, got {self.torque_limit_nm!r}"
+            )
 
 
 @dataclass
@@ -101,17 +153,21 @@ class EmulatorStats:
     watchdog_trips: int = 0
     bus_errors: int = 0  # receive errors in serve() / serve_free_running()
     look_ahead_used: int = 0  # periods integrated before their SYNC (see _look_ahead)
-
-
-@dataclass
-class _Drive:
-    state: DriveState = DriveState.ENABLED
-    faults: DriveFault = field(default_factory=lambda: DriveFault(0))
-    missed: int = 0
+    rejected_commands: int = 0  # TORQUE_CMD that failed E2E / range (COMMAND_REJECTED)
+    duplicate_commands: int = 0  # exact repeats of the last TORQUE_CMD (no fault)
+    double_commands: int = 0  # a second, different TORQUE_CMD for a cycle (DOUBLE_COMMAND)
+    send_errors: int = 0  # bus.send raised
+    encode_errors: int = 0  # a sample that could not become a frame (non-finite truth)
+    plant_diverged: int = 0  # integration steps that overflowed (the plant is NaN since)
 
 
 class EmulatorNode:
-    """The emulated gimbal on one bus. Call poll() (in-process) or serve() (own process)."""
+    """The emulated gimbal on one bus. Call poll() (in-process) or serve() (own process).
+
+    clock: the node's clock (an object with now_s(), e.g. controller.clock.RealtimeClock)
+    for real time; None (default): lockstep virtual time (see the module docstring).
+    faults: a FaultPlan injected at this node (frames it sends and receives, its drives).
+    """
 
     def __init__(
         self,
@@ -121,11 +177,19 @@ class EmulatorNode:
         *,
         recorder: can.Listener | None = None,
         exo: Exogenous | None = None,
+        clock=None,
+        faults: FaultPlan | None = None,
     ) -> None:
-        self.bus = bus
         self.scenario = scenario
         self.config = config
         self.recorder = recorder
+        self.clock = clock
+        self.faults = faults if faults is not None else FaultPlan()
+        self.injector: FaultInjector | None = None
+        if self.faults:
+            self.injector = FaultInjector(self.faults, config.period_s, clock)
+            bus = FaultBus(bus, self.injector, OWN_IDS)
+        self.bus = bus
         self.plant = scenario.plant
         # exogenous inputs: the scenario's sinusoids, or anything with the same interface
         # (e.g. vehicle motion and disturbances replayed from a field recording)
@@ -134,31 +198,83 @@ class EmulatorNode:
         self.encoder = Encoder()
         self.decoder = Decoder()
         self.stats = EmulatorStats()
-        self.drives = {a: _Drive() for a in Axis}
+        self.drives = {a: Drive() for a in Axis}
+        self.encoder_ok = {a: True for a in Axis}
         self.applied_nm: Vec3 = ZERO3  # torque acting now
         self.pending: TorqueCommand | None = None  # valid command for the current cycle
         self.cycle: int | None = None  # k of the last SYNC
+        self._virtual_s = 0.0  # lockstep: t_k of the last SYNC, or later (advance_time)
+        self._sync_s = 0.0  # node time at which the last SYNC was handled
+        self._last_command_s: float | None = None  # node time of the last valid command
+        self._last_command_data: bytes | None = None  # its bytes (double command check)
         # (k_prev, torque before, torque after, state at t_{k_prev+1}): see _look_ahead
         self._ahead: tuple[int, Vec3, Vec3, PlantState] | None = None
         self.rng = np.random.default_rng(config.noise_seed)
         self.silenced = False
-        self._reported: dict[Axis, tuple[DriveState, DriveFault]] = {}
+        self._reported: dict[Axis, tuple] = {}
         p = config.period_s
         self.status_every = config.status_every or every_cycles("DRIVE_STATUS_PHI", p)
         self.imu_every = config.imu_every or every_cycles("VEHICLE_RATES", p)
         self.truth_every = config.truth_every or every_cycles("TRUTH_ANGLES", p)
 
+    # ------------------------------------------------------------------ clock
+    def now_s(self) -> float:
+        """The node's clock, s: the injected clock, or lockstep virtual time."""
+        return self.clock.now_s() if self.clock is not None else self._virtual_s
+
+    def advance_time(self, t_s: float) -> bool:
+        """Lockstep bench: the virtual clock moves on to t_s without a SYNC (a controller
+        that is gone); the drives run their checks (the command watchdog) and the faults
+        their due frames. True if frames were sent."""
+        if self.clock is not None:
+            raise ValueError("advance_time() is for lockstep nodes (built without a clock)")
+        self._virtual_s = max(self._virtual_s, t_s)
+        if self.injector is not None:
+            self.injector.advance_to(t_s)
+        return self.poll()
+
+    def set_plant_state(self, state: PlantState) -> None:
+        """Bench aid: the plant is in `state` from now on (a speculative look-ahead from
+        the old state is dropped)."""
+        self.state = state
+        self._ahead = None
+
     # ------------------------------------------------------------------ output
-    def _send(self, sample, t_s: float) -> None:
-        msg = self.encoder.encode(sample, timestamp_s=t_s).message
+    def _send(self, sample, t_s: float) -> bool:
+        try:
+            msg = self.encoder.encode(sample, timestamp_s=t_s).message
+        except CodecError:
+            self.stats.encode_errors += 1
+            return False
         try:
             self.bus.send(msg)
         except can.CanError:
-            return
+            self.stats.send_errors += 1
+            return False
         self.stats.frames_sent += 1
         if self.recorder is not None:
             msg.is_rx = False
             self.recorder(msg)
+        return True
+
+    def _status(self, axis: Axis) -> DriveStatus:
+        d = self.drives[axis]
+        applied = self.applied_nm[axis] if d.applies_torque else 0.0
+        return DriveStatus(
+            axis=axis, state=d.state, fault_bits=int(d.faults), applied_torque_nm=applied
+        )
+
+    def _report_changes(self) -> bool:
+        """DRIVE_STATUS at once for each drive whose state or faults changed since it last
+        reported (like a CANopen EMCY); True if any was sent."""
+        sent = False
+        t = (self.cycle or 0) * self.config.period_s
+        for axis in Axis:
+            d = self.drives[axis]
+            if self._reported.get(axis) != (d.state, d.faults):
+                self._reported[axis] = (d.state, d.faults)
+                sent = self._send(self._status(axis), t) or sent
+        return sent
 
     # ------------------------------------------------------------------ input
     def handle(self, msg: can.Message) -> bool:
@@ -167,37 +283,87 @@ class EmulatorNode:
             return False  # an echo of our own frame
         result = self.decoder.decode(msg)
         if isinstance(result, Rejection):
-            if result.check.name != "UNKNOWN_ID":
+            if result.check is not RejectReason.UNKNOWN_ID:
                 self.stats.rejected += 1
+            if result.message_name == TORQUE_CMD:
+                self._on_rejected_command(bytes(msg.data), result.check)
             return False
         sample = result.sample
         if isinstance(sample, Sync):
             return self._on_sync(sample.counter)
         if isinstance(sample, TorqueCommand):
-            self._on_command(sample)
+            self._on_command(sample, bytes(msg.data))
         elif isinstance(sample, OperatorCommand) and sample.clear_faults:
-            for drive in self.drives.values():
-                drive.state, drive.faults, drive.missed = DriveState.ENABLED, DriveFault(0), 0
+            self._clear_faults()
         return False
 
     def poll(self) -> bool:
-        """Handle every frame waiting on the bus (no blocking); True if anything was sent."""
+        """Handle every frame waiting on the bus (no blocking), then run the drives' checks
+        between SYNCs; True if anything was sent."""
         sent = False
         while True:
             msg = self.bus.recv(timeout=0.0)
             if msg is None:
-                return sent
+                break
             sent = self.handle(msg) or sent
+        return self._supervise() or sent
 
-    def _on_command(self, cmd: TorqueCommand) -> None:
+    def _supervise(self) -> bool:
+        """The drives' own periodic checks between frames (the command watchdog on the
+        node's clock); status frames at once on a change. True if any was sent. Nothing
+        before the first SYNC (supervision starts with it)."""
+        if self.silenced or self.cycle is None:
+            return False
+        self._check_watchdog(self.now_s())
+        return self._report_changes()
+
+    def _clear_faults(self) -> None:
+        for drive in self.drives.values():
+            drive.clear()
+        if self._last_command_s is not None:
+            self._last_command_s = self.now_s()  # supervision starts afresh
+
+    def _latch_all(self, bits: DriveFault) -> None:
+        for drive in self.drives.values():
+            drive.latch(bits)
+
+    def _on_rejected_command(self, data: bytes, check: RejectReason) -> None:
+        """A TORQUE_CMD the decoder rejected: a repeat of the last counter is a double
+        reception (same bytes: dropped) or a second sender (DOUBLE_COMMAND); any other
+        failed check is COMMAND_REJECTED."""
         if self.cycle is None:
             return
-        if cmd.counter % 16 == self.cycle % 16 and self.pending is None:
-            self.pending = cmd
-            if self.config.look_ahead:
-                self._look_ahead(self.cycle)
-        else:
-            self.stats.late_commands += 1
+        if check is RejectReason.COUNTER_REPEATED:
+            if data == self._last_command_data:
+                self.stats.duplicate_commands += 1
+            else:
+                self.stats.double_commands += 1
+                self._latch_all(DOUBLE_COMMAND)
+            return
+        if check is RejectReason.RANGE:
+            self._last_command_data = data  # its CRC was good: it took its counter
+        self.stats.rejected_commands += 1
+        self._latch_all(DriveFault.COMMAND_REJECTED)
+
+    def _on_command(self, cmd: TorqueCommand, data: bytes) -> None:
+        if self.cycle is None:
+            return
+        self._last_command_data = data
+        if cmd.counter % 16 != self.cycle % 16:
+            self.stats.late_commands += 1  # a command of an earlier cycle
+            self._latch_all(DriveFault.LATE_COMMAND)
+            return
+        if self.pending is not None:  # this cycle's counter again, after another one
+            if cmd.torque_nm == self.pending.torque_nm:
+                self.stats.duplicate_commands += 1
+            else:
+                self.stats.double_commands += 1
+                self._latch_all(DOUBLE_COMMAND)
+            return
+        self.pending = cmd
+        self._last_command_s = self.now_s()
+        if self.config.look_ahead:
+            self._look_ahead(self.cycle)
 
     def _next_k(self, counter: int) -> int:
         """Unwrap the 8-bit SYNC counter into the cycle index."""
@@ -215,43 +381,88 @@ class EmulatorNode:
         if self.cycle is not None:
             self._advance(self.cycle, k)
         self.cycle = k
+        self._virtual_s = max(self._virtual_s, k * self.config.period_s)
+        self._sync_s = self.now_s()
+        if self._last_command_s is None:
+            self._last_command_s = self._sync_s  # supervision starts with the first SYNC
         self.pending = None
         self.stats.syncs += 1
         self._answer(k)
         return True
 
+    # ------------------------------------------------------------------ drive checks
+    def _check_watchdog(self, t_s: float) -> None:
+        """WATCHDOG on every drive if no valid command came for command_timeout_s up to
+        t_s (node clock); counted once per latch."""
+        if self._last_command_s is None or not expired(
+            t_s, self._last_command_s, self.config.command_timeout_s
+        ):
+            return
+        for drive in self.drives.values():
+            if not drive.faults & DriveFault.WATCHDOG:
+                drive.latch(DriveFault.WATCHDOG)
+                self.stats.watchdog_trips += 1
+
+    def _check_command(self, torque_nm: Vec3) -> None:
+        for axis, value in zip(Axis, torque_nm, strict=True):
+            if over_torque(value, self.config.torque_limit_nm[axis]):
+                self.drives[axis].latch(DriveFault.OVER_TORQUE)
+
+    def _sample_drives(self, t_s: float) -> None:
+        """The drives' checks at the sample instant: enable inputs and encoders (the node
+        faults of the plan at t_s), finite readings (ENCODER), over-speed."""
+        disabled = self.faults.node_faults_at(t_s, "drive_disable")
+        failed = self.faults.node_faults_at(t_s, "encoder_fail")
+        for axis in Axis:
+            d = self.drives[axis]
+            d.set_enable_input(axis not in disabled)
+            angle, rate = self.state.angle_rad[axis], self.state.rate_rad_s[axis]
+            ok = axis not in failed and math.isfinite(angle) and math.isfinite(rate)
+            self.encoder_ok[axis] = ok
+            if not ok:
+                d.latch(DriveFault.ENCODER)
+            elif over_speed(rate, self.config.max_rate_rad_s):
+                d.latch(DriveFault.OVER_SPEED)
+
     # ------------------------------------------------------------------ physics
-    def _command_torque(self) -> Vec3:
-        """The torque that applies from t_{k-1} + delay, after the drive-side checks."""
+    def _command_torque(self, t_act_s: float) -> Vec3:
+        """The torque that applies from the actuation instant t_act_s (node clock) on:
+        this cycle's command, else the last torque while the watchdog has not expired."""
         if self.pending is not None:
             self.stats.commands_applied += 1
             target = self.pending.torque_nm
-            for drive in self.drives.values():
-                drive.missed = 0
+            self._check_command(target)
         else:
             self.stats.missing_commands += 1
+            self._check_watchdog(t_act_s)
             target = self.applied_nm
-            for drive in self.drives.values():
-                drive.missed += 1
-                if (
-                    drive.missed >= self.config.watchdog_cycles
-                    and drive.state is not DriveState.FAULT
-                ):
-                    drive.state = DriveState.FAULT
-                    drive.faults |= DriveFault.WATCHDOG
-                    self.stats.watchdog_trips += 1
         return self._limited(target)
 
     def _limited(self, target: Vec3) -> Vec3:
-        """`target` as the drives apply it: clamped to the torque limit, 0 unless ENABLED."""
+        """`target` as the drives apply it: clamped to the torque limit, 0 unless ENABLED
+        (pure: reads the drive states, changes nothing)."""
         out = []
         for axis, value in zip(Axis, target, strict=True):
             limit = self.config.torque_limit_nm[axis]
-            if self.drives[axis].state is not DriveState.ENABLED:
+            if not self.drives[axis].applies_torque:
                 out.append(0.0)
             else:
                 out.append(min(max(value, -limit), limit))
         return (out[0], out[1], out[2])
+
+    def _rk4(
+        self, state: PlantState, t_s: float, torque_nm: Vec3, dt_s: float, substeps: int
+    ) -> PlantState:
+        """rk4_step, except that a simulation that has diverged (overflow, a singular
+        mass matrix) stays diverged, non-finite: its encoders then read invalid (ENCODER)
+        and the emulator goes on answering instead of dying."""
+        if not all(map(math.isfinite, state.angle_rad + state.rate_rad_s)):
+            return state
+        try:
+            return rk4_step(self.plant, self.exo, state, t_s, torque_nm, dt_s, substeps)
+        except (ArithmeticError, ValueError):
+            self.stats.plant_diverged += 1
+            return PlantState((math.nan,) * 3, (math.nan,) * 3)
 
     def _integrate_period(self, k_prev: int, new_torque: Vec3) -> PlantState:
         """The state at t_{k_prev+1}: the applied torque until t_{k_prev} + delay, then
@@ -260,10 +471,8 @@ class EmulatorNode:
         t = k_prev * period
         state = self.state
         if delay > 0.0:
-            state = rk4_step(self.plant, self.exo, state, t, self.applied_nm, delay, 1)
-        return rk4_step(
-            self.plant, self.exo, state, t + delay, new_torque, period - delay, self.config.substeps
-        )
+            state = self._rk4(state, t, self.applied_nm, delay, 1)
+        return self._rk4(state, t + delay, new_torque, period - delay, self.config.substeps)
 
     def _look_ahead(self, k_prev: int) -> None:
         """A valid command for cycle k_prev arrived: integrate to t_{k_prev+1} now, in the
@@ -273,7 +482,8 @@ class EmulatorNode:
         self._ahead = (k_prev, self.applied_nm, torque, self._integrate_period(k_prev, torque))
 
     def _advance(self, k_prev: int, k: int) -> None:
-        new_torque = self._command_torque()
+        delay = self.config.actuation_delay_s
+        new_torque = self._command_torque(self._sync_s + delay)
         ahead, self._ahead = self._ahead, None
         if ahead is not None and ahead[:3] == (k_prev, self.applied_nm, new_torque):
             self.state = ahead[3]
@@ -281,36 +491,26 @@ class EmulatorNode:
         else:
             self.state = self._integrate_period(k_prev, new_torque)
         self.applied_nm = new_torque
-        # cycles skipped by the controller (k > k_prev + 1): hold the torque
+        # cycles skipped by the controller (k > k_prev + 1): the torque holds while the
+        # watchdog has not expired at their actuation instants
         period = self.config.period_s
         for j in range(k_prev + 1, k):
-            self.state = rk4_step(
-                self.plant,
-                self.exo,
-                self.state,
-                j * period,
-                self.applied_nm,
-                period,
-                self.config.substeps,
+            self._check_watchdog(self._sync_s + (j - k_prev) * period + delay)
+            self.applied_nm = self._limited(self.applied_nm)
+            self.state = self._rk4(
+                self.state, j * period, self.applied_nm, period, self.config.substeps
             )
 
     def _answer(self, k: int) -> None:
         t = k * self.config.period_s
         cfg = self.config
+        self._sample_drives(self.now_s())
         for axis in Axis:
             d = self.drives[axis]
             # periodic, and at once on a change of state or faults (like a CANopen EMCY)
             if k % self.status_every == 0 or self._reported.get(axis) != (d.state, d.faults):
                 self._reported[axis] = (d.state, d.faults)
-                self._send(
-                    DriveStatus(
-                        axis=axis,
-                        state=d.state,
-                        fault_bits=int(d.faults),
-                        applied_torque_nm=self.applied_nm[axis],
-                    ),
-                    t,
-                )
+                self._send(self._status(axis), t)
         if k % self.imu_every == 0:
             p, q, r = self.exo.vehicle_rate_rad_s(t)
             self._send(VehicleRates(p_rad_s=p, q_rad_s=q, r_rad_s=r), t)
@@ -323,19 +523,22 @@ class EmulatorNode:
             else (0.0, 0.0, 0.0)
         )
         for axis in Axis:
-            d = self.drives[axis]
-            self._send(
-                AxisFeedback(
-                    axis=axis,
-                    angle_rad=self.state.angle_rad[axis],
-                    rate_rad_s=self.state.rate_rad_s[axis] + float(noise[axis]),
-                    sync_counter=k % 256,
-                    encoder_valid=True,
-                    drive_enabled=d.state is DriveState.ENABLED,
-                    drive_fault=d.state is DriveState.FAULT,
-                ),
-                t,
-            )
+            self._send(self._feedback(axis, k, float(noise[axis])), t)
+
+    def _feedback(self, axis: Axis, k: int, noise_rad_s: float) -> AxisFeedback:
+        """AXIS_FB of one axis at t_k: the encoder angle wrapped to [-pi, pi), the rate;
+        zeros with EncoderValid 0 when the encoder has failed."""
+        d = self.drives[axis]
+        ok = self.encoder_ok[axis]
+        return AxisFeedback(
+            axis=axis,
+            angle_rad=wrap_angle_rad(self.state.angle_rad[axis]) if ok else 0.0,
+            rate_rad_s=self.state.rate_rad_s[axis] + noise_rad_s if ok else 0.0,
+            sync_counter=k % 256,
+            encoder_valid=ok,
+            drive_enabled=d.applies_torque,
+            drive_fault=d.state is DriveState.FAULT,
+        )
 
     # ------------------------------------------------------------------ own process
     def serve(
@@ -352,7 +555,11 @@ class EmulatorNode:
         bus do not keep a lost controller's torque applied. busy_poll: read the bus without
         blocking in a loop (for a process on its own core: it answers sooner).
         should_stop: polled at least every 0.1 s; True removes torque and returns. A bus
-        error is not a SYNC: it is counted (bus_errors) and the timeout runs on."""
+        error is not a SYNC: it is counted (bus_errors) and the timeout runs on.
+        With a node clock (real time), every wait also ends at the command watchdog's
+        deadline, so a silent bus removes torque command_timeout_s after the last
+        command."""
+        check_timeout("idle_timeout_s", idle_timeout_s)
         last_sync_s = now_s()
         while max_cycles is None or self.stats.syncs < max_cycles:
             msg = None
@@ -361,27 +568,39 @@ class EmulatorNode:
                 if remaining_s <= 0.0 or (should_stop is not None and should_stop()):
                     self.remove_torque()
                     return
-                msg = self._recv(0.0 if busy_poll else min(remaining_s, 0.1))
+                wait_s = 0.0 if busy_poll else min(remaining_s, 0.1, self._watchdog_wait_s())
+                msg = self._recv(wait_s)
+                if msg is None:
+                    self._supervise()
             syncs = self.stats.syncs
             self.handle(msg)
+            self._supervise()
             if self.stats.syncs != syncs:
                 last_sync_s = now_s()
+
+    def _watchdog_wait_s(self) -> float:
+        """Node-clock time until the command watchdog expires (inf: nothing to wait for)."""
+        if (
+            self.clock is None
+            or self._last_command_s is None
+            or all(d.faults & DriveFault.WATCHDOG for d in self.drives.values())
+        ):
+            return math.inf
+        deadline = self._last_command_s + self.config.command_timeout_s
+        return max(0.0, deadline - self.clock.now_s())
 
     def remove_torque(self) -> None:
         """Lost controller: drives to FAULT (WATCHDOG), torque 0, status sent once."""
         self.applied_nm = ZERO3
         t = (self.cycle or 0) * self.config.period_s
+        for drive in self.drives.values():
+            if not drive.faults & DriveFault.WATCHDOG:
+                drive.latch(DriveFault.WATCHDOG)
+                self.stats.watchdog_trips += 1
         for axis in Axis:
             d = self.drives[axis]
-            if d.state is not DriveState.FAULT:
-                d.state, d.faults = DriveState.FAULT, d.faults | DriveFault.WATCHDOG
-                self.stats.watchdog_trips += 1
-            self._send(
-                DriveStatus(
-                    axis=axis, state=d.state, fault_bits=int(d.faults), applied_torque_nm=0.0
-                ),
-                t,
-            )
+            self._reported[axis] = (d.state, d.faults)
+            self._send(self._status(axis), t)
 
     # ------------------------------------------------------------------ free running
     def serve_free_running(
@@ -393,11 +612,17 @@ class EmulatorNode:
     ) -> None:
         """Drives that do not answer SYNC: every send_period_s of `clock` time the plant
         advances with the latest valid command (any counter) and the three feedback frames
-        go out with the drive's own counter. A command older than watchdog_cycles send
-        periods removes torque (WATCHDOG)."""
+        go out with the drive's own counter. `clock` is the node's clock: no valid command
+        for command_timeout_s of it removes torque (WATCHDOG)."""
+        check_timeout("send_period_s", send_period_s)
+        check_timeout("duration_s", duration_s)
+        self.clock = clock
+        if self.injector is not None:
+            self.injector.clock = clock
         k = 0
         latest: TorqueCommand | None = None
-        age = 0
+        fresh = False
+        self._last_command_s = clock.now_s()
         while k * send_period_s < duration_s:
             if not _sleep_until(clock, k * send_period_s, should_stop):
                 self.remove_torque()
@@ -405,15 +630,16 @@ class EmulatorNode:
             while (msg := self._recv(0.0)) is not None:
                 result = self.decoder.decode(msg)
                 if not isinstance(result, Rejection) and isinstance(result.sample, TorqueCommand):
-                    latest, age = result.sample, 0
-            self.pending = latest if age == 0 else None
+                    latest, fresh = result.sample, True
+                    self._last_command_s = clock.now_s()
+            self.pending = latest if fresh else None
+            fresh = False
             if k > 0:
                 self.cycle = k - 1
                 self._advance_free(send_period_s)
             self.cycle = k
             self.stats.syncs += 1
             self._answer(k)
-            age += 1
             k += 1
 
     def _recv(self, timeout_s: float) -> can.Message | None:
@@ -427,15 +653,9 @@ class EmulatorNode:
             return None
 
     def _advance_free(self, dt_s: float) -> None:
-        new_torque = self._command_torque()
-        self.state = rk4_step(
-            self.plant,
-            self.exo,
-            self.state,
-            self.cycle * dt_s,
-            new_torque,
-            dt_s,
-            self.config.substeps,
+        new_torque = self._command_torque(self.now_s())
+        self.state = self._rk4(
+            self.state, self.cycle * dt_s, new_torque, dt_s, self.config.substeps
         )
         self.applied_nm = new_torque
 
