@@ -27,16 +27,22 @@ CTRL_IDS = frame_ids_sent_by("CTRL")
 
 def controller_bus(bus: can.BusABC, plan: FaultPlan, period_s: float, clock) -> can.BusABC:
     """`bus`, wrapped if the plan has send errors on frames the controller sends."""
-    faults = tuple(
-        f
+    if not any(
+        f.kind == "send_error" and (f.target_ids is None or f.target_ids & CTRL_IDS)
         for f in plan.faults
-        if f.kind == "send_error" and (f.target_ids is None or f.target_ids & CTRL_IDS)
-    )
-    if not faults:
+    ):
         return bus
-    send_errors = FaultPlan(plan.seed, faults)
-    injector = FaultInjector(send_errors, period_s, clock)
+    injector = FaultInjector(plan, period_s, clock, kinds=frozenset({"send_error"}))
     return FaultBus(bus, injector, CTRL_IDS, rx_faults=False)
+
+
+def fault_counts(emu: EmulatorNode, controller_side: can.BusABC) -> dict[str, int]:
+    """Per fault: what it affected at the emulator and on the controller's sends."""
+    counts = emu.fault_counts()
+    if isinstance(controller_side, FaultBus):
+        for key, n in controller_side.injector.counts().items():
+            counts[key] = counts.get(key, 0) + n
+    return counts
 
 
 def emulator_poll(emu: EmulatorNode, clock, plan: FaultPlan) -> Callable[[], bool]:

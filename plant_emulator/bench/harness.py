@@ -137,6 +137,7 @@ def run_hil(
         emu_bus, scenario, emulator, exo=exo, clock=clock if realtime else None, faults=faults
     )
     ctrl_side = fault_run.controller_bus(ctrl_bus, faults, loop.period_s, clock)
+    peer_poll = fault_run.emulator_poll(emu, clock, faults)
     try:
         node = ControllerNode(
             ctrl_side,
@@ -145,7 +146,7 @@ def run_hil(
             loop,
             clock,
             recorder=recorder,
-            peer_poll=fault_run.emulator_poll(emu, clock, faults),
+            peer_poll=peer_poll,
             should_stop=should_stop,
         )
         op_bus.send(Encoder().encode(arm_command(design), timestamp_s=0.0).message)
@@ -155,7 +156,7 @@ def run_hil(
         finally:
             if alive == cycles:
                 node.shutdown()
-                emu.poll()
+                peer_poll()
         fault_run.run_on_without_controller(emu, clock, loop.period_s, alive, cycles)
     finally:
         recorder.stop()
@@ -170,7 +171,7 @@ def run_hil(
         node.state,
         int(node.faults),
         recorder.frames,
-        faults=emu.injector.counts() if emu.injector is not None else {},
+        faults=fault_run.fault_counts(emu, ctrl_side),
         drives={
             a.name.lower(): {"state": d.state.name, "fault_bits": int(d.faults)}
             for a, d in emu.drives.items()

@@ -9,7 +9,7 @@ import sys
 from controller.errors import GimbalError
 from controller.rt_process import StopRequest, Terminated
 
-SUBCOMMANDS = ("compare", "run", "busload", "replay", "plot")
+SUBCOMMANDS = ("compare", "run", "busload", "replay", "plot", "proxy")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -163,7 +163,7 @@ def _run(args: argparse.Namespace, stop: StopRequest) -> int:
                     a.name.lower(): {"state": d.state.name, "fault_bits": int(d.faults)}
                     for a, d in emu.drives.items()
                 },
-                "faults": emu.injector.counts() if emu.injector is not None else {},
+                "faults": emu.fault_counts(),
                 "final_angle_rad": list(emu.state.angle_rad),
             }
         )

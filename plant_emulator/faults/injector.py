@@ -72,6 +72,8 @@ class FaultInjector:
 
     clock: an object with now_s() (the node's clock in real time); None: lockstep, the time
     is k * period_s of the last SYNC seen by observe(), or later if advance_to() moved it.
+    kinds: apply only the faults of these kinds (their index stays that of the plan, so
+    their draws and counts are the same wherever they are applied).
     """
 
     def __init__(
@@ -81,6 +83,7 @@ class FaultInjector:
         clock=None,
         *,
         realize_node_faults: bool = False,
+        kinds: frozenset[str] | None = None,
     ) -> None:
         if not (math.isfinite(period_s) and period_s > 0.0):
             raise ValueError(f"period_s must be finite and > 0, got {period_s!r}")
@@ -88,7 +91,11 @@ class FaultInjector:
         self.period_s = period_s
         self.clock = clock
         layers = (FRAME, NODE) if realize_node_faults else (FRAME,)
-        self._faults = [(i, f) for i, f in enumerate(plan.faults) if f.layer in layers]
+        self._faults = [
+            (i, f)
+            for i, f in enumerate(plan.faults)
+            if f.layer in layers and (kinds is None or f.kind in kinds)
+        ]
         self._state = {i: _State() for i, _ in self._faults}
         self._history_len, self._history_every = _history_lengths(self._faults)
         self._history: dict[int, deque[can.Message]] = {}
@@ -169,7 +176,7 @@ class FaultInjector:
             if f.kind == "reorder" and st.held and not f.active(t):
                 out.extend(st.held.items())
                 st.held.clear()
-            elif f.kind == "babble" and f.active(t):
+            elif f.kind == "babble" and t_ns >= round(f.start_s * 1e9):
                 out.extend((None, m) for m in self._babble(index, f, st, t))
         return out
 
@@ -307,7 +314,12 @@ class FaultInjector:
 
     def _babble(self, index: int, f: FaultSpec, st: _State, t: float) -> list[can.Message]:
         rate = f.rate_hz or DEFAULT_BABBLE_HZ
-        due = int((t - f.start_s) * rate + 1e-9) + 1
+        # frames at start_s + j / rate for the j with that time in the window; those due
+        # by t (a late call, e.g. in lockstep at the next cycle, sends what is due)
+        total = math.ceil(f.duration_s * rate - 1e-9)
+        due = min(total, int((t - f.start_s) * rate + 1e-9) + 1)
+        if due <= st.babbled:
+            return []
         ident = f.frame_id if f.frame_id is not None else 0
         dlc = f.dlc if f.dlc is not None else 8
         out = []

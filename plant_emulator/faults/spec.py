@@ -173,6 +173,30 @@ class FaultSpec:
             math.isinf(self.duration_s) or t_ns < round(self.end_s * 1e9)
         )
 
+    def label(self) -> str:
+        """One line: kind, target, window and the parameters given."""
+        params = [
+            f"{name}={getattr(self, name)!r}"
+            for name in (
+                "count",
+                "rate",
+                "delay_s",
+                "copies",
+                "byte",
+                "xor",
+                "age_frames",
+                "offset_rad",
+                "signal",
+                "value",
+                "frame_id",
+                "rate_hz",
+                "dlc",
+            )
+            if getattr(self, name) is not None
+        ]
+        end = "" if math.isinf(self.duration_s) else f"{self.end_s:g}"
+        return " ".join([self.kind, self.target or "-", f"[{self.start_s:g}, {end})", *params])
+
     def matches(self, arbitration_id: int) -> bool:
         return self.target_ids is None or arbitration_id in self.target_ids
 

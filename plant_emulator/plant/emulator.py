@@ -60,7 +60,7 @@ from controller.model import ZERO3, Vec3
 from controller.scenario import Scenario
 from plant_emulator.faults.bus import FaultBus
 from plant_emulator.faults.injector import FaultInjector
-from plant_emulator.faults.spec import FaultPlan
+from plant_emulator.faults.spec import NODE, FaultPlan
 from plant_emulator.plant.drive import (
     DOUBLE_COMMAND,
     Drive,
@@ -190,6 +190,8 @@ class EmulatorNode:
             self.injector = FaultInjector(self.faults, config.period_s, clock)
             bus = FaultBus(bus, self.injector, OWN_IDS)
         self.bus = bus
+        self._node_faults = self.faults.of_layer(NODE)
+        self._node_samples = {i: 0 for i, _ in self._node_faults}
         self.plant = scenario.plant
         # exogenous inputs: the scenario's sinusoids, or anything with the same interface
         # (e.g. vehicle motion and disturbances replayed from a field recording)
@@ -216,6 +218,14 @@ class EmulatorNode:
         self.status_every = config.status_every or every_cycles("DRIVE_STATUS_PHI", p)
         self.imu_every = config.imu_every or every_cycles("VEHICLE_RATES", p)
         self.truth_every = config.truth_every or every_cycles("TRUTH_ANGLES", p)
+
+    def fault_counts(self) -> dict[str, int]:
+        """Per fault of the plan ("index:kind:target"): frames it affected, or for a node
+        fault the samples during which it acted."""
+        counts = self.injector.counts() if self.injector is not None else {}
+        for index, f in self._node_faults:
+            counts[f"{index}:{f.kind}:{f.target}"] = self._node_samples[index]
+        return dict(sorted(counts.items(), key=lambda item: int(item[0].split(":")[0])))
 
     # ------------------------------------------------------------------ clock
     def now_s(self) -> float:
@@ -411,6 +421,9 @@ class EmulatorNode:
     def _sample_drives(self, t_s: float) -> None:
         """The drives' checks at the sample instant: enable inputs and encoders (the node
         faults of the plan at t_s), finite readings (ENCODER), over-speed."""
+        for index, f in self._node_faults:
+            if f.active(t_s):
+                self._node_samples[index] += 1
         disabled = self.faults.node_faults_at(t_s, "drive_disable")
         failed = self.faults.node_faults_at(t_s, "encoder_fail")
         for axis in Axis:

@@ -1,0 +1,571 @@
+"""Fault injection (plant_emulator.faults): specs validated like a scenario, each kind's
+effect on the frames, determinism (the same seed gives the same frames, bit for bit),
+the same plan through the proxy and at the emulator, and the command lines."""
+
+from __future__ import annotations
+
+import json
+import math
+from functools import cache
+
+import can
+import pytest
+
+from controller.codec import (
+    AxisFeedback,
+    Decoder,
+    DriveStatus,
+    Rejection,
+    Sync,
+    VehicleRates,
+    frame_id,
+    make_frame,
+)
+from controller.enums import Axis, Design, DriveState, LifecycleState
+from controller.errors import ConfigError
+from controller.model import ZERO3
+from controller.scenario import load_scenario, scenario_from_dict
+from plant_emulator.bench.harness import run_hil
+from plant_emulator.faults import (
+    KINDS,
+    FaultInjector,
+    FaultPlan,
+    fault_from_dict,
+    parse_fault_arg,
+    plan_from_table,
+)
+from plant_emulator.faults.campaign import random_fault
+from plant_emulator.faults.frames import uniform
+from plant_emulator.faults.proxy import FaultProxy
+from plant_emulator.faults.spec import FaultSpec
+
+CYCLES = 320
+T = 0.001
+PSI_ID = frame_id("AXIS_FB_PSI")
+
+
+def plan(*args: str, seed: int = 1) -> FaultPlan:
+    return FaultPlan(seed, tuple(parse_fault_arg(a) for a in args))
+
+
+@cache
+def _run(args: tuple[str, ...], seed: int = 1):
+    return run_hil(load_scenario("paper"), Design.UDE, cycles=CYCLES, faults=plan(*args, seed=seed))
+
+
+def clean():
+    return _run(())
+
+
+def wire(run):
+    return [(m.timestamp, m.arbitration_id, m.is_rx, bytes(m.data)) for m in run.frames]
+
+
+def received(run, cls, window=(0.0, math.inf)):
+    """Samples of class `cls` the controller received in [t0, t1) of its clock."""
+    dec = Decoder()
+    out = []
+    for m in run.frames:
+        r = dec.decode(m)
+        if (
+            m.is_rx
+            and not isinstance(r, Rejection)
+            and isinstance(r.sample, cls)
+            and window[0] <= m.timestamp < window[1]
+        ):
+            out.append(r.sample)
+    return out
+
+
+def count_id(run, ident, rx=True):
+    return sum(1 for m in run.frames if m.arbitration_id == ident and m.is_rx == rx)
+
+
+# --------------------------------------------------------------------------- specs
+
+
+def test_every_kind_parses_from_a_table_and_a_command_line():
+    rows = {
+        "drop": "target=AXIS_FB_PSI,count=3",
+        "delay": "target=AXIS_FB,delay_s=0.002",
+        "duplicate": "target=TORQUE_CMD,copies=2,rate=0.5",
+        "reorder": "target=*",
+        "corrupt": "target=SYNC,byte=0,xor=1",
+        "replay": "target=AXIS_FB_THETA,age_frames=256",
+        "stale": "target=VEHICLE_RATES",
+        "stuck_encoder": "target=psi",
+        "jump_encoder": "target=phi,offset_rad=0.5",
+        "out_of_range": "target=AXIS_FB_PSI,signal=Angle",
+        "forge": "target=TORQUE_CMD,signal=TorquePsi,value=1000",
+        "babble": "frame_id=0x7FF,rate_hz=2000,dlc=3",
+        "send_error": "target=TORQUE_CMD,rate=0.25",
+        "imu_stop": "",
+        "drive_disable": "target=theta",
+        "encoder_fail": "target=psi",
+        "kill_controller": "",
+        "kill_emulator": "",
+    }
+    assert set(rows) == set(KINDS)
+    for kind, extra in rows.items():
+        timing = "start_s=1.5" if KINDS[kind].layer == "process" else "start_s=1.5,duration_s=0.25"
+        spec = parse_fault_arg(",".join(p for p in (kind, timing, extra) if p))
+        assert spec.kind == kind and spec.start_s == 1.5
+        table = {"kind": kind, "start_s": 1.5}
+        if KINDS[kind].layer != "process":
+            table["duration_s"] = 0.25
+        for pair in filter(None, extra.split(",")):
+            key, value = pair.split("=")
+            table[key] = json.loads(value) if value[0].isdigit() and "x" not in value else value
+        table = {
+            k: (int(v, 16) if isinstance(v, str) and v.startswith("0x") else v)
+            for k, v in table.items()
+        }
+        assert fault_from_dict(table) == spec, kind
+    assert parse_fault_arg(
+        "out_of_range,target=AXIS_FB_PSI,signal=Angle,start_s=0,duration_s=1"
+    ).value == pytest.approx(3.141594 + 1.5e-6)
+    assert parse_fault_arg("kill_emulator,start_s=2").duration_s == math.inf
+
+
+@pytest.mark.parametrize(
+    ("arg", "message"),
+    [
+        ("nope,start_s=0,duration_s=1", "unknown fault kind 'nope'"),
+        ("drop,target=AXIS_FB_PSI,start_s=0", "missing key(s) --fault drop.duration_s"),
+        ("drop,target=AXIS_FB_PSI,start_s=0,duration_s=1,cout=3", "--fault drop.cout"),
+        ("drop,target=AXIS_FB_PSX,start_s=0,duration_s=1", "unknown message 'AXIS_FB_PSX'"),
+        ("drop,target=*,start_s=nan,duration_s=1", "start_s must be finite"),
+        ("drop,target=*,start_s=0,duration_s=inf", "duration_s must be finite"),
+        ("drop,target=*,start_s=0,duration_s=0", "duration_s must be > 0"),
+        ("drop,target=*,start_s=0,duration_s=1,count=2,rate=0.5", "count or rate, not both"),
+        ("drop,target=*,start_s=0,duration_s=1,rate=1.5", "rate must be <= 1.0"),
+        ("delay,target=*,start_s=0,duration_s=1", "delay_s"),
+        ("stuck_encoder,target=AXIS_FB_PSI,start_s=0,duration_s=1", "must be one of"),
+        (
+            "out_of_range,target=AXIS_FB_PSI,signal=Angle,value=1,start_s=0,duration_s=1",
+            "must be outside",
+        ),
+        ("out_of_range,target=AXIS_FB,signal=Angle,start_s=0,duration_s=1", "one target message"),
+        (
+            "out_of_range,target=SYNC,signal=SyncCounter,start_s=0,duration_s=1",
+            "no raw value outside",
+        ),
+        ("forge,target=TORQUE_CMD,signal=TorquePsi,value=1e6,start_s=0,duration_s=1", "<= 65534"),
+        ("kill_emulator,start_s=1,duration_s=1", "--fault kill_emulator.duration_s"),
+        ("imu_stop,target=SYNC,start_s=1,duration_s=1", "--fault imu_stop.target"),
+        ("drop,target", "expected key=value"),
+    ],
+)
+def test_bad_fault_specs_name_the_key(arg, message):
+    with pytest.raises(ConfigError) as err:
+        parse_fault_arg(arg)
+    assert message in str(err.value)
+
+
+def test_scenario_faults_table_is_kept_raw_and_parsed_strictly(repo_root):
+    import tomllib
+
+    paper = tomllib.loads((repo_root / "scenarios" / "paper.toml").read_text())
+    paper["faults"] = {
+        "seed": 9,
+        "fault": [
+            {
+                "kind": "drop",
+                "target": "AXIS_FB_PSI",
+                "start_s": 2.0,
+                "duration_s": 0.5,
+                "count": 3,
+            },
+            {"kind": "kill_controller", "start_s": 5.0},
+        ],
+    }
+    scenario = scenario_from_dict(paper)
+    got = plan_from_table(scenario.faults)
+    assert got.seed == 9 and [f.kind for f in got.faults] == ["drop", "kill_controller"]
+    assert got.faults[0].target_ids == frozenset({PSI_ID}) and got.faults[0].count == 3
+    assert got.kill_time_s("kill_controller") == 5.0
+    paper["faults"]["fault"][1]["duration_s"] = 1.0
+    with pytest.raises(ConfigError, match=r"faults\.fault\[1\]\.duration_s"):
+        plan_from_table(scenario_from_dict(paper).faults)
+    paper["faults"] = {"seed": 1, "faults": []}
+    with pytest.raises(ConfigError, match=r"faults\.faults"):
+        plan_from_table(scenario_from_dict(paper).faults)
+    assert plan_from_table(load_scenario("paper").faults) == FaultPlan()
+
+
+def test_random_draws_are_pure_and_uniform():
+    draws = [uniform(7, 0, 0x111, n) for n in range(20_000)]
+    assert draws == [uniform(7, 0, 0x111, n) for n in range(20_000)]
+    assert draws != [uniform(8, 0, 0x111, n) for n in range(20_000)]
+    assert 0.49 < sum(draws) / len(draws) < 0.51 and 0.0 <= min(draws) and max(draws) < 1.0
+
+
+def test_campaign_draws_valid_faults_of_every_kind_reproducibly():
+    drawn = [random_fault(5, n, 1.0, 0.5) for n in range(400)]
+    assert drawn == [random_fault(5, n, 1.0, 0.5) for n in range(400)]
+    assert {f.kind for f in drawn} == set(KINDS)
+    assert all(isinstance(f, FaultSpec) for f in drawn)
+
+
+# --------------------------------------------------------------------------- injector
+
+
+def _axis_fb(k: int, counter: int, angle: float = 0.1) -> can.Message:
+    sample = AxisFeedback(Axis.PSI, angle, 0.0, k % 256, True, True, False)
+    msg = make_frame(sample, counter).message
+    msg.timestamp = k * T
+    return msg
+
+
+def _sync(k: int) -> can.Message:
+    return make_frame(Sync(k % 256), 0).message
+
+
+def _stream(injector: FaultInjector, cycles: int, route="tx"):
+    """Per cycle: SYNC observed, then one AXIS_FB_PSI through the injector; everything
+    that comes out, in order, with the cycle it came out in."""
+    out = []
+    for k in range(cycles):
+        injector.observe(_sync(k))
+        out += [(k, m) for _, m in injector.due()]
+        out += [(k, m) for m in injector.process(_axis_fb(k, k % 16, 0.001 * k), route, True)]
+    return out
+
+
+def test_injector_time_is_the_sync_time_in_lockstep():
+    inj = FaultInjector(plan("drop,target=AXIS_FB_PSI,start_s=0.005,duration_s=0.003"), T)
+    got = _stream(inj, 12)
+    assert [k for k, _ in got] == [0, 1, 2, 3, 4, 8, 9, 10, 11]
+    assert inj.counts() == {"0:drop:AXIS_FB_PSI": 3}
+
+
+def test_injector_delay_reorder_replay_stale():
+    inj = FaultInjector(
+        plan("delay,target=AXIS_FB_PSI,start_s=0.003,duration_s=0.002,delay_s=0.0025"), T
+    )
+    got = _stream(inj, 8)
+    # frames 3 and 4 come out at 5.5 and 6.5 ms: in cycles 6 and 7, before that cycle's own
+    assert [(k, round(m.timestamp / T)) for k, m in got] == [
+        (0, 0),
+        (1, 1),
+        (2, 2),
+        (5, 5),
+        (6, 3),
+        (6, 6),
+        (7, 4),
+        (7, 7),
+    ]
+    inj = FaultInjector(plan("reorder,target=AXIS_FB_PSI,start_s=0.002,duration_s=0.003"), T)
+    got = _stream(inj, 7)
+    assert [round(m.timestamp / T) for _, m in got] == [0, 1, 3, 2, 4, 5, 6]
+    inj = FaultInjector(plan("replay,target=AXIS_FB_PSI,start_s=0.3,duration_s=0.002"), T)
+    got = _stream(inj, 303)
+    assert [round(m.timestamp / T) for _, m in got[298:]] == [298, 299, 300 - 256, 301 - 256, 302]
+    inj = FaultInjector(plan("stale,target=AXIS_FB_PSI,start_s=0.003,duration_s=0.003"), T)
+    got = _stream(inj, 8)
+    assert [round(m.timestamp / T) for _, m in got] == [0, 1, 2, 2, 2, 2, 6, 7]
+
+
+def test_injector_stuck_encoder_keeps_the_counters_fresh_and_the_crc_valid():
+    inj = FaultInjector(plan("stuck_encoder,target=psi,start_s=0.003,duration_s=0.004"), T)
+    dec = Decoder()
+    samples = [dec.decode(m) for _, m in _stream(inj, 9)]
+    assert all(not isinstance(s, Rejection) and s.counter_gap == 0 for s in samples)
+    angles = [round(s.sample.angle_rad, 5) for s in samples]  # 1.5e-6 rad LSB
+    assert angles == [0.0, 0.001, 0.002, 0.002, 0.002, 0.002, 0.002, 0.007, 0.008]
+    assert [s.sample.sync_counter for s in samples] == list(range(9))
+
+
+def test_injector_send_error_raises_enobufs_only_on_send():
+    inj = FaultInjector(plan("send_error,target=AXIS_FB_PSI,start_s=0,duration_s=1"), T)
+    with pytest.raises(can.CanOperationError) as err:
+        inj.process(_axis_fb(0, 0), "tx", can_fail=True)
+    assert err.value.error_code == 105 and "No buffer space" in str(err.value)
+    assert len(inj.process(_axis_fb(1, 1), "rx", can_fail=False)) == 1
+
+
+def test_injector_babble_rate_and_determinism():
+    def babble(seed):
+        inj = FaultInjector(
+            plan("babble,frame_id=0x123,rate_hz=3000,start_s=0.002,duration_s=0.004", seed=seed), T
+        )
+        out = []
+        for k in range(10):
+            inj.observe(_sync(k))
+            out += [(k, bytes(m.data)) for r, m in inj.due() if r is None]
+        return out
+
+    got = babble(1)
+    # at 2, 2.33, 2.67, ... 5.67 ms (12 in the 4 ms window), each out at the next cycle
+    assert [k for k, _ in got] == [2, 3, 3, 3, 4, 4, 4, 5, 5, 5, 6, 6]
+    assert got == babble(1) and got != babble(2)
+
+
+# --------------------------------------------------------------------------- in a HIL run
+
+KIND_CASES = {
+    "drop_count": "drop,target=AXIS_FB_PSI,start_s=0.1,duration_s=0.1,count=3",
+    "drop_rate": "drop,target=AXIS_FB_THETA,start_s=0.1,duration_s=0.1,rate=0.3",
+    "delay": "delay,target=AXIS_FB_PHI,start_s=0.1,duration_s=0.0005,delay_s=0.0025",
+    "duplicate": "duplicate,target=AXIS_FB_PSI,start_s=0.1,duration_s=0.01",
+    "reorder": "reorder,target=AXIS_FB,start_s=0.1,duration_s=0.0005",
+    "corrupt": "corrupt,target=AXIS_FB_PHI,start_s=0.1,duration_s=0.01,rate=0.5",
+    "replay": "replay,target=AXIS_FB_PSI,start_s=0.28,duration_s=0.01",
+    "stale": "stale,target=AXIS_FB_THETA,start_s=0.1,duration_s=0.01",
+    "stuck_encoder": "stuck_encoder,target=psi,start_s=0.1,duration_s=0.1",
+    "jump_encoder": "jump_encoder,target=theta,start_s=0.1,duration_s=0.0005,offset_rad=0.5",
+    "out_of_range": "out_of_range,target=AXIS_FB_PHI,signal=Angle,start_s=0.1,duration_s=0.005",
+    "forge": "forge,target=TORQUE_CMD,signal=TorquePsi,value=1000,start_s=0.1,duration_s=0.0005",
+    "babble": "babble,frame_id=0x7FF,rate_hz=5000,start_s=0.1,duration_s=0.01",
+    "send_error": "send_error,target=TORQUE_CMD,start_s=0.1,duration_s=0.003",
+    "send_error_emu": "send_error,target=AXIS_FB_PSI,start_s=0.1,duration_s=0.02,rate=0.5",
+    "imu_stop": "imu_stop,start_s=0.1,duration_s=0.1",
+    "drive_disable": "drive_disable,target=psi,start_s=0.1,duration_s=0.05",
+    "encoder_fail": "encoder_fail,target=phi,start_s=0.1,duration_s=0.05",
+    "kill_controller": "kill_controller,start_s=0.2",
+    "kill_emulator": "kill_emulator,start_s=0.2",
+}
+
+
+@pytest.mark.parametrize("case", sorted(KIND_CASES))
+def test_each_kind_is_deterministic(case):
+    """Two runs of the same plan and seed: the same frames, bit for bit and time stamp."""
+    first = _run((KIND_CASES[case],))
+    again = run_hil(
+        load_scenario("paper"), Design.UDE, cycles=CYCLES, faults=plan(KIND_CASES[case])
+    )
+    assert wire(first) == wire(again)
+    assert wire(first) != wire(clean())
+    assert first.faults == again.faults
+    assert sum(first.faults.values()) > 0 or case.startswith("kill")
+
+
+@pytest.mark.parametrize("case", ["drop_rate", "corrupt", "send_error_emu", "babble"])
+def test_random_kinds_follow_the_seed(case):
+    assert wire(_run((KIND_CASES[case],), seed=1)) != wire(_run((KIND_CASES[case],), seed=2))
+
+
+def _rejected(run, key):
+    return run.controller.rejected.get(key, 0)
+
+
+def test_drop_delay_duplicate_reorder_corrupt_effects():
+    c = clean()
+    run = _run((KIND_CASES["drop_count"],))
+    assert count_id(c, PSI_ID) - count_id(run, PSI_ID) == 3
+    assert run.controller.input_misses == 3 and run.final_state is LifecycleState.ACTIVE
+    run = _run((KIND_CASES["drop_rate"],))
+    dropped = run.faults["0:drop:AXIS_FB_THETA"]
+    assert 15 <= dropped <= 45
+    assert (
+        count_id(c, frame_id("AXIS_FB_THETA")) - count_id(run, frame_id("AXIS_FB_THETA")) == dropped
+    )
+    run = _run((KIND_CASES["delay"],))
+    assert run.controller.stale_feedback == 1 and run.controller.input_misses == 1
+    run = _run((KIND_CASES["duplicate"],))
+    assert _rejected(run, "AXIS_FB_PSI:COUNTER_REPEATED") == 10
+    run = _run((KIND_CASES["reorder"],))
+    fb = received(run, AxisFeedback, (0.1, 0.1005))
+    assert [f.axis for f in fb] == [Axis.PSI, Axis.PHI]  # THETA held past the cycle
+    run = _run((KIND_CASES["corrupt"],))
+    assert _rejected(run, "AXIS_FB_PHI:CRC") == run.faults["0:corrupt:AXIS_FB_PHI"] > 0
+
+
+def test_replay_by_256_frames_reproduces_old_frames_bit_for_bit():
+    c, run = clean(), _run((KIND_CASES["replay"],))
+
+    def psi(r):
+        return [bytes(m.data) for m in r.frames if m.arbitration_id == PSI_ID and m.is_rx]
+
+    assert psi(run)[280:290] == psi(c)[24:34]
+    assert psi(run)[:280] == psi(c)[:280]
+    assert psi(run)[290:] != psi(c)[290:]  # the loop acted on 256-cycle-old angles
+    # DBC v1: the 8-bit SyncCounter and the 4-bit alive counter both wrap: accepted as fresh
+    assert run.controller.rejected == {} and run.controller.stale_feedback == 0
+
+
+def test_stale_stuck_jump_out_of_range_effects():
+    run = _run((KIND_CASES["stale"],))
+    assert _rejected(run, "AXIS_FB_THETA:COUNTER_REPEATED") == 10
+    run = _run((KIND_CASES["stuck_encoder"],))
+    psi = [f for f in received(run, AxisFeedback, (0.1, 0.2)) if f.axis is Axis.PSI]
+    assert len(psi) == 100 and len({(f.angle_rad, f.rate_rad_s) for f in psi}) == 1
+    assert [f.sync_counter for f in psi] == [k % 256 for k in range(100, 200)]
+    assert run.controller.rejected == {}  # fresh counters, valid CRCs
+    c, run = clean(), _run((KIND_CASES["jump_encoder"],))
+
+    def theta(r):
+        return [
+            f.angle_rad for f in received(r, AxisFeedback, (0.1, 0.1005)) if f.axis is Axis.THETA
+        ]
+
+    assert theta(run)[0] - theta(c)[0] == pytest.approx(0.5, abs=2e-6)
+    run = _run((KIND_CASES["out_of_range"],))
+    assert _rejected(run, "AXIS_FB_PHI:RANGE") == 5
+
+
+def test_forge_babble_send_error_imu_stop_effects():
+    run = _run((KIND_CASES["forge"],))
+    assert all(d["fault_bits"] == 0x40 and d["state"] == "FAULT" for d in run.drives.values())
+    assert run.emulator.double_commands == 1
+    run = _run((KIND_CASES["babble"],))
+    assert run.controller.unknown_frames == 50  # 5 kHz for 10 ms
+    run = _run((KIND_CASES["send_error"],))
+    assert run.controller.send_errors == 3 and run.emulator.missing_commands == 3
+    assert all(d["state"] == "ENABLED" for d in run.drives.values())  # within the watchdog
+    run = _run((KIND_CASES["send_error_emu"],))
+    assert run.emulator.send_errors == run.faults["0:send_error:AXIS_FB_PSI"] >= 1
+    run = _run((KIND_CASES["imu_stop"],))
+    assert received(run, VehicleRates, (0.1, 0.2)) == []
+    assert len(received(clean(), VehicleRates, (0.1, 0.2))) == 20
+
+
+def test_node_faults_act_on_the_drive_model():
+    run = _run((KIND_CASES["drive_disable"],))
+    psi = [f for f in received(run, AxisFeedback, (0.1, 0.15)) if f.axis is Axis.PSI]
+    assert len(psi) == 50 and not any(f.drive_enabled for f in psi)
+    states = [s.state for s in received(run, DriveStatus, (0.1, 0.15)) if s.axis is Axis.PSI]
+    assert states[0] is DriveState.DISABLED
+    run = _run((KIND_CASES["encoder_fail"],))
+    phi = [f for f in received(run, AxisFeedback, (0.1, 0.15)) if f.axis is Axis.PHI]
+    assert not any(f.encoder_valid for f in phi)
+    assert run.drives["phi"] == {"state": "FAULT", "fault_bits": 0x08}
+    assert run.final_state is LifecycleState.FAULT
+
+
+def test_killed_processes():
+    run = _run((KIND_CASES["kill_controller"],))
+    assert run.controller.cycles == 200
+    assert all(d == {"state": "FAULT", "fault_bits": 0x01} for d in run.drives.values())
+    assert run.emulator.watchdog_trips == 3
+    sent = [m for m in run.frames if not m.is_rx and m.arbitration_id == frame_id("TORQUE_CMD")]
+    assert len(sent) == 200  # no shutdown cycle: the process died
+    run = _run((KIND_CASES["kill_emulator"],))
+    assert run.emulator.syncs == 200  # nothing answered from 0.2 s on
+    assert run.final_state is LifecycleState.FAULT and run.controller.fault_cycles == [203]
+    last = [m for m in run.frames if m.arbitration_id == frame_id("TORQUE_CMD")][-1]
+    assert Decoder().decode(last).sample.torque_nm == ZERO3
+
+
+# --------------------------------------------------------------------------- proxy
+
+
+def _proxied_run(faults: FaultPlan, cycles=CYCLES):
+    """run_hil's wiring, with the emulator on another channel behind a FaultProxy."""
+    from controller.clock import LockstepClock
+    from controller.codec import Encoder
+    from controller.laws.design import make_law
+    from controller.loop_config import LoopConfig
+    from controller.runtime import ControllerNode
+    from plant_emulator.bench.harness import MemoryRecorder, arm_command
+    from plant_emulator.plant.emulator import EmulatorConfig, EmulatorNode
+
+    sc = load_scenario("paper")
+    a_name, b_name = f"proxy-a-{id(faults)}", f"proxy-b-{id(faults)}"
+    ctrl = can.Bus(interface="virtual", channel=a_name, preserve_timestamps=True)
+    op = can.Bus(interface="virtual", channel=a_name, preserve_timestamps=True)
+    pa = can.Bus(interface="virtual", channel=a_name, preserve_timestamps=True)
+    pb = can.Bus(interface="virtual", channel=b_name, preserve_timestamps=True)
+    eb = can.Bus(interface="virtual", channel=b_name, preserve_timestamps=True)
+    emu = EmulatorNode(eb, sc, EmulatorConfig(torque_limit_nm=sc.control.torque_limit_nm))
+    proxy = FaultProxy(pa, pb, FaultInjector(faults, T, realize_node_faults=True))
+
+    def peer():
+        moved = proxy.pump()
+        answered = emu.poll()
+        return proxy.pump() or answered or moved
+
+    rec = MemoryRecorder()
+    laws = {d: make_law(d, sc.nominal, sc.control) for d in Design}
+    node = ControllerNode(
+        ctrl, laws, Design.UDE, LoopConfig(), LockstepClock(), recorder=rec, peer_poll=peer
+    )
+    op.send(Encoder().encode(arm_command(Design.UDE), timestamp_s=0.0).message)
+    try:
+        node.run(cycles)
+        node.shutdown()
+        peer()
+    finally:
+        for b in (ctrl, op, pa, pb, eb):
+            b.shutdown()
+    return rec.frames, emu, proxy
+
+
+@pytest.mark.parametrize(
+    "case", ["drop_rate", "corrupt", "replay", "stuck_encoder", "duplicate", "delay", "forge"]
+)
+def test_proxy_gives_the_frames_of_the_emulators_own_injection(case):
+    """The same plan through a proxy between the controller's and the drives' channels,
+    or inside the emulator: the controller sees the same frames, bit for bit."""
+    frames, _, proxy = _proxied_run(plan(KIND_CASES[case]))
+    direct = _run((KIND_CASES[case],))
+    key = [(m.timestamp, m.arbitration_id, bytes(m.data)) for m in frames]
+    assert key == [(m.timestamp, m.arbitration_id, bytes(m.data)) for m in direct.frames]
+    assert proxy.injector.counts() == direct.faults
+
+
+def test_proxy_shows_a_disabled_drive_on_the_frames_and_cuts_its_torque():
+    frames, emu, _ = _proxied_run(
+        plan("drive_disable,target=theta,start_s=0.1,duration_s=0.05"), cycles=200
+    )
+    dec = Decoder()
+    theta = [
+        dec.decode(m)
+        for m in frames
+        if m.arbitration_id == frame_id("AXIS_FB_THETA") and 0.1 <= m.timestamp < 0.15
+    ]
+    assert all(not isinstance(r, Rejection) and not r.sample.drive_enabled for r in theta)
+    assert len(theta) == 50
+    assert emu.stats.rejected == 0  # the drive got valid commands, with theta's torque zero
+
+
+def test_proxy_drops_echoes_of_its_own_frames():
+    a = can.Bus(interface="virtual", channel="proxy-echo-a", receive_own_messages=True)
+    b = can.Bus(interface="virtual", channel="proxy-echo-b", receive_own_messages=True)
+    node_a = can.Bus(interface="virtual", channel="proxy-echo-a")
+    node_b = can.Bus(interface="virtual", channel="proxy-echo-b")
+    proxy = FaultProxy(a, b, FaultInjector(FaultPlan(), T))
+    try:
+        node_a.send(_sync(1))
+        for _ in range(3):
+            proxy.pump()
+        assert node_b.recv(timeout=0.0) is not None and node_b.recv(timeout=0.0) is None
+        assert node_a.recv(timeout=0.0) is None  # nothing came back to A
+        assert proxy.stats.echoes == 1 and proxy.stats.sent_b == 1
+    finally:
+        for bus in (a, b, node_a, node_b):
+            bus.shutdown()
+
+
+# --------------------------------------------------------------------------- command lines
+
+
+def test_gimbal_hil_run_with_faults_reports_them(capsys):
+    from plant_emulator.cli import main
+
+    rc = main(
+        [
+            "run",
+            "--duration",
+            "0.3",
+            "--json",
+            "--fault",
+            "drop,target=AXIS_FB_PSI,start_s=0.1,duration_s=0.1,count=2",
+            "--fault",
+            "kill_controller,start_s=0.25",
+            "--fault-seed",
+            "3",
+        ]
+    )
+    assert rc == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["faults"] == {"0:drop:AXIS_FB_PSI": 2}
+    assert rep["drives"]["psi"] == {"state": "FAULT", "fault_bits": 1}
+    assert rep["cycles"] == 250
+
+
+def test_gimbal_hil_run_rejects_a_bad_fault(capsys):
+    from plant_emulator.cli import main
+
+    assert main(["run", "--duration", "0.1", "--fault", "drop,target=*,start_s=0"]) == 2
+    assert "missing key(s) --fault drop.duration_s" in capsys.readouterr().err
