@@ -22,7 +22,7 @@ from __future__ import annotations
 import itertools
 import os
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import can
@@ -35,9 +35,11 @@ from controller.operator import OperatorGate
 from controller.runtime import ControllerNode, CycleStats
 from controller.scenario import Scenario
 from controller.supervision_config import SupervisionConfig
+from plant_emulator.bench import fault_run
 from plant_emulator.bench.bus_trace import SampleTap, trace_from_samples
 from plant_emulator.bench.operator import BenchOperator, bench_key
 from plant_emulator.bench.reference import Trace
+from plant_emulator.faults import FaultPlan
 from plant_emulator.log_io import open_writer
 from plant_emulator.plant.emulator import EmulatorConfig, EmulatorNode, EmulatorStats
 
@@ -95,6 +97,8 @@ class RunResult:
     final_state: LifecycleState
     fault_bits: int
     frames: list[can.Message]
+    faults: dict[str, int] = field(default_factory=dict)  # frames affected per fault
+    drives: dict[str, dict] = field(default_factory=dict)  # per axis: state, fault bits
 
 
 def run_hil(
@@ -110,10 +114,13 @@ def run_hil(
     should_stop: Callable[[], bool] | None = None,
     supervision: SupervisionConfig | None = None,
     interface: str = DEFAULT_INTERFACE,
+    faults: FaultPlan | None = None,
 ) -> RunResult:
     """Run `design` against the emulated plant for `cycles` (default: the scenario's);
     should_stop (polled every cycle) ends it early, cleanly (result.controller.stopped).
-    interface: the python-can interface of the in-process bus ("inproc" or "virtual")."""
+    interface: the python-can interface of the in-process bus ("inproc" or "virtual").
+    faults: injected at the emulator, on the controller's sends, and as process kills
+    (see bench.fault_run)."""
     loop = loop or LoopConfig(period_s=scenario.sample_period_s)
     emulator = emulator or EmulatorConfig(
         period_s=loop.period_s, torque_limit_nm=scenario.control.torque_limit_nm
@@ -130,14 +137,19 @@ def run_hil(
     ctrl_bus = can.Bus(interface=interface, channel=channel, preserve_timestamps=True)
     emu_bus = can.Bus(interface=interface, channel=channel, preserve_timestamps=True)
     op_bus = can.Bus(interface=interface, channel=channel, preserve_timestamps=True)
-    emu = EmulatorNode(emu_bus, scenario, emulator, exo=exo)
+    faults = faults or FaultPlan()
+    clock = RealtimeClock(spin_s=REALTIME_SPIN_S) if realtime else LockstepClock()
+    emu = EmulatorNode(
+        emu_bus, scenario, emulator, exo=exo, clock=clock if realtime else None, faults=faults
+    )
+    ctrl_side = fault_run.controller_bus(ctrl_bus, faults, loop.period_s, clock)
+    peer_poll = fault_run.emulator_poll(emu, clock, faults)
     operator = BenchOperator(op_bus, design, loop.period_s)
     samples: list = []  # what the two nodes decode, in bus order: the trace's input
     emu.decoder = SampleTap(emu.decoder, samples)  # type: ignore[assignment]
     try:
-        clock = RealtimeClock(spin_s=REALTIME_SPIN_S) if realtime else LockstepClock()
         node = ControllerNode(
-            ctrl_bus,
+            ctrl_side,
             laws,
             design,
             loop,
@@ -146,22 +158,36 @@ def run_hil(
             or SupervisionConfig.bench(scenario.control.torque_limit_nm, scenario.nominal),
             operator=OperatorGate(bench_key()),
             recorder=recorder,
-            peer_poll=emu.poll,
+            peer_poll=peer_poll,
             on_cycle=operator.on_cycle,
             should_stop=should_stop,
         )
         node.decoder = SampleTap(node.decoder, samples)  # type: ignore[assignment]
         operator.arm()
+        alive = fault_run.controller_cycles(faults, loop.period_s, cycles)
         try:
-            node.run(cycles)
+            node.run(alive)
         finally:
-            node.shutdown()
-            emu.poll()
+            if alive == cycles:
+                node.shutdown()
+                peer_poll()
+        fault_run.run_on_without_controller(emu, clock, loop.period_s, alive, cycles)
     finally:
         recorder.stop()
-        for bus in (ctrl_bus, emu_bus, op_bus):
+        for bus in (ctrl_side, emu.bus, op_bus):
             bus.shutdown()
     trace = trace_from_samples(samples, loop.period_s, design)
     return RunResult(
-        design, trace, node.stats, emu.stats, node.state, int(node.faults), recorder.frames
+        design,
+        trace,
+        node.stats,
+        emu.stats,
+        node.state,
+        int(node.faults),
+        recorder.frames,
+        faults=fault_run.fault_counts(emu, ctrl_side),
+        drives={
+            a.name.lower(): {"state": d.state.name, "fault_bits": int(d.faults)}
+            for a, d in emu.drives.items()
+        },
     )
