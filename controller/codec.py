@@ -132,7 +132,8 @@ MESSAGE_NAMES: tuple[str, ...] = (
     IDENTITY_DRV_PSI, IDENTITY_DRV_THETA, IDENTITY_OPER, TRUTH_ANGLES, TRUTH_DISTURBANCE,
 )
 CYCLE_MODULUS = 1 << 24
-"""The implicit E2E freshness (E2EFreshness = Cycle24) is the cycle number k mod 2**24."""
+"""The implicit E2E freshness (E2EFreshness = Cycle24) is built from k mod 2**24 (its bits a
+frame does not carry: :func:`freshness_bytes`)."""
 COUNTER_GROUPS: tuple[tuple[str, str, str], ...] = (
     ("feedback_rejected", "samples_held", "input_misses"),
     ("deadline_misses", "torque_saturated_cycles", "implausible_samples"),
@@ -251,7 +252,7 @@ class AxisFeedback:
     """AXIS_FB_<axis>: encoder angle (rad, [-pi, pi]), rate (rad/s), the cycle answered.
 
     ``cycle`` is the number k of the cycle (the SYNC) this sample answers: on the wire as
-    SyncCounter = k mod 256 and, in full (mod 2**24), in the CRC's implicit freshness; a
+    SyncCounter = k mod 256 and, its other bits (mod 2**24), in the CRC's implicit freshness; a
     decoded sample carries the k the receiver rebuilt (see :class:`Decoder`).
     """
 
@@ -269,7 +270,7 @@ class TorqueCommand:
     """TORQUE_CMD: torques (N.m) for (phi, psi, theta).
 
     ``cycle`` is the number k of the control cycle: on the wire as the E2E alive counter
-    k mod 16 and, in full (mod 2**24), in the CRC's implicit freshness; a decoded command
+    k mod 16 and, its other bits (mod 2**24), in the CRC's implicit freshness; a decoded command
     carries the k the receiver rebuilt from its own cycle (see :class:`Decoder`).
     """
 
@@ -534,6 +535,18 @@ def freshness_bytes(cycle: int, low_bits: int) -> bytes:
 def rebuild_cycle(reference: int, low: int, bits: int) -> int:
     """The latest cycle k <= ``reference`` whose low ``bits`` bits are ``low``."""
     return reference - ((reference - low) % (1 << bits))
+
+
+def expected_freshness(name: str, data: bytes, cycle: int) -> bytes:
+    """The implicit freshness a receiver at cycle ``cycle`` checks the CRC of this
+    message's ``data`` with (b"" for a message without the Cycle24 freshness): the cycle
+    rebuilt from the low bits the frame carries, its unsent bits."""
+    spec = _specs()[name]
+    if spec.freshness is None:
+        return b""
+    start, bits = spec.freshness
+    low = (int.from_bytes(data, "little") >> start) & ((1 << bits) - 1)
+    return freshness_bytes(rebuild_cycle(cycle, low, bits), bits)
 
 
 def protocol_version() -> int:
@@ -893,12 +906,14 @@ class Decoder:
             else:
                 self.cycle += (sample.counter - self.cycle) % 256
         elif isinstance(sample, ControllerStatus):
-            # the status of cycle k, sent after that cycle's SYNC: k's high bits
-            # the status of cycle k, sent after SYNC(k) (late: after a later SYNC): keep a
-            # cycle that is at most 255 ahead of it (and the 2**24 wraps already counted),
-            # else (a restarted controller, a lost sync) take its count
-            behind = rebuild_cycle(self.cycle, sample.cycle_count, 24)
-            if not (self._synced and self.cycle - behind < 256):
+            # the status of cycle k, sent after SYNC(k): a follower at most 255 cycles
+            # past it (a late status) keeps its cycle, one at most 255 behind it (lost
+            # SYNCs) moves forward, counting the 2**24 wraps it has seen; anything else (a
+            # restarted controller, a lost sync) takes the count
+            ahead = (sample.cycle_count - self.cycle) % CYCLE_MODULUS
+            if self._synced and ahead < 256:
+                self.cycle += ahead
+            elif not (self._synced and CYCLE_MODULUS - ahead < 256):
                 self.cycle = sample.cycle_count
             self._synced = self.resynced = True
 

@@ -47,17 +47,18 @@ DBC = Path(__file__).resolve().parents[1] / "dbc" / "gimbal.dbc"
 # (sample, alive counter, message, expected payload) -- written out literally; every payload
 # is re-derived below by an implementation independent of the codec (test_golden_independent)
 # and the interesting ones by hand (test_golden_by_hand).  TORQUE_CMD and AXIS_FB_* carry
-# the implicit cycle freshness in their CRC, so their cycles have non-zero high bytes.
+# the implicit cycle freshness in their CRC (the bits of k they do not send: k >> 4 and
+# k >> 8), so their cycles have non-zero high bytes.
 GOLDEN = [
     (Sync(counter=0xA5), 0, "SYNC", "a5"),
     (TorqueCommand(cycle=0x12342B, torque_nm=(100.0, -2.0, 65534.0)), 0, "TORQUE_CMD",
-     "a5 0b 32 00 ff ff ff 7f"),
+     "fe 0b 32 00 ff ff ff 7f"),
     (AxisFeedback(Axis.PHI, 0.5, -1.25, 0x000111, True, True, False), 0, "AXIS_FB_PHI",
-     "a6 b0 88 0a 8b 82 e5 f9"),
+     "af b0 88 0a 8b 82 e5 f9"),
     (AxisFeedback(Axis.PSI, -3.0, 20.0, 0xABCDFF, False, True, True), 7, "AXIS_FB_PSI",
-     "2d e7 7f c0 bd 10 a8 61"),
+     "7e e7 7f c0 bd 10 a8 61"),
     (AxisFeedback(Axis.THETA, 1.5e-6, -1e-4, 0xFFFF00, True, False, False), 15, "AXIS_FB_THETA",
-     "ab 1f 80 00 00 e0 ff ff"),
+     "80 1f 80 00 00 e0 ff ff"),
     (VehicleRates(0.1, -0.2, 3.2767), 1, "VEHICLE_RATES", "82 01 e8 03 30 f8 ff 7f"),
     (OperatorSetpoint((0.1, -0.2, 1.6383)), 2, "OPERATOR_SETPOINT", "1e 02 d0 07 30 f8 ff 1f"),
     (OperatorAuth(OperatorCommandKind.SELECT_DESIGN, Design.UDE2, 0x123456, 0xDEADBEEF), 0,
@@ -179,10 +180,17 @@ def _dbc_attr(msg, name):
     return value
 
 
+def _independent_low_bits(msg) -> int:
+    """How many low bits of k a Cycle24 message sends: the length of the signal its
+    E2EFreshnessLowBits attribute names (AliveCounter 4, SyncCounter 8)."""
+    return int(msg.get_signal_by_name(_dbc_attr(msg, "E2EFreshnessLowBits")).length)
+
+
 def independent_frame(name: str, signals: dict, counter: int, cycle: int | None) -> bytes:
     """cantools' own (scaled, strict) encoding, then E2E profile 2 by crccheck: CRC-8/AUTOSAR
-    over data[1:] + the data ID the counter selects (from the DBC attribute text) + the 3
-    little-endian bytes of the cycle k for E2EFreshness = Cycle24 messages."""
+    over data[1:] + the data ID the counter selects (from the DBC attribute text) + for
+    E2EFreshness = Cycle24 messages the 3 little-endian bytes of the bits of k the frame
+    does not send, (k mod 2**24) >> low_bits."""
     msg = _INDEPENDENT_DB.get_message_by_name(name)
     protected = _dbc_attr(msg, "E2EProfile") == "Profile2"
     values = dict(signals)
@@ -194,7 +202,7 @@ def independent_frame(name: str, signals: dict, counter: int, cycle: int | None)
         fresh = b""
         if _dbc_attr(msg, "E2EFreshness") == "Cycle24":
             assert cycle is not None
-            fresh = (cycle % (1 << 24)).to_bytes(3, "little")
+            fresh = ((cycle % (1 << 24)) >> _independent_low_bits(msg)).to_bytes(3, "little")
         data[0] = Crc8Autosar.calc(bytes(data[1:]) + bytes([ids[counter]]) + fresh)
     return bytes(data)
 
@@ -207,6 +215,12 @@ def test_golden_independent(sample, counter, name, payload):
     if name in CYCLE24:  # the freshness is in the CRC: another cycle, another CRC byte
         other = independent_frame(name, signals, alive, cycle + 256)
         assert other[1:] == bytes.fromhex(payload)[1:] and other[0] != bytes.fromhex(payload)[0]
+        # ... but only its unsent high bits: the sent low bits are not in it a second time
+        low_bits = _independent_low_bits(_INDEPENDENT_DB.get_message_by_name(name))
+        assert low_bits == {"TORQUE_CMD": 4}.get(name, 8)
+        unsent = ((cycle % (1 << 24)) >> low_bits).to_bytes(3, "little")
+        for k in (cycle, cycle + (1 << 24), cycle + 2 * (1 << 24)):
+            assert codec.freshness_bytes(k, low_bits) == unsent
 
 
 @pytest.mark.parametrize(("sample", "counter", "name", "payload"), GOLDEN,
@@ -232,16 +246,22 @@ def test_golden_decodes(sample, counter, name, payload):
 def test_golden_by_hand():
     # TORQUE_CMD: raw 50 = 0x0032, -1 = 0xFFFF, 32767 = 0x7FFF little endian; counter
     # 0x12342B mod 16 = 0xB; data ID = 0x00 ^ L(1) ^ L(2) ^ L(8) = 0xA0 ^ 0x82 ^ 0xF5 = 0xD7;
-    # freshness = k as 3 bytes little endian = 2B 34 12.
+    # freshness = the 20 bits the counter does not send, 0x12342B >> 4 = 0x012342, as 3
+    # bytes little endian = 42 23 01.
     body = bytes.fromhex("0b 32 00 ff ff ff 7f")
+    assert bytes.fromhex(GOLDEN[1][3]) == bytes([0xFE]) + body
+    assert Crc8Autosar.calc(body + bytes([0xD7]) + bytes.fromhex("42 23 01")) == 0xFE
+    assert Crc8Autosar.calc(body + bytes([0xD7])) != 0xFE  # v1 (no freshness) differs
+    # the first v2 draft (all 24 bits of k, 2B 34 12) gave A5
     assert Crc8Autosar.calc(body + bytes([0xD7]) + bytes.fromhex("2b 34 12")) == 0xA5
-    assert Crc8Autosar.calc(body + bytes([0xD7])) != 0xA5  # v1 (no freshness) differs
     # AXIS_FB_THETA: counter 15 | EncoderValid (bit 12) = 0x1F; SyncCounter 0; angle raw 1 at
     # bit 23 -> byte 2 = 0x80; rate raw -1 (19 ones) from bit 45 -> 0xE0 0xFF 0xFF; data ID
-    # of counter 15 = 0x12 ^ 0xA0 ^ 0x82 ^ 0x47 ^ 0xF5 = 0x82; freshness 00 FF FF.
+    # of counter 15 = 0x12 ^ 0xA0 ^ 0x82 ^ 0x47 ^ 0xF5 = 0x82; freshness = 0xFFFF00 >> 8 =
+    # 0x00FFFF (SyncCounter sends the low byte) = FF FF 00.
     theta = bytes.fromhex(GOLDEN[4][3])
-    assert theta[1:] == bytes([0x1F, 0x80, 0x00, 0x00, 0xE0, 0xFF, 0xFF])
-    assert Crc8Autosar.calc(theta[1:] + bytes([0x82]) + bytes.fromhex("00 ff ff")) == theta[0]
+    assert theta == bytes([0x80, 0x1F, 0x80, 0x00, 0x00, 0xE0, 0xFF, 0xFF])
+    assert Crc8Autosar.calc(theta[1:] + bytes([0x82]) + bytes.fromhex("ff ff 00")) == 0x80
+    assert Crc8Autosar.calc(theta[1:] + bytes([0x82]) + bytes.fromhex("00 ff ff")) == 0xAB
     # OPERATOR_AUTH (no CRC): Command 4 | Design 3 << 4 = 0x34; FreshnessLow 56 34 12; Mac LE.
     assert bytes.fromhex(GOLDEN[7][3]) == bytes([0x34, 0x56, 0x34, 0x12, 0xEF, 0xBE, 0xAD, 0xDE])
     # CTRL_STATUS: counter 3 | ACTIVE (2) << 4 | UDE2 (3) << 6 = 0xE3; FaultBits 0x1009 LE;
@@ -391,7 +411,7 @@ def test_exact_limits_not_clamped(make, signal, vmax, lsb, get):
     for v in (vmax, -vmax):
         enc = make_frame(make(v), 0)
         assert enc.clamped == ()
-        res = Decoder().decode(enc.message)
+        res = _decoder_at(0).decode(enc.message)
         assert isinstance(res, Decoded)
         assert get(res.sample) == pytest.approx(v, abs=1e-9)
 
@@ -402,7 +422,7 @@ def test_one_lsb_beyond_is_clamped_and_reported(make, signal, vmax, lsb, get):
         enc = make_frame(make(v), 0)
         assert enc.clamped == (signal,)
         assert enc.message.data == make_frame(make(limit), 0).message.data
-        res = Decoder().decode(enc.message)
+        res = _decoder_at(0).decode(enc.message)
         assert isinstance(res, Decoded)
         assert get(res.sample) == pytest.approx(limit, abs=1e-9)
 
@@ -561,13 +581,16 @@ def test_identity_wrong_dlc_rejected():
 def _protected(name, raw_body: bytes, counter=0, cycle=0):
     """A frame with a valid E2E CRC (and the freshness of ``cycle`` for the Cycle24 messages)
     around hand-made signal bytes."""
-    fresh = codec.freshness_bytes(cycle) if codec.has_cycle_freshness(name) else b""
+    fresh = b""
+    if codec.has_cycle_freshness(name):
+        low_bits = _independent_low_bits(_INDEPENDENT_DB.get_message_by_name(name))
+        fresh = codec.freshness_bytes(cycle, low_bits)
     return _frame(frame_id(name), e2e.protect(raw_body, counter, codec.data_ids(name), fresh))
 
 
 def test_range_rejections_with_valid_crc():
     # TORQUE_CMD torque raw -32768 (0x8000) is below the DBC minimum -65534 N.m
-    r = Decoder().decode(_protected("TORQUE_CMD", bytes.fromhex("00 00 00 80 00 00 00 00")))
+    r = _decoder_at(0).decode(_protected("TORQUE_CMD", bytes.fromhex("00 00 00 80 00 00 00 00")))
     assert isinstance(r, Rejection) and r.check is RejectReason.RANGE
     assert "TorquePhi" in r.detail and "-32768" in r.detail
     # OPERATOR_SETPOINT SetpointPhi raw -16384 (bits 17..31) below -1.6383 rad

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -146,8 +147,9 @@ def test_e2e_layout_and_data_ids(db):
 
 def test_implicit_freshness_attributes(db):
     """E2EFreshness = Cycle24 exactly on the per-cycle frames TORQUE_CMD / AXIS_FB_*, with the
-    low bits of k in AliveCounter (4 bits) / SyncCounter (8 bits), and the 24 bits of k on
-    the bus in CTRL_STATUS.CycleCount (the drives' resync)."""
+    low bits of k in AliveCounter (4 bits) / SyncCounter (8 bits) (the CRC covers the other
+    bits, k >> 4 / k >> 8), and the 24 bits of k on the bus in CTRL_STATUS.CycleCount (the
+    drives' resync)."""
     fresh = {m.name: _attr(db, m, "E2EFreshnessLowBits") for m in db.messages
              if _attr(db, m, "E2EFreshness") == "Cycle24"}
     assert fresh == {"TORQUE_CMD": "AliveCounter", "AXIS_FB_PHI": "SyncCounter",
@@ -164,6 +166,12 @@ def test_implicit_freshness_attributes(db):
             assert _attr(db, msg, "E2EFreshnessLowBits") == "", msg.name
     sync = _sig(db, "SYNC", "SyncCounter")
     assert (sync.start, sync.length) == (0, 8)
+    # the CRC comment states what the freshness is: the bits of k the frame does not carry
+    for name, low_name in fresh.items():
+        crc = _sig(db, name, "CRC")
+        shifts = re.findall(r"\(k mod 2\^24\) >> (\d+)", crc.comment)
+        assert shifts == [str(_sig(db, name, low_name).length)], name
+        assert "does not carry" in crc.comment and "never sent" in crc.comment, name
     cycle = _sig(db, "CTRL_STATUS", "CycleCount")
     assert cycle.length == 24 and (cycle.minimum, cycle.maximum) == (0, 2**24 - 1)
 

@@ -15,17 +15,17 @@ import pytest
 
 from controller.codec import (
     AxisFeedback,
+    ControllerStatus,
     Decoder,
     DriveFault,
     DriveStatus,
     Encoder,
-    OperatorCommand,
     Rejection,
     Sync,
     TorqueCommand,
     make_frame,
 )
-from controller.enums import Axis, Design, DriveState
+from controller.enums import Axis, Design, DriveState, LifecycleState
 from controller.errors import ConfigError
 from plant_emulator.faults import FaultPlan, parse_fault_arg
 from plant_emulator.plant.drive import DOUBLE_COMMAND, wrap_angle_rad
@@ -51,10 +51,12 @@ class Stub:
             faults=faults,
         )
         self.encoder = Encoder()
-        self.decoder = Decoder()
+        self.decoder = Decoder(follow_bus=False)
         self.samples: list = []
 
     def send(self, sample):
+        if isinstance(sample, Sync):  # the stub is the time master: its own k, unwrapped
+            self.decoder.cycle += (sample.counter - self.decoder.cycle) % 256
         self.bus.send(self.encoder.encode(sample).message)
         self.emu.poll()
         self.drain()
@@ -73,7 +75,7 @@ class Stub:
     def cycle(self, k, torque=TORQUE):
         self.send(Sync(counter=k % 256))
         if torque is not None:
-            self.send(TorqueCommand(counter=k % 256, torque_nm=torque))
+            self.send(TorqueCommand(cycle=k, torque_nm=torque))
 
     def statuses(self, axis=None):
         return [s for s in self.samples if isinstance(s, DriveStatus) and axis in (None, s.axis)]
@@ -202,7 +204,7 @@ def test_late_command_is_recorded_and_not_applied(stub):
         stub.cycle(k)
     stub.cycle(3, torque=None)
     stub.send(Sync(counter=4))
-    stub.send(TorqueCommand(counter=3, torque_nm=(5.0, 5.0, 5.0)))  # cycle 3's, after SYNC(4)
+    stub.send(TorqueCommand(cycle=3, torque_nm=(5.0, 5.0, 5.0)))  # cycle 3's, after SYNC(4)
     stub.send(Sync(counter=5))
     assert stub.emu.applied_nm == TORQUE  # held, not the late one
     assert all(d.faults == DriveFault.LATE_COMMAND for d in stub.emu.drives.values())
@@ -269,7 +271,7 @@ def test_over_speed_faults_the_drive(stub):
 def test_rejected_command_is_recorded_and_not_applied(stub):
     stub.cycle(0)
     stub.send(Sync(counter=1))
-    good = make_frame(TorqueCommand(counter=1, torque_nm=(7.0, 7.0, 7.0)), 0).message
+    good = make_frame(TorqueCommand(cycle=1, torque_nm=(7.0, 7.0, 7.0)), 0).message
     data = bytearray(good.data)
     data[3] ^= 0x10  # a bit error the CRC catches
     stub.send_raw(can.Message(arbitration_id=good.arbitration_id, data=data, is_extended_id=False))
@@ -283,7 +285,7 @@ def test_rejected_command_is_recorded_and_not_applied(stub):
 def test_an_exact_double_reception_is_no_fault(stub):
     stub.cycle(0)
     stub.cycle(1)
-    stub.send_raw(make_frame(TorqueCommand(counter=1, torque_nm=TORQUE), 0).message)
+    stub.send_raw(make_frame(TorqueCommand(cycle=1, torque_nm=TORQUE), 0).message)
     stub.cycle(2)
     assert all(d.faults == 0 for d in stub.emu.drives.values())
     assert stub.emu.stats.duplicate_commands == 1
@@ -295,8 +297,8 @@ def test_two_different_commands_for_one_cycle_is_double_command(stub, forged_fir
     know which is genuine: FAULT, torque off from that period."""
     stub.cycle(0)
     stub.send(Sync(counter=1))
-    genuine = make_frame(TorqueCommand(counter=1, torque_nm=TORQUE), 0).message
-    forged = make_frame(TorqueCommand(counter=1, torque_nm=(60000.0, 0.0, 0.0)), 0).message
+    genuine = make_frame(TorqueCommand(cycle=1, torque_nm=TORQUE), 0).message
+    forged = make_frame(TorqueCommand(cycle=1, torque_nm=(60000.0, 0.0, 0.0)), 0).message
     for msg in (forged, genuine) if forged_first else (genuine, forged):
         stub.send_raw(msg)
     stub.send(Sync(counter=2))
@@ -332,7 +334,10 @@ def test_clear_faults_enables_the_drives_again(stub):
     for k in range(3, 12):
         stub.cycle(k, torque=None)
     assert all(d.state is DriveState.FAULT for d in stub.emu.drives.values())
-    stub.send(OperatorCommand(False, False, True, Design.UDE, (0.0, 0.0, 0.0)))
+    # v2: the drives clear when the controller leaves FAULT (after an authenticated
+    # CLEAR_FAULTS, which a drive cannot verify), reporting no fault
+    stub.send(ControllerStatus(LifecycleState.FAULT, Design.UDE, 1, 0, 11))
+    stub.send(ControllerStatus(LifecycleState.READY, Design.UDE, 0, 0, 11))
     assert all(d.state is DriveState.ENABLED and d.faults == 0 for d in stub.emu.drives.values())
     stub.cycle(12)
     stub.cycle(13)

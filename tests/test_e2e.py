@@ -170,14 +170,36 @@ def _primed_decoder(sample, counter):
     return dec
 
 
+_LOW_BITS = {"TORQUE_CMD": (8, 4)}  # (start, bits) of k's low bits; AXIS_FB_*: (15, 8)
+
+
+def _low_bits(name):
+    return _LOW_BITS.get(name, (15, 8))
+
+
 def _freshness_seen(name, data, k_now):
     """The implicit freshness a receiver at cycle ``k_now`` uses for these (maybe corrupted)
-    bytes: k rebuilt from the low bits the frame carries (b"" without Cycle24)."""
+    bytes: k rebuilt from the low bits the frame carries, then the bits it does not carry,
+    k >> bits as 3 bytes LE (b"" without Cycle24)."""
     if not codec.has_cycle_freshness(name):
         return b""
-    start, bits = (8, 4) if name == "TORQUE_CMD" else (15, 8)
+    start, bits = _low_bits(name)
     low = (int.from_bytes(data, "little") >> start) & ((1 << bits) - 1)
-    return codec.freshness_bytes(codec.rebuild_cycle(k_now, low, bits))
+    return codec.freshness_bytes(codec.rebuild_cycle(k_now, low, bits), bits)
+
+
+def test_freshness_seen_is_the_unsent_bits():
+    # the helper above against literals: (k mod 2**24) >> 4 / >> 8, little endian
+    torque = make_frame(codec.TorqueCommand(0x12342B, (0.0, 0.0, 0.0)), 0).message.data
+    assert _freshness_seen("TORQUE_CMD", torque, 0x12342B) == bytes.fromhex("42 23 01")
+    assert _freshness_seen("TORQUE_CMD", torque, 0x12342B + 15) == bytes.fromhex("42 23 01")
+    assert _freshness_seen("TORQUE_CMD", torque, 0x12342A) == bytes.fromhex("41 23 01")
+    fb = make_frame(codec.AxisFeedback(codec.Axis.PSI, 0.0, 0.0, (1 << 24) + 0xABCDFF,
+                                       True, True, False), 0).message.data
+    assert _freshness_seen("AXIS_FB_PSI", fb, 0xABCDFF) == bytes.fromhex("cd ab 00")
+    assert _freshness_seen("AXIS_FB_PSI", fb, 0xABCE00) == bytes.fromhex("cd ab 00")
+    assert _freshness_seen("AXIS_FB_PSI", fb, 0x0000FE) == bytes.fromhex("ff ff 00")  # wraps
+    assert _freshness_seen("VEHICLE_RATES", bytes(8), 5) == b""
 
 
 @pytest.mark.parametrize("sample", PROTECTED_SAMPLES, ids=_SAMPLE_IDS)
@@ -198,9 +220,11 @@ def test_every_single_bit_flip_rejected(sample):
             assert result.check is RejectReason.CRC, bit
 
 
-# The bytes that carry the low bits of the implicit freshness: a corruption there also moves
-# the k the receiver rebuilds, so the CRC-8 no longer catches every such corruption (see
-# test_wire_v2 and the report); everything else keeps the v1 guarantee.
+# The bytes that carry the low bits of k: a corruption there can also move the k the
+# receiver rebuilds into the previous 16 (TORQUE_CMD) / 256 (AXIS_FB) cycle block, which
+# changes the unsent high bits in the CRC, so the CRC-8 no longer catches every such
+# corruption (1 in 256 of those; test_wire_v2 counts them over every class of cycle, and
+# they all decode as an older cycle); everything else keeps the v1 guarantee.
 _FRESHNESS_BYTES = {"TORQUE_CMD": {1}, "AXIS_FB_PHI": {1, 2}, "AXIS_FB_PSI": {1, 2},
                     "AXIS_FB_THETA": {1, 2}}
 
@@ -228,13 +252,27 @@ def test_every_single_byte_corruption_rejected(sample):
     assert not isinstance(dec.decode(good), codec.Rejection)  # the good frame still passes
 
 
+# Every freshness-byte corruption of the four golden Cycle24 frames (make_frame(sample, 9))
+# that passes the CRC: (byte index, new value, the cycle the receiver at k rebuilds).
+_GOLDEN_CRC_PASSES = {
+    "TORQUE_CMD": [],
+    "AXIS_FB_PHI": [(2, 0x0B, 0x000017)],  # SyncCounter 0x11 -> 0x17: k - 250, block 0
+    "AXIS_FB_PSI": [],
+    "AXIS_FB_THETA": [(2, 0x03, 0xFFFE06)],  # SyncCounter 0x00 -> 0x06: k - 250
+}
+
+
 @pytest.mark.parametrize("sample", PROTECTED_SAMPLES[:4], ids=_SAMPLE_IDS[:4])
-def test_freshness_byte_corruption_rejected_or_of_another_cycle(sample):
-    """What v2 still guarantees for the bytes carrying the freshness' low bits: a corrupted
-    frame is rejected by its CRC, or it decodes as a frame of ANOTHER cycle (which a node
-    that requires ``sample.cycle == k`` discards); never as a frame of the right cycle."""
+def test_freshness_byte_corruptions_that_pass_the_crc(sample):
+    """The first v2 draft (all 24 bits of k in the CRC) let, e.g., TORQUE_CMD k=0x12342B
+    byte 1 0x0B -> 0x04 through; with only the unsent bits in the CRC, the corruptions that
+    pass are the ones that move k into the previous block, each checked here by crccheck
+    against the freshness of the cycle it decodes as: an older cycle, never k."""
     name = codec.message_name_of(sample)
     good = make_frame(sample, 9).message
+    ids = codec.data_ids(name)
+    start, bits = _low_bits(name)
+    passed = []
     for index in sorted(_FRESHNESS_BYTES[name]):
         for value in range(256):
             if value == good.data[index]:
@@ -242,29 +280,20 @@ def test_freshness_byte_corruption_rejected_or_of_another_cycle(sample):
             bad = bytearray(good.data)
             bad[index] = value
             result = _decoder_at(sample.cycle).decode(_with_data(good, bad))
-            if isinstance(result, codec.Decoded):
-                assert result.sample.cycle != sample.cycle, (index, value)
-            else:
+            if isinstance(result, codec.Rejection):
                 assert result.check is RejectReason.CRC, (index, value)
-
-
-@pytest.mark.xfail(strict=True, reason=(
-    "v2 regression: TORQUE_CMD / AXIS_FB_* rebuild their implicit freshness from the low "
-    "bits they carry, so a corruption of those bits also changes the freshness and some "
-    "pass the CRC-8 (e.g. TORQUE_CMD k=0x12342B byte 1 0x0B -> 0x04 decodes as k-7; "
-    "AXIS_FB_PHI k=0x111 byte 2 -> 0x69 decodes as k-62)"))
-@pytest.mark.parametrize("sample", PROTECTED_SAMPLES[:2], ids=_SAMPLE_IDS[:2])
-def test_freshness_byte_corruption_rejected_by_crc_as_in_v1(sample):
-    name = codec.message_name_of(sample)
-    good = make_frame(sample, 9).message
-    for index in sorted(_FRESHNESS_BYTES[name]):
-        for value in range(256):
-            if value == good.data[index]:
                 continue
-            bad = bytearray(good.data)
-            bad[index] = value
-            result = _decoder_at(sample.cycle).decode(_with_data(good, bad))
-            assert isinstance(result, codec.Rejection), (index, hex(value))
+            k = result.sample.cycle
+            passed.append((index, value, k))
+            assert 0 < sample.cycle - k < 1 << bits  # older, and its low bits are the frame's
+            assert k & ((1 << bits) - 1) == (int.from_bytes(bad, "little") >> start) & (
+                (1 << bits) - 1)
+            assert k >> bits != sample.cycle >> bits  # the previous block: other unsent bits
+            crc_input = bytes(bad[1:]) + bytes([ids[bad[1] & 0x0F]])
+            assert Crc8Autosar.calc(crc_input + (k >> bits).to_bytes(3, "little")) == bad[0]
+            assert Crc8Autosar.calc(
+                crc_input + (sample.cycle >> bits).to_bytes(3, "little")) != bad[0]
+    assert passed == _GOLDEN_CRC_PASSES[name]
 
 
 def test_replay_rejected_and_skip_reported():

@@ -13,6 +13,7 @@ import pytest
 
 from controller.codec import (
     AxisFeedback,
+    ControllerFault,
     Decoder,
     DriveStatus,
     Rejection,
@@ -268,12 +269,15 @@ def test_injector_delay_reorder_replay_stale():
 
 def test_injector_stuck_encoder_keeps_the_counters_fresh_and_the_crc_valid():
     inj = FaultInjector(plan("stuck_encoder,target=psi,start_s=0.003,duration_s=0.004"), T)
-    dec = Decoder()
-    samples = [dec.decode(m) for _, m in _stream(inj, 9)]
+    dec = Decoder(follow_bus=False)
+    samples = []
+    for k, m in _stream(inj, 9):
+        dec.cycle = k
+        samples.append(dec.decode(m))
     assert all(not isinstance(s, Rejection) and s.counter_gap == 0 for s in samples)
     angles = [round(s.sample.angle_rad, 5) for s in samples]  # 1.5e-6 rad LSB
     assert angles == [0.0, 0.001, 0.002, 0.002, 0.002, 0.002, 0.002, 0.007, 0.008]
-    assert [s.sample.sync_counter for s in samples] == list(range(9))
+    assert [s.sample.cycle for s in samples] == list(range(9))
 
 
 def test_injector_send_error_raises_enobufs_only_on_send():
@@ -379,9 +383,13 @@ def test_replay_by_256_frames_reproduces_old_frames_bit_for_bit():
 
     assert psi(run)[280:290] == psi(c)[24:34]
     assert psi(run)[:280] == psi(c)[:280]
-    assert psi(run)[290:] != psi(c)[290:]  # the loop acted on 256-cycle-old angles
-    # DBC v1: the 8-bit SyncCounter and the 4-bit alive counter both wrap: accepted as fresh
-    assert run.controller.rejected == {} and run.controller.stale_feedback == 0
+    # DBC v1 took them as fresh (the 8-bit SyncCounter and the 4-bit alive counter both
+    # wrap) and the loop acted on 256-cycle-old angles; v2's CRC covers the cycle's unsent
+    # bits: all ten are rejected, held like missing samples, and the loop goes on
+    assert run.controller.rejected == {"AXIS_FB_PSI:CRC": 10}
+    assert run.controller.held_cycles == 3 and run.controller.fault_cycles == [283]
+    assert run.final_state is LifecycleState.FAULT  # 10 > max_hold_cycles: torque off
+    assert run.fault_bits & ControllerFault.FEEDBACK_TIMEOUT
 
 
 def test_stale_stuck_jump_out_of_range_effects():
@@ -390,7 +398,7 @@ def test_stale_stuck_jump_out_of_range_effects():
     run = _run((KIND_CASES["stuck_encoder"],))
     psi = [f for f in received(run, AxisFeedback, (0.1, 0.2)) if f.axis is Axis.PSI]
     assert len(psi) == 100 and len({(f.angle_rad, f.rate_rad_s) for f in psi}) == 1
-    assert [f.sync_counter for f in psi] == [k % 256 for k in range(100, 200)]
+    assert [f.cycle for f in psi] == list(range(100, 200))
     assert run.controller.rejected == {}  # fresh counters, valid CRCs
     c, run = clean(), _run((KIND_CASES["jump_encoder"],))
 
@@ -443,8 +451,10 @@ def test_killed_processes():
     run = _run((KIND_CASES["kill_emulator"],))
     assert run.emulator.syncs == 200  # nothing answered from 0.2 s on
     assert run.final_state is LifecycleState.FAULT and run.controller.fault_cycles == [203]
-    last = [m for m in run.frames if m.arbitration_id == frame_id("TORQUE_CMD")][-1]
-    assert Decoder().decode(last).sample.torque_nm == ZERO3
+    dec = Decoder()  # follows SYNC through the log: the CRC covers the cycle
+    torques = [r.sample for r in map(dec.decode, run.frames)
+               if getattr(r, "sample", None).__class__.__name__ == "TorqueCommand"]
+    assert torques[-1].torque_nm == ZERO3
 
 
 # --------------------------------------------------------------------------- proxy
@@ -453,11 +463,13 @@ def test_killed_processes():
 def _proxied_run(faults: FaultPlan, cycles=CYCLES):
     """run_hil's wiring, with the emulator on another channel behind a FaultProxy."""
     from controller.clock import LockstepClock
-    from controller.codec import Encoder
     from controller.laws.design import make_law
     from controller.loop_config import LoopConfig
+    from controller.operator import OperatorGate
     from controller.runtime import ControllerNode
-    from plant_emulator.bench.harness import MemoryRecorder, arm_command
+    from controller.supervision_config import SupervisionConfig
+    from plant_emulator.bench.harness import MemoryRecorder
+    from plant_emulator.bench.operator import BenchOperator, bench_key
     from plant_emulator.plant.emulator import EmulatorConfig, EmulatorNode
 
     sc = load_scenario("paper")
@@ -477,10 +489,13 @@ def _proxied_run(faults: FaultPlan, cycles=CYCLES):
 
     rec = MemoryRecorder()
     laws = {d: make_law(d, sc.nominal, sc.control) for d in Design}
+    operator = BenchOperator(op, Design.UDE, LoopConfig().period_s)  # as run_hil's
     node = ControllerNode(
-        ctrl, laws, Design.UDE, LoopConfig(), LockstepClock(), recorder=rec, peer_poll=peer
+        ctrl, laws, Design.UDE, LoopConfig(), LockstepClock(), recorder=rec, peer_poll=peer,
+        supervision=SupervisionConfig.bench(sc.control.torque_limit_nm, sc.nominal),
+        operator=OperatorGate(bench_key()), on_cycle=operator.on_cycle,
     )
-    op.send(Encoder().encode(arm_command(Design.UDE), timestamp_s=0.0).message)
+    operator.arm()
     try:
         node.run(cycles)
         node.shutdown()
@@ -508,10 +523,11 @@ def test_proxy_shows_a_disabled_drive_on_the_frames_and_cuts_its_torque():
     frames, emu, _ = _proxied_run(
         plan("drive_disable,target=theta,start_s=0.1,duration_s=0.05"), cycles=200
     )
-    dec = Decoder()
+    dec = Decoder()  # over every frame in order: it follows SYNC for the CRC freshness
+    decoded = [(m, dec.decode(m)) for m in frames]
     theta = [
-        dec.decode(m)
-        for m in frames
+        r
+        for m, r in decoded
         if m.arbitration_id == frame_id("AXIS_FB_THETA") and 0.1 <= m.timestamp < 0.15
     ]
     assert all(not isinstance(r, Rejection) and not r.sample.drive_enabled for r in theta)

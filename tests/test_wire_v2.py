@@ -1,8 +1,11 @@
 """Wire contract v2: the mechanisms new in protocol version 2.
 
 (a) implicit cycle freshness of TORQUE_CMD / AXIS_FB_* (a frame is valid for its cycle only;
-    the 16- and 256-cycle replays that v1 accepted fail the CRC), (b) a follower decoder's
-    cycle (SYNC unwrap, CTRL_STATUS resync), (c) the wire hash, (d) identity frames,
+    the 16- and 256-cycle replays that v1 accepted fail the CRC; the CRC covers the bits of
+    k the frame does not send, so no single-bit corruption passes at any cycle, and the
+    byte corruptions that pass decode as an older cycle), (b) a follower decoder's cycle
+    (SYNC unwrap, CTRL_STATUS resync: late, restarted, across the 2**24 wrap), (c) the wire
+    hash, (d) identity frames,
     (e) CTRL_COUNTERS groups, (f) the fault/warning bits the DBC comments name, and the
     OPERATOR_AUTH layout the MAC relies on.
 """
@@ -10,11 +13,13 @@
 from __future__ import annotations
 
 import re
+from functools import cache
 from pathlib import Path
 
 import can
 import cantools
 import pytest
+from crccheck.crc import Crc8Autosar
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -35,6 +40,7 @@ from controller.codec import (
     RejectReason,
     Sync,
     TorqueCommand,
+    VehicleRates,
     make_frame,
 )
 from controller.enums import Axis, Design, LifecycleState, OperatorCommandKind
@@ -42,6 +48,16 @@ from controller.enums import Axis, Design, LifecycleState, OperatorCommandKind
 DBC = Path(__file__).resolve().parents[1] / "dbc" / "gimbal.dbc"
 M = 1 << 24  # the freshness is k mod 2**24
 AXES = list(Axis)
+# (start bit, bits) of the low bits of k each Cycle24 message sends; its CRC covers the
+# other 24 - bits, (k mod 2**24) >> bits, as 3 bytes LE
+LOW_BITS = {"TORQUE_CMD": (8, 4), **{codec.AXIS_FB[a]: (15, 8) for a in Axis}}
+CYCLE24 = sorted(LOW_BITS)
+
+
+def _unsent(k: int, bits: int) -> bytes:
+    """The implicit freshness, computed here: the bits of k mod 2**24 a frame that sends
+    its low ``bits`` bits does not send, 3 bytes little-endian."""
+    return ((k % M) >> bits).to_bytes(3, "little")
 
 
 def _at(cycle: int) -> Decoder:
@@ -188,7 +204,8 @@ def _undetected_low_bit_flips(name: str, make, start: int, bits: int) -> list[tu
             bad = bytearray(data)
             bad[bit // 8] ^= 1 << (bit % 8)
             low = (int.from_bytes(bad, "little") >> start) & ((1 << bits) - 1)
-            fresh = codec.freshness_bytes(codec.rebuild_cycle(k, low, bits))
+            fresh = codec.freshness_bytes(codec.rebuild_cycle(k, low, bits), bits)
+            assert fresh == _unsent(k - ((k - low) % (1 << bits)), bits)
             if e2e.check(bad, ids, fresh).status is e2e.E2EStatus.OK:
                 missed.append((k, bit))
     return missed
@@ -198,43 +215,232 @@ def test_torque_cmd_counter_bit_flips_caught_for_every_cycle():
     assert _undetected_low_bit_flips("TORQUE_CMD", lambda k: _torque(k).data, 8, 4) == []
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "CRC-8 hole of the implicit freshness: flipping SyncCounter bit 4 (frame bit 19) of an "
-    "AXIS_FB sent for a cycle k with (k >> 8) & 0xFF == 0x80 and k & 0x10 == 0 also moves the "
-    "rebuilt k to k - 240, and the two errors cancel in the CRC (1 in 512 cycles, e.g. "
-    "k = 0x8000); the frame decodes as a sample of cycle k - 240"))
 @pytest.mark.parametrize("axis", AXES)
 def test_axis_fb_sync_counter_bit_flips_caught_for_every_cycle(axis):
     name = codec.AXIS_FB[axis]
     assert _undetected_low_bit_flips(name, lambda k: _feedback(k, axis).data, 15, 8) == []
 
 
+def test_freshness_bytes_is_the_unsent_bits():
+    for k in (0, 15, 16, 255, 256, 0x12342B, 0xABCDFF, M - 1, M, M + 0x1234, 3 * M + 17):
+        for name, (_, bits) in LOW_BITS.items():
+            assert codec.freshness_bytes(k, bits) == _unsent(k, bits), (name, hex(k))
+    assert codec.freshness_bytes(0x12342B, 4) == bytes.fromhex("42 23 01")
+    assert codec.freshness_bytes(0x12342B, 8) == bytes.fromhex("34 12 00")
+    # within a block of 16 / 256 cycles the freshness is the same: the low bits are sent
+    assert {codec.freshness_bytes(k, 4) for k in range(0x12340, 0x12350)} == {b"\x34\x12\x00"}
+    assert {codec.freshness_bytes(k, 8) for k in range(0x1200, 0x1300)} == {b"\x12\x00\x00"}
+
+
 @pytest.mark.parametrize("axis", AXES)
-def test_axis_fb_sync_bit4_hole_decodes_as_another_cycle(axis):
-    """The witness of the hole above through the Decoder: accepted, but as a sample of
-    cycle k - 240, so a controller that takes only ``sample.cycle == k`` drops it."""
+def test_the_sync_bit4_hole_of_the_first_draft_is_closed(axis):
+    """With all 24 bits of k in the CRC (the first v2 draft), flipping SyncCounter bit 4
+    (frame bit 19) of an AXIS_FB of k = 0x8000 also moved the rebuilt k to k - 240, and the
+    two errors cancelled in the CRC.  With only the unsent bits in it, they no longer do."""
     k = 0x8000
+    name = codec.AXIS_FB[axis]
+    ids = codec.data_ids(name)
     good = _feedback(k, axis)
     bad = bytearray(good.data)
     bad[19 // 8] ^= 1 << (19 % 8)
-    res = _at(k).decode(_with(good, bad))
-    assert isinstance(res, Decoded) and res.sample.cycle == k - 240
+    assert _crc_rejected(_at(k).decode(_with(good, bad)))
+    # the same frame protected as the draft did (k in full) shows that hole, computed here
+    draft = bytearray(e2e.protect(good.data, good.data[1] & 0x0F, ids, k.to_bytes(3, "little")))
+    draft[19 // 8] ^= 1 << (19 % 8)
+    assert e2e.check(draft, ids, (k - 240).to_bytes(3, "little")).status is e2e.E2EStatus.OK
 
 
 @settings(max_examples=40, deadline=None)
-@given(st.integers(0, M - 1), st.sampled_from(AXES), st.integers(0, 15))
-def test_single_bit_flips_never_decode_as_the_right_cycle(k, axis, alive):
-    """Every single-bit flip of a TORQUE_CMD or AXIS_FB at any cycle: rejected by the CRC,
-    or (the hole above) decoded as a frame of another cycle."""
+@given(st.integers(0, M - 1), st.sampled_from(AXES), st.integers(0, 15), st.integers(0, 2))
+def test_single_bit_flips_rejected_at_any_cycle(k, axis, alive, epoch):
+    """Every single-bit flip of a TORQUE_CMD or AXIS_FB, at any cycle: rejected by the CRC."""
+    k += epoch * M
     for good in (_torque(k), _feedback(k, axis, alive)):
         for bit in range(64):
             bad = bytearray(good.data)
             bad[bit // 8] ^= 1 << (bit % 8)
-            res = _at(k).decode(_with(good, bad))
-            if isinstance(res, Decoded):
-                assert res.sample.cycle != k, (hex(k), bit)
-            else:
-                assert res.check is RejectReason.CRC, (hex(k), bit)
+            assert _crc_rejected(_at(k).decode(_with(good, bad))), (hex(k), bit)
+
+
+# --- single-byte corruptions of the bytes that carry k's low bits --------------------------
+#
+# A corruption of the sent low bits makes the receiver rebuild another k' (the latest with
+# those low bits, so k - 2**bits < k' < k).  When k' is in the same block of 2**bits cycles
+# the unsent bits are the same and the CRC-8 sees a one-byte error: always caught.  When k'
+# is in the previous block (a borrow) the unsent bits differ by a borrow chain, and the
+# CRC-8 misses 1 in 256 of those; such a frame decodes as cycle k' != k, which the
+# controller (``sample.cycle == k``) and the drives (``cmd.cycle == k``) drop as stale.
+# The model below (crccheck, linear in the error) counts them over every class of cycle.
+
+
+def _syndrome(err: bytes) -> int:
+    """CRC-8/AUTOSAR of an error pattern with init and xorout removed: a corrupted input
+    passes the CRC iff the syndrome of (good XOR bad) is 0."""
+    return Crc8Autosar.calc(err) ^ Crc8Autosar.calc(bytes(len(err)))
+
+
+def _corruption_bytes(name: str) -> list[int]:
+    start, bits = LOW_BITS[name]
+    return sorted({b // 8 for b in range(start, start + bits)})
+
+
+@cache
+def _data_syndrome(name: str, counter: int, index: int, err: int) -> int:
+    """Syndrome of XOR ``err`` on byte ``index`` (data[1:], then the data ID change when the
+    alive counter nibble changes), the freshness unchanged."""
+    ids = codec.data_ids(name)
+    dlc = codec.load_database().get_message_by_name(name).length
+    pattern = bytearray(dlc - 1 + 1 + 3)
+    pattern[index - 1] = err
+    counter2 = counter ^ (err & 0x0F) if index == 1 else counter
+    pattern[dlc - 1] = ids[counter] ^ ids[counter2]
+    return _syndrome(bytes(pattern))
+
+
+@cache
+def _borrow_syndrome(high: int, bits: int) -> int:
+    """Syndrome of the freshness change when the rebuilt k' is in the block before k's
+    (high part ``high``, wrapping mod 2**(24 - bits))."""
+    k = high << bits
+    delta = ((k % M) >> bits) ^ (((k - 1) % M) >> bits)  # = _unsent(k) XOR _unsent(k - 1)
+    return _syndrome(delta.to_bytes(3, "little"))
+
+
+def _low_err(name: str, index: int, err: int) -> int:
+    """The bits of k's low part that XOR ``err`` on byte ``index`` flips."""
+    start, bits = LOW_BITS[name]
+    return ((err << (8 * index)) >> start) & ((1 << bits) - 1)
+
+
+def _predicted(name: str, k: int, index: int, err: int, counter: int) -> int | None:
+    """The cycle a receiver at k decodes the frame of k with byte ``index`` XOR ``err`` as,
+    by the model; None if the CRC rejects it.  ``counter``: the frame's alive counter."""
+    _, bits = LOW_BITS[name]
+    low = k & ((1 << bits) - 1)
+    low2 = low ^ _low_err(name, index, err)
+    fresh = _borrow_syndrome(k >> bits, bits) if low2 > low else 0
+    if _data_syndrome(name, counter, index, err) != fresh:
+        return None
+    return k - ((low - low2) % (1 << bits))
+
+
+@cache
+def _crc_passes(name: str, counter: int | None) -> list[tuple[int, int, int, int]]:
+    """(k, byte index, error, k') of every single-byte corruption of the bytes carrying
+    k's low bits that passes the CRC, for k over every class of cycle (the low part, and a
+    high part 0 or with 0..23 - bits trailing zeros: where a borrow stops), the receiver
+    at k.  ``counter``: the AXIS_FB alive counter (None: TORQUE_CMD, counter = k mod 16)."""
+    _, bits = LOW_BITS[name]
+    highs_of: dict[int, list[int]] = {}  # borrow syndrome -> the high parts that have it
+    for high in [0] + [1 << n for n in range(24 - bits)]:
+        highs_of.setdefault(_borrow_syndrome(high, bits), []).append(high)
+    found = []
+    for low in range(1 << bits):
+        alive = low if counter is None else counter
+        for index in _corruption_bytes(name):
+            for err in range(1, 256):
+                syndrome = _data_syndrome(name, alive, index, err)
+                if low ^ _low_err(name, index, err) <= low:  # k' in k's block: same freshness
+                    assert syndrome != 0, (name, low, index, err)  # a 1-byte error: caught
+                    continue
+                for high in highs_of.get(syndrome, []):
+                    k = (high << bits) | low
+                    found.append((k, index, err, _predicted(name, k, index, err, alive)))
+    return found
+
+
+_FB_ALIVE = 3  # the alive counter of _feedback()
+
+
+def _passes(name: str) -> list[tuple[int, int, int, int]]:
+    return _crc_passes(name, None if name == "TORQUE_CMD" else _FB_ALIVE)
+
+
+def _make(name: str, k: int) -> can.Message:
+    if name == "TORQUE_CMD":
+        return _torque(k)
+    return _feedback(k, next(a for a in Axis if codec.AXIS_FB[a] == name))
+
+
+@pytest.mark.parametrize("name", CYCLE24)
+def test_byte_corruptions_that_pass_the_crc_are_counted(name):
+    """How many single-byte corruptions of the low-bit bytes pass the CRC-8 over every
+    class of cycle: 152 of 336 x 255 (TORQUE_CMD, byte 1) and 3200 of 4352 x 510 (AXIS_FB,
+    bytes 1 and 2), about 1/256 of the 40320 / 831232 that borrow.  (The first v2 draft, k
+    in full in the CRC, also let single-bit flips through.)  A change here is a change of
+    the wire's error detection: look at it before updating the numbers."""
+    passes = _passes(name)
+    assert len(passes) == {"TORQUE_CMD": 152}.get(name, 3200)
+    _, bits = LOW_BITS[name]
+    assert len(set(passes)) == len(passes)
+    for k, _, err, k2 in passes:
+        assert k2 is not None and 0 < k - k2 < 1 << bits, (hex(k), err)
+        assert (k2 % M) >> bits != (k % M) >> bits  # only a borrow: the previous block
+
+
+@pytest.mark.parametrize("name", CYCLE24)
+def test_byte_corruptions_that_pass_the_crc_decode_as_an_older_cycle(name):
+    """Each corruption the model finds, through the real codec: the Decoder at k accepts
+    it, as the frame of k' < k, never of k (the runtime drops it as stale feedback, a
+    drive as a late command)."""
+    for k, index, err, k2 in _passes(name):
+        good = _make(name, k)
+        bad = bytearray(good.data)
+        bad[index] ^= err
+        res = _at(k).decode(_with(good, bad))
+        assert isinstance(res, Decoded), (hex(k), index, err)
+        assert res.sample.cycle == k2 != k, (hex(k), index, err)
+
+
+def test_byte_corruption_model_is_the_codec_for_every_torque_cycle_class():
+    """The model against the codec on the full enumeration it stands for (TORQUE_CMD: 336
+    cycles x 255 values of byte 1): the same corruptions pass, as the same cycles."""
+    _, bits = LOW_BITS["TORQUE_CMD"]
+    seen = []
+    for k in _borrow_classes(bits):
+        good = _torque(k)
+        for value in range(256):
+            if value != good.data[1]:
+                bad = bytearray(good.data)
+                bad[1] = value
+                res = _at(k).decode(_with(good, bad))
+                if isinstance(res, Decoded):
+                    seen.append((k, 1, value ^ good.data[1], res.sample.cycle))
+                else:
+                    assert res.check is RejectReason.CRC
+    assert sorted(seen) == sorted(_passes("TORQUE_CMD"))
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(0, M - 1), st.integers(0, 2), st.sampled_from(CYCLE24), st.data())
+def test_byte_corruption_model_is_the_codec_at_any_cycle(k, epoch, name, data):
+    k += epoch * M
+    index = data.draw(st.sampled_from(_corruption_bytes(name)))
+    err = data.draw(st.integers(1, 255))
+    good = _make(name, k)
+    bad = bytearray(good.data)
+    bad[index] ^= err
+    res = _at(k).decode(_with(good, bad))
+    expected = _predicted(name, k, index, err, k % 16 if name == "TORQUE_CMD" else _FB_ALIVE)
+    if expected is None:
+        assert _crc_rejected(res), (hex(k), index, err)
+    else:
+        assert isinstance(res, Decoded) and res.sample.cycle == expected != k
+
+
+@pytest.mark.parametrize("name", CYCLE24)
+def test_a_byte_corruption_that_passes_at_one_cycle(name):
+    """One witness per message, by hand: the receiver at k decodes it as k' < k."""
+    k, index, err, k2 = min(_passes(name))
+    good = _make(name, k)
+    bad = bytearray(good.data)
+    bad[index] ^= err
+    _, bits = LOW_BITS[name]
+    ids = codec.data_ids(name)
+    crc_input = bytes(bad[1:]) + bytes([ids[bad[1] & 0x0F]])
+    assert Crc8Autosar.calc(crc_input + _unsent(k2, bits)) == bad[0]  # the CRC of k' ...
+    assert Crc8Autosar.calc(crc_input + _unsent(k, bits)) != bad[0]  # ... not of k
+    assert _at(k).decode(_with(good, bad)).sample.cycle == k2
 
 
 # =========================================================================== (b) following
@@ -268,6 +474,27 @@ def test_first_sync_sets_the_cycle():
     assert dec.follow_bus is True
     dec.decode(_sync(0x37))
     assert dec.cycle == 0x37
+    assert dec.resynced is False  # the high bits are a guess until a CTRL_STATUS
+
+
+def test_follower_rejects_cycle24_frames_until_it_knows_the_cycle():
+    dec = Decoder(follow_bus=True)
+    for frame in (_torque(0x2B), _feedback(0x2B, Axis.PSI)):
+        res = dec.decode(frame)
+        assert isinstance(res, Rejection) and res.check is RejectReason.NOT_SYNCED
+    # frames without the cycle freshness are decoded as before
+    assert isinstance(dec.decode(make_frame(VehicleRates(0.0, 0.0, 0.0), 0).message), Decoded)
+    # known from a SYNC (low byte only) or from a CTRL_STATUS (all 24 bits)
+    for first, k, resynced in ((_sync(0x2B), 0x2B, False), (_status(0x12342B), 0x12342B, True)):
+        dec = Decoder(follow_bus=True)
+        assert isinstance(dec.decode(first), Decoded)
+        assert dec.cycle == k and dec.resynced is resynced
+        assert _accepted_as(dec.decode(_torque(k)), k)
+        assert _accepted_as(dec.decode(_feedback(k, Axis.PSI)), k)
+    # the time master knows its cycle from the start
+    master = Decoder(follow_bus=False)
+    assert master.resynced is True
+    assert _accepted_as(master.decode(_torque(0)), 0)
 
 
 def test_follower_resyncs_from_ctrl_status_and_accepts_the_new_base():
@@ -295,12 +522,108 @@ def test_resync_across_the_2_24_wrap():
     assert dec.cycle == M - 2
     for k in range(M - 1, M + 3):
         dec.decode(_sync(k % 256))
-        assert dec.cycle % M == k % M
-        assert _accepted_as(dec.decode(_torque(k)), dec.cycle)
-    dec.decode(_status(2, alive=1))
-    assert dec.cycle == 2
+        assert dec.cycle == k  # the SYNC unwrap counts on past 2**24
+        assert _accepted_as(dec.decode(_torque(k)), k)
+    dec.decode(_status(2, alive=1))  # the status of cycle 2**24 + 2: CycleCount 2
+    assert dec.cycle == M + 2  # kept: the wrap stays counted
     dec.decode(_sync(3))
-    assert _accepted_as(dec.decode(_torque(M + 3)), 3)
+    assert _accepted_as(dec.decode(_torque(M + 3)), M + 3)
+
+
+def _resynced_at(k: int) -> Decoder:
+    dec = Decoder(follow_bus=True)
+    assert isinstance(dec.decode(_status(k)), Decoded)
+    assert dec.cycle == k and dec.resynced
+    return dec
+
+
+def test_late_ctrl_status_keeps_the_newer_cycle():
+    """The CTRL_STATUS of cycle k delivered after SYNC k + 1 (late, or queued behind it):
+    the follower stays at k + 1 and takes the frames of k + 1.  (The first v2 draft moved
+    it back to k, and then rejected the command of k + 1, rebuilt as k + 1 - 16.)"""
+    k = 0x123456
+    dec = _resynced_at(k)
+    dec.decode(_sync((k + 1) % 256))
+    assert dec.cycle == k + 1
+    assert isinstance(dec.decode(_status(k, alive=1)), Decoded)
+    assert dec.cycle == k + 1 and dec.resynced
+    assert _accepted_as(dec.decode(_torque(k + 1)), k + 1)
+    for axis in AXES:
+        assert _accepted_as(dec.decode(_feedback(k + 1, axis)), k + 1)
+    assert _crc_rejected(_at(k).decode(_torque(k + 1)))  # what a follower moved back sees
+
+
+@pytest.mark.parametrize(("behind", "kept"), [(0, True), (1, True), (100, True), (255, True),
+                                               (256, False), (257, False), (5000, False)])
+def test_ctrl_status_behind_the_follower(behind, kept):
+    """A follower at most 255 cycles ahead of the status's CycleCount keeps its cycle, else
+    (a restarted controller, a follower that lost the bus) it takes the count."""
+    k = 0x40F0
+    dec = _resynced_at(k)
+    for j in range(k + 1, k + behind + 1):
+        dec.decode(_sync(j % 256))
+    assert dec.cycle == k + behind
+    assert isinstance(dec.decode(_status(k, alive=1)), Decoded)
+    assert dec.cycle == (k + behind if kept else k)
+
+
+def test_ctrl_status_ahead_of_the_follower_moves_it_on():
+    k = 0x40F0
+    dec = _resynced_at(k)
+    dec.decode(_status(k + 3, alive=1))  # SYNC k + 1 .. k + 3 lost
+    assert dec.cycle == k + 3
+    assert _accepted_as(dec.decode(_torque(k + 3)), k + 3)
+
+
+@pytest.mark.parametrize("sync_first", [False, True])
+def test_restarted_controller_resets_the_follower(sync_first):
+    """The controller restarts at cycle 0: its CycleCount 0 resets a follower that was at
+    5099 (its SYNC 0, if it comes first, only moves the follower on to 5120), and the
+    frames of the new cycles 0, 1, ... are accepted, the old controller's are stale."""
+    dec = _resynced_at(5000)
+    for j in range(5001, 5100):
+        dec.decode(_sync(j % 256))
+    assert dec.cycle == 5099
+    if sync_first:
+        dec.decode(_sync(0))
+        assert dec.cycle == 5120
+        assert _crc_rejected(dec.decode(_torque(0)))  # not resynced yet
+    assert isinstance(dec.decode(_status(0, alive=5)), Decoded)
+    assert dec.cycle == 0
+    assert _accepted_as(dec.decode(_torque(0)), 0)
+    dec.decode(_sync(1))
+    assert dec.cycle == 1
+    assert _accepted_as(dec.decode(_torque(1)), 1)
+    assert _accepted_as(dec.decode(_feedback(1, Axis.THETA)), 1)
+    assert _crc_rejected(dec.decode(_feedback(5100, Axis.PHI)))  # the old controller's cycle
+
+
+def test_follower_keeps_counting_across_the_2_24_wrap():
+    """SYNC every cycle and a CTRL_STATUS every 50 (CycleCount = k mod 2**24), on time, late
+    by one SYNC, or 255 SYNCs late: the follower's cycle rises by one per SYNC through the
+    wrap, and every per-cycle frame is taken as the frame of that cycle."""
+    start = M - 400
+    dec = _resynced_at(start)
+    alive = 0
+    for k in range(start + 1, M + 400):
+        dec.decode(_sync(k % 256))
+        if k % 50 in (0, 1, 25):  # on time; the status of k - 1 late; 255 cycles late
+            count = {0: k, 1: k - 1, 25: k - 255}[k % 50]
+            alive += 1
+            assert isinstance(dec.decode(_status(count % M, alive % 16)), Decoded)
+        assert dec.cycle == k, hex(k)
+        assert _accepted_as(dec.decode(_torque(k)), k)
+        assert _accepted_as(dec.decode(_feedback(k, Axis.PSI, alive=k % 16)), k)
+    assert dec.cycle > M
+
+
+def test_ctrl_status_ahead_after_the_wrap_keeps_counting():
+    dec = _resynced_at(M - 2)
+    for k in range(M - 1, M + 5):
+        dec.decode(_sync(k % 256))
+    assert dec.cycle == M + 4
+    dec.decode(_status(5, alive=1))  # the status of 2**24 + 5; its SYNC was lost
+    assert dec.cycle == M + 5
 
 
 def test_rejected_frames_do_not_move_the_cycle():

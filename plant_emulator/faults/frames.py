@@ -17,7 +17,14 @@ import can
 from cantools.database.can import Message as DbcMessage
 
 from controller import e2e
-from controller.codec import SYNC, data_ids, frame_id, is_protected, load_database
+from controller.codec import (
+    SYNC,
+    data_ids,
+    expected_freshness,
+    frame_id,
+    is_protected,
+    load_database,
+)
 
 SYNC_ID = frame_id(SYNC)
 _COUNTER = "AliveCounter"
@@ -87,13 +94,14 @@ def raw_signals(msg: can.Message) -> dict[str, int] | None:
 def reprotect(name: str, data: bytes, cycle: int) -> bytes:
     """`data` with a valid E2E CRC for its own alive counter (unchanged if unprotected).
 
-    `cycle` is the cycle number k of the frame; DBC v1's CRC does not cover it. With the
-    v2 implicit freshness (TORQUE_CMD and AXIS_FB carry k in their CRC, not on the
-    wire) this is the one place that must pass k to the E2E function."""
+    `cycle` is the cycle number k the frame is sent in: TORQUE_CMD and AXIS_FB carry the
+    unsent bits of the cycle its low bits name (relative to k) in their CRC (the v2
+    implicit freshness, codec.expected_freshness); this is the one place that passes it
+    to the E2E function."""
     if not is_protected(name):
         return data
-    del cycle  # v1: not part of the CRC
-    return e2e.protect(data, data[1] & 0x0F, data_ids(name))
+    fresh = expected_freshness(name, data, cycle)
+    return e2e.protect(data, data[1] & 0x0F, data_ids(name), fresh)
 
 
 def rewrite(msg: can.Message, updates: Mapping[str, int], cycle: int) -> can.Message | None:

@@ -40,11 +40,11 @@ from controller import codec
 from controller.codec import (
     TORQUE_CMD,
     AxisFeedback,
+    ControllerStatus,
     Decoder,
     DriveFault,
     DriveStatus,
     Encoder,
-    ControllerStatus,
     Identity,
     Rejection,
     RejectReason,
