@@ -888,8 +888,20 @@ class Decoder:
         self._last_counter.clear()
 
     def decode(self, msg: can.Message) -> Decoded | Rejection:
-        """Decode one frame into :class:`Decoded` or explain its :class:`Rejection`."""
+        """Decode one frame into :class:`Decoded` or explain its :class:`Rejection`.
+
+        An IDENTITY frame whose alive counter repeats is a restarted node announcing
+        itself (its counters start at 0 again): it is taken, and that message's counter
+        restarts from it (identity is idempotent: a true repeat carries the same content).
+        """
         result = self._decode(msg)
+        if (
+            isinstance(result, Rejection)
+            and result.check is RejectReason.COUNTER_REPEATED
+            and result.message_name in _IDENTITY_NODE
+        ):
+            self._last_counter.pop(int(msg.arbitration_id), None)
+            result = self._decode(msg)
         if isinstance(result, Rejection):
             self.rejection_counts[result.check] += 1
             if result.check is RejectReason.UNKNOWN_ID:

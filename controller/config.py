@@ -238,11 +238,21 @@ class SecurityConfig:
     checked at start-up: a wrong key file is a start-up error, not a silent rejection of
     every operator frame. allow_bench_key: accept the committed bench key on an interface
     other than "virtual" (a bench between processes; never on a vehicle).
+    freshness_tolerance_s: on the wall clock, the operator's freshness follows its clock
+    (1 ms ticks since the epoch); at start the controller accepts nothing older than its
+    own clock less this skew, so frames recorded before a restart are stale, s.
     """
 
     key_file: str
     key_kcv_hex: str
     allow_bench_key: bool
+    freshness_tolerance_s: float
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.freshness_tolerance_s) and self.freshness_tolerance_s > 0):
+            raise ConfigError(
+                f"freshness_tolerance_s must be > 0, got {self.freshness_tolerance_s!r}"
+            )
 
 
 @dataclass(frozen=True, slots=True)
@@ -276,6 +286,24 @@ def supervision_config(cfg: DeploymentConfig):
         imu_timeout_s=sup.imu_timeout_s,
         controlled_stop_s=sup.controlled_stop_s,
     )
+
+
+def operator_gate(cfg: DeploymentConfig, *, wall_clock: bool):
+    """The controller's operator gate: the key of [security], and on the wall clock a
+    freshness floor at this instant less the tolerated skew (a replay of frames recorded
+    before the start is stale), with the clock as the freshness reference."""
+    import time
+
+    from controller import secoc
+    from controller.operator import OperatorGate
+
+    key = operator_key(cfg)
+    if not wall_clock:
+        return OperatorGate(key)
+    ticks = lambda: secoc.wall_clock_ticks(time.time_ns())  # noqa: E731
+    tolerance = round(cfg.security.freshness_tolerance_s / secoc.FRESHNESS_TICK_S)
+    verifier = secoc.FreshnessVerifier.from_clock(ticks(), tolerance)
+    return OperatorGate(key, verifier=verifier, clock_ticks=ticks)
 
 
 def operator_key(cfg: DeploymentConfig):

@@ -13,6 +13,7 @@ console's end (the bench's operator, the honest counterpart of tools/attacker.py
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import can
@@ -47,11 +48,18 @@ class OperatorGate:
     rejected as BAD_MAC and only :meth:`ControllerNode.request` can arm: the bench's door).
     verifier: the freshness floor (secoc.FreshnessVerifier(); 0 in lockstep and golden logs,
     from the wall clock in real use so that frames recorded before a restart are stale).
+    clock_ticks: the receiver's reading of the operator's time base (secoc.wall_clock_ticks
+    of the wall clock) on the vehicle, None in lockstep (no shared clock).
     """
 
     def __init__(
-        self, key: OperatorKey | None, *, verifier: secoc.FreshnessVerifier | None = None
+        self,
+        key: OperatorKey | None,
+        *,
+        verifier: secoc.FreshnessVerifier | None = None,
+        clock_ticks: Callable[[], int] | None = None,
     ) -> None:
+        self._clock_ticks = clock_ticks
         self._auth = (
             secoc.OperatorAuthenticator(
                 key, frame_id(OPERATOR_AUTH), verifier or secoc.FreshnessVerifier()
@@ -63,19 +71,25 @@ class OperatorGate:
         self.last_accept_s: float | None = None  # node clock time of the last verified frame
 
     def __repr__(self) -> str:  # the key's repr shows its KCV only
-        key = self._auth.key if self._auth is not None else None
-        return f"OperatorGate(key={key!r})"
+        return f"OperatorGate(key={self.key!r})"
+
+    @property
+    def key(self) -> OperatorKey | None:
+        """The operator key (its repr shows the KCV, never the key)."""
+        return self._auth.key if self._auth is not None else None
 
     def on_setpoint(self, data: bytes, sample: OperatorSetpoint) -> None:
         """Remember the latest (E2E-valid) setpoint frame; it acts only once authenticated."""
         self._setpoint = (bytes(data), sample)
 
     def on_auth(
-        self, data: bytes, sample: OperatorAuth, now_s: float, clock_ticks: int = 0
+        self, data: bytes, sample: OperatorAuth, now_s: float, clock_ticks: int | None = None
     ) -> OperatorEvent | AuthReject:
         """Verify one OPERATOR_AUTH; on success the event, else why not."""
         if self._auth is None:
             return AuthReject.BAD_MAC
+        if clock_ticks is None:
+            clock_ticks = self._clock_ticks() if self._clock_ticks is not None else 0
         mac = bytes(data[4:8])
         setpoint_data = self._setpoint[0] if self._setpoint else None
         result = self._auth.authenticate(
@@ -109,6 +123,9 @@ class OperatorSender:
     """
 
     def __init__(self, key: OperatorKey, counter: secoc.FreshnessCounter | None = None) -> None:
+        """counter: None counts from 1 (lockstep, golden logs); a console on the vehicle
+        passes secoc.FreshnessCounter(clock_ticks=lambda: secoc.wall_clock_ticks(
+        time.time_ns())), whose values follow the wall clock across restarts."""
         self._key = key
         self._auth_id = frame_id(OPERATOR_AUTH)
         self.counter = counter or secoc.FreshnessCounter()

@@ -76,7 +76,12 @@ DRIVE_IDENTITIES = frozenset(codec.IDENTITY[codec.DRIVE_NODES[a]] for a in Axis)
 _CONTROLLED_STOP = (
     ControllerFault.INTRUSION | ControllerFault.PROTOCOL_MISMATCH | ControllerFault.CONFIG
 )
-_ARM_BLOCKERS = "no feedback", "a drive is disabled or faulted", "drive identity missing"
+_ARM_BLOCKERS = (
+    "no feedback",
+    "a drive is disabled or faulted",
+    "drive identity missing",
+    "a node has another protocol version or wire hash",
+)
 
 
 @dataclass
@@ -157,6 +162,7 @@ class ControllerNode:
         self.last_torque_nm: Vec3 = ZERO3
         self.last_d_hat: Vec3 = ZERO3
         self.pending_events: list[OperatorEvent] = []
+        self._requested_arm: OperatorEvent | None = None  # the bench's ARM, until it can
         self.cycle = 0
         self.free_running: dict[Axis, tuple[float, AxisFeedback]] = {}
         self._last_feedback: tuple[int, ...] = ()
@@ -321,7 +327,7 @@ class ControllerNode:
                 inputs.events.append(verdict)
         elif isinstance(sample, DriveStatus):
             if sample.state is not DriveState.ENABLED:
-                self._drive_bad(sample.axis)
+                self._drive_bad(sample.axis, faulted=sample.state is DriveState.FAULT)
         elif isinstance(sample, Identity):
             self.identities[codec.IDENTITY[sample.node]] = (
                 sample.protocol_version,
@@ -357,12 +363,18 @@ class ControllerNode:
                     inputs.feedback[axis] = sample
         return inputs
 
-    def _drive_bad(self, axis: Axis) -> None:
-        """A drive is disabled or faulted: no torque can be applied on its axis."""
+    def _drive_bad(self, axis: Axis, *, faulted: bool) -> None:
+        """A drive is disabled or faulted: no torque can be applied on its axis. ACTIVE:
+        DRIVE_FAULT (the estimator stops with the law: torque off, no wind-up). A drive in
+        FAULT latches DRIVE_FAULT in READY too: its latch clears when the controller leaves
+        FAULT (after an authenticated CLEAR_FAULTS), so the fault must be the loop's too.
+        A merely disabled drive (enable input off) in READY only blocks arming."""
         if self.drive_ok[axis]:
             self.counts["drive_fault_events"] += 1
         self.drive_ok[axis] = False
-        if self.state is LifecycleState.ACTIVE:
+        if self.state is LifecycleState.ACTIVE or (
+            faulted and self.state is LifecycleState.READY
+        ):
             self._fault(ControllerFault.DRIVE_FAULT)
 
     def _measurement(self, inputs: _Inputs, k: int) -> Measurement | None:
@@ -381,7 +393,7 @@ class ControllerNode:
             if f.drive_enabled and not f.drive_fault:
                 self.drive_ok[f.axis] = True
             else:
-                self._drive_bad(f.axis)
+                self._drive_bad(f.axis, faulted=f.drive_fault)
         if not all(f.encoder_valid for f in fb):
             return None
         angle = (fb[0].angle_rad, fb[1].angle_rad, fb[2].angle_rad)
@@ -393,6 +405,10 @@ class ControllerNode:
             k, angle, rate, self.last_torque_nm, active=self.state is LifecycleState.ACTIVE
         )
         if verdict.latch:
+            if verdict.latch & ControllerFault.FEEDBACK_FROZEN and not (
+                self.faults & ControllerFault.FEEDBACK_FROZEN
+            ):
+                self.counts["frozen_trips"] += 1
             self._fault(verdict.latch)
         if verdict.rejected:
             self.counts["implausible_samples"] += 1
@@ -404,11 +420,16 @@ class ControllerNode:
 
     # ----------------------------------------------------------------- lifecycle
     def request(self, event: OperatorEvent) -> None:
-        """Queue an operator event without a frame: the in-process bench and replay's door
-        (a bench that arms a log segment); on the bus only verified frames reach here."""
-        self.pending_events.append(event)
+        """Queue an operator event without a frame: the bench's door (``--arm``, a replay
+        that arms a log segment); on the bus only verified frames reach here. Unlike an
+        operator's frame, a requested ARM waits until the loop can arm (READY, every
+        drive enabled and identified) instead of being refused."""
+        if event.command is OperatorCommandKind.ARM:
+            self._requested_arm = event
+        else:
+            self.pending_events.append(event)
 
-    def _arm_blocker(self) -> str | None:
+    def arm_blocker(self) -> str | None:
         """Why the loop cannot arm now (None: it can)."""
         if self.last_good is None or self.hold_count:
             return _ARM_BLOCKERS[0]
@@ -416,6 +437,9 @@ class ControllerNode:
             return _ARM_BLOCKERS[1]
         if not DRIVE_IDENTITIES <= self.identities.keys():
             return _ARM_BLOCKERS[2]
+        ours = (codec.protocol_version(), codec.wire_hash())
+        if any(ident != ours for ident in self.identities.values()):
+            return _ARM_BLOCKERS[3]
         return None
 
     def _apply_operator(self, meas: Measurement | None) -> None:
@@ -435,10 +459,17 @@ class ControllerNode:
             elif ev.command is OperatorCommandKind.SELECT_DESIGN:
                 self._switch_design(ev.design, meas)
             elif ev.command is OperatorCommandKind.ARM:
-                if self.state is LifecycleState.READY and self._arm_blocker() is None:
+                if self.state is LifecycleState.READY and self.arm_blocker() is None:
                     self._arm(meas)
             self.setpoint_rad = ev.setpoint_rad
         self.pending_events.clear()
+        ev = self._requested_arm
+        if ev is not None and self.state is not LifecycleState.READY:
+            self._requested_arm = None  # in FAULT (or already ACTIVE) a requested arm lapses
+        elif ev is not None and self.arm_blocker() is None:
+            self._requested_arm = None
+            self.setpoint_rad = ev.setpoint_rad
+            self._arm(meas)
 
     def _arm(self, meas: Measurement | None) -> None:
         """READY -> ACTIVE from the current measured state (soft start, setpoint ramp)."""
@@ -466,7 +497,7 @@ class ControllerNode:
         if self.stop_until_k is None:
             self.stop_until_k = self._cycle + self.stop_cycles
             if self.last_good is not None:
-                self.supervisor.hold_at(self.last_good.angle_rad)
+                self.supervisor.hold_at(self.last_good.angle_rad, self.stop_cycles)
 
     def _fault(self, bit: ControllerFault) -> None:
         new = bit & ~self.faults
@@ -549,7 +580,7 @@ class ControllerNode:
         setpoint, limited = self.supervisor.setpoint(self.setpoint_rad, stopping)
         if limited:
             self.warnings |= ControllerWarning.SETPOINT_LIMITED
-        bounds = self.supervisor.torque_bounds(self.last_torque_nm)
+        bounds = self.supervisor.torque_bounds(self.last_torque_nm, stopping)
         meas = replace(
             meas,
             vehicle_rate_rad_s=self.vehicle_rate_rad_s,
@@ -656,7 +687,9 @@ class ControllerNode:
                 self.stats.missed_deadlines += skipped
                 self.counts["deadline_misses"] += skipped
                 self.warnings |= ControllerWarning.DEADLINE_MISSED
-                if skipped > self.config.max_hold_cycles:
+                self._reported = None  # a CTRL_STATUS now: followers resync the cycle
+                if skipped > self.config.max_hold_cycles and self.state is LifecycleState.ACTIVE:
+                    # torque held longer than any sample may be: the loop was not in control
                     self._fault(ControllerFault.OVERRUN)
                 k += skipped
                 if k >= cycles:

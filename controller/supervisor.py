@@ -64,9 +64,11 @@ class Supervisor:
         self._ref: tuple[int, Vec3, Vec3] | None = None  # last accepted (k, angle, rate)
         self._same: tuple[Vec3, Vec3] | None = None
         self._same_run = [0, 0, 0]
-        self._torque_peak = [math.inf, math.inf, math.inf]  # min |T| over the run
+        self._pushed_run = [0, 0, 0]  # cycles of the run with |T| above the threshold
         self._setpoint: list[float] | None = None  # the ramped effective setpoint
         self._hold: Vec3 | None = None  # controlled stop: hold these angles
+        self._stop_cycles = 1
+        self._stop_left = 0
         self._since_arm = 0
 
     # ------------------------------------------------------------ plausibility
@@ -75,7 +77,7 @@ class Supervisor:
         self._ref = None
         self._same = None
         self._same_run = [0, 0, 0]
-        self._torque_peak = [math.inf, math.inf, math.inf]
+        self._pushed_run = [0, 0, 0]
 
     def _ratio(self, name: str, value: float, bound: float) -> float:
         r = value / bound
@@ -124,8 +126,9 @@ class Supervisor:
     def _frozen(self, angle: Vec3, rate: Vec3, torque_nm: Vec3, active: bool) -> ControllerFault:
         """A stuck encoder: samples bit-identical (angle and rate) for n cycles while (a)
         their own rate says the angle moved by more than 4 angle LSBs, |rate| n T > 4 LSB
-        (n >= 3), or (b) n >= frozen_cycles and every torque commanded meanwhile exceeded
-        frozen_torque_nm (no plausible disturbance balances it: the axis must accelerate).
+        (n >= 3), or (b) the last frozen_cycles torques commanded during the run all
+        exceeded frozen_torque_nm (no plausible disturbance balances it: the axis must
+        accelerate; a loop that winds up against a stuck reading gets there).
         A live axis held still (rate 0, angle within an LSB, a disturbance balanced)
         trips neither; the UDE's estimator check covers a stuck encoder at rest."""
         cfg = self.cfg
@@ -135,13 +138,14 @@ class Supervisor:
         for i in range(3):
             if active and same is not None and same[0][i] == angle[i] and same[1][i] == rate[i]:
                 self._same_run[i] += 1
-                self._torque_peak[i] = min(self._torque_peak[i], abs(torque_nm[i]))
+                pushing = abs(torque_nm[i]) > cfg.frozen_torque_nm[i]
+                self._pushed_run[i] = self._pushed_run[i] + 1 if pushing else 0
             else:
                 self._same_run[i] = 0
-                self._torque_peak[i] = math.inf
+                self._pushed_run[i] = 0
             n = self._same_run[i]
             moved = abs(rate[i]) * n * self.period_s > 4 * cfg.angle_lsb_rad
-            pushed = n >= cfg.frozen_cycles and self._torque_peak[i] > cfg.frozen_torque_nm[i]
+            pushed = self._pushed_run[i] >= cfg.frozen_cycles
             if (n >= 3 and moved) or pushed:
                 tripped = True
         return ControllerFault.FEEDBACK_FROZEN if tripped else ControllerFault(0)
@@ -155,7 +159,12 @@ class Supervisor:
         return ControllerFault.ESTIMATOR_UNHEALTHY if bad else ControllerFault(0)
 
     def check_tracking(self, angle: Vec3, setpoint: Vec3) -> ControllerFault:
-        """FOLLOWING_ERROR when |setpoint - angle| exceeds following_error_rad (ACTIVE)."""
+        """FOLLOWING_ERROR when |effective setpoint - angle| exceeds following_error_rad
+        (ACTIVE). Armed only with a setpoint ramp (setpoint_rate_rad_s > 0): without one a
+        step of the setpoint is a following error by construction (the bench arms at a
+        3 deg error and takes steps), and travel limit and plausibility still watch."""
+        if self.cfg.setpoint_rate_rad_s <= 0:
+            return ControllerFault(0)
         bad = False
         for i in range(3):
             err = abs(wrap_rad(setpoint[i] - angle[i]))
@@ -170,9 +179,12 @@ class Supervisor:
         self._hold = None
         self._setpoint = list(angle) if self.cfg.setpoint_rate_rad_s > 0 else None
 
-    def hold_at(self, angle: Vec3) -> None:
-        """A controlled stop: regulate to these angles until the stop ends."""
+    def hold_at(self, angle: Vec3, stop_cycles: int) -> None:
+        """A controlled stop: regulate to these angles, the torque limit ramping down to
+        zero over stop_cycles, so the stop ends at zero torque (no step at its end)."""
         self._hold = angle
+        self._stop_cycles = max(1, stop_cycles)
+        self._stop_left = self._stop_cycles
 
     def setpoint(self, requested: Vec3, stopping: bool) -> tuple[Vec3, bool]:
         """The effective setpoint of this cycle and whether it was limited: clamped to the
@@ -200,16 +212,20 @@ class Supervisor:
             clamped = list(self._setpoint)
         return (clamped[0], clamped[1], clamped[2]), limited
 
-    def torque_bounds(self, previous_nm: Vec3) -> tuple[Vec3, Vec3] | None:
-        """This cycle's (lower, upper) torque bounds: the soft-start limit ramp and the slew
-        window around the previous command; None when both are off (the laws' limits)."""
+    def torque_bounds(self, previous_nm: Vec3, stopping: bool = False) -> tuple[Vec3, Vec3] | None:
+        """This cycle's (lower, upper) torque bounds: the soft-start limit ramp, the
+        controlled stop's ramp down to zero, and the slew window around the previous
+        command; None when all are off (the laws' limits)."""
         cfg = self.cfg
         self._since_arm += 1
-        if cfg.soft_start_s <= 0 and cfg.torque_slew_nm_s <= 0:
+        if not stopping and cfg.soft_start_s <= 0 and cfg.torque_slew_nm_s <= 0:
             return None
         scale = 1.0
         if cfg.soft_start_s > 0:
             scale = min(1.0, self._since_arm * self.period_s / cfg.soft_start_s)
+        if stopping:
+            self._stop_left = max(0, self._stop_left - 1)
+            scale = min(scale, self._stop_left / self._stop_cycles)
         lo, hi = [], []
         for i in range(3):
             limit = cfg.torque_limit_nm[i] * scale

@@ -40,12 +40,19 @@ from controller.config import (
 from controller.enums import Design, LifecycleState
 from controller.errors import ConfigError
 from controller.laws.design import make_law
-from controller.loop_poles import closed_loop_poles, expm, spectral_radius
+from controller.laws.linear import expm, loop_poles, sampled_loop
+from controller.model import ZERO3 as _Q0
 from controller.rt_setup import SlackCollector, apply_realtime, restore_gc, set_affinity
 from controller.scenario import load_scenario
 from controller.sdnotify import Notifier
 from controller.stats import FAULT_CYCLES_KEPT, HIST_BUCKETS, CycleStats, FirstCycles, Histogram
 from plant_emulator.plant.emulator import EmulatorConfig, EmulatorNode
+
+
+def closed_loop_poles(law, nominal, period):
+    """The poles `check` prints: the sampled loop at q = 0 without actuation delay."""
+    return loop_poles(sampled_loop(law.params, nominal, _Q0, period, 0.0))
+
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ("emulator", "vehicle-can0")
@@ -300,46 +307,17 @@ def test_poles_match_python_control_for_pd_and_the_ude_axis_model():
         f[2, 2] += 1.0 - period / tau
         want_ude.extend(np.linalg.eigvals(f))
     for law, want in ((pd_law, want_pd), (ude_law, want_ude)):
-        got = sorted((p.z for p in closed_loop_poles(law, nominal, period)),
+        got = sorted((z for z in closed_loop_poles(law, nominal, period) if abs(z) > 1e-12),
                      key=lambda z: (round(z.real, 6), z.imag))
         want = sorted(want, key=lambda z: (round(z.real, 6), z.imag))
         assert np.allclose(got, want, atol=1e-7), (got, want)
-
-
-@pytest.mark.parametrize("design", list(Design))
-def test_margins_match_python_control(design):
-    control = pytest.importorskip("control")
-    from controller.loop_poles import _linear_parts, loop_margins
-
-    _, cfg = load_config("emulator")
-    period = cfg.loop.period_s
-    law = make_law(design, cfg.design.model, cfg.design.control)
-    phi, gam, jt, js = _linear_parts(law, cfg.design.model, period)
-    n = jt.shape[1]
-    a = np.zeros((n, n))
-    a[:6, :6] = phi
-    if n > 6:
-        a[6:, :] = js
-    b = np.zeros((n, 3))
-    b[:6] = gam
-    for axis, m in enumerate(loop_margins(law, cfg.design.model, period)):
-        idx = [axis, 3 + axis] + ([6 + axis] if n > 6 else [])  # the axis alone (decoupled)
-        sysd = control.ss(a[np.ix_(idx, idx)], b[idx][:, [axis]], -jt[[axis]][:, idx], 0,
-                          period)
-        gm, pm, wg, wp = (float(v) for v in control.margin(sysd))
-        assert m.phase_margin_deg == pytest.approx(pm, abs=0.01)
-        assert m.crossover_rad_s == pytest.approx(wp, rel=1e-3)
-        if gm > 1e-6:  # python-control gives the smallest factor: the reduction margin
-            assert m.gain_reduction_margin == pytest.approx(gm, rel=1e-3)
-            assert m.reduction_crossover_rad_s == pytest.approx(wg, rel=1e-3)
-        assert m.delay_margin_s == pytest.approx(math.radians(pm) / wp, rel=1e-3)
 
 
 def test_poles_flag_an_unstable_design():
     _, cfg = load_config("emulator")
     spec = dataclasses.replace(cfg.design.control, go_sign="paper")  # the printed minus
     law = make_law(Design.UDE, cfg.design.model, spec)
-    assert spectral_radius(closed_loop_poles(law, cfg.design.model, 0.001)) > 1.0
+    assert max(abs(z) for z in closed_loop_poles(law, cfg.design.model, 0.001)) > 1.0
 
 
 def test_expm_against_a_closed_form():
@@ -523,9 +501,11 @@ def test_receive_filters_admit_what_the_controller_reads_and_its_own_ids():
     received, sent = node_frame_ids("CTRL")
     ids = {f["can_id"] for f in receive_filters("CTRL")}
     fid = codec.frame_id
-    assert sent == {fid("SYNC"), fid("TORQUE_CMD"), fid("CTRL_STATUS"), fid("UDE_TELEMETRY")}
+    assert sent == {fid("SYNC"), fid("TORQUE_CMD"), fid("CTRL_STATUS"), fid("CTRL_COUNTERS"),
+                    fid("UDE_TELEMETRY"), fid("IDENTITY_CTRL")}
     assert ids == received | sent
-    assert {fid("AXIS_FB_PHI"), fid("VEHICLE_RATES"), fid("OPERATOR_CMD")} <= ids
+    assert {fid("AXIS_FB_PHI"), fid("VEHICLE_RATES"), fid("OPERATOR_SETPOINT"),
+            fid("OPERATOR_AUTH"), fid("IDENTITY_DRV_PSI")} <= ids
     assert not {fid("TRUTH_ANGLES"), fid("TRUTH_DISTURBANCE")} & ids
     channel = f"test-filters-{os.getpid()}"
     other = can.Bus(interface="virtual", channel=channel)

@@ -41,7 +41,10 @@ wait_members 1 $E
 "$PY" -m controller.cli run --config emulator -i udp_multicast -c "$GROUP" --arm \
     --log ctrl.log > ctrl.txt 2> ctrl.err &
 C=$!
-sleep 3  # wall clock, until stopped: it runs armed against the emulator
+# wall clock, until stopped: it runs armed against the emulator (wait for the arm: a
+# loaded machine takes seconds to start a process), then a second more
+for i in $(seq 300); do grep -q "state=ACTIVE" ctrl.err && break; sleep 0.1; done
+sleep 1
 kill -TERM $C
 report controller wait $C
 kill -TERM $E
@@ -55,10 +58,11 @@ report emulator wait $E
     assert "event=stop reason=SIGTERM" in err and "Traceback" not in err
     frames = read_log(tmp_path / "ctrl.log").frames
     assert len(frames) > 1000, res.diagnostics()  # it ran for seconds, not one cycle
-    decoder = Decoder()
+    decoder = Decoder()  # over the whole log in order: it follows SYNC for the freshness
+    decoded = [decoder.decode(f.msg) for f in frames]
     last_two = [f.msg for f in frames[-2:]]
     assert [m.arbitration_id for m in last_two] == [frame_id(TORQUE_CMD), frame_id(CTRL_STATUS)]
-    torque, status = (decoder.decode(m) for m in last_two)
+    torque, status = decoded[-2:]
     assert isinstance(torque, Decoded) and isinstance(torque.sample, TorqueCommand)
     assert torque.sample.torque_nm == ZERO3
     assert isinstance(status, Decoded) and isinstance(status.sample, ControllerStatus)
@@ -68,5 +72,5 @@ report emulator wait $E
     # real time: the log is in epoch time, lining up with a candump taken beside it
     assert t_start - 5 < frames[0].msg.timestamp < frames[-1].msg.timestamp < time.time() + 5
     # it was armed and commanded torque before the stop
-    torques = [decoder.decode(f.msg) for f in frames if f.msg.arbitration_id == 0x100]
+    torques = [d for f, d in zip(frames, decoded, strict=True) if f.msg.arbitration_id == 0x100]
     assert any(d.sample.torque_nm != ZERO3 for d in torques if isinstance(d, Decoded))

@@ -156,36 +156,56 @@ def _busload(rep: Report, cfg) -> None:
 
 
 def _poles(rep: Report, cfg) -> None:
-    from controller.loop_poles import closed_loop_poles, spectral_radius, unique_poles
+    """Closed-loop poles and margins of the configured design: the sampled loop per axis
+    on the nominal model at q = 0 (controller.laws.linear / margins, numpy only; the same
+    functions as `gimbal-hil margins`, cross-checked against python-control in
+    tests/test_margins.py). No actuation delay is configured for the drives here: the
+    delay margin says how much they may add."""
+    import cmath
+
+    import numpy as np
+
+    from controller.laws.linear import loop_poles, sampled_loop, spectral_radius
+    from controller.laws.margins import axis_margins
+    from controller.model import ZERO3
 
     design = cfg.design.design
     law = make_laws(cfg)[design]
-    poles = closed_loop_poles(law, cfg.design.model, cfg.loop.period_s)
-    radius = spectral_radius(poles)
+    period = cfg.loop.period_s
+    loop = sampled_loop(law.params, cfg.design.model, ZERO3, period, 0.0)
+    radius = spectral_radius(loop.closed)
     status = "OK" if radius < 1.0 else "FAIL"
     rep.line("poles", status,
              f"design {design.name.lower()}: sampled loop on the nominal model at q = 0, "
-             f"T = {cfg.loop.period_s * 1e3:g} ms: max |z| = {radius:.6f} "
+             f"T = {period * 1e3:g} ms: max |z| = {radius:.6f} "
              f"({'stable' if radius < 1.0 else 'UNSTABLE'})")
-    for p, count in unique_poles(poles):
-        z = p.z
+    poles = sorted(loop_poles(loop), key=lambda z: (-abs(z), z.imag))
+    seen: list[tuple[complex, int]] = []
+    for z in poles:
+        for i, (w, n) in enumerate(seen):
+            if abs(w - z) < 1e-6:
+                seen[i] = (w, n + 1)
+                break
+        else:
+            seen.append((complex(z), 1))
+    for z, count in seen:
+        s_ = cmath.log(z) / period if abs(z) > 0 else complex(-np.inf)
+        wn = abs(s_)
+        zeta = -s_.real / wn if wn > 0 and np.isfinite(wn) else 1.0
         print(f"    z = {z.real:+.6f} {z.imag:+.6f}j  x{count}   "
-              f"wn {p.natural_frequency_rad_s:8.3f} rad/s  zeta {p.damping_ratio:.4f}")
+              f"wn {wn:8.3f} rad/s  zeta {zeta:.4f}")
     if radius >= 1.0:
         return
-    from controller.loop_poles import loop_margins
-
     worst = None
-    for axis, m in zip(("phi", "psi", "theta"), loop_margins(law, cfg.design.model,
-                                                            cfg.loop.period_s), strict=True):
-        up = "inf" if m.gain_margin == float("inf") else f"x{m.gain_margin:.3g}"
-        down = (f", gain may drop to x{m.gain_reduction_margin:.3g} (at "
-                f"{m.reduction_crossover_rad_s:.1f} rad/s)" if m.gain_reduction_margin else "")
-        print(f"    {axis:<5} margins at the torque input: phase {m.phase_margin_deg:.1f} deg at "
-              f"{m.crossover_rad_s:.1f} rad/s, delay {m.delay_margin_s * 1e3:.2f} ms, "
-              f"gain {up}{down}")
+    for axis, name in enumerate(("phi", "psi", "theta")):
+        m = axis_margins(loop, axis)
+        low = (f", gain may drop by {-m.gain_margin_low_db:.1f} dB"
+               if m.gain_margin_low_db is not None else "")
+        print(f"    {name:<5} margins: gain {m.gain_margin_db:.1f} dB{low}, phase "
+              f"{m.phase_margin_deg:.1f} deg at {m.crossover_rad_s:.1f} rad/s, delay "
+              f"{m.delay_margin_s * 1e3:.2f} ms")
         worst = m if worst is None or m.delay_margin_s < worst.delay_margin_s else worst
-    if worst is not None and worst.delay_margin_s < cfg.loop.period_s:
+    if worst is not None and worst.delay_margin_s < period:
         rep.line("margins", "WARN", f"delay margin {worst.delay_margin_s * 1e3:.2f} ms is less "
                  f"than one period")
 

@@ -54,11 +54,17 @@ class CycleHooks:
         self.collector = collector
         self.stats_every = stats_every_cycles
         self._last: tuple | None = None
+        self._blocker: str | None = None
 
     def __call__(self, k: int, node) -> None:
         now = (node.state, int(node.faults), node.design)
         if now != self._last:
             self._changed(k, node, now)
+        blocker = node.arm_blocker() if node.state.name == "READY" else None
+        if blocker != self._blocker:
+            self._blocker = blocker
+            if blocker is not None:  # refusing to arm: say why (once per reason)
+                log.info(kv("arm_refused", cycle=k, reason=blocker.replace(" ", "_")))
         self.notifier.cycle(time.monotonic())
         self.collector.cycle()
         if self.stats_every and k and k % self.stats_every == 0:
@@ -114,10 +120,10 @@ def _run(args: argparse.Namespace, stop) -> int:
     from controller.bus_log import open_writer
     from controller.cli import version_text
     from controller.clock import LockstepClock, RealtimeClock
-    from controller.config import operator_key, supervision_config
+    from controller.config import operator_gate, supervision_config
     from controller.enums import OperatorCommandKind
     from controller.model import ZERO3
-    from controller.operator import OperatorEvent, OperatorGate
+    from controller.operator import OperatorEvent
     from controller.rt_setup import SlackCollector, apply_realtime
     from controller.runtime import ControllerNode, format_timing_us
     from controller.sdnotify import Notifier
@@ -133,7 +139,9 @@ def _run(args: argparse.Namespace, stop) -> int:
                 clock="lockstep" if lockstep else "realtime",
                 duration_s=args.duration if args.duration is not None else "until-stopped",
                 bus=f"{cfg.bus.interface}:{cfg.bus.channel}"))
-    key = operator_key(cfg)  # a missing, wrong or too open key file stops here: no torque
+    # a missing, wrong or too open key file stops here, before the bus: no frame, no torque
+    gate = operator_gate(cfg, wall_clock=not lockstep)
+    key = gate.key
     log.info(kv("operator_key", kcv=key.kcv_hex if key else "none",
                 bench=bool(key and key.is_bench)))
     notifier = Notifier.from_env(watchdog=cfg.watchdogs.service_watchdog)
@@ -167,7 +175,7 @@ def _run(args: argparse.Namespace, stop) -> int:
             cfg.loop,
             clock,
             supervision=supervision,
-            operator=OperatorGate(key),
+            operator=gate,
             recorder=writer,
             on_cycle=CycleHooks(notifier, collector, stats_every),
             should_stop=stop.requested,

@@ -99,6 +99,9 @@ class RunResult:
     frames: list[can.Message]
     faults: dict[str, int] = field(default_factory=dict)  # frames affected per fault
     drives: dict[str, dict] = field(default_factory=dict)  # per axis: state, fault bits
+    # the controller's plausibility checks: the largest measured/threshold ratio of each
+    # (normal operation keeps them below 1: controller.supervisor)
+    margins: dict[str, float] = field(default_factory=dict)
 
 
 def run_hil(
@@ -190,4 +193,5 @@ def run_hil(
             a.name.lower(): {"state": d.state.name, "fault_bits": int(d.faults)}
             for a, d in emu.drives.items()
         },
+        margins=dict(node.supervisor.margins),
     )

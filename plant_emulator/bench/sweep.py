@@ -39,7 +39,6 @@ from controller.scenario import Scenario, with_overrides
 from plant_emulator.bench.metrics import is_unstable
 from plant_emulator.bench.reference import SensorNoise, simulate
 from plant_emulator.bench.report import DESIGN_KEYS, UDE_DESIGNS
-from plant_emulator.bench.theory import closed_loop_poles, noise_response, predict_sampled
 
 DEFAULT_NOISE = SensorNoise(angle_std_rad=1.5e-6, rate_std_rad_s=1e-4, seed=1)
 
@@ -127,15 +126,25 @@ def _scenario(base: Scenario, spec: SweepSpec, inertia_error: float) -> Scenario
     )
 
 
+def _theory():
+    """plant_emulator.bench.theory (scipy): imported when a sweep runs, not when the CLI
+    builds its parser."""
+    from plant_emulator.bench import theory
+
+    return theory
+
+
 def run_point(
     base: Scenario, spec: SweepSpec, design: Design, inertia_error: float, delay_s: float
 ) -> SweepPoint:
     """Simulate and predict one grid point (runs in a worker process)."""
     sc = _scenario(base, spec, inertia_error)
-    radius = float(np.max(np.abs(closed_loop_poles(sc, design, delay_s))))
+    radius = float(np.max(np.abs(_theory().closed_loop_poles(sc, design, delay_s))))
     predicted = None
     if radius < 1.0:
-        predicted = max(math.degrees(p.error_rad) for p in predict_sampled(sc, design, delay_s))
+        predicted = max(
+            math.degrees(p.error_rad) for p in _theory().predict_sampled(sc, design, delay_s)
+        )
     with np.errstate(all="ignore"):
         try:
             tr = simulate(sc, design, actuation_delay_s=delay_s, noise=spec.noise)
@@ -169,7 +178,7 @@ def _noise_row(base: Scenario, spec: SweepSpec, design: Design) -> dict[str, Any
         duration_s=spec.duration_s,
         steady_state_window_s=(spec.window_start_s, spec.duration_s),
     )
-    pred = noise_response(sc, design, delay, noise.angle_std_rad, noise.rate_std_rad_s)
+    pred = _theory().noise_response(sc, design, delay, noise.angle_std_rad, noise.rate_std_rad_s)
     clean = simulate(sc, design, actuation_delay_s=delay)
     noisy = simulate(sc, design, actuation_delay_s=delay, noise=noise)
     w = clean.t_s >= spec.window_start_s
@@ -181,7 +190,7 @@ def _noise_row(base: Scenario, spec: SweepSpec, design: Design) -> dict[str, Any
         "peak_ess_deg_noisy": round(math.degrees(float(np.max(np.abs(noisy.angle_rad[w])))), 6),
     }
     if design in UDE_DESIGNS:
-        est = [p.estimation_error_rad_s2 for p in predict_sampled(sc, design, delay)]
+        est = [p.estimation_error_rad_s2 for p in _theory().predict_sampled(sc, design, delay)]
         amp = sc.disturbance.acceleration_amplitude_rad_s2()
         row["estimation_residual_pct"] = round(
             100.0 * max(e / a for e, a in zip(est, amp, strict=True)), 4

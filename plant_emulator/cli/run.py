@@ -82,6 +82,7 @@ def run_report(result: RunResult, window_start_s: float) -> dict[str, Any]:
             },
             "faults": result.faults,
             "drives": result.drives,
+            "plausibility_margins": {k: round(v, 4) for k, v in result.margins.items()},
         }
     )
     return rep
@@ -144,6 +145,10 @@ def _print_report(args, result: RunResult, start: float) -> int:
         print(f"UDE |d_hat - d_ext| peak (rad/s^2): {rep['ude_estimation']['peak_error_rad_s2']}")
     print("\n".join(format_timing_us(rep["timing_us"])))
     print(f"frames: {rep['frames']}")
+    print(
+        "plausibility checks, largest measured/threshold (trips above 1): "
+        + ", ".join(f"{k} {v:.3f}" for k, v in rep["plausibility_margins"].items())
+    )
     if rep["faults"]:
         print(f"faults injected (frames affected): {rep['faults']}")
         print(f"drives: {rep['drives']}")

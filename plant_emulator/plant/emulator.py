@@ -157,6 +157,7 @@ class EmulatorStats:
     look_ahead_used: int = 0  # periods integrated before their SYNC (see _look_ahead)
     rejected_commands: int = 0  # TORQUE_CMD that failed E2E / range (COMMAND_REJECTED)
     duplicate_commands: int = 0  # exact repeats of the last TORQUE_CMD (no fault)
+    duplicate_syncs: int = 0  # copies of the current SYNC (a duplicate or another sender)
     double_commands: int = 0  # a second, different TORQUE_CMD for a cycle (DOUBLE_COMMAND)
     send_errors: int = 0  # bus.send raised
     encode_errors: int = 0  # a sample that could not become a frame (non-finite truth)
@@ -216,6 +217,8 @@ class EmulatorNode:
         self.rng = np.random.default_rng(config.noise_seed)
         self.silenced = False
         self._ctrl_status: ControllerStatus | None = None
+        self._identified = False  # IDENTITY frames sent yet
+        self._identity_cycle: int | None = None  # the cycle they were last sent in
         self._reported: dict[Axis, tuple] = {}
         p = config.period_s
         self.status_every = config.status_every or every_cycles("DRIVE_STATUS_PHI", p)
@@ -316,6 +319,8 @@ class EmulatorNode:
                 codec.wire_hash(),
             ):
                 self._latch_all(DriveFault.PROTOCOL_MISMATCH)
+            if self._identity_cycle != self.cycle:
+                self._identified = False  # a (new) controller announced itself: answer in kind
         return False
 
     def _record_rx(self, msg: can.Message) -> None:
@@ -419,6 +424,9 @@ class EmulatorNode:
             self._look_ahead(self.cycle)
 
     def _on_sync(self, k: int) -> bool:
+        if k == self.cycle:
+            self.stats.duplicate_syncs += 1  # a copy of this cycle's SYNC: answered once
+            return False
         if self.silenced or (
             self.config.silence_after_cycle is not None and k > self.config.silence_after_cycle
         ):
@@ -554,7 +562,11 @@ class EmulatorNode:
         t = k * self.config.period_s
         cfg = self.config
         self._sample_drives(self.now_s())
-        if k % self.identity_every == 0:
+        if k % self.identity_every == 0 or not self._identified:
+            # at its first answer (a drive may start after the controller), every 1 s, and
+            # after a controller announced itself (its IDENTITY at start)
+            self._identified = True
+            self._identity_cycle = k
             for axis in Axis:
                 node = codec.DRIVE_NODES[axis]
                 self._send(Identity(node, codec.protocol_version(), codec.wire_hash()), t)

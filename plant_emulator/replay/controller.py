@@ -163,7 +163,7 @@ class _DesignOverride(OperatorGate):
         super().__init__(key)
         self._design = design
 
-    def on_auth(self, data, sample, now_s, clock_ticks=0) -> OperatorEvent | AuthReject:
+    def on_auth(self, data, sample, now_s, clock_ticks=None) -> OperatorEvent | AuthReject:
         event = super().on_auth(data, sample, now_s, clock_ticks)
         return replace(event, design=self._design) if isinstance(event, OperatorEvent) else event
 

@@ -1,0 +1,681 @@
+"""Issue 8, the reaction table (/work/wt/notes/reactions.md, for the README): one test per
+row, on a lockstep virtual bus (tests/test_safety_found.Bench: controller, emulator and an
+authenticated bench operator), asserting what the controller does (state, bits, torque),
+what the drives do, what is on the bus, that the operator recovers (authenticated
+CLEAR_FAULTS and ARM over the bus), and the time to the safe state in cycles, derived from
+the configuration as the code computes it.
+
+Time to the safe state: counted from the first cycle k0 in which the fault acts (k0 is
+cycle 1) to the first cycle whose TORQUE_CMD is zero (or, for the drives' own reactions,
+the first cycle from which no drive applies torque). Defaults: T = 1 ms,
+max_hold_cycles 3, controlled_stop_s 0.5 s, operator_timeout_s 0.5 s, imu_timeout_s
+0.05 s, the drives' command_timeout_s 5 periods.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import can
+import pytest
+from test_safety_found import (
+    DEG,
+    HOLD,
+    K_FAULT,
+    TORQUE_ID,
+    Bench,
+    Cmd,
+    LateClock,
+    State,
+    add_offset,
+    drop_feedback,
+    drop_ids,
+    faults,
+    feedback_rate,
+    frozen_psi,
+    moving_vehicle,
+    on_axis,
+)
+
+from controller import codec
+from controller.codec import (
+    AxisFeedback,
+    ControllerFault,
+    ControllerWarning,
+    Decoded,
+    DriveFault,
+    Identity,
+    Rejection,
+    Sync,
+    TorqueCommand,
+    UdeTelemetry,
+    make_frame,
+)
+from controller.enums import Axis, Design, DriveState
+from controller.laws.design import make_law
+from controller.loop_config import LoopConfig
+from controller.model import ZERO3
+from controller.operator import OperatorSender
+from controller.secoc import FreshnessCounter, OperatorKey
+from plant_emulator.bench.operator import bench_key
+from plant_emulator.plant.emulator import EmulatorConfig
+
+T = 0.001
+F = ControllerFault
+W = ControllerWarning
+WRONG_KEY = OperatorKey.from_bytes(bytes(range(16)), source="test: not the bench key")
+
+
+def cycles(seconds: float) -> int:
+    return round(seconds / T)
+
+
+def safe_time(b: Bench, k0: int) -> int:
+    """Cycles from k0 (cycle 1) to the first zero TORQUE_CMD at or after k0."""
+    k = b.first(lambda r: r.torque_nm == ZERO3, k0)
+    assert k is not None, "torque never went to zero"
+    return k - k0 + 1
+
+
+def drives_off_time(b: Bench, k0: int) -> int:
+    """Cycles from k0 (cycle 1) to the first cycle no drive applies torque from."""
+    k = b.first(
+        lambda r: r.applied_nm == ZERO3 or all(d is not DriveState.ENABLED for d in r.drives), k0
+    )
+    assert k is not None
+    return k - k0 + 1
+
+
+def assert_fault_reaction(b: Bench, k0: int, bits: ControllerFault, time_cycles: int) -> int:
+    """FAULT with exactly `bits` latched at k0 + time - 1, torque 0 from there, CTRL_STATUS
+    saying so in that cycle; returns that cycle."""
+    k = k0 + time_cycles - 1
+    assert b.first_fault(k0) == k, (b.first_fault(k0), k)
+    assert all(b.row(j).state is State.ACTIVE for j in range(k0, k))
+    r = b.row(k)
+    assert r.state is State.FAULT and r.faults == bits and r.torque_nm == ZERO3
+    assert safe_time(b, k0) == time_cycles
+    status = b.first_status_with(bits, k0)
+    assert status is not None and status.cycle_count == k and status.state is State.FAULT
+    assert status.fault_bits == int(bits)
+    return k
+
+
+def assert_recovered(b: Bench, k_clear: int, gap: int = 10) -> None:
+    """The operator's CLEAR_FAULTS at the end of k_clear and ARM gap cycles later (both
+    authenticated frames on the bus): READY, then ACTIVE with no fault."""
+    assert b.row(k_clear + 1).state is State.READY and b.row(k_clear + 1).faults == F(0)
+    assert b.row(k_clear + gap + 1).state is State.ACTIVE
+    assert all(r.faults == F(0) for r in b.rows[k_clear + 1 :])
+    assert b.rows[-1].state is State.ACTIVE
+
+
+# --------------------------------------------------------------------------- feedback
+
+
+def test_reaction_feedback_lost(paper):
+    """All AXIS_FB lost from k0: held max_hold_cycles, then FEEDBACK_TIMEOUT, torque off
+    (no stop: nothing to stop with). Time max_hold_cycles + 1."""
+    b = Bench(paper, rx=drop_feedback(K_FAULT, K_FAULT + 20))
+    b.recover(K_FAULT + 30)
+    b.run(K_FAULT + 60)
+    k = assert_fault_reaction(b, K_FAULT, F.FEEDBACK_TIMEOUT, HOLD + 1)
+    assert b.node.stats.held_cycles == HOLD
+    assert dict(b.status_warnings())[K_FAULT] & W.SAMPLE_HELD
+    assert all(d is DriveState.ENABLED for d in b.row(k).drives)  # drives: zero commands
+    assert b.row(k + 1).applied_nm == ZERO3
+    assert_recovered(b, K_FAULT + 30)
+
+
+def test_reaction_feedback_corrupted(paper):
+    """AXIS_FB_PSI fails its CRC from k0 (a byte flipped on the wire): each frame rejected
+    (FEEDBACK_REJECTED) and held, then FEEDBACK_TIMEOUT. Time max_hold_cycles + 1."""
+    b = Bench(
+        paper,
+        faults=faults(
+            f"corrupt,target=AXIS_FB_PSI,start_s={K_FAULT * T},duration_s=0.02,byte=3,xor=16"
+        ),
+    )
+    b.recover(K_FAULT + 30)
+    b.run(K_FAULT + 60)
+    assert_fault_reaction(b, K_FAULT, F.FEEDBACK_TIMEOUT, HOLD + 1)
+    assert b.node.stats.rejected["AXIS_FB_PSI:CRC"] == 20
+    assert dict(b.status_warnings())[K_FAULT] & W.FEEDBACK_REJECTED
+    assert_recovered(b, K_FAULT + 30)
+
+
+def test_reaction_feedback_implausible(paper):
+    """psi reads +0.5 rad from k0 on, CRC valid (a jumped encoder): every sample fails
+    the angle-step check against the last accepted one, held, then FEEDBACK_IMPLAUSIBLE.
+    Time max_hold_cycles + 1."""
+    b = Bench(paper, rx=on_axis(Axis.PSI, K_FAULT, K_FAULT + 20, add_offset(0.5)))
+    b.recover(K_FAULT + 30)
+    b.run(K_FAULT + 60)
+    assert_fault_reaction(b, K_FAULT, F.FEEDBACK_IMPLAUSIBLE, HOLD + 1)
+    assert b.node.counts["implausible_samples"] == 20  # every one of them
+    assert_recovered(b, K_FAULT + 30)
+
+
+def test_reaction_feedback_frozen(paper):
+    """psi's angle and rate repeat bit for bit from k0 (fresh counters, CRC valid): the
+    frozen sample's rate r says the angle must have moved 4 LSB after n cycles,
+    n = max(3, first n with |r| n T > 4 LSB); FEEDBACK_FROZEN, torque off. Time n from
+    the first repeated sample (frozen_cycles if |r| is 0 and every torque of the run
+    exceeded frozen_torque_nm; never otherwise: see the xfail in test_safety_found)."""
+    b = Bench(paper, rx=on_axis(Axis.PSI, K_FAULT, K_FAULT + 40, frozen_psi()))
+    b.recover(K_FAULT + 50)
+    b.run(K_FAULT + 80)
+    rate = feedback_rate(b, K_FAULT)
+    n = 3
+    while not abs(rate) * n * T > 4 * b.supervision.angle_lsb_rad:
+        n += 1
+    # sample K_FAULT is the encoder's last true reading, K_FAULT + 1 the first repeat
+    assert_fault_reaction(b, K_FAULT + 1, F.FEEDBACK_FROZEN, n)
+    assert_recovered(b, K_FAULT + 50)
+
+
+@pytest.mark.parametrize("kind", ["replay", "stale"])
+def test_reaction_feedback_stale_or_replayed(paper, kind):
+    """AXIS_FB_PSI replaced by its frame of 256 cycles before (replay: the 8-bit
+    SyncCounter and 4-bit alive counter match, the cycle freshness does not: CRC) or by
+    the last frame before the fault (stale: a repeated alive counter): rejected, held,
+    FEEDBACK_TIMEOUT. Time max_hold_cycles + 1."""
+    b = Bench(
+        paper, faults=faults(f"{kind},target=AXIS_FB_PSI,start_s={K_FAULT * T},duration_s=0.02")
+    )
+    b.recover(K_FAULT + 30)
+    b.run(K_FAULT + 60)
+    assert_fault_reaction(b, K_FAULT, F.FEEDBACK_TIMEOUT, HOLD + 1)
+    check = "CRC" if kind == "replay" else "COUNTER_REPEATED"
+    assert b.node.stats.rejected[f"AXIS_FB_PSI:{check}"] == 20
+    assert_recovered(b, K_FAULT + 30)
+
+
+def test_reaction_travel_limit(paper):
+    """psi at 80 deg moving at 3 rad/s toward its 85 deg travel limit (armed, braking):
+    TRAVEL_LIMIT in the cycle of the first sample beyond it, torque off (a plausibility
+    check: no controlled stop). Time 1 (from that sample). Recovery once the axis is back
+    inside its travel (here: put back by hand) and the operator clears and arms."""
+    sc = replace(paper, initial_angle_rad=(0.0, 80 * DEG, 0.0), initial_rate_rad_s=(0.0, 3.0, 0.0))
+    b = Bench(sc, setpoint_rad=(0.0, 1.2, 0.0))
+    from plant_emulator.plant.dynamics import PlantState
+
+    b.schedule(200, lambda b: b.emu.set_plant_state(PlantState((0.0, 1.2, 0.0), ZERO3)))
+    b.recover(250)
+    b.run(300)
+    limit = b.supervision.travel_limit_rad[Axis.PSI]
+    k0 = b.first(lambda r: abs(r.measured_rad[Axis.PSI]) > limit)
+    assert abs(b.row(k0 - 1).measured_rad[Axis.PSI]) <= limit
+    assert b.first_fault(0) == k0 and b.row(k0).faults == F.TRAVEL_LIMIT
+    assert safe_time(b, k0) == 1
+    assert b.first_status_with(F.TRAVEL_LIMIT).cycle_count == k0
+    assert_recovered(b, 250)
+
+
+def test_reaction_following_error(paper):
+    """FL, vehicle preset, psi's drive delivers only 3 kN.m (a blocked or weak axis,
+    OVER_TORQUE at the drive) and the setpoint ramps to 30 deg: FOLLOWING_ERROR in the
+    first cycle with |effective setpoint - angle| > following_error_rad, torque off.
+    Time 1 (from that cycle). Recovery: the drive repaired, clear and arm."""
+    weak = EmulatorConfig(torque_limit_nm=(60000.0, 3000.0, 60000.0))
+    b = Bench(paper, design=Design.FL, supervision="vehicle", emulator=weak)
+    b.schedule(K_FAULT - 1, lambda b: b.send(Cmd.HEARTBEAT, setpoint=(0.0, 30 * DEG, 0.0)))
+
+    def repair(b):
+        b.emu.config = replace(b.emu.config, torque_limit_nm=(60000.0,) * 3)
+        b.send(Cmd.HEARTBEAT, setpoint=ZERO3)
+
+    b.schedule(K_FAULT + 900, repair)
+    b.recover(K_FAULT + 910)
+    b.run(K_FAULT + 1000)
+    limit = b.supervision.following_error_rad
+    k0 = b.first(
+        lambda r: (
+            r.setpoint_eff_rad is not None
+            and r.state is not State.READY
+            and abs(r.setpoint_eff_rad[1] - r.measured_rad[1]) > limit
+        ),
+        K_FAULT,
+    )
+    assert b.first_fault(K_FAULT) == k0 and b.row(k0).faults == F.FOLLOWING_ERROR
+    assert safe_time(b, k0) == 1
+    assert any(s.fault_bits & DriveFault.OVER_TORQUE for s in b.drive_statuses(Axis.PSI))
+    assert_recovered(b, K_FAULT + 910)
+
+
+def test_reaction_estimator_unhealthy(paper):
+    """The UDE is configured with inertias 1/20 of the real ones (a model or
+    configuration error): during the armed response its estimate exceeds
+    estimator_limit_rad_s2 (what actuator and disturbance together explain):
+    ESTIMATOR_UNHEALTHY, torque off. Time 1 (the estimate of that cycle). (No bus fault
+    reaches this bit first: an acceleration that large is FEEDBACK_IMPLAUSIBLE, and a
+    stuck encoder saturates the anti-windup estimate at -b T_lim, below the limit.)"""
+    b = Bench(paper)
+    b.node.laws = dict(b.node.laws)
+    wrong = make_law(Design.UDE, paper.nominal.scaled(0.05, 1.0), paper.control)
+    b.node.laws[Design.UDE] = wrong
+    b.node.law_state = wrong.initial_state()
+    b.schedule(
+        100,
+        lambda b: b.node.laws.__setitem__(
+            Design.UDE, make_law(Design.UDE, paper.nominal, paper.control)
+        ),
+    )
+    b.recover(110)
+    b.run(150)
+    k = b.first_fault(0)
+    assert k is not None and b.row(k).faults == F.ESTIMATOR_UNHEALTHY
+    limit = b.supervision.estimator_limit_rad_s2
+    assert all(abs(d) <= lim for d, lim in zip(b.row(k - 1).d_hat, limit, strict=True))
+    assert b.node.supervisor.margins["estimator"] > 1.0
+    assert b.row(k).torque_nm == ZERO3 and b.row(k).state is State.FAULT
+    assert b.first_status_with(F.ESTIMATOR_UNHEALTHY).cycle_count == k
+    assert_recovered(b, 110)
+
+
+class _NanFeedback:
+    """The controller's decoder, except that AXIS_FB_PSI of cycle k0 decodes with a NaN
+    rate (the wire cannot carry one: this is a corrupted value inside the node)."""
+
+    def __init__(self, inner, bench: Bench, k0: int) -> None:
+        object.__setattr__(self, "inner", inner)
+        object.__setattr__(self, "bench", bench)
+        object.__setattr__(self, "k0", k0)
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def __setattr__(self, name, value):
+        setattr(self.inner, name, value)
+
+    def decode(self, msg):
+        r = self.inner.decode(msg)
+        if (
+            not isinstance(r, Rejection)
+            and isinstance(r.sample, AxisFeedback)
+            and r.sample.axis is Axis.PSI
+            and self.bench.k == self.k0
+        ):
+            return Decoded(replace(r.sample, rate_rad_s=math.nan), r.timestamp_s, r.counter_gap)
+        return r
+
+
+def test_reaction_nonfinite_input(paper):
+    """A NaN in a measurement (or in a law's output): NONFINITE_INPUT in that cycle,
+    torque off. Time 1."""
+    b = Bench(paper)
+    b.node.decoder = _NanFeedback(b.node.decoder, b, K_FAULT)
+    b.recover(K_FAULT + 10)
+    b.run(K_FAULT + 40)
+    assert_fault_reaction(b, K_FAULT, F.NONFINITE_INPUT, 1)
+    assert_recovered(b, K_FAULT + 10)
+
+
+# --------------------------------------------------------------------------- actuation
+
+
+@pytest.mark.parametrize(
+    "kind, drive_state, drive_bits",
+    [
+        ("drive_disable", DriveState.DISABLED, DriveFault(0)),
+        ("encoder_fail", DriveState.FAULT, DriveFault.ENCODER),
+    ],
+)
+def test_reaction_drive_disabled_or_faulted(paper, kind, drive_state, drive_bits):
+    """psi's drive loses its enable input, or faults (its encoder fails): the drive takes
+    its torque off at once; its AXIS_FB (DriveEnabled 0 / DriveFault 1) answering that
+    SYNC makes the controller latch DRIVE_FAULT, torque off, estimator reset. Time 1.
+    The drive's latched bits clear when the controller leaves FAULT."""
+    b = Bench(paper, faults=faults(f"{kind},target=psi,start_s={K_FAULT * T},duration_s=0.02"))
+    b.recover(K_FAULT + 30)
+    b.run(K_FAULT + 60)
+    assert_fault_reaction(b, K_FAULT, F.DRIVE_FAULT, 1)
+    assert b.row(K_FAULT).drives[Axis.PSI] is drive_state
+    st = [s for s in b.drive_statuses(Axis.PSI) if s.state is drive_state]
+    assert st and st[0].fault_bits == drive_bits and st[0].applied_torque_nm == 0.0
+    assert_recovered(b, K_FAULT + 30)
+
+
+def test_reaction_drive_watchdog_commands_lost(paper):
+    """TORQUE_CMD no longer reaches the drives from k0 (the controller alive): the
+    drives remove torque command_timeout_s after the last command they had (k0 - 1):
+    time command_timeout_s / T from k0; the controller sees DriveFault and latches
+    DRIVE_FAULT one cycle later."""
+    b = Bench(paper, tx=drop_ids({TORQUE_ID}, K_FAULT, K_FAULT + 20))
+    b.recover(K_FAULT + 30)
+    b.run(K_FAULT + 60)
+    timeout = cycles(b.emu.config.command_timeout_s)
+    k_trip = K_FAULT - 1 + timeout
+    assert b.first(lambda r: all(d is DriveState.FAULT for d in r.drives), K_FAULT) == k_trip
+    assert b.row(k_trip + 1).applied_nm == ZERO3
+    assert b.first_fault(K_FAULT) == k_trip + 1 and b.row(k_trip + 1).faults == F.DRIVE_FAULT
+    assert all(b.drive_statuses(a)[-2].fault_bits == DriveFault.WATCHDOG for a in Axis)
+    assert_recovered(b, K_FAULT + 30)
+
+
+def test_reaction_drive_watchdog_controller_lost(paper):
+    """The controller process dies after cycle k0 - 1 (test_safety_found has the 0.1 ms
+    timing): in lockstep the bench clock runs on; the drives take the torque off
+    command_timeout_s after the last command, WATCHDOG, DRIVE_STATUS at once. Recovery:
+    a restarted controller (INIT, a new authenticated ARM: decisions.md)."""
+    b = Bench(paper)
+    try:
+        b.node.run(K_FAULT)
+        b.emu.poll()
+        timeout = cycles(b.emu.config.command_timeout_s)
+        for k in range(K_FAULT, K_FAULT + timeout + 1):
+            b.emu.advance_time(k * T)
+            on = any(d.applies_torque for d in b.emu.drives.values())
+            assert on is (k < K_FAULT - 1 + timeout), k
+        assert all(d.faults == DriveFault.WATCHDOG for d in b.emu.drives.values())
+    finally:
+        b.close()
+
+
+# --------------------------------------------------------------------------- timing
+
+
+def test_reaction_overrun(paper):
+    """The controller stalls 4.5 periods (more than max_hold_cycles): OVERRUN latched in
+    the first cycle that runs after it, torque off. The drives held the torque meanwhile
+    until their watchdog (5 ms here, so they trip too). Time: stall + 1 cycle."""
+    b = Bench(paper, clock=LateClock({K_FAULT: HOLD + 1.5}))
+    b.recover(K_FAULT + 30)
+    b.run(K_FAULT + 60)
+    k = K_FAULT + HOLD + 1
+    assert b.first_fault(K_FAULT) == k
+    assert b.row(k).faults & F.OVERRUN and b.row(k).torque_nm == ZERO3
+    s = b.first_status_with(F.OVERRUN)
+    assert s.cycle_count == k and s.warning_bits & W.DEADLINE_MISSED
+    assert_recovered(b, K_FAULT + 30)
+
+
+def test_reaction_imu_lost(paper):
+    """VEHICLE_RATES stop: imu_timeout_s after the last one the laws use zero vehicle
+    rates (a still vehicle) and CTRL_STATUS says IMU_TIMEOUT while it lasts; a warning,
+    the loop stays ACTIVE; back when the IMU is. Time to the fallback imu_timeout_s / T
+    (+1 on the 1 ms grid) after the last frame."""
+    b = Bench(
+        moving_vehicle(paper), faults=faults(f"imu_stop,start_s={K_FAULT * T},duration_s=0.1")
+    )
+    b.run(K_FAULT + 250)
+    k_last = K_FAULT - codec.every_cycles("VEHICLE_RATES", T)
+    k_lost = b.first(lambda r: r.vehicle_rate == ZERO3, K_FAULT)
+    assert k_lost - k_last in (
+        cycles(b.supervision.imu_timeout_s),
+        cycles(b.supervision.imu_timeout_s) + 1,
+    )
+    assert dict(b.status_warnings())[K_FAULT + 100] & W.IMU_TIMEOUT
+    assert not dict(b.status_warnings())[K_FAULT + 200] & W.IMU_TIMEOUT
+    assert all(r.state is State.ACTIVE and r.faults == F(0) for r in b.rows)
+
+
+# --------------------------------------------------------------------------- operator
+
+
+def test_reaction_operator_lost(paper):
+    """The operator's heartbeat stops: operator_timeout_s after the last verified frame
+    the loop disarms through a controlled stop (the measured angles held with the good
+    feedback, controlled_stop_s), then READY, torque off; OPERATOR_LOST (a warning).
+    Time operator_timeout_s/T + controlled_stop_s/T (+1 on the 1 ms grid). Recovery: the
+    operator's ARM (no fault to clear)."""
+    b = Bench(paper)
+    b.schedule(K_FAULT - 1, lambda b: setattr(b, "heartbeat", False))  # the last one at 599
+    stop = cycles(b.supervision.controlled_stop_s)
+    timeout = cycles(b.supervision.operator_timeout_s)
+    k_ready_max = K_FAULT + timeout + 1 + stop
+    b.schedule(k_ready_max + 10, lambda b: (setattr(b, "heartbeat", True), b.send(Cmd.ARM)))
+    b.run(k_ready_max + 30)
+    k_ready = b.first(lambda r: r.state is State.READY, K_FAULT)
+    assert k_ready - K_FAULT in (timeout + stop, timeout + stop + 1)
+    # the stop holds, its torque limit ramping down to zero at its last cycle
+    assert all(b.row(k).torque_nm != ZERO3 for k in range(K_FAULT, k_ready - 1))
+    assert safe_time(b, K_FAULT) == k_ready - K_FAULT  # the ramp ends at zero in the last stop cycle
+    assert b.node.counts["operator_lost"] == 1 and all(r.faults == F(0) for r in b.rows)
+    k_stop = k_ready - stop
+    seen = b.first_status_with(W.OPERATOR_LOST)  # in the next periodic CTRL_STATUS
+    assert seen is not None and k_stop <= seen.cycle_count <= k_stop + b.node.status_every
+    assert b.rows[-1].state is State.ACTIVE
+
+
+@pytest.mark.parametrize("forgery", ["wrong_key", "replayed"])
+def test_reaction_forged_operator_frame(paper, forgery):
+    """A DISARM signed with another key (fresh freshness: BAD_MAC), or a genuine ARM
+    frame pair replayed (STALE): rejected before it acts, AUTH_REJECTED warning, counted;
+    nothing changes. Time: never acted on (0)."""
+    b = Bench(paper)
+    recorded = []
+    if forgery == "wrong_key":
+        forger = OperatorSender(WRONG_KEY, FreshnessCounter(start=10**6))
+
+        def attack(b):
+            for m in forger.frames(Cmd.DISARM, Design.UDE, ZERO3):
+                b.op_bus.send(m)
+    else:
+        genuine = OperatorSender(bench_key(), FreshnessCounter(start=0))
+        recorded.extend(genuine.frames(Cmd.DISARM, Design.UDE, ZERO3))
+        b.sender = OperatorSender(bench_key(), FreshnessCounter(start=100))
+
+        def attack(b):
+            for m in recorded:
+                b.op_bus.send(m)
+
+    b.schedule(K_FAULT - 1, attack)
+    b.run(K_FAULT + 101)
+    assert all(r.state is State.ACTIVE and r.faults == F(0) for r in b.rows)
+    assert b.node.counts["auth_rejected"] == 1
+    assert dict(b.status_warnings())[K_FAULT] & W.AUTH_REJECTED
+    if forgery == "wrong_key":
+        assert b.node.stats.rejected == {"OPERATOR_AUTH:BAD_MAC": 1}
+    else:  # the replayed setpoint frame fails its E2E counter as well
+        assert b.node.stats.rejected == {
+            "OPERATOR_AUTH:STALE": 1,
+            "OPERATOR_SETPOINT:COUNTER_REPEATED": 1,
+        }
+
+
+# --------------------------------------------------------------------------- intrusion
+
+
+def test_reaction_intrusion_foreign_torque_command(paper):
+    """A second sender's TORQUE_CMD for the current cycle (valid CRC and freshness): the
+    drives see two commands for one cycle (DOUBLE_COMMAND) and take their torque off at
+    once; the controller sees a frame with its own ID it did not send (INTRUSION) and the
+    drives' fault (DRIVE_FAULT): FAULT. Drives: time 1; controller: 2."""
+    b = Bench(paper)
+    b.schedule(
+        K_FAULT,
+        lambda b: b.op_bus.send(
+            make_frame(TorqueCommand(cycle=b.k, torque_nm=(0.0, 30000.0, 0.0)), 0).message
+        ),
+    )
+    b.recover(K_FAULT + 30)
+    b.run(K_FAULT + 60)
+    k = K_FAULT + 1
+    assert all(d is DriveState.FAULT for d in b.row(k).drives) and b.row(k).applied_nm == ZERO3
+    assert b.emu.stats.double_commands == 1
+    assert b.first_fault(K_FAULT) == k
+    assert b.row(k).faults == F.INTRUSION | F.DRIVE_FAULT and b.row(k).torque_nm == ZERO3
+    assert any(
+        s.state is DriveState.FAULT and s.fault_bits == DriveFault.DOUBLE_COMMAND
+        for s in b.drive_statuses(Axis.PSI)
+    )
+    assert b.node.counts["intrusions"] == 1
+    assert_recovered(b, K_FAULT + 30)
+
+
+def test_reaction_intrusion_foreign_frame_controlled_stop(paper):
+    """A frame with one of the controller's IDs that the drives do not act on (here
+    UDE_TELEMETRY): INTRUSION; the feedback is good, the commands may be compromised: a
+    controlled stop (hold the measured angles, controlled_stop_s), then FAULT, torque off.
+    Time controlled_stop_s / T + 1."""
+    b = Bench(paper)
+    b.schedule(
+        K_FAULT - 1, lambda b: b.op_bus.send(make_frame(UdeTelemetry((1.0, 2.0, 3.0)), 0).message)
+    )
+    stop = cycles(b.supervision.controlled_stop_s)
+    b.recover(K_FAULT + stop + 10)
+    b.run(K_FAULT + stop + 40)
+    assert b.first_fault(K_FAULT) == K_FAULT and b.row(K_FAULT).faults == F.INTRUSION
+    assert b.row(K_FAULT).state is State.ACTIVE  # stopping
+    k_off = b.first(lambda r: r.state is State.FAULT, K_FAULT)
+    assert k_off == K_FAULT + stop and b.row(k_off).torque_nm == ZERO3
+    assert all(b.row(k).torque_nm != ZERO3 for k in range(K_FAULT, k_off - 1))
+    assert safe_time(b, K_FAULT) == stop  # the ramp reaches zero at the stop's last cycle
+    assert max(max(abs(a) for a in b.row(k).truth_rad) for k in range(K_FAULT, k_off)) < 0.2 * DEG
+    assert_recovered(b, K_FAULT + stop + 10)
+
+
+def test_reaction_intrusion_foreign_sync(paper):
+    """A second sender's SYNC 7 cycles ahead: INTRUSION. The drives follow it: their
+    (SYNC-driven, lockstep) clock jumps past their command timeout, WATCHDOG, torque off
+    at once; the genuine commands then fail their freshness (COMMAND_REJECTED), so does
+    the drives' feedback at the controller. The controller latches INTRUSION and
+    DRIVE_FAULT in the same cycle, then FEEDBACK_TIMEOUT. Time 1 (both)."""
+    b = Bench(paper)
+    b.schedule(K_FAULT - 1, lambda b: b.op_bus.send(make_frame(Sync((b.k + 7) % 256), 0).message))
+    b.recover(K_FAULT + 40)
+    b.run(K_FAULT + 80)
+    assert b.first_fault(K_FAULT) == K_FAULT
+    assert b.row(K_FAULT).faults & F.INTRUSION and b.row(K_FAULT).torque_nm == ZERO3
+    assert b.row(K_FAULT).state is State.FAULT
+    assert safe_time(b, K_FAULT) == 1
+    assert all(d is DriveState.FAULT for d in b.row(K_FAULT).drives)
+    assert b.row(K_FAULT).applied_nm == ZERO3
+    assert b.node.counts["intrusions"] >= 1
+    assert_recovered(b, K_FAULT + 40)
+
+
+@pytest.mark.parametrize("node", ["DRV_PSI", "CTRL"])
+def test_reaction_protocol_mismatch(paper, node):
+    """An IDENTITY with another wire hash while ACTIVE. From a drive's ID: the controller
+    latches PROTOCOL_MISMATCH, controlled stop, FAULT (time controlled_stop_s/T + 1).
+    With the controller's own ID: the drives latch PROTOCOL_MISMATCH and take the torque
+    off at once; the controller sees INTRUSION and DRIVE_FAULT (time 1 at the drives)."""
+    b = Bench(paper)
+    ident = Identity(node, codec.protocol_version(), codec.wire_hash() ^ 1)
+    b.schedule(K_FAULT - 1, lambda b: b.op_bus.send(make_frame(ident, 7).message))
+    stop = cycles(b.supervision.controlled_stop_s)
+    k_clear = K_FAULT + stop + 10 if node == "DRV_PSI" else K_FAULT + 30
+    b.recover(k_clear)
+    b.run(k_clear + 30)
+    if node == "DRV_PSI":
+        assert b.row(K_FAULT).faults == F.PROTOCOL_MISMATCH
+        assert b.first(lambda r: r.state is State.FAULT, K_FAULT) == K_FAULT + stop
+        assert safe_time(b, K_FAULT) == stop  # the stop's torque ramp ends at zero
+    else:
+        assert all(d is DriveState.FAULT for d in b.row(K_FAULT).drives)
+        assert b.row(K_FAULT + 1).applied_nm == ZERO3
+        assert b.row(K_FAULT).faults == F.INTRUSION | F.DRIVE_FAULT
+        assert any(
+            s.state is DriveState.FAULT and s.fault_bits == DriveFault.PROTOCOL_MISMATCH
+            for s in b.drive_statuses(Axis.PSI)
+        )
+    assert_recovered(b, k_clear)
+
+
+def test_protocol_mismatch_refuses_to_arm_while_it_lasts(paper):
+    """decisions/brief: a node that sees another version/hash refuses to arm."""
+    wrong = make_frame(Identity("DRV_PSI", codec.protocol_version(), codec.wire_hash() ^ 1), 7)
+
+    def rewrite(bench, k, msg):
+        if msg.arbitration_id == codec.frame_id(codec.IDENTITY_DRV_PSI):
+            return [wrong.message]
+        return [msg]
+
+    b = Bench(paper, rx=rewrite)
+    b.recover(200)
+    b.run(300)
+    assert b.row(0).faults == F.PROTOCOL_MISMATCH
+    assert all(r.state is not State.ACTIVE for r in b.rows)
+
+
+# --------------------------------------------------------------------------- bus errors
+
+
+def test_reaction_send_error_transient(paper):
+    """Every send of cycle k0 raises (ENOBUFS): counted (send_errors, CTRL_COUNTERS); the
+    lost SYNC means no feedback that cycle (held), the lost TORQUE_CMD that the drives
+    hold the last torque one period. No fault. Time: none needed."""
+
+    def tx(bench, k, msg):
+        if k == K_FAULT:
+            raise can.CanOperationError("No buffer space available (test)", error_code=105)
+        return [msg]
+
+    b = Bench(paper, tx=tx)
+    b.run(1001)  # CTRL_COUNTERS group 4 (send_errors) goes out at k = 1000
+    assert b.node.counts["send_errors"] == b.node.stats.send_errors >= 2
+    assert b.counters()["send_errors"] == b.node.counts["send_errors"]
+    assert b.node.stats.held_cycles == 1
+    assert all(r.state is State.ACTIVE and r.faults == F(0) for r in b.rows)
+
+
+def test_reaction_send_error_persistent(paper):
+    """TORQUE_CMD sends fail from k0 on: as commands lost (the drives' watchdog, time
+    command_timeout_s / T; the controller's DRIVE_FAULT one cycle later)."""
+
+    def tx(bench, k, msg):
+        if msg.arbitration_id == TORQUE_ID and K_FAULT <= k < K_FAULT + 20:
+            raise can.CanOperationError("No buffer space available (test)", error_code=105)
+        return [msg]
+
+    b = Bench(paper, tx=tx)
+    b.recover(K_FAULT + 30)
+    b.run(K_FAULT + 60)
+    timeout = cycles(b.emu.config.command_timeout_s)
+    assert b.first_fault(K_FAULT) == K_FAULT + timeout
+    assert b.row(K_FAULT + timeout).faults == F.DRIVE_FAULT
+    assert drives_off_time(b, K_FAULT) == timeout
+    assert b.node.counts["send_errors"] == 20
+    assert_recovered(b, K_FAULT + 30)
+
+
+def test_reaction_receive_errors(paper):
+    """The bus raises on every receive for 10 cycles (a driver error, an error-frame
+    flood): counted (recv_errors); the cycle waits on to its deadline, the feedback is
+    missing: held, FEEDBACK_TIMEOUT. Time max_hold_cycles + 1."""
+
+    def rx(bench, k, msg):
+        if K_FAULT <= k < K_FAULT + 10:
+            raise can.CanOperationError("receive error (test)")
+        return [msg]
+
+    b = Bench(paper, rx=rx, loop=LoopConfig(lockstep_wait_s=0.005))
+    b.recover(K_FAULT + 20)
+    b.run(K_FAULT + 50)
+    assert_fault_reaction(b, K_FAULT, F.FEEDBACK_TIMEOUT, HOLD + 1)
+    assert b.node.counts["recv_errors"] > 0
+    assert_recovered(b, K_FAULT + 20)
+
+
+# --------------------------------------------------------------------------- internal
+
+
+class _FailingLaw:
+    """The UDE law, raising in cycle k0 (a bug in a law)."""
+
+    def __init__(self, law, bench: Bench, k0: int) -> None:
+        self.law, self.bench, self.k0 = law, bench, k0
+
+    def __getattr__(self, name):
+        return getattr(self.law, name)
+
+    def step(self, state, meas, period_s):
+        if self.bench.k == self.k0:
+            raise RuntimeError("a bug in the law (test)")
+        return self.law.step(state, meas, period_s)
+
+
+def test_reaction_internal_error(paper):
+    """An exception inside the cycle (here in the law): INTERNAL_ERROR, FAULT, and this
+    cycle's TORQUE_CMD is zero. Time 1."""
+    b = Bench(paper)
+    b.node.laws = dict(b.node.laws)
+    b.node.laws[Design.UDE] = _FailingLaw(b.node.laws[Design.UDE], b, K_FAULT)
+    b.recover(K_FAULT + 10)
+    b.run(K_FAULT + 40)
+    assert_fault_reaction(b, K_FAULT, F.INTERNAL_ERROR, 1)
+    assert b.torque_frames()[K_FAULT].torque_nm == ZERO3
+    assert_recovered(b, K_FAULT + 10)
