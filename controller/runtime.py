@@ -41,6 +41,7 @@ from controller.codec import (
     ControllerStatus,
     ControllerWarning,
     Decoder,
+    DriveFault,
     DriveStatus,
     Encoder,
     Identity,
@@ -328,6 +329,11 @@ class ControllerNode:
         elif isinstance(sample, DriveStatus):
             if sample.state is not DriveState.ENABLED:
                 self._drive_bad(sample.axis, faulted=sample.state is DriveState.FAULT)
+            elif sample.fault_bits & DriveFault.OVER_TORQUE and self.state is LifecycleState.ACTIVE:
+                # the drive clamps what we command: the torque the UDE integrates is not
+                # the torque applied (AppliedTorque); stop before the estimate winds up
+                self.counts["drive_fault_events"] += 1
+                self._fault(ControllerFault.DRIVE_FAULT)
         elif isinstance(sample, Identity):
             self.identities[codec.IDENTITY[sample.node]] = (
                 sample.protocol_version,

@@ -431,7 +431,7 @@ def test_reaction_operator_lost(paper):
     assert k_ready - K_FAULT in (timeout + stop, timeout + stop + 1)
     # the stop holds, its torque limit ramping down to zero at its last cycle
     assert all(b.row(k).torque_nm != ZERO3 for k in range(K_FAULT, k_ready - 1))
-    assert safe_time(b, K_FAULT) == k_ready - K_FAULT  # the ramp ends at zero in the last stop cycle
+    assert safe_time(b, K_FAULT) == k_ready - K_FAULT  # ramped to zero
     assert b.node.counts["operator_lost"] == 1 and all(r.faults == F(0) for r in b.rows)
     k_stop = k_ready - stop
     seen = b.first_status_with(W.OPERATOR_LOST)  # in the next periodic CTRL_STATUS

@@ -564,14 +564,6 @@ def test_controller_limit_above_the_wire_range_is_a_config_error(paper):
         bus.shutdown()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="DRIVE_STATUS FaultBits (OVER_TORQUE) and AppliedTorque are decoded and never used "
-    "(runtime._handle looks at DriveStatus.state only): a psi drive that applies 20 kN.m "
-    "of a 60 kN.m command stays ENABLED with OVER_TORQUE latched, no fault bit, and the UDE "
-    "absorbs the 40 kN.m never applied: |d_hat psi| 14.5 rad/s^2 (3.1 with a 60 kN.m "
-    "drive). Fix in runtime._handle (DriveStatus) / the UDE's integrand",
-)
 def test_torque_the_drive_does_not_apply_is_not_integrated(paper):
     b = Bench(paper, emulator=EmulatorConfig(torque_limit_nm=(60000.0, 20000.0, 60000.0)))
     b.schedule(K_FAULT - 1, lambda b: b.send(Cmd.HEARTBEAT, setpoint=(0.0, 10 * DEG, 0.0)))
