@@ -221,3 +221,38 @@ def test_specialized_function_runs():
 
     g = specialize_zero(f, ("w",))
     assert g(3.0, None) == (3.0, 0.0) == f(3.0, (0.0, 0.0))
+
+
+def test_joint_acceleration_now_is_the_plain_derivative(paper):
+    from plant_emulator.plant.dynamics import derivative, joint_accel_now
+
+    for vehicle in (paper.vehicle, MOVING):
+        exo = Exogenous(paper.disturbance, vehicle)
+        state = PlantState((0.02, -0.01, 0.03), (0.4, 0.2, -0.3))
+        got = joint_accel_now(paper.plant, exo, state, 0.37, (500.0, -300.0, 100.0))
+        plain = derivative(paper.plant, exo, 0.37, state.angle_rad + state.rate_rad_s,
+                           (500.0, -300.0, 100.0))
+        assert _bits(got) == _bits(plain[3:])
+
+
+def test_fused_still_acceleration_is_mass_bias_and_solve_bit_for_bit(paper):
+    """The one fused function against the three generated/hand functions it was written
+    from, called as joint_acceleration calls them; and it is really folded."""
+    from controller.model import solve3
+    from plant_emulator.plant import dynamics
+
+    accel = dynamics._still_acceleration(paper.plant)
+    inertia, (d0, d1, d2) = paper.plant.inertia, paper.plant.friction_nms_rad
+    rng = random.Random(5)
+    for _ in range(3000):
+        q = tuple(rng.uniform(-3.2, 3.2) for _ in range(3))
+        qd = tuple(rng.uniform(-20.0, 20.0) for _ in range(3))
+        t = tuple(rng.uniform(-60000.0, 60000.0) for _ in range(3))
+        a = tuple(rng.uniform(-3.0, 3.0) for _ in range(3))
+        h = bias_vector_still(q, qd, None, None, inertia)
+        x = solve3(gen.mass_matrix(q, inertia),
+                   (t[0] - d0 * qd[0] - h[0], t[1] - d1 * qd[1] - h[1], t[2] - d2 * qd[2] - h[2]))
+        assert _bits(accel(q, qd, t, a)) == _bits((x[0] + a[0], x[1] + a[1], x[2] + a[2]))
+    src = dynamics._ACCEL_STILL_SOURCE
+    assert src.count("math.cos(psi)") == 1 and src.count("math.sin(theta)") == 1
+    assert "M12" not in src and "M21" not in src  # the mass matrix's zeros folded away

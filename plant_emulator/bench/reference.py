@@ -17,7 +17,13 @@ from controller.laws.common import Measurement
 from controller.laws.design import Law, make_law
 from controller.model import Vec3
 from controller.scenario import Scenario
-from plant_emulator.plant.dynamics import Exogenous, PlantState, joint_accel_now, rk4_step
+from plant_emulator.plant.dynamics import (
+    Exogenous,
+    PlantState,
+    joint_accel_now,
+    rk4_split_step,
+    rk4_step,
+)
 
 DEFAULT_SUBSTEPS = 1
 
@@ -93,15 +99,8 @@ def simulate(
             qdd = joint_accel_now(plant, exo, state, t, torque)
             out["dt"][k] = [qdd[i] - b[i] * torque[i] for i in range(3)]
         if actuation_delay_s > 0.0:
-            state = rk4_step(plant, exo, state, t, applied, actuation_delay_s, 1)
-            state = rk4_step(
-                plant,
-                exo,
-                state,
-                t + actuation_delay_s,
-                torque,
-                period - actuation_delay_s,
-                substeps,
+            state = rk4_split_step(
+                plant, exo, state, t, applied, actuation_delay_s, torque, period, substeps
             )
         else:
             state = rk4_step(plant, exo, state, t, torque, period, substeps)

@@ -24,17 +24,79 @@ the same to the last bit (``tests/test_plant.py`` compares the bits):
 
 from __future__ import annotations
 
+import ast
+import functools
+import inspect
 import math
+import textwrap
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from controller import _model_generated as gen
 from controller.model import ZERO3, GimbalParams, Vec3, joint_acceleration, solve3
 from controller.scenario import DisturbanceSpec, VehicleMotionSpec
-from plant_emulator.plant.zero_fold import specialize_zero
+from plant_emulator.plant.zero_fold import specialize_text, specialize_zero
 
 # h(q, qd, 0, 0): the generated bias with the vehicle-motion terms folded away (exact)
 bias_vector_still = specialize_zero(gen.bias_vector, ("w", "wd"), "bias_vector_still")
+
+
+def _body(
+    func: Callable[..., object], rename: Callable[[str], str]
+) -> tuple[list[ast.stmt], ast.expr]:
+    """The statements of a straight-line function with its local names renamed, and its
+    return expression."""
+    source = getattr(func, "__source__", None) or textwrap.dedent(inspect.getsource(func))
+    fdef = ast.parse(source).body[0]
+    assert isinstance(fdef, ast.FunctionDef)
+    local = {n.id for st in fdef.body if isinstance(st, ast.Assign)
+             for n in ast.walk(st.targets[0]) if isinstance(n, ast.Name)}
+
+    class Rename(ast.NodeTransformer):
+        def visit_Name(self, node: ast.Name) -> ast.Name:
+            return ast.Name(id=rename(node.id) if node.id in local else node.id, ctx=node.ctx)
+
+    stmts = [Rename().visit(st) for st in fdef.body
+             if not (isinstance(st, ast.Expr) and isinstance(st.value, ast.Constant))]
+    ret = stmts.pop()
+    assert isinstance(ret, ast.Return) and ret.value is not None
+    return stmts, ret.value
+
+
+def _still_acceleration_source() -> str:
+    """qdd on a still case as ONE straight-line function: the generated mass matrix, the
+    folded bias and model.solve3 inlined in their order, then zero_fold over the whole
+    (the mass matrix's structural zeros M[1][2] = M[2][1] = 0 drop out of Cramer's rule;
+    sin/cos of psi and theta are taken once).  The same operations on the same values as
+    _still_acceleration: the same floats (tests/test_plant_fast.py)."""
+    shared = {"phi", "psi", "theta", "dphi", "dpsi", "dtheta",  # the unpacked arguments
+              "i_ox", "i_oy", "i_oz", "i_ix", "i_iy", "i_iz", "i_px", "i_py", "i_pz"}
+    mass, m = _body(gen.mass_matrix, lambda n: n if n in shared else "m_" + n)
+    bias, h = _body(bias_vector_still, lambda n: n if n in shared else "b_" + n)
+    # solve3's unpacking of m and rhs becomes names: a..i = M00..M22, r0..r2 = r0..r2
+    cells = dict(zip("abcdefghi", (f"M{i}{j}" for i in range(3) for j in range(3)),
+                     strict=True))
+    solve, x = _body(solve3, lambda n: cells.get(n, n if n in {"r0", "r1", "r2"} else "s_" + n))
+    solve = [st for st in solve if not (isinstance(st, ast.Assign) and isinstance(
+        st.value, ast.Name) and st.value.id in {"m", "rhs"})]
+    assert isinstance(m, ast.Tuple) and isinstance(h, ast.Tuple) and isinstance(x, ast.Tuple)
+    stmts: list[str] = []
+    for st in mass + bias:
+        text = ast.unparse(st)
+        if text not in stmts:  # the same unpacking of the arguments in both
+            stmts.append(text)
+    entries = [e for row in m.elts for e in row.elts]  # type: ignore[attr-defined]
+    stmts += [f"{c} = {ast.unparse(e)}" for c, e in zip(cells.values(), entries, strict=True)]
+    stmts += [f"h{i} = {ast.unparse(e)}" for i, e in enumerate(h.elts)]
+    stmts.append("t0, t1, t2 = torque")
+    stmts += [f"r{i} = t{i} - d{i} * {v} - h{i}"
+              for i, v in enumerate(("dphi", "dpsi", "dtheta"))]
+    stmts += [ast.unparse(st) for st in solve]
+    qdd = ", ".join(f"{ast.unparse(e)} + a[{i}]" for i, e in enumerate(x.elts))
+    stmts.append(f"return ({qdd})")
+    text = "def accel(q, qd, torque, a, inertia, d0, d1, d2):\n" + "".join(
+        textwrap.indent(st, "    ") + "\n" for st in stmts)
+    return specialize_text(text, (), "accel_still")
 
 
 @dataclass(frozen=True, slots=True)
@@ -135,25 +197,11 @@ _Accel = Callable[[Vec3, Vec3, Vec3, object], Vec3]
 
 
 def _still_acceleration(params: GimbalParams) -> _Accel:
-    """qdd on a still case with an acceleration disturbance; env = a(t), rad/s^2.
-    The operations of joint_acceleration + a, in its order, with h(q, qd, 0, 0)."""
-    inertia = params.inertia
+    """qdd on a still case with an acceleration disturbance; env = a(t), rad/s^2: the
+    operations of joint_acceleration + a, in its order, with h(q, qd, 0, 0), as the one
+    fused function of _still_acceleration_source."""
     d0, d1, d2 = params.friction_nms_rad
-    mass, bias = gen.mass_matrix, bias_vector_still
-
-    def accel(q: Vec3, qd: Vec3, torque: Vec3, a) -> Vec3:
-        h = bias(q, qd, None, None, inertia)
-        x = solve3(
-            mass(q, inertia),
-            (
-                torque[0] - d0 * qd[0] - h[0],
-                torque[1] - d1 * qd[1] - h[1],
-                torque[2] - d2 * qd[2] - h[2],
-            ),
-        )
-        return (x[0] + a[0], x[1] + a[1], x[2] + a[2])
-
-    return accel
+    return functools.partial(_ACCEL_STILL, inertia=params.inertia, d0=d0, d1=d1, d2=d2)
 
 
 def _general_acceleration(params: GimbalParams, torque_mode: bool) -> _Accel:
@@ -241,6 +289,10 @@ class Dynamics:
             e0 = e_end
         return (q, qd), e0
 
+    def acceleration(self, state: PlantState, t_s: float, torque_nm: Vec3) -> Vec3:
+        """qdd at t under `torque_nm`, rad/s^2 (the d/dt of the rates in derivative())."""
+        return self._accel(state.angle_rad, state.rate_rad_s, torque_nm, self._env(t_s))
+
     def step(
         self, state: PlantState, t_s: float, torque_nm: Vec3, period_s: float, substeps: int
     ) -> PlantState:
@@ -272,6 +324,11 @@ class Dynamics:
         (q, qd), _ = self._rk4(y, t_s + delay_s, torque_nm, rest / substeps, substeps, env)
         return PlantState(angle_rad=q, rate_rad_s=qd)
 
+
+_ACCEL_STILL_SOURCE = _still_acceleration_source()
+_namespace: dict = {"math": math}
+exec(compile(_ACCEL_STILL_SOURCE, "<dynamics accel_still>", "exec"), _namespace)  # noqa: S102
+_ACCEL_STILL = _namespace["accel_still"]
 
 _cached: Dynamics | None = None
 
@@ -319,5 +376,4 @@ def joint_accel_now(
     params: GimbalParams, exo: Exogenous, state: PlantState, t_s: float, torque_nm: Vec3
 ) -> Vec3:
     """The plant's true joint acceleration at t under `torque_nm`, rad/s^2."""
-    d = derivative(params, exo, t_s, state.angle_rad + state.rate_rad_s, torque_nm)
-    return (float(d[3]), float(d[4]), float(d[5]))
+    return dynamics_for(params, exo).acceleration(state, t_s, torque_nm)

@@ -21,6 +21,7 @@ value.  ``plant_emulator.plant.dynamics`` uses it for the still-vehicle right-ha
 from __future__ import annotations
 
 import ast
+import copy
 import inspect
 import math
 import textwrap
@@ -73,12 +74,56 @@ def _fold(node: ast.expr, zeros: set[str]) -> ast.expr | object:
         if any(a is _ZERO for a in args):
             raise ValueError(f"specialize_zero: a zero argument to {ast.unparse(node.func)}")
         return ast.Call(func=node.func, args=args, keywords=node.keywords)
+    if isinstance(node, ast.Compare | ast.BoolOp) or (
+        isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.Not)
+    ):
+        if _names(node) & zeros:
+            raise ValueError(f"specialize_zero: a zero in the condition {ast.unparse(node)}")
+        return node
+    if isinstance(node, ast.Subscript) and isinstance(node.slice, ast.Constant):
+        if _names(node) & zeros:
+            raise ValueError(f"specialize_zero: indexing a zero {ast.unparse(node)}")
+        return node
     if isinstance(node, ast.Tuple):
         elts = [_fold(e, zeros) for e in node.elts]
         return ast.Tuple(
             elts=[ast.Constant(0.0) if e is _ZERO else e for e in elts], ctx=ast.Load()
         )
     raise ValueError(f"specialize_zero: unsupported expression {ast.unparse(node)}")
+
+
+class _Rename(ast.NodeTransformer):
+    def __init__(self, alias: dict[str, str]) -> None:
+        self.alias = alias
+
+    def visit_Name(self, node: ast.Name) -> ast.Name:
+        return ast.Name(id=self.alias.get(node.id, node.id), ctx=node.ctx)
+
+
+def _renamed(node: ast.expr, alias: dict[str, str]) -> ast.expr:
+    """A copy of `node` with names replaced by their aliases."""
+    return _Rename(alias).visit(copy.deepcopy(node)) if alias else node
+
+
+def _split_tuple_assignments(body: list[ast.stmt]) -> list[ast.stmt]:
+    """``a, b = (x, y)`` as ``a = x`` then ``b = y`` where no element reads a target (then
+    all elements are evaluated before any binding either way: the same values)."""
+    out: list[ast.stmt] = []
+    for st in body:
+        if (
+            isinstance(st, ast.Assign) and len(st.targets) == 1
+            and isinstance(st.targets[0], ast.Tuple) and isinstance(st.value, ast.Tuple)
+            and len(st.targets[0].elts) == len(st.value.elts)
+            and all(isinstance(t, ast.Name) for t in st.targets[0].elts)
+            and not (_names(st.value) & set(_target_names(st.targets[0])))
+        ):
+            out.extend(
+                ast.Assign(targets=[ast.Name(id=t.id, ctx=ast.Store())], value=v, lineno=0)
+                for t, v in zip(st.targets[0].elts, st.value.elts, strict=True)
+            )
+        else:
+            out.append(st)
+    return out
 
 
 def _names(node: ast.AST) -> set[str]:
@@ -102,7 +147,10 @@ def specialize_source(func: Callable[..., Any], zero_args: Iterable[str], name: 
 def specialize_text(source: str, zero_args: Iterable[str], name: str) -> str:
     """The function defined by `source`, specialized for `zero_args` all zero, as text.
 
-    It must be straight-line: a docstring, assignments, one ``return``.  A zero argument
+    It must be straight-line: a docstring, assignments, ``if <test>: raise ...`` guards,
+    one ``return``.  Assignments of an expression computed before (the same text after the
+    same substitutions: both generated functions take sin(psi), say) reuse the first name
+    (the same pure operations on the same values: the same float).  A zero argument
     is a number or a tuple of numbers; a statement ``a, b, c = w`` that unpacks a zero
     argument ``w`` makes ``a, b, c`` zero from there on (the generated code reuses names:
     ``q`` is the joint angles, then the vehicle rate q).  The specialized function keeps
@@ -115,7 +163,9 @@ def specialize_text(source: str, zero_args: Iterable[str], name: str) -> str:
         raise ValueError("specialize_zero: not a function")
     zeros: set[str] = set(zero_args)
     body: list[ast.stmt] = []
-    for stmt in fdef.body:
+    alias: dict[str, str] = {}  # a name -> the earlier name of the same value
+    seen: dict[str, tuple[str, set[str]]] = {}  # dump of a value -> (its name, names in it)
+    for stmt in _split_tuple_assignments(fdef.body):
         if isinstance(stmt, ast.Expr) and isinstance(stmt.value, ast.Constant):
             continue  # docstring
         if isinstance(stmt, ast.Assign) and len(stmt.targets) == 1:
@@ -123,14 +173,36 @@ def specialize_text(source: str, zero_args: Iterable[str], name: str) -> str:
             if isinstance(stmt.value, ast.Name) and stmt.value.id in zero_args:
                 zeros.update(targets)  # unpacking a zero vector
                 continue
-            value = _fold(stmt.value, zeros)
+            value = _fold(_renamed(stmt.value, alias), zeros)
+            for t in targets:  # a name reused: what was known of its old value ends here
+                alias.pop(t, None)
+                zeros.discard(t)
+                if t in alias.values():
+                    raise ValueError(f"specialize_zero: {t} reassigned while a reused name")
+                for key in [k for k, (n, uses) in seen.items() if n == t or t in uses]:
+                    del seen[key]
             if value is _ZERO:
                 zeros.update(targets)
                 continue
-            zeros.difference_update(targets)  # a name reused for something non-zero
+            key = ast.dump(value)
+            if len(targets) == 1 and isinstance(stmt.targets[0], ast.Name):
+                if key in seen:
+                    alias[targets[0]] = seen[key][0]
+                    continue
+                if isinstance(value, ast.Name):  # a copy: the same value under another name
+                    alias[targets[0]] = value.id
+                    continue
+                uses = _names(value)
+                if not isinstance(value, ast.Name | ast.Constant) and targets[0] not in uses:
+                    seen[key] = (targets[0], uses)
             body.append(ast.Assign(targets=stmt.targets, value=value, lineno=0))
+        elif isinstance(stmt, ast.If) and not stmt.orelse and all(
+            isinstance(s, ast.Raise) for s in stmt.body
+        ):
+            test = _fold(_renamed(stmt.test, alias), zeros)
+            body.append(ast.If(test=test, body=stmt.body, orelse=[]))
         elif isinstance(stmt, ast.Return) and stmt.value is not None:
-            value = _fold(stmt.value, zeros)
+            value = _fold(_renamed(stmt.value, alias), zeros)
             body.append(ast.Return(value=ast.Constant(0.0) if value is _ZERO else value))
         else:
             raise ValueError(f"specialize_zero: unsupported statement {ast.unparse(stmt)}")
