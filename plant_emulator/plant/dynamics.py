@@ -37,8 +37,23 @@ from controller.model import ZERO3, GimbalParams, Vec3, joint_acceleration, solv
 from controller.scenario import DisturbanceSpec, VehicleMotionSpec
 from plant_emulator.plant.zero_fold import specialize_text, specialize_zero
 
-# h(q, qd, 0, 0): the generated bias with the vehicle-motion terms folded away (exact)
-bias_vector_still = specialize_zero(gen.bias_vector, ("w", "wd"), "bias_vector_still")
+
+@functools.cache
+def still_bias() -> Callable[..., Vec3]:
+    """h(q, qd, 0, 0): the generated bias with the vehicle-motion terms folded away (exact;
+    written once per process, at first use: ~30 ms of AST work kept out of start-up)."""
+    return specialize_zero(gen.bias_vector, ("w", "wd"), "bias_vector_still")
+
+
+@functools.cache
+def still_acceleration_function() -> Callable[..., Vec3]:
+    """The compiled :func:`_still_acceleration_source` (``__source__``: its text)."""
+    source = _still_acceleration_source()
+    namespace: dict = {"math": math}
+    exec(compile(source, "<dynamics accel_still>", "exec"), namespace)  # noqa: S102
+    fn = namespace["accel_still"]
+    fn.__source__ = source
+    return fn
 
 
 def _body(
@@ -72,7 +87,7 @@ def _still_acceleration_source() -> str:
     shared = {"phi", "psi", "theta", "dphi", "dpsi", "dtheta",  # the unpacked arguments
               "i_ox", "i_oy", "i_oz", "i_ix", "i_iy", "i_iz", "i_px", "i_py", "i_pz"}
     mass, m = _body(gen.mass_matrix, lambda n: n if n in shared else "m_" + n)
-    bias, h = _body(bias_vector_still, lambda n: n if n in shared else "b_" + n)
+    bias, h = _body(still_bias(), lambda n: n if n in shared else "b_" + n)
     # solve3's unpacking of m and rhs becomes names: a..i = M00..M22, r0..r2 = r0..r2
     cells = dict(zip("abcdefghi", (f"M{i}{j}" for i in range(3) for j in range(3)),
                      strict=True))
@@ -201,7 +216,9 @@ def _still_acceleration(params: GimbalParams) -> _Accel:
     operations of joint_acceleration + a, in its order, with h(q, qd, 0, 0), as the one
     fused function of _still_acceleration_source."""
     d0, d1, d2 = params.friction_nms_rad
-    return functools.partial(_ACCEL_STILL, inertia=params.inertia, d0=d0, d1=d1, d2=d2)
+    return functools.partial(
+        still_acceleration_function(), inertia=params.inertia, d0=d0, d1=d1, d2=d2
+    )
 
 
 def _general_acceleration(params: GimbalParams, torque_mode: bool) -> _Accel:
@@ -209,7 +226,7 @@ def _general_acceleration(params: GimbalParams, torque_mode: bool) -> _Accel:
     bias wherever w and wdot are zero (the same floats: zero_fold)."""
     inertia = params.inertia
     d0, d1, d2 = params.friction_nms_rad
-    mass, full, still = gen.mass_matrix, gen.bias_vector, bias_vector_still
+    mass, full, still = gen.mass_matrix, gen.bias_vector, still_bias()
 
     def accel(q: Vec3, qd: Vec3, torque: Vec3, env) -> Vec3:
         w, wd, dist = env
@@ -324,11 +341,6 @@ class Dynamics:
         (q, qd), _ = self._rk4(y, t_s + delay_s, torque_nm, rest / substeps, substeps, env)
         return PlantState(angle_rad=q, rate_rad_s=qd)
 
-
-_ACCEL_STILL_SOURCE = _still_acceleration_source()
-_namespace: dict = {"math": math}
-exec(compile(_ACCEL_STILL_SOURCE, "<dynamics accel_still>", "exec"), _namespace)  # noqa: S102
-_ACCEL_STILL = _namespace["accel_still"]
 
 _cached: Dynamics | None = None
 
