@@ -192,33 +192,74 @@ def aggregate(samples) -> dict[str, Any]:
     return out
 
 
-def profile(quick: bool) -> list[tuple[str, float, float]]:
-    """py-spy of one lockstep UDE run of this tree: (function, inclusive %, self %)."""
+# where the self time of a sampled frame goes: (substring of "function (file)", component)
+COMPONENTS = (
+    ("<wire_compiled", "codec: compiled layout (wire_compiled)"),
+    ("controller/wire_compiled.py", "codec: compiled layout (wire_compiled)"),
+    ("controller/codec.py", "codec: typed layer (codec.py: samples, checks)"),
+    ("controller/e2e.py", "codec: E2E CRC (e2e.py)"),
+    ("__create_fn__", "frozen dataclass __init__ (samples, results, states)"),
+    ("enum.py", "Enum iteration (for a in Axis)"),
+    ("controller/runtime.py", "controller loop (runtime.py)"),
+    ("controller/clock.py", "controller loop (runtime.py)"),
+    ("controller/laws/", "control law (laws/)"),
+    ("<dynamics", "plant RHS + RK4 (dynamics.py)"),
+    ("plant/dynamics.py", "plant RHS + RK4 (dynamics.py)"),
+    ("controller/model.py", "plant RHS + RK4 (dynamics.py)"),
+    ("_model_generated", "plant RHS + RK4 (dynamics.py)"),
+    ("plant/emulator.py", "emulator node (emulator.py)"),
+    ("inproc_bus.py", "bus (inproc / python-can)"),
+    ("can/", "bus (inproc / python-can)"),
+    ("replay/peer.py", "replay peer (not the node)"),
+    ("bench_worker.py", "replay peer (not the node)"),
+    ("bench/", "harness, trace, recorder"),
+    ("numpy", "numpy"),
+)
+
+
+def _component(frame: str) -> str:
+    return next((c for key, c in COMPONENTS if key in frame), "other")
+
+
+def _spy(argv: list[str]) -> dict[str, Any]:
+    """py-spy record of `argv`: the self time by component and the top functions."""
     with tempfile.TemporaryDirectory() as tmp:
         raw = Path(tmp) / "raw.txt"
-        code = ("from controller.scenario import load_scenario; from controller.enums import "
-                "Design; from plant_emulator.bench.harness import run_hil; "
-                f"run_hil(load_scenario('paper'), Design.UDE, cycles={2000 if quick else 8000})")
         subprocess.run(["py-spy", "record", "-r", "400", "-f", "raw", "-o", str(raw), "--",
-                        sys.executable, "-c", code], cwd=ROOT, capture_output=True, check=True,
+                        *argv], cwd=ROOT, capture_output=True, check=True,
                        env={**os.environ, "PATH": f"{Path(sys.executable).parent}:"
                                                    f"{os.environ.get('PATH', '')}"})
-        incl: dict[str, int] = {}
-        self_: dict[str, int] = {}
         total = 0
+        by_component: dict[str, int] = {}
+        by_function: dict[str, int] = {}
         for line in raw.read_text().splitlines():
             if not line.strip():
                 continue
             stack, n = line.rsplit(" ", 1)
-            frames = [f.rsplit(":", 1)[0] + ")" if f.endswith(")") else f
-                      for f in stack.split(";")]
+            frames = stack.split(";")
+            if any("importlib" in f for f in frames):
+                continue  # start-up
             total += int(n)
-            for f in set(frames):
-                incl[f] = incl.get(f, 0) + int(n)
-            self_[frames[-1]] = self_.get(frames[-1], 0) + int(n)
-    rows = sorted(incl, key=incl.get, reverse=True)
-    return [(f, 100 * incl[f] / total, 100 * self_.get(f, 0) / total)
-            for f in rows if "importlib" not in f][:40]
+            leaf = frames[-1].rsplit(":", 1)[0]
+            by_function[leaf] = by_function.get(leaf, 0) + int(n)
+            comp = _component(frames[-1])
+            by_component[comp] = by_component.get(comp, 0) + int(n)
+    pct = lambda d: sorted(((k, 100 * v / total) for k, v in d.items()),  # noqa: E731
+                           key=lambda kv: -kv[1])
+    return {"samples": total, "components": pct(by_component), "functions": pct(by_function)[:15]}
+
+
+def profile(quick: bool) -> dict[str, Any]:
+    """Where a lockstep UDE cycle of this tree goes, and the controller node cycle alone."""
+    cycles = 2000 if quick else 8000
+    code = ("from controller.scenario import load_scenario; from controller.enums import "
+            "Design; from plant_emulator.bench.harness import run_hil; "
+            f"run_hil(load_scenario('paper'), Design.UDE, cycles={cycles})")
+    return {
+        "lockstep UDE 1 kHz": _spy([sys.executable, "-c", code]),
+        "controller node cycle UDE": _spy([sys.executable, str(WORKER), "node", "ude",
+                                           "2000", "inproc", "3" if quick else "10"]),
+    }
 
 
 # ------------------------------------------------------------------ the table
@@ -315,10 +356,13 @@ def table(res: dict[str, Any]) -> str:
         lines.append("make demo")
         row("gimbal-hil compare --out, CPU", "demo", "cpu_s", "s")
         row("gimbal-hil compare --out, wall", "demo", "wall_s", "s")
-    if "profile" in res:
-        lines.append("profile of a lockstep UDE run of this tree (py-spy; inclusive %, self %)")
-        for f, inc, own in res["profile"][:30]:
-            lines.append(f"  {inc:5.1f} {own:5.1f}  {f[:100]}")
+    for name, prof in res.get("profile", {}).items():
+        lines.append(f"profile: {name}, this tree (py-spy, % of self time by component)")
+        for comp, share in prof["components"]:
+            if share >= 0.5:
+                lines.append(f"  {share:5.1f} %  {comp}")
+        top = ", ".join(f"{f.split(' (')[0]} {p:.1f}" for f, p in prof["functions"][:8])
+        lines.append(f"  top functions: {top}")
     return "\n".join(lines)
 
 

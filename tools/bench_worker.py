@@ -189,16 +189,17 @@ def task_law(design: str, samples: str) -> dict[str, Any]:
     return _percentiles_us(wall_ns[10:], cpu_ns[10:])
 
 
-def task_node(design: str, cycles: str, interface: str) -> dict[str, Any]:
+def task_node(design: str, cycles: str, interface: str, reps: str = "1") -> dict[str, Any]:
     """The controller's whole node cycle (SYNC out, decode 3 feedback frames and the IMU,
     law, torque and status out; no recorder), fed the inputs of a recorded lockstep run by
-    a peer whose own time is taken out."""
+    a peer whose own time is taken out; `reps` passes over the same inputs."""
     import can
 
     from controller.clock import LockstepClock
     from controller.codec import SYNC, frame_id
     from controller.enums import Design
     from controller.laws.design import make_law
+    from controller.runtime import ControllerNode
     from plant_emulator.bench.harness import run_hil
     from plant_emulator.replay.peer import ReplayPeer
 
@@ -214,44 +215,46 @@ def task_node(design: str, cycles: str, interface: str) -> dict[str, Any]:
             k += 1
         elif m.is_rx and k >= 0:
             inputs.setdefault(k, []).append(m)
-    channel = f"bench-node-{design}"
-    kwargs = {"preserve_timestamps": True}
-    ctrl_bus = can.Bus(interface=interface, channel=channel, **kwargs)
-    peer_bus = can.Bus(interface=interface, channel=channel, **kwargs)
-    peer = ReplayPeer(peer_bus, inputs, list(range(n)))
-    clock_ns, cpu_clock = time.perf_counter_ns, time.thread_time_ns
-    peer_ns = [0, 0]
-
-    def timed_poll() -> bool:
-        c0, t0 = cpu_clock(), clock_ns()
-        sent = peer.poll()
-        t1, c1 = clock_ns(), cpu_clock()
-        peer_ns[0] += t1 - t0
-        peer_ns[1] += c1 - c0
-        return sent
-
-    from controller.runtime import ControllerNode
-
     laws = {d: make_law(d, sc.nominal, sc.control) for d in Design}
-    clock = LockstepClock()
-    node = ControllerNode(ctrl_bus, laws, _design(design), loop, clock, peer_poll=timed_poll)
-    wall_ns, cpu_ns = [], []
-    gc.collect()
-    gc.freeze()
-    try:
-        for k in range(n):
-            clock.sleep_until(k * loop.period_s)
-            peer_ns[0] = peer_ns[1] = 0
+    clock_ns, cpu_clock = time.perf_counter_ns, time.thread_time_ns
+    wall_ns: list[int] = []
+    cpu_ns: list[int] = []
+    state = None
+    for rep in range(int(reps)):
+        channel = f"bench-node-{design}-{rep}"
+        ctrl_bus = can.Bus(interface=interface, channel=channel, preserve_timestamps=True)
+        peer_bus = can.Bus(interface=interface, channel=channel, preserve_timestamps=True)
+        peer = ReplayPeer(peer_bus, {c: list(v) for c, v in inputs.items()}, list(range(n)))
+        peer_ns = [0, 0]
+
+        def timed_poll(peer=peer, peer_ns=peer_ns) -> bool:
             c0, t0 = cpu_clock(), clock_ns()
-            node.run_cycle(k)
+            sent = peer.poll()
             t1, c1 = clock_ns(), cpu_clock()
-            wall_ns.append(t1 - t0 - peer_ns[0])
-            cpu_ns.append(c1 - c0 - peer_ns[1])
-    finally:
-        ctrl_bus.shutdown()
-        peer_bus.shutdown()
-    res = _percentiles_us(wall_ns[20:], cpu_ns[20:])
-    res["state"] = node.state.name
+            peer_ns[0] += t1 - t0
+            peer_ns[1] += c1 - c0
+            return sent
+
+        clock = LockstepClock()
+        node = ControllerNode(ctrl_bus, laws, _design(design), loop, clock, peer_poll=timed_poll)
+        gc.collect()
+        gc.freeze()
+        try:
+            for k in range(n):
+                clock.sleep_until(k * loop.period_s)
+                peer_ns[0] = peer_ns[1] = 0
+                c0, t0 = cpu_clock(), clock_ns()
+                node.run_cycle(k)
+                t1, c1 = clock_ns(), cpu_clock()
+                if k >= 20:
+                    wall_ns.append(t1 - t0 - peer_ns[0])
+                    cpu_ns.append(c1 - c0 - peer_ns[1])
+        finally:
+            ctrl_bus.shutdown()
+            peer_bus.shutdown()
+        state = node.state.name
+    res = _percentiles_us(wall_ns, cpu_ns)
+    res["state"] = state
     return res
 
 
