@@ -119,6 +119,7 @@ def median(values: list[float]) -> float:
 
 
 def run(args) -> dict[str, Any]:
+    started = machine()
     contenders = [Contender("new", ROOT)]
     if args.base:
         contenders.insert(0, Contender(f"base {args.base}", extract_base(args.base)))
@@ -135,6 +136,8 @@ def run(args) -> dict[str, Any]:
             jobs.append((f"hil/{d}/{rate}", ("hil", d, rate, str(hil_s)), True))
             jobs.append((f"reference/{d}/{rate}", ("reference", d, rate, str(hil_s)), True))
             jobs.append((f"ivp/{d}/{rate}", ("ivp", d, rate, str(hil_s)), False))
+    # what python-can's virtual bus costs in the same lockstep run (this tree only)
+    jobs.append(("hil/ude/1000/virtual", ("hil", "ude", "1000", str(hil_s), "virtual"), False))
     jobs.append(("codec", ("codec", "300" if quick else "2000"), True))
     for dur in durations:
         jobs.append((f"duration/{dur:g}", ("duration", str(dur)), True))
@@ -161,7 +164,7 @@ def run(args) -> dict[str, Any]:
                     argv = [sys.executable, "-c", "import sys; from plant_emulator.cli import "
                             f"main; sys.exit(main(['compare', '--out', '{tmp}/{len(c.name)}']))"]
                     samples.setdefault("demo", {}).setdefault(c.name, []).append(c.wall(argv))
-    result = {"machine": machine(), "reps": args.reps, "quick": quick, "hil_seconds": hil_s,
+    result = {"machine": started, "reps": args.reps, "quick": quick, "hil_seconds": hil_s,
               "node_cycles": node_cycles, "contenders": [c.name for c in contenders],
               "figures": aggregate(samples)}
     result["machine"]["load_average_end"] = os.getloadavg()
@@ -321,6 +324,15 @@ def table(res: dict[str, Any]) -> str:
                          f"{'':>{10 * (len(names) - 1)}}{_fmt(ivp):>10}"
                          f"{(f'{hil / ivp:8.2f}x' if ivp and hil else ''):>10}  "
                          "x real time (ratio: bus-level / solve_ivp)")
+            if (d, rate) == ("ude", "1000") and f"hil/{d}/{rate}/virtual" in fig:
+                virt = get(f"hil/{d}/{rate}/virtual", new, "realtime_factor")
+                lines.append(f"  {'ude 1 kHz bus-level, python-can virtual bus':<44}"
+                             f"{'':>{10 * (len(names) - 1)}}{_fmt(virt):>10}"
+                             f"{(f'{hil / virt:8.2f}x' if virt and hil else ''):>10}  "
+                             "x real time (ratio: inproc / virtual)")
+                if get(f"hil/{d}/{rate}/virtual", new, "digest") != get(
+                        f"hil/{d}/{rate}", new, "digest"):
+                    lines.append("  !! the virtual bus run's frames differ from the inproc run's")
             digests = {get(f"hil/{d}/{rate}", n, "digest") for n in names}
             if base is not None and len(digests) > 1:
                 lines.append(f"  !! {d} {rate} Hz: the frames differ between contenders")

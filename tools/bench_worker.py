@@ -87,15 +87,19 @@ def _warm_up() -> None:
 
 
 # ------------------------------------------------------------------ tasks
-def task_hil(design: str, rate_hz: str, duration_s: str) -> dict[str, Any]:
-    """A lockstep bus-level run as `gimbal-hil run` does it: wall time, real-time factor."""
+def task_hil(design: str, rate_hz: str, duration_s: str, interface: str = "") -> dict[str, Any]:
+    """A lockstep bus-level run as `gimbal-hil run` does it: wall time, real-time factor.
+    `interface`: run_hil's bus where the tree lets one choose (default: the tree's)."""
     from plant_emulator.bench.harness import run_hil
 
     sc = _scenario(1.0 / float(rate_hz), float(duration_s))
     loop, emu = _configs(sc)
+    kwargs = {"interface": interface} if interface else {}
     _warm_up()
     gc.collect()
-    r, wall, cpu = _timed(lambda: run_hil(sc, _design(design), loop=loop, emulator=emu))
+    r, wall, cpu = _timed(
+        lambda: run_hil(sc, _design(design), loop=loop, emulator=emu, **kwargs)
+    )
     return {
         "wall_s": wall,
         "cpu_s": cpu,
