@@ -1,14 +1,16 @@
 """A run's trace from what crossed the bus: per SYNC cycle, the decoded samples.
 
-:func:`trace_from_samples` takes samples the nodes already decoded, in the order they were
-decoded (``run_hil`` taps both nodes' decoders: :class:`SampleTap`), so a run's frames
-are decoded once; :func:`trace_from_frames` decodes a frame list (a log) into the same.
+:class:`TraceBuilder` takes samples the nodes already decoded, in the order they were
+decoded (``run_hil`` taps both nodes' decoders with :class:`SampleTap`), so a run's frames
+are decoded once, and the trace grows by 16 floats per cycle while the run goes on;
+:func:`trace_from_frames` decodes a frame list (a log) into the same.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from array import array
+from collections.abc import Callable, Iterable
 from typing import Any
 
 import can
@@ -31,22 +33,80 @@ _NAN3 = (math.nan, math.nan, math.nan)
 
 
 class SampleTap:
-    """Stands in for a node's :class:`~controller.codec.Decoder` and keeps every sample it
-    accepts in ``sink`` (a list shared by the nodes of one run, in decode order); anything
-    else (counters, rejection counts, resets) is the wrapped decoder's."""
+    """Stands in for a node's :class:`~controller.codec.Decoder` and hands every sample it
+    accepts to ``sink`` (e.g. :meth:`TraceBuilder.add`, shared by the nodes of one run, so
+    it sees the samples in decode order); anything else (counters, rejection counts,
+    resets) is the wrapped decoder's."""
 
-    def __init__(self, decoder: Decoder, sink: list[Sample]) -> None:
+    def __init__(self, decoder: Decoder, sink: Callable[[Sample], None]) -> None:
         self._decoder = decoder
-        self._append = sink.append
+        self._sink = sink
 
     def decode(self, msg: can.Message, *args: Any, **kwargs: Any):
         result = self._decoder.decode(msg, *args, **kwargs)
         if not isinstance(result, Rejection):
-            self._append(result.sample)
+            self._sink(result.sample)
         return result
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._decoder, name)
+
+
+class TraceBuilder:
+    """Collects a trace from samples in bus order, as they come (see trace_from_samples):
+    a SYNC opens a cycle, the samples after it belong to it.  Keeps 16 floats per cycle
+    (compact arrays), not the samples."""
+
+    def __init__(self) -> None:
+        self._ks = array("q")
+        self._cols = {name: array("d") for name in ("angle", "rate", "torque", "d_hat",
+                                                     "dist")}
+        self._last_counter: int | None = None
+        self._row = -3  # index of the current cycle's first entry
+
+    def add(self, s: Sample) -> None:
+        kind = type(s)
+        cols = self._cols
+        if kind is Sync:
+            last = self._last_counter
+            k = 0 if last is None else self._ks[-1] + ((s.counter - last) % 256)
+            self._last_counter = s.counter
+            self._ks.append(k)
+            for values in cols.values():
+                values.extend(_NAN3)
+            self._row += 3
+            return
+        row = self._row
+        if row < 0:
+            return
+        if kind is AxisFeedback:
+            cols["angle"][row + s.axis] = s.angle_rad
+            cols["rate"][row + s.axis] = s.rate_rad_s
+        elif kind is TorqueCommand:
+            cols["torque"][row : row + 3] = array("d", s.torque_nm)
+        elif kind is UdeTelemetry:
+            cols["d_hat"][row : row + 3] = array("d", s.d_hat_rad_s2)
+        elif kind is TruthDisturbance:
+            cols["dist"][row : row + 3] = array("d", s.disturbance_rad_s2)
+
+    def trace(self, period_s: float, design: Design) -> Trace:
+        arr = {name: np.frombuffer(values, dtype=float).reshape(-1, 3).copy()
+               for name, values in self._cols.items()}
+        # a cycle without any feedback (the shutdown cycle, a silenced drive) carries no state
+        keep = ~np.all(np.isnan(arr["angle"]), axis=1)
+        t = np.array(self._ks, dtype=float)[keep] * period_s
+        arr = {key: a[keep] for key, a in arr.items()}
+        return Trace(
+            design=design,
+            t_s=t,
+            angle_rad=arr["angle"],
+            rate_rad_s=arr["rate"],
+            torque_nm=arr["torque"],
+            d_hat_rad_s2=arr["d_hat"],
+            d_true_rad_s2=arr["dist"],
+            disturbance_rad_s2=arr["dist"],
+            saturated=np.zeros((int(keep.sum()), 3), dtype=bool),
+        )
 
 
 def trace_from_samples(samples: Iterable[Sample], period_s: float, design: Design) -> Trace:
@@ -61,56 +121,10 @@ def trace_from_samples(samples: Iterable[Sample], period_s: float, design: Desig
     (UDE_TELEMETRY and TRUTH_DISTURBANCE run at their own DBC rates); the metrics compare
     them only where both are present.
     """
-    ks: list[int] = []
-    angle: list[float] = []  # 3 entries per cycle, axis order
-    rate: list[float] = []
-    torque: list[float] = []
-    d_hat: list[float] = []
-    dist: list[float] = []
-    last_counter: int | None = None
-    row = -3  # index of the current cycle's first entry
+    builder = TraceBuilder()
     for s in samples:
-        kind = type(s)
-        if kind is Sync:
-            k = 0 if last_counter is None else ks[-1] + ((s.counter - last_counter) % 256)
-            last_counter = s.counter
-            ks.append(k)
-            for values in (angle, rate, torque, d_hat, dist):
-                values.extend(_NAN3)
-            row += 3
-        elif row < 0:
-            continue
-        elif kind is AxisFeedback:
-            angle[row + s.axis] = s.angle_rad
-            rate[row + s.axis] = s.rate_rad_s
-        elif kind is TorqueCommand:
-            torque[row : row + 3] = s.torque_nm
-        elif kind is UdeTelemetry:
-            d_hat[row : row + 3] = s.d_hat_rad_s2
-        elif kind is TruthDisturbance:
-            dist[row : row + 3] = s.disturbance_rad_s2
-    arr = {
-        name: np.array(values, dtype=float).reshape(-1, 3)
-        for name, values in (
-            ("angle", angle), ("rate", rate), ("torque", torque), ("d_hat", d_hat),
-            ("dist", dist),
-        )
-    }
-    # a cycle without any feedback (the shutdown cycle, a silenced drive) carries no state
-    keep = ~np.all(np.isnan(arr["angle"]), axis=1)
-    t = np.array(ks, dtype=float)[keep] * period_s
-    arr = {key: a[keep] for key, a in arr.items()}
-    return Trace(
-        design=design,
-        t_s=t,
-        angle_rad=arr["angle"],
-        rate_rad_s=arr["rate"],
-        torque_nm=arr["torque"],
-        d_hat_rad_s2=arr["d_hat"],
-        d_true_rad_s2=arr["dist"],
-        disturbance_rad_s2=arr["dist"],
-        saturated=np.zeros((int(keep.sum()), 3), dtype=bool),
-    )
+        builder.add(s)
+    return builder.trace(period_s, design)
 
 
 def trace_from_frames(frames: Iterable[can.Message], period_s: float, design: Design) -> Trace:

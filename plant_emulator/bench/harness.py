@@ -13,8 +13,8 @@ The bus is any python-can interface that connects buses within one process: "inp
 (default: plant_emulator.bench.inproc_bus, no copy of a frame) or "virtual" (python-can's,
 a deep copy per frame and bus); both give the same frames.  The operator's bus sends its
 arm frame and leaves, so no bus keeps a queue that nobody reads.  The trace is built from
-the samples the two nodes decoded during the run (bus_trace.SampleTap), in bus order: no
-frame is decoded twice.
+the samples the two nodes decoded during the run (bus_trace.SampleTap), in bus order, as
+they come: no frame is decoded twice, no sample is kept.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ from controller.loop_config import LoopConfig
 from controller.model import ZERO3
 from controller.runtime import ControllerNode, CycleStats
 from controller.scenario import Scenario
-from plant_emulator.bench.bus_trace import SampleTap, trace_from_samples
+from plant_emulator.bench.bus_trace import SampleTap, TraceBuilder
 from plant_emulator.bench.reference import Trace
 from plant_emulator.log_io import open_writer
 from plant_emulator.plant.emulator import EmulatorConfig, EmulatorNode, EmulatorStats
@@ -136,8 +136,8 @@ def run_hil(
     emu_bus = can.Bus(interface=interface, channel=channel, preserve_timestamps=True)
     op_bus = can.Bus(interface=interface, channel=channel, preserve_timestamps=True)
     emu = EmulatorNode(emu_bus, scenario, emulator, exo=exo)
-    samples: list = []  # what the two nodes decode, in bus order: the trace's input
-    emu.decoder = SampleTap(emu.decoder, samples)  # type: ignore[assignment]
+    trace = TraceBuilder()  # fed what the two nodes decode, in bus order
+    emu.decoder = SampleTap(emu.decoder, trace.add)  # type: ignore[assignment]
     try:
         clock = RealtimeClock(spin_s=REALTIME_SPIN_S) if realtime else LockstepClock()
         node = ControllerNode(
@@ -150,7 +150,7 @@ def run_hil(
             peer_poll=emu.poll,
             should_stop=should_stop,
         )
-        node.decoder = SampleTap(node.decoder, samples)  # type: ignore[assignment]
+        node.decoder = SampleTap(node.decoder, trace.add)  # type: ignore[assignment]
         op_bus.send(Encoder().encode(arm_command(design), timestamp_s=0.0).message)
         op_bus.shutdown()  # the operator has said all it says: it reads nothing
         try:
@@ -162,7 +162,12 @@ def run_hil(
         recorder.stop()
         for bus in (ctrl_bus, emu_bus, op_bus):
             bus.shutdown()
-    trace = trace_from_samples(samples, loop.period_s, design)
     return RunResult(
-        design, trace, node.stats, emu.stats, node.state, int(node.faults), recorder.frames
+        design,
+        trace.trace(loop.period_s, design),
+        node.stats,
+        emu.stats,
+        node.state,
+        int(node.faults),
+        recorder.frames,
     )
