@@ -593,6 +593,7 @@ class Encoder:
 
     def __init__(self) -> None:
         self._counters: dict[str, int] = {}
+        _specs()  # the compiled codec is built here, not in a real-time node's first cycle
 
     def encode(self, sample: Sample, timestamp_s: float = 0.0) -> Encoded:
         """Build the next frame for ``sample`` (see :func:`make_frame`)."""
@@ -671,6 +672,7 @@ class Decoder:
 
     def __init__(self) -> None:
         self._last_counter: dict[int, int] = {}
+        _specs()  # the compiled codec is built here, not in a real-time node's first cycle
         self.unknown_count: int = 0
         self.rejection_counts: Counter[RejectReason] = Counter()
 

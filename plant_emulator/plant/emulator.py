@@ -43,7 +43,13 @@ from controller.enums import Axis, DriveState
 from controller.errors import ConfigError
 from controller.model import ZERO3, Vec3
 from controller.scenario import Scenario
-from plant_emulator.plant.dynamics import Exogenous, PlantState, rk4_split_step, rk4_step
+from plant_emulator.plant.dynamics import (
+    Exogenous,
+    PlantState,
+    dynamics_for,
+    rk4_split_step,
+    rk4_step,
+)
 
 # What the emulated nodes transmit (the drives, the vehicle IMU, the emulator's truth
 # frames): dropped on receive before decoding, like a CAN controller's acceptance filter.
@@ -130,6 +136,7 @@ class EmulatorNode:
         # exogenous inputs: the scenario's sinusoids, or anything with the same interface
         # (e.g. vehicle motion and disturbances replayed from a field recording)
         self.exo = exo if exo is not None else Exogenous(scenario.disturbance, scenario.vehicle)
+        dynamics_for(self.plant, self.exo)  # specialized now, not in a real-time first period
         self.state = PlantState(scenario.initial_angle_rad, scenario.initial_rate_rad_s)
         self.encoder = Encoder()
         self.decoder = Decoder()
