@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import ast
 import dataclasses
+import importlib.util
+import inspect
 import math
 import random
 import struct
@@ -18,13 +20,13 @@ import pytest
 from controller import _model_generated as gen
 from controller.model import joint_acceleration
 from controller.scenario import VehicleMotionSpec
+from plant_emulator.plant import _still_generated as still
 from plant_emulator.plant.dynamics import (
     Dynamics,
     Exogenous,
     PlantState,
     rk4_split_step,
     rk4_step,
-    still_bias,
 )
 from plant_emulator.plant.zero_fold import specialize_source, specialize_text, specialize_zero
 
@@ -172,14 +174,14 @@ def test_still_bias_is_the_generated_bias_at_zero_rates_bit_for_bit():
     for _ in range(3000):
         q = tuple(rng.uniform(-3.2, 3.2) for _ in range(3))
         qd = tuple(rng.uniform(-20.0, 20.0) for _ in range(3))
-        assert _bits(still_bias()(q, qd, None, None, inertia)) == _bits(
+        assert _bits(still.bias_vector_still(q, qd, None, None, inertia)) == _bits(
             gen.bias_vector(q, qd, zero, zero, inertia)
         )
     # and it is really smaller: no vehicle-rate name is left in it
-    names = {n.id for n in ast.walk(ast.parse(still_bias().__source__))
+    names = {n.id for n in ast.walk(ast.parse(inspect.getsource(still.bias_vector_still)))
              if isinstance(n, ast.Name)}
     assert not names & {"p", "r", "dp", "dq", "dr"}
-    assert len(still_bias().__source__) < 0.3 * len(
+    assert len(inspect.getsource(still.bias_vector_still)) < 0.3 * len(
         specialize_source(gen.bias_vector, (), "same")
     )
 
@@ -249,10 +251,20 @@ def test_fused_still_acceleration_is_mass_bias_and_solve_bit_for_bit(paper):
         qd = tuple(rng.uniform(-20.0, 20.0) for _ in range(3))
         t = tuple(rng.uniform(-60000.0, 60000.0) for _ in range(3))
         a = tuple(rng.uniform(-3.0, 3.0) for _ in range(3))
-        h = still_bias()(q, qd, None, None, inertia)
+        h = still.bias_vector_still(q, qd, None, None, inertia)
         x = solve3(gen.mass_matrix(q, inertia),
                    (t[0] - d0 * qd[0] - h[0], t[1] - d1 * qd[1] - h[1], t[2] - d2 * qd[2] - h[2]))
         assert _bits(accel(q, qd, t, a)) == _bits((x[0] + a[0], x[1] + a[1], x[2] + a[2]))
-    src = dynamics.still_acceleration_function().__source__
+    src = inspect.getsource(still.accel_still)
     assert src.count("math.cos(psi)") == 1 and src.count("math.sin(theta)") == 1
     assert "M12" not in src and "M21" not in src  # the mass matrix's zeros folded away
+
+
+def test_generated_still_file_is_current():
+    """plant_emulator/plant/_still_generated.py is what tools/derive_still.py writes from
+    the committed model (a regenerated model needs a regenerated still file)."""
+    root = __import__("pathlib").Path(__file__).resolve().parents[1]
+    spec = importlib.util.spec_from_file_location("derive_still", root / "tools/derive_still.py")
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    assert tool.OUT.read_text() == tool.generate()

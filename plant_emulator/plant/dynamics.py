@@ -10,11 +10,12 @@ of inputs, with the same floating-point operations in the same order, so the tra
 the same to the last bit (``tests/test_plant.py`` compares the bits):
 
 * still vehicle (the paper's case: every rate amplitude or frequency 0, so w = wdot = 0 at
-  all times): no vehicle-motion terms at all.  The bias h(q, qd, 0, 0) is the generated
-  ``bias_vector`` with every term in w or wdot folded away exactly
-  (:mod:`plant_emulator.plant.zero_fold`): ~5x cheaper, and the vehicle rates are never
-  evaluated.  Other inputs (a moving case, replayed recordings) take the still bias in any
-  evaluation where the rates they give are zero;
+  all times): no vehicle-motion terms at all, and the vehicle rates are never evaluated.
+  ``plant_emulator/plant/_still_generated.py`` (tools/derive_still.py, exact rewrites of
+  the generated model: :mod:`plant_emulator.plant.zero_fold`) holds the bias h(q, qd, 0, 0)
+  (~5x cheaper than the full one) and qdd as one fused function (mass matrix, folded bias
+  and Cramer's rule inlined, M's structural zeros folded out).  Other inputs (a moving
+  case, replayed recordings) take the still bias in any evaluation where their rates are 0;
 * the time-only part (disturbance, vehicle rates) is evaluated once per distinct stage time:
   RK4's two mid-point stages share it, and so do the end of the actuation-delay step and
   the start of the rest of the period (:meth:`Dynamics.step_split`): 5 evaluations per
@@ -24,94 +25,15 @@ the same to the last bit (``tests/test_plant.py`` compares the bits):
 
 from __future__ import annotations
 
-import ast
 import functools
-import inspect
 import math
-import textwrap
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from controller import _model_generated as gen
 from controller.model import ZERO3, GimbalParams, Vec3, joint_acceleration, solve3
 from controller.scenario import DisturbanceSpec, VehicleMotionSpec
-from plant_emulator.plant.zero_fold import specialize_text, specialize_zero
-
-
-@functools.cache
-def still_bias() -> Callable[..., Vec3]:
-    """h(q, qd, 0, 0): the generated bias with the vehicle-motion terms folded away (exact;
-    written once per process, at first use: ~30 ms of AST work kept out of start-up)."""
-    return specialize_zero(gen.bias_vector, ("w", "wd"), "bias_vector_still")
-
-
-@functools.cache
-def still_acceleration_function() -> Callable[..., Vec3]:
-    """The compiled :func:`_still_acceleration_source` (``__source__``: its text)."""
-    source = _still_acceleration_source()
-    namespace: dict = {"math": math}
-    exec(compile(source, "<dynamics accel_still>", "exec"), namespace)  # noqa: S102
-    fn = namespace["accel_still"]
-    fn.__source__ = source
-    return fn
-
-
-def _body(
-    func: Callable[..., object], rename: Callable[[str], str]
-) -> tuple[list[ast.stmt], ast.expr]:
-    """The statements of a straight-line function with its local names renamed, and its
-    return expression."""
-    source = getattr(func, "__source__", None) or textwrap.dedent(inspect.getsource(func))
-    fdef = ast.parse(source).body[0]
-    assert isinstance(fdef, ast.FunctionDef)
-    local = {n.id for st in fdef.body if isinstance(st, ast.Assign)
-             for n in ast.walk(st.targets[0]) if isinstance(n, ast.Name)}
-
-    class Rename(ast.NodeTransformer):
-        def visit_Name(self, node: ast.Name) -> ast.Name:
-            return ast.Name(id=rename(node.id) if node.id in local else node.id, ctx=node.ctx)
-
-    stmts = [Rename().visit(st) for st in fdef.body
-             if not (isinstance(st, ast.Expr) and isinstance(st.value, ast.Constant))]
-    ret = stmts.pop()
-    assert isinstance(ret, ast.Return) and ret.value is not None
-    return stmts, ret.value
-
-
-def _still_acceleration_source() -> str:
-    """qdd on a still case as ONE straight-line function: the generated mass matrix, the
-    folded bias and model.solve3 inlined in their order, then zero_fold over the whole
-    (the mass matrix's structural zeros M[1][2] = M[2][1] = 0 drop out of Cramer's rule;
-    sin/cos of psi and theta are taken once).  The same operations on the same values as
-    _still_acceleration: the same floats (tests/test_plant_fast.py)."""
-    shared = {"phi", "psi", "theta", "dphi", "dpsi", "dtheta",  # the unpacked arguments
-              "i_ox", "i_oy", "i_oz", "i_ix", "i_iy", "i_iz", "i_px", "i_py", "i_pz"}
-    mass, m = _body(gen.mass_matrix, lambda n: n if n in shared else "m_" + n)
-    bias, h = _body(still_bias(), lambda n: n if n in shared else "b_" + n)
-    # solve3's unpacking of m and rhs becomes names: a..i = M00..M22, r0..r2 = r0..r2
-    cells = dict(zip("abcdefghi", (f"M{i}{j}" for i in range(3) for j in range(3)),
-                     strict=True))
-    solve, x = _body(solve3, lambda n: cells.get(n, n if n in {"r0", "r1", "r2"} else "s_" + n))
-    solve = [st for st in solve if not (isinstance(st, ast.Assign) and isinstance(
-        st.value, ast.Name) and st.value.id in {"m", "rhs"})]
-    assert isinstance(m, ast.Tuple) and isinstance(h, ast.Tuple) and isinstance(x, ast.Tuple)
-    stmts: list[str] = []
-    for st in mass + bias:
-        text = ast.unparse(st)
-        if text not in stmts:  # the same unpacking of the arguments in both
-            stmts.append(text)
-    entries = [e for row in m.elts for e in row.elts]  # type: ignore[attr-defined]
-    stmts += [f"{c} = {ast.unparse(e)}" for c, e in zip(cells.values(), entries, strict=True)]
-    stmts += [f"h{i} = {ast.unparse(e)}" for i, e in enumerate(h.elts)]
-    stmts.append("t0, t1, t2 = torque")
-    stmts += [f"r{i} = t{i} - d{i} * {v} - h{i}"
-              for i, v in enumerate(("dphi", "dpsi", "dtheta"))]
-    stmts += [ast.unparse(st) for st in solve]
-    qdd = ", ".join(f"{ast.unparse(e)} + a[{i}]" for i, e in enumerate(x.elts))
-    stmts.append(f"return ({qdd})")
-    text = "def accel(q, qd, torque, a, inertia, d0, d1, d2):\n" + "".join(
-        textwrap.indent(st, "    ") + "\n" for st in stmts)
-    return specialize_text(text, (), "accel_still")
+from plant_emulator.plant import _still_generated as still
 
 
 @dataclass(frozen=True, slots=True)
@@ -213,12 +135,10 @@ _Accel = Callable[[Vec3, Vec3, Vec3, object], Vec3]
 
 def _still_acceleration(params: GimbalParams) -> _Accel:
     """qdd on a still case with an acceleration disturbance; env = a(t), rad/s^2: the
-    operations of joint_acceleration + a, in its order, with h(q, qd, 0, 0), as the one
-    fused function of _still_acceleration_source."""
+    operations of joint_acceleration + a, in its order, with h(q, qd, 0, 0), as one
+    generated function (_still_generated.accel_still)."""
     d0, d1, d2 = params.friction_nms_rad
-    return functools.partial(
-        still_acceleration_function(), inertia=params.inertia, d0=d0, d1=d1, d2=d2
-    )
+    return functools.partial(still.accel_still, inertia=params.inertia, d0=d0, d1=d1, d2=d2)
 
 
 def _general_acceleration(params: GimbalParams, torque_mode: bool) -> _Accel:
@@ -226,13 +146,13 @@ def _general_acceleration(params: GimbalParams, torque_mode: bool) -> _Accel:
     bias wherever w and wdot are zero (the same floats: zero_fold)."""
     inertia = params.inertia
     d0, d1, d2 = params.friction_nms_rad
-    mass, full, still = gen.mass_matrix, gen.bias_vector, still_bias()
+    mass, full, still_bias = gen.mass_matrix, gen.bias_vector, still.bias_vector_still
 
     def accel(q: Vec3, qd: Vec3, torque: Vec3, env) -> Vec3:
         w, wd, dist = env
         if torque_mode:
             torque = (torque[0] + dist[0], torque[1] + dist[1], torque[2] + dist[2])
-        bias = still if w == ZERO3 and wd == ZERO3 else full
+        bias = still_bias if w == ZERO3 and wd == ZERO3 else full
         h = bias(q, qd, w, wd, inertia)
         x = solve3(
             mass(q, inertia),
