@@ -7,7 +7,8 @@ evaluated continuously inside the integrator.
 Two implementations of one right-hand side: :func:`derivative` is the plain one (the
 reference), :class:`Dynamics` the emulator's hot path, specialized once per plant and set
 of inputs, with the same floating-point operations in the same order, so the trajectory is
-the same to the last bit (``tests/test_plant.py`` compares the bits):
+the same to the last bit (``tests/test_plant_fast.py`` compares the bits with the
+integrator of ee1c46a):
 
 * still vehicle (the paper's case: every rate amplitude or frequency 0, so w = wdot = 0 at
   all times): no vehicle-motion terms at all, and the vehicle rates are never evaluated.

@@ -1,4 +1,4 @@
-"""Exact specialization of generated model code for inputs that are zero (pure, import time).
+"""Exact rewrites of straight-line generated model code (pure; used at development time).
 
 ``controller/_model_generated.py`` is straight-line code (assignments, then one return)
 written by ``tools/derive_model.py``.  :func:`specialize_zero` rewrites one of its
@@ -10,12 +10,17 @@ operation, so it computes the same floats as the original fed with zeros:
 * ``x * 0``, ``0 * x``, ``0 / x``, ``0 ** n`` (n > 0) are 0 for every finite x;
 * ``x + 0``, ``0 + x``, ``x - 0`` are exactly x, ``0 - x`` exactly -x (IEEE 754: adding a
   zero is exact), so a sum ``a + Z + c``, evaluated as ``(a + Z) + c``, becomes ``a + c``
-  with the same rounding.
+  with the same rounding;
+* an assignment of an expression already computed (the same text after the same
+  substitutions, e.g. ``math.cos(psi)`` in two inlined functions) reuses the first name,
+  a copy ``a = b`` renames, and ``a, b = (x, y)`` splits into two assignments: pure
+  operations on the same values give the same floats.
 
 The only possible difference is the sign of an exact zero result (``0.0 - 0.0`` is
 +0.0, ``-(0.0)`` is -0.0), which no later addition can turn into a different non-zero
-value.  ``plant_emulator.plant.dynamics`` uses it for the still-vehicle right-hand side;
-``tests/test_plant.py`` checks the bits against the original on random states.
+value.  tools/derive_still.py uses it to write the plant's still-vehicle right-hand side
+(plant_emulator/plant/_still_generated.py); ``tests/test_plant_fast.py`` checks the bits
+against the original on random states and whole trajectories.
 """
 
 from __future__ import annotations
