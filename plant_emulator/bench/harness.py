@@ -36,6 +36,7 @@ from controller.model import ZERO3
 from controller.runtime import ControllerNode, CycleStats
 from controller.scenario import Scenario
 from plant_emulator.bench.bus_trace import SampleTap, TraceBuilder
+from plant_emulator.bench.inproc_bus import InProcessBus
 from plant_emulator.bench.reference import Trace
 from plant_emulator.log_io import open_writer
 from plant_emulator.plant.emulator import EmulatorConfig, EmulatorNode, EmulatorStats
@@ -96,6 +97,15 @@ class RunResult:
     frames: list[can.Message]
 
 
+def _open_bus(interface: str, channel: str) -> can.BusABC:
+    """One node's bus on `channel`.  "inproc" without its python-can entry point (an
+    editable install made before pyproject.toml declared it: `make venv` reinstalls) is
+    the same class, opened directly."""
+    if interface == "inproc" and interface not in can.VALID_INTERFACES:
+        return InProcessBus(channel=channel)
+    return can.Bus(interface=interface, channel=channel, preserve_timestamps=True)
+
+
 def arm_command(design: Design) -> OperatorCommand:
     """The operator frame that selects `design` and arms the controller at setpoint 0."""
     return OperatorCommand(
@@ -132,9 +142,9 @@ def run_hil(
         else None
     )
     recorder = MemoryRecorder(writer)
-    ctrl_bus = can.Bus(interface=interface, channel=channel, preserve_timestamps=True)
-    emu_bus = can.Bus(interface=interface, channel=channel, preserve_timestamps=True)
-    op_bus = can.Bus(interface=interface, channel=channel, preserve_timestamps=True)
+    ctrl_bus = _open_bus(interface, channel)
+    emu_bus = _open_bus(interface, channel)
+    op_bus = _open_bus(interface, channel)
     emu = EmulatorNode(emu_bus, scenario, emulator, exo=exo)
     trace = TraceBuilder()  # fed what the two nodes decode, in bus order
     emu.decoder = SampleTap(emu.decoder, trace.add)  # type: ignore[assignment]
