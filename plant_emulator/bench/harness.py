@@ -13,8 +13,8 @@ The bus is any python-can interface that connects buses within one process: "inp
 (default: plant_emulator.bench.inproc_bus, no copy of a frame) or "virtual" (python-can's,
 a deep copy per frame and bus); both give the same frames.  The operator's bus sends its
 arm frame and leaves, so no bus keeps a queue that nobody reads.  The trace is built from
-the samples the two nodes decoded during the run (bus_trace.SampleTap), in bus order: no
-frame is decoded twice.
+the samples the two nodes decoded during the run (bus_trace.SampleTap), in bus order, as
+they come: no frame is decoded twice, no sample is kept.
 """
 
 from __future__ import annotations
@@ -36,7 +36,8 @@ from controller.runtime import ControllerNode, CycleStats
 from controller.scenario import Scenario
 from controller.supervision_config import SupervisionConfig
 from plant_emulator.bench import fault_run
-from plant_emulator.bench.bus_trace import SampleTap, trace_from_samples
+from plant_emulator.bench.bus_trace import SampleTap, TraceBuilder
+from plant_emulator.bench.inproc_bus import InProcessBus
 from plant_emulator.bench.operator import BenchOperator, bench_key
 from plant_emulator.bench.reference import Trace
 from plant_emulator.faults import FaultPlan
@@ -104,6 +105,15 @@ class RunResult:
     margins: dict[str, float] = field(default_factory=dict)
 
 
+def _open_bus(interface: str, channel: str) -> can.BusABC:
+    """One node's bus on `channel`.  "inproc" without its python-can entry point (an
+    editable install made before pyproject.toml declared it: `make venv` reinstalls) is
+    the same class, opened directly."""
+    if interface == "inproc" and interface not in can.VALID_INTERFACES:
+        return InProcessBus(channel=channel)
+    return can.Bus(interface=interface, channel=channel, preserve_timestamps=True)
+
+
 def run_hil(
     scenario: Scenario,
     design: Design,
@@ -137,9 +147,9 @@ def run_hil(
         else None
     )
     recorder = MemoryRecorder(writer)
-    ctrl_bus = can.Bus(interface=interface, channel=channel, preserve_timestamps=True)
-    emu_bus = can.Bus(interface=interface, channel=channel, preserve_timestamps=True)
-    op_bus = can.Bus(interface=interface, channel=channel, preserve_timestamps=True)
+    ctrl_bus = _open_bus(interface, channel)
+    emu_bus = _open_bus(interface, channel)
+    op_bus = _open_bus(interface, channel)
     faults = faults or FaultPlan()
     clock = RealtimeClock(spin_s=REALTIME_SPIN_S) if realtime else LockstepClock()
     emu = EmulatorNode(
@@ -148,8 +158,8 @@ def run_hil(
     ctrl_side = fault_run.controller_bus(ctrl_bus, faults, loop.period_s, clock)
     peer_poll = fault_run.emulator_poll(emu, clock, faults)
     operator = BenchOperator(op_bus, design, loop.period_s)
-    samples: list = []  # what the two nodes decode, in bus order: the trace's input
-    emu.decoder = SampleTap(emu.decoder, samples)  # type: ignore[assignment]
+    trace = TraceBuilder()  # fed what the two nodes decode, in bus order
+    emu.decoder = SampleTap(emu.decoder, trace.add)  # type: ignore[assignment]
     try:
         node = ControllerNode(
             ctrl_side,
@@ -165,7 +175,7 @@ def run_hil(
             on_cycle=operator.on_cycle,
             should_stop=should_stop,
         )
-        node.decoder = SampleTap(node.decoder, samples)  # type: ignore[assignment]
+        node.decoder = SampleTap(node.decoder, trace.add)  # type: ignore[assignment]
         operator.arm()
         alive = fault_run.controller_cycles(faults, loop.period_s, cycles)
         try:
@@ -179,10 +189,9 @@ def run_hil(
         recorder.stop()
         for bus in (ctrl_side, emu.bus, op_bus):
             bus.shutdown()
-    trace = trace_from_samples(samples, loop.period_s, design)
     return RunResult(
         design,
-        trace,
+        trace.trace(loop.period_s, design),
         node.stats,
         emu.stats,
         node.state,

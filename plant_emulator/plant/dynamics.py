@@ -7,14 +7,16 @@ evaluated continuously inside the integrator.
 Two implementations of one right-hand side: :func:`derivative` is the plain one (the
 reference), :class:`Dynamics` the emulator's hot path, specialized once per plant and set
 of inputs, with the same floating-point operations in the same order, so the trajectory is
-the same to the last bit (``tests/test_plant.py`` compares the bits):
+the same to the last bit (``tests/test_plant_fast.py`` compares the bits with the
+integrator of ee1c46a):
 
 * still vehicle (the paper's case: every rate amplitude or frequency 0, so w = wdot = 0 at
-  all times): no vehicle-motion terms at all.  The bias h(q, qd, 0, 0) is the generated
-  ``bias_vector`` with every term in w or wdot folded away exactly
-  (:mod:`plant_emulator.plant.zero_fold`): ~5x cheaper, and the vehicle rates are never
-  evaluated.  Other inputs (a moving case, replayed recordings) take the still bias in any
-  evaluation where the rates they give are zero;
+  all times): no vehicle-motion terms at all, and the vehicle rates are never evaluated.
+  ``plant_emulator/plant/_still_generated.py`` (tools/derive_still.py, exact rewrites of
+  the generated model: :mod:`plant_emulator.plant.zero_fold`) holds the bias h(q, qd, 0, 0)
+  (~5x cheaper than the full one) and qdd as one fused function (mass matrix, folded bias
+  and Cramer's rule inlined, M's structural zeros folded out).  Other inputs (a moving
+  case, replayed recordings) take the still bias in any evaluation where their rates are 0;
 * the time-only part (disturbance, vehicle rates) is evaluated once per distinct stage time:
   RK4's two mid-point stages share it, and so do the end of the actuation-delay step and
   the start of the rest of the period (:meth:`Dynamics.step_split`): 5 evaluations per
@@ -24,6 +26,7 @@ the same to the last bit (``tests/test_plant.py`` compares the bits):
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -31,10 +34,7 @@ from dataclasses import dataclass, field
 from controller import _model_generated as gen
 from controller.model import ZERO3, GimbalParams, Vec3, joint_acceleration, solve3
 from controller.scenario import DisturbanceSpec, VehicleMotionSpec
-from plant_emulator.plant.zero_fold import specialize_zero
-
-# h(q, qd, 0, 0): the generated bias with the vehicle-motion terms folded away (exact)
-bias_vector_still = specialize_zero(gen.bias_vector, ("w", "wd"), "bias_vector_still")
+from plant_emulator.plant import _still_generated as still
 
 
 @dataclass(frozen=True, slots=True)
@@ -135,25 +135,11 @@ _Accel = Callable[[Vec3, Vec3, Vec3, object], Vec3]
 
 
 def _still_acceleration(params: GimbalParams) -> _Accel:
-    """qdd on a still case with an acceleration disturbance; env = a(t), rad/s^2.
-    The operations of joint_acceleration + a, in its order, with h(q, qd, 0, 0)."""
-    inertia = params.inertia
+    """qdd on a still case with an acceleration disturbance; env = a(t), rad/s^2: the
+    operations of joint_acceleration + a, in its order, with h(q, qd, 0, 0), as one
+    generated function (_still_generated.accel_still)."""
     d0, d1, d2 = params.friction_nms_rad
-    mass, bias = gen.mass_matrix, bias_vector_still
-
-    def accel(q: Vec3, qd: Vec3, torque: Vec3, a) -> Vec3:
-        h = bias(q, qd, None, None, inertia)
-        x = solve3(
-            mass(q, inertia),
-            (
-                torque[0] - d0 * qd[0] - h[0],
-                torque[1] - d1 * qd[1] - h[1],
-                torque[2] - d2 * qd[2] - h[2],
-            ),
-        )
-        return (x[0] + a[0], x[1] + a[1], x[2] + a[2])
-
-    return accel
+    return functools.partial(still.accel_still, inertia=params.inertia, d0=d0, d1=d1, d2=d2)
 
 
 def _general_acceleration(params: GimbalParams, torque_mode: bool) -> _Accel:
@@ -161,13 +147,13 @@ def _general_acceleration(params: GimbalParams, torque_mode: bool) -> _Accel:
     bias wherever w and wdot are zero (the same floats: zero_fold)."""
     inertia = params.inertia
     d0, d1, d2 = params.friction_nms_rad
-    mass, full, still = gen.mass_matrix, gen.bias_vector, bias_vector_still
+    mass, full, still_bias = gen.mass_matrix, gen.bias_vector, still.bias_vector_still
 
     def accel(q: Vec3, qd: Vec3, torque: Vec3, env) -> Vec3:
         w, wd, dist = env
         if torque_mode:
             torque = (torque[0] + dist[0], torque[1] + dist[1], torque[2] + dist[2])
-        bias = still if w == ZERO3 and wd == ZERO3 else full
+        bias = still_bias if w == ZERO3 and wd == ZERO3 else full
         h = bias(q, qd, w, wd, inertia)
         x = solve3(
             mass(q, inertia),
@@ -240,6 +226,10 @@ class Dynamics:
             t += h
             e0 = e_end
         return (q, qd), e0
+
+    def acceleration(self, state: PlantState, t_s: float, torque_nm: Vec3) -> Vec3:
+        """qdd at t under `torque_nm`, rad/s^2 (the d/dt of the rates in derivative())."""
+        return self._accel(state.angle_rad, state.rate_rad_s, torque_nm, self._env(t_s))
 
     def step(
         self, state: PlantState, t_s: float, torque_nm: Vec3, period_s: float, substeps: int
@@ -319,5 +309,4 @@ def joint_accel_now(
     params: GimbalParams, exo: Exogenous, state: PlantState, t_s: float, torque_nm: Vec3
 ) -> Vec3:
     """The plant's true joint acceleration at t under `torque_nm`, rad/s^2."""
-    d = derivative(params, exo, t_s, state.angle_rad + state.rate_rad_s, torque_nm)
-    return (float(d[3]), float(d[4]), float(d[5]))
+    return dynamics_for(params, exo).acceleration(state, t_s, torque_nm)

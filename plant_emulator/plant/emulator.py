@@ -72,7 +72,7 @@ from plant_emulator.plant.drive import (
     over_torque,
     wrap_angle_rad,
 )
-from plant_emulator.plant.dynamics import Exogenous, PlantState, rk4_step
+from plant_emulator.plant.dynamics import Exogenous, PlantState, dynamics_for, rk4_step
 
 # What the emulated nodes transmit (the drives, the vehicle IMU, the emulator's truth
 # frames): dropped on receive before decoding, like a CAN controller's acceptance filter.
@@ -199,6 +199,7 @@ class EmulatorNode:
         # exogenous inputs: the scenario's sinusoids, or anything with the same interface
         # (e.g. vehicle motion and disturbances replayed from a field recording)
         self.exo = exo if exo is not None else Exogenous(scenario.disturbance, scenario.vehicle)
+        dynamics_for(self.plant, self.exo)  # specialized now, not in a real-time first period
         self.state = PlantState(scenario.initial_angle_rad, scenario.initial_rate_rad_s)
         self.encoder = Encoder()
         self.decoder = Decoder()
