@@ -35,7 +35,9 @@ def test_sigterm_ends_a_run_from_its_config_with_zero_torque_and_a_final_status(
     t_start = time.time()
     res = run_script(
         """
-emulator --idle-timeout 5 > emu.json 2> emu.err &
+# these VMs stall a process for 3-10 ms about once a second (shared/rt-notes.md): the
+# drives' 5 ms command watchdog would trip on the machine, not on the code under test
+emulator --idle-timeout 5 --command-timeout 0.05 > emu.json 2> emu.err &
 E=$!
 wait_members 1 $E
 "$PY" -m controller.cli run --config emulator -i udp_multicast -c "$GROUP" --arm \

@@ -214,16 +214,16 @@ def test_reaction_travel_limit(paper):
 
 
 def test_reaction_following_error(paper):
-    """FL, vehicle preset, psi's drive delivers only 3 kN.m (a blocked or weak axis,
-    OVER_TORQUE at the drive) and the setpoint ramps to 30 deg: FOLLOWING_ERROR in the
-    first cycle with |effective setpoint - angle| > following_error_rad, torque off.
-    Time 1 (from that cycle). Recovery: the drive repaired, clear and arm."""
-    weak = EmulatorConfig(torque_limit_nm=(60000.0, 3000.0, 60000.0))
-    b = Bench(paper, design=Design.FL, supervision="vehicle", emulator=weak)
+    """FL, vehicle preset, a plant 11x heavier than the model (the controller's torque
+    saturates: the axis cannot follow; a drive that clamps the torque itself reports
+    OVER_TORQUE, a DRIVE_FAULT, see test_safety_found) and the setpoint ramps to 30 deg:
+    FOLLOWING_ERROR in the first cycle with |effective setpoint - angle| >
+    following_error_rad, torque off. Time 1 (from that cycle). Recovery: clear and arm."""
+    heavy = replace(paper, inertia_fraction=10.0)
+    b = Bench(heavy, design=Design.FL, supervision="vehicle")
     b.schedule(K_FAULT - 1, lambda b: b.send(Cmd.HEARTBEAT, setpoint=(0.0, 30 * DEG, 0.0)))
 
     def repair(b):
-        b.emu.config = replace(b.emu.config, torque_limit_nm=(60000.0,) * 3)
         b.send(Cmd.HEARTBEAT, setpoint=ZERO3)
 
     b.schedule(K_FAULT + 900, repair)
@@ -240,7 +240,7 @@ def test_reaction_following_error(paper):
     )
     assert b.first_fault(K_FAULT) == k0 and b.row(k0).faults == F.FOLLOWING_ERROR
     assert safe_time(b, k0) == 1
-    assert any(s.fault_bits & DriveFault.OVER_TORQUE for s in b.drive_statuses(Axis.PSI))
+    assert not any(s.fault_bits & DriveFault.OVER_TORQUE for s in b.drive_statuses(Axis.PSI))
     assert_recovered(b, K_FAULT + 910)
 
 
