@@ -66,6 +66,8 @@ def machine_stalls(seconds: float) -> list[tuple[int, int, float]]:
         n1, n3, longest = proc.communicate(timeout=seconds + 30)[0].split()
         out.append((int(n1), int(n3), float(longest)))
     return out
+
+
 SCRIPT = r"""
 set -u
 taskset -c 1 "$PY" -m plant_emulator.cli.emulator -i udp_multicast -c "$GROUP" \

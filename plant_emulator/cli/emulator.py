@@ -58,13 +58,21 @@ def build_parser() -> argparse.ArgumentParser:
         help="poll the bus without blocking (run pinned to a core of its own: taskset -c N)",
     )
     p.add_argument("--actuation-delay", type=nonnegative_seconds, default=0.0002, help="s")
-    p.add_argument(
+    watchdog = p.add_mutually_exclusive_group()
+    watchdog.add_argument(
         "--command-timeout",
         type=positive_seconds,
         default=None,
         metavar="S",
         help="drive command watchdog: no valid TORQUE_CMD for S s removes torque "
         "(default 5 periods)",
+    )
+    watchdog.add_argument(
+        "--watchdog-cycles",
+        type=int,
+        default=None,
+        metavar="N",
+        help="the same timeout given in periods (N x the period, on the drives' clock)",
     )
     p.add_argument(
         "--realtime",
@@ -108,7 +116,9 @@ def _run(args: argparse.Namespace, stop: StopRequest) -> int:
         cfg = EmulatorConfig(
             period_s=args.free_running or scenario.sample_period_s,
             actuation_delay_s=args.actuation_delay,
-            command_timeout_s=args.command_timeout,
+            command_timeout_s=_command_timeout_s(
+                args, args.free_running or scenario.sample_period_s
+            ),
             torque_limit_nm=scenario.control.torque_limit_nm,
         )
         faults = fault_plan(args, scenario)
@@ -173,6 +183,14 @@ def _run(args: argparse.Namespace, stop: StopRequest) -> int:
         print(f"gimbal-emulator: stopped by {name}: torque removed", file=sys.stderr)
         return 128 + stop.signum
     return 0
+
+
+def _command_timeout_s(args: argparse.Namespace, period_s: float) -> float | None:
+    if args.watchdog_cycles is None:
+        return args.command_timeout
+    if args.watchdog_cycles < 2:
+        raise ConfigError(f"--watchdog-cycles must be >= 2, got {args.watchdog_cycles}")
+    return args.watchdog_cycles * period_s
 
 
 def _killer(emu: EmulatorNode, kill_s: float | None, requested):

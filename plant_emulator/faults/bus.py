@@ -79,6 +79,11 @@ class FaultBus(can.BusABC):
             if end is not None and time.monotonic() >= end:
                 return None, False
 
+    def detach(self) -> can.BusABC:
+        """Stop using this wrapper without closing the inner bus (returned)."""
+        self._is_shutdown = True
+        return self.inner
+
     def shutdown(self) -> None:
         if not self._is_shutdown:
             self.inner.shutdown()

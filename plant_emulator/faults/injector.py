@@ -132,6 +132,12 @@ class FaultInjector:
         """Lockstep: move the time forward without a SYNC (a bench whose master is gone)."""
         self._time_s = max(self._time_s, t_s)
 
+    def resume_at(self, cycle: int, t_s: float) -> None:
+        """Go on from cycle k at time t_s (an injector that replaces another mid-run, or a
+        node that re-learnt the cycle)."""
+        self.cycle = cycle
+        self._time_s = t_s
+
     def observe(self, msg: can.Message) -> None:
         """Track the cycle from the SYNCs passing (called for every frame, before process)."""
         if msg.arbitration_id != fr.SYNC_ID or msg.is_extended_id or len(msg.data) < 1:

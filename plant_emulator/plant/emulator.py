@@ -184,14 +184,10 @@ class EmulatorNode:
         self.config = config
         self.recorder = recorder
         self.clock = clock
-        self.faults = faults if faults is not None else FaultPlan()
-        self.injector: FaultInjector | None = None
-        if self.faults:
-            self.injector = FaultInjector(self.faults, config.period_s, clock)
-            bus = FaultBus(bus, self.injector, OWN_IDS)
         self.bus = bus
-        self._node_faults = self.faults.of_layer(NODE)
-        self._node_samples = {i: 0 for i, _ in self._node_faults}
+        self.cycle: int | None = None  # k of the last SYNC
+        self.injector: FaultInjector | None = None
+        self.set_faults(faults if faults is not None else FaultPlan())
         self.plant = scenario.plant
         # exogenous inputs: the scenario's sinusoids, or anything with the same interface
         # (e.g. vehicle motion and disturbances replayed from a field recording)
@@ -204,7 +200,6 @@ class EmulatorNode:
         self.encoder_ok = {a: True for a in Axis}
         self.applied_nm: Vec3 = ZERO3  # torque acting now
         self.pending: TorqueCommand | None = None  # valid command for the current cycle
-        self.cycle: int | None = None  # k of the last SYNC
         self._virtual_s = 0.0  # lockstep: t_k of the last SYNC, or later (advance_time)
         self._sync_s = 0.0  # node time at which the last SYNC was handled
         self._last_command_s: float | None = None  # node time of the last valid command
@@ -218,6 +213,31 @@ class EmulatorNode:
         self.status_every = config.status_every or every_cycles("DRIVE_STATUS_PHI", p)
         self.imu_every = config.imu_every or every_cycles("VEHICLE_RATES", p)
         self.truth_every = config.truth_every or every_cycles("TRUTH_ANGLES", p)
+
+    def resync(self, cycle: int) -> None:
+        """A drive that has learnt the cycle number (a restarted node; DBC v2 drives read it
+        from CTRL_STATUS.CycleCount): the SYNC counter unwraps from `cycle` on."""
+        self.cycle = cycle
+        self._virtual_s = cycle * self.config.period_s
+        self._sync_s = self.now_s()
+        if self.injector is not None:
+            self.injector.resume_at(cycle, self.now_s())
+
+    def set_faults(self, plan: FaultPlan) -> None:
+        """Inject `plan` from now on (its counts start at zero; its times stay those of
+        the node's clock). The bus is wrapped in a FaultBus the first time it is needed."""
+        self.faults = plan
+        self._node_faults = plan.of_layer(NODE)
+        self._node_samples = {i: 0 for i, _ in self._node_faults}
+        if not plan and self.injector is None:
+            return
+        self.injector = FaultInjector(plan, self.config.period_s, self.clock)
+        if self.cycle is not None:
+            self.injector.resume_at(self.cycle, self.now_s())
+        if isinstance(self.bus, FaultBus):
+            self.bus.injector = self.injector
+        else:
+            self.bus = FaultBus(self.bus, self.injector, OWN_IDS)
 
     def fault_counts(self) -> dict[str, int]:
         """Per fault of the plan ("index:kind:target"): frames it affected, or for a node
