@@ -18,12 +18,14 @@ from typing import Any
 
 from controller.errors import ConfigError
 from controller.model import GimbalParams, Vec3
+from controller.resources import SCENARIO_PACKAGE, package_dir
 
-SCENARIO_DIR = Path(__file__).resolve().parents[1] / "scenarios"
+SCENARIO_DIR = package_dir(SCENARIO_PACKAGE)  # package data, see controller/resources.py
 
 GO_SIGNS = ("positive", "paper")
 GO_ENTRIES = ("mass_diagonal", "paper")
 DISTURBANCE_MODES = ("acceleration", "torque")
+UDE2_FILTER_ORDERS = (1, 2)
 
 
 @dataclass(frozen=True, slots=True)
@@ -58,7 +60,11 @@ class VehicleMotionSpec:
 
 @dataclass(frozen=True, slots=True)
 class ControlSpec:
-    """Controller design data (Sec. V): spec, UDE filter, g_o choice, limits."""
+    """Controller design data (Sec. V): spec, UDE filter, g_o choice, limits.
+
+    ude2_filter_order: the UDE filter order of Design-4 (`Design.UDE2`), 1 or 2; optional
+    key, default 2. Design-3 (`Design.UDE`) is the paper's and always of order 1.
+    """
 
     settling_time_s: float
     damping_ratio: float
@@ -66,6 +72,14 @@ class ControlSpec:
     go_sign: str
     go_entries: str
     torque_limit_nm: Vec3
+    ude2_filter_order: int = 2
+
+    def __post_init__(self) -> None:
+        order = self.ude2_filter_order
+        if isinstance(order, bool) or order not in UDE2_FILTER_ORDERS:
+            raise ConfigError(
+                f"control.ude2_filter_order must be one of {UDE2_FILTER_ORDERS}, got {order!r}"
+            )
 
 
 @dataclass(frozen=True, slots=True)
@@ -169,6 +183,15 @@ class _Table:
             for i, v in enumerate(value)
         )
 
+    def optional_integer(self, key: str, choices: tuple[int, ...], default: int) -> int:
+        """An optional integer key (absent: `default`), one of `choices`."""
+        if key not in self._data:
+            return default
+        value = self._take(key)
+        if isinstance(value, bool) or not isinstance(value, int) or value not in choices:
+            raise ConfigError(f"{self._key(key)} must be one of {choices}, got {value!r}")
+        return value
+
     def close(self) -> None:
         unknown = sorted(set(self._data) - self._taken)
         if unknown:
@@ -195,6 +218,38 @@ def _deg3(values: Vec3) -> Vec3:
     return tuple(math.radians(v) for v in values)  # type: ignore[return-value]
 
 
+def nominal_from_table(plant: _Table) -> GimbalParams:
+    """The nominal model from a table with ``friction_nms_rad`` and an ``inertia``
+    sub-table (outer/inner/platform_kgm2); takes those keys, leaves the table open.
+    Shared by the scenario's [plant] and the deployment configuration's [design.model]."""
+    body = plant.table("inertia")
+    nominal = GimbalParams(
+        outer_kgm2=body.vec3("outer_kgm2", low=0.0, low_open=True),
+        inner_kgm2=body.vec3("inner_kgm2", low=0.0, low_open=True),
+        platform_kgm2=body.vec3("platform_kgm2", low=0.0, low_open=True),
+        friction_nms_rad=plant.vec3("friction_nms_rad", low=0.0),
+    )
+    body.close()
+    return nominal
+
+
+def control_from_table(ctl: _Table) -> ControlSpec:
+    """The validated design specification (a whole table, closed here). Shared by the
+    scenario's [control] and the deployment configuration's [design.control], so that
+    both select a design through the same checks."""
+    control = ControlSpec(
+        settling_time_s=ctl.number("settling_time_s", low=0.0, low_open=True),
+        damping_ratio=ctl.number("damping_ratio", low=0.0, high=0.999, low_open=True),
+        ude_tau_s=ctl.number("ude_tau_s", low=0.0, low_open=True),
+        go_sign=ctl.string("go_sign", GO_SIGNS),
+        go_entries=ctl.string("go_entries", GO_ENTRIES),
+        torque_limit_nm=ctl.vec3("torque_limit_nm", low=0.0, low_open=True),
+        ude2_filter_order=ctl.optional_integer("ude2_filter_order", UDE2_FILTER_ORDERS, 2),
+    )
+    ctl.close()
+    return control
+
+
 def scenario_from_dict(data: dict[str, Any]) -> Scenario:
     """Build and validate a Scenario from parsed TOML."""
     root = _Table(data, "")
@@ -205,14 +260,7 @@ def scenario_from_dict(data: dict[str, Any]) -> Scenario:
     sc.close()
 
     plant = root.table("plant")
-    body = plant.table("inertia")
-    nominal = GimbalParams(
-        outer_kgm2=body.vec3("outer_kgm2", low=0.0, low_open=True),
-        inner_kgm2=body.vec3("inner_kgm2", low=0.0, low_open=True),
-        platform_kgm2=body.vec3("platform_kgm2", low=0.0, low_open=True),
-        friction_nms_rad=plant.vec3("friction_nms_rad", low=0.0),
-    )
-    body.close()
+    nominal = nominal_from_table(plant)
     unc = plant.table("uncertainty")
     inertia_fraction = unc.number("inertia_fraction", low=-0.9, high=10.0)
     friction_fraction = unc.number("friction_fraction", low=-1.0, high=10.0)
@@ -240,16 +288,7 @@ def scenario_from_dict(data: dict[str, Any]) -> Scenario:
     )
     veh.close()
 
-    ctl = root.table("control")
-    control = ControlSpec(
-        settling_time_s=ctl.number("settling_time_s", low=0.0, low_open=True),
-        damping_ratio=ctl.number("damping_ratio", low=0.0, high=0.999, low_open=True),
-        ude_tau_s=ctl.number("ude_tau_s", low=0.0, low_open=True),
-        go_sign=ctl.string("go_sign", GO_SIGNS),
-        go_entries=ctl.string("go_entries", GO_ENTRIES),
-        torque_limit_nm=ctl.vec3("torque_limit_nm", low=0.0, low_open=True),
-    )
-    ctl.close()
+    control = control_from_table(root.table("control"))
 
     met = root.table("metrics")
     start = met.number("steady_state_start_s", low=0.0)

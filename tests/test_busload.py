@@ -38,12 +38,35 @@ def test_default_profile_within_budget():
     assert report.bitrate == 1_000_000
     assert report.total_worst_case <= 0.70
     assert report.total_nominal < report.total_worst_case
-    assert report.total_worst_case == pytest.approx(0.67635, abs=1e-9)
-    assert report.total_nominal == pytest.approx(0.55773, abs=1e-9)
+    assert report.total_worst_case == pytest.approx(0.679675, abs=1e-9)
+    assert report.total_nominal == pytest.approx(0.560465, abs=1e-9)
     assert report.total_worst_case == pytest.approx(sum(m.load_worst_case for m in report.messages))
-    assert len(report.messages) == 14
+    assert len(report.messages) == 21
     # the same as the DBC defaults (1 ms per-cycle messages, 1 Mbit/s)
     assert compute_busload(load_database()) == report
+
+
+def test_total_by_hand():
+    """Worst case, bits per frame (Davis et al.): DLC 1 = 65, 5 = 105, 7 = 125, 6 = 115,
+    8 = 135; nominal 55, 87, 103, 95, 111."""
+    worst = (
+        (65 + 4 * 135) / 1e-3  # SYNC, TORQUE_CMD, AXIS_FB_* every 1 ms
+        + 135 / 5e-3  # VEHICLE_RATES
+        + (4 * 135 + 3 * 105) / 100e-3  # OPERATOR_SETPOINT/AUTH, CTRL_STATUS/COUNTERS, DRIVE_*
+        + (135 + 135 + 115) / 10e-3  # UDE_TELEMETRY, TRUTH_ANGLES, TRUTH_DISTURBANCE
+        + 5 * 125 / 1.0  # IDENTITY_* every 1000 ms
+    ) / 1e6
+    nominal = ((55 + 4 * 111) / 1e-3 + 111 / 5e-3 + (4 * 111 + 3 * 87) / 100e-3
+               + (111 + 111 + 95) / 10e-3 + 5 * 103 / 1.0) / 1e6
+    report = compute_busload(load_database())
+    assert report.total_worst_case == pytest.approx(worst, abs=1e-12)
+    assert report.total_nominal == pytest.approx(nominal, abs=1e-12)
+    by_name = _by_name(report)
+    ident = by_name["IDENTITY_CTRL"]
+    assert (ident.dlc, ident.period_s, ident.bits_nominal, ident.bits_worst_case) == (
+        7, 1.0, 103, 125)
+    auth = by_name["OPERATOR_AUTH"]
+    assert (auth.id, auth.dlc, auth.period_s, auth.bits_worst_case) == (0x181, 8, 0.1, 135)
 
 
 def test_hand_computed_torque_cmd():
@@ -83,7 +106,8 @@ def test_dict_and_text_forms():
     assert {"name", "id", "period_s", "load_worst_case", "load_nominal"} <= set(d["messages"][0])
     assert d["messages"][0]["name"] == "SYNC" and d["messages"][0]["id"] == 0x080
     text = format_busload(report)
-    assert "TORQUE_CMD" in text and "67.63%" in text and "55.77%" in text
+    assert "TORQUE_CMD" in text and "67.97%" in text and "56.05%" in text
+    assert "OPERATOR_AUTH" in text and "IDENTITY_OPER" in text
 
 
 def _parser():
@@ -98,7 +122,7 @@ def test_cli_json(capsys):
     assert args.func(args) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["bitrate"] == 1_000_000
-    assert out["total_worst_case"] == pytest.approx(0.67635)
+    assert out["total_worst_case"] == pytest.approx(0.679675)
     assert [m["name"] for m in out["messages"]][:2] == ["SYNC", "TORQUE_CMD"]
 
 

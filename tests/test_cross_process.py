@@ -25,13 +25,18 @@ import can
 import pytest
 from netns import CHATTER_ID, ScriptResult, run_script, unavailable
 
+from controller.bus import receive_filters
 from controller.codec import (
     AXIS_FB,
+    CTRL_STATUS,
     DRIVE_STATUS,
     MESSAGE_NAMES,
-    OPERATOR_CMD,
+    OPERATOR_AUTH,
+    OPERATOR_SETPOINT,
     SYNC,
     TORQUE_CMD,
+    TRUTH_ANGLES,
+    TRUTH_DISTURBANCE,
     AxisFeedback,
     ControllerFault,
     ControllerStatus,
@@ -39,6 +44,7 @@ from controller.codec import (
     Decoder,
     DriveFault,
     DriveStatus,
+    RejectReason,
     TorqueCommand,
     frame_id,
 )
@@ -54,6 +60,7 @@ COMPARED_IDS = frozenset(
 )
 DRIVE_STATUS_IDS = frozenset(frame_id(name) for name in DRIVE_STATUS.values())
 CONTROLLER_KILLED_AT = 200  # SYNC seen by the watcher
+OPERATOR_IDS = frozenset({frame_id(OPERATOR_SETPOINT), frame_id(OPERATOR_AUTH)})
 
 
 @pytest.fixture(autouse=True)
@@ -81,11 +88,14 @@ def wire(frames, ids=COMPARED_IDS) -> list[tuple[int, bytes]]:
 
 
 def decode(frames) -> list:
-    """Samples of all frames, through one Decoder in log order (E2E CRC and counters too)."""
+    """Samples of all frames, through one Decoder in log order (E2E CRC and counters too);
+    frames of IDs the DBC does not know (another node chattering) are skipped."""
     decoder = Decoder()
     samples = []
     for msg in frames:
         result = decoder.decode(msg)
+        if getattr(result, "check", None) is RejectReason.UNKNOWN_ID:
+            continue
         assert isinstance(result, Decoded), f"log frame rejected: {result}"
         samples.append(result.sample)
     return samples
@@ -110,9 +120,9 @@ def check_fault_after_feedback_loss(samples: list, cycles: int) -> tuple[int, in
     assert len(torques) == cycles + 1  # one per cycle (index = cycle) and the shutdown one
     # every cycle up to m fully answered; a kill may still cut cycle m+1's three frames
     m = len(feedback) // 3 - 1
-    answered = [s.sync_counter for s in feedback[: 3 * (m + 1)]]
+    answered = [s.cycle for s in feedback[: 3 * (m + 1)]]
     assert answered == [c for c in range(m + 1) for _ in range(3)]
-    assert all(s.sync_counter == m + 1 for s in feedback[3 * (m + 1) :])
+    assert all(s.cycle == m + 1 for s in feedback[3 * (m + 1) :])
     f = m + MAX_HOLD + 1
     assert f < cycles - 1, f"emulator died too late (last answer {m}) to see the fault"
     assert all(t != ZERO3 for t in torques[1:f]), "the law ran (on held feedback) until f"
@@ -123,6 +133,20 @@ def check_fault_after_feedback_loss(samples: list, cycles: int) -> tuple[int, in
         assert bool(s.fault_bits & ControllerFault.FEEDBACK_TIMEOUT) == faulted, s
     assert status[-1].cycle_count >= f
     return m, f
+
+
+def assert_same_admitted_frames(got: list[can.Message], ref: list[can.Message]) -> None:
+    """Every frame the controller's receive filters admit is as in the one-process run
+    (but the operator frames: run_hil arms through OPERATOR_AUTH, `--arm` arms locally),
+    and the process's log ends with a final CTRL_STATUS after its zero-torque cycle."""
+    admitted = {f["can_id"] for f in receive_filters("CTRL")}
+    ids = frozenset(m.arbitration_id for m in ref if m.arbitration_id in admitted)
+    ids -= OPERATOR_IDS
+    assert wire(got, ids)[:-1] == wire(ref, ids)
+    assert wire(got, ids)[-1][0] == frame_id(CTRL_STATUS)
+    truth = {frame_id(TRUTH_ANGLES), frame_id(TRUTH_DISTURBANCE)}
+    assert truth & {m.arbitration_id for m in ref} == truth  # the bus carried them ...
+    assert not truth & {m.arbitration_id for m in got}  # ... the filters kept them out
 
 
 def check_final_json(ctrl: dict, cycles: int) -> None:
@@ -153,10 +177,11 @@ report emulator wait $E
     # SYNC + TORQUE_CMD + 3 AXIS_FB per cycle, and the shutdown SYNC + TORQUE_CMD
     assert len(wire(got)) == len(wire(reference.frames)) == 5 * CYCLES + 2
     assert wire(got) == wire(reference.frames)
-    # everything else matches too (statuses, telemetry, IMU, truth), but for the operator
-    # frame: run_hil arms through OPERATOR_CMD, `gimbal-controller --arm` arms locally
-    everything = frozenset(m.arbitration_id for m in reference.frames) - {frame_id(OPERATOR_CMD)}
-    assert wire(got, everything) == wire(reference.frames, everything)
+    # everything else the controller admits matches too (statuses, telemetry, IMU; its
+    # receive filters keep the emulator's truth frames out), but for the operator frame:
+    # run_hil arms through OPERATOR_AUTH, `gimbal-controller --arm` arms locally; and the
+    # process ends with a final CTRL_STATUS after its zero-torque cycle
+    assert_same_admitted_frames(got, reference.frames)
     emu, ref = summary(res, "emu.json"), reference.emulator
     keys = ("syncs", "commands_applied", "late_commands", "missing_commands")
     assert [emu[k] for k in keys] == [ref.syncs, ref.commands_applied, 0, 0]
@@ -194,8 +219,7 @@ report emulator wait $E
     )
     ref = run_hil(paper, Design.UDE, cycles=cycles, emulator=silenced)
     assert ref.final_state is LifecycleState.FAULT
-    everything = frozenset(m.arbitration_id for m in ref.frames) - {frame_id(OPERATOR_CMD)}
-    assert wire(got, everything) == wire(ref.frames, everything)
+    assert_same_admitted_frames(got, ref.frames)
 
 
 def test_emulator_sigkilled_mid_run_controller_faults_to_zero_torque(tmp_path, reference):
@@ -240,7 +264,7 @@ def check_torque_removed(res: ScriptResult) -> None:
     frames = read_log(res.out / "emu.log")
     samples = decode(frames)
     feedback = [s for s in samples if isinstance(s, AxisFeedback)]
-    assert feedback[-1].sync_counter == (emu["syncs"] - 1) % 256
+    assert feedback[-1].cycle == emu["syncs"] - 1
     # the log ends with the three drives' status: FAULT (WATCHDOG), zero torque ...
     assert {m.arbitration_id for m in frames[-3:]} == DRIVE_STATUS_IDS
     for s in samples[-3:]:

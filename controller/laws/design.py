@@ -1,4 +1,4 @@
-"""Build any of the three designs from a scenario and step it through one interface."""
+"""Build any of the four designs from a scenario and step it through one interface."""
 
 from __future__ import annotations
 
@@ -16,6 +16,14 @@ from controller.scenario import ControlSpec
 
 LawParams = pd.PdParams | fl.FlParams | ude.UdeParams
 LawState = pd.PdState | fl.FlState | ude.UdeState
+
+# The designs by their command-line / report name (one table for every CLI and report).
+DESIGN_NAMES: dict[str, Design] = {
+    "pd": Design.PD,
+    "fl": Design.FL,
+    "ude": Design.UDE,
+    "ude2": Design.UDE2,
+}
 
 
 def go_diagonal(nominal: GimbalParams, control: ControlSpec) -> Vec3:
@@ -41,6 +49,16 @@ def go_diagonal(nominal: GimbalParams, control: ControlSpec) -> Vec3:
     return tuple(sign * e for e in entries)  # type: ignore[return-value]
 
 
+def ude_filter_order(design: Design, control: ControlSpec) -> int:
+    """The UDE filter order of `design`: 1 for Design-3 (the paper's), the spec's
+    ude2_filter_order (default 2) for Design-4."""
+    if design is Design.UDE:
+        return 1
+    if design is Design.UDE2:
+        return control.ude2_filter_order
+    raise ConfigError(f"{design!r} has no UDE")
+
+
 def make_params(design: Design, nominal: GimbalParams, control: ControlSpec) -> LawParams:
     """The law parameters of `design`, all from the nominal model and the spec."""
     gains = gains_from_spec(control.settling_time_s, control.damping_ratio)
@@ -51,12 +69,13 @@ def make_params(design: Design, nominal: GimbalParams, control: ControlSpec) -> 
         return pd.PdParams(gains=pd_gains, torque_limit_nm=control.torque_limit_nm)
     if design is Design.FL:
         return fl.FlParams(nominal=nominal, gains=gains, torque_limit_nm=control.torque_limit_nm)
-    if design is Design.UDE:
+    if design in (Design.UDE, Design.UDE2):
         return ude.UdeParams(
             b_per_kgm2=go_diagonal(nominal, control),
             tau_s=control.ude_tau_s,
             gains=gains,
             torque_limit_nm=control.torque_limit_nm,
+            filter_order=ude_filter_order(design, control),
         )
     raise ConfigError(f"unknown design {design!r}")
 
@@ -67,7 +86,7 @@ def initial_state(params: LawParams) -> LawState:
         return pd.PdState()
     if isinstance(params, fl.FlParams):
         return fl.FlState()
-    return ude.UdeState()
+    return ude.initial_state(params)
 
 
 @dataclass(frozen=True, slots=True)
@@ -93,3 +112,17 @@ class Law:
 def make_law(design: Design, nominal: GimbalParams, control: ControlSpec) -> Law:
     """Convenience: parameters and dispatch in one object."""
     return Law(design=design, params=make_params(design, nominal, control))
+
+
+def handover_state(old: Law, old_state: LawState, new: Law, period_s: float) -> LawState:
+    """The new law's state at a bumpless design switch: between UDE designs (any filter
+    orders) the disturbance estimate carries over (ude.handover_state); otherwise the new
+    law's fresh state (PD and FL keep no state another design could fill; the loop's
+    torque slew limit bounds the step)."""
+    if (
+        isinstance(old.params, ude.UdeParams)
+        and isinstance(new.params, ude.UdeParams)
+        and isinstance(old_state, ude.UdeState)
+    ):
+        return ude.handover_state(new.params, old_state, period_s)
+    return new.initial_state()

@@ -1,4 +1,4 @@
-"""One-process HIL run: the controller and the emulator on python-can's virtual bus.
+"""One-process HIL run: the controller and the emulator on one in-process CAN bus.
 
 Lockstep (default): one thread; the controller's input wait lets the emulator process
 the bus (peer_poll), so the run is as fast as possible and bit-identical every time.
@@ -8,6 +8,13 @@ every 1 ms deadline). For a controller and an emulator in separate processes use
 `gimbal-controller` and `gimbal-emulator` on a cross-process bus.
 Every frame the controller sees (all of the bus) is recorded in memory and, with
 `log_path`, in a python-can log file whose format follows the extension.
+
+The bus is any python-can interface that connects buses within one process: "inproc"
+(default: plant_emulator.bench.inproc_bus, no copy of a frame) or "virtual" (python-can's,
+a deep copy per frame and bus); both give the same frames.  The operator's bus sends its
+arm frame and leaves, so no bus keeps a queue that nobody reads.  The trace is built from
+the samples the two nodes decoded during the run (bus_trace.SampleTap), in bus order: no
+frame is decoded twice.
 """
 
 from __future__ import annotations
@@ -21,15 +28,16 @@ from pathlib import Path
 import can
 
 from controller.clock import LockstepClock, RealtimeClock
-from controller.codec import Encoder, OperatorCommand
 from controller.enums import Design, LifecycleState
 from controller.laws.design import make_law
 from controller.loop_config import LoopConfig
-from controller.model import ZERO3
+from controller.operator import OperatorGate
 from controller.runtime import ControllerNode, CycleStats
 from controller.scenario import Scenario
+from controller.supervision_config import SupervisionConfig
 from plant_emulator.bench import fault_run
-from plant_emulator.bench.bus_trace import trace_from_frames
+from plant_emulator.bench.bus_trace import SampleTap, trace_from_samples
+from plant_emulator.bench.operator import BenchOperator, bench_key
 from plant_emulator.bench.reference import Trace
 from plant_emulator.faults import FaultPlan
 from plant_emulator.log_io import open_writer
@@ -39,6 +47,8 @@ _channel_ids = itertools.count()
 # sleep() overshoots by up to ~0.6 ms here (p99): sleep until this long before a deadline,
 # then spin
 REALTIME_SPIN_S = 0.0006
+DEFAULT_INTERFACE = "inproc"
+"""The python-can interface of run_hil's bus ("virtual" works the same, slower)."""
 
 
 class MemoryRecorder(can.Listener):
@@ -91,13 +101,6 @@ class RunResult:
     drives: dict[str, dict] = field(default_factory=dict)  # per axis: state, fault bits
 
 
-def arm_command(design: Design) -> OperatorCommand:
-    """The operator frame that selects `design` and arms the controller at setpoint 0."""
-    return OperatorCommand(
-        arm=True, disarm=False, clear_faults=False, design=design, setpoint_rad=ZERO3
-    )
-
-
 def run_hil(
     scenario: Scenario,
     design: Design,
@@ -109,10 +112,13 @@ def run_hil(
     cycles: int | None = None,
     exo=None,
     should_stop: Callable[[], bool] | None = None,
+    supervision: SupervisionConfig | None = None,
+    interface: str = DEFAULT_INTERFACE,
     faults: FaultPlan | None = None,
 ) -> RunResult:
     """Run `design` against the emulated plant for `cycles` (default: the scenario's);
     should_stop (polled every cycle) ends it early, cleanly (result.controller.stopped).
+    interface: the python-can interface of the in-process bus ("inproc" or "virtual").
     faults: injected at the emulator, on the controller's sends, and as process kills
     (see bench.fault_run)."""
     loop = loop or LoopConfig(period_s=scenario.sample_period_s)
@@ -128,9 +134,9 @@ def run_hil(
         else None
     )
     recorder = MemoryRecorder(writer)
-    ctrl_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
-    emu_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
-    op_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
+    ctrl_bus = can.Bus(interface=interface, channel=channel, preserve_timestamps=True)
+    emu_bus = can.Bus(interface=interface, channel=channel, preserve_timestamps=True)
+    op_bus = can.Bus(interface=interface, channel=channel, preserve_timestamps=True)
     faults = faults or FaultPlan()
     clock = RealtimeClock(spin_s=REALTIME_SPIN_S) if realtime else LockstepClock()
     emu = EmulatorNode(
@@ -138,6 +144,9 @@ def run_hil(
     )
     ctrl_side = fault_run.controller_bus(ctrl_bus, faults, loop.period_s, clock)
     peer_poll = fault_run.emulator_poll(emu, clock, faults)
+    operator = BenchOperator(op_bus, design, loop.period_s)
+    samples: list = []  # what the two nodes decode, in bus order: the trace's input
+    emu.decoder = SampleTap(emu.decoder, samples)  # type: ignore[assignment]
     try:
         node = ControllerNode(
             ctrl_side,
@@ -145,11 +154,16 @@ def run_hil(
             design,
             loop,
             clock,
+            supervision=supervision
+            or SupervisionConfig.bench(scenario.control.torque_limit_nm, scenario.nominal),
+            operator=OperatorGate(bench_key()),
             recorder=recorder,
             peer_poll=peer_poll,
+            on_cycle=operator.on_cycle,
             should_stop=should_stop,
         )
-        op_bus.send(Encoder().encode(arm_command(design), timestamp_s=0.0).message)
+        node.decoder = SampleTap(node.decoder, samples)  # type: ignore[assignment]
+        operator.arm()
         alive = fault_run.controller_cycles(faults, loop.period_s, cycles)
         try:
             node.run(alive)
@@ -162,7 +176,7 @@ def run_hil(
         recorder.stop()
         for bus in (ctrl_side, emu.bus, op_bus):
             bus.shutdown()
-    trace = trace_from_frames(recorder.frames, loop.period_s, design)
+    trace = trace_from_samples(samples, loop.period_s, design)
     return RunResult(
         design,
         trace,

@@ -9,7 +9,7 @@ import sys
 from controller.errors import GimbalError
 from controller.rt_process import StopRequest, Terminated
 
-SUBCOMMANDS = ("compare", "run", "busload", "replay", "plot", "proxy")
+SUBCOMMANDS = ("compare", "run", "busload", "replay", "plot", "margins", "sweep", "proxy")
 
 
 def build_parser() -> argparse.ArgumentParser:

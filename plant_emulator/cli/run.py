@@ -7,7 +7,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from controller.enums import Design
+from controller.laws.design import DESIGN_NAMES
 from controller.loop_config import LoopConfig
 from controller.runtime import format_timing_us
 from controller.scenario import load_scenario
@@ -17,7 +17,7 @@ from plant_emulator.cli.fault_args import add_fault_arguments, fault_plan
 from plant_emulator.plant.emulator import EmulatorConfig
 from plant_emulator.plant.exogenous import load_exogenous
 
-DESIGNS = {"pd": Design.PD, "fl": Design.FL, "ude": Design.UDE}
+DESIGNS = DESIGN_NAMES
 
 
 def add_subparser(subparsers) -> None:

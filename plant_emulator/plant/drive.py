@@ -25,10 +25,12 @@ bit                condition                                          reaction
                                                                       one is genuine)
 =================  =================================================  ===========================
 
-All bits latch until ClearFaults. FAULT wins over DISABLED; a drive whose enable input
+All bits latch until cleared (below). FAULT wins over DISABLED; a drive whose enable input
 drops (not a fault) goes DISABLED (torque off, DriveEnabled 0) and back to ENABLED when
-the input returns, unless it faulted meanwhile. Bit 7 PROTOCOL_MISMATCH (DBC v2) needs
-the IDENTITY frames and is not produced yet.
+the input returns, unless it faulted meanwhile. Bit 7 PROTOCOL_MISMATCH: the controller's
+IDENTITY frame names another protocol version or wire hash (FAULT: torque off).
+Latched bits clear when the controller leaves FAULT or restarts, reporting no fault (the
+operator's CLEAR_FAULTS is authenticated by the controller; a drive cannot verify it).
 
 Time comparisons are made on a 1 ns grid, so that k * period in lockstep compares exactly.
 """
@@ -41,10 +43,15 @@ from dataclasses import dataclass, field
 from controller.codec import AXIS_FB, DriveFault, load_database
 from controller.enums import Axis, DriveState
 
-# DBC v2 bit 6 (the lead adds it to controller.codec.DriveFault; until then the raw bit)
-DOUBLE_COMMAND = getattr(DriveFault, "DOUBLE_COMMAND", DriveFault(0x40))
+DOUBLE_COMMAND = DriveFault.DOUBLE_COMMAND
 
-FAULT_REACTION = DriveFault.WATCHDOG | DriveFault.ENCODER | DriveFault.OVER_SPEED | DOUBLE_COMMAND
+FAULT_REACTION = (
+    DriveFault.WATCHDOG
+    | DriveFault.ENCODER
+    | DriveFault.OVER_SPEED
+    | DriveFault.DOUBLE_COMMAND
+    | DriveFault.PROTOCOL_MISMATCH
+)
 """Bits whose condition puts the drive in FAULT (torque off); the others are recorded."""
 
 TWO_PI = 2.0 * math.pi

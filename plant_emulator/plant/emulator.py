@@ -36,14 +36,16 @@ from dataclasses import dataclass, field
 import can
 import numpy as np
 
+from controller import codec
 from controller.codec import (
     TORQUE_CMD,
     AxisFeedback,
+    ControllerStatus,
     Decoder,
     DriveFault,
     DriveStatus,
     Encoder,
-    OperatorCommand,
+    Identity,
     Rejection,
     RejectReason,
     Sync,
@@ -54,7 +56,7 @@ from controller.codec import (
     every_cycles,
     frame_ids_sent_by,
 )
-from controller.enums import Axis, DriveState
+from controller.enums import Axis, DriveState, LifecycleState
 from controller.errors import CodecError, ConfigError
 from controller.model import ZERO3, Vec3
 from controller.scenario import Scenario
@@ -208,11 +210,13 @@ class EmulatorNode:
         self._ahead: tuple[int, Vec3, Vec3, PlantState] | None = None
         self.rng = np.random.default_rng(config.noise_seed)
         self.silenced = False
+        self._ctrl_status: ControllerStatus | None = None
         self._reported: dict[Axis, tuple] = {}
         p = config.period_s
         self.status_every = config.status_every or every_cycles("DRIVE_STATUS_PHI", p)
         self.imu_every = config.imu_every or every_cycles("VEHICLE_RATES", p)
         self.truth_every = config.truth_every or every_cycles("TRUTH_ANGLES", p)
+        self.identity_every = every_cycles(codec.IDENTITY_DRV_PHI, p)
 
     def resync(self, cycle: int) -> None:
         """A drive that has learnt the cycle number (a restarted node; DBC v2 drives read it
@@ -312,6 +316,7 @@ class EmulatorNode:
         if msg.arbitration_id in OWN_IDS and not msg.is_extended_id:
             return False  # an echo of our own frame
         result = self.decoder.decode(msg)
+        self._record_rx(msg)
         if isinstance(result, Rejection):
             if result.check is not RejectReason.UNKNOWN_ID:
                 self.stats.rejected += 1
@@ -320,12 +325,50 @@ class EmulatorNode:
             return False
         sample = result.sample
         if isinstance(sample, Sync):
-            return self._on_sync(sample.counter)
+            return self._on_sync(self.decoder.cycle)  # the decoder unwrapped the counter
         if isinstance(sample, TorqueCommand):
             self._on_command(sample, bytes(msg.data))
-        elif isinstance(sample, OperatorCommand) and sample.clear_faults:
-            self._clear_faults()
+        elif isinstance(sample, ControllerStatus):
+            self._on_controller_status(sample)
+        elif isinstance(sample, Identity) and sample.node == "CTRL":
+            if (sample.protocol_version, sample.wire_hash) != (
+                codec.protocol_version(),
+                codec.wire_hash(),
+            ):
+                self._latch_all(DriveFault.PROTOCOL_MISMATCH)
         return False
+
+    def _record_rx(self, msg: can.Message) -> None:
+        """Record a received frame (a drive's log holds the SYNCs and commands it saw, so
+        that it can be checked on its own: the implicit freshness needs the SYNCs),
+        stamped with the cycle's plant time, like the frames it sends."""
+        if self.recorder is None:
+            return
+        self.recorder(
+            can.Message(
+                timestamp=self.decoder.cycle * self.config.period_s,
+                arbitration_id=msg.arbitration_id,
+                is_extended_id=msg.is_extended_id,
+                is_remote_frame=msg.is_remote_frame,
+                is_error_frame=msg.is_error_frame,
+                dlc=msg.dlc,
+                data=msg.data,
+                is_rx=True,
+            )
+        )
+
+    def _on_controller_status(self, status: ControllerStatus) -> None:
+        """Drive faults are cleared by the master (v2: the operator's CLEAR_FAULTS is
+        authenticated by the controller, which the drives cannot verify): when the
+        controller leaves FAULT, or has restarted (its cycle count went back), and reports
+        no fault, the latched drives enable again, at zero torque."""
+        previous, self._ctrl_status = self._ctrl_status, status
+        cleared = previous is not None and (
+            (previous.state is LifecycleState.FAULT and status.state is not LifecycleState.FAULT)
+            or status.cycle_count < previous.cycle_count
+        )
+        if cleared and status.fault_bits == 0:
+            self._clear_faults()
 
     def poll(self) -> bool:
         """Handle every frame waiting on the bus (no blocking), then run the drives' checks
@@ -379,7 +422,7 @@ class EmulatorNode:
         if self.cycle is None:
             return
         self._last_command_data = data
-        if cmd.counter % 16 != self.cycle % 16:
+        if cmd.cycle != self.cycle:
             self.stats.late_commands += 1  # a command of an earlier cycle
             self._latch_all(DriveFault.LATE_COMMAND)
             return
@@ -395,14 +438,7 @@ class EmulatorNode:
         if self.config.look_ahead:
             self._look_ahead(self.cycle)
 
-    def _next_k(self, counter: int) -> int:
-        """Unwrap the 8-bit SYNC counter into the cycle index."""
-        if self.cycle is None:
-            return counter
-        return self.cycle + ((counter - self.cycle) % 256)
-
-    def _on_sync(self, counter: int) -> bool:
-        k = self._next_k(counter)
+    def _on_sync(self, k: int) -> bool:
         if self.silenced or (
             self.config.silence_after_cycle is not None and k > self.config.silence_after_cycle
         ):
@@ -538,6 +574,10 @@ class EmulatorNode:
         t = k * self.config.period_s
         cfg = self.config
         self._sample_drives(self.now_s())
+        if k % self.identity_every == 0:
+            for axis in Axis:
+                node = codec.DRIVE_NODES[axis]
+                self._send(Identity(node, codec.protocol_version(), codec.wire_hash()), t)
         for axis in Axis:
             d = self.drives[axis]
             # periodic, and at once on a change of state or faults (like a CANopen EMCY)
@@ -567,7 +607,7 @@ class EmulatorNode:
             axis=axis,
             angle_rad=wrap_angle_rad(self.state.angle_rad[axis]) if ok else 0.0,
             rate_rad_s=self.state.rate_rad_s[axis] + noise_rad_s if ok else 0.0,
-            sync_counter=k % 256,
+            cycle=self.decoder.cycle,  # the SYNC answered (free running: the last seen)
             encoder_valid=ok,
             drive_enabled=d.applies_torque,
             drive_fault=d.state is DriveState.FAULT,
