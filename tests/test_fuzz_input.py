@@ -22,27 +22,37 @@ from controller.codec import (
     Decoded,
     Decoder,
     data_ids,
+    expected_freshness,
     frame_id,
     is_protected,
     load_database,
 )
-from controller.enums import Design
+from controller.enums import Design, OperatorCommandKind
 from controller.laws.design import make_law
 from controller.loop_config import LoopConfig
 from controller.model import ZERO3
+from controller.operator import OperatorEvent, OperatorGate
 from controller.runtime import ControllerNode, _Inputs
 from controller.scenario import load_scenario
 from plant_emulator.bench.harness import run_hil
+from plant_emulator.bench.operator import bench_key
 from plant_emulator.faults.frames import dbc_message, reprotect
 from plant_emulator.plant.emulator import EmulatorConfig, EmulatorNode
 
 DBC_IDS = [frame_id(n) for n in MESSAGE_NAMES]
+RECEIVER_CYCLE = 1000  # the cycle of the receiving controller (its decoder is told it)
 
 
 @cache
 def _real_frames() -> tuple[can.Message, ...]:
     run = run_hil(load_scenario("paper"), Design.UDE, cycles=120)
     return tuple(m for m in run.frames if dbc_message(m.arbitration_id) is not None)
+
+
+def _receiver() -> Decoder:
+    decoder = Decoder(follow_bus=False)
+    decoder.cycle = RECEIVER_CYCLE
+    return decoder
 
 
 @st.composite
@@ -66,14 +76,15 @@ def any_frame(draw) -> can.Message:
 
 @st.composite
 def mutated_real_frame(draw) -> can.Message:
-    """A real frame with some bytes after the CRC replaced, then a valid CRC (e2e.protect)."""
+    """A real frame with some bytes after the CRC replaced, then a valid CRC for a receiver
+    at RECEIVER_CYCLE (e2e.protect with the v2 implicit cycle freshness)."""
     frames = _real_frames()
     msg = frames[draw(st.integers(0, len(frames) - 1))]
     data = bytearray(msg.data)
     for index in draw(st.lists(st.integers(1, max(1, len(data) - 1)), min_size=1, max_size=4)):
         if index < len(data):
             data[index] = draw(st.integers(0, 255))
-    out = reprotect(dbc_message(msg.arbitration_id).name, bytes(data), 0)
+    out = reprotect(dbc_message(msg.arbitration_id).name, bytes(data), RECEIVER_CYCLE)
     return can.Message(
         arbitration_id=msg.arbitration_id, is_extended_id=False, data=out, dlc=len(out)
     )
@@ -84,8 +95,7 @@ def _check_accepted(result) -> None:
         return
     for f in fields(result.sample):
         value = getattr(result.sample, f.name)
-        values = value if isinstance(value, tuple) else (value,)
-        for v in values:
+        for v in value if isinstance(value, tuple) else (value,):
             if isinstance(v, float):
                 assert math.isfinite(v)
 
@@ -94,19 +104,25 @@ def _check_accepted(result) -> None:
 @given(any_frame())
 def test_any_frame_is_decoded_or_rejected_never_raised(msg):
     _check_accepted(Decoder().decode(msg))
+    _check_accepted(_receiver().decode(msg))
 
 
 @settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(mutated_real_frame())
 def test_valid_crc_mutations_are_in_range_when_accepted(msg):
-    result = Decoder().decode(msg)
-    name = dbc_message(msg.arbitration_id).name
-    if is_protected(name) and len(msg.data) == dbc_message(msg.arbitration_id).length:
-        assert e2e.check(bytes(msg.data), data_ids(name)).status is e2e.E2EStatus.OK
+    dbc = dbc_message(msg.arbitration_id)
+    if is_protected(dbc.name) and len(msg.data) == dbc.length:
+        fresh = expected_freshness(dbc.name, bytes(msg.data), RECEIVER_CYCLE)
+        check = e2e.check(bytes(msg.data), data_ids(dbc.name), fresh)
+        assert check.status is e2e.E2EStatus.OK  # the mutation reaches the checks behind it
+    result = _receiver().decode(msg)
     _check_accepted(result)
     if isinstance(result, Decoded):
-        dbc = load_database().get_message_by_frame_id(msg.arbitration_id)
-        phys = dbc.decode(bytes(msg.data), decode_choices=False)
+        phys = (
+            load_database()
+            .get_message_by_frame_id(msg.arbitration_id)
+            .decode(bytes(msg.data), decode_choices=False)
+        )
         for sig in dbc.signals:
             if sig.minimum is not None:
                 assert sig.minimum - 1e-9 <= phys[sig.name] <= sig.maximum + 1e-9, sig.name
@@ -117,7 +133,9 @@ def node():
     sc = load_scenario("paper")
     laws = {d: make_law(d, sc.nominal, sc.control) for d in Design}
     bus = can.Bus(interface="virtual", channel="test-fuzz-input-node")
-    yield ControllerNode(bus, laws, Design.UDE, LoopConfig(), LockstepClock())
+    yield ControllerNode(
+        bus, laws, Design.UDE, LoopConfig(), LockstepClock(), operator=OperatorGate(bench_key())
+    )
     bus.shutdown()
 
 
@@ -125,10 +143,10 @@ def node():
 @given(frames=st.lists(st.one_of(any_frame(), mutated_real_frame()), min_size=1, max_size=30))
 def test_the_input_stage_takes_any_frames(node, frames):
     inputs = _Inputs()
+    node.decoder.cycle = RECEIVER_CYCLE
     for msg in frames:
-        node._handle(msg, 7, inputs)
-    node._measurement(inputs)
-    node._apply_operator()
+        node._handle(msg, RECEIVER_CYCLE, inputs)
+    node._apply_operator(node._measurement(inputs, RECEIVER_CYCLE))
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -146,28 +164,25 @@ def test_a_lockstep_loop_fed_fuzz_frames_keeps_its_torque_finite_and_limited(per
     emu = EmulatorNode(ebus, sc, EmulatorConfig(torque_limit_nm=sc.control.torque_limit_nm))
     laws = {d: make_law(d, sc.nominal, sc.control) for d in Design}
     clock = LockstepClock()
-    pending: list[list[can.Message]] = [list(f) for f in per_cycle]
+    pending = [list(f) for f in per_cycle]
 
     def peer():
-        if pending and node._cycle < len(pending) and pending[node._cycle]:
+        if node._cycle < len(pending) and pending[node._cycle]:
             for m in pending[node._cycle]:
                 fbus.send(m)
             pending[node._cycle] = []
         return emu.poll()
 
     node = ControllerNode(cbus, laws, Design.UDE, LoopConfig(), clock, peer_poll=peer)
-    from controller.codec import OperatorCommand
-
-    node.pending_ops.append(OperatorCommand(True, False, False, Design.UDE, ZERO3))
+    node.request(OperatorEvent(OperatorCommandKind.ARM, Design.UDE, ZERO3, 0))
     try:
         for k in range(len(per_cycle) + 5):
             clock.sleep_until(k * node.config.period_s)
             node.run_cycle(k)
             torque = node.last_torque_nm
             assert all(math.isfinite(v) for v in torque)
-            assert all(
-                abs(v) <= lim for v, lim in zip(torque, sc.control.torque_limit_nm, strict=True)
-            )
+            limits = sc.control.torque_limit_nm
+            assert all(abs(v) <= lim for v, lim in zip(torque, limits, strict=True))
     finally:
         for b in (cbus, ebus, fbus):
             b.shutdown()

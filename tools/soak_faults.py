@@ -6,7 +6,8 @@ the process's memory at start and end (issue 8, item 8). Prints; asserts nothing
 
 One controller and one emulator run for the whole soak (a leak would show), in episodes
 of --episode-s simulated seconds: the plant is put back at its initial state (3 deg
-error), a genuine operator frame clears faults and arms, and at 0.3 s one random fault
+error), the bench operator (authenticated frames) clears faults at 0.05 s and arms at
+0.1 s, and at 0.4 s one random fault
 (plant_emulator.faults.campaign, any kind; a fifth of the episodes get a second one)
 starts for up to --max-fault-s. A killed controller or emulator is restarted (a new node
 on the same bus, starting in INIT) at the next episode. Per episode it records the
@@ -30,20 +31,23 @@ import can
 import numpy as np
 
 from controller.clock import LockstepClock
-from controller.codec import Encoder, OperatorCommand, frame_ids_sent_by
-from controller.enums import Design, DriveState, LifecycleState
+from controller.codec import frame_ids_sent_by
+from controller.enums import Design, DriveState, LifecycleState, OperatorCommandKind
 from controller.laws.design import make_law
 from controller.loop_config import LoopConfig
-from controller.model import ZERO3
+from controller.operator import OperatorGate
 from controller.runtime import ControllerNode
 from controller.scenario import load_scenario
+from controller.supervision_config import SupervisionConfig
+from plant_emulator.bench.operator import BenchOperator, bench_key
 from plant_emulator.faults import FaultBus, FaultInjector, FaultPlan
 from plant_emulator.faults.campaign import random_fault
 from plant_emulator.plant.dynamics import PlantState
 from plant_emulator.plant.emulator import EmulatorConfig, EmulatorNode
 
 CTRL_IDS = frame_ids_sent_by("CTRL")
-FAULT_START_S = 0.3
+CLEAR_S, ARM_S = 0.05, 0.1  # after the plant is put back: the supervisor has seen the jump
+FAULT_START_S = 0.4
 
 
 def rss_mib() -> float:
@@ -67,7 +71,8 @@ class Soak:
             self.ctrl_raw, FaultInjector(FaultPlan(), self.period), CTRL_IDS, rx_faults=False
         )
         self.laws = {d: make_law(d, self.sc.nominal, self.sc.control) for d in Design}
-        self.encoder = Encoder()
+        self.operator = BenchOperator(self.op_bus, Design.UDE, self.period)
+        self.emulator_dead = False
         self.node = self._new_controller()
         self.emu = self._new_emulator()
         self.n_faults = 0
@@ -82,7 +87,10 @@ class Soak:
             Design.UDE,
             LoopConfig(),
             self.clock,
+            supervision=SupervisionConfig.bench(self.sc.control.torque_limit_nm, self.sc.nominal),
+            operator=OperatorGate(bench_key()),
             peer_poll=lambda: self._peer(),
+            on_cycle=self.operator.on_cycle,  # the heartbeat (and the console's queue drained)
         )
 
     def _new_emulator(self) -> EmulatorNode:
@@ -96,19 +104,10 @@ class Soak:
             return False
         return self.emu.poll()
 
-    def _drain(self) -> None:
-        while self.op_bus.recv(timeout=0.0) is not None:
-            pass  # the operator console reads nothing; its queue must not grow
-
     def _drive_faulted(self) -> bool:
         return not self.emulator_dead and any(
             d.state is DriveState.FAULT for d in self.emu.drives.values()
         )
-
-    def _arm(self) -> None:
-        self._drain()
-        op = OperatorCommand(True, False, True, Design.UDE, ZERO3)
-        self.op_bus.send(self.encoder.encode(op, timestamp_s=self.clock.now_s()).message)
 
     def episode(self, n: int, k0: int, cycles: int) -> dict:
         t0 = k0 * self.period
@@ -120,15 +119,11 @@ class Soak:
             faults.append(random_fault(self.seed, self.n_faults, start, self.max_fault_s))
             self.n_faults += 1
         plan = FaultPlan(self.seed + n, tuple(faults))
-        # a forged or corrupted SYNC (no CRC in its 1 byte) moves a drive's cycle count;
-        # the drives re-learn it (DBC v2: from CTRL_STATUS.CycleCount) for each episode
-        self.emu.resync(k0 - 1)
         self.emu.set_plant_state(PlantState(self.sc.initial_angle_rad, self.sc.initial_rate_rad_s))
         self.emu.set_faults(plan)
         ctrl_inj = FaultInjector(plan, self.period, kinds=frozenset({"send_error"}))
         ctrl_inj.resume_at(k0, t0)
         self.ctrl_bus.injector = ctrl_inj
-        self._arm()
         kill_ctrl = plan.kill_time_s("kill_controller")
         kill_emu = plan.kill_time_s("kill_emulator")
         self.emulator_dead = False
@@ -138,11 +133,17 @@ class Soak:
         first_fault_cycle = None
         drive_fault_cycle = None
         bits = 0
+        warnings = 0
         max_angle_active = 0.0
         escapes = 0
+        clear_k, arm_k = k0 + round(CLEAR_S / self.period), k0 + round(ARM_S / self.period)
         for k in range(k0, k0 + cycles):
             t = k * self.period
             self.clock.sleep_until(t)
+            if k == clear_k:
+                self.operator.send(OperatorCommandKind.CLEAR_FAULTS, t)
+            if k == arm_k:
+                self.operator.send(OperatorCommandKind.ARM, t)
             if kill_emu is not None and t >= kill_emu:
                 self.emulator_dead = True
             if kill_ctrl is not None and t >= kill_ctrl:
@@ -161,6 +162,7 @@ class Soak:
                 escapes += 1
             if k >= fault_k:
                 bits |= int(self.node.faults)
+                warnings |= int(getattr(self.node, "warnings", 0))
                 if self.node.state is LifecycleState.FAULT and first_fault_cycle is None:
                     first_fault_cycle = k - fault_k
                 if self.node.state is LifecycleState.ACTIVE:
@@ -174,6 +176,7 @@ class Soak:
             "state_at_fault": state_at_fault,
             "state_at_end": "DEAD" if controller_dead else self.node.state.name,
             "fault_bits": bits,
+            "warning_bits": warnings,
             "cycles_to_fault": first_fault_cycle,
             "cycles_to_drive_fault": drive_fault_cycle,
             "max_angle_active_deg": math.degrees(max_angle_active),
@@ -211,6 +214,7 @@ def summarize(records: list[dict]) -> dict:
             "frames_or_samples_affected": 0,
             "reaction": Counter(),
             "fault_bits": Counter(),
+            "warning_bits": Counter(),
             "cycles_to_fault": [],
             "cycles_to_drive_fault": [],
             "max_angle_active_deg": 0.0,
@@ -226,6 +230,7 @@ def summarize(records: list[dict]) -> dict:
             s["frames_or_samples_affected"] += sum(r["affected"].values())
             s["reaction"][f"{r['state_at_fault']}->{r['state_at_end']}"] += 1
             s["fault_bits"][f"0x{r['fault_bits']:02X}"] += 1
+            s["warning_bits"][f"0x{r['warning_bits']:02X}"] += 1
             for key in ("cycles_to_fault", "cycles_to_drive_fault"):
                 if r[key] is not None:
                     s[key].append(r[key])
@@ -242,7 +247,7 @@ def summarize(records: list[dict]) -> dict:
             c = s.pop(key)
             s[key] = {"n": len(c), "median": float(np.median(c)), "max": int(max(c))} if c else None
         s["max_angle_active_deg"] = round(s["max_angle_active_deg"], 2)
-        for key in ("reaction", "fault_bits", "drive_bits"):
+        for key in ("reaction", "fault_bits", "warning_bits", "drive_bits"):
             s[key] = dict(s[key].most_common(4))
         out[kind] = s
     return out

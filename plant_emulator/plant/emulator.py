@@ -218,15 +218,6 @@ class EmulatorNode:
         self.truth_every = config.truth_every or every_cycles("TRUTH_ANGLES", p)
         self.identity_every = every_cycles(codec.IDENTITY_DRV_PHI, p)
 
-    def resync(self, cycle: int) -> None:
-        """A drive that has learnt the cycle number (a restarted node; DBC v2 drives read it
-        from CTRL_STATUS.CycleCount): the SYNC counter unwraps from `cycle` on."""
-        self.cycle = cycle
-        self._virtual_s = cycle * self.config.period_s
-        self._sync_s = self.now_s()
-        if self.injector is not None:
-            self.injector.resume_at(cycle, self.now_s())
-
     def set_faults(self, plan: FaultPlan) -> None:
         """Inject `plan` from now on (its counts start at zero; its times stay those of
         the node's clock). The bus is wrapped in a FaultBus the first time it is needed."""
@@ -685,8 +676,9 @@ class EmulatorNode:
     ) -> None:
         """Drives that do not answer SYNC: every send_period_s of `clock` time the plant
         advances with the latest valid command (any counter) and the three feedback frames
-        go out with the drive's own counter. `clock` is the node's clock: no valid command
-        for command_timeout_s of it removes torque (WATCHDOG)."""
+        go out with the drive's own counter. `clock` is the node's clock: from the first
+        valid command on, no valid command for command_timeout_s of it removes torque
+        (WATCHDOG)."""
         check_timeout("send_period_s", send_period_s)
         check_timeout("duration_s", duration_s)
         self.clock = clock
@@ -695,7 +687,7 @@ class EmulatorNode:
         k = 0
         latest: TorqueCommand | None = None
         fresh = False
-        self._last_command_s = clock.now_s()
+        self._last_command_s = None  # supervision starts with the first valid command
         while k * send_period_s < duration_s:
             if not _sleep_until(clock, k * send_period_s, should_stop):
                 self.remove_torque()
