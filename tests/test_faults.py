@@ -452,8 +452,11 @@ def test_killed_processes():
     assert run.emulator.syncs == 200  # nothing answered from 0.2 s on
     assert run.final_state is LifecycleState.FAULT and run.controller.fault_cycles == [203]
     dec = Decoder()  # follows SYNC through the log: the CRC covers the cycle
-    torques = [r.sample for r in map(dec.decode, run.frames)
-               if getattr(r, "sample", None).__class__.__name__ == "TorqueCommand"]
+    torques = [
+        r.sample
+        for r in map(dec.decode, run.frames)
+        if getattr(r, "sample", None).__class__.__name__ == "TorqueCommand"
+    ]
     assert torques[-1].torque_nm == ZERO3
 
 
@@ -491,9 +494,16 @@ def _proxied_run(faults: FaultPlan, cycles=CYCLES):
     laws = {d: make_law(d, sc.nominal, sc.control) for d in Design}
     operator = BenchOperator(op, Design.UDE, LoopConfig().period_s)  # as run_hil's
     node = ControllerNode(
-        ctrl, laws, Design.UDE, LoopConfig(), LockstepClock(), recorder=rec, peer_poll=peer,
+        ctrl,
+        laws,
+        Design.UDE,
+        LoopConfig(),
+        LockstepClock(),
+        recorder=rec,
+        peer_poll=peer,
         supervision=SupervisionConfig.bench(sc.control.torque_limit_nm, sc.nominal),
-        operator=OperatorGate(bench_key()), on_cycle=operator.on_cycle,
+        operator=OperatorGate(bench_key()),
+        on_cycle=operator.on_cycle,
     )
     operator.arm()
     try:
@@ -585,3 +595,58 @@ def test_gimbal_hil_run_rejects_a_bad_fault(capsys):
 
     assert main(["run", "--duration", "0.1", "--fault", "drop,target=*,start_s=0"]) == 2
     assert "missing key(s) --fault drop.duration_s" in capsys.readouterr().err
+
+
+def test_gimbal_hil_proxy_between_two_channels(capsys):
+    """`gimbal-hil proxy` on two virtual channels: SYNCs sent on A come out on B, but for
+    the 5 its drop fault takes; its JSON line says so."""
+    import threading
+    import time
+
+    from plant_emulator.cli import main
+
+    b_reader = can.Bus(interface="virtual", channel="test-proxy-cli-b")
+    a_sender = can.Bus(interface="virtual", channel="test-proxy-cli-a")
+
+    def send():
+        from can.interfaces import virtual
+
+        end = time.monotonic() + 20.0
+        while len(virtual.channels.get("test-proxy-cli-a", ())) < 2:  # the proxy's side A
+            assert time.monotonic() < end, "the proxy did not open its buses"
+            time.sleep(0.01)
+        for k in range(40):
+            a_sender.send(_sync(k))
+
+    thread = threading.Thread(target=send)
+    thread.start()
+    try:
+        rc = main(
+            [
+                "proxy",
+                "--a-interface",
+                "virtual",
+                "--a-channel",
+                "test-proxy-cli-a",
+                "--b-interface",
+                "virtual",
+                "--b-channel",
+                "test-proxy-cli-b",
+                "--duration",
+                "1.0",
+                "--lockstep",
+                "--fault",
+                "drop,target=SYNC,start_s=0.010,duration_s=1,count=5",
+            ]
+        )
+        thread.join()
+        got = []
+        while (msg := b_reader.recv(timeout=0.0)) is not None:
+            got.append(msg.data[0])
+    finally:
+        a_sender.shutdown()
+        b_reader.shutdown()
+    assert rc == 0
+    assert got == list(range(10)) + list(range(15, 40))
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["faults"] == {"0:drop:SYNC": 5} and out["stats"]["forwarded_a2b"] == 40
