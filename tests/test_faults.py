@@ -650,3 +650,20 @@ def test_gimbal_hil_proxy_between_two_channels(capsys):
     assert got == list(range(10)) + list(range(15, 40))
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert out["faults"] == {"0:drop:SYNC": 5} and out["stats"]["forwarded_a2b"] == 40
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, 0.0, -1.0])
+def test_fault_timeouts_are_validated(bad):
+    with pytest.raises(ConfigError, match="period_s"):
+        FaultInjector(FaultPlan(), bad)
+    a = can.Bus(interface="virtual", channel="test-proxy-validate-a")
+    b = can.Bus(interface="virtual", channel="test-proxy-validate-b")
+    try:
+        proxy = FaultProxy(a, b, FaultInjector(FaultPlan(), T))
+        with pytest.raises(ConfigError, match="duration_s"):
+            proxy.serve(duration_s=bad)
+        with pytest.raises(ConfigError, match="poll_s"):
+            proxy.serve(duration_s=0.01, poll_s=bad)
+    finally:
+        a.shutdown()
+        b.shutdown()

@@ -25,6 +25,7 @@ import can
 
 from controller.codec import AXIS_FB, DRIVE_STATUS, TORQUE_CMD, DriveFault, frame_id
 from controller.enums import Axis, DriveState
+from controller.errors import ConfigError
 from plant_emulator.faults import frames as fr
 from plant_emulator.faults.spec import FRAME, NODE, FaultPlan, FaultSpec, signal_range
 
@@ -86,7 +87,7 @@ class FaultInjector:
         kinds: frozenset[str] | None = None,
     ) -> None:
         if not (math.isfinite(period_s) and period_s > 0.0):
-            raise ValueError(f"period_s must be finite and > 0, got {period_s!r}")
+            raise ConfigError(f"period_s must be finite and > 0 s, got {period_s!r}")
         self.plan = plan
         self.period_s = period_s
         self.clock = clock

@@ -13,6 +13,7 @@ own injection of the same plan.
 
 from __future__ import annotations
 
+import math
 import time
 from collections import Counter, deque
 from collections.abc import Callable
@@ -20,6 +21,7 @@ from dataclasses import dataclass
 
 import can
 
+from controller.errors import ConfigError
 from plant_emulator.faults.injector import FaultInjector
 
 A2B, B2A = "a2b", "b2a"
@@ -149,6 +151,9 @@ class FaultProxy:
     ) -> None:
         """Run until duration_s (wall clock) or should_stop(): pump, and when both sides
         are quiet, wait up to poll_s for side A (then B) so as not to spin."""
+        for name, value in (("duration_s", duration_s), ("poll_s", poll_s)):
+            if value is not None and not (math.isfinite(value) and value > 0.0):
+                raise ConfigError(f"{name} must be finite and > 0 s, got {value!r}")
         end = None if duration_s is None else time.monotonic() + duration_s
         while (end is None or time.monotonic() < end) and not (
             should_stop is not None and should_stop()
