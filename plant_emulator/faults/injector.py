@@ -25,6 +25,7 @@ import can
 
 from controller.codec import AXIS_FB, DRIVE_STATUS, TORQUE_CMD, DriveFault, frame_id
 from controller.enums import Axis, DriveState
+from controller.errors import ConfigError
 from plant_emulator.faults import frames as fr
 from plant_emulator.faults.spec import FRAME, NODE, FaultPlan, FaultSpec, signal_range
 
@@ -86,7 +87,7 @@ class FaultInjector:
         kinds: frozenset[str] | None = None,
     ) -> None:
         if not (math.isfinite(period_s) and period_s > 0.0):
-            raise ValueError(f"period_s must be finite and > 0, got {period_s!r}")
+            raise ConfigError(f"period_s must be finite and > 0 s, got {period_s!r}")
         self.plan = plan
         self.period_s = period_s
         self.clock = clock
@@ -131,6 +132,12 @@ class FaultInjector:
     def advance_to(self, t_s: float) -> None:
         """Lockstep: move the time forward without a SYNC (a bench whose master is gone)."""
         self._time_s = max(self._time_s, t_s)
+
+    def resume_at(self, cycle: int, t_s: float) -> None:
+        """Go on from cycle k at time t_s (an injector that replaces another mid-run, or a
+        node that re-learnt the cycle)."""
+        self.cycle = cycle
+        self._time_s = t_s
 
     def observe(self, msg: can.Message) -> None:
         """Track the cycle from the SYNCs passing (called for every frame, before process)."""

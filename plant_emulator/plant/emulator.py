@@ -187,14 +187,10 @@ class EmulatorNode:
         self.config = config
         self.recorder = recorder
         self.clock = clock
-        self.faults = faults if faults is not None else FaultPlan()
-        self.injector: FaultInjector | None = None
-        if self.faults:
-            self.injector = FaultInjector(self.faults, config.period_s, clock)
-            bus = FaultBus(bus, self.injector, OWN_IDS)
         self.bus = bus
-        self._node_faults = self.faults.of_layer(NODE)
-        self._node_samples = {i: 0 for i, _ in self._node_faults}
+        self.cycle: int | None = None  # k of the last SYNC
+        self.injector: FaultInjector | None = None
+        self.set_faults(faults if faults is not None else FaultPlan())
         self.plant = scenario.plant
         # exogenous inputs: the scenario's sinusoids, or anything with the same interface
         # (e.g. vehicle motion and disturbances replayed from a field recording)
@@ -208,7 +204,6 @@ class EmulatorNode:
         self.encoder_ok = {a: True for a in Axis}
         self.applied_nm: Vec3 = ZERO3  # torque acting now
         self.pending: TorqueCommand | None = None  # valid command for the current cycle
-        self.cycle: int | None = None  # k of the last SYNC
         self._virtual_s = 0.0  # lockstep: t_k of the last SYNC, or later (advance_time)
         self._sync_s = 0.0  # node time at which the last SYNC was handled
         self._last_command_s: float | None = None  # node time of the last valid command
@@ -226,6 +221,22 @@ class EmulatorNode:
         self.imu_every = config.imu_every or every_cycles("VEHICLE_RATES", p)
         self.truth_every = config.truth_every or every_cycles("TRUTH_ANGLES", p)
         self.identity_every = every_cycles(codec.IDENTITY_DRV_PHI, p)
+
+    def set_faults(self, plan: FaultPlan) -> None:
+        """Inject `plan` from now on (its counts start at zero; its times stay those of
+        the node's clock). The bus is wrapped in a FaultBus the first time it is needed."""
+        self.faults = plan
+        self._node_faults = plan.of_layer(NODE)
+        self._node_samples = {i: 0 for i, _ in self._node_faults}
+        if not plan and self.injector is None:
+            return
+        self.injector = FaultInjector(plan, self.config.period_s, self.clock)
+        if self.cycle is not None:
+            self.injector.resume_at(self.cycle, self.now_s())
+        if isinstance(self.bus, FaultBus):
+            self.bus.injector = self.injector
+        else:
+            self.bus = FaultBus(self.bus, self.injector, OWN_IDS)
 
     def fault_counts(self) -> dict[str, int]:
         """Per fault of the plan ("index:kind:target"): frames it affected, or for a node
@@ -678,8 +689,9 @@ class EmulatorNode:
     ) -> None:
         """Drives that do not answer SYNC: every send_period_s of `clock` time the plant
         advances with the latest valid command (any counter) and the three feedback frames
-        go out with the drive's own counter. `clock` is the node's clock: no valid command
-        for command_timeout_s of it removes torque (WATCHDOG)."""
+        go out with the drive's own counter. `clock` is the node's clock: from the first
+        valid command on, no valid command for command_timeout_s of it removes torque
+        (WATCHDOG)."""
         check_timeout("send_period_s", send_period_s)
         check_timeout("duration_s", duration_s)
         self.clock = clock
@@ -688,7 +700,7 @@ class EmulatorNode:
         k = 0
         latest: TorqueCommand | None = None
         fresh = False
-        self._last_command_s = clock.now_s()
+        self._last_command_s = None  # supervision starts with the first valid command
         while k * send_period_s < duration_s:
             if not _sleep_until(clock, k * send_period_s, should_stop):
                 self.remove_torque()
