@@ -157,7 +157,8 @@ def soak_process(args) -> int:
     period = cfg.loop.period_s
     emu = subprocess.Popen(
         [sys.executable, "-m", "plant_emulator.cli.emulator", "-i", "udp_multicast",
-         "-c", GROUP, "--idle-timeout", "5"],
+         "-c", GROUP, "--idle-timeout", "5",
+         "--watchdog-cycles", str(max(5, args.max_hold_cycles))],
         cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
         env=dict(os.environ, PYTHONPATH=str(ROOT)),
     )
@@ -205,8 +206,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--every", type=float, default=300.0, help="report interval, s")
     p.add_argument("--tracemalloc", action="store_true", help="trace allocations (slower)")
     p.add_argument("--max-hold-cycles", type=int, default=3,
-                   help="process: loop.max_hold_cycles (a memory soak may ride out the "
-                   "stalls of a shared machine in ACTIVE instead of latching FAULT)")
+                   help="process: loop.max_hold_cycles and the emulated drives' command "
+                   "watchdog (a memory soak may ride out the stalls of a shared machine in "
+                   "ACTIVE instead of latching FAULT)")
     args = p.parse_args(argv)
     return soak_lockstep(args) if args.mode == "lockstep" else soak_process(args)
 
