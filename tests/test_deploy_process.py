@@ -41,7 +41,9 @@ wait_members 1 $E
 "$PY" -m controller.cli run --config emulator -i udp_multicast -c "$GROUP" --arm \
     --log ctrl.log > ctrl.txt 2> ctrl.err &
 C=$!
-sleep 3  # wall clock, until stopped: it runs armed against the emulator
+# wall clock, until stopped: let it start (a loaded machine may take seconds) and run
+for i in $(seq 300); do grep -q "event=state" ctrl.err && break; sleep 0.1; done
+sleep 1.5
 kill -TERM $C
 report controller wait $C
 kill -TERM $E
@@ -54,7 +56,7 @@ report emulator wait $E
     assert "event=start" in err and "clock=realtime" in err and "duration_s=until-stopped" in err
     assert "event=stop reason=SIGTERM" in err and "Traceback" not in err
     frames = read_log(tmp_path / "ctrl.log").frames
-    assert len(frames) > 1000, res.diagnostics()  # it ran for seconds, not one cycle
+    assert len(frames) > 500, res.diagnostics()  # it ran for a while, not one cycle
     decoder = Decoder()
     last_two = [f.msg for f in frames[-2:]]
     assert [m.arbitration_id for m in last_two] == [frame_id(TORQUE_CMD), frame_id(CTRL_STATUS)]
