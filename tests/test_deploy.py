@@ -596,3 +596,29 @@ def test_soak_tool_prints_rss_and_blocks_per_cycle():
     assert len(lines) == 3 and all("RSS" in ln and "state ACTIVE" in ln for ln in lines)
     assert re.search(r"blocks \d+ \([+-][0-9.]+/cycle\)", lines[-1]), lines
     assert res.stdout.splitlines()[-1].startswith("end: RSS")
+
+
+def test_rt_check_reports_the_loop_figures_without_torque(capsys, tmp_path):
+    channel = f"test-rtcheck-{os.getpid()}"
+    listener = can.Bus(interface="virtual", channel=channel)
+    try:
+        rc = controller_main(["rt-check", "--config", "emulator", "-c", channel,
+                              "--duration", "0.2", "--json"])
+        restore_gc()
+        sent = []
+        while (msg := listener.recv(timeout=0.0)) is not None:
+            sent.append(msg)
+    finally:
+        listener.shutdown()
+    assert rc == 0
+    result = json.loads(capsys.readouterr().out)
+    assert set(result["timing_us"]) == {"wakeup_lateness", "input_wait", "cycle_compute",
+                                        "law_compute"}
+    total = result["cycles"] + result["missed_deadlines"]
+    assert 190 <= total <= 201 and result["timing_us"]["law_compute"]["count"] == result["cycles"]
+    assert sum(c for _, c in result["lateness_histogram"]) == result["cycles"]
+    assert result["state"] == "INIT"  # nobody answered; never armed
+    torques = [m for m in sent if m.arbitration_id == codec.frame_id("TORQUE_CMD")]
+    decoder = codec.Decoder()
+    assert torques and all(decoder.decode(m).sample.torque_nm == (0.0, 0.0, 0.0)
+                           for m in torques)
