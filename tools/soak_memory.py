@@ -194,7 +194,7 @@ def _run(node, args, period, probe, buses) -> int:
             bus.shutdown()
     end = rss_kib()
     print(f"end: RSS {end / 1024:.2f} MiB (start {probe.first_rss / 1024:.2f} MiB), "
-          f"{node.stats.cycles} cycles, state {node.state.name}, "
+          f"{node.stats.cycles} cycles, state {node.state.name} (faults {node.faults!r}), "
           f"wall {time.monotonic() - probe.t0:.1f} s", flush=True)
     return 0
 
