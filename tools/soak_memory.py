@@ -155,8 +155,13 @@ def soak_process(args) -> int:
                                       ("bus.channel", GROUP),
                                       ("loop.max_hold_cycles", args.max_hold_cycles)])
     period = cfg.loop.period_s
+    prefix: list[str] = []
+    if args.fifo:  # both processes SCHED_FIFO, each on a core of its own
+        prefix = ["chrt", "-f", str(args.fifo), "taskset", "-c", "0"]
+        os.sched_setaffinity(0, {1})
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.fifo))
     emu = subprocess.Popen(
-        [sys.executable, "-m", "plant_emulator.cli.emulator", "-i", "udp_multicast",
+        [*prefix, sys.executable, "-m", "plant_emulator.cli.emulator", "-i", "udp_multicast",
          "-c", GROUP, "--idle-timeout", "5",
          "--watchdog-cycles", str(max(5, args.max_hold_cycles))],
         cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
@@ -205,6 +210,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seconds", type=float, default=3600.0, help="simulated/wall time, s")
     p.add_argument("--every", type=float, default=300.0, help="report interval, s")
     p.add_argument("--tracemalloc", action="store_true", help="trace allocations (slower)")
+    p.add_argument("--fifo", type=int, default=0, metavar="PRIO",
+                   help="process: both processes SCHED_FIFO PRIO, the emulator on CPU 0, "
+                   "the controller on CPU 1 (root)")
     p.add_argument("--max-hold-cycles", type=int, default=3,
                    help="process: loop.max_hold_cycles and the emulated drives' command "
                    "watchdog (a memory soak may ride out the stalls of a shared machine in "
