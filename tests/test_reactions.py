@@ -59,7 +59,6 @@ from controller.model import ZERO3
 from controller.operator import OperatorSender
 from controller.secoc import FreshnessCounter, OperatorKey
 from plant_emulator.bench.operator import bench_key
-from plant_emulator.plant.emulator import EmulatorConfig
 
 T = 0.001
 F = ControllerFault

@@ -161,9 +161,15 @@ def soak_process(args) -> int:
                                       ("bus.channel", GROUP),
                                       ("loop.max_hold_cycles", args.max_hold_cycles)])
     period = cfg.loop.period_s
+    prefix: list[str] = []
+    if args.fifo:  # both processes SCHED_FIFO, each on a core of its own
+        prefix = ["chrt", "-f", str(args.fifo), "taskset", "-c", "0"]
+        os.sched_setaffinity(0, {1})
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.fifo))
     emu = subprocess.Popen(
-        [sys.executable, "-m", "plant_emulator.cli.emulator", "-i", "udp_multicast",
-         "-c", GROUP, "--idle-timeout", "5"],
+        [*prefix, sys.executable, "-m", "plant_emulator.cli.emulator", "-i", "udp_multicast",
+         "-c", GROUP, "--idle-timeout", "5",
+         "--watchdog-cycles", str(max(5, args.max_hold_cycles))],
         cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
         env=dict(os.environ, PYTHONPATH=str(ROOT)),
     )
@@ -199,7 +205,7 @@ def _run(node, args, period, probe, buses) -> int:
             bus.shutdown()
     end = rss_kib()
     print(f"end: RSS {end / 1024:.2f} MiB (start {probe.first_rss / 1024:.2f} MiB), "
-          f"{node.stats.cycles} cycles, state {node.state.name}, "
+          f"{node.stats.cycles} cycles, state {node.state.name} (faults {node.faults!r}), "
           f"wall {time.monotonic() - probe.t0:.1f} s", flush=True)
     return 0
 
@@ -210,9 +216,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seconds", type=float, default=3600.0, help="simulated/wall time, s")
     p.add_argument("--every", type=float, default=300.0, help="report interval, s")
     p.add_argument("--tracemalloc", action="store_true", help="trace allocations (slower)")
+    p.add_argument("--fifo", type=int, default=0, metavar="PRIO",
+                   help="process: both processes SCHED_FIFO PRIO, the emulator on CPU 0, "
+                   "the controller on CPU 1 (root)")
     p.add_argument("--max-hold-cycles", type=int, default=3,
-                   help="process: loop.max_hold_cycles (a memory soak may ride out the "
-                   "stalls of a shared machine in ACTIVE instead of latching FAULT)")
+                   help="process: loop.max_hold_cycles and the emulated drives' command "
+                   "watchdog (a memory soak may ride out the stalls of a shared machine in "
+                   "ACTIVE instead of latching FAULT)")
     args = p.parse_args(argv)
     return soak_lockstep(args) if args.mode == "lockstep" else soak_process(args)
 
