@@ -208,6 +208,7 @@ COMPONENTS = (
     ("controller/laws/", "control law (laws/)"),
     ("<dynamics", "plant RHS + RK4 (dynamics.py)"),
     ("plant/dynamics.py", "plant RHS + RK4 (dynamics.py)"),
+    ("_still_generated", "plant RHS + RK4 (dynamics.py)"),
     ("controller/model.py", "plant RHS + RK4 (dynamics.py)"),
     ("_model_generated", "plant RHS + RK4 (dynamics.py)"),
     ("plant/emulator.py", "emulator node (emulator.py)"),

@@ -61,18 +61,21 @@ class TraceBuilder:
         self._ks = array("q")
         self._cols = {name: array("d") for name in ("angle", "rate", "torque", "d_hat",
                                                      "dist")}
+        self._all = tuple(self._cols.values())
+        c = self._cols
+        self._angle, self._rate, self._torque = c["angle"], c["rate"], c["torque"]
+        self._d_hat, self._dist = c["d_hat"], c["dist"]
         self._last_counter: int | None = None
         self._row = -3  # index of the current cycle's first entry
 
     def add(self, s: Sample) -> None:
         kind = type(s)
-        cols = self._cols
         if kind is Sync:
             last = self._last_counter
             k = 0 if last is None else self._ks[-1] + ((s.counter - last) % 256)
             self._last_counter = s.counter
             self._ks.append(k)
-            for values in cols.values():
+            for values in self._all:
                 values.extend(_NAN3)
             self._row += 3
             return
@@ -80,14 +83,18 @@ class TraceBuilder:
         if row < 0:
             return
         if kind is AxisFeedback:
-            cols["angle"][row + s.axis] = s.angle_rad
-            cols["rate"][row + s.axis] = s.rate_rad_s
-        elif kind is TorqueCommand:
-            cols["torque"][row : row + 3] = array("d", s.torque_nm)
+            self._angle[row + s.axis] = s.angle_rad
+            self._rate[row + s.axis] = s.rate_rad_s
+            return
+        if kind is TorqueCommand:
+            col, v = self._torque, s.torque_nm
         elif kind is UdeTelemetry:
-            cols["d_hat"][row : row + 3] = array("d", s.d_hat_rad_s2)
+            col, v = self._d_hat, s.d_hat_rad_s2
         elif kind is TruthDisturbance:
-            cols["dist"][row : row + 3] = array("d", s.disturbance_rad_s2)
+            col, v = self._dist, s.disturbance_rad_s2
+        else:
+            return
+        col[row], col[row + 1], col[row + 2] = v
 
     def trace(self, period_s: float, design: Design) -> Trace:
         arr = {name: np.frombuffer(values, dtype=float).reshape(-1, 3).copy()
