@@ -469,15 +469,18 @@ def _signal_spec(sig: Any) -> _SignalSpec:
                        raw_lo, raw_hi, sig.length, choices)
 
 
-def _attr_value(msg: DbcMessage, name: str) -> Any:
-    """A message attribute's value (ENUM attributes resolved to their label)."""
-    db = load_database()
+def _attr_value(msg: DbcMessage, name: str, db: Database | None = None) -> Any:
+    """A message attribute's value (ENUM attributes resolved to their label; None for an
+    attribute the database does not define) in ``db`` (default: the project's DBC)."""
+    db = db if db is not None else load_database()
     attrs = msg.dbc.attributes if msg.dbc is not None else {}
     if name in attrs:
         value = attrs[name].value
         definition = attrs[name].definition
     else:
-        definition = db.dbc.attribute_definitions[name]
+        definition = db.dbc.attribute_definitions.get(name)
+        if definition is None:
+            return None
         value = definition.default_value
     if definition.type_name == "ENUM" and isinstance(value, int):
         return definition.choices[value]
@@ -556,14 +559,20 @@ def protocol_version() -> int:
 
 @lru_cache(maxsize=1)
 def wire_hash() -> int:
-    """32-bit hash of the wire contract: the first 4 bytes (little-endian) of SHA-256 over a
-    canonical description of every message (name, ID, DLC, senders, E2E attributes, cycle
-    time) and signal (name, start, length, byte order, signedness, scale, offset, range,
-    value table, receivers), in ID order.  Comments do not count: a comment edit is not a
-    protocol change; any change of layout, scaling or protection is."""
-    rows = []
-    for msg in sorted(load_database().messages, key=lambda m: m.frame_id):
-        attrs = [str(_attr_value(msg, a)) for a in (
+    """The wire hash of the project's DBC (:func:`wire_hash_of`), as IDENTITY frames carry it."""
+    return wire_hash_of(load_database())
+
+
+def wire_hash_of(db: Database) -> int:
+    """32-bit hash of a database's wire contract: the first 4 bytes (little-endian) of
+    SHA-256 over a canonical description of every message (name, ID, DLC, senders, E2E
+    attributes, cycle time) and signal (name, start, length, byte order, signedness, scale,
+    offset, range, value table, receivers), in ID order, and the ProtocolVersion.  Comments
+    do not count: a comment edit is not a protocol change; any change of layout, scaling or
+    protection is."""
+    rows: list[list[Any]] = []
+    for msg in sorted(db.messages, key=lambda m: m.frame_id):
+        attrs = [str(_attr_value(msg, a, db)) for a in (
             e2e.E2E_PROFILE_ATTRIBUTE, e2e.E2E_DATA_IDS_ATTRIBUTE, e2e.E2E_FRESHNESS_ATTRIBUTE,
             e2e.E2E_FRESHNESS_LOW_ATTRIBUTE)]
         rows.append([msg.name, int(msg.frame_id), int(msg.length), sorted(msg.senders), attrs,
@@ -573,7 +582,7 @@ def wire_hash() -> int:
             rows.append([sig.name, sig.start, sig.length, sig.byte_order, sig.is_signed,
                          repr(sig.scale), repr(sig.offset), repr(sig.minimum), repr(sig.maximum),
                          choices, sorted(sig.receivers)])
-    rows.append(["ProtocolVersion", protocol_version()])
+    rows.append(["ProtocolVersion", int(db.dbc.attributes["ProtocolVersion"].value)])
     digest = hashlib.sha256(json.dumps(rows, separators=(",", ":")).encode()).digest()
     return int.from_bytes(digest[:4], "little")
 

@@ -33,8 +33,6 @@ Triggers and timing use only what is visible on the bus, as a real attacker woul
 
 from __future__ import annotations
 
-import hashlib
-import json
 import random
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -53,6 +51,7 @@ from controller.codec import (
     freshness_bytes,
     load_database,
     rebuild_cycle,
+    wire_hash_of,
 )
 from controller.enums import LifecycleState
 
@@ -124,28 +123,6 @@ def protect(db: Database, name: str, payload: bytes, counter: int,
             raise ValueError(f"{name} carries the cycle freshness: its cycle k is needed")
         fresh = freshness_bytes(cycle, spec[1])
     return e2e.protect(payload, counter, ids, fresh)
-
-
-def wire_hash_of(db: Database) -> int:
-    """The wire hash a node built from ``db`` puts in its IDENTITY frame: the rule of
-    :func:`controller.codec.wire_hash` (first 4 bytes LE of SHA-256 over the canonical
-    description of every message and signal, comments excluded) applied to any database
-    (the tests check both agree on the project's DBC)."""
-    rows: list[list[Any]] = []
-    for msg in sorted(db.messages, key=lambda m: m.frame_id):
-        attrs = [str(_attribute(db, msg, a)) for a in (
-            e2e.E2E_PROFILE_ATTRIBUTE, e2e.E2E_DATA_IDS_ATTRIBUTE, e2e.E2E_FRESHNESS_ATTRIBUTE,
-            e2e.E2E_FRESHNESS_LOW_ATTRIBUTE)]
-        rows.append([msg.name, int(msg.frame_id), int(msg.length), sorted(msg.senders), attrs,
-                     msg.cycle_time])
-        for sig in sorted(msg.signals, key=lambda x: x.start):
-            choices = sorted((int(k), str(v)) for k, v in (sig.choices or {}).items())
-            rows.append([sig.name, sig.start, sig.length, sig.byte_order, sig.is_signed,
-                         repr(sig.scale), repr(sig.offset), repr(sig.minimum), repr(sig.maximum),
-                         choices, sorted(sig.receivers)])
-    rows.append(["ProtocolVersion", int(db.dbc.attributes["ProtocolVersion"].value)])
-    digest = hashlib.sha256(json.dumps(rows, separators=(",", ":")).encode()).digest()
-    return int.from_bytes(digest[:4], "little")
 
 
 # --------------------------------------------------------------------------- bus view
