@@ -125,6 +125,7 @@ def _do(args: argparse.Namespace) -> int:
     _wire(rep)
     _busload(rep, cfg)
     _poles(rep, cfg)
+    _operator_key(rep, cfg)
     _realtime(rep, cfg)
     if args.offline:
         rep.line("bus", "WARN", "not opened (--offline)")
@@ -140,6 +141,25 @@ def _do(args: argparse.Namespace) -> int:
 def _wire(rep: Report) -> None:
     version, label, digest = wire_identity()
     rep.line("wire", "OK", f'DBC VERSION "{version}", {label} {digest}')
+
+
+def _operator_key(rep: Report, cfg) -> None:
+    """[security]: the operator key loads (file, mode, content, KCV, bench rules), as
+    `run` loads it at start; its key check value, never the key."""
+    from controller.config import operator_key
+    from controller.errors import ConfigError
+
+    try:
+        key = operator_key(cfg)
+    except ConfigError as err:
+        rep.line("key", "FAIL", str(err))
+        return
+    if key is None:
+        rep.line("key", "WARN", "no operator key ([security] key_file = \"\"): nothing can arm "
+                 "the loop but --arm on a bench")
+    else:
+        rep.line("key", "OK", f"operator key {key.source}: KCV {key.kcv_hex}"
+                 + (" (the bench key)" if key.is_bench else ""))
 
 
 def _busload(rep: Report, cfg) -> None:
