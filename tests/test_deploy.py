@@ -244,10 +244,23 @@ def test_check_fails_naming_the_drives_when_nobody_answers(capsys):
     assert "check: FAIL (drives)" in out and "AXIS_FB_PHI NOT seen" in out
 
 
-def test_check_on_the_vehicle_config(capsys):
+def test_check_on_the_vehicle_config(capsys, tmp_path):
+    import secrets
+
+    from controller.secoc import key_check_value
+
+    key = secrets.token_bytes(16)  # the vehicle's key lives outside the repository
+    key_file = tmp_path / "operator.key"
+    key_file.write_text(key.hex() + "\n")
+    key_file.chmod(0o600)
+    kcv = key_check_value(key)
     affinity, policy = os.sched_getaffinity(0), os.sched_getscheduler(0)
-    rc = controller_main(["check", "--config", "vehicle-can0", "--offline"])
+    rc = controller_main(["check", "--config", "vehicle-can0", "--offline",
+                          "--set", f"security.key_file={key_file}",
+                          "--set", f"security.key_kcv_hex={kcv}"])
     out = capsys.readouterr().out
+    assert f"key:       OK   operator key {key_file}: KCV {kcv}" in out
+    assert key.hex() not in out
     # the set-up is tried in a child: this process is left as it was
     assert (os.sched_getaffinity(0), os.sched_getscheduler(0)) == (affinity, policy)
     assert re.search(r"rt sched_fifo: (applied: SCHED_FIFO priority 80|NOT applied)", out)
