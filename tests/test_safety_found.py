@@ -431,14 +431,12 @@ def test_frozen_encoder_is_counted(frozen_run):
 
 @pytest.mark.xfail(
     strict=True,
-    reason="angle stuck, rate 0 (a sensor that stops updating): never detected. "
-    "supervisor._frozen: 'moved' needs a non-zero rate, 'pushed' compares the MIN |T| over "
-    "the whole frozen run (5.8 kN.m at its start) with frozen_torque_nm; the UDE's "
-    "anti-windup estimate settles at -b*T_lim = -17.9 rad/s^2, below estimator_limit "
-    "45.7 rad/s^2. Measured: ACTIVE, fault bits 0, true psi 19.8 deg at k=1100, 134 deg at "
-    "k=1500, 1042 deg at k=2500, torque 60 kN.m from k=1500. Fix in supervisor._frozen "
-    "(torque over the LAST frozen_cycles cycles, or the motion the commanded torque must "
-    "cause, sum of (b T + d_hat) T^2, against the angle LSB)",
+    reason="angle stuck, rate 0 (a sensor that stops updating): not detected in time. "
+    "supervisor._frozen: 'moved' needs a non-zero rate; 'pushed' needs frozen_cycles (100) "
+    "torques above 1.5 M_ii x 10 rad/s^2 (50 kN.m on psi), which the loop reaches only "
+    "after the platform has run away; the UDE's anti-windup estimate settles below "
+    "estimator_limit. A model-based check of the motion the commanded torque must cause "
+    "(sum of (b T + d_hat) T^2 against the angle LSB) or a noisy encoder would catch it",
 )
 def test_frozen_encoder_reading_zero_rate_is_detected(paper):
     """The encoder's angle sticks and its rate reads 0 (a drive that derives the rate from
