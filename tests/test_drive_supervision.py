@@ -411,3 +411,26 @@ def test_emulator_cli_rejects_non_finite_timeouts(flag, value, capsys):
         emulator.main(["-i", "virtual", "-c", "test-cli-nan", flag, value])
     assert exc.value.code == 2
     assert "must be finite and > 0 s" in capsys.readouterr().err
+
+
+def test_a_drive_started_mid_run_relabels_its_cycle_instead_of_integrating_the_gap(stub):
+    """The emulator starts while the controller is at cycle 1000: its first SYNC's counter
+    (1000 mod 256 = 232) is only a guess of k; the CTRL_STATUS of cycle 1000 gives the real
+    one. The jump 232 -> 1000 is a new name for the same instant: the plant advances one
+    period, not 768 (it would have drifted for 0.768 s under the disturbance)."""
+    start = stub.emu.state
+    stub.drain = lambda: None  # what the drive sends is not the point (and not decodable
+    # by a reader that missed the cycle as the drive did)
+    stub.send(Sync(counter=1000 % 256))
+    assert stub.emu.cycle == 232  # the guess
+    stub.send(ControllerStatus(LifecycleState.READY, Design.UDE, 0, 0, 1000))
+    stub.send(Sync(counter=1001 % 256))
+    assert stub.emu.cycle == 1001
+    moved = max(abs(a - b) for a, b in zip(stub.emu.state.angle_rad, start.angle_rad))
+    assert moved < 1e-5  # one period of a plant at rest under 2 rad/s^2: ~1e-6 rad
+    assert stub.emu.stats.syncs == 2
+    # a later resync is integrated as usual: lost SYNCs are time that passed
+    stub.send(ControllerStatus(LifecycleState.READY, Design.UDE, 0, 0, 1100))
+    stub.send(Sync(counter=1101 % 256))
+    assert stub.emu.cycle == 1101
+    assert max(abs(a - b) for a, b in zip(stub.emu.state.angle_rad, start.angle_rad)) > 1e-5

@@ -12,8 +12,8 @@ error), the bench operator (authenticated frames) clears faults at 0.05 s and ar
 starts for up to --max-fault-s. A killed controller or emulator is restarted (a new node
 on the same bus, starting in INIT) at the next episode. Per episode it records the
 controller's state and fault bits (the OR over the episode), the cycles from the fault's
-start to the first FAULT, the largest |angle| (the plant's truth) while the controller
-stayed ACTIVE after the fault began, and the drives' fault bits.
+start to the first FAULT, the largest |angle| (the plant's truth, not wrapped) while the
+controller stayed ACTIVE after the fault began, and the drives' fault bits.
 """
 
 from __future__ import annotations

@@ -213,6 +213,7 @@ class EmulatorNode:
         self.rng = np.random.default_rng(config.noise_seed)
         self.silenced = False
         self._ctrl_status: ControllerStatus | None = None
+        self._cycle_known = False  # the cycle number came from a CTRL_STATUS yet
         self._identified = False  # IDENTITY frames sent yet
         self._identity_cycle: int | None = None  # the cycle they were last sent in
         self._reported: dict[Axis, tuple] = {}
@@ -444,6 +445,7 @@ class EmulatorNode:
         ):
             self.silenced = True
             return False
+        self._relabel_on_first_resync(k)
         if self.cycle is not None:
             self._advance(self.cycle, k)
         self.cycle = k
@@ -455,6 +457,28 @@ class EmulatorNode:
         self.stats.syncs += 1
         self._answer(k)
         return True
+
+    def _relabel_on_first_resync(self, k: int) -> None:
+        """A drive started while the controller runs takes the cycle from the first SYNC's
+        8-bit counter, a guess; the first CTRL_STATUS gives the real one. That jump is a
+        new name for the same time, not time that passed: the plant is not integrated over
+        it (node time and the watchdog move with it). A jump a SYNC can make (1..255
+        cycles), or a later resync, is integrated as usual."""
+        if self._cycle_known or not self.decoder.resynced:
+            return
+        self._cycle_known = True
+        if self.cycle is None or 0 < k - self.cycle < 256:
+            return
+        shift_s = (k - 1 - self.cycle) * self.config.period_s
+        self.cycle = k - 1
+        self._virtual_s += shift_s
+        if self.clock is None:
+            self._sync_s += shift_s
+            if self._last_command_s is not None:
+                self._last_command_s += shift_s
+        self._ahead = None
+        if self.injector is not None:
+            self.injector.resume_at(self.cycle, self.now_s())
 
     # ------------------------------------------------------------------ drive checks
     def _check_watchdog(self, t_s: float) -> None:
