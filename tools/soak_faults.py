@@ -207,50 +207,74 @@ class Soak:
             self.emu.bus.detach()
 
 
-def summarize(records: list[dict]) -> dict:
-    per: dict[str, dict] = defaultdict(
-        lambda: {
-            "episodes": 0,
-            "frames_or_samples_affected": 0,
-            "reaction": Counter(),
-            "fault_bits": Counter(),
-            "warning_bits": Counter(),
-            "cycles_to_fault": [],
-            "cycles_to_drive_fault": [],
-            "max_angle_active_deg": 0.0,
-            "drive_bits": Counter(),
-            "exceptions": 0,
-            "drive_cycle_lost": 0,
-        }
-    )
-    for r in records:
-        for kind in r["kinds"] if len(r["kinds"]) == 1 else ["(two faults)"]:
-            s = per[kind]
-            s["episodes"] += 1
-            s["frames_or_samples_affected"] += sum(r["affected"].values())
-            s["reaction"][f"{r['state_at_fault']}->{r['state_at_end']}"] += 1
-            s["fault_bits"][f"0x{r['fault_bits']:02X}"] += 1
-            s["warning_bits"][f"0x{r['warning_bits']:02X}"] += 1
-            for key in ("cycles_to_fault", "cycles_to_drive_fault"):
-                if r[key] is not None:
-                    s[key].append(r[key])
-            s["max_angle_active_deg"] = max(s["max_angle_active_deg"], r["max_angle_active_deg"])
-            drive = 0
-            for b in r["drive_bits"].values():
-                drive |= b
-            s["drive_bits"][f"0x{drive:02X}"] += 1
-            s["exceptions"] += r["exceptions"]
-            s["drive_cycle_lost"] += r["drive_cycle_offset"] != 0
-    out = {}
-    for kind, s in sorted(per.items()):
+def _median(hist: Counter) -> float:
+    n = sum(hist.values())
+    seen = 0
+    for value in sorted(hist):
+        seen += hist[value]
+        if 2 * seen >= n:
+            return float(value)
+    return math.nan
+
+
+class Summary:
+    """Per fault kind, aggregated episode by episode (bounded: histograms, no records, so
+    the soak's own bookkeeping does not grow with its length)."""
+
+    def __init__(self) -> None:
+        self.per: dict[str, dict] = defaultdict(
+            lambda: {
+                "episodes": 0,
+                "frames_or_samples_affected": 0,
+                "reaction": Counter(),
+                "fault_bits": Counter(),
+                "warning_bits": Counter(),
+                "cycles_to_fault": Counter(),
+                "cycles_to_drive_fault": Counter(),
+                "max_angle_active_deg": 0.0,
+                "drive_bits": Counter(),
+                "exceptions": 0,
+                "drive_cycle_lost": 0,
+            }
+        )
+        self.episodes = 0
+        self.exceptions = 0
+
+    def add(self, r: dict) -> None:
+        self.episodes += 1
+        self.exceptions += r["exceptions"]
+        kind = r["kinds"][0] if len(r["kinds"]) == 1 else "(two faults)"
+        s = self.per[kind]
+        s["episodes"] += 1
+        s["frames_or_samples_affected"] += sum(r["affected"].values())
+        s["reaction"][f"{r['state_at_fault']}->{r['state_at_end']}"] += 1
+        s["fault_bits"][f"0x{r['fault_bits']:02X}"] += 1
+        s["warning_bits"][f"0x{r['warning_bits']:02X}"] += 1
         for key in ("cycles_to_fault", "cycles_to_drive_fault"):
-            c = s.pop(key)
-            s[key] = {"n": len(c), "median": float(np.median(c)), "max": int(max(c))} if c else None
-        s["max_angle_active_deg"] = round(s["max_angle_active_deg"], 2)
-        for key in ("reaction", "fault_bits", "warning_bits", "drive_bits"):
-            s[key] = dict(s[key].most_common(4))
-        out[kind] = s
-    return out
+            if r[key] is not None:
+                s[key][r[key]] += 1
+        s["max_angle_active_deg"] = max(s["max_angle_active_deg"], r["max_angle_active_deg"])
+        drive = 0
+        for b in r["drive_bits"].values():
+            drive |= b
+        s["drive_bits"][f"0x{drive:02X}"] += 1
+        s["exceptions"] += r["exceptions"]
+        s["drive_cycle_lost"] += r["drive_cycle_offset"] != 0
+
+    def result(self) -> dict:
+        out = {}
+        for kind, s in sorted(self.per.items()):
+            s = dict(s)
+            for key in ("cycles_to_fault", "cycles_to_drive_fault"):
+                h = s.pop(key)
+                s[key] = (
+                    {"n": sum(h.values()), "median": _median(h), "max": int(max(h))} if h else None
+                )
+            s["max_angle_active_deg"] = round(s["max_angle_active_deg"], 2)
+            for key in ("reaction", "fault_bits", "warning_bits", "drive_bits"):
+                s[key] = dict(s[key].most_common(4))
+            out[kind] = s
+        return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -268,13 +292,13 @@ def main(argv: list[str] | None = None) -> int:
     rss0 = rss_mib()
     t_end = time.monotonic() + 60.0 * args.minutes
     t0 = time.monotonic()
-    records: list[dict] = []
+    summary = Summary()
     rss_samples = []
     k = 0
     try:
         n = 0
         while time.monotonic() < t_end:
-            records.append(soak.episode(n, k, cycles))
+            summary.add(soak.episode(n, k, cycles))
             k += cycles
             n += 1
             if n % 50 == 0:
@@ -286,13 +310,13 @@ def main(argv: list[str] | None = None) -> int:
     report = {
         "seed": args.seed,
         "wall_s": round(wall, 1),
-        "episodes": len(records),
+        "episodes": summary.episodes,
         "cycles": k,
         "simulated_s": round(k * soak.period, 1),
         "cycles_per_s": round(k / wall),
         "faults_injected": soak.n_faults,
         "restarts": dict(soak.restarts),
-        "exceptions_out_of_cycle": sum(r["exceptions"] for r in records),
+        "exceptions_out_of_cycle": summary.exceptions,
         "rss_mib": {
             "start": round(rss0, 1),
             "end": round(rss_mib(), 1),
@@ -300,7 +324,7 @@ def main(argv: list[str] | None = None) -> int:
             "every_50_episodes": rss_samples,
         },
         "controller_stat_lists": len(soak.node.stats.compute_s),
-        "per_kind": summarize(records),
+        "per_kind": summary.result(),
     }
     print(json.dumps(report, indent=None if args.json else 1))
     return 0
