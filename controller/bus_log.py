@@ -150,3 +150,20 @@ def write_log(path: str | Path, frames: Iterable[can.Message], *, lockstep: bool
     finally:
         writer.stop()
     return Path(path)
+
+
+def received_copy(msg: can.Message, timestamp_s: float, *, keep_channel: bool) -> can.Message:
+    """A received frame as a node logs it: restamped with the node's own clock (so its own
+    and received frames share one time base in the log), marked Rx; ``keep_channel``
+    False drops a per-process channel name (lockstep logs stay identical run to run)."""
+    return can.Message(
+        timestamp=timestamp_s,
+        arbitration_id=msg.arbitration_id,
+        is_extended_id=msg.is_extended_id,
+        is_remote_frame=msg.is_remote_frame,
+        is_error_frame=msg.is_error_frame,
+        dlc=msg.dlc,
+        data=msg.data,
+        channel=msg.channel if keep_channel else None,
+        is_rx=True,
+    )

@@ -34,6 +34,7 @@ from dataclasses import dataclass, field, replace
 import can
 
 from controller import codec
+from controller.bus_log import received_copy
 from controller.codec import (
     AxisFeedback,
     ControllerCounters,
@@ -205,19 +206,7 @@ class ControllerNode:
         base in every log (a bus's own rx stamps may be epoch time, or the sender's)."""
         if self.recorder is None:
             return
-        self.recorder(
-            can.Message(
-                timestamp=self.clock.now_s(),
-                arbitration_id=msg.arbitration_id,
-                is_extended_id=msg.is_extended_id,
-                is_remote_frame=msg.is_remote_frame,
-                is_error_frame=msg.is_error_frame,
-                dlc=msg.dlc,
-                data=msg.data,
-                channel=msg.channel,
-                is_rx=True,
-            )
-        )
+        self.recorder(received_copy(msg, self.clock.now_s(), keep_channel=True))
 
     def _recv(self, deadline_s: float, wall_deadline_s: float) -> can.Message | None:
         """Next frame before the deadline (clock time; in lockstep with a peer in another

@@ -37,6 +37,7 @@ import can
 import numpy as np
 
 from controller import codec
+from controller.bus_log import received_copy
 from controller.codec import (
     TORQUE_CMD,
     AxisFeedback,
@@ -342,18 +343,8 @@ class EmulatorNode:
         stamped with the cycle's plant time, like the frames it sends."""
         if self.recorder is None:
             return
-        self.recorder(
-            can.Message(
-                timestamp=self.decoder.cycle * self.config.period_s,
-                arbitration_id=msg.arbitration_id,
-                is_extended_id=msg.is_extended_id,
-                is_remote_frame=msg.is_remote_frame,
-                is_error_frame=msg.is_error_frame,
-                dlc=msg.dlc,
-                data=msg.data,
-                is_rx=True,
-            )
-        )
+        t_s = self.decoder.cycle * self.config.period_s
+        self.recorder(received_copy(msg, t_s, keep_channel=False))
 
     def _on_controller_status(self, status: ControllerStatus) -> None:
         """Drive faults are cleared by the master (v2: the operator's CLEAR_FAULTS is
