@@ -19,7 +19,9 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-ROOT = Path(__file__).resolve().parents[1]  # the tree this worker ships with (golden logs)
+# The golden logs of the tree measured (the worker runs with its cwd there): another wire
+# version's logs would not decode with that tree's DBC.
+MEASURED = Path.cwd()
 DESIGN_NAMES = ("pd", "fl", "ude")
 
 
@@ -193,6 +195,17 @@ def task_law(design: str, samples: str) -> dict[str, Any]:
     return _percentiles_us(wall_ns[10:], cpu_ns[10:])
 
 
+def _operator_kwargs() -> dict[str, Any]:
+    """What arms a node of this tree: from wire v2 on, the bench operator's key (the run's
+    recorded OPERATOR_AUTH frames arm it); before, nothing (a node armed itself)."""
+    try:
+        from controller.operator import OperatorGate
+        from plant_emulator.bench.operator import bench_key
+    except ImportError:
+        return {}
+    return {"operator": OperatorGate(bench_key())}
+
+
 def task_node(design: str, cycles: str, interface: str, reps: str = "1") -> dict[str, Any]:
     """The controller's whole node cycle (SYNC out, decode 3 feedback frames and the IMU,
     law, torque and status out; no recorder), fed the inputs of a recorded lockstep run by
@@ -240,7 +253,8 @@ def task_node(design: str, cycles: str, interface: str, reps: str = "1") -> dict
             return sent
 
         clock = LockstepClock()
-        node = ControllerNode(ctrl_bus, laws, _design(design), loop, clock, peer_poll=timed_poll)
+        node = ControllerNode(ctrl_bus, laws, _design(design), loop, clock, peer_poll=timed_poll,
+                              **_operator_kwargs())
         gc.collect()
         gc.freeze()
         try:
@@ -280,7 +294,7 @@ def task_codec(number: str) -> dict[str, Any]:
     except ImportError:
         compiled = None
     frames: dict[int, Any] = {}
-    for path in sorted((ROOT / "tests" / "data").glob("golden_*.asc")):
+    for path in sorted((MEASURED / "tests" / "data").glob("golden_*.asc")):
         for f in read_log(path).frames:
             frames.setdefault(f.msg.arbitration_id, f.msg)
     def us(fn) -> float:  # CPU time per call, the best of 5 (timeit's advice)
