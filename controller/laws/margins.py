@@ -63,12 +63,28 @@ def _opened(loop: SampledLoop, axis: int) -> tuple[np.ndarray, np.ndarray, np.nd
 
 def loop_transfer(loop: SampledLoop, axis: int, w_rad_s: np.ndarray) -> np.ndarray:
     """L_axis(e^{j w Ts}) at the frequencies `w_rad_s` (rad/s), complex array."""
-    a_i, b_i, c_i = _opened(loop, axis)
-    n = a_i.shape[0]
-    z = np.exp(1j * np.asarray(w_rad_s, dtype=float) * loop.period_s)
-    mats = z[:, None, None] * np.eye(n)[None] - a_i[None]
-    x = np.linalg.solve(mats, np.broadcast_to(b_i.astype(complex), (z.size, n))[..., None])
-    return -(x[..., 0] @ c_i)
+    return _OpenedLoop(loop, axis).transfer(w_rad_s)
+
+
+class _OpenedLoop:
+    """The loop opened at one axis, its matrices formed once for the many evaluations of
+    a frequency sweep and its refinements (the same arithmetic as forming them per call)."""
+
+    def __init__(self, loop: SampledLoop, axis: int) -> None:
+        self.a_i, b_i, self.c_i = _opened(loop, axis)
+        self.n = self.a_i.shape[0]
+        self.b_complex = b_i.astype(complex)
+        self.eye = np.eye(self.n)[None]
+        self.period_s = loop.period_s
+
+    def transfer(self, w_rad_s: np.ndarray) -> np.ndarray:
+        z = np.exp(1j * np.asarray(w_rad_s, dtype=float) * self.period_s)
+        mats = z[:, None, None] * self.eye - self.a_i[None]
+        x = np.linalg.solve(mats, np.broadcast_to(self.b_complex, (z.size, self.n))[..., None])
+        return -(x[..., 0] @ self.c_i)
+
+    def at(self, w_rad_s: float) -> complex:
+        return complex(self.transfer(np.array([w_rad_s]))[0])
 
 
 def _refine(f, lo: float, hi: float) -> float:
@@ -94,10 +110,9 @@ def axis_margins(loop: SampledLoop, axis: int, w_min_rad_s: float = 1e-2) -> Axi
     w = np.geomspace(w_min_rad_s, w_nyq, GRID_POINTS)
     w[-1] = w_nyq
 
-    def ell(x: float) -> complex:
-        return complex(loop_transfer(loop, axis, np.array([x]))[0])
-
-    values = loop_transfer(loop, axis, w)
+    opened = _OpenedLoop(loop, axis)
+    ell = opened.at
+    values = opened.transfer(w)
     # gain crossovers
     pm_deg, dm_s, w_c = math.inf, math.inf, math.nan
     for k in _sign_changes(np.abs(values) - 1.0):
