@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -20,7 +21,8 @@ from controller.enums import Design
 from controller.scenario import load_scenario
 from plant_emulator.bench.harness import run_hil
 from plant_emulator.bench.margins import AXES, margins_report
-from plant_emulator.bench.reference import simulate
+from plant_emulator.bench.parallel import Task, resolve_jobs, run_tasks, stop_requested
+from plant_emulator.bench.reference import Trace, simulate
 from plant_emulator.bench.report import DESIGN_KEYS, PAPER_TABLE1, design_report, format_table
 from plant_emulator.plant.emulator import EmulatorConfig
 
@@ -36,6 +38,11 @@ def add_subparser(subparsers) -> None:
     p.add_argument("--out", type=Path, default=None, help="directory for fig2.png and fig3.png")
     p.add_argument(
         "--reference", action="store_true", help="only the in-process reference simulation (no bus)"
+    )
+    p.add_argument(
+        "--jobs", type=int, default=None, metavar="N",
+        help="worker processes for the independent runs (default: the cores available, at "
+        "most 4; 1: one after the other in this process; the results are the same)",
     )
     p.set_defaults(func=_do_compare)
 
@@ -88,28 +95,66 @@ def _prediction(scenario) -> dict[str, Any]:
     return out
 
 
+@dataclass(frozen=True)
+class BusRunSummary:
+    """What the comparison keeps of a bus run (not its frames: a worker process would
+    have to send them back)."""
+
+    trace: Trace
+    final_state: str
+    frames_logged: int
+
+
+def bus_run(scenario, design: Design) -> BusRunSummary:
+    """`design` against the emulator over the lockstep bus, as `gimbal-hil run` does it."""
+    emu = EmulatorConfig(
+        period_s=scenario.sample_period_s,
+        actuation_delay_s=ACTUATION_DELAY_S,
+        torque_limit_nm=scenario.control.torque_limit_nm,
+    )
+    run = run_hil(scenario, design, emulator=emu, should_stop=stop_requested)
+    return BusRunSummary(run.trace, run.final_state.name, len(run.frames))
+
+
+def reference_run(scenario, design: Design) -> Trace:
+    return simulate(scenario, design, actuation_delay_s=ACTUATION_DELAY_S)
+
+
+def design_margins(scenario, design: Design) -> dict[str, Any]:
+    return margins_report(scenario, ACTUATION_DELAY_S, designs=(design,), limits=False)
+
+
+def merge_margins(reports: list[dict[str, Any]]) -> dict[str, Any]:
+    """One margins report from the per-design ones (same scenario, delay, envelope)."""
+    merged = dict(reports[0])
+    merged["designs"] = {k: v for r in reports for k, v in r["designs"].items()}
+    return merged
+
+
+def compare_tasks(scenario, on_bus: tuple[Design, ...]) -> list[Task]:
+    """The independent computations of one comparison (costs: relative CPU time)."""
+    tasks = [Task(("bus", d), bus_run, (scenario, d), cost=10.0) for d in on_bus]
+    tasks += [Task(("margins", d), design_margins, (scenario, d), cost=2.0) for d in Design]
+    tasks += [Task(("reference", d), reference_run, (scenario, d), cost=2.0) for d in Design]
+    tasks.append(Task(("prediction",), _prediction, (scenario,), cost=0.5))
+    return tasks
+
+
 def _do_compare(args) -> int:
-    from plant_emulator.bench.figures import figure2, figure3  # matplotlib: the bench extra
+    # matplotlib (the bench extra): imported before the work, so that its absence fails at
+    # once, and inherited by forked workers
+    from plant_emulator.bench.figures import figure2, figure3
 
     scenario = load_scenario(args.scenario)
     start = scenario.steady_state_window_s[0]
-    ref_traces = {d: simulate(scenario, d, actuation_delay_s=ACTUATION_DELAY_S) for d in Design}
+    on_bus = () if args.reference else tuple(d for d in Design if design_on_bus(d))
+    results = run_tasks(compare_tasks(scenario, on_bus), resolve_jobs(args.jobs), args.stop)
+    ref_traces = {d: results[("reference", d)] for d in Design}
     reference = {DESIGN_KEYS[d]: design_report(tr, start) for d, tr in ref_traces.items()}
     if args.reference:
         designs, traces, source = reference, ref_traces, "reference"
     else:
-        emu = EmulatorConfig(
-            period_s=scenario.sample_period_s,
-            actuation_delay_s=ACTUATION_DELAY_S,
-            torque_limit_nm=scenario.control.torque_limit_nm,
-        )
-        runs = {}
-        for d in Design:
-            if not design_on_bus(d):
-                continue
-            with args.stop.deferred() as should_stop:
-                runs[d] = run_hil(scenario, d, emulator=emu, should_stop=should_stop)
-            args.stop.raise_if_requested()
+        runs = {d: results[("bus", d)] for d in on_bus}
         traces = {d: r.trace for d, r in runs.items()}
         designs = {
             DESIGN_KEYS[d]: design_report(
@@ -118,16 +163,16 @@ def _do_compare(args) -> int:
             for d, r in runs.items()
         }
         for d, r in runs.items():
-            designs[DESIGN_KEYS[d]]["final_state"] = r.final_state.name
-            designs[DESIGN_KEYS[d]]["frames_logged"] = len(r.frames)
+            designs[DESIGN_KEYS[d]]["final_state"] = r.final_state
+            designs[DESIGN_KEYS[d]]["frames_logged"] = r.frames_logged
         for d in Design:
             if d not in runs:  # not on this DBC's wire yet: the in-process reference
                 designs[DESIGN_KEYS[d]] = reference[DESIGN_KEYS[d]] | {"source": "reference"}
                 traces[d] = ref_traces[d]
         designs = {DESIGN_KEYS[d]: designs[DESIGN_KEYS[d]] for d in Design}
         source = "bus"
-    prediction = _prediction(scenario)
-    margins = margins_report(scenario, ACTUATION_DELAY_S, limits=False)
+    prediction = results[("prediction",)]
+    margins = merge_margins([results[("margins", d)] for d in Design])
     result: dict[str, Any] = {
         "scenario": scenario.name,
         "source": source,
@@ -140,13 +185,13 @@ def _do_compare(args) -> int:
         "margins": margins,
     }
     if args.out is not None:
-        from plant_emulator.bench.figures import figure2, figure3  # matplotlib: only here
-
         args.out.mkdir(parents=True, exist_ok=True)
-        result["figures"] = [
-            str(figure2(ref_traces[Design.UDE], args.out / "fig2.png")),
-            str(figure3(list(traces.values()), args.out / "fig3.png")),
+        figures = [
+            Task("fig2", figure2, (ref_traces[Design.UDE], args.out / "fig2.png")),
+            Task("fig3", figure3, (list(traces.values()), args.out / "fig3.png")),
         ]
+        drawn = run_tasks(figures, resolve_jobs(args.jobs), args.stop)
+        result["figures"] = [str(drawn["fig2"]), str(drawn["fig3"])]
     if args.json:
         print(json.dumps(result, indent=2))
         return 0
