@@ -26,14 +26,15 @@ test-vcan: $(STAMP)
 	tools/run-in-vcan-vm.sh --setup
 	tools/run-in-vcan-vm.sh -- $(PY) -m pytest -q -m vcan -p no:cacheprovider
 
-# the hot path's figures, this tree beside BENCH_BASE (the commit before the fast path;
+# the hot path's figures, this tree beside each commit of BENCH_BASE (ee1c46a: main when the
+# fast-path issue was filed, wire v1; 6c09464: main on wire v2 before the lean runtime;
 # BENCH_BASE= measures this tree alone): one table; tools/bench.py --json for machines
-BENCH_BASE ?= ee1c46a
+BENCH_BASE ?= ee1c46a 6c09464
 bench: $(STAMP)
-	$(PY) tools/bench.py $(if $(BENCH_BASE),--base $(BENCH_BASE)) --profile --out out/bench/bench.json
+	$(PY) tools/bench.py $(foreach rev,$(BENCH_BASE),--base $(rev)) --profile --out out/bench/bench.json
 
 bench-quick: $(STAMP)
-	$(PY) tools/bench.py --quick $(if $(BENCH_BASE),--base $(BENCH_BASE)) --out out/bench/quick.json
+	$(PY) tools/bench.py --quick $(foreach rev,$(BENCH_BASE),--base $(rev)) --out out/bench/quick.json
 
 # the clean install: dist/gimbal_hil-*.whl; the same wheel checked in a fresh venv outside
 # the tree (.ci/run does it); a hash-pinned offline wheelhouse for the vehicle

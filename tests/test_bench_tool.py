@@ -60,6 +60,27 @@ def test_table_puts_the_speed_up_beside_the_figures():
     assert "frames differ" in text  # digests x != y
 
 
+def test_table_with_two_bases_compares_frames_within_a_wire_version():
+    figures = {
+        "law/ude": {"b1": {"p50_us": 9.0}, "b2": {"p50_us": 6.0}, "new": {"p50_us": 3.0}},
+        "hil/ude/1000": {"b1": {"realtime_factor": 2.0, "digest": "v1"},
+                         "b2": {"realtime_factor": 4.0, "digest": "v2"},
+                         "new": {"realtime_factor": 8.0, "digest": "v2"}},
+    }
+    res = {"machine": _machine(), "figures": figures, "contenders": ["b1", "b2", "new"],
+           "wire": {"b1": "gimbal-hil 1", "b2": "gimbal-hil 2", "new": "gimbal-hil 2"},
+           "reps": 3, "quick": True, "hil_seconds": 0.5}
+    text = bench.table(res)
+    law = next(line for line in text.splitlines() if "ude law only p50" in line)
+    assert law.split()[-6:] == ["9", "6", "3", "3.00x", "2.00x", "us"]
+    hil = next(line for line in text.splitlines() if "ude 1 kHz bus-level" in line)
+    assert hil.split()[-6:-2] == ["8", "4.00x", "2.00x", "x"]
+    assert "frames differ between contenders" not in text  # v1 differs from v2 by design
+    assert "differ by design" in text
+    figures["hil/ude/1000"]["new"]["digest"] = "v2-changed"
+    assert "frames differ between contenders of one wire version (b2, new)" in bench.table(res)
+
+
 @pytest.mark.slow
 def test_worker_reports_a_run_of_this_tree():
     out = subprocess.run(

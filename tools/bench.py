@@ -2,6 +2,7 @@
 
     .venv/bin/python tools/bench.py                    # this tree alone
     .venv/bin/python tools/bench.py --base ee1c46a     # before/after, interleaved
+    .venv/bin/python tools/bench.py --base ee1c46a --base 6c09464   # two befores
     .venv/bin/python tools/bench.py --quick --json     # a short run, machine-readable
 
 Every figure is the median of --reps repetitions; each repetition runs every contender
@@ -114,40 +115,54 @@ def machine() -> dict[str, Any]:
     }
 
 
+def wire_version(tree: Path) -> str:
+    """The DBC's VERSION string of a tree (frames of two wire versions differ by design)."""
+    for line in (tree / "dbc" / "gimbal.dbc").read_text().splitlines():
+        if line.startswith("VERSION"):
+            return line.split(None, 1)[1].strip().strip('"')
+    return "?"
+
+
 def median(values: list[float]) -> float:
     return statistics.median(values)
 
 
 def run(args) -> dict[str, Any]:
     started = machine()
-    contenders = [Contender("new", ROOT)]
-    if args.base:
-        contenders.insert(0, Contender(f"base {args.base}", extract_base(args.base)))
+    contenders = [Contender(f"base {rev}", extract_base(rev)) for rev in args.base or ()]
+    contenders.append(Contender("new", ROOT))
     quick = args.quick
     hil_s = 0.5 if quick else 2.0
     node_cycles = 1500 if quick else 5000
     durations = (1.0, 3.0) if quick else (1.0, 10.0, 60.0)
-    jobs: list[tuple[str, tuple[str, ...], bool]] = []  # (key, worker args, all contenders)
+    # (key, worker args, who: "all" contenders, the "new" tree only, or "inproc": the trees
+    # that have the in-process bus)
+    jobs: list[tuple[str, tuple[str, ...], str]] = []
     for d in DESIGNS:
-        jobs.append((f"law/{d}", ("law", d, str(node_cycles)), True))
-        jobs.append((f"node/{d}/inproc", ("node", d, str(node_cycles), "inproc"), False))
-        jobs.append((f"node/{d}/virtual", ("node", d, str(node_cycles), "virtual"), True))
+        jobs.append((f"law/{d}", ("law", d, str(node_cycles)), "all"))
+        jobs.append((f"node/{d}/inproc", ("node", d, str(node_cycles), "inproc"), "inproc"))
+        jobs.append((f"node/{d}/virtual", ("node", d, str(node_cycles), "virtual"), "all"))
         for rate in ("1000", "2000"):
-            jobs.append((f"hil/{d}/{rate}", ("hil", d, rate, str(hil_s)), True))
-            jobs.append((f"reference/{d}/{rate}", ("reference", d, rate, str(hil_s)), True))
-            jobs.append((f"ivp/{d}/{rate}", ("ivp", d, rate, str(hil_s)), False))
+            jobs.append((f"hil/{d}/{rate}", ("hil", d, rate, str(hil_s)), "all"))
+            jobs.append((f"reference/{d}/{rate}", ("reference", d, rate, str(hil_s)), "all"))
+            jobs.append((f"ivp/{d}/{rate}", ("ivp", d, rate, str(hil_s)), "new"))
     # what python-can's virtual bus costs in the same lockstep run (this tree only)
-    jobs.append(("hil/ude/1000/virtual", ("hil", "ude", "1000", str(hil_s), "virtual"), False))
-    jobs.append(("codec", ("codec", "300" if quick else "2000"), True))
+    jobs.append(("hil/ude/1000/virtual", ("hil", "ude", "1000", str(hil_s), "virtual"), "new"))
+    jobs.append(("codec", ("codec", "300" if quick else "2000"), "all"))
     for dur in durations:
-        jobs.append((f"duration/{dur:g}", ("duration", str(dur)), True))
+        jobs.append((f"duration/{dur:g}", ("duration", str(dur)), "all"))
+
+    def runs(c: Contender, who: str) -> bool:
+        if who == "inproc":
+            return (c.tree / "plant_emulator" / "bench" / "inproc_bus.py").exists()
+        return who == "all" or c is contenders[-1]
     samples: dict[str, dict[str, list[dict[str, Any]]]] = {}
     for rep in range(args.reps):
-        for key, wargs, everyone in jobs:
+        for key, wargs, who in jobs:
             if key.startswith("duration/") and float(key.split("/")[1]) > 10 and rep > 0:
                 continue  # the long runs once: they are long, and their spread is small
-            for c in contenders if everyone else contenders[-1:]:
-                if not everyone and c is not contenders[-1]:
+            for c in contenders:
+                if not runs(c, who):
                     continue
                 samples.setdefault(key, {}).setdefault(c.name, []).append(c.worker(*wargs))
             print(f"  rep {rep + 1}/{args.reps} {key}", file=sys.stderr)
@@ -166,6 +181,7 @@ def run(args) -> dict[str, Any]:
                     samples.setdefault("demo", {}).setdefault(c.name, []).append(c.wall(argv))
     result = {"machine": started, "reps": args.reps, "quick": quick, "hil_seconds": hil_s,
               "node_cycles": node_cycles, "contenders": [c.name for c in contenders],
+              "wire": {c.name: wire_version(c.tree) for c in contenders},
               "figures": aggregate(samples)}
     result["machine"]["load_average_end"] = os.getloadavg()
     if args.profile:
@@ -278,14 +294,18 @@ def _fmt(v: float | None, unit: str = "") -> str:
 def table(res: dict[str, Any]) -> str:
     m, fig, names = res["machine"], res["figures"], res["contenders"]
     new = names[-1]
-    base = names[0] if len(names) > 1 else None
+    bases = names[:-1]
+    wire = res.get("wire", {})
     lines = [
         f"make bench: {m['date']}  tree {m['tree']}  {m['implementation']} {m['python']}  "
         f"{m['cpu']} ({m['cores']} cores)",
         f"load average {m['load_average_start'][0]:.2f} at start, "
         f"{m['load_average_end'][0]:.2f} at end; median of {res['reps']} interleaved reps"
         + (" (--quick)" if res["quick"] else ""),
-        "contenders: " + ", ".join(names),
+        "contenders: " + ", ".join(
+            f"{n} ({wire[n]})" if n in wire else n for n in names),
+        "speed-up: each base against new (lower-is-better figures base / new, the others "
+        "new / base)",
         "",
     ]
 
@@ -295,14 +315,18 @@ def table(res: dict[str, Any]) -> str:
     def row(label, key, field, unit="", better="lower"):
         vals = [get(key, n, field) for n in names]
         cells = [f"{_fmt(v):>10}" for v in vals]
-        ratio = ""
-        if base is not None and vals[0] and vals[-1]:
-            r = vals[0] / vals[-1] if better == "lower" else vals[-1] / vals[0]
-            ratio = f"{r:8.2f}x"
-        lines.append(f"  {label:<44}{''.join(cells)}{ratio:>10}  {unit}")
+        ratios = ""
+        for i in range(len(bases)):
+            ratio = ""
+            if vals[i] and vals[-1]:
+                r = vals[i] / vals[-1] if better == "lower" else vals[-1] / vals[i]
+                ratio = f"{r:8.2f}x"
+            ratios += f"{ratio:>10}"
+        lines.append(f"  {label:<44}{''.join(cells)}{ratios}  {unit}")
 
     head = "".join(f"{n[:10]:>10}" for n in names)
-    lines.append(f"  {'figure':<44}{head}{'speed-up' if base else '':>10}")
+    vs = "".join(f"{'vs ' + b.split()[-1][:7]:>10}" for b in bases)
+    lines.append(f"  {'figure':<44}{head}{vs}")
     lines.append("controller cycle (us of CPU time per cycle; wall-clock percentiles in --json)")
     for d in DESIGNS:
         for p in ("p50_us", "p99_us"):
@@ -334,9 +358,14 @@ def table(res: dict[str, Any]) -> str:
                 if get(f"hil/{d}/{rate}/virtual", new, "digest") != get(
                         f"hil/{d}/{rate}", new, "digest"):
                     lines.append("  !! the virtual bus run's frames differ from the inproc run's")
-            digests = {get(f"hil/{d}/{rate}", n, "digest") for n in names}
-            if base is not None and len(digests) > 1:
-                lines.append(f"  !! {d} {rate} Hz: the frames differ between contenders")
+            for version in dict.fromkeys(wire.get(n) for n in names):
+                same = [n for n in names if wire.get(n) == version]
+                if len({get(f"hil/{d}/{rate}", n, "digest") for n in same}) > 1:
+                    lines.append(f"  !! {d} {rate} Hz: the frames differ between contenders "
+                                 f"of one wire version ({', '.join(same)})")
+    if len(set(wire.get(n) for n in names)) > 1:
+        lines.append("  (frames of different wire versions differ by design; within one "
+                     "version they must not)")
     lines.append("codec per message (us of CPU per call, best of 5; project = Encoder/Decoder "
                  "with E2E and checks)")
     codec = fig.get("codec", {})
@@ -350,9 +379,11 @@ def table(res: dict[str, Any]) -> str:
                  f"{r['cantools_decode_us'] / r['compiled_decode_us']:.1f}x)")
         if "project_encode_us" in r:
             cells += f"  project {r['project_encode_us']:.2f}/{r['project_decode_us']:.2f}"
-            b = codec.get(base, {}).get(msg) if base else None
-            if b and "project_encode_us" in b:
-                cells += (f" (base {b['project_encode_us']:.2f}/{b['project_decode_us']:.2f})")
+            for name in bases:
+                b = codec.get(name, {}).get(msg)
+                if b and "project_encode_us" in b:
+                    cells += (f" ({name.split()[-1][:7]} {b['project_encode_us']:.2f}/"
+                              f"{b['project_decode_us']:.2f})")
         lines.append(f"  {msg:<19} enc/dec {cells}")
     lines.append("start-up, --help (s)")
     for cli in CLIS:
@@ -381,8 +412,8 @@ def table(res: dict[str, Any]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--base", default=None, metavar="REV",
-                    help="also measure this commit (git archive), interleaved")
+    ap.add_argument("--base", action="append", default=None, metavar="REV",
+                    help="also measure this commit (git archive), interleaved; repeatable")
     ap.add_argument("--reps", type=int, default=None, help="repetitions (default 3)")
     ap.add_argument("--quick", action="store_true", help="short runs, fewer repetitions")
     ap.add_argument("--json", action="store_true", help="print one JSON object, no table")
