@@ -8,23 +8,41 @@ import sys
 
 from controller.errors import GimbalError
 from controller.rt_process import StopRequest, Terminated
+from plant_emulator.cli.commands import HELP
 
-SUBCOMMANDS = ("compare", "run", "busload", "replay", "plot", "margins", "sweep", "proxy")
+SUBCOMMANDS = tuple(HELP)
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser. command None: every subcommand in full. Otherwise only `command`'s
+    module is imported and its arguments added; the others are listed by their one-line
+    help (so `gimbal-hil --help`, command "", imports none: 0.1 s, not the 0.4 s of
+    numpy, cantools and the harness)."""
     parser = argparse.ArgumentParser(
         prog="gimbal-hil",
         description="Gimbal stabilization controller against its plant emulator over CAN.",
     )
     subparsers = parser.add_subparsers(dest="command", required=True)
     for name in SUBCOMMANDS:
-        importlib.import_module(f"plant_emulator.cli.{name}").add_subparser(subparsers)
+        if command is None or name == command:
+            importlib.import_module(f"plant_emulator.cli.{name}").add_subparser(subparsers)
+        else:
+            subparsers.add_parser(name, help=HELP[name])
     return parser
 
 
+def command_of(argv: list[str]) -> str:
+    """The subcommand `argv` names ("" for none: help or a usage error); the top-level
+    parser has no options that take a value, so it is the first non-option word."""
+    for word in argv:
+        if not word.startswith("-"):
+            return word if word in HELP else ""
+    return ""
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = build_parser(command_of(argv)).parse_args(argv)
     stop = StopRequest()
     args.stop = stop  # bus runs defer stop signals, poll them, and end cleanly
     with stop.installed():

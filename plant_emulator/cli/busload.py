@@ -9,13 +9,14 @@ from typing import Any
 
 from controller.busload import busload_to_dict, compute_busload, format_busload
 from controller.codec import load_database
+from plant_emulator.cli.commands import HELP
 
 
 def add_subparser(subparsers: Any) -> argparse.ArgumentParser:
     """Register ``busload`` on an argparse subparsers action; returns the new parser."""
     parser = subparsers.add_parser(
         "busload",
-        help="CAN bus load of the DBC's periodic messages",
+        help=HELP["busload"],
         description=(
             "Bus load per message and in total from dbc/gimbal.dbc: nominal frame bits "
             "(47 + 8*DLC, incl. interframe space) and worst-case bit stuffing "

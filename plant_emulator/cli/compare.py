@@ -24,13 +24,14 @@ from plant_emulator.bench.margins import AXES, margins_report
 from plant_emulator.bench.parallel import Task, resolve_jobs, run_tasks, stop_requested
 from plant_emulator.bench.reference import Trace, simulate
 from plant_emulator.bench.report import DESIGN_KEYS, PAPER_TABLE1, design_report, format_table
+from plant_emulator.cli.commands import HELP
 from plant_emulator.plant.emulator import EmulatorConfig
 
 ACTUATION_DELAY_S = 0.0002
 
 
 def add_subparser(subparsers) -> None:
-    p = subparsers.add_parser("compare", help="compare PD, FL and FL+UDE as in the paper's Table 1")
+    p = subparsers.add_parser("compare", help=HELP["compare"])
     p.add_argument(
         "--scenario", default="paper", help="scenario name or TOML path (default: paper)"
     )

@@ -12,13 +12,14 @@ import json
 from controller.laws.design import DESIGN_NAMES
 from controller.scenario import load_scenario
 from plant_emulator.bench.margins import Envelope, format_margins, margins_report
+from plant_emulator.cli.commands import HELP
 
 DEFAULT_ACTUATION_DELAY_S = 0.0002
 
 
 def add_subparser(subparsers) -> None:
     p = subparsers.add_parser(
-        "margins", help="gain, phase and delay margins of the sampled, delayed loop per axis"
+        "margins", help=HELP["margins"]
     )
     p.add_argument("--scenario", default="paper", help="scenario name or TOML path")
     p.add_argument(

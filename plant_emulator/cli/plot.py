@@ -18,6 +18,7 @@ from pathlib import Path
 from controller import codec
 from controller.enums import Design
 from controller.errors import ConfigError
+from plant_emulator.cli.commands import HELP
 from plant_emulator.log_io import BusLog, read_log
 from plant_emulator.replay import decode_signals, split_cycles
 
@@ -27,7 +28,7 @@ _FB = (codec.AXIS_FB_PHI, codec.AXIS_FB_PSI, codec.AXIS_FB_THETA)
 
 
 def add_subparser(subparsers) -> None:
-    p = subparsers.add_parser("plot", help="plot angles, torques and disturbances from bus logs")
+    p = subparsers.add_parser("plot", help=HELP["plot"])
     p.add_argument("logs", type=Path, nargs="+", metavar="LOG", help="bus log(s)")
     p.add_argument("-o", "--output", type=Path, required=True, help="PNG (or PDF/SVG) to write")
     p.add_argument("--period", type=float, default=0.001, help="control period, s (default 1 ms)")

@@ -16,13 +16,14 @@ import json
 from controller.bus import open_bus
 from controller.clock import RealtimeClock
 from controller.scenario import load_scenario
+from plant_emulator.cli.commands import HELP
 from plant_emulator.cli.fault_args import add_fault_arguments, fault_plan, positive_seconds
 from plant_emulator.faults import FaultInjector
 from plant_emulator.faults.proxy import FaultProxy
 
 
 def add_subparser(subparsers) -> None:
-    p = subparsers.add_parser("proxy", help="inject faults between two CAN buses")
+    p = subparsers.add_parser("proxy", help=HELP["proxy"])
     for side, who in (("a", "the controller's"), ("b", "the drives'")):
         p.add_argument(f"--{side}-interface", required=True, help=f"{who} side: interface")
         p.add_argument(f"--{side}-channel", required=True, help=f"{who} side: channel")

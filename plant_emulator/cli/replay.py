@@ -33,6 +33,7 @@ from controller.bus import add_bus_arguments, open_bus
 from controller.errors import ConfigError
 from controller.laws.design import DESIGN_NAMES
 from controller.scenario import load_scenario
+from plant_emulator.cli.commands import HELP
 from plant_emulator.log_io import read_log, write_log
 from plant_emulator.replay import (
     DEFAULT_MESSAGES,
@@ -51,7 +52,7 @@ DESIGNS = DESIGN_NAMES
 def add_subparser(subparsers) -> None:
     p = subparsers.add_parser(
         "replay",
-        help="replay a bus log through the controller (or onto a live bus)",
+        help=HELP["replay"],
         description="Replay a bus log through the controller in lockstep and compare its "
         "output with the recording (exit 0 identical, 1 divergent, 2 bad input), "
         "or send the log onto a bus (--live). For a plain live replay use "

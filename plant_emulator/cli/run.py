@@ -13,6 +13,7 @@ from controller.runtime import format_timing_us
 from controller.scenario import load_scenario
 from plant_emulator.bench.harness import RunResult, run_hil
 from plant_emulator.bench.report import design_report
+from plant_emulator.cli.commands import HELP
 from plant_emulator.cli.fault_args import add_fault_arguments, fault_plan
 from plant_emulator.plant.emulator import EmulatorConfig
 from plant_emulator.plant.exogenous import load_exogenous
@@ -21,7 +22,7 @@ DESIGNS = DESIGN_NAMES
 
 
 def add_subparser(subparsers) -> None:
-    p = subparsers.add_parser("run", help="run one design against the emulated plant over CAN")
+    p = subparsers.add_parser("run", help=HELP["run"])
     p.add_argument("--design", choices=sorted(DESIGNS), default="ude")
     p.add_argument("--scenario", default="paper", help="scenario name or TOML path")
     p.add_argument("--duration", type=float, default=None, help="run length, s (default: scenario)")

@@ -11,6 +11,7 @@ from controller.laws.design import DESIGN_NAMES
 from controller.scenario import load_scenario
 from plant_emulator.bench.reference import SensorNoise
 from plant_emulator.bench.sweep import SweepSpec, format_sweep, run_sweep, sweep_figure
+from plant_emulator.cli.commands import HELP
 
 _DEFAULT = SweepSpec()
 
@@ -21,7 +22,7 @@ def _floats(text: str) -> tuple[float, ...]:
 
 def add_subparser(subparsers) -> None:
     p = subparsers.add_parser(
-        "sweep", help="robustness sweep over inertia errors and actuation delays (table + PNG)"
+        "sweep", help=HELP["sweep"]
     )
     p.add_argument("--scenario", default="paper", help="scenario name or TOML path")
     p.add_argument(
