@@ -426,11 +426,12 @@ def test_a_drive_started_mid_run_relabels_its_cycle_instead_of_integrating_the_g
     stub.send(ControllerStatus(LifecycleState.READY, Design.UDE, 0, 0, 1000))
     stub.send(Sync(counter=1001 % 256))
     assert stub.emu.cycle == 1001
-    moved = max(abs(a - b) for a, b in zip(stub.emu.state.angle_rad, start.angle_rad))
+    moved = max(abs(a - b) for a, b in zip(stub.emu.state.angle_rad, start.angle_rad, strict=True))
     assert moved < 1e-5  # one period of a plant at rest under 2 rad/s^2: ~1e-6 rad
     assert stub.emu.stats.syncs == 2
     # a later resync is integrated as usual: lost SYNCs are time that passed
     stub.send(ControllerStatus(LifecycleState.READY, Design.UDE, 0, 0, 1100))
     stub.send(Sync(counter=1101 % 256))
     assert stub.emu.cycle == 1101
-    assert max(abs(a - b) for a, b in zip(stub.emu.state.angle_rad, start.angle_rad)) > 1e-5
+    pairs = zip(stub.emu.state.angle_rad, start.angle_rad, strict=True)
+    assert max(abs(a - b) for a, b in pairs) > 1e-5
