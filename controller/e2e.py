@@ -64,6 +64,24 @@ _CRC_INIT: int = Crc8Autosar._initvalue
 _CRC_XOR_OUT: int = Crc8Autosar._xor_output
 
 
+def _pair_table(table: Sequence[int]) -> bytes:
+    """The register step over two bytes at once: entry ``lo | hi << 8`` is
+    ``table[table[lo] ^ hi]`` (register XOR first byte in ``lo``, second byte in ``hi``).
+
+    The step is linear over GF(2) (a CRC register with init 0 and no final XOR), so
+    ``table[table[lo] ^ hi] = table[table[lo]] ^ table[hi]``: each 256-entry row is one
+    translation of ``table[table[lo]]`` by an XOR constant (C speed, ~1 ms at import).
+    """
+    twice = bytes(table[table[lo]] for lo in range(256))
+    xor_by = [bytes(i ^ c for i in range(256)) for c in range(256)]
+    return b"".join(twice.translate(xor_by[table[hi]]) for hi in range(256))
+
+
+_CRC_PAIR_TABLE: bytes = _pair_table(_CRC_TABLE)
+"""65536 entries (64 KiB): two bytes per lookup on the compiled hot path
+(:func:`crc_source`)."""
+
+
 class E2EStatus(Enum):
     """Outcome of :func:`check` on one payload (stateless; counter continuity is the caller's)."""
 
@@ -154,6 +172,48 @@ def check(
     expected = compute_crc(payload, data_ids, freshness)
     status = E2EStatus.OK if expected == payload[0] else E2EStatus.WRONG_CRC
     return E2ECheck(status, payload[1] & 0x0F, payload[0], expected)
+
+
+def crc_source(size: int, payload: str, data_id: str, freshness: str | None) -> list[str]:
+    """Python statements (for a codec compiled at load) that leave in ``crc`` the value
+    :func:`compute_crc` returns for a ``size``-byte payload held as the little-endian
+    integer named ``payload`` (its byte 0 is not read), the data-ID byte expression
+    ``data_id`` and, when ``freshness`` names one, a 24-bit integer whose 3 little-endian
+    bytes are the implicit freshness.
+
+    The bytes after the CRC byte are fed to :data:`_CRC_PAIR_TABLE` two at a time (an odd
+    one through the one-byte table): 6 lookups for an 8-byte frame with freshness instead
+    of 11.  Needs ``_crc_pair`` and ``_crc_table`` in the namespace (:func:`crc_namespace`).
+    """
+    if size < 2:
+        raise ValueError("profile 2 needs at least 2 payload bytes")
+    stream = [f"(({payload} >> {8 * i}) & 0xff)" for i in range(1, size - 1)]
+    stream.append(f"({payload} >> {8 * (size - 1)})")  # the top byte: nothing above it
+    stream.append(f"({data_id})")
+    if freshness is not None:
+        stream += [f"({freshness} & 0xff)", f"(({freshness} >> 8) & 0xff)", f"({freshness} >> 16)"]
+    lines = []
+    register = f"{_CRC_INIT:#04x}"
+    for i in range(0, len(stream) - 1, 2):
+        first, second = stream[i], stream[i + 1]
+        if i + 2 <= size - 1:  # both from the payload: one shift and mask
+            word = f"(({payload} >> {8 * (i + 1)}) & 0xffff)" if i + 2 < size - 1 else (
+                f"({payload} >> {8 * (i + 1)})")
+        elif i == size:  # the first two freshness bytes
+            word = f"({freshness} & 0xffff)"
+        else:
+            word = f"({first} | ({second} << 8))"
+        lines.append(f"crc = _crc_pair[{register} ^ {word}]")
+        register = "crc"
+    if len(stream) % 2:
+        lines.append(f"crc = _crc_table[{register} ^ {stream[-1]}]")
+    lines.append(f"crc ^= {_CRC_XOR_OUT:#04x}")
+    return lines
+
+
+def crc_namespace() -> dict[str, Sequence[int]]:
+    """The tables the statements of :func:`crc_source` read."""
+    return {"_crc_pair": _CRC_PAIR_TABLE, "_crc_table": _CRC_TABLE}
 
 
 def counter_delta(previous: int, current: int) -> int:

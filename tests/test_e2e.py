@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+import random
+from typing import Any
 
 import can
 import pytest
@@ -350,3 +352,28 @@ def test_table_crc_equals_cantools_profile2_crc(payload, data_ids):
     expected = compute_profile2_crc(payload, data_ids[payload[1] & 0x0F])
     assert e2e.compute_crc(payload, data_ids) == expected
     assert e2e.compute_crc(bytearray(payload), tuple(data_ids)) == expected
+
+
+def test_pair_table_is_two_steps_of_the_crc_table():
+    t = e2e._CRC_TABLE
+    rng = random.Random(3)
+    for x in [0, 0xFFFF, *(rng.randrange(1 << 16) for _ in range(2000))]:
+        assert e2e._CRC_PAIR_TABLE[x] == t[t[x & 0xFF] ^ (x >> 8)]
+
+
+@pytest.mark.parametrize("size", range(2, 9))
+@pytest.mark.parametrize("with_freshness", [False, True])
+def test_crc_source_computes_compute_crc(size, with_freshness):
+    lines = e2e.crc_source(size, "v", "did", "f" if with_freshness else None)
+    ns: dict[str, Any] = dict(e2e.crc_namespace())
+    body = "".join(f"    {line}\n" for line in lines)
+    exec(f"def crc_of(v, did, f):\n{body}    return crc\n", ns)  # noqa: S102
+    rng = random.Random(size)
+    for _ in range(500):
+        data = bytes(rng.randrange(256) for _ in range(size))
+        ids = [rng.randrange(256) for _ in range(16)]
+        fresh = rng.randrange(1 << 24)
+        expected = e2e.compute_crc(data, ids, fresh.to_bytes(3, "little") if with_freshness
+                                   else b"")
+        assert ns["crc_of"](int.from_bytes(data, "little"), ids[data[1] & 0x0F], fresh) == (
+            expected)
