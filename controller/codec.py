@@ -456,6 +456,9 @@ class _MessageSpec:
     # implicit freshness (E2EFreshness = Cycle24): the signal that carries k's low bits
     # (start bit, width) or None
     freshness: tuple[int, int] | None = None
+    # the freshness' low bits are the E2E alive counter (TORQUE_CMD): the counter is the
+    # sample's cycle mod 16, not the encoder's per-message count
+    counter_is_cycle: bool = False
 
 
 def _signal_spec(sig: Any) -> _SignalSpec:
@@ -495,15 +498,18 @@ def _specs() -> Mapping[str, _MessageSpec]:
         data_ids = (e2e.parse_data_ids(str(_attr_value(msg, e2e.E2E_DATA_IDS_ATTRIBUTE)))
                     if protected else ())
         freshness = None
+        counter_is_cycle = False
         if protected and _attr_value(msg, e2e.E2E_FRESHNESS_ATTRIBUTE) == "Cycle24":
             low = msg.get_signal_by_name(str(_attr_value(msg, e2e.E2E_FRESHNESS_LOW_ATTRIBUTE)))
             if low.byte_order != "little_endian" or low.is_signed:
                 raise CodecError(f"{msg.name}: freshness signal {low.name} must be unsigned Intel")
             freshness = (int(low.start), int(low.length))
+            counter_is_cycle = low.name == _COUNTER
         specs[msg.name] = _MessageSpec(
             name=msg.name, frame_id=int(msg.frame_id), dlc=int(msg.length), protected=protected,
             data_ids=data_ids, signals={s.name: _signal_spec(s) for s in msg.signals}, dbc=msg,
-            wire=wire_compiled.compile_message(msg), freshness=freshness)
+            wire=wire_compiled.compile_message(msg), freshness=freshness,
+            counter_is_cycle=counter_is_cycle)
     return specs
 
 
@@ -613,84 +619,134 @@ def _triple(values: Any, message: str, what: str) -> tuple[Any, Any, Any]:
     return a, b, c
 
 
-def _axis(value: Any, message: str) -> Axis:
+@dataclass(frozen=True, slots=True)
+class _Bind:
+    """One signal of a sample class: the DBC signal, its :data:`_Field` kind, the sample
+    attribute it comes from (``index``: its place in a (phi, psi, theta) triple attribute)
+    and, for an enumerated "int" signal, the enum it decodes to."""
+
+    signal: str
+    kind: str
+    attr: str
+    index: int | None = None
+    enum: type[Enum] | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class _Binding:
+    """How one sample class maps onto its message(s), in both directions (the one table of
+    it: the generic :func:`_fields` / :func:`_build` and the compiled per-message functions
+    are read from it).
+
+    ``select`` names the attribute that chooses the message (``messages`` by its value,
+    converted by ``key`` first; error text prefixed ``family``), or is None for a single
+    message (``messages = {None: name}``).  A decoded sample's ``select`` attribute is the
+    key of its message and its ``cycle``, for a Cycle24 message, the rebuilt k.
+    """
+
+    sample: type
+    binds: tuple[_Bind, ...]
+    messages: Mapping[Any, str]
+    select: str | None = None
+    key: Any = None  # e.g. Axis: the select value's conversion
+    family: str = ""
+
+
+def _triple_binds(prefix: str, kind: str, attr: str) -> tuple[_Bind, ...]:
+    return tuple(_Bind(prefix + s, kind, attr, i) for i, s in enumerate(_AXIS_SUFFIX))
+
+
+_BINDINGS: tuple[_Binding, ...] = (
+    _Binding(Sync, (_Bind("SyncCounter", "wrap", "counter"),), {None: SYNC}),
+    _Binding(TorqueCommand, _triple_binds("Torque", "phys", "torque_nm"), {None: TORQUE_CMD}),
+    _Binding(AxisFeedback, (
+        _Bind("Angle", "phys", "angle_rad"),
+        _Bind("Rate", "phys", "rate_rad_s"),
+        _Bind("SyncCounter", "wrap", "cycle"),
+        _Bind("EncoderValid", "bool", "encoder_valid"),
+        _Bind("DriveEnabled", "bool", "drive_enabled"),
+        _Bind("DriveFault", "bool", "drive_fault"),
+    ), AXIS_FB, "axis", Axis, "AXIS_FB"),
+    _Binding(VehicleRates, (
+        _Bind("RateP", "phys", "p_rad_s"),
+        _Bind("RateQ", "phys", "q_rad_s"),
+        _Bind("RateR", "phys", "r_rad_s"),
+    ), {None: VEHICLE_RATES}),
+    _Binding(ControllerStatus, (
+        _Bind("LifecycleState", "int", "state", enum=LifecycleState),
+        _Bind("ActiveDesign", "int", "design", enum=Design),
+        _Bind("FaultBits", "int", "fault_bits"),
+        _Bind("WarningBits", "int", "warning_bits"),
+        _Bind("CycleCount", "wrap", "cycle_count"),
+    ), {None: CTRL_STATUS}),
+    _Binding(ControllerCounters, (
+        _Bind("CounterGroup", "int", "group"),
+        *(_Bind(f"Count{i}", "wrap", "counts", i) for i in range(3)),
+    ), {None: CTRL_COUNTERS}),
+    _Binding(DriveStatus, (
+        _Bind("DriveState", "int", "state", enum=DriveState),
+        _Bind("FaultBits", "int", "fault_bits"),
+        _Bind("AppliedTorque", "phys", "applied_torque_nm"),
+    ), DRIVE_STATUS, "axis", Axis, "DRIVE_STATUS"),
+    _Binding(UdeTelemetry, _triple_binds("DHat", "phys", "d_hat_rad_s2"), {None: UDE_TELEMETRY}),
+    _Binding(OperatorSetpoint, _triple_binds("Setpoint", "phys", "setpoint_rad"),
+             {None: OPERATOR_SETPOINT}),
+    _Binding(OperatorAuth, (
+        _Bind("Command", "int", "command", enum=OperatorCommandKind),
+        _Bind("Design", "int", "design", enum=Design),
+        _Bind("FreshnessLow", "wrap", "freshness_low"),
+        _Bind("Mac", "int", "mac"),
+    ), {None: OPERATOR_AUTH}),
+    _Binding(Identity, (
+        _Bind("ProtocolVersion", "int", "protocol_version"),
+        _Bind("WireHash", "int", "wire_hash"),
+    ), IDENTITY, "node", None, "IDENTITY"),
+    _Binding(TruthAngles, _triple_binds("TrueAngle", "phys", "angle_rad"), {None: TRUTH_ANGLES}),
+    _Binding(TruthDisturbance, _triple_binds("TrueDist", "phys", "disturbance_rad_s2"),
+             {None: TRUTH_DISTURBANCE}),
+)
+_BINDING_OF_TYPE: Mapping[type, _Binding] = {b.sample: b for b in _BINDINGS}
+# message name -> (binding, the value of its select attribute)
+_BINDING_OF_MESSAGE: Mapping[str, tuple[_Binding, Any]] = {
+    name: (b, key) for b in _BINDINGS for key, name in b.messages.items()
+}
+
+
+def _binding(sample: Sample) -> _Binding:
+    b = _BINDING_OF_TYPE.get(type(sample))
+    if b is not None:
+        return b
+    for b in _BINDINGS:  # an instance of a subclass of a sample class
+        if isinstance(sample, b.sample):
+            return b
+    raise CodecError(f"not a codec sample: {type(sample).__name__}")
+
+
+def _message_of(b: _Binding, sample: Sample) -> str:
+    if b.select is None:
+        return b.messages[None]
+    value = getattr(sample, b.select)
     try:
-        return Axis(value)
-    except ValueError:
-        raise CodecError(f"{message}: unknown axis {value!r}") from None
+        return b.messages[b.key(value) if b.key is not None else value]
+    except (ValueError, KeyError):
+        raise CodecError(f"{b.family}: unknown {b.select} {value!r}") from None
 
 
 def _fields(sample: Sample) -> tuple[str, dict[str, _Field]]:
     """Message name and signal fields for one sample (no E2E signals)."""
-    if isinstance(sample, Sync):
-        return SYNC, {"SyncCounter": ("wrap", sample.counter)}
-    if isinstance(sample, TorqueCommand):
-        t = _triple(sample.torque_nm, TORQUE_CMD, "torque_nm")
-        return TORQUE_CMD, {f"Torque{s}": ("phys", v) for s, v in zip(_AXIS_SUFFIX, t, strict=True)}
-    if isinstance(sample, AxisFeedback):
-        name = AXIS_FB[_axis(sample.axis, "AXIS_FB")]
-        return name, {
-            "Angle": ("phys", sample.angle_rad),
-            "Rate": ("phys", sample.rate_rad_s),
-            "SyncCounter": ("wrap", sample.cycle),
-            "EncoderValid": ("bool", sample.encoder_valid),
-            "DriveEnabled": ("bool", sample.drive_enabled),
-            "DriveFault": ("bool", sample.drive_fault),
-        }
-    if isinstance(sample, VehicleRates):
-        return VEHICLE_RATES, {"RateP": ("phys", sample.p_rad_s), "RateQ": ("phys", sample.q_rad_s),
-                               "RateR": ("phys", sample.r_rad_s)}
-    if isinstance(sample, ControllerStatus):
-        return CTRL_STATUS, {
-            "LifecycleState": ("int", sample.state),
-            "ActiveDesign": ("int", sample.design),
-            "FaultBits": ("int", sample.fault_bits),
-            "WarningBits": ("int", sample.warning_bits),
-            "CycleCount": ("wrap", sample.cycle_count),
-        }
-    if isinstance(sample, ControllerCounters):
-        c = _triple(sample.counts, CTRL_COUNTERS, "counts")
-        fields = {"CounterGroup": ("int", sample.group)}
-        fields.update({f"Count{i}": ("wrap", v) for i, v in enumerate(c)})
-        return CTRL_COUNTERS, fields
-    if isinstance(sample, DriveStatus):
-        name = DRIVE_STATUS[_axis(sample.axis, "DRIVE_STATUS")]
-        return name, {
-            "DriveState": ("int", sample.state),
-            "FaultBits": ("int", sample.fault_bits),
-            "AppliedTorque": ("phys", sample.applied_torque_nm),
-        }
-    if isinstance(sample, UdeTelemetry):
-        d = _triple(sample.d_hat_rad_s2, UDE_TELEMETRY, "d_hat_rad_s2")
-        return UDE_TELEMETRY, {f"DHat{s}": ("phys", v)
-                               for s, v in zip(_AXIS_SUFFIX, d, strict=True)}
-    if isinstance(sample, OperatorSetpoint):
-        sp = _triple(sample.setpoint_rad, OPERATOR_SETPOINT, "setpoint_rad")
-        return OPERATOR_SETPOINT, {f"Setpoint{s}": ("phys", v)
-                                   for s, v in zip(_AXIS_SUFFIX, sp, strict=True)}
-    if isinstance(sample, OperatorAuth):
-        return OPERATOR_AUTH, {
-            "Command": ("int", sample.command),
-            "Design": ("int", sample.design),
-            "FreshnessLow": ("wrap", sample.freshness_low),
-            "Mac": ("int", sample.mac),
-        }
-    if isinstance(sample, Identity):
-        if sample.node not in IDENTITY:
-            raise CodecError(f"IDENTITY: unknown node {sample.node!r}")
-        return IDENTITY[sample.node], {
-            "ProtocolVersion": ("int", sample.protocol_version),
-            "WireHash": ("int", sample.wire_hash),
-        }
-    if isinstance(sample, TruthAngles):
-        a = _triple(sample.angle_rad, TRUTH_ANGLES, "angle_rad")
-        return TRUTH_ANGLES, {f"TrueAngle{s}": ("phys", v)
-                              for s, v in zip(_AXIS_SUFFIX, a, strict=True)}
-    if isinstance(sample, TruthDisturbance):
-        d = _triple(sample.disturbance_rad_s2, TRUTH_DISTURBANCE, "disturbance_rad_s2")
-        return TRUTH_DISTURBANCE, {f"TrueDist{s}": ("phys", v)
-                                   for s, v in zip(_AXIS_SUFFIX, d, strict=True)}
-    raise CodecError(f"not a codec sample: {type(sample).__name__}")
+    b = _binding(sample)
+    name = _message_of(b, sample)
+    triples: dict[str, tuple[Any, Any, Any]] = {}
+    fields: dict[str, _Field] = {}
+    for bind in b.binds:
+        if bind.index is None:
+            fields[bind.signal] = (bind.kind, getattr(sample, bind.attr))
+            continue
+        if bind.attr not in triples:
+            triples[bind.attr] = _triple(getattr(sample, bind.attr), name, bind.attr)
+        fields[bind.signal] = (bind.kind, triples[bind.attr][bind.index])
+    return name, fields
+
 
 
 def _raw(spec: _SignalSpec, kind: str, value: Any, message: str) -> tuple[int, bool]:
@@ -754,8 +810,9 @@ def _frame(name: str, fields: dict[str, _Field], sample: Sample, alive_counter: 
         if was_clamped:
             clamped.append(signal_name)
     if spec.protected:
-        if isinstance(sample, TorqueCommand):
-            counter = _as_int(sample.cycle, name, "cycle") % e2e.COUNTER_MODULUS
+        if spec.counter_is_cycle:
+            cycle = sample.cycle  # type: ignore[union-attr]
+            counter = _as_int(cycle, name, "cycle") % e2e.COUNTER_MODULUS
         else:
             counter = _as_int(alive_counter, name, _COUNTER) % e2e.COUNTER_MODULUS
         raw[_CRC] = 0
@@ -810,58 +867,35 @@ def _phys(spec: _SignalSpec, raw: int) -> float:
     return float(raw * spec.scale + spec.offset)
 
 
-def _triple_phys(spec: _MessageSpec, raw: Mapping[str, int], prefix: str) -> tuple[float, ...]:
-    return tuple(_phys(spec.signals[prefix + s], raw[prefix + s]) for s in _AXIS_SUFFIX)
+def _build(spec: _MessageSpec, raw: Mapping[str, int], cycle: int) -> Sample:
+    """Sample from range-checked raw values (``cycle``: the rebuilt k of a Cycle24 frame)."""
+    b, key = _BINDING_OF_MESSAGE[spec.name]
+    values: dict[str, Any] = {}
+    triples: dict[str, list[Any]] = {}
+    for bind in b.binds:
+        r = raw[bind.signal]
+        if bind.kind == "phys":
+            x: Any = _phys(spec.signals[bind.signal], r)
+        elif bind.kind == "bool":
+            x = bool(r)
+        elif bind.enum is not None:
+            x = bind.enum(r)
+        else:
+            x = r
+        if bind.index is None:
+            values[bind.attr] = x
+        else:
+            triples.setdefault(bind.attr, [None, None, None])[bind.index] = x
+    values.update((attr, tuple(t)) for attr, t in triples.items())
+    if b.select is not None:
+        values[b.select] = key
+    if spec.freshness is not None:
+        values["cycle"] = cycle
+    return b.sample(**values)
 
 
 _IDENTITY_NODE = {message: node for node, message in IDENTITY.items()}
 
-
-def _build(spec: _MessageSpec, raw: Mapping[str, int], cycle: int) -> Sample:
-    """Sample from range-checked raw values (``cycle``: the rebuilt k of a Cycle24 frame)."""
-    n = spec.name
-    s = spec.signals
-    if n == SYNC:
-        return Sync(raw["SyncCounter"])
-    if n == TORQUE_CMD:
-        t = _triple_phys(spec, raw, "Torque")
-        return TorqueCommand(cycle, (t[0], t[1], t[2]))
-    if n in (AXIS_FB_PHI, AXIS_FB_PSI, AXIS_FB_THETA):
-        axis = next(a for a, m in AXIS_FB.items() if m == n)
-        return AxisFeedback(axis, _phys(s["Angle"], raw["Angle"]), _phys(s["Rate"], raw["Rate"]),
-                            cycle, bool(raw["EncoderValid"]),
-                            bool(raw["DriveEnabled"]), bool(raw["DriveFault"]))
-    if n == VEHICLE_RATES:
-        p, q, r = (_phys(s[k], raw[k]) for k in ("RateP", "RateQ", "RateR"))
-        return VehicleRates(p, q, r)
-    if n == CTRL_STATUS:
-        return ControllerStatus(LifecycleState(raw["LifecycleState"]), Design(raw["ActiveDesign"]),
-                                raw["FaultBits"], raw["WarningBits"], raw["CycleCount"])
-    if n == CTRL_COUNTERS:
-        counts = (raw["Count0"], raw["Count1"], raw["Count2"])
-        return ControllerCounters(raw["CounterGroup"], counts)
-    if n in (DRIVE_STATUS_PHI, DRIVE_STATUS_PSI, DRIVE_STATUS_THETA):
-        axis = next(a for a, m in DRIVE_STATUS.items() if m == n)
-        return DriveStatus(axis, DriveState(raw["DriveState"]), raw["FaultBits"],
-                           _phys(s["AppliedTorque"], raw["AppliedTorque"]))
-    if n == UDE_TELEMETRY:
-        d = _triple_phys(spec, raw, "DHat")
-        return UdeTelemetry((d[0], d[1], d[2]))
-    if n == OPERATOR_SETPOINT:
-        sp = _triple_phys(spec, raw, "Setpoint")
-        return OperatorSetpoint((sp[0], sp[1], sp[2]))
-    if n == OPERATOR_AUTH:
-        return OperatorAuth(OperatorCommandKind(raw["Command"]), Design(raw["Design"]),
-                            raw["FreshnessLow"], raw["Mac"])
-    if n in _IDENTITY_NODE:
-        return Identity(_IDENTITY_NODE[n], raw["ProtocolVersion"], raw["WireHash"])
-    if n == TRUTH_ANGLES:
-        a = _triple_phys(spec, raw, "TrueAngle")
-        return TruthAngles((a[0], a[1], a[2]))
-    if n == TRUTH_DISTURBANCE:
-        d = _triple_phys(spec, raw, "TrueDist")
-        return TruthDisturbance((d[0], d[1], d[2]))
-    raise KeyError(n)  # pragma: no cover - every DBC message is handled above
 
 
 class Decoder:
@@ -996,3 +1030,4 @@ class Decoder:
                                 else f" or not in {sorted(sig.choices)}"))
         sample = _build(spec, raw, cycle)
         return Decoded(sample, float(msg.timestamp), gap)
+
