@@ -845,10 +845,17 @@ class Encoder:
 
     def __init__(self) -> None:
         self._counters: dict[str, int] = {}
-        _specs()  # the compiled codec is built here, not in a real-time node's first cycle
+        # the compiled codec is built here, not in a real-time node's first cycle
+        self._compiled_encoders = _compiled().encoders
 
     def encode(self, sample: Sample, timestamp_s: float = 0.0) -> Encoded:
-        """Build the next frame for ``sample`` (see :func:`make_frame`)."""
+        """Build the next frame for ``sample`` (see :func:`make_frame`): through the
+        message's compiled function, or (for anything it does not take) the generic path."""
+        compiled = self._compiled_encoders.get(type(sample))
+        if compiled is not None:
+            encoded = compiled(self._counters, sample, timestamp_s)
+            if encoded is not None:
+                return encoded
         name, fields = _fields(sample)
         counter = self._counters.get(name, 0)
         encoded = _frame(name, fields, sample, counter, timestamp_s)
@@ -920,7 +927,8 @@ class Decoder:
 
     def __init__(self, *, follow_bus: bool = True) -> None:
         self._last_counter: dict[int, int] = {}
-        _specs()  # the compiled codec is built here, not in a real-time node's first cycle
+        # the compiled codec is built here, not in a real-time node's first cycle
+        self._compiled_decoders = _compiled().decoders
         self.unknown_count: int = 0
         self.rejection_counts: Counter[RejectReason] = Counter()
         self.cycle: int = 0
@@ -939,6 +947,13 @@ class Decoder:
         itself (its counters start at 0 again): it is taken, and that message's counter
         restarts from it (identity is idempotent: a true repeat carries the same content).
         """
+        compiled = self._compiled_decoders.get(msg.arbitration_id)
+        if compiled is not None:
+            result = compiled(self, msg)  # None: not an accepted frame, the checks below say why
+            if result is not None:
+                if self.follow_bus:
+                    self._follow(result.sample)
+                return result
         result = self._decode(msg)
         if (
             isinstance(result, Rejection)
@@ -1031,3 +1046,315 @@ class Decoder:
         sample = _build(spec, raw, cycle)
         return Decoded(sample, float(msg.timestamp), gap)
 
+
+# --------------------------------------------------------------------------- compiled path
+#
+# Per message, two functions generated at load from the DBC specs above and the sample
+# bindings (:data:`_BINDINGS`), with every shift, mask, scale, limit, frame ID and data-ID
+# list inlined as a constant: pack + E2E CRC (+ freshness) + frame in one function, and
+# frame + CRC + counter + range checks + sample in the other.  They are a fast path, never
+# a second definition of the format: each does the common case (in-range values of the
+# usual types, a frame that passes every check) and returns None for anything else,
+# having changed nothing; the caller then runs the generic path above, which builds the
+# same frame, raises the same error or returns the same rejection
+# (tests/test_codec_fast.py compares both on random samples and frames).
+
+
+@dataclass(frozen=True, slots=True)
+class _CompiledCodec:
+    """The generated functions: encoders by sample type, ``(counters, sample, timestamp_s)
+    -> Encoded | None``; decoders by frame ID, ``(decoder, msg) -> Decoded | None``;
+    ``source`` by message name (for reading and tests)."""
+
+    encoders: Mapping[type, Any]
+    decoders: Mapping[int, Any]
+    source: Mapping[str, str]
+
+
+def _plain_dataclass(cls: type) -> bool:
+    """True if instances of ``cls`` can be made by setting its slots (what its ``__init__``
+    does, minus the frozen ``object.__setattr__`` calls): a slots dataclass, no
+    ``__post_init__``, every field a member descriptor of its own."""
+    fields = getattr(cls, "__dataclass_fields__", None)
+    return (
+        fields is not None
+        and not hasattr(cls, "__post_init__")
+        and tuple(getattr(cls, "__slots__", ())) == tuple(fields)
+        and all(type(cls.__dict__.get(f)).__name__ == "member_descriptor" for f in fields)
+    )
+
+
+class _Source:
+    """Builds one generated function: its lines and the constants it reads."""
+
+    def __init__(self, namespace: dict[str, Any]) -> None:
+        self.lines: list[str] = []
+        self.ns = namespace
+
+    def const(self, prefix: str, value: Any) -> str:
+        name = f"_{prefix}{len(self.ns)}"
+        self.ns[name] = value
+        return name
+
+    def emit(self, line: str, indent: int = 2) -> None:
+        self.lines.append("    " * indent + line)
+
+    def function(self, signature: str, result: str, fallback: str) -> str:
+        """The text of ``def signature``: the lines emitted, inside a ``try`` whose any
+        exception returns None (``fallback`` says what the caller then does)."""
+        return "\n".join([f"def {signature}:", "    try:", *self.lines,
+                          f"    except Exception:  # {fallback}", "        return None",
+                          f"    return {result}"]) + "\n"
+
+    def construct(self, var: str, cls: type, values: Mapping[str, str], indent: int = 2) -> None:
+        """``var = cls(**values)``: through the slots when :func:`_plain_dataclass`."""
+        if not _plain_dataclass(cls):
+            args = ", ".join(f"{k}={v}" for k, v in values.items())
+            self.emit(f"{var} = {self.const('cls', cls)}({args})", indent)
+            return
+        if set(values) != set(cls.__dataclass_fields__):
+            raise CodecError(f"{cls.__name__}: compiled construction misses a field")
+        self.emit(f"{var} = _new({self.const('cls', cls)})", indent)
+        for field_name, expr in values.items():
+            setter = self.const("set", cls.__dict__[field_name].__set__)
+            self.emit(f"{setter}({var}, {expr})", indent)
+
+
+def _compilable(spec: _MessageSpec, b: _Binding) -> bool:
+    """The compiled path covers: a compiled (not cantools) layout, all signals Intel, the
+    E2E signals where profile 2 puts them, every other signal bound to the sample."""
+    if not isinstance(spec.wire, wire_compiled.CompiledMessage):
+        return False
+    layouts = {s.name: s for s in spec.wire.layouts}
+    if any(s.big_endian for s in layouts.values()):
+        return False
+    e2e_signals = {_CRC: (0, 0xFF), _COUNTER: (8, 0xF)} if spec.protected else {}
+    for name, (shift, mask) in e2e_signals.items():
+        s = layouts.get(name)
+        if s is None or (s.shift, s.mask, s.sign_bit) != (shift, mask, 0):
+            return False
+    bound = {bind.signal for bind in b.binds}
+    return bound | set(e2e_signals) == set(layouts) and len(bound) == len(b.binds)
+
+
+def _scaled_raw(src: _Source, sig: _SignalSpec, x: str, r: str) -> None:
+    """``r`` = the raw value of the in-range float ``x`` (as :func:`_raw` computes it)."""
+    offset = "" if sig.offset == 0 else f" - {sig.offset!r}"
+    src.emit(f"{r} = round(({x}{offset}) / {sig.scale!r})")
+    # round() is monotonic: the raw clamp of _raw is needed only if a limit maps outside
+    ends = [round((v - sig.offset) / sig.scale) for v in (sig.minimum, sig.maximum)]
+    if min(ends) < sig.raw_lo:
+        src.emit(f"if {r} < {sig.raw_lo}:")
+        src.emit(f"{r} = {sig.raw_lo}", 3)
+    if max(ends) > sig.raw_hi:
+        src.emit(f"if {r} > {sig.raw_hi}:")
+        src.emit(f"{r} = {sig.raw_hi}", 3)
+
+
+def _encoder_source(spec: _MessageSpec, b: _Binding, ns: dict[str, Any]) -> str:
+    layouts = {s.name: s for s in spec.wire.layouts}
+    src = _Source(ns)
+    triples: dict[str, list[str]] = {}
+    terms: list[str] = []
+    for i, bind in enumerate(b.binds):
+        sig = spec.signals[bind.signal]
+        lay = layouts[bind.signal]
+        x, r = f"x{i}", f"r{i}"
+        if bind.index is None:
+            src.emit(f"{x} = s.{bind.attr}")
+        else:
+            if bind.attr not in triples:
+                t = f"t{len(triples)}"
+                triples[bind.attr] = [f"{t}_{j}" for j in range(3)]
+                src.emit(f"{t} = s.{bind.attr}")
+                src.emit(f"if {t}.__class__ is not tuple and {t}.__class__ is not list:")
+                src.emit("return None", 3)  # another iterable: the generic path unpacks it
+                src.emit(f"{', '.join(triples[bind.attr])} = {t}")
+            src.emit(f"{x} = {triples[bind.attr][bind.index]}")
+        if bind.kind == "phys":
+            src.emit(f"if {x}.__class__ is not float:")
+            src.emit(f"{x} = float({x})", 3)
+            src.emit(f"if not {sig.minimum!r} <= {x} <= {sig.maximum!r}:")
+            src.emit("return None", 3)  # NaN, inf, a value to clamp
+            _scaled_raw(src, sig, x, r)
+        elif bind.kind == "wrap":
+            src.emit(f"if {x}.__class__ is not int:")
+            src.emit("return None", 3)
+            src.emit(f"{r} = {x} & {(1 << sig.length) - 1:#x}")
+        elif bind.kind == "bool":
+            src.emit(f"if {x} is True:")
+            src.emit(f"{r} = 1", 3)
+            src.emit(f"elif {x} is False:")
+            src.emit(f"{r} = 0", 3)
+            src.emit("else:")
+            src.emit("return None", 3)
+        else:
+            src.emit(f"{r} = _index({x})")
+            cond = f"not {sig.raw_lo} <= {r} <= {sig.raw_hi}"
+            if sig.choices is not None:
+                cond += f" or {r} not in {src.const('choices', sig.choices)}"
+            src.emit(f"if {cond}:")
+            src.emit("return None", 3)
+        value = r if sig.raw_lo >= 0 else f"({r} & {lay.mask:#x})"
+        terms.append(f"({value} << {lay.shift})" if lay.shift else value)
+    name = spec.name
+    src.emit(f"k = counters.get({name!r}, 0)")
+    fresh = None
+    if spec.protected:
+        counter = "k"
+        if spec.freshness is not None or spec.counter_is_cycle:
+            src.emit("cyc = s.cycle")
+            src.emit("if cyc.__class__ is not int:")
+            src.emit("return None", 3)
+        if spec.counter_is_cycle:
+            counter = "c"
+            src.emit(f"c = cyc & {e2e.COUNTER_MODULUS - 1:#x}")
+        if spec.freshness is not None:
+            fresh = "f"
+            src.emit(f"f = (cyc & {CYCLE_MODULUS - 1:#x}) >> {spec.freshness[1]}")
+        terms.append(f"({counter} << 8)")
+    src.emit(f"v = {' | '.join(terms)}")
+    if spec.protected:
+        dids = src.const("dids", spec.data_ids)
+        for line in e2e.crc_source(spec.dlc, "v", f"{dids}[{counter}]", fresh):
+            src.emit(line)
+        src.emit("v |= crc")
+    src.emit("if ts.__class__ is not float:")
+    src.emit("ts = float(ts)", 3)
+    # can.Message's positional order: timestamp, arbitration_id, is_extended_id,
+    # is_remote_frame, is_error_frame, channel, dlc, data, is_fd
+    src.emit(f"frame = _Message(ts, {spec.frame_id:#x}, False, False, False, None, {spec.dlc}, "
+             f"v.to_bytes({spec.dlc}, 'little'), False)")
+    src.construct("encoded", Encoded, {"message": "frame", "clamped": "()"})
+    src.emit(f"counters[{name!r}] = (k + 1) & {e2e.COUNTER_MODULUS - 1:#x}")
+    return src.function(f"encode_{name}(counters, s, ts)", "encoded",
+                        "the generic path raises the error, or copes")
+
+
+def _decoder_source(spec: _MessageSpec, b: _Binding, key: Any, ns: dict[str, Any]) -> str:
+    layouts = {s.name: s for s in spec.wire.layouts}
+    src = _Source(ns)
+    fid = spec.frame_id
+    src.emit("if msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame or msg.is_fd:")
+    src.emit("return None", 3)
+    src.emit("data = msg.data")
+    src.emit(f"if msg.dlc != {spec.dlc} or len(data) != {spec.dlc}:")
+    src.emit("return None", 3)
+    src.emit("v = _from_bytes(data, 'little')")
+    values: dict[str, str] = {}
+    if spec.protected:
+        fresh = None
+        if spec.freshness is not None:
+            start, bits = spec.freshness
+            fresh = "f"
+            src.emit("if not d._synced:")
+            src.emit("return None", 3)
+            src.emit("ref = d.cycle")
+            src.emit(f"cyc = ref - ((ref - ((v >> {start}) & {(1 << bits) - 1:#x})) "
+                     f"& {(1 << bits) - 1:#x})")
+            src.emit(f"f = (cyc & {CYCLE_MODULUS - 1:#x}) >> {bits}")
+            values["cycle"] = "cyc"
+        dids = src.const("dids", spec.data_ids)
+        src.emit("k = (v >> 8) & 0xf")
+        for line in e2e.crc_source(spec.dlc, "v", f"{dids}[k]", fresh):
+            src.emit(line)
+        src.emit("if crc != (v & 0xff):")
+        src.emit("return None", 3)
+        src.emit(f"last = d._last_counter.get({fid:#x})")
+        src.emit("if last is None:")
+        src.emit("gap = 0", 3)
+        src.emit("else:")
+        src.emit(f"gap = ((k - last) & {e2e.COUNTER_MODULUS - 1:#x}) - 1", 3)
+        src.emit("if gap < 0:", 3)
+        src.emit("return None", 4)  # a repeated counter
+    else:
+        src.emit("gap = 0")
+    triples: dict[str, list[str]] = {}
+    for i, bind in enumerate(b.binds):
+        sig = spec.signals[bind.signal]
+        lay = layouts[bind.signal]
+        r, x = f"r{i}", f"x{i}"
+        field = f"((v >> {lay.shift}) & {lay.mask:#x})" if lay.shift else f"(v & {lay.mask:#x})"
+        if lay.sign_bit:
+            field = f"(({field} ^ {lay.sign_bit:#x}) - {lay.sign_bit:#x})"
+        src.emit(f"{r} = {field}")
+        if not (lay.choices is None and wire_compiled.full_width(lay)):
+            cond = f"not {lay.raw_lo} <= {r} <= {lay.raw_hi}"
+            if lay.choices is not None:
+                cond += f" or {r} not in {src.const('choices', lay.choices)}"
+            src.emit(f"if {cond}:")
+            src.emit("return None", 3)
+        if bind.kind == "phys":
+            expr = f"{r} * {sig.scale!r}"
+            if sig.offset != 0 or sig.scale < 0:
+                expr += f" + {sig.offset!r}"
+            if not (type(sig.scale) is float or type(sig.offset) is float):
+                expr = f"float({expr})"
+            src.emit(f"{x} = {expr}")
+        elif bind.kind == "bool":
+            src.emit(f"{x} = {r} != 0")
+        elif bind.enum is not None:
+            members = src.const("members", {int(m.value): m for m in bind.enum})
+            src.emit(f"{x} = {members}[{r}]")  # KeyError: the generic path raises
+        else:
+            x = r
+        if bind.index is None:
+            if not (bind.attr == "cycle" and "cycle" in values):  # the rebuilt k wins
+                values[bind.attr] = x
+        else:
+            triples.setdefault(bind.attr, ["", "", ""])[bind.index] = x
+    for attr, items in triples.items():
+        values[attr] = f"({', '.join(items)},)"
+    if b.select is not None:
+        values[b.select] = src.const("key", key)
+    src.construct("sample", b.sample, values)
+    src.emit("ts = msg.timestamp")
+    src.emit("if ts.__class__ is not float:")
+    src.emit("ts = float(ts)", 3)
+    src.construct("decoded", Decoded, {"sample": "sample", "timestamp_s": "ts",
+                                       "counter_gap": "gap"})
+    if spec.protected:
+        src.emit(f"d._last_counter[{fid:#x}] = k")
+    return src.function(f"decode_{spec.name}(d, msg)", "decoded",
+                        "the generic path rejects, or raises")
+
+
+def _dispatch_source(b: _Binding, names: Mapping[Any, str], ns: dict[str, Any]) -> str:
+    """The encoder of a sample class whose ``select`` attribute chooses the message."""
+    src = _Source(ns)
+    src.emit(f"a = s.{b.select}", 1)
+    for key, name in names.items():
+        src.emit(f"if a == {src.const('key', key)}:", 1)
+        src.emit(f"return encode_{name}(counters, s, ts)", 2)
+    src.emit("return None", 1)
+    return "\n".join([f"def encode_{b.sample.__name__}(counters, s, ts):", *src.lines]) + "\n"
+
+
+@lru_cache(maxsize=1)
+def _compiled() -> _CompiledCodec:
+    """Generate, compile and index the per-message functions (once per process)."""
+    specs = _specs()
+    ns: dict[str, Any] = {"_new": object.__new__, "_Message": can.Message,
+                          "_from_bytes": int.from_bytes, "_index": operator.index,
+                          **e2e.crc_namespace()}
+    source: dict[str, str] = {}
+    encoders: dict[type, str] = {}
+    decoders: dict[int, str] = {}
+    for b in _BINDINGS:
+        names = {key: name for key, name in b.messages.items() if _compilable(specs[name], b)}
+        for key, name in names.items():
+            source[name] = (_encoder_source(specs[name], b, ns) + "\n"
+                            + _decoder_source(specs[name], b, key, ns))
+            decoders[specs[name].frame_id] = f"decode_{name}"
+        if b.select is None and names:
+            encoders[b.sample] = f"encode_{names[None]}"
+        elif names:
+            source[b.sample.__name__] = _dispatch_source(b, names, ns)
+            encoders[b.sample] = f"encode_{b.sample.__name__}"
+    code = "\n".join(source.values())
+    exec(compile(code, "<codec compiled>", "exec"), ns)  # noqa: S102
+    return _CompiledCodec(
+        encoders={t: ns[f] for t, f in encoders.items()},
+        decoders={i: ns[f] for i, f in decoders.items()},
+        source=source,
+    )

@@ -224,7 +224,9 @@ def _decode_source(name: str, size: int, layouts: tuple[SignalLayout, ...]) -> s
     return "\n".join(lines) + "\n"
 
 
-def _full_width(s: SignalLayout) -> bool:
+def full_width(s: SignalLayout) -> bool:
+    """True if the signal's raw limits are its whole bit width (no decoded value can leave
+    them: a range check would be dead code)."""
     if s.sign_bit:
         return (s.raw_lo, s.raw_hi) == (-s.sign_bit, s.sign_bit - 1)
     return (s.raw_lo, s.raw_hi) == (0, s.mask)
@@ -233,7 +235,7 @@ def _full_width(s: SignalLayout) -> bool:
 def _range_source(layouts: tuple[SignalLayout, ...]) -> str:
     lines = ["def out_of_range(r):"]
     for i, s in enumerate(layouts):
-        if s.choices is None and _full_width(s):
+        if s.choices is None and full_width(s):
             continue  # a decoded value always fits its bit width
         lines.append(f"    x = r[{s.name!r}]")
         cond = f"not {s.raw_lo} <= x <= {s.raw_hi}"

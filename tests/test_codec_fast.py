@@ -1,0 +1,360 @@
+"""The compiled per-message path of the codec (Encoder.encode / Decoder.decode) against the
+generic path it short-cuts: the same frames, errors, rejections and decoder state for
+random samples and frames, the usual ones and the odd ones (out of range, NaN, wrong
+types, corrupted, replayed, out of sync)."""
+
+from __future__ import annotations
+
+import math
+import random
+from typing import Any
+
+import can
+import numpy as np
+import pytest
+
+from controller import codec, e2e
+from controller.codec import (
+    AxisFeedback,
+    ControllerCounters,
+    ControllerStatus,
+    Decoded,
+    Decoder,
+    DriveStatus,
+    Encoder,
+    Identity,
+    OperatorAuth,
+    OperatorSetpoint,
+    Sync,
+    TorqueCommand,
+    TruthAngles,
+    TruthDisturbance,
+    UdeTelemetry,
+    VehicleRates,
+)
+from controller.enums import Axis, Design, DriveState, LifecycleState, OperatorCommandKind
+
+SLOTS = tuple(s for s in can.Message.__slots__ if s != "__weakref__")
+
+
+def generic_encoder() -> Encoder:
+    enc = Encoder()
+    enc._compiled_encoders = {}  # every sample through _fields / _frame
+    return enc
+
+
+def generic_decoder(**kwargs: Any) -> Decoder:
+    dec = Decoder(**kwargs)
+    dec._compiled_decoders = {}  # every frame through _decode
+    return dec
+
+
+def frame_state(m: can.Message) -> tuple[Any, ...]:
+    """Every slot of a frame, with the types that equality would hide (2 == 2.0)."""
+    return tuple((s, type(getattr(m, s)), getattr(m, s)) for s in SLOTS)
+
+
+def encode_outcome(enc: Encoder, sample: Any, ts: Any) -> tuple[Any, ...]:
+    try:
+        e = enc.encode(sample, ts)
+    except Exception as exc:  # noqa: BLE001 - the error itself is compared
+        return ("raised", type(exc), str(exc), dict(enc._counters))
+    return ("built", frame_state(e.message), e.clamped, dict(enc._counters))
+
+
+def decode_outcome(dec: Decoder, msg: can.Message) -> tuple[Any, ...]:
+    try:
+        r = dec.decode(msg)
+    except Exception as exc:  # noqa: BLE001
+        return ("raised", type(exc), str(exc))
+    return (r, repr(r), type(getattr(r, "timestamp_s", None)), dict(dec._last_counter),
+            dec.cycle, dec._synced, dec.resynced, dict(dec.rejection_counts),
+            dec.unknown_count)
+
+
+# ------------------------------------------------------------------ random samples
+
+
+def phys(rng: random.Random, limit: float) -> Any:
+    """A physical value: mostly in range (floats), sometimes at or beyond a limit, NaN,
+    inf, an int, a numpy float, or not a number at all."""
+    u = rng.random()
+    if u < 0.6:
+        return rng.uniform(-limit, limit)
+    return rng.choice([limit, -limit, limit * 1.5, -limit * 7, math.nan, math.inf, -math.inf,
+                       0.0, -0.0, 3, np.float64(rng.uniform(-limit, limit)),
+                       np.float32(0.25), True, "0.5", None, 1e300])
+
+
+def wrap(rng: random.Random, bits: int) -> Any:
+    u = rng.random()
+    if u < 0.7:
+        return rng.randrange(-(1 << (bits + 2)), 1 << (bits + 2))
+    return rng.choice([0, (1 << bits) - 1, 1 << bits, -1, True, np.int64(5), 2.0, None, "3"])
+
+
+def flag(rng: random.Random) -> Any:
+    return rng.choice([True, False, True, False, 0, 1, 2, np.bool_(True), None, "x", 1.0])
+
+
+def integer(rng: random.Random, lo: int, hi: int, enum: Any = None) -> Any:
+    u = rng.random()
+    if enum is not None and u < 0.5:
+        return rng.choice(list(enum))
+    if u < 0.8:
+        return rng.randint(lo, hi)
+    return rng.choice([lo - 1, hi + 1, -5, np.int16(lo), float(lo), None, "1", True])
+
+
+def triple(rng: random.Random, limit: float) -> Any:
+    u = rng.random()
+    values = [phys(rng, limit) if rng.random() < 0.3 else rng.uniform(-limit, limit)
+              for _ in range(3)]
+    if u < 0.7:
+        return tuple(values)
+    return rng.choice([values, np.array([0.5, -0.5, 0.25]), tuple(values[:2]), (1.0,) * 4,
+                       None])  # (an iterator: see the test of generators)
+
+
+def axis(rng: random.Random) -> Any:
+    return rng.choice([*Axis, *Axis, 0, 2, 3, -1, "PHI", None])
+
+
+def cycle(rng: random.Random) -> Any:
+    return rng.choice([rng.randrange(1 << 26), rng.randrange(1 << 26), 0, (1 << 24) - 1,
+                       1 << 24, -3, True, np.int64(77), 1.0])
+
+
+def random_sample(rng: random.Random) -> Any:
+    kind = rng.randrange(13)
+    if kind == 0:
+        return Sync(wrap(rng, 8))
+    if kind == 1:
+        return TorqueCommand(cycle(rng), triple(rng, 65534.0))
+    if kind == 2:
+        return AxisFeedback(axis(rng), phys(rng, 3.141594), phys(rng, 26.2143), cycle(rng),
+                            flag(rng), flag(rng), flag(rng))
+    if kind == 3:
+        return VehicleRates(phys(rng, 3.2767), phys(rng, 3.2767), phys(rng, 3.2767))
+    if kind == 4:
+        return ControllerStatus(integer(rng, 0, 3, LifecycleState), integer(rng, 0, 3, Design),
+                                integer(rng, 0, 0xFFFF), integer(rng, 0, 0xFF), wrap(rng, 24))
+    if kind == 5:
+        counts = (wrap(rng, 16), wrap(rng, 16), wrap(rng, 16))
+        return ControllerCounters(integer(rng, 0, 5), counts if rng.random() < 0.9
+                                  else list(counts))
+    if kind == 6:
+        return DriveStatus(axis(rng), integer(rng, 0, 2, DriveState), integer(rng, 0, 0xFF),
+                           phys(rng, 65534.0))
+    if kind == 7:
+        return UdeTelemetry(triple(rng, 327.67))
+    if kind == 8:
+        return OperatorSetpoint(triple(rng, 1.6383))
+    if kind == 9:
+        return OperatorAuth(integer(rng, 0, 4, OperatorCommandKind), integer(rng, 0, 3, Design),
+                            wrap(rng, 24), integer(rng, 0, 0xFFFFFFFF))
+    if kind == 10:
+        node = rng.choice([*codec.IDENTITY, "CTRL", "NOPE", None])
+        return Identity(node, integer(rng, 0, 255), integer(rng, 0, 0xFFFFFFFF))
+    if kind == 11:
+        return TruthAngles(triple(rng, 3.141594))
+    return TruthDisturbance(triple(rng, 327.67))
+
+
+def usual_samples() -> list[Any]:
+    """What the nodes send every cycle: in range, the declared types."""
+    return [
+        Sync(17),
+        TorqueCommand(70_000, (12.0, -300.5, 0.0)),
+        *(AxisFeedback(a, 0.3, -2.0, 70_000, True, True, False) for a in Axis),
+        VehicleRates(0.01, -0.02, 0.5),
+        ControllerStatus(LifecycleState.ACTIVE, Design.UDE, 0, 2, 70_000),
+        ControllerCounters(3, (1, 2, 65535)),
+        *(DriveStatus(a, DriveState.ENABLED, 0, -4.0) for a in Axis),
+        UdeTelemetry((0.5, -1.0, 2.0)),
+        OperatorSetpoint((0.1, 0.0, -0.1)),
+        OperatorAuth(OperatorCommandKind.ARM, Design.PD, 5, 0xDEADBEEF),
+        *(Identity(node, 2, 0x1234) for node in codec.IDENTITY),
+        TruthAngles((0.1, 0.2, 0.3)),
+        TruthDisturbance((1.0, -1.0, 0.0)),
+    ]
+
+
+# ------------------------------------------------------------------ encoding
+
+
+def test_compiled_encoders_take_the_usual_samples():
+    """Each hot message has its compiled encoder and it builds the frame itself (None
+    would mean: the generic path every time)."""
+    compiled = codec._compiled()
+    for sample in usual_samples():
+        fn = compiled.encoders[type(sample)]
+        encoded = fn({}, sample, 0.25)
+        assert isinstance(encoded, codec.Encoded), sample
+        assert encoded.message.timestamp == 0.25
+
+
+def test_encoder_builds_what_the_generic_path_builds():
+    rng = random.Random(20261215)
+    fast, generic = Encoder(), generic_encoder()
+    built = 0
+    for i in range(6000):
+        sample = random_sample(rng)
+        ts = rng.choice([0.0, 1.5, 3, np.float64(2.5), rng.random()]) if i % 7 else "late"
+        got = encode_outcome(fast, sample, ts)
+        assert got == encode_outcome(generic, sample, ts), sample
+        built += got[0] == "built"
+        if rng.random() < 0.01:
+            fast.reset_counters()
+            generic.reset_counters()
+    assert 2000 < built < 5800  # both the common and the odd cases were exercised
+
+
+def test_encoder_matches_the_generic_path_on_subclasses_and_generators():
+    class MyRates(VehicleRates):
+        pass
+
+    fast, generic = Encoder(), generic_encoder()
+    for sample in (MyRates(0.1, 0.2, 0.3), UdeTelemetry(iter((1.0, 2.0, 3.0))),
+                   TorqueCommand(5, (x for x in (2.0, 4.0, 6.0)))):
+        twin = sample
+        if isinstance(sample, UdeTelemetry):
+            twin = UdeTelemetry(iter((1.0, 2.0, 3.0)))
+        if isinstance(sample, TorqueCommand):
+            twin = TorqueCommand(5, (x for x in (2.0, 4.0, 6.0)))
+        assert encode_outcome(fast, sample, 0.0) == encode_outcome(generic, twin, 0.0)
+
+
+# ------------------------------------------------------------------ decoding
+
+
+def valid_frames(rng: random.Random, enc: Encoder, k: int) -> list[can.Message]:
+    """One cycle's worth of frames for cycle k (SYNC, status, feedback, command, ...)."""
+    samples = [
+        Sync(k % 256),
+        ControllerStatus(rng.choice(list(LifecycleState)), rng.choice(list(Design)),
+                         rng.randrange(1 << 13), rng.randrange(256), k),
+        TorqueCommand(k, tuple(rng.uniform(-600, 600) for _ in range(3))),
+        *(AxisFeedback(a, rng.uniform(-3, 3), rng.uniform(-20, 20), k - rng.choice([0, 0, 1]),
+                       rng.random() < 0.9, True, False) for a in Axis),
+        VehicleRates(*(rng.uniform(-3, 3) for _ in range(3))),
+        ControllerCounters(rng.randrange(6), (rng.randrange(1 << 16), 0, 5)),
+        DriveStatus(rng.choice(list(Axis)), rng.choice(list(DriveState)), rng.randrange(256),
+                    rng.uniform(-1000, 1000)),
+        UdeTelemetry(tuple(rng.uniform(-300, 300) for _ in range(3))),
+        OperatorAuth(rng.choice(list(OperatorCommandKind)), rng.choice(list(Design)),
+                     rng.randrange(1 << 24), rng.randrange(1 << 32)),
+        Identity(rng.choice(list(codec.IDENTITY)), 2, rng.randrange(1 << 32)),
+        TruthAngles(tuple(rng.uniform(-3, 3) for _ in range(3))),
+        TruthDisturbance(tuple(rng.uniform(-300, 300) for _ in range(3))),
+    ]
+    return [enc.encode(s, 0.001 * k).message for s in samples]
+
+
+def resealed(rng: random.Random, name: str, cycle_k: int) -> bytes:
+    """Random payload bytes with a valid E2E CRC (for the freshness of ``cycle_k``): what
+    passes the CRC and must then meet the range checks."""
+    spec = codec._specs()[name]
+    data = bytes(rng.randrange(256) for _ in range(spec.dlc))
+    if not spec.protected:
+        return data
+    fresh = codec.expected_freshness(name, data, cycle_k)
+    return e2e.protect(data, data[1] & 0x0F, spec.data_ids, fresh)
+
+
+def mutate(rng: random.Random, msg: can.Message, cycle_k: int) -> can.Message:
+    m = can.Message(timestamp=msg.timestamp, arbitration_id=msg.arbitration_id,
+                    is_extended_id=msg.is_extended_id, dlc=msg.dlc, data=bytes(msg.data))
+    u = rng.randrange(10)
+    if u == 0:  # one bit flipped
+        i = rng.randrange(len(m.data))
+        m.data[i] ^= 1 << rng.randrange(8)
+    elif u == 1:
+        m.data = m.data[:-1]
+    elif u == 2:
+        m.dlc = rng.randrange(9)
+    elif u == 3:
+        m.is_extended_id = True
+    elif u == 4:
+        m.is_remote_frame = rng.random() < 0.5
+        m.is_error_frame = not m.is_remote_frame
+    elif u == 5:
+        m.is_fd = True
+    elif u == 6:
+        m.arbitration_id = rng.choice([0x7FF, 0x101, m.arbitration_id + 1])
+    elif u == 7:
+        name = codec._specs_by_id()[msg.arbitration_id].name
+        m.data = bytearray(resealed(rng, name, cycle_k + rng.choice([0, 0, -1, 256, 16])))
+    elif u == 8:
+        m.timestamp = rng.choice([1, np.float64(0.5)])
+    return m
+
+
+@pytest.mark.parametrize("follow_bus", [True, False])
+def test_decoder_returns_what_the_generic_path_returns(follow_bus):
+    rng = random.Random(7 + follow_bus)
+    enc = Encoder()
+    fast, generic = Decoder(follow_bus=follow_bus), generic_decoder(follow_bus=follow_bus)
+    accepted = 0
+    k = rng.randrange(1 << 24)
+    history: list[can.Message] = []
+    for i in range(400):
+        # a bus starts at cycle 0: frames of it before the first SYNC would pass the CRC
+        k = 0 if i == 0 else (k + rng.choice([1, 1, 1, 2, 300])) % (1 << 24)
+        if not follow_bus:
+            fast.cycle = generic.cycle = k
+        frames = valid_frames(rng, enc, k)
+        if follow_bus and len(history) < 60:  # no SYNC or CTRL_STATUS yet: not synced
+            frames = frames[2:]
+        history.extend(frames)
+        for msg in frames:
+            if rng.random() < 0.3:
+                msg = mutate(rng, msg, k)
+            elif rng.random() < 0.05:
+                msg = rng.choice(history[-200:])  # a replay
+            got = decode_outcome(fast, msg)
+            assert got == decode_outcome(generic, msg), msg
+            accepted += isinstance(got[0], Decoded)
+        if rng.random() < 0.02:
+            fast.reset_counters()
+            generic.reset_counters()
+    assert 1000 < accepted < 5000  # accepted frames and every kind of rejection
+
+
+def test_decoder_matches_the_generic_path_at_every_range_limit():
+    """Each signal's raw value at, and one past, each of its limits (and every value of a
+    VAL_ table field), the frame's other signals in range, the E2E bytes valid."""
+    rng = random.Random(11)
+    for name, spec in codec._specs().items():
+        layouts = spec.wire.layouts
+        base = {s.name: max(s.raw_lo, min(0, s.raw_hi)) for s in layouts}
+        for s in layouts:
+            bit_lo = -s.sign_bit if s.sign_bit else 0
+            bit_hi = s.sign_bit - 1 if s.sign_bit else s.mask
+            values = {s.raw_lo - 1, s.raw_lo, s.raw_hi, s.raw_hi + 1, bit_lo, bit_hi}
+            values |= set(range(bit_lo, min(bit_hi, bit_lo + 16) + 1))
+            for value in sorted(v for v in values if bit_lo <= v <= bit_hi):
+                raw = {**base, s.name: value}
+                data = spec.wire.encode(raw)
+                k = rng.randrange(1 << 24)
+                if spec.protected:
+                    fresh = codec.expected_freshness(name, data, k)
+                    data = e2e.protect(data, data[1] & 0x0F, spec.data_ids, fresh)
+                msg = can.Message(arbitration_id=spec.frame_id, is_extended_id=False,
+                                  dlc=spec.dlc, data=data)
+                fast, generic = Decoder(follow_bus=False), generic_decoder(follow_bus=False)
+                fast.cycle = generic.cycle = k
+                assert decode_outcome(fast, msg) == decode_outcome(generic, msg), (name, raw)
+
+
+def test_compiled_decoders_take_the_usual_frames():
+    enc = Encoder()
+    dec = Decoder(follow_bus=False)
+    dec.cycle = 70_000
+    compiled = codec._compiled()
+    for sample in usual_samples():
+        msg = enc.encode(sample, 0.5).message
+        result = compiled.decoders[msg.arbitration_id](dec, msg)
+        assert isinstance(result, Decoded), sample
+        assert result == generic_decoder(follow_bus=False).decode(msg) or isinstance(
+            sample, (TorqueCommand, AxisFeedback))  # (the generic one has no cycle yet)
