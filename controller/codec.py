@@ -61,6 +61,7 @@ import hashlib
 import json
 import math
 import operator
+import struct
 from collections import Counter
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -971,13 +972,14 @@ class Decoder:
         return result
 
     def _follow(self, sample: Sample) -> None:
-        if isinstance(sample, Sync):
+        kind = type(sample)  # decoded here: never a subclass
+        if kind is Sync:
             if not self._synced:
                 self.cycle = sample.counter  # a bus starts at cycle 0 (or resyncs below)
                 self._synced = True
             else:
                 self.cycle += (sample.counter - self.cycle) % 256
-        elif isinstance(sample, ControllerStatus):
+        elif kind is ControllerStatus:
             # the status of cycle k, sent after SYNC(k): a follower at most 255 cycles
             # past it (a late status) keeps its cycle, one at most 255 behind it (lost
             # SYNCs) moves forward, counting the 2**24 wraps it has seen; anything else (a
@@ -1151,15 +1153,29 @@ def _scaled_raw(src: _Source, sig: _SignalSpec, x: str, r: str) -> None:
         src.emit(f"{r} = {sig.raw_hi}", 3)
 
 
+def _freshness_bits(spec: _MessageSpec) -> int:
+    """How many bits the implicit freshness (k mod 2**24) >> low bits can have."""
+    return 24 - spec.freshness[1] if spec.freshness is not None else 24
+
+
 def _encoder_source(spec: _MessageSpec, b: _Binding, ns: dict[str, Any]) -> str:
     layouts = {s.name: s for s in spec.wire.layouts}
     src = _Source(ns)
     triples: dict[str, list[str]] = {}
     terms: list[str] = []
+    uses_cycle = spec.protected and (spec.freshness is not None or spec.counter_is_cycle)
+    if uses_cycle:
+        src.emit("cyc = s.cycle")
+        src.emit("if cyc.__class__ is not int:")
+        src.emit("return None", 3)
     for i, bind in enumerate(b.binds):
         sig = spec.signals[bind.signal]
         lay = layouts[bind.signal]
         x, r = f"x{i}", f"r{i}"
+        if uses_cycle and (bind.attr, bind.kind) == ("cycle", "wrap"):
+            src.emit(f"{r} = cyc & {(1 << sig.length) - 1:#x}")
+            terms.append(f"({r} << {lay.shift})" if lay.shift else r)
+            continue
         if bind.index is None:
             src.emit(f"{x} = s.{bind.attr}")
         else:
@@ -1202,10 +1218,6 @@ def _encoder_source(spec: _MessageSpec, b: _Binding, ns: dict[str, Any]) -> str:
     fresh = None
     if spec.protected:
         counter = "k"
-        if spec.freshness is not None or spec.counter_is_cycle:
-            src.emit("cyc = s.cycle")
-            src.emit("if cyc.__class__ is not int:")
-            src.emit("return None", 3)
         if spec.counter_is_cycle:
             counter = "c"
             src.emit(f"c = cyc & {e2e.COUNTER_MODULUS - 1:#x}")
@@ -1216,7 +1228,8 @@ def _encoder_source(spec: _MessageSpec, b: _Binding, ns: dict[str, Any]) -> str:
     src.emit(f"v = {' | '.join(terms)}")
     if spec.protected:
         dids = src.const("dids", spec.data_ids)
-        for line in e2e.crc_source(spec.dlc, "v", f"{dids}[{counter}]", fresh):
+        for line in e2e.crc_source(spec.dlc, "v", f"{dids}[{counter}]", fresh,
+                                   _freshness_bits(spec)):
             src.emit(line)
         src.emit("v |= crc")
     src.emit("if ts.__class__ is not float:")
@@ -1231,6 +1244,36 @@ def _encoder_source(spec: _MessageSpec, b: _Binding, ns: dict[str, Any]) -> str:
                         "the generic path raises the error, or copes")
 
 
+_STRUCT_CODES = {8: "b", 16: "h", 32: "i", 64: "q"}
+
+
+def _struct_fields(layouts: list[wire_compiled.SignalLayout], size: int) -> str | None:
+    """A ``struct`` format reading these (Intel, byte-aligned, 8/16/32/64-bit) signals of a
+    ``size``-byte payload in order of position, or None if there are none."""
+    fmt, at = "<", 0
+    for lay in sorted(layouts, key=lambda s: s.shift):
+        fmt += "x" * (lay.shift // 8 - at)
+        code = _STRUCT_CODES[lay.mask.bit_length()]
+        fmt += code if lay.sign_bit else code.upper()
+        at = lay.shift // 8 + lay.mask.bit_length() // 8
+    return fmt + "x" * (size - at) if layouts else None
+
+
+def _byte_aligned(lay: wire_compiled.SignalLayout) -> bool:
+    return not lay.big_endian and lay.shift % 8 == 0 and lay.mask.bit_length() in _STRUCT_CODES
+
+
+def _word_field(shift: int, length: int, size: int) -> str | None:
+    """The expression reading bits ``shift`` .. ``shift + length - 1`` of a protected
+    ``size``-byte payload from its 16-bit CRC word ``w<j>`` (bytes 2j+1, 2j+2, as
+    :func:`controller.e2e.crc_words_format` splits them), or None if they straddle two."""
+    j = (shift - 8) // 16
+    if shift < 8 or j >= (size - 1) // 2 or shift + length > 8 + 16 * (j + 1):
+        return None
+    at, mask = shift - 8 - 16 * j, (1 << length) - 1
+    return f"((w{j} >> {at}) & {mask:#x})" if at else f"(w{j} & {mask:#x})"
+
+
 def _decoder_source(spec: _MessageSpec, b: _Binding, key: Any, ns: dict[str, Any]) -> str:
     layouts = {s.name: s for s in spec.wire.layouts}
     src = _Source(ns)
@@ -1240,25 +1283,57 @@ def _decoder_source(spec: _MessageSpec, b: _Binding, key: Any, ns: dict[str, Any
     src.emit("data = msg.data")
     src.emit(f"if msg.dlc != {spec.dlc} or len(data) != {spec.dlc}:")
     src.emit("return None", 3)
-    src.emit("v = _from_bytes(data, 'little')")
     values: dict[str, str] = {}
+    # the signals read: a byte-aligned one through one struct call, the others (and the
+    # freshness' low bits, unless they are the counter) from the payload as one integer
+    read: dict[int, wire_compiled.SignalLayout] = {}
+    for i, bind in enumerate(b.binds):
+        lay = layouts[bind.signal]
+        checked = not (lay.choices is None and wire_compiled.full_width(lay))
+        if not (bind.attr == "cycle" and spec.freshness is not None and not checked):
+            read[i] = lay  # (else: the rebuilt k is the sample's cycle)
+    aligned = {i: lay for i, lay in read.items() if _byte_aligned(lay)}
+    fields_format = _struct_fields(list(aligned.values()), spec.dlc)
+    # a signal inside one 16-bit CRC word (bytes 1-2, 3-4, ...): read from that small int
+    in_word: dict[int, str] = {}
     if spec.protected:
+        for i, lay in read.items():
+            if i not in aligned:
+                expr = _word_field(lay.shift, lay.mask.bit_length(), spec.dlc)
+                if expr is not None:
+                    in_word[i] = expr
+    low = None  # the freshness' low bits
+    if spec.freshness is not None:
+        start, bits = spec.freshness
+        low = "k" if spec.counter_is_cycle else _word_field(start, bits, spec.dlc)
+    if len(aligned) + len(in_word) < len(read) or (spec.freshness is not None and low is None):
+        src.emit("v = _from_bytes(data, 'little')")
+    if fields_format is not None:
+        names = [f"r{i}" for i, _ in sorted(aligned.items(), key=lambda item: item[1].shift)]
+        unpack = src.const("fields", struct.Struct(fields_format).unpack)
+        src.emit(f"{', '.join(names)}, = {unpack}(data)")
+    if spec.protected:
+        words = [f"w{j}" for j in range(spec.dlc // 2)]
+        split = src.const("words", struct.Struct(e2e.crc_words_format(spec.dlc)).unpack)
+        src.emit(f"b0, {', '.join(words)}, = {split}(data)")
+        src.emit("k = w0 & 0xf")
         fresh = None
         if spec.freshness is not None:
             start, bits = spec.freshness
             fresh = "f"
+            if low is None:
+                low = f"((v >> {start}) & {(1 << bits) - 1:#x})"
             src.emit("if not d._synced:")
             src.emit("return None", 3)
             src.emit("ref = d.cycle")
-            src.emit(f"cyc = ref - ((ref - ((v >> {start}) & {(1 << bits) - 1:#x})) "
-                     f"& {(1 << bits) - 1:#x})")
+            src.emit(f"cyc = ref - ((ref - {low}) & {(1 << bits) - 1:#x})")
             src.emit(f"f = (cyc & {CYCLE_MODULUS - 1:#x}) >> {bits}")
             values["cycle"] = "cyc"
         dids = src.const("dids", spec.data_ids)
-        src.emit("k = (v >> 8) & 0xf")
-        for line in e2e.crc_source(spec.dlc, "v", f"{dids}[k]", fresh):
+        for line in e2e.crc_source(spec.dlc, "v", f"{dids}[k]", fresh, _freshness_bits(spec),
+                                   words):
             src.emit(line)
-        src.emit("if crc != (v & 0xff):")
+        src.emit("if crc != b0:")
         src.emit("return None", 3)
         src.emit(f"last = d._last_counter.get({fid:#x})")
         src.emit("if last is None:")
@@ -1271,13 +1346,17 @@ def _decoder_source(spec: _MessageSpec, b: _Binding, key: Any, ns: dict[str, Any
         src.emit("gap = 0")
     triples: dict[str, list[str]] = {}
     for i, bind in enumerate(b.binds):
+        if i not in read:
+            continue
         sig = spec.signals[bind.signal]
-        lay = layouts[bind.signal]
+        lay = read[i]
         r, x = f"r{i}", f"x{i}"
-        field = f"((v >> {lay.shift}) & {lay.mask:#x})" if lay.shift else f"(v & {lay.mask:#x})"
-        if lay.sign_bit:
-            field = f"(({field} ^ {lay.sign_bit:#x}) - {lay.sign_bit:#x})"
-        src.emit(f"{r} = {field}")
+        if i not in aligned:
+            field = in_word.get(i) or (f"((v >> {lay.shift}) & {lay.mask:#x})" if lay.shift
+                                       else f"(v & {lay.mask:#x})")
+            if lay.sign_bit:
+                field = f"(({field} ^ {lay.sign_bit:#x}) - {lay.sign_bit:#x})"
+            src.emit(f"{r} = {field}")
         if not (lay.choices is None and wire_compiled.full_width(lay)):
             cond = f"not {lay.raw_lo} <= {r} <= {lay.raw_hi}"
             if lay.choices is not None:

@@ -81,6 +81,9 @@ _CRC_PAIR_TABLE: bytes = _pair_table(_CRC_TABLE)
 """65536 entries (64 KiB): two bytes per lookup on the compiled hot path
 (:func:`crc_source`)."""
 
+_CRC_PAIR_ZERO_TABLE: bytes = _CRC_PAIR_TABLE.translate(bytes(_CRC_TABLE))
+"""A pair step and then a zero byte: ``_CRC_TABLE[_CRC_PAIR_TABLE[x]]``."""
+
 
 class E2EStatus(Enum):
     """Outcome of :func:`check` on one payload (stateless; counter continuity is the caller's)."""
@@ -174,46 +177,84 @@ def check(
     return E2ECheck(status, payload[1] & 0x0F, payload[0], expected)
 
 
-def crc_source(size: int, payload: str, data_id: str, freshness: str | None) -> list[str]:
+def crc_words_format(size: int) -> str:
+    """The ``struct`` format that splits a ``size``-byte payload into the CRC byte and the
+    units :func:`crc_source` feeds its table with: 16-bit words of bytes 1-2, 3-4, ...
+    and, for an even ``size``, the last byte alone."""
+    return "<B" + "H" * ((size - 1) // 2) + ("B" if (size - 1) % 2 else "")
+
+
+def crc_source(
+    size: int, payload: str, data_id: str, freshness: str | None, freshness_bits: int = 24,
+    words: Sequence[str] | None = None,
+) -> list[str]:
     """Python statements (for a codec compiled at load) that leave in ``crc`` the value
     :func:`compute_crc` returns for a ``size``-byte payload held as the little-endian
     integer named ``payload`` (its byte 0 is not read), the data-ID byte expression
-    ``data_id`` and, when ``freshness`` names one, a 24-bit integer whose 3 little-endian
-    bytes are the implicit freshness.
+    ``data_id`` and, when ``freshness`` names one, an integer below
+    ``2**freshness_bits`` (<= 24) whose 3 little-endian bytes are the implicit freshness.
 
     The bytes after the CRC byte are fed to :data:`_CRC_PAIR_TABLE` two at a time (an odd
-    one through the one-byte table): 6 lookups for an 8-byte frame with freshness instead
-    of 11.  Needs ``_crc_pair`` and ``_crc_table`` in the namespace (:func:`crc_namespace`).
+    one through the one-byte table); a freshness byte known to be 0 costs no shift, and a
+    last one after a pair is folded into it (:data:`_CRC_PAIR_ZERO_TABLE`): 5 lookups for
+    AXIS_FB (8 bytes, a 16-bit freshness) and 6 for TORQUE_CMD instead of 11.  Needs the
+    tables of :func:`crc_namespace` in the namespace.
+
+    ``words``, if given, names the payload's units after its CRC byte as
+    :func:`crc_words_format` unpacks them (small integers: cheaper than shifting the
+    payload integer); ``payload`` is then not read.
     """
     if size < 2:
         raise ValueError("profile 2 needs at least 2 payload bytes")
+    if not 0 < freshness_bits <= 24:
+        raise ValueError(f"freshness of {freshness_bits} bits: 1..24 expected")
     stream = [f"(({payload} >> {8 * i}) & 0xff)" for i in range(1, size - 1)]
     stream.append(f"({payload} >> {8 * (size - 1)})")  # the top byte: nothing above it
+    if words is not None:
+        if len(words) != size // 2:
+            raise ValueError(f"{size} bytes: {size // 2} words expected, got {len(words)}")
+        if (size - 1) % 2:
+            stream[size - 2] = words[-1]
     stream.append(f"({data_id})")
+    zeros = 0  # freshness bytes that are always 0, at the end
     if freshness is not None:
-        stream += [f"({freshness} & 0xff)", f"(({freshness} >> 8) & 0xff)", f"({freshness} >> 16)"]
+        carried = -(-freshness_bits // 8)
+        zeros = 3 - carried
+        fresh = [f"({freshness} & 0xff)", f"(({freshness} >> 8) & 0xff)", f"({freshness} >> 16)"]
+        if carried < 3:  # its top carried byte: nothing above it
+            fresh[carried - 1] = f"({freshness} >> {8 * (carried - 1)})" if carried > 1 else (
+                f"({freshness})")
+        stream += fresh[:carried]
     lines = []
     register = f"{_CRC_INIT:#04x}"
     for i in range(0, len(stream) - 1, 2):
         first, second = stream[i], stream[i + 1]
-        if i + 2 <= size - 1:  # both from the payload: one shift and mask
+        if i + 2 <= size - 1 and words is not None:
+            word = words[i // 2]
+        elif i + 2 <= size - 1:  # both from the payload: one shift and mask
             word = f"(({payload} >> {8 * (i + 1)}) & 0xffff)" if i + 2 < size - 1 else (
                 f"({payload} >> {8 * (i + 1)})")
         elif i == size:  # the first two freshness bytes
-            word = f"({freshness} & 0xffff)"
+            word = f"({freshness} & 0xffff)" if i + 2 < len(stream) or zeros == 0 else (
+                f"({freshness})")
         else:
             word = f"({first} | ({second} << 8))"
-        lines.append(f"crc = _crc_pair[{register} ^ {word}]")
+        table = "_crc_pair"
+        if zeros and i + 2 == len(stream):  # the last pair, then a zero byte
+            table, zeros = "_crc_pair_zero", zeros - 1
+        lines.append(f"crc = {table}[{register} ^ {word}]")
         register = "crc"
     if len(stream) % 2:
         lines.append(f"crc = _crc_table[{register} ^ {stream[-1]}]")
+    lines += ["crc = _crc_table[crc]"] * zeros
     lines.append(f"crc ^= {_CRC_XOR_OUT:#04x}")
     return lines
 
 
 def crc_namespace() -> dict[str, Sequence[int]]:
     """The tables the statements of :func:`crc_source` read."""
-    return {"_crc_pair": _CRC_PAIR_TABLE, "_crc_table": _CRC_TABLE}
+    return {"_crc_pair": _CRC_PAIR_TABLE, "_crc_pair_zero": _CRC_PAIR_ZERO_TABLE,
+            "_crc_table": _CRC_TABLE}
 
 
 def counter_delta(previous: int, current: int) -> int:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import random
+import struct
 from typing import Any
 
 import can
@@ -359,20 +360,28 @@ def test_pair_table_is_two_steps_of_the_crc_table():
     rng = random.Random(3)
     for x in [0, 0xFFFF, *(rng.randrange(1 << 16) for _ in range(2000))]:
         assert e2e._CRC_PAIR_TABLE[x] == t[t[x & 0xFF] ^ (x >> 8)]
+        assert e2e._CRC_PAIR_ZERO_TABLE[x] == t[t[t[x & 0xFF] ^ (x >> 8)]]
 
 
 @pytest.mark.parametrize("size", range(2, 9))
-@pytest.mark.parametrize("with_freshness", [False, True])
-def test_crc_source_computes_compute_crc(size, with_freshness):
-    lines = e2e.crc_source(size, "v", "did", "f" if with_freshness else None)
+@pytest.mark.parametrize("freshness_bits", [None, 24, 20, 16, 9, 8, 3])
+@pytest.mark.parametrize("with_words", [False, True])
+def test_crc_source_computes_compute_crc(size, freshness_bits, with_words):
+    with_freshness = freshness_bits is not None
+    words = [f"w{i}" for i in range(size // 2)] if with_words else None
+    lines = e2e.crc_source(size, "v", "did", "f" if with_freshness else None,
+                           freshness_bits or 24, words)
     ns: dict[str, Any] = dict(e2e.crc_namespace())
     body = "".join(f"    {line}\n" for line in lines)
-    exec(f"def crc_of(v, did, f):\n{body}    return crc\n", ns)  # noqa: S102
+    unpack = f"    _, {', '.join(words)}, = _split(_to_bytes(v, {size}, 'little'))\n" if (
+        with_words) else ""
+    ns.update(_split=struct.Struct(e2e.crc_words_format(size)).unpack, _to_bytes=int.to_bytes)
+    exec(f"def crc_of(v, did, f):\n{unpack}{body}    return crc\n", ns)  # noqa: S102
     rng = random.Random(size)
     for _ in range(500):
         data = bytes(rng.randrange(256) for _ in range(size))
         ids = [rng.randrange(256) for _ in range(16)]
-        fresh = rng.randrange(1 << 24)
+        fresh = rng.randrange(1 << (freshness_bits or 24))
         expected = e2e.compute_crc(data, ids, fresh.to_bytes(3, "little") if with_freshness
                                    else b"")
         assert ns["crc_of"](int.from_bytes(data, "little"), ids[data[1] & 0x0F], fresh) == (
