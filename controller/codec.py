@@ -1153,6 +1153,47 @@ def _scaled_raw(src: _Source, sig: _SignalSpec, x: str, r: str) -> None:
         src.emit(f"{r} = {sig.raw_hi}", 3)
 
 
+def _frame_lines(arbitration_id: int, dlc: int) -> list[str]:
+    """Statements making ``frame``: the ``can.Message`` that ``can.Message(timestamp=ts,
+    arbitration_id=..., is_extended_id=False, is_fd=False, dlc=..., data=data)`` makes
+    from the ``bytearray`` ``data`` (which it keeps, as the constructor does).
+
+    Its ``__init__`` is Python that stores 12 slots (~0.35 us, a quarter of an encode); the
+    same stores written out cost half.  The values are read from a frame the constructor
+    built, and a second one built both ways must agree in every slot: else (another
+    python-can) the constructor is called."""
+    def public(ts: float, payload: bytes) -> can.Message:
+        return can.Message(timestamp=ts, arbitration_id=arbitration_id, is_extended_id=False,
+                           is_fd=False, dlc=dlc, data=payload)
+
+    positional = [f"frame = _Message(ts, {arbitration_id:#x}, False, False, False, None, "
+                  f"{dlc}, data, False)"]  # python-can's order of the first 9 parameters
+    slots = [name for name in getattr(can.Message, "__slots__", ()) if name != "__weakref__"]
+    template = public(0.0, bytes(dlc))
+    if hasattr(template, "__dict__") or "timestamp" not in slots or "data" not in slots:
+        return positional
+    lines = ["frame = _new(_Message)"]
+    for name in slots:
+        value = getattr(template, name)
+        if name == "timestamp":
+            lines.append("frame.timestamp = ts")
+        elif name == "data":
+            lines.append("frame.data = data")
+        elif value is None or type(value) in (bool, int):
+            lines.append(f"frame.{name} = {value!r}")
+        else:
+            return positional
+    probe = bytearray(range(1, dlc + 1))
+    ns: dict[str, Any] = {"_new": object.__new__, "_Message": can.Message, "ts": 0.5,
+                          "data": probe}
+    exec("\n".join(lines), ns)  # noqa: S102
+    expected = public(0.5, probe)
+    if any(type(getattr(ns["frame"], n)) is not type(getattr(expected, n))
+           or getattr(ns["frame"], n) != getattr(expected, n) for n in slots):
+        return positional
+    return lines
+
+
 def _freshness_bits(spec: _MessageSpec) -> int:
     """How many bits the implicit freshness (k mod 2**24) >> low bits can have."""
     return 24 - spec.freshness[1] if spec.freshness is not None else 24
@@ -1162,7 +1203,7 @@ def _encoder_source(spec: _MessageSpec, b: _Binding, ns: dict[str, Any]) -> str:
     layouts = {s.name: s for s in spec.wire.layouts}
     src = _Source(ns)
     triples: dict[str, list[str]] = {}
-    terms: list[str] = []
+    terms: list[tuple[int, str]] = []  # (shift, the raw value placed there)
     uses_cycle = spec.protected and (spec.freshness is not None or spec.counter_is_cycle)
     if uses_cycle:
         src.emit("cyc = s.cycle")
@@ -1174,7 +1215,7 @@ def _encoder_source(spec: _MessageSpec, b: _Binding, ns: dict[str, Any]) -> str:
         x, r = f"x{i}", f"r{i}"
         if uses_cycle and (bind.attr, bind.kind) == ("cycle", "wrap"):
             src.emit(f"{r} = cyc & {(1 << sig.length) - 1:#x}")
-            terms.append(f"({r} << {lay.shift})" if lay.shift else r)
+            terms.append((lay.shift, r))
             continue
         if bind.index is None:
             src.emit(f"{x} = s.{bind.attr}")
@@ -1211,8 +1252,7 @@ def _encoder_source(spec: _MessageSpec, b: _Binding, ns: dict[str, Any]) -> str:
                 cond += f" or {r} not in {src.const('choices', sig.choices)}"
             src.emit(f"if {cond}:")
             src.emit("return None", 3)
-        value = r if sig.raw_lo >= 0 else f"({r} & {lay.mask:#x})"
-        terms.append(f"({value} << {lay.shift})" if lay.shift else value)
+        terms.append((lay.shift, r if sig.raw_lo >= 0 else f"({r} & {lay.mask:#x})"))
     name = spec.name
     src.emit(f"k = counters.get({name!r}, 0)")
     fresh = None
@@ -1224,20 +1264,24 @@ def _encoder_source(spec: _MessageSpec, b: _Binding, ns: dict[str, Any]) -> str:
         if spec.freshness is not None:
             fresh = "f"
             src.emit(f"f = (cyc & {CYCLE_MODULUS - 1:#x}) >> {spec.freshness[1]}")
-        terms.append(f"({counter} << 8)")
-    src.emit(f"v = {' | '.join(terms)}")
-    if spec.protected:
+        terms.append((8, counter))
+    # low bits first: OR-ing small ints is cheaper than OR-ing into a 64-bit one
+    packed = " | ".join(f"({value} << {shift})" if shift else value
+                        for shift, value in sorted(terms))
+    src.emit(f"data = bytearray(({packed}).to_bytes({spec.dlc}, 'little'))")
+    if spec.protected:  # the CRC from small ints (see _decoder_source), then into byte 0
+        words = [f"w{j}" for j in range(spec.dlc // 2)]
+        split = src.const("words", struct.Struct(e2e.crc_words_format(spec.dlc)).unpack)
+        src.emit(f"b0, {', '.join(words)}, = {split}(data)")
         dids = src.const("dids", spec.data_ids)
         for line in e2e.crc_source(spec.dlc, "v", f"{dids}[{counter}]", fresh,
-                                   _freshness_bits(spec)):
+                                   _freshness_bits(spec), words):
             src.emit(line)
-        src.emit("v |= crc")
+        src.emit("data[0] = crc")
     src.emit("if ts.__class__ is not float:")
     src.emit("ts = float(ts)", 3)
-    # can.Message's positional order: timestamp, arbitration_id, is_extended_id,
-    # is_remote_frame, is_error_frame, channel, dlc, data, is_fd
-    src.emit(f"frame = _Message(ts, {spec.frame_id:#x}, False, False, False, None, {spec.dlc}, "
-             f"v.to_bytes({spec.dlc}, 'little'), False)")
+    for line in _frame_lines(spec.frame_id, spec.dlc):
+        src.emit(line)
     src.construct("encoded", Encoded, {"message": "frame", "clamped": "()"})
     src.emit(f"counters[{name!r}] = (k + 1) & {e2e.COUNTER_MODULUS - 1:#x}")
     return src.function(f"encode_{name}(counters, s, ts)", "encoded",
@@ -1263,15 +1307,25 @@ def _byte_aligned(lay: wire_compiled.SignalLayout) -> bool:
     return not lay.big_endian and lay.shift % 8 == 0 and lay.mask.bit_length() in _STRUCT_CODES
 
 
-def _word_field(shift: int, length: int, size: int) -> str | None:
+def _word_field(shift: int, length: int, size: int) -> str:
     """The expression reading bits ``shift`` .. ``shift + length - 1`` of a protected
-    ``size``-byte payload from its 16-bit CRC word ``w<j>`` (bytes 2j+1, 2j+2, as
-    :func:`controller.e2e.crc_words_format` splits them), or None if they straddle two."""
-    j = (shift - 8) // 16
-    if shift < 8 or j >= (size - 1) // 2 or shift + length > 8 + 16 * (j + 1):
-        return None
-    at, mask = shift - 8 - 16 * j, (1 << length) - 1
-    return f"((w{j} >> {at}) & {mask:#x})" if at else f"(w{j} & {mask:#x})"
+    ``size``-byte payload from its CRC units ``w<j>`` (bytes 2j+1 and 2j+2, the last one
+    alone for an even ``size``, as :func:`controller.e2e.crc_words_format` splits them):
+    small integers, cheaper to shift than the payload as one 64-bit integer."""
+    if shift < 8:
+        raise ValueError("bits of the CRC byte are not in the words")
+    pieces = []
+    for j in range(size // 2):
+        base = 8 + 16 * j
+        width = 16 if 2 * j + 2 <= size - 1 else 8
+        lo, hi = max(shift, base), min(shift + length, base + width)
+        if lo >= hi:
+            continue
+        piece = f"(w{j} >> {lo - base})" if lo > base else f"w{j}"
+        if hi < base + width:
+            piece = f"({piece} & {(1 << (hi - lo)) - 1:#x})"
+        pieces.append(f"({piece} << {lo - shift})" if lo > shift else piece)
+    return "(" + " | ".join(pieces) + ")"
 
 
 def _decoder_source(spec: _MessageSpec, b: _Binding, key: Any, ns: dict[str, Any]) -> str:
@@ -1294,19 +1348,17 @@ def _decoder_source(spec: _MessageSpec, b: _Binding, key: Any, ns: dict[str, Any
             read[i] = lay  # (else: the rebuilt k is the sample's cycle)
     aligned = {i: lay for i, lay in read.items() if _byte_aligned(lay)}
     fields_format = _struct_fields(list(aligned.values()), spec.dlc)
-    # a signal inside one 16-bit CRC word (bytes 1-2, 3-4, ...): read from that small int
+    # a protected frame's other signals: from the CRC words (bytes 1-2, 3-4, ...)
     in_word: dict[int, str] = {}
     if spec.protected:
         for i, lay in read.items():
             if i not in aligned:
-                expr = _word_field(lay.shift, lay.mask.bit_length(), spec.dlc)
-                if expr is not None:
-                    in_word[i] = expr
+                in_word[i] = _word_field(lay.shift, lay.mask.bit_length(), spec.dlc)
     low = None  # the freshness' low bits
     if spec.freshness is not None:
         start, bits = spec.freshness
         low = "k" if spec.counter_is_cycle else _word_field(start, bits, spec.dlc)
-    if len(aligned) + len(in_word) < len(read) or (spec.freshness is not None and low is None):
+    if len(aligned) + len(in_word) < len(read):
         src.emit("v = _from_bytes(data, 'little')")
     if fields_format is not None:
         names = [f"r{i}" for i, _ in sorted(aligned.items(), key=lambda item: item[1].shift)]
@@ -1321,8 +1373,6 @@ def _decoder_source(spec: _MessageSpec, b: _Binding, key: Any, ns: dict[str, Any
         if spec.freshness is not None:
             start, bits = spec.freshness
             fresh = "f"
-            if low is None:
-                low = f"((v >> {start}) & {(1 << bits) - 1:#x})"
             src.emit("if not d._synced:")
             src.emit("return None", 3)
             src.emit("ref = d.cycle")
