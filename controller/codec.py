@@ -52,7 +52,10 @@ range limit (cantools issue #370); every raw value is range-checked or clamped h
 it is packed, so no out-of-range raw value that would corrupt neighbouring signals (issue
 #786) can occur.  The packing itself is :mod:`controller.wire_compiled`, compiled from the
 same cantools objects at load (the same bytes as cantools ``encode(..., scaling=False,
-strict=False)``, several times faster).
+strict=False)``, several times faster).  :meth:`Encoder.encode` and :meth:`Decoder.decode`
+first run a function generated per message at load (the "compiled path" at the end of
+this module: pack, CRC and sample in one, ~1-2 us instead of ~4-6); for anything it does
+not take it leaves the frame to the generic code, which gives the same result.
 """
 
 from __future__ import annotations
@@ -1200,6 +1203,9 @@ def _freshness_bits(spec: _MessageSpec) -> int:
 
 
 def _encoder_source(spec: _MessageSpec, b: _Binding, ns: dict[str, Any]) -> str:
+    """``encode_<message>(counters, s, ts) -> Encoded | None``: the frame
+    :meth:`Encoder.encode` builds for sample ``s`` at ``ts`` s with the alive counters
+    ``counters`` (advanced on success), or None (nothing changed) for the generic path."""
     layouts = {s.name: s for s in spec.wire.layouts}
     src = _Source(ns)
     triples: dict[str, list[str]] = {}
@@ -1329,6 +1335,9 @@ def _word_field(shift: int, length: int, size: int) -> str:
 
 
 def _decoder_source(spec: _MessageSpec, b: _Binding, key: Any, ns: dict[str, Any]) -> str:
+    """``decode_<message>(d, msg) -> Decoded | None``: what :meth:`Decoder._decode` returns
+    for an accepted frame (and its counter stored in ``d``), or None (nothing changed) for
+    any frame it would reject, which it then does."""
     layouts = {s.name: s for s in spec.wire.layouts}
     src = _Source(ns)
     fid = spec.frame_id
@@ -1338,8 +1347,8 @@ def _decoder_source(spec: _MessageSpec, b: _Binding, key: Any, ns: dict[str, Any
     src.emit(f"if msg.dlc != {spec.dlc} or len(data) != {spec.dlc}:")
     src.emit("return None", 3)
     values: dict[str, str] = {}
-    # the signals read: a byte-aligned one through one struct call, the others (and the
-    # freshness' low bits, unless they are the counter) from the payload as one integer
+    # the signals read: a byte-aligned one through one struct call, the others from the CRC
+    # words (a protected frame) or from the payload as one integer
     read: dict[int, wire_compiled.SignalLayout] = {}
     for i, bind in enumerate(b.binds):
         lay = layouts[bind.signal]
