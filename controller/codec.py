@@ -52,7 +52,10 @@ range limit (cantools issue #370); every raw value is range-checked or clamped h
 it is packed, so no out-of-range raw value that would corrupt neighbouring signals (issue
 #786) can occur.  The packing itself is :mod:`controller.wire_compiled`, compiled from the
 same cantools objects at load (the same bytes as cantools ``encode(..., scaling=False,
-strict=False)``, several times faster).
+strict=False)``, several times faster).  :meth:`Encoder.encode` and :meth:`Decoder.decode`
+first run a function generated per message at load (the "compiled path" at the end of
+this module: pack, CRC and sample in one, ~1-2 us instead of ~4-6); for anything it does
+not take it leaves the frame to the generic code, which gives the same result.
 """
 
 from __future__ import annotations
@@ -61,6 +64,7 @@ import hashlib
 import json
 import math
 import operator
+import struct
 from collections import Counter
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -456,6 +460,9 @@ class _MessageSpec:
     # implicit freshness (E2EFreshness = Cycle24): the signal that carries k's low bits
     # (start bit, width) or None
     freshness: tuple[int, int] | None = None
+    # the freshness' low bits are the E2E alive counter (TORQUE_CMD): the counter is the
+    # sample's cycle mod 16, not the encoder's per-message count
+    counter_is_cycle: bool = False
 
 
 def _signal_spec(sig: Any) -> _SignalSpec:
@@ -495,15 +502,18 @@ def _specs() -> Mapping[str, _MessageSpec]:
         data_ids = (e2e.parse_data_ids(str(_attr_value(msg, e2e.E2E_DATA_IDS_ATTRIBUTE)))
                     if protected else ())
         freshness = None
+        counter_is_cycle = False
         if protected and _attr_value(msg, e2e.E2E_FRESHNESS_ATTRIBUTE) == "Cycle24":
             low = msg.get_signal_by_name(str(_attr_value(msg, e2e.E2E_FRESHNESS_LOW_ATTRIBUTE)))
             if low.byte_order != "little_endian" or low.is_signed:
                 raise CodecError(f"{msg.name}: freshness signal {low.name} must be unsigned Intel")
             freshness = (int(low.start), int(low.length))
+            counter_is_cycle = low.name == _COUNTER
         specs[msg.name] = _MessageSpec(
             name=msg.name, frame_id=int(msg.frame_id), dlc=int(msg.length), protected=protected,
             data_ids=data_ids, signals={s.name: _signal_spec(s) for s in msg.signals}, dbc=msg,
-            wire=wire_compiled.compile_message(msg), freshness=freshness)
+            wire=wire_compiled.compile_message(msg), freshness=freshness,
+            counter_is_cycle=counter_is_cycle)
     return specs
 
 
@@ -613,84 +623,134 @@ def _triple(values: Any, message: str, what: str) -> tuple[Any, Any, Any]:
     return a, b, c
 
 
-def _axis(value: Any, message: str) -> Axis:
+@dataclass(frozen=True, slots=True)
+class _Bind:
+    """One signal of a sample class: the DBC signal, its :data:`_Field` kind, the sample
+    attribute it comes from (``index``: its place in a (phi, psi, theta) triple attribute)
+    and, for an enumerated "int" signal, the enum it decodes to."""
+
+    signal: str
+    kind: str
+    attr: str
+    index: int | None = None
+    enum: type[Enum] | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class _Binding:
+    """How one sample class maps onto its message(s), in both directions (the one table of
+    it: the generic :func:`_fields` / :func:`_build` and the compiled per-message functions
+    are read from it).
+
+    ``select`` names the attribute that chooses the message (``messages`` by its value,
+    converted by ``key`` first; error text prefixed ``family``), or is None for a single
+    message (``messages = {None: name}``).  A decoded sample's ``select`` attribute is the
+    key of its message and its ``cycle``, for a Cycle24 message, the rebuilt k.
+    """
+
+    sample: type
+    binds: tuple[_Bind, ...]
+    messages: Mapping[Any, str]
+    select: str | None = None
+    key: Any = None  # e.g. Axis: the select value's conversion
+    family: str = ""
+
+
+def _triple_binds(prefix: str, kind: str, attr: str) -> tuple[_Bind, ...]:
+    return tuple(_Bind(prefix + s, kind, attr, i) for i, s in enumerate(_AXIS_SUFFIX))
+
+
+_BINDINGS: tuple[_Binding, ...] = (
+    _Binding(Sync, (_Bind("SyncCounter", "wrap", "counter"),), {None: SYNC}),
+    _Binding(TorqueCommand, _triple_binds("Torque", "phys", "torque_nm"), {None: TORQUE_CMD}),
+    _Binding(AxisFeedback, (
+        _Bind("Angle", "phys", "angle_rad"),
+        _Bind("Rate", "phys", "rate_rad_s"),
+        _Bind("SyncCounter", "wrap", "cycle"),
+        _Bind("EncoderValid", "bool", "encoder_valid"),
+        _Bind("DriveEnabled", "bool", "drive_enabled"),
+        _Bind("DriveFault", "bool", "drive_fault"),
+    ), AXIS_FB, "axis", Axis, "AXIS_FB"),
+    _Binding(VehicleRates, (
+        _Bind("RateP", "phys", "p_rad_s"),
+        _Bind("RateQ", "phys", "q_rad_s"),
+        _Bind("RateR", "phys", "r_rad_s"),
+    ), {None: VEHICLE_RATES}),
+    _Binding(ControllerStatus, (
+        _Bind("LifecycleState", "int", "state", enum=LifecycleState),
+        _Bind("ActiveDesign", "int", "design", enum=Design),
+        _Bind("FaultBits", "int", "fault_bits"),
+        _Bind("WarningBits", "int", "warning_bits"),
+        _Bind("CycleCount", "wrap", "cycle_count"),
+    ), {None: CTRL_STATUS}),
+    _Binding(ControllerCounters, (
+        _Bind("CounterGroup", "int", "group"),
+        *(_Bind(f"Count{i}", "wrap", "counts", i) for i in range(3)),
+    ), {None: CTRL_COUNTERS}),
+    _Binding(DriveStatus, (
+        _Bind("DriveState", "int", "state", enum=DriveState),
+        _Bind("FaultBits", "int", "fault_bits"),
+        _Bind("AppliedTorque", "phys", "applied_torque_nm"),
+    ), DRIVE_STATUS, "axis", Axis, "DRIVE_STATUS"),
+    _Binding(UdeTelemetry, _triple_binds("DHat", "phys", "d_hat_rad_s2"), {None: UDE_TELEMETRY}),
+    _Binding(OperatorSetpoint, _triple_binds("Setpoint", "phys", "setpoint_rad"),
+             {None: OPERATOR_SETPOINT}),
+    _Binding(OperatorAuth, (
+        _Bind("Command", "int", "command", enum=OperatorCommandKind),
+        _Bind("Design", "int", "design", enum=Design),
+        _Bind("FreshnessLow", "wrap", "freshness_low"),
+        _Bind("Mac", "int", "mac"),
+    ), {None: OPERATOR_AUTH}),
+    _Binding(Identity, (
+        _Bind("ProtocolVersion", "int", "protocol_version"),
+        _Bind("WireHash", "int", "wire_hash"),
+    ), IDENTITY, "node", None, "IDENTITY"),
+    _Binding(TruthAngles, _triple_binds("TrueAngle", "phys", "angle_rad"), {None: TRUTH_ANGLES}),
+    _Binding(TruthDisturbance, _triple_binds("TrueDist", "phys", "disturbance_rad_s2"),
+             {None: TRUTH_DISTURBANCE}),
+)
+_BINDING_OF_TYPE: Mapping[type, _Binding] = {b.sample: b for b in _BINDINGS}
+# message name -> (binding, the value of its select attribute)
+_BINDING_OF_MESSAGE: Mapping[str, tuple[_Binding, Any]] = {
+    name: (b, key) for b in _BINDINGS for key, name in b.messages.items()
+}
+
+
+def _binding(sample: Sample) -> _Binding:
+    b = _BINDING_OF_TYPE.get(type(sample))
+    if b is not None:
+        return b
+    for b in _BINDINGS:  # an instance of a subclass of a sample class
+        if isinstance(sample, b.sample):
+            return b
+    raise CodecError(f"not a codec sample: {type(sample).__name__}")
+
+
+def _message_of(b: _Binding, sample: Sample) -> str:
+    if b.select is None:
+        return b.messages[None]
+    value = getattr(sample, b.select)
     try:
-        return Axis(value)
-    except ValueError:
-        raise CodecError(f"{message}: unknown axis {value!r}") from None
+        return b.messages[b.key(value) if b.key is not None else value]
+    except (ValueError, KeyError):
+        raise CodecError(f"{b.family}: unknown {b.select} {value!r}") from None
 
 
 def _fields(sample: Sample) -> tuple[str, dict[str, _Field]]:
     """Message name and signal fields for one sample (no E2E signals)."""
-    if isinstance(sample, Sync):
-        return SYNC, {"SyncCounter": ("wrap", sample.counter)}
-    if isinstance(sample, TorqueCommand):
-        t = _triple(sample.torque_nm, TORQUE_CMD, "torque_nm")
-        return TORQUE_CMD, {f"Torque{s}": ("phys", v) for s, v in zip(_AXIS_SUFFIX, t, strict=True)}
-    if isinstance(sample, AxisFeedback):
-        name = AXIS_FB[_axis(sample.axis, "AXIS_FB")]
-        return name, {
-            "Angle": ("phys", sample.angle_rad),
-            "Rate": ("phys", sample.rate_rad_s),
-            "SyncCounter": ("wrap", sample.cycle),
-            "EncoderValid": ("bool", sample.encoder_valid),
-            "DriveEnabled": ("bool", sample.drive_enabled),
-            "DriveFault": ("bool", sample.drive_fault),
-        }
-    if isinstance(sample, VehicleRates):
-        return VEHICLE_RATES, {"RateP": ("phys", sample.p_rad_s), "RateQ": ("phys", sample.q_rad_s),
-                               "RateR": ("phys", sample.r_rad_s)}
-    if isinstance(sample, ControllerStatus):
-        return CTRL_STATUS, {
-            "LifecycleState": ("int", sample.state),
-            "ActiveDesign": ("int", sample.design),
-            "FaultBits": ("int", sample.fault_bits),
-            "WarningBits": ("int", sample.warning_bits),
-            "CycleCount": ("wrap", sample.cycle_count),
-        }
-    if isinstance(sample, ControllerCounters):
-        c = _triple(sample.counts, CTRL_COUNTERS, "counts")
-        fields = {"CounterGroup": ("int", sample.group)}
-        fields.update({f"Count{i}": ("wrap", v) for i, v in enumerate(c)})
-        return CTRL_COUNTERS, fields
-    if isinstance(sample, DriveStatus):
-        name = DRIVE_STATUS[_axis(sample.axis, "DRIVE_STATUS")]
-        return name, {
-            "DriveState": ("int", sample.state),
-            "FaultBits": ("int", sample.fault_bits),
-            "AppliedTorque": ("phys", sample.applied_torque_nm),
-        }
-    if isinstance(sample, UdeTelemetry):
-        d = _triple(sample.d_hat_rad_s2, UDE_TELEMETRY, "d_hat_rad_s2")
-        return UDE_TELEMETRY, {f"DHat{s}": ("phys", v)
-                               for s, v in zip(_AXIS_SUFFIX, d, strict=True)}
-    if isinstance(sample, OperatorSetpoint):
-        sp = _triple(sample.setpoint_rad, OPERATOR_SETPOINT, "setpoint_rad")
-        return OPERATOR_SETPOINT, {f"Setpoint{s}": ("phys", v)
-                                   for s, v in zip(_AXIS_SUFFIX, sp, strict=True)}
-    if isinstance(sample, OperatorAuth):
-        return OPERATOR_AUTH, {
-            "Command": ("int", sample.command),
-            "Design": ("int", sample.design),
-            "FreshnessLow": ("wrap", sample.freshness_low),
-            "Mac": ("int", sample.mac),
-        }
-    if isinstance(sample, Identity):
-        if sample.node not in IDENTITY:
-            raise CodecError(f"IDENTITY: unknown node {sample.node!r}")
-        return IDENTITY[sample.node], {
-            "ProtocolVersion": ("int", sample.protocol_version),
-            "WireHash": ("int", sample.wire_hash),
-        }
-    if isinstance(sample, TruthAngles):
-        a = _triple(sample.angle_rad, TRUTH_ANGLES, "angle_rad")
-        return TRUTH_ANGLES, {f"TrueAngle{s}": ("phys", v)
-                              for s, v in zip(_AXIS_SUFFIX, a, strict=True)}
-    if isinstance(sample, TruthDisturbance):
-        d = _triple(sample.disturbance_rad_s2, TRUTH_DISTURBANCE, "disturbance_rad_s2")
-        return TRUTH_DISTURBANCE, {f"TrueDist{s}": ("phys", v)
-                                   for s, v in zip(_AXIS_SUFFIX, d, strict=True)}
-    raise CodecError(f"not a codec sample: {type(sample).__name__}")
+    b = _binding(sample)
+    name = _message_of(b, sample)
+    triples: dict[str, tuple[Any, Any, Any]] = {}
+    fields: dict[str, _Field] = {}
+    for bind in b.binds:
+        if bind.index is None:
+            fields[bind.signal] = (bind.kind, getattr(sample, bind.attr))
+            continue
+        if bind.attr not in triples:
+            triples[bind.attr] = _triple(getattr(sample, bind.attr), name, bind.attr)
+        fields[bind.signal] = (bind.kind, triples[bind.attr][bind.index])
+    return name, fields
+
 
 
 def _raw(spec: _SignalSpec, kind: str, value: Any, message: str) -> tuple[int, bool]:
@@ -754,8 +814,9 @@ def _frame(name: str, fields: dict[str, _Field], sample: Sample, alive_counter: 
         if was_clamped:
             clamped.append(signal_name)
     if spec.protected:
-        if isinstance(sample, TorqueCommand):
-            counter = _as_int(sample.cycle, name, "cycle") % e2e.COUNTER_MODULUS
+        if spec.counter_is_cycle:
+            cycle = sample.cycle  # type: ignore[union-attr]
+            counter = _as_int(cycle, name, "cycle") % e2e.COUNTER_MODULUS
         else:
             counter = _as_int(alive_counter, name, _COUNTER) % e2e.COUNTER_MODULUS
         raw[_CRC] = 0
@@ -788,10 +849,17 @@ class Encoder:
 
     def __init__(self) -> None:
         self._counters: dict[str, int] = {}
-        _specs()  # the compiled codec is built here, not in a real-time node's first cycle
+        # the compiled codec is built here, not in a real-time node's first cycle
+        self._compiled_encoders = _compiled().encoders
 
     def encode(self, sample: Sample, timestamp_s: float = 0.0) -> Encoded:
-        """Build the next frame for ``sample`` (see :func:`make_frame`)."""
+        """Build the next frame for ``sample`` (see :func:`make_frame`): through the
+        message's compiled function, or (for anything it does not take) the generic path."""
+        compiled = self._compiled_encoders.get(type(sample))
+        if compiled is not None:
+            encoded = compiled(self._counters, sample, timestamp_s)
+            if encoded is not None:
+                return encoded
         name, fields = _fields(sample)
         counter = self._counters.get(name, 0)
         encoded = _frame(name, fields, sample, counter, timestamp_s)
@@ -810,58 +878,35 @@ def _phys(spec: _SignalSpec, raw: int) -> float:
     return float(raw * spec.scale + spec.offset)
 
 
-def _triple_phys(spec: _MessageSpec, raw: Mapping[str, int], prefix: str) -> tuple[float, ...]:
-    return tuple(_phys(spec.signals[prefix + s], raw[prefix + s]) for s in _AXIS_SUFFIX)
+def _build(spec: _MessageSpec, raw: Mapping[str, int], cycle: int) -> Sample:
+    """Sample from range-checked raw values (``cycle``: the rebuilt k of a Cycle24 frame)."""
+    b, key = _BINDING_OF_MESSAGE[spec.name]
+    values: dict[str, Any] = {}
+    triples: dict[str, list[Any]] = {}
+    for bind in b.binds:
+        r = raw[bind.signal]
+        if bind.kind == "phys":
+            x: Any = _phys(spec.signals[bind.signal], r)
+        elif bind.kind == "bool":
+            x = bool(r)
+        elif bind.enum is not None:
+            x = bind.enum(r)
+        else:
+            x = r
+        if bind.index is None:
+            values[bind.attr] = x
+        else:
+            triples.setdefault(bind.attr, [None, None, None])[bind.index] = x
+    values.update((attr, tuple(t)) for attr, t in triples.items())
+    if b.select is not None:
+        values[b.select] = key
+    if spec.freshness is not None:
+        values["cycle"] = cycle
+    return b.sample(**values)
 
 
 _IDENTITY_NODE = {message: node for node, message in IDENTITY.items()}
 
-
-def _build(spec: _MessageSpec, raw: Mapping[str, int], cycle: int) -> Sample:
-    """Sample from range-checked raw values (``cycle``: the rebuilt k of a Cycle24 frame)."""
-    n = spec.name
-    s = spec.signals
-    if n == SYNC:
-        return Sync(raw["SyncCounter"])
-    if n == TORQUE_CMD:
-        t = _triple_phys(spec, raw, "Torque")
-        return TorqueCommand(cycle, (t[0], t[1], t[2]))
-    if n in (AXIS_FB_PHI, AXIS_FB_PSI, AXIS_FB_THETA):
-        axis = next(a for a, m in AXIS_FB.items() if m == n)
-        return AxisFeedback(axis, _phys(s["Angle"], raw["Angle"]), _phys(s["Rate"], raw["Rate"]),
-                            cycle, bool(raw["EncoderValid"]),
-                            bool(raw["DriveEnabled"]), bool(raw["DriveFault"]))
-    if n == VEHICLE_RATES:
-        p, q, r = (_phys(s[k], raw[k]) for k in ("RateP", "RateQ", "RateR"))
-        return VehicleRates(p, q, r)
-    if n == CTRL_STATUS:
-        return ControllerStatus(LifecycleState(raw["LifecycleState"]), Design(raw["ActiveDesign"]),
-                                raw["FaultBits"], raw["WarningBits"], raw["CycleCount"])
-    if n == CTRL_COUNTERS:
-        counts = (raw["Count0"], raw["Count1"], raw["Count2"])
-        return ControllerCounters(raw["CounterGroup"], counts)
-    if n in (DRIVE_STATUS_PHI, DRIVE_STATUS_PSI, DRIVE_STATUS_THETA):
-        axis = next(a for a, m in DRIVE_STATUS.items() if m == n)
-        return DriveStatus(axis, DriveState(raw["DriveState"]), raw["FaultBits"],
-                           _phys(s["AppliedTorque"], raw["AppliedTorque"]))
-    if n == UDE_TELEMETRY:
-        d = _triple_phys(spec, raw, "DHat")
-        return UdeTelemetry((d[0], d[1], d[2]))
-    if n == OPERATOR_SETPOINT:
-        sp = _triple_phys(spec, raw, "Setpoint")
-        return OperatorSetpoint((sp[0], sp[1], sp[2]))
-    if n == OPERATOR_AUTH:
-        return OperatorAuth(OperatorCommandKind(raw["Command"]), Design(raw["Design"]),
-                            raw["FreshnessLow"], raw["Mac"])
-    if n in _IDENTITY_NODE:
-        return Identity(_IDENTITY_NODE[n], raw["ProtocolVersion"], raw["WireHash"])
-    if n == TRUTH_ANGLES:
-        a = _triple_phys(spec, raw, "TrueAngle")
-        return TruthAngles((a[0], a[1], a[2]))
-    if n == TRUTH_DISTURBANCE:
-        d = _triple_phys(spec, raw, "TrueDist")
-        return TruthDisturbance((d[0], d[1], d[2]))
-    raise KeyError(n)  # pragma: no cover - every DBC message is handled above
 
 
 class Decoder:
@@ -886,7 +931,8 @@ class Decoder:
 
     def __init__(self, *, follow_bus: bool = True) -> None:
         self._last_counter: dict[int, int] = {}
-        _specs()  # the compiled codec is built here, not in a real-time node's first cycle
+        # the compiled codec is built here, not in a real-time node's first cycle
+        self._compiled_decoders = _compiled().decoders
         self.unknown_count: int = 0
         self.rejection_counts: Counter[RejectReason] = Counter()
         self.cycle: int = 0
@@ -905,6 +951,13 @@ class Decoder:
         itself (its counters start at 0 again): it is taken, and that message's counter
         restarts from it (identity is idempotent: a true repeat carries the same content).
         """
+        compiled = self._compiled_decoders.get(msg.arbitration_id)
+        if compiled is not None:
+            result = compiled(self, msg)  # None: not an accepted frame, the checks below say why
+            if result is not None:
+                if self.follow_bus:
+                    self._follow(result.sample)
+                return result
         result = self._decode(msg)
         if (
             isinstance(result, Rejection)
@@ -922,13 +975,14 @@ class Decoder:
         return result
 
     def _follow(self, sample: Sample) -> None:
-        if isinstance(sample, Sync):
+        kind = type(sample)  # decoded here: never a subclass
+        if kind is Sync:
             if not self._synced:
                 self.cycle = sample.counter  # a bus starts at cycle 0 (or resyncs below)
                 self._synced = True
             else:
                 self.cycle += (sample.counter - self.cycle) % 256
-        elif isinstance(sample, ControllerStatus):
+        elif kind is ControllerStatus:
             # the status of cycle k, sent after SYNC(k): a follower at most 255 cycles
             # past it (a late status) keeps its cycle, one at most 255 behind it (lost
             # SYNCs) moves forward, counting the 2**24 wraps it has seen; anything else (a
@@ -996,3 +1050,449 @@ class Decoder:
                                 else f" or not in {sorted(sig.choices)}"))
         sample = _build(spec, raw, cycle)
         return Decoded(sample, float(msg.timestamp), gap)
+
+
+# --------------------------------------------------------------------------- compiled path
+#
+# Per message, two functions generated at load from the DBC specs above and the sample
+# bindings (:data:`_BINDINGS`), with every shift, mask, scale, limit, frame ID and data-ID
+# list inlined as a constant: pack + E2E CRC (+ freshness) + frame in one function, and
+# frame + CRC + counter + range checks + sample in the other.  They are a fast path, never
+# a second definition of the format: each does the common case (in-range values of the
+# usual types, a frame that passes every check) and returns None for anything else,
+# having changed nothing; the caller then runs the generic path above, which builds the
+# same frame, raises the same error or returns the same rejection
+# (tests/test_codec_fast.py compares both on random samples and frames).
+
+
+@dataclass(frozen=True, slots=True)
+class _CompiledCodec:
+    """The generated functions: encoders by sample type, ``(counters, sample, timestamp_s)
+    -> Encoded | None``; decoders by frame ID, ``(decoder, msg) -> Decoded | None``;
+    ``source`` by message name (for reading and tests)."""
+
+    encoders: Mapping[type, Any]
+    decoders: Mapping[int, Any]
+    source: Mapping[str, str]
+
+
+def _plain_dataclass(cls: type) -> bool:
+    """True if instances of ``cls`` can be made by setting its slots (what its ``__init__``
+    does, minus the frozen ``object.__setattr__`` calls): a slots dataclass, no
+    ``__post_init__``, every field a member descriptor of its own."""
+    fields = getattr(cls, "__dataclass_fields__", None)
+    return (
+        fields is not None
+        and not hasattr(cls, "__post_init__")
+        and tuple(getattr(cls, "__slots__", ())) == tuple(fields)
+        and all(type(cls.__dict__.get(f)).__name__ == "member_descriptor" for f in fields)
+    )
+
+
+class _Source:
+    """Builds one generated function: its lines and the constants it reads."""
+
+    def __init__(self, namespace: dict[str, Any]) -> None:
+        self.lines: list[str] = []
+        self.ns = namespace
+
+    def const(self, prefix: str, value: Any) -> str:
+        name = f"_{prefix}{len(self.ns)}"
+        self.ns[name] = value
+        return name
+
+    def emit(self, line: str, indent: int = 2) -> None:
+        self.lines.append("    " * indent + line)
+
+    def function(self, signature: str, result: str, fallback: str) -> str:
+        """The text of ``def signature``: the lines emitted, inside a ``try`` whose any
+        exception returns None (``fallback`` says what the caller then does)."""
+        return "\n".join([f"def {signature}:", "    try:", *self.lines,
+                          f"    except Exception:  # {fallback}", "        return None",
+                          f"    return {result}"]) + "\n"
+
+    def construct(self, var: str, cls: type, values: Mapping[str, str], indent: int = 2) -> None:
+        """``var = cls(**values)``: through the slots when :func:`_plain_dataclass`."""
+        if not _plain_dataclass(cls):
+            args = ", ".join(f"{k}={v}" for k, v in values.items())
+            self.emit(f"{var} = {self.const('cls', cls)}({args})", indent)
+            return
+        if set(values) != set(cls.__dataclass_fields__):
+            raise CodecError(f"{cls.__name__}: compiled construction misses a field")
+        self.emit(f"{var} = _new({self.const('cls', cls)})", indent)
+        for field_name, expr in values.items():
+            setter = self.const("set", cls.__dict__[field_name].__set__)
+            self.emit(f"{setter}({var}, {expr})", indent)
+
+
+def _compilable(spec: _MessageSpec, b: _Binding) -> bool:
+    """The compiled path covers: a compiled (not cantools) layout, all signals Intel, the
+    E2E signals where profile 2 puts them, every other signal bound to the sample."""
+    if not isinstance(spec.wire, wire_compiled.CompiledMessage):
+        return False
+    layouts = {s.name: s for s in spec.wire.layouts}
+    if any(s.big_endian for s in layouts.values()):
+        return False
+    e2e_signals = {_CRC: (0, 0xFF), _COUNTER: (8, 0xF)} if spec.protected else {}
+    for name, (shift, mask) in e2e_signals.items():
+        s = layouts.get(name)
+        if s is None or (s.shift, s.mask, s.sign_bit) != (shift, mask, 0):
+            return False
+    bound = {bind.signal for bind in b.binds}
+    return bound | set(e2e_signals) == set(layouts) and len(bound) == len(b.binds)
+
+
+def _scaled_raw(src: _Source, sig: _SignalSpec, x: str, r: str) -> None:
+    """``r`` = the raw value of the in-range float ``x`` (as :func:`_raw` computes it)."""
+    offset = "" if sig.offset == 0 else f" - {sig.offset!r}"
+    src.emit(f"{r} = round(({x}{offset}) / {sig.scale!r})")
+    # round() is monotonic: the raw clamp of _raw is needed only if a limit maps outside
+    ends = [round((v - sig.offset) / sig.scale) for v in (sig.minimum, sig.maximum)]
+    if min(ends) < sig.raw_lo:
+        src.emit(f"if {r} < {sig.raw_lo}:")
+        src.emit(f"{r} = {sig.raw_lo}", 3)
+    if max(ends) > sig.raw_hi:
+        src.emit(f"if {r} > {sig.raw_hi}:")
+        src.emit(f"{r} = {sig.raw_hi}", 3)
+
+
+def _frame_lines(arbitration_id: int, dlc: int) -> list[str]:
+    """Statements making ``frame``: the ``can.Message`` that ``can.Message(timestamp=ts,
+    arbitration_id=..., is_extended_id=False, is_fd=False, dlc=..., data=data)`` makes
+    from the ``bytearray`` ``data`` (which it keeps, as the constructor does).
+
+    Its ``__init__`` is Python that stores 12 slots (~0.35 us, a quarter of an encode); the
+    same stores written out cost half.  The values are read from a frame the constructor
+    built, and a second one built both ways must agree in every slot: else (another
+    python-can) the constructor is called."""
+    def public(ts: float, payload: bytes) -> can.Message:
+        return can.Message(timestamp=ts, arbitration_id=arbitration_id, is_extended_id=False,
+                           is_fd=False, dlc=dlc, data=payload)
+
+    positional = [f"frame = _Message(ts, {arbitration_id:#x}, False, False, False, None, "
+                  f"{dlc}, data, False)"]  # python-can's order of the first 9 parameters
+    slots = [name for name in getattr(can.Message, "__slots__", ()) if name != "__weakref__"]
+    template = public(0.0, bytes(dlc))
+    if hasattr(template, "__dict__") or "timestamp" not in slots or "data" not in slots:
+        return positional
+    lines = ["frame = _new(_Message)"]
+    for name in slots:
+        value = getattr(template, name)
+        if name == "timestamp":
+            lines.append("frame.timestamp = ts")
+        elif name == "data":
+            lines.append("frame.data = data")
+        elif value is None or type(value) in (bool, int):
+            lines.append(f"frame.{name} = {value!r}")
+        else:
+            return positional
+    probe = bytearray(range(1, dlc + 1))
+    ns: dict[str, Any] = {"_new": object.__new__, "_Message": can.Message, "ts": 0.5,
+                          "data": probe}
+    exec("\n".join(lines), ns)  # noqa: S102
+    expected = public(0.5, probe)
+    if any(type(getattr(ns["frame"], n)) is not type(getattr(expected, n))
+           or getattr(ns["frame"], n) != getattr(expected, n) for n in slots):
+        return positional
+    return lines
+
+
+def _freshness_bits(spec: _MessageSpec) -> int:
+    """How many bits the implicit freshness (k mod 2**24) >> low bits can have."""
+    return 24 - spec.freshness[1] if spec.freshness is not None else 24
+
+
+def _encoder_source(spec: _MessageSpec, b: _Binding, ns: dict[str, Any]) -> str:
+    """``encode_<message>(counters, s, ts) -> Encoded | None``: the frame
+    :meth:`Encoder.encode` builds for sample ``s`` at ``ts`` s with the alive counters
+    ``counters`` (advanced on success), or None (nothing changed) for the generic path."""
+    layouts = {s.name: s for s in spec.wire.layouts}
+    src = _Source(ns)
+    triples: dict[str, list[str]] = {}
+    terms: list[tuple[int, str]] = []  # (shift, the raw value placed there)
+    uses_cycle = spec.protected and (spec.freshness is not None or spec.counter_is_cycle)
+    if uses_cycle:
+        src.emit("cyc = s.cycle")
+        src.emit("if cyc.__class__ is not int:")
+        src.emit("return None", 3)
+    for i, bind in enumerate(b.binds):
+        sig = spec.signals[bind.signal]
+        lay = layouts[bind.signal]
+        x, r = f"x{i}", f"r{i}"
+        if uses_cycle and (bind.attr, bind.kind) == ("cycle", "wrap"):
+            src.emit(f"{r} = cyc & {(1 << sig.length) - 1:#x}")
+            terms.append((lay.shift, r))
+            continue
+        if bind.index is None:
+            src.emit(f"{x} = s.{bind.attr}")
+        else:
+            if bind.attr not in triples:
+                t = f"t{len(triples)}"
+                triples[bind.attr] = [f"{t}_{j}" for j in range(3)]
+                src.emit(f"{t} = s.{bind.attr}")
+                src.emit(f"if {t}.__class__ is not tuple and {t}.__class__ is not list:")
+                src.emit("return None", 3)  # another iterable: the generic path unpacks it
+                src.emit(f"{', '.join(triples[bind.attr])} = {t}")
+            src.emit(f"{x} = {triples[bind.attr][bind.index]}")
+        if bind.kind == "phys":
+            src.emit(f"if {x}.__class__ is not float:")
+            src.emit(f"{x} = float({x})", 3)
+            src.emit(f"if not {sig.minimum!r} <= {x} <= {sig.maximum!r}:")
+            src.emit("return None", 3)  # NaN, inf, a value to clamp
+            _scaled_raw(src, sig, x, r)
+        elif bind.kind == "wrap":
+            src.emit(f"if {x}.__class__ is not int:")
+            src.emit("return None", 3)
+            src.emit(f"{r} = {x} & {(1 << sig.length) - 1:#x}")
+        elif bind.kind == "bool":
+            src.emit(f"if {x} is True:")
+            src.emit(f"{r} = 1", 3)
+            src.emit(f"elif {x} is False:")
+            src.emit(f"{r} = 0", 3)
+            src.emit("else:")
+            src.emit("return None", 3)
+        else:
+            src.emit(f"{r} = _index({x})")
+            cond = f"not {sig.raw_lo} <= {r} <= {sig.raw_hi}"
+            if sig.choices is not None:
+                cond += f" or {r} not in {src.const('choices', sig.choices)}"
+            src.emit(f"if {cond}:")
+            src.emit("return None", 3)
+        terms.append((lay.shift, r if sig.raw_lo >= 0 else f"({r} & {lay.mask:#x})"))
+    name = spec.name
+    src.emit(f"k = counters.get({name!r}, 0)")
+    fresh = None
+    if spec.protected:
+        counter = "k"
+        if spec.counter_is_cycle:
+            counter = "c"
+            src.emit(f"c = cyc & {e2e.COUNTER_MODULUS - 1:#x}")
+        if spec.freshness is not None:
+            fresh = "f"
+            src.emit(f"f = (cyc & {CYCLE_MODULUS - 1:#x}) >> {spec.freshness[1]}")
+        terms.append((8, counter))
+    # low bits first: OR-ing small ints is cheaper than OR-ing into a 64-bit one
+    packed = " | ".join(f"({value} << {shift})" if shift else value
+                        for shift, value in sorted(terms))
+    src.emit(f"data = bytearray(({packed}).to_bytes({spec.dlc}, 'little'))")
+    if spec.protected:  # the CRC from small ints (see _decoder_source), then into byte 0
+        words = [f"w{j}" for j in range(spec.dlc // 2)]
+        split = src.const("words", struct.Struct(e2e.crc_words_format(spec.dlc)).unpack)
+        src.emit(f"b0, {', '.join(words)}, = {split}(data)")
+        dids = src.const("dids", spec.data_ids)
+        for line in e2e.crc_source(spec.dlc, "v", f"{dids}[{counter}]", fresh,
+                                   _freshness_bits(spec), words):
+            src.emit(line)
+        src.emit("data[0] = crc")
+    src.emit("if ts.__class__ is not float:")
+    src.emit("ts = float(ts)", 3)
+    for line in _frame_lines(spec.frame_id, spec.dlc):
+        src.emit(line)
+    src.construct("encoded", Encoded, {"message": "frame", "clamped": "()"})
+    src.emit(f"counters[{name!r}] = (k + 1) & {e2e.COUNTER_MODULUS - 1:#x}")
+    return src.function(f"encode_{name}(counters, s, ts)", "encoded",
+                        "the generic path raises the error, or copes")
+
+
+_STRUCT_CODES = {8: "b", 16: "h", 32: "i", 64: "q"}
+
+
+def _struct_fields(layouts: list[wire_compiled.SignalLayout], size: int) -> str | None:
+    """A ``struct`` format reading these (Intel, byte-aligned, 8/16/32/64-bit) signals of a
+    ``size``-byte payload in order of position, or None if there are none."""
+    fmt, at = "<", 0
+    for lay in sorted(layouts, key=lambda s: s.shift):
+        fmt += "x" * (lay.shift // 8 - at)
+        code = _STRUCT_CODES[lay.mask.bit_length()]
+        fmt += code if lay.sign_bit else code.upper()
+        at = lay.shift // 8 + lay.mask.bit_length() // 8
+    return fmt + "x" * (size - at) if layouts else None
+
+
+def _byte_aligned(lay: wire_compiled.SignalLayout) -> bool:
+    return not lay.big_endian and lay.shift % 8 == 0 and lay.mask.bit_length() in _STRUCT_CODES
+
+
+def _word_field(shift: int, length: int, size: int) -> str:
+    """The expression reading bits ``shift`` .. ``shift + length - 1`` of a protected
+    ``size``-byte payload from its CRC units ``w<j>`` (bytes 2j+1 and 2j+2, the last one
+    alone for an even ``size``, as :func:`controller.e2e.crc_words_format` splits them):
+    small integers, cheaper to shift than the payload as one 64-bit integer."""
+    if shift < 8:
+        raise ValueError("bits of the CRC byte are not in the words")
+    pieces = []
+    for j in range(size // 2):
+        base = 8 + 16 * j
+        width = 16 if 2 * j + 2 <= size - 1 else 8
+        lo, hi = max(shift, base), min(shift + length, base + width)
+        if lo >= hi:
+            continue
+        piece = f"(w{j} >> {lo - base})" if lo > base else f"w{j}"
+        if hi < base + width:
+            piece = f"({piece} & {(1 << (hi - lo)) - 1:#x})"
+        pieces.append(f"({piece} << {lo - shift})" if lo > shift else piece)
+    return "(" + " | ".join(pieces) + ")"
+
+
+def _decoder_source(spec: _MessageSpec, b: _Binding, key: Any, ns: dict[str, Any]) -> str:
+    """``decode_<message>(d, msg) -> Decoded | None``: what :meth:`Decoder._decode` returns
+    for an accepted frame (and its counter stored in ``d``), or None (nothing changed) for
+    any frame it would reject, which it then does."""
+    layouts = {s.name: s for s in spec.wire.layouts}
+    src = _Source(ns)
+    fid = spec.frame_id
+    src.emit("if msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame or msg.is_fd:")
+    src.emit("return None", 3)
+    src.emit("data = msg.data")
+    src.emit(f"if msg.dlc != {spec.dlc} or len(data) != {spec.dlc}:")
+    src.emit("return None", 3)
+    values: dict[str, str] = {}
+    # the signals read: a byte-aligned one through one struct call, the others from the CRC
+    # words (a protected frame) or from the payload as one integer
+    read: dict[int, wire_compiled.SignalLayout] = {}
+    for i, bind in enumerate(b.binds):
+        lay = layouts[bind.signal]
+        checked = not (lay.choices is None and wire_compiled.full_width(lay))
+        if not (bind.attr == "cycle" and spec.freshness is not None and not checked):
+            read[i] = lay  # (else: the rebuilt k is the sample's cycle)
+    aligned = {i: lay for i, lay in read.items() if _byte_aligned(lay)}
+    fields_format = _struct_fields(list(aligned.values()), spec.dlc)
+    # a protected frame's other signals: from the CRC words (bytes 1-2, 3-4, ...)
+    in_word: dict[int, str] = {}
+    if spec.protected:
+        for i, lay in read.items():
+            if i not in aligned:
+                in_word[i] = _word_field(lay.shift, lay.mask.bit_length(), spec.dlc)
+    low = None  # the freshness' low bits
+    if spec.freshness is not None:
+        start, bits = spec.freshness
+        low = "k" if spec.counter_is_cycle else _word_field(start, bits, spec.dlc)
+    if len(aligned) + len(in_word) < len(read):
+        src.emit("v = _from_bytes(data, 'little')")
+    if fields_format is not None:
+        names = [f"r{i}" for i, _ in sorted(aligned.items(), key=lambda item: item[1].shift)]
+        unpack = src.const("fields", struct.Struct(fields_format).unpack)
+        src.emit(f"{', '.join(names)}, = {unpack}(data)")
+    if spec.protected:
+        words = [f"w{j}" for j in range(spec.dlc // 2)]
+        split = src.const("words", struct.Struct(e2e.crc_words_format(spec.dlc)).unpack)
+        src.emit(f"b0, {', '.join(words)}, = {split}(data)")
+        src.emit("k = w0 & 0xf")
+        fresh = None
+        if spec.freshness is not None:
+            start, bits = spec.freshness
+            fresh = "f"
+            src.emit("if not d._synced:")
+            src.emit("return None", 3)
+            src.emit("ref = d.cycle")
+            src.emit(f"cyc = ref - ((ref - {low}) & {(1 << bits) - 1:#x})")
+            src.emit(f"f = (cyc & {CYCLE_MODULUS - 1:#x}) >> {bits}")
+            values["cycle"] = "cyc"
+        dids = src.const("dids", spec.data_ids)
+        for line in e2e.crc_source(spec.dlc, "v", f"{dids}[k]", fresh, _freshness_bits(spec),
+                                   words):
+            src.emit(line)
+        src.emit("if crc != b0:")
+        src.emit("return None", 3)
+        src.emit(f"last = d._last_counter.get({fid:#x})")
+        src.emit("if last is None:")
+        src.emit("gap = 0", 3)
+        src.emit("else:")
+        src.emit(f"gap = ((k - last) & {e2e.COUNTER_MODULUS - 1:#x}) - 1", 3)
+        src.emit("if gap < 0:", 3)
+        src.emit("return None", 4)  # a repeated counter
+    else:
+        src.emit("gap = 0")
+    triples: dict[str, list[str]] = {}
+    for i, bind in enumerate(b.binds):
+        if i not in read:
+            continue
+        sig = spec.signals[bind.signal]
+        lay = read[i]
+        r, x = f"r{i}", f"x{i}"
+        if i not in aligned:
+            field = in_word.get(i) or (f"((v >> {lay.shift}) & {lay.mask:#x})" if lay.shift
+                                       else f"(v & {lay.mask:#x})")
+            if lay.sign_bit:
+                field = f"(({field} ^ {lay.sign_bit:#x}) - {lay.sign_bit:#x})"
+            src.emit(f"{r} = {field}")
+        if not (lay.choices is None and wire_compiled.full_width(lay)):
+            cond = f"not {lay.raw_lo} <= {r} <= {lay.raw_hi}"
+            if lay.choices is not None:
+                cond += f" or {r} not in {src.const('choices', lay.choices)}"
+            src.emit(f"if {cond}:")
+            src.emit("return None", 3)
+        if bind.kind == "phys":
+            expr = f"{r} * {sig.scale!r}"
+            if sig.offset != 0 or sig.scale < 0:
+                expr += f" + {sig.offset!r}"
+            if not (type(sig.scale) is float or type(sig.offset) is float):
+                expr = f"float({expr})"
+            src.emit(f"{x} = {expr}")
+        elif bind.kind == "bool":
+            src.emit(f"{x} = {r} != 0")
+        elif bind.enum is not None:
+            members = src.const("members", {int(m.value): m for m in bind.enum})
+            src.emit(f"{x} = {members}[{r}]")  # KeyError: the generic path raises
+        else:
+            x = r
+        if bind.index is None:
+            if not (bind.attr == "cycle" and "cycle" in values):  # the rebuilt k wins
+                values[bind.attr] = x
+        else:
+            triples.setdefault(bind.attr, ["", "", ""])[bind.index] = x
+    for attr, items in triples.items():
+        values[attr] = f"({', '.join(items)},)"
+    if b.select is not None:
+        values[b.select] = src.const("key", key)
+    src.construct("sample", b.sample, values)
+    src.emit("ts = msg.timestamp")
+    src.emit("if ts.__class__ is not float:")
+    src.emit("ts = float(ts)", 3)
+    src.construct("decoded", Decoded, {"sample": "sample", "timestamp_s": "ts",
+                                       "counter_gap": "gap"})
+    if spec.protected:
+        src.emit(f"d._last_counter[{fid:#x}] = k")
+    return src.function(f"decode_{spec.name}(d, msg)", "decoded",
+                        "the generic path rejects, or raises")
+
+
+def _dispatch_source(b: _Binding, names: Mapping[Any, str], ns: dict[str, Any]) -> str:
+    """The encoder of a sample class whose ``select`` attribute chooses the message."""
+    src = _Source(ns)
+    src.emit(f"a = s.{b.select}", 1)
+    for key, name in names.items():
+        src.emit(f"if a == {src.const('key', key)}:", 1)
+        src.emit(f"return encode_{name}(counters, s, ts)", 2)
+    src.emit("return None", 1)
+    return "\n".join([f"def encode_{b.sample.__name__}(counters, s, ts):", *src.lines]) + "\n"
+
+
+@lru_cache(maxsize=1)
+def _compiled() -> _CompiledCodec:
+    """Generate, compile and index the per-message functions (once per process)."""
+    specs = _specs()
+    ns: dict[str, Any] = {"_new": object.__new__, "_Message": can.Message,
+                          "_from_bytes": int.from_bytes, "_index": operator.index,
+                          **e2e.crc_namespace()}
+    source: dict[str, str] = {}
+    encoders: dict[type, str] = {}
+    decoders: dict[int, str] = {}
+    for b in _BINDINGS:
+        names = {key: name for key, name in b.messages.items() if _compilable(specs[name], b)}
+        for key, name in names.items():
+            source[name] = (_encoder_source(specs[name], b, ns) + "\n"
+                            + _decoder_source(specs[name], b, key, ns))
+            decoders[specs[name].frame_id] = f"decode_{name}"
+        if b.select is None and names:
+            encoders[b.sample] = f"encode_{names[None]}"
+        elif names:
+            source[b.sample.__name__] = _dispatch_source(b, names, ns)
+            encoders[b.sample] = f"encode_{b.sample.__name__}"
+    code = "\n".join(source.values())
+    exec(compile(code, "<codec compiled>", "exec"), ns)  # noqa: S102
+    return _CompiledCodec(
+        encoders={t: ns[f] for t, f in encoders.items()},
+        decoders={i: ns[f] for i, f in decoders.items()},
+        source=source,
+    )
