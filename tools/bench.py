@@ -291,6 +291,12 @@ def _fmt(v: float | None, unit: str = "") -> str:
     return f"{v:.3g}" if abs(v) < 100 else f"{v:.0f}"
 
 
+def _project_pair(r: dict[str, float]) -> str:
+    """The project codec's encode/decode µs ("-" where a tree could not decode the frame)."""
+    return "/".join(f"{r[k]:.2f}" if k in r else "-"
+                    for k in ("project_encode_us", "project_decode_us"))
+
+
 def table(res: dict[str, Any]) -> str:
     m, fig, names = res["machine"], res["figures"], res["contenders"]
     new = names[-1]
@@ -378,12 +384,11 @@ def table(res: dict[str, Any]) -> str:
                  f"({r['cantools_encode_us'] / r['compiled_encode_us']:.1f}x/"
                  f"{r['cantools_decode_us'] / r['compiled_decode_us']:.1f}x)")
         if "project_encode_us" in r:
-            cells += f"  project {r['project_encode_us']:.2f}/{r['project_decode_us']:.2f}"
+            cells += f"  project {_project_pair(r)}"
             for name in bases:
                 b = codec.get(name, {}).get(msg)
                 if b and "project_encode_us" in b:
-                    cells += (f" ({name.split()[-1][:7]} {b['project_encode_us']:.2f}/"
-                              f"{b['project_decode_us']:.2f})")
+                    cells += f" ({name.split()[-1][:7]} {_project_pair(b)})"
         lines.append(f"  {msg:<19} enc/dec {cells}")
     lines.append("start-up, --help (s)")
     for cli in CLIS:

@@ -293,10 +293,18 @@ def task_codec(number: str) -> dict[str, Any]:
         compiled = wire_compiled.compile_database(db.messages)
     except ImportError:
         compiled = None
+    # per message, the first frame of the golden logs that a decoder following the bus
+    # accepts, and the cycle that decoder was at (a Cycle24 frame of wire v2 decodes only
+    # at its own cycle: TORQUE_CMD, AXIS_FB_*)
     frames: dict[int, Any] = {}
+    cycles: dict[int, int | None] = {}
     for path in sorted((MEASURED / "tests" / "data").glob("golden_*.asc")):
+        follower = codec.Decoder()
         for f in read_log(path).frames:
-            frames.setdefault(f.msg.arbitration_id, f.msg)
+            fid = f.msg.arbitration_id
+            cycle = getattr(follower, "cycle", None)
+            if isinstance(follower.decode(f.msg), codec.Decoded) and fid not in frames:
+                frames[fid], cycles[fid] = f.msg, cycle
     def us(fn) -> float:  # CPU time per call, the best of 5 (timeit's advice)
         timer = timeit.Timer(fn, timer=time.process_time)
         return min(timer.repeat(repeat=5, number=reps)) / reps * 1e6
@@ -318,7 +326,7 @@ def task_codec(number: str) -> dict[str, Any]:
             c = compiled[msg.name]
             row["compiled_encode_us"] = us(lambda c=c, r=raw: c.encode(r))
             row["compiled_decode_us"] = us(lambda c=c, d=data: c.decode(d))
-        decoder = codec.Decoder()
+        decoder = _decoder_at(codec, cycles[msg.frame_id])
         result = decoder.decode(frame)
         if isinstance(result, codec.Decoded):
             encoder = codec.Encoder()
@@ -329,9 +337,20 @@ def task_codec(number: str) -> dict[str, Any]:
                 dec.reset_counters()
                 return dec.decode(fr)
 
-            row["project_decode_us"] = us(decode_once)
+            if isinstance(decode_once(), codec.Decoded):  # what is timed is an acceptance
+                row["project_decode_us"] = us(decode_once)
         out[msg.name] = row
     return out
+
+
+def _decoder_at(codec, cycle: int | None):
+    """A decoder at `cycle` that does not follow the bus (as the controller's), where the
+    tree has that (wire v2); otherwise a plain one."""
+    if cycle is None:
+        return codec.Decoder()
+    decoder = codec.Decoder(follow_bus=False)
+    decoder.cycle = cycle
+    return decoder
 
 
 def task_duration(duration_s: str) -> dict[str, Any]:
