@@ -55,18 +55,30 @@ def check_limits(name: str, limits_nm: Vec3) -> Vec3:
     return values  # type: ignore[return-value]
 
 
+def clamp(value: float, lo: float, hi: float) -> float:
+    """``min(max(value, lo), hi)`` without the builtins' call overhead, with their exact
+    semantics (a NaN value stays NaN; at a bound the value itself is kept)."""
+    c = lo if lo > value else value
+    return hi if hi < c else c
+
+
+def _axis_bounds(limit: float, lower: float, upper: float) -> tuple[float, float]:
+    """(max(-limit, lower), min(limit, upper)): a bound pair inside +/- limit."""
+    return (lower if lower > -limit else -limit), (upper if upper < limit else limit)
+
+
 def saturate(
     demand_nm: Vec3, limits_nm: Vec3, bounds_nm: tuple[Vec3, Vec3] | None = None
 ) -> tuple[Vec3, tuple[bool, bool, bool]]:
     """Clamp each axis torque to +/- its limit, and into ``bounds_nm`` (lower, upper) when
-    given; report which axes were clamped."""
-    out = []
-    sat = []
-    lower, upper = bounds_nm if bounds_nm is not None else (limits_nm, limits_nm)
-    for i, (value, limit) in enumerate(zip(demand_nm, limits_nm, strict=True)):
-        lo = -limit if bounds_nm is None else max(-limit, lower[i])
-        hi = limit if bounds_nm is None else min(limit, upper[i])
-        clamped = min(max(value, lo), hi)
-        out.append(clamped)
-        sat.append(clamped != value)
-    return (out[0], out[1], out[2]), (sat[0], sat[1], sat[2])
+    given; report which axes were clamped (a NaN demand counts as clamped)."""
+    d0, d1, d2 = demand_nm
+    l0, l1, l2 = limits_nm
+    if bounds_nm is None:
+        t0, t1, t2 = clamp(d0, -l0, l0), clamp(d1, -l1, l1), clamp(d2, -l2, l2)
+    else:
+        lower, upper = bounds_nm
+        t0 = clamp(d0, *_axis_bounds(l0, lower[0], upper[0]))
+        t1 = clamp(d1, *_axis_bounds(l1, lower[1], upper[1]))
+        t2 = clamp(d2, *_axis_bounds(l2, lower[2], upper[2]))
+    return (t0, t1, t2), (t0 != d0, t1 != d1, t2 != d2)

@@ -80,6 +80,10 @@ def make_params(design: Design, nominal: GimbalParams, control: ControlSpec) -> 
     raise ConfigError(f"unknown design {design!r}")
 
 
+# each parameter type's pure step (one dict lookup per cycle, not an isinstance chain)
+_STEPS = {pd.PdParams: pd.step, fl.FlParams: fl.step, ude.UdeParams: ude.step}
+
+
 def initial_state(params: LawParams) -> LawState:
     """The law's state before its first sample."""
     if isinstance(params, pd.PdParams):
@@ -102,11 +106,11 @@ class Law:
     def step(
         self, state: LawState, meas: Measurement, period_s: float
     ) -> tuple[LawState, LawOutput]:
-        if isinstance(self.params, pd.PdParams):
-            return pd.step(self.params, state, meas, period_s)  # type: ignore[arg-type]
-        if isinstance(self.params, fl.FlParams):
-            return fl.step(self.params, state, meas, period_s)  # type: ignore[arg-type]
-        return ude.step(self.params, state, meas, period_s)  # type: ignore[arg-type]
+        params = self.params
+        law_step = _STEPS.get(type(params))
+        if law_step is None:  # a subclass of a parameter type
+            law_step = next(fn for cls, fn in _STEPS.items() if isinstance(params, cls))
+        return law_step(params, state, meas, period_s)  # type: ignore[arg-type]
 
 
 def make_law(design: Design, nominal: GimbalParams, control: ControlSpec) -> Law:

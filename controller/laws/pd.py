@@ -32,9 +32,13 @@ def step(
 ) -> tuple[PdState, LawOutput]:
     """One sample of Design-1; `period_s` is unused (a static law)."""
     del period_s
-    x = meas.error_rad()
-    xd = meas.rate_rad_s
+    x0, x1, x2 = meas.error_rad()
+    xd0, xd1, xd2 = meas.rate_rad_s
     kp, kd = params.gains.kp_nm_rad, params.gains.kd_nms_rad
-    demand = tuple(-kd[i] * xd[i] - kp[i] * x[i] for i in range(3))
-    torque, sat = saturate(demand, params.torque_limit_nm, meas.torque_bounds_nm)  # type: ignore[arg-type]
+    demand = (
+        -kd[0] * xd0 - kp[0] * x0,
+        -kd[1] * xd1 - kp[1] * x1,
+        -kd[2] * xd2 - kp[2] * x2,
+    )
+    torque, sat = saturate(demand, params.torque_limit_nm, meas.torque_bounds_nm)
     return state, LawOutput(torque_nm=torque, saturated=sat)

@@ -78,7 +78,6 @@ from dataclasses import dataclass
 
 from controller.errors import ConfigError
 from controller.laws.common import LawOutput, Measurement, check_limits, saturate
-from controller.laws.fl import outer_loop
 from controller.laws.gains import OuterLoopGains
 from controller.model import ZERO3, Vec3
 
@@ -144,31 +143,49 @@ def initial_state(params: UdeParams) -> UdeState:
 def step(
     params: UdeParams, state: UdeState, meas: Measurement, period_s: float
 ) -> tuple[UdeState, LawOutput]:
-    """One sample of Design-3 (filter_order 1) or Design-4 (2) at period `period_s` (s)."""
-    xd = meas.rate_rad_s
-    z = state.z_rad_s if state.z_rad_s is not None else xd
-    tau, b = params.tau_s, params.b_per_kgm2
+    """One sample of Design-3 (filter_order 1) or Design-4 (2) at period `period_s` (s).
+
+    Written out per axis on local floats (the loop calls it every cycle); every operation
+    is the one of the derivation above, in the same order, so results are bit-identical
+    to the per-axis tuple form."""
+    xd0, xd1, xd2 = meas.rate_rad_s
+    z0, z1, z2 = state.z_rad_s if state.z_rad_s is not None else meas.rate_rad_s
+    tau = params.tau_s
+    b0, b1, b2 = params.b_per_kgm2
+    # innovation nu = y - z (rad/s) and the estimate d_hat (rad/s^2)
+    nu0, nu1, nu2 = xd0 - z0, xd1 - z1, xd2 - z2
     if params.filter_order == 1:
-        d_hat = tuple((xd[i] - z[i]) / tau for i in range(3))
+        d_hat = (nu0 / tau, nu1 / tau, nu2 / tau)
     else:
-        q = state.q_rad_s2 if state.q_rad_s2 is not None else ZERO3
-        nu = tuple(xd[i] - z[i] for i in range(3))
-        d_hat = tuple(2.0 * nu[i] / tau + q[i] for i in range(3))
-    v = outer_loop(params.gains, meas.error_rad(), xd)
-    demand = tuple((v[i] - d_hat[i]) / b[i] for i in range(3))
-    torque, sat = saturate(demand, params.torque_limit_nm, meas.torque_bounds_nm)  # type: ignore[arg-type]
+        q0, q1, q2 = state.q_rad_s2 if state.q_rad_s2 is not None else ZERO3
+        d_hat = (2.0 * nu0 / tau + q0, 2.0 * nu1 / tau + q1, 2.0 * nu2 / tau + q2)
+    dh0, dh1, dh2 = d_hat
+    # outer loop v = -k2 xd - k1 x (eq. 14), x = angle - setpoint
+    k1, k2 = params.gains.k1_per_s2, params.gains.k2_per_s
+    a0, a1, a2 = meas.angle_rad
+    s0, s1, s2 = meas.setpoint_rad
+    v0 = -k2 * xd0 - k1 * (a0 - s0)
+    v1 = -k2 * xd1 - k1 * (a1 - s1)
+    v2 = -k2 * xd2 - k1 * (a2 - s2)
+    demand = ((v0 - dh0) / b0, (v1 - dh1) / b1, (v2 - dh2) / b2)
+    torque, sat = saturate(demand, params.torque_limit_nm, meas.torque_bounds_nm)
+    t0, t1, t2 = torque
+    # z integrates the applied torque (anti-windup) or the demanded v (eq. 24)
     if params.anti_windup:
-        integrand = tuple(b[i] * torque[i] + d_hat[i] for i in range(3))
+        z_next = (
+            z0 + period_s * (b0 * t0 + dh0),
+            z1 + period_s * (b1 * t1 + dh1),
+            z2 + period_s * (b2 * t2 + dh2),
+        )
     else:
-        integrand = v
-    z_next = tuple(z[i] + period_s * integrand[i] for i in range(3))
+        z_next = (z0 + period_s * v0, z1 + period_s * v1, z2 + period_s * v2)
     if params.filter_order == 1:
         q_next = None
     else:
         c2 = period_s / (tau * tau)
-        q_next = tuple(q[i] + c2 * nu[i] for i in range(3))
-    new_state = UdeState(z_rad_s=z_next, q_rad_s2=q_next, d_hat_rad_s2=d_hat)  # type: ignore[arg-type]
-    return new_state, LawOutput(torque_nm=torque, saturated=sat, d_hat_rad_s2=d_hat)  # type: ignore[arg-type]
+        q_next = (q0 + c2 * nu0, q1 + c2 * nu1, q2 + c2 * nu2)
+    new_state = UdeState(z_rad_s=z_next, q_rad_s2=q_next, d_hat_rad_s2=d_hat)
+    return new_state, LawOutput(torque_nm=torque, saturated=sat, d_hat_rad_s2=d_hat)
 
 
 def handover_state(params: UdeParams, old: UdeState, period_s: float) -> UdeState:
