@@ -41,11 +41,20 @@ class FeedbackVerdict:
 
 
 _ACCEPT = FeedbackVerdict(False)
+# the checks' results as prebuilt members: building or combining IntFlag values costs
+# ~0.5 us per operation in CPython 3.11, and the checks run every cycle
+_NO_FAULT = ControllerFault(0)
+_ESTIMATOR_UNHEALTHY = ControllerFault.ESTIMATOR_UNHEALTHY
+_FOLLOWING_ERROR = ControllerFault.FOLLOWING_ERROR
+_TRAVEL_BIT = int(ControllerFault.TRAVEL_LIMIT)
+_FROZEN_BIT = int(ControllerFault.FEEDBACK_FROZEN)
+_PI = math.pi
+_TWO_PI = 2.0 * math.pi
 
 
 def wrap_rad(x: float) -> float:
     """x wrapped to [-pi, pi)."""
-    return (x + math.pi) % (2.0 * math.pi) - math.pi
+    return (x + _PI) % _TWO_PI - _PI
 
 
 class Supervisor:
@@ -70,6 +79,9 @@ class Supervisor:
         self._stop_cycles = 1
         self._stop_left = 0
         self._since_arm = 0
+        # per axis (angle step bound rad, rate step bound rad/s) one period after the
+        # reference: the bounds of nearly every cycle, computed once
+        self._bounds_one_period = self._step_bounds(1)
 
     # ------------------------------------------------------------ plausibility
     def reset(self) -> None:
@@ -85,58 +97,99 @@ class Supervisor:
             self.margins[name] = r
         return r
 
+    def _note(self, name: str, ratio: float) -> None:
+        """Record a ratio measured/threshold of check `name` (the largest is kept)."""
+        if ratio > self.margins[name]:
+            self.margins[name] = ratio
+
+    def _step_bounds(self, n: int) -> tuple[tuple[float, float], ...]:
+        """Per axis (angle step bound rad, rate step bound rad/s) for a reference sample
+        n cycles old (the module docstring's two bounds, dt = max(1, n) T)."""
+        cfg = self.cfg
+        dt = max(1, n) * self.period_s
+        noise = 4.0 * cfg.rate_noise_rad_s
+        return tuple(
+            (
+                a * dt * dt / 2 + 2 * cfg.angle_lsb_rad + cfg.rate_lsb_rad_s * dt + noise * dt,
+                a * dt + 2 * cfg.rate_lsb_rad_s + 2 * noise,
+            )
+            for a in cfg.max_accel_rad_s2
+        )
+
     def check_feedback(
         self, k: int, angle: Vec3, rate: Vec3, torque_nm: Vec3, *, active: bool
     ) -> FeedbackVerdict:
         """Judge one finite sample of cycle k (angle rad, rate rad/s; torque_nm: the last
         command); the reference is the last accepted sample, n = k - k_ref cycles before
         (held or missing cycles in between widen the bounds)."""
-        cfg = self.cfg
-        latch = ControllerFault(0)
-        for i in range(3):
-            if self._ratio("travel", abs(angle[i]), cfg.travel_limit_rad[i]) > 1.0:
-                latch |= ControllerFault.TRAVEL_LIMIT
-        latch |= self._frozen(angle, rate, torque_nm, active)
+        limit = self.cfg.travel_limit_rad
+        r0, r1, r2 = abs(angle[0]) / limit[0], abs(angle[1]) / limit[1], abs(angle[2]) / limit[2]
+        self._note("travel", max(r0, r1, r2))
+        latch = _TRAVEL_BIT if (r0 > 1.0 or r1 > 1.0 or r2 > 1.0) else 0
+        if self._frozen(angle, rate, torque_nm, active):
+            latch |= _FROZEN_BIT
         if self._ref is not None:
             k_ref, ref_angle, ref_rate = self._ref
-            dt = max(1, k - k_ref) * self.period_s
-            noise = 4.0 * cfg.rate_noise_rad_s
-            for i in range(3):
-                a = cfg.max_accel_rad_s2[i]
-                step_bound = (
-                    a * dt * dt / 2 + 2 * cfg.angle_lsb_rad + cfg.rate_lsb_rad_s * dt + noise * dt
-                )
-                step = abs(wrap_rad(angle[i] - ref_angle[i]) - ref_rate[i] * dt)
-                rate_bound = a * dt + 2 * cfg.rate_lsb_rad_s + 2 * noise
+            n = k - k_ref
+            dt = max(1, n) * self.period_s
+            bounds = self._bounds_one_period if n <= 1 else self._step_bounds(n)
+            worst_step = worst_rate = 0.0  # the largest ratios of the axes judged
+            for i in (0, 1, 2):
+                step_bound, rate_bound = bounds[i]
+                step = abs((angle[i] - ref_angle[i] + _PI) % _TWO_PI - _PI - ref_rate[i] * dt)
                 rate_step = abs(rate[i] - ref_rate[i])
-                if (
-                    self._ratio("angle_step", step, step_bound) > 1.0
-                    or self._ratio("rate_step", rate_step, rate_bound) > 1.0
-                ):
+                rs, rr = step / step_bound, rate_step / rate_bound
+                if rs > worst_step:
+                    worst_step = rs
+                if rs > 1.0:
+                    rr = 0.0  # the axis failed on its angle: its rate step was not judged
+                if rr > worst_rate:
+                    worst_rate = rr
+                if rs > 1.0 or rr > 1.0:
+                    self._note("angle_step", worst_step)
+                    self._note("rate_step", worst_rate)
                     return FeedbackVerdict(
                         True,
-                        latch,
+                        ControllerFault(latch),
                         f"axis {i}: step {step:.3g} rad "
                         f"(bound {step_bound:.3g}), rate step {rate_step:.3g} "
                         f"rad/s (bound {rate_bound:.3g})",
                     )
+            self._note("angle_step", worst_step)
+            self._note("rate_step", worst_rate)
         self._ref = (k, angle, rate)
-        return FeedbackVerdict(False, latch) if latch else _ACCEPT
+        return FeedbackVerdict(False, ControllerFault(latch)) if latch else _ACCEPT
 
-    def _frozen(self, angle: Vec3, rate: Vec3, torque_nm: Vec3, active: bool) -> ControllerFault:
+    def _frozen(self, angle: Vec3, rate: Vec3, torque_nm: Vec3, active: bool) -> bool:
         """A stuck encoder: samples bit-identical (angle and rate) for n cycles while (a)
         their own rate says the angle moved by more than 4 angle LSBs, |rate| n T > 4 LSB
         (n >= 3), or (b) the last frozen_cycles torques commanded during the run all
         exceeded frozen_torque_nm (no plausible disturbance balances it: the axis must
         accelerate; a loop that winds up against a stuck reading gets there).
         A live axis held still (rate 0, angle within an LSB, a disturbance balanced)
-        trips neither; the UDE's estimator check covers a stuck encoder at rest."""
-        cfg = self.cfg
+        trips neither; the UDE's estimator check covers a stuck encoder at rest.
+        True if it trips now."""
         same = self._same
         self._same = (angle, rate)
+        if not (
+            active
+            and same is not None
+            and (
+                (same[0][0] == angle[0] and same[1][0] == rate[0])
+                or (same[0][1] == angle[1] and same[1][1] == rate[1])
+                or (same[0][2] == angle[2] and same[1][2] == rate[2])
+            )
+        ):
+            # no axis repeats its sample: every run restarts, and a run of 0 trips nothing
+            # (0 cycles moved no LSB; frozen_cycles >= 2)
+            if self._same_run != [0, 0, 0] or self._pushed_run != [0, 0, 0]:
+                self._same_run = [0, 0, 0]
+                self._pushed_run = [0, 0, 0]
+            return False
+        cfg = self.cfg
         tripped = False
         for i in range(3):
-            if active and same is not None and same[0][i] == angle[i] and same[1][i] == rate[i]:
+            if same[0][i] == angle[i] and same[1][i] == rate[i]:
                 self._same_run[i] += 1
                 pushing = abs(torque_nm[i]) > cfg.frozen_torque_nm[i]
                 self._pushed_run[i] = self._pushed_run[i] + 1 if pushing else 0
@@ -148,15 +201,15 @@ class Supervisor:
             pushed = self._pushed_run[i] >= cfg.frozen_cycles
             if (n >= 3 and moved) or pushed:
                 tripped = True
-        return ControllerFault.FEEDBACK_FROZEN if tripped else ControllerFault(0)
+        return tripped
 
     def check_estimator(self, d_hat: Vec3) -> ControllerFault:
-        """ESTIMATOR_UNHEALTHY when |d_hat| exceeds what actuator and disturbance explain."""
-        bad = False
-        for i in range(3):
-            if self._ratio("estimator", abs(d_hat[i]), self.cfg.estimator_limit_rad_s2[i]) > 1:
-                bad = True
-        return ControllerFault.ESTIMATOR_UNHEALTHY if bad else ControllerFault(0)
+        """ESTIMATOR_UNHEALTHY when |d_hat| exceeds what actuator and disturbance explain
+        (d_hat finite, rad/s^2)."""
+        limit = self.cfg.estimator_limit_rad_s2
+        worst = max(abs(d_hat[0]) / limit[0], abs(d_hat[1]) / limit[1], abs(d_hat[2]) / limit[2])
+        self._note("estimator", worst)
+        return _ESTIMATOR_UNHEALTHY if worst > 1 else _NO_FAULT
 
     def check_tracking(self, angle: Vec3, setpoint: Vec3) -> ControllerFault:
         """FOLLOWING_ERROR when |effective setpoint - angle| exceeds following_error_rad
@@ -164,13 +217,13 @@ class Supervisor:
         step of the setpoint is a following error by construction (the bench arms at a
         3 deg error and takes steps), and travel limit and plausibility still watch."""
         if self.cfg.setpoint_rate_rad_s <= 0:
-            return ControllerFault(0)
+            return _NO_FAULT
         bad = False
         for i in range(3):
             err = abs(wrap_rad(setpoint[i] - angle[i]))
             if self._ratio("following", err, self.cfg.following_error_rad) > 1.0:
                 bad = True
-        return ControllerFault.FOLLOWING_ERROR if bad else ControllerFault(0)
+        return _FOLLOWING_ERROR if bad else _NO_FAULT
 
     # ------------------------------------------------------------ transitions
     def on_arm(self, angle: Vec3, torque_nm: Vec3) -> None:  # noqa: ARG002
@@ -191,6 +244,15 @@ class Supervisor:
         envelope, then rate-limited from the previous effective one (if configured)."""
         cfg = self.cfg
         target = self._hold if (stopping and self._hold is not None) else requested
+        if cfg.setpoint_rate_rad_s <= 0 and type(target) is tuple:
+            # no ramp: a target inside the envelope is the effective setpoint itself
+            env = cfg.setpoint_envelope_rad
+            if (
+                -env[0] <= target[0] <= env[0]
+                and -env[1] <= target[1] <= env[1]
+                and -env[2] <= target[2] <= env[2]
+            ):
+                return target, False
         limited = False
         clamped = []
         for i in range(3):
