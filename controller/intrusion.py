@@ -32,6 +32,7 @@ O(1).
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Iterable
 from enum import Enum
 
@@ -58,7 +59,7 @@ class SentLedger:
     (frames judged), ``aged_out`` (entries evicted before an echo came).
     """
 
-    __slots__ = ("own_ids", "capacity", "_ring", "_head", "_size", "_pending", "_echoed",
+    __slots__ = ("own_ids", "capacity", "_ring", "_pending", "_echoed",
                  "echoes", "foreign", "aged_out")
 
     def __init__(self, own_ids: Iterable[int], capacity: int = DEFAULT_CAPACITY) -> None:
@@ -68,9 +69,7 @@ class SentLedger:
         if not self.own_ids or any(not 0 <= i <= 0x7FF for i in self.own_ids):
             raise ValueError("own_ids must be non-empty 11-bit identifiers")
         self.capacity = capacity
-        self._ring: list[_Key | None] = [None] * capacity
-        self._head = 0  # index of the oldest entry
-        self._size = 0
+        self._ring: deque[_Key] = deque()  # oldest first, at most capacity entries
         self._pending: dict[_Key, int] = {}  # sent, in the ring, echo not seen yet
         self._echoed: dict[_Key, int] = {}  # sent, in the ring, echo seen
         self.echoes = 0
@@ -78,28 +77,25 @@ class SentLedger:
         self.aged_out = 0
 
     def __len__(self) -> int:
-        return self._size
+        return len(self._ring)
 
     def record(self, frame_id: int, data: bytes | bytearray) -> None:
         """Remember a frame this node has just sent (frames of other IDs are ignored)."""
         if frame_id not in self.own_ids:
             return
         key = (frame_id, bytes(data))
-        if self._size == self.capacity:
-            self._evict_oldest()
-        self._ring[(self._head + self._size) % self.capacity] = key
-        self._size += 1
-        self._pending[key] = self._pending.get(key, 0) + 1
+        ring = self._ring
+        if len(ring) == self.capacity:
+            self._evict(ring.popleft())
+        ring.append(key)
+        pending = self._pending
+        pending[key] = pending.get(key, 0) + 1
 
-    def _evict_oldest(self) -> None:
-        key = self._ring[self._head]
-        assert key is not None
-        self._ring[self._head] = None
-        self._head = (self._head + 1) % self.capacity
-        self._size -= 1
+    def _evict(self, key: _Key) -> None:
+        """Forget the oldest entry, `key`, just taken off the ring."""
         # the oldest entry of its content: echoed if any entry of that content was
         # (echoes consume oldest first), else still waiting
-        if self._echoed.get(key, 0):
+        if key in self._echoed:
             _decrement(self._echoed, key)
         else:
             _decrement(self._pending, key)
