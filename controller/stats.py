@@ -27,6 +27,19 @@ HIST_BUCKETS = int(math.ceil(math.log(HIST_HIGH_S / HIST_LOW_S) / _LOG_RATIO)) +
 FAULT_CYCLES_KEPT = 32
 
 
+def _bucket(value_s: float) -> int:
+    """The bucket index of a value (s): see HIST_LOW_S."""
+    if not value_s >= HIST_LOW_S:  # also NaN
+        return 0
+    if value_s >= HIST_HIGH_S:
+        return HIST_BUCKETS - 1
+    i = int(math.log(value_s / HIST_LOW_S) / _LOG_RATIO) + 1
+    return i if i < _LAST_FINITE else _LAST_FINITE  # min(i, HIST_BUCKETS - 2)
+
+
+_LAST_FINITE = HIST_BUCKETS - 2  # the last bucket below HIST_HIGH_S
+
+
 class Histogram:
     """A fixed-size histogram of durations in seconds (>= 0; negatives count as 0).
 
@@ -47,11 +60,7 @@ class Histogram:
     @staticmethod
     def bucket(value_s: float) -> int:
         """The bucket index of a value (s)."""
-        if not value_s >= HIST_LOW_S:  # also NaN
-            return 0
-        if value_s >= HIST_HIGH_S:
-            return HIST_BUCKETS - 1
-        return min(int(math.log(value_s / HIST_LOW_S) / _LOG_RATIO) + 1, HIST_BUCKETS - 2)
+        return _bucket(value_s)
 
     @staticmethod
     def upper_edge_s(index: int) -> float:
@@ -64,7 +73,7 @@ class Histogram:
         """Count one sample (s)."""
         if not value_s > 0.0:  # negative, zero or NaN
             value_s = 0.0
-        self.counts[self.bucket(value_s)] += 1
+        self.counts[_bucket(value_s)] += 1
         self.count += 1
         self.sum_s += value_s
         if value_s < self.min_s:
