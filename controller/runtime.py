@@ -26,10 +26,9 @@ An exception inside a cycle becomes a latched FAULT with a zero-torque command.
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from math import isfinite
 
 import can
 
@@ -78,6 +77,17 @@ DRIVE_IDENTITIES = frozenset(codec.IDENTITY[codec.DRIVE_NODES[a]] for a in Axis)
 _CONTROLLED_STOP = (
     ControllerFault.INTRUSION | ControllerFault.PROTOCOL_MISMATCH | ControllerFault.CONFIG
 )
+# the lifecycle states as module constants: an enum member read through its class costs
+# ~75 ns in CPython 3.11 (a global ~10 ns), and the cycle asks for the state a dozen times
+_INIT, _READY, _ACTIVE, _FAULT = (
+    LifecycleState.INIT,
+    LifecycleState.READY,
+    LifecycleState.ACTIVE,
+    LifecycleState.FAULT,
+)
+_PHI, _PSI, _THETA = Axis.PHI, Axis.PSI, Axis.THETA
+_NO_WARNINGS = ControllerWarning(0)  # prebuilt: an IntFlag built per cycle costs ~0.4 us
+_UDE_DESIGNS = (Design.UDE, Design.UDE2)  # designs that send UDE_TELEMETRY
 _ARM_BLOCKERS = (
     "no feedback",
     "a drive is disabled or faulted",
@@ -86,11 +96,16 @@ _ARM_BLOCKERS = (
 )
 
 
-@dataclass
 class _Inputs:
-    feedback: dict[Axis, AxisFeedback] = field(default_factory=dict)
-    bad: bool = False  # an AXIS_FB of this cycle was rejected by the codec
-    events: list[OperatorEvent] = field(default_factory=list)
+    """What one cycle's frames brought: feedback of this cycle per axis, whether an
+    AXIS_FB was rejected by the codec, verified operator events."""
+
+    __slots__ = ("feedback", "bad", "events")
+
+    def __init__(self) -> None:
+        self.feedback: dict[Axis, AxisFeedback] = {}
+        self.bad = False  # an AXIS_FB of this cycle was rejected by the codec
+        self.events: list[OperatorEvent] = []
 
 
 class ControllerNode:
@@ -148,7 +163,7 @@ class ControllerNode:
         self.ledger = SentLedger(OWN_IDS)
         self.stats = CycleStats()
         self.counts: dict[str, int] = {n: 0 for g in codec.COUNTER_GROUPS for n in g}
-        self.state = LifecycleState.INIT
+        self.state = _INIT
         self._cycle = 0  # k of the cycle running (or last run)
         self.faults = ControllerFault(0)
         self.warnings = ControllerWarning(0)  # since the last CTRL_STATUS
@@ -290,7 +305,9 @@ class ControllerNode:
             return
         sample = result.sample
         self.stats.frames_received += 1
-        self._record_rx(msg)
+        if self.recorder is not None:
+            self._record_rx(msg)
+        # the sample types by how often they come: three AXIS_FB and the IMU every cycle
         if isinstance(sample, AxisFeedback):
             if self.config.input_policy == "free_running":
                 self.free_running[sample.axis] = (self.clock.now_s(), sample)
@@ -300,9 +317,9 @@ class ControllerNode:
                 self.stats.stale_feedback += 1
                 self.counts["stale_feedback"] += 1
         elif isinstance(sample, VehicleRates):
-            rates = (sample.p_rad_s, sample.q_rad_s, sample.r_rad_s)
-            if all(math.isfinite(v) for v in rates):
-                self.vehicle_rate_rad_s = rates
+            p, q, r = sample.p_rad_s, sample.q_rad_s, sample.r_rad_s
+            if isfinite(p) and isfinite(q) and isfinite(r):
+                self.vehicle_rate_rad_s = (p, q, r)
                 self.last_imu_s = self.clock.now_s()
         elif isinstance(sample, OperatorSetpoint):
             self.operator.on_setpoint(bytes(msg.data), sample)
@@ -318,7 +335,7 @@ class ControllerNode:
         elif isinstance(sample, DriveStatus):
             if sample.state is not DriveState.ENABLED:
                 self._drive_bad(sample.axis, faulted=sample.state is DriveState.FAULT)
-            elif sample.fault_bits & DriveFault.OVER_TORQUE and self.state is LifecycleState.ACTIVE:
+            elif sample.fault_bits & DriveFault.OVER_TORQUE and self.state is _ACTIVE:
                 # the drive clamps what we command: the torque the UDE integrates is not
                 # the torque applied (AppliedTorque); stop before the estimate winds up
                 self.counts["drive_fault_events"] += 1
@@ -344,14 +361,16 @@ class ControllerNode:
             self.faults & ControllerFault.FEEDBACK_TIMEOUT
         )
         wall_deadline = time.monotonic() + (0.0 if peer_lost else self.config.lockstep_wait_s)
-        while len(inputs.feedback) < 3 or self.config.input_policy == "free_running":
+        free_running = self.config.input_policy == "free_running"
+        feedback = inputs.feedback
+        while free_running or len(feedback) < 3:
             msg = self._recv(deadline, wall_deadline)
             if msg is None:
                 if not (self.clock.realtime or peer_lost or self.peer_poll is not None):
                     self.stats.lockstep_timeouts += 1
                 break
             self._handle(msg, k, inputs)
-        if self.config.input_policy == "free_running":
+        if free_running:
             now = self.clock.now_s() if self.clock.realtime else t_k
             for axis, (t_rx, sample) in self.free_running.items():
                 if now - t_rx <= self.config.max_sample_age_s:
@@ -367,18 +386,19 @@ class ControllerNode:
         if self.drive_ok[axis]:
             self.counts["drive_fault_events"] += 1
         self.drive_ok[axis] = False
-        if self.state is LifecycleState.ACTIVE or (
-            faulted and self.state is LifecycleState.READY
+        if self.state is _ACTIVE or (
+            faulted and self.state is _READY
         ):
             self._fault(ControllerFault.DRIVE_FAULT)
 
     def _measurement(self, inputs: _Inputs, k: int) -> Measurement | None:
         """A good measurement from this cycle's feedback, or None (then held or FAULT)."""
-        if len(inputs.feedback) < 3:
+        feedback = inputs.feedback
+        if len(feedback) < 3:
             return None
-        fb = [inputs.feedback[a] for a in Axis]
+        fb = (feedback[_PHI], feedback[_PSI], feedback[_THETA])
         if self.config.input_policy == "free_running":
-            key = tuple(id(f) for f in fb)
+            key = (id(fb[0]), id(fb[1]), id(fb[2]))
             if key == self._last_feedback and self.last_good is not None:
                 # free-running drives: the latest samples again (no newer one yet); they
                 # were judged when they arrived
@@ -389,15 +409,19 @@ class ControllerNode:
                 self.drive_ok[f.axis] = True
             else:
                 self._drive_bad(f.axis, faulted=f.drive_fault)
-        if not all(f.encoder_valid for f in fb):
+        f0, f1, f2 = fb
+        if not (f0.encoder_valid and f1.encoder_valid and f2.encoder_valid):
             return None
-        angle = (fb[0].angle_rad, fb[1].angle_rad, fb[2].angle_rad)
-        rate = (fb[0].rate_rad_s, fb[1].rate_rad_s, fb[2].rate_rad_s)
-        if not all(math.isfinite(v) for v in angle + rate):
+        angle = (f0.angle_rad, f1.angle_rad, f2.angle_rad)
+        rate = (f0.rate_rad_s, f1.rate_rad_s, f2.rate_rad_s)
+        if not (
+            isfinite(angle[0]) and isfinite(angle[1]) and isfinite(angle[2])
+            and isfinite(rate[0]) and isfinite(rate[1]) and isfinite(rate[2])
+        ):
             self._fault(ControllerFault.NONFINITE_INPUT)
             return None
         verdict = self.supervisor.check_feedback(
-            k, angle, rate, self.last_torque_nm, active=self.state is LifecycleState.ACTIVE
+            k, angle, rate, self.last_torque_nm, active=self.state is _ACTIVE
         )
         if verdict.latch:
             if verdict.latch & ControllerFault.FEEDBACK_FROZEN and not (
@@ -438,28 +462,30 @@ class ControllerNode:
         return None
 
     def _apply_operator(self, meas: Measurement | None) -> None:
-        if self.state is LifecycleState.INIT:
+        if not self.pending_events and self._requested_arm is None:
+            return  # nothing asked (nearly every cycle)
+        if self.state is _INIT:
             return  # nothing to act on before the first good feedback: keep them queued
         for ev in self.pending_events:
             if ev.command is OperatorCommandKind.CLEAR_FAULTS:
-                if self.state is LifecycleState.FAULT:
+                if self.state is _FAULT:
                     self.faults = ControllerFault(0)
                     self.hold_count = 0
                     self.stop_until_k = None
                     self.supervisor.reset()
-                    self.state = LifecycleState.READY if self.last_good else LifecycleState.INIT
+                    self.state = _READY if self.last_good else _INIT
             elif ev.command is OperatorCommandKind.DISARM:
-                if self.state is LifecycleState.ACTIVE:
+                if self.state is _ACTIVE:
                     self._begin_stop()
             elif ev.command is OperatorCommandKind.SELECT_DESIGN:
                 self._switch_design(ev.design, meas)
             elif ev.command is OperatorCommandKind.ARM:
-                if self.state is LifecycleState.READY and self.arm_blocker() is None:
+                if self.state is _READY and self.arm_blocker() is None:
                     self._arm(meas)
             self.setpoint_rad = ev.setpoint_rad
         self.pending_events.clear()
         ev = self._requested_arm
-        if ev is not None and self.state is not LifecycleState.READY:
+        if ev is not None and self.state is not _READY:
             self._requested_arm = None  # in FAULT (or already ACTIVE) a requested arm lapses
         elif ev is not None and self.arm_blocker() is None:
             self._requested_arm = None
@@ -468,7 +494,7 @@ class ControllerNode:
 
     def _arm(self, meas: Measurement | None) -> None:
         """READY -> ACTIVE from the current measured state (soft start, setpoint ramp)."""
-        self.state = LifecycleState.ACTIVE
+        self.state = _ACTIVE
         self.law_state = self.laws[self.design].initial_state()
         self.supervisor.on_arm(meas.angle_rad if meas else ZERO3, self.last_torque_nm)
 
@@ -478,7 +504,7 @@ class ControllerNode:
         torque slew limit bounds the step."""
         if design not in self.laws or design is self.design:
             return
-        if self.state is LifecycleState.ACTIVE and meas is not None:
+        if self.state is _ACTIVE and meas is not None:
             self.law_state = handover_state(
                 self.laws[self.design], self.law_state, self.laws[design], self.config.period_s
             )
@@ -500,15 +526,15 @@ class ControllerNode:
         if new:
             self.counts["fault_latches"] += 1
         if (
-            self.state is LifecycleState.ACTIVE
+            self.state is _ACTIVE
             and not (bit & ~_CONTROLLED_STOP)
             and self.last_good is not None
         ):
             self._begin_stop()  # commands compromised, feedback good: stop, then torque off
             return
-        if self.state is not LifecycleState.FAULT:
+        if self.state is not _FAULT:
             self.stats.fault_cycles.append(self._cycle)
-        self.state = LifecycleState.FAULT
+        self.state = _FAULT
         self.stop_until_k = None
 
     def _supervise_timeouts(self, now_s: float) -> None:
@@ -527,7 +553,7 @@ class ControllerNode:
         timeout = cfg.operator_timeout_s
         if (
             timeout is not None
-            and self.state is LifecycleState.ACTIVE
+            and self.state is _ACTIVE
             and self.stop_until_k is None
             and self.operator.silent_for_s(now_s, self.started_s) > timeout
         ):
@@ -542,8 +568,8 @@ class ControllerNode:
             self.hold_count = 0
             self.missed_in_row = 0
             self.last_good = meas
-            if self.state is LifecycleState.INIT:
-                self.state = LifecycleState.READY
+            if self.state is _INIT:
+                self.state = _READY
             return meas
         self.stats.input_misses += 1
         self.counts["input_misses"] += 1
@@ -554,66 +580,82 @@ class ControllerNode:
             self.counts["samples_held"] += 1
             self.warnings |= ControllerWarning.SAMPLE_HELD
             return self.last_good
-        if self.state is not LifecycleState.INIT:
+        if self.state is not _INIT:
             implausible = self.implausible_in_row > self.config.max_hold_cycles
             self._fault(
                 ControllerFault.FEEDBACK_IMPLAUSIBLE
                 if implausible
                 else ControllerFault.FEEDBACK_TIMEOUT
             )
-            self.state = LifecycleState.FAULT  # feedback lost: torque off, no stop
+            self.state = _FAULT  # feedback lost: torque off, no stop
             self.stop_until_k = None
         return None
 
     def _control(self, meas: Measurement | None, k: int) -> tuple[Vec3, Vec3]:
         """This cycle's torque and d_hat (zero outside ACTIVE)."""
         law = self.laws[self.design]
-        if self.state is not LifecycleState.ACTIVE or meas is None:
+        if self.state is not _ACTIVE or meas is None:
             self.law_state = law.initial_state()
             return ZERO3, ZERO3
+        supervisor = self.supervisor
         stopping = self.stop_until_k is not None
-        setpoint, limited = self.supervisor.setpoint(self.setpoint_rad, stopping)
+        setpoint, limited = supervisor.setpoint(self.setpoint_rad, stopping)
         if limited:
             self.warnings |= ControllerWarning.SETPOINT_LIMITED
-        bounds = self.supervisor.torque_bounds(self.last_torque_nm, stopping)
-        meas = replace(
-            meas,
-            vehicle_rate_rad_s=self.vehicle_rate_rad_s,
-            setpoint_rad=setpoint,
-            torque_bounds_nm=bounds,
-        )
+        bounds = supervisor.torque_bounds(self.last_torque_nm, stopping)
+        meas = self._law_input(meas, setpoint, bounds)
         try:
             self.law_state, out = law.step(self.law_state, meas, self.config.period_s)
         except Exception:  # noqa: BLE001 - a law error must become a fault, not a crash
             self._fault(ControllerFault.INTERNAL_ERROR)
-            self.state = LifecycleState.FAULT
+            self.state = _FAULT
             return ZERO3, ZERO3
-        if not all(math.isfinite(v) for v in out.torque_nm + out.d_hat_rad_s2):
+        torque, d_hat = out.torque_nm, out.d_hat_rad_s2
+        if not (
+            isfinite(torque[0]) and isfinite(torque[1]) and isfinite(torque[2])
+            and isfinite(d_hat[0]) and isfinite(d_hat[1]) and isfinite(d_hat[2])
+        ):
             self._fault(ControllerFault.NONFINITE_INPUT)
-            self.state = LifecycleState.FAULT
+            self.state = _FAULT
             return ZERO3, ZERO3
-        if any(out.saturated):
+        saturated = out.saturated
+        if saturated[0] or saturated[1] or saturated[2]:
             self.warnings |= ControllerWarning.TORQUE_SATURATED
             self.counts["torque_saturated_cycles"] += 1
-            if bounds is not None and self.supervisor.slew_limited(out.torque_nm, bounds):
+            if bounds is not None and supervisor.slew_limited(torque, bounds):
                 self.counts["slew_limited_cycles"] += 1
-        latch = self.supervisor.check_estimator(out.d_hat_rad_s2) | self.supervisor.check_tracking(
-            meas.angle_rad, setpoint
-        )
-        if latch:
-            self._fault(latch)
-            if self.state is not LifecycleState.ACTIVE:
+        estimator = supervisor.check_estimator(d_hat)
+        tracking = supervisor.check_tracking(meas.angle_rad, setpoint)
+        if estimator or tracking:
+            self._fault(estimator | tracking)
+            if self.state is not _ACTIVE:
                 return ZERO3, ZERO3
-        return out.torque_nm, out.d_hat_rad_s2
+        return torque, d_hat
+
+    def _law_input(
+        self, meas: Measurement, setpoint: Vec3, bounds: tuple[Vec3, Vec3] | None
+    ) -> Measurement:
+        """The law's input: the measurement with this cycle's vehicle rates, effective
+        setpoint and torque bounds; `meas` itself when it already carries exactly these
+        (the same objects: the common cycle, no copy)."""
+        if (
+            bounds is None
+            and meas.torque_bounds_nm is None
+            and setpoint is meas.setpoint_rad
+            and self.vehicle_rate_rad_s is meas.vehicle_rate_rad_s
+        ):
+            return meas
+        angle, rate = meas.angle_rad, meas.rate_rad_s
+        return Measurement(angle, rate, self.vehicle_rate_rad_s, setpoint, bounds)
 
     def _end_stop(self, k: int) -> None:
         if self.stop_until_k is not None and k >= self.stop_until_k:
             self.stop_until_k = None
             if self.faults & _CONTROLLED_STOP:
                 self.stats.fault_cycles.append(k)
-                self.state = LifecycleState.FAULT
+                self.state = _FAULT
             else:
-                self.state = LifecycleState.READY
+                self.state = _READY
 
     def run_cycle(self, k: int) -> None:
         """One whole cycle k (the clock must already be at or past t_k)."""
@@ -626,13 +668,15 @@ class ControllerNode:
             self._send(Identity("CTRL", codec.protocol_version(), codec.wire_hash()))
         inputs = self._collect(k, t_k)
         wall1 = time.perf_counter()
-        self.pending_events.extend(inputs.events)
+        if inputs.events:
+            self.pending_events.extend(inputs.events)
         meas = self._feedback(inputs, k)
         self._supervise_timeouts(self.clock.now_s())
         self._apply_operator(meas)
         torque, d_hat = self._control(meas, k)
-        self._end_stop(k)
-        if self.state is not LifecycleState.ACTIVE:
+        if self.stop_until_k is not None:
+            self._end_stop(k)
+        if self.state is not _ACTIVE:
             torque, d_hat = ZERO3, ZERO3
         self.last_torque_nm, self.last_d_hat = torque, d_hat
         self._send(TorqueCommand(cycle=k, torque_nm=torque))
@@ -644,8 +688,9 @@ class ControllerNode:
             self.on_cycle(k, self)
 
     def _send_status(self, k: int, d_hat: Vec3) -> None:
+        periodic = k % self.status_every == 0
         reported = (self.state, int(self.faults), self.design)
-        if k % self.status_every == 0 or reported != self._reported:
+        if periodic or reported != self._reported:
             # periodic, and at once on a change of state, faults or design
             self._reported = reported
             self._send(
@@ -657,12 +702,12 @@ class ControllerNode:
                     cycle_count=k,
                 )
             )
-            self.warnings = ControllerWarning(0)
-        if k % self.status_every == 0:
+            self.warnings = _NO_WARNINGS
+        if periodic:
             group = (k // self.status_every) % len(codec.COUNTER_GROUPS)
             names = codec.COUNTER_GROUPS[group]
             self._send(ControllerCounters(group, tuple(self.counts[n] for n in names)))
-        if self.design in (Design.UDE, Design.UDE2) and k % self.telemetry_every == 0:
+        if k % self.telemetry_every == 0 and self.design in _UDE_DESIGNS:
             self._send(UdeTelemetry(d_hat_rad_s2=d_hat))
 
     def run(self, cycles: int) -> CycleStats:
@@ -683,7 +728,7 @@ class ControllerNode:
                 self.counts["deadline_misses"] += skipped
                 self.warnings |= ControllerWarning.DEADLINE_MISSED
                 self._reported = None  # a CTRL_STATUS now: followers resync the cycle
-                if skipped > self.config.max_hold_cycles and self.state is LifecycleState.ACTIVE:
+                if skipped > self.config.max_hold_cycles and self.state is _ACTIVE:
                     # torque held longer than any sample may be: the loop was not in control
                     self._fault(ControllerFault.OVERRUN)
                 k += skipped
@@ -696,7 +741,7 @@ class ControllerNode:
                 self.run_cycle(k)
             except Exception:  # noqa: BLE001 - never leave the last torque applied
                 self._fault(ControllerFault.INTERNAL_ERROR)
-                self.state = LifecycleState.FAULT
+                self.state = _FAULT
                 self._send(TorqueCommand(cycle=k, torque_nm=ZERO3))
             k += 1
         self.cycle = k
@@ -712,8 +757,8 @@ class ControllerNode:
     def final_status(self) -> None:
         """A last CTRL_STATUS after shutdown(), for a process that exits: the stop
         disarmed the loop (ACTIVE is reported as READY: torque is off), faults as latched."""
-        if self.state is LifecycleState.ACTIVE:
-            self.state = LifecycleState.READY
+        if self.state is _ACTIVE:
+            self.state = _READY
         self._send(
             ControllerStatus(
                 state=self.state,
