@@ -88,6 +88,7 @@ _INIT, _READY, _ACTIVE, _FAULT = (
 _PHI, _PSI, _THETA = Axis.PHI, Axis.PSI, Axis.THETA
 _NO_WARNINGS = ControllerWarning(0)  # prebuilt: an IntFlag built per cycle costs ~0.4 us
 _UDE_DESIGNS = (Design.UDE, Design.UDE2)  # designs that send UDE_TELEMETRY
+_SYNCS = tuple(Sync(counter=c) for c in range(256))  # SYNC(k mod 256): immutable, built once
 _ARM_BLOCKERS = (
     "no feedback",
     "a drive is disabled or faulted",
@@ -201,8 +202,7 @@ class ControllerNode:
         return self.clock.now_s()
 
     def _send(self, sample) -> None:
-        encoded = self.encoder.encode(sample, timestamp_s=self._stamp())
-        msg = encoded.message
+        msg = self.encoder.encode(sample, self._stamp()).message
         self.ledger.record(msg.arbitration_id, msg.data)
         try:
             self.bus.send(msg)
@@ -229,6 +229,10 @@ class ControllerNode:
         it is counted (recv_errors) and the wait goes on until the deadline."""
         while True:
             try:
+                if not self.clock.realtime:
+                    msg = self.bus.recv(timeout=0.0)  # lockstep: a frame already queued
+                    if msg is not None:
+                        return msg
                 return self._recv_unguarded(deadline_s, wall_deadline_s)
             except can.CanError:
                 self.stats.recv_errors += 1
@@ -663,7 +667,7 @@ class ControllerNode:
         self._cycle = k
         self.decoder.cycle = k
         wall0 = time.perf_counter()
-        self._send(Sync(counter=k % 256))
+        self._send(_SYNCS[k % 256])
         if k % self.identity_every == 0:
             self._send(Identity("CTRL", codec.protocol_version(), codec.wire_hash()))
         inputs = self._collect(k, t_k)
@@ -679,7 +683,7 @@ class ControllerNode:
         if self.state is not _ACTIVE:
             torque, d_hat = ZERO3, ZERO3
         self.last_torque_nm, self.last_d_hat = torque, d_hat
-        self._send(TorqueCommand(cycle=k, torque_nm=torque))
+        self._send(TorqueCommand(k, torque))
         wall2 = time.perf_counter()
         self._send_status(k, d_hat)
         self.stats.cycles += 1

@@ -184,8 +184,8 @@ class CycleStats:
 
     def record_cycle(self, input_wait_s: float, compute_s: float) -> None:
         """One cycle's input wait and compute time, s."""
-        self.input_wait_s.append(input_wait_s)
-        self.compute_s.append(compute_s)
+        self.input_wait_s.add(input_wait_s)
+        self.compute_s.add(compute_s)
 
     def timing_us(self) -> dict[str, dict[str, float]]:
         """p50/p99/p99.9/max/mean of wake-up lateness, input wait and compute time, us."""

@@ -123,9 +123,11 @@ class Supervisor:
         command); the reference is the last accepted sample, n = k - k_ref cycles before
         (held or missing cycles in between widen the bounds)."""
         limit = self.cfg.travel_limit_rad
-        r0, r1, r2 = abs(angle[0]) / limit[0], abs(angle[1]) / limit[1], abs(angle[2]) / limit[2]
-        self._note("travel", max(r0, r1, r2))
-        latch = _TRAVEL_BIT if (r0 > 1.0 or r1 > 1.0 or r2 > 1.0) else 0
+        travel = max(abs(angle[0]) / limit[0], abs(angle[1]) / limit[1], abs(angle[2]) / limit[2])
+        margins = self.margins
+        if travel > margins["travel"]:
+            margins["travel"] = travel
+        latch = _TRAVEL_BIT if travel > 1.0 else 0
         if self._frozen(angle, rate, torque_nm, active):
             latch |= _FROZEN_BIT
         if self._ref is not None:
@@ -155,8 +157,10 @@ class Supervisor:
                         f"(bound {step_bound:.3g}), rate step {rate_step:.3g} "
                         f"rad/s (bound {rate_bound:.3g})",
                     )
-            self._note("angle_step", worst_step)
-            self._note("rate_step", worst_rate)
+            if worst_step > margins["angle_step"]:
+                margins["angle_step"] = worst_step
+            if worst_rate > margins["rate_step"]:
+                margins["rate_step"] = worst_rate
         self._ref = (k, angle, rate)
         return FeedbackVerdict(False, ControllerFault(latch)) if latch else _ACCEPT
 

@@ -41,4 +41,4 @@ def step(
         -kd[2] * xd2 - kp[2] * x2,
     )
     torque, sat = saturate(demand, params.torque_limit_nm, meas.torque_bounds_nm)
-    return state, LawOutput(torque_nm=torque, saturated=sat)
+    return state, LawOutput(torque, sat)
