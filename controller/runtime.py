@@ -229,11 +229,18 @@ class ControllerNode:
         it is counted (recv_errors) and the wait goes on until the deadline."""
         while True:
             try:
-                if not self.clock.realtime:
-                    msg = self.bus.recv(timeout=0.0)  # lockstep: a frame already queued
+                if self.clock.realtime:
+                    return self._recv_realtime(deadline_s)
+                # lockstep: a frame already queued, else the in-process peer's answer (it
+                # runs in peer_poll), else a peer in another process: wait for its frame
+                while True:
+                    msg = self.bus.recv(timeout=0.0)
                     if msg is not None:
                         return msg
-                return self._recv_unguarded(deadline_s, wall_deadline_s)
+                    if self.peer_poll is None:
+                        return self._wait_for_peer(wall_deadline_s)
+                    if not self.peer_poll():
+                        return None
             except can.CanError:
                 self.stats.recv_errors += 1
                 self.counts["recv_errors"] += 1
@@ -246,25 +253,18 @@ class ControllerNode:
             return self.clock.now_s() >= deadline_s
         return time.monotonic() >= wall_deadline_s
 
-    def _recv_unguarded(self, deadline_s: float, wall_deadline_s: float) -> can.Message | None:
-        if self.clock.realtime:
-            while self.peer_poll is not None and self.clock.now_s() < deadline_s:
-                msg = self.bus.recv(timeout=0.0)
-                if msg is not None:
-                    return msg
-                if not self.peer_poll():
-                    break
-            if self.config.busy_poll:
-                return self._poll_until(deadline_s)
-            return self.bus.recv(timeout=max(0.0, deadline_s - self.clock.now_s()))
-        while True:
+    def _recv_realtime(self, deadline_s: float) -> can.Message | None:
+        """Real time: the in-process peer's frames while it has any, then the bus until
+        the deadline (busy-polled if so configured)."""
+        while self.peer_poll is not None and self.clock.now_s() < deadline_s:
             msg = self.bus.recv(timeout=0.0)
             if msg is not None:
                 return msg
-            if self.peer_poll is None:
-                return self._wait_for_peer(wall_deadline_s)
             if not self.peer_poll():
-                return None
+                break
+        if self.config.busy_poll:
+            return self._poll_until(deadline_s)
+        return self.bus.recv(timeout=max(0.0, deadline_s - self.clock.now_s()))
 
     def _wait_for_peer(self, wall_deadline_s: float) -> can.Message | None:
         """Lockstep against another process: block until a frame or the wall deadline,
@@ -408,9 +408,10 @@ class ControllerNode:
                 # were judged when they arrived
                 return self.last_good
             self._last_feedback = key
+        drive_ok = self.drive_ok
         for f in fb:
             if f.drive_enabled and not f.drive_fault:
-                self.drive_ok[f.axis] = True
+                drive_ok[f.axis] = True
             else:
                 self._drive_bad(f.axis, faulted=f.drive_fault)
         f0, f1, f2 = fb

@@ -49,6 +49,7 @@ _FOLLOWING_ERROR = ControllerFault.FOLLOWING_ERROR
 _TRAVEL_BIT = int(ControllerFault.TRAVEL_LIMIT)
 _FROZEN_BIT = int(ControllerFault.FEEDBACK_FROZEN)
 _PI = math.pi
+_NO_RUN = [0, 0, 0]  # the stuck-encoder run counters of live axes (compared, never changed)
 _TWO_PI = 2.0 * math.pi
 
 
@@ -133,8 +134,10 @@ class Supervisor:
         if self._ref is not None:
             k_ref, ref_angle, ref_rate = self._ref
             n = k - k_ref
-            dt = max(1, n) * self.period_s
-            bounds = self._bounds_one_period if n <= 1 else self._step_bounds(n)
+            if n <= 1:  # dt = max(1, n) T
+                dt, bounds = self.period_s, self._bounds_one_period
+            else:
+                dt, bounds = n * self.period_s, self._step_bounds(n)
             worst_step = worst_rate = 0.0  # the largest ratios of the axes judged
             for i in (0, 1, 2):
                 step_bound, rate_bound = bounds[i]
@@ -186,7 +189,7 @@ class Supervisor:
         ):
             # no axis repeats its sample: every run restarts, and a run of 0 trips nothing
             # (0 cycles moved no LSB; frozen_cycles >= 2)
-            if self._same_run != [0, 0, 0] or self._pushed_run != [0, 0, 0]:
+            if self._same_run != _NO_RUN or self._pushed_run != _NO_RUN:
                 self._same_run = [0, 0, 0]
                 self._pushed_run = [0, 0, 0]
             return False
