@@ -108,8 +108,11 @@ class Law:
     ) -> tuple[LawState, LawOutput]:
         params = self.params
         law_step = _STEPS.get(type(params))
-        if law_step is None:  # a subclass of a parameter type
-            law_step = next(fn for cls, fn in _STEPS.items() if isinstance(params, cls))
+        if law_step is None:  # a subclass of a parameter type: the isinstance order
+            if isinstance(params, pd.PdParams):
+                law_step = pd.step
+            else:
+                law_step = fl.step if isinstance(params, fl.FlParams) else ude.step
         return law_step(params, state, meas, period_s)  # type: ignore[arg-type]
 
 
