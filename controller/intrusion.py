@@ -86,20 +86,19 @@ class SentLedger:
         key = (frame_id, bytes(data))
         ring = self._ring
         if len(ring) == self.capacity:
-            self._evict(ring.popleft())
+            # forget the oldest entry: echoed if any entry of its content was (echoes
+            # consume oldest first), else it aged out still waiting (written out here:
+            # this runs for every frame sent once the ring is full)
+            oldest = ring.popleft()
+            counts = self._echoed if oldest in self._echoed else self._pending
+            if counts is self._pending:
+                self.aged_out += 1
+            n = counts.pop(oldest) - 1
+            if n:
+                counts[oldest] = n
         ring.append(key)
         pending = self._pending
         pending[key] = pending.get(key, 0) + 1
-
-    def _evict(self, key: _Key) -> None:
-        """Forget the oldest entry, `key`, just taken off the ring."""
-        # the oldest entry of its content: echoed if any entry of that content was
-        # (echoes consume oldest first), else still waiting
-        if key in self._echoed:
-            _decrement(self._echoed, key)
-        else:
-            _decrement(self._pending, key)
-            self.aged_out += 1
 
     def observe(self, frame_id: int, data: bytes | bytearray) -> Verdict:
         """Judge one received frame (and consume its ledger entry if it is our echo)."""
@@ -116,8 +115,6 @@ class SentLedger:
 
 
 def _decrement(counts: dict[_Key, int], key: _Key) -> None:
-    n = counts[key] - 1
+    n = counts.pop(key) - 1
     if n:
         counts[key] = n
-    else:
-        del counts[key]
