@@ -55,30 +55,31 @@ def check_limits(name: str, limits_nm: Vec3) -> Vec3:
     return values  # type: ignore[return-value]
 
 
-def clamp(value: float, lo: float, hi: float) -> float:
-    """``min(max(value, lo), hi)`` without the builtins' call overhead, with their exact
-    semantics (a NaN value stays NaN; at a bound the value itself is kept)."""
-    c = lo if lo > value else value
-    return hi if hi < c else c
-
-
-def _axis_bounds(limit: float, lower: float, upper: float) -> tuple[float, float]:
-    """(max(-limit, lower), min(limit, upper)): a bound pair inside +/- limit."""
-    return (lower if lower > -limit else -limit), (upper if upper < limit else limit)
-
-
 def saturate(
     demand_nm: Vec3, limits_nm: Vec3, bounds_nm: tuple[Vec3, Vec3] | None = None
 ) -> tuple[Vec3, tuple[bool, bool, bool]]:
     """Clamp each axis torque to +/- its limit, and into ``bounds_nm`` (lower, upper) when
-    given; report which axes were clamped (a NaN demand counts as clamped)."""
+    given; report which axes were clamped (a NaN demand counts as clamped).
+
+    Each clamp is min(max(demand, lo), hi) written out with the builtins' exact semantics
+    (max keeps its first argument unless the second is greater: a NaN demand stays NaN),
+    the bounds max(-limit, lower) and min(limit, upper)."""
     d0, d1, d2 = demand_nm
     l0, l1, l2 = limits_nm
     if bounds_nm is None:
-        t0, t1, t2 = clamp(d0, -l0, l0), clamp(d1, -l1, l1), clamp(d2, -l2, l2)
+        lo0, lo1, lo2, hi0, hi1, hi2 = -l0, -l1, -l2, l0, l1, l2
     else:
-        lower, upper = bounds_nm
-        t0 = clamp(d0, *_axis_bounds(l0, lower[0], upper[0]))
-        t1 = clamp(d1, *_axis_bounds(l1, lower[1], upper[1]))
-        t2 = clamp(d2, *_axis_bounds(l2, lower[2], upper[2]))
+        (b0, b1, b2), (u0, u1, u2) = bounds_nm
+        lo0 = b0 if b0 > -l0 else -l0
+        lo1 = b1 if b1 > -l1 else -l1
+        lo2 = b2 if b2 > -l2 else -l2
+        hi0 = u0 if u0 < l0 else l0
+        hi1 = u1 if u1 < l1 else l1
+        hi2 = u2 if u2 < l2 else l2
+    t0 = lo0 if lo0 > d0 else d0
+    t1 = lo1 if lo1 > d1 else d1
+    t2 = lo2 if lo2 > d2 else d2
+    t0 = hi0 if hi0 < t0 else t0
+    t1 = hi1 if hi1 < t1 else t1
+    t2 = hi2 if hi2 < t2 else t2
     return (t0, t1, t2), (t0 != d0, t1 != d1, t2 != d2)
