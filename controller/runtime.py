@@ -198,11 +198,9 @@ class ControllerNode:
         self.stop_cycles = max(1, round(self.supervision.controlled_stop_s / config.period_s))
 
     # ----------------------------------------------------------------- bus I/O
-    def _stamp(self) -> float:
-        return self.clock.now_s()
-
     def _send(self, sample) -> None:
-        msg = self.encoder.encode(sample, self._stamp()).message
+        """Encode, record in the ledger, send (and log) one sample, stamped now_s()."""
+        msg = self.encoder.encode(sample, self.clock.now_s()).message
         self.ledger.record(msg.arbitration_id, msg.data)
         try:
             self.bus.send(msg)
