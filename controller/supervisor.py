@@ -80,6 +80,7 @@ class Supervisor:
         self._stop_cycles = 1
         self._stop_left = 0
         self._since_arm = 0
+        self._inside: Vec3 | None = None  # the last setpoint found inside the envelope
         # per axis (angle step bound rad, rate step bound rad/s) one period after the
         # reference: the bounds of nearly every cycle, computed once
         self._bounds_one_period = self._step_bounds(1)
@@ -252,13 +253,17 @@ class Supervisor:
         cfg = self.cfg
         target = self._hold if (stopping and self._hold is not None) else requested
         if cfg.setpoint_rate_rad_s <= 0 and type(target) is tuple:
-            # no ramp: a target inside the envelope is the effective setpoint itself
+            # no ramp: a target inside the envelope is the effective setpoint itself (the
+            # same tuple as last cycle, usually: it is not compared again)
+            if target is self._inside:
+                return target, False
             env = cfg.setpoint_envelope_rad
             if (
                 -env[0] <= target[0] <= env[0]
                 and -env[1] <= target[1] <= env[1]
                 and -env[2] <= target[2] <= env[2]
             ):
+                self._inside = target
                 return target, False
         limited = False
         clamped = []

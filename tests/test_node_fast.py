@@ -230,6 +230,7 @@ def test_supervisor_matches_the_per_axis_form(paper, settings):
     fast, ref = Supervisor(cfg, PERIOD_S), _SupervisorRef(cfg, PERIOD_S)
     rng = random.Random(7)
     seen = set()
+    last_setpoint = (0.0, 0.0, 0.0)
     for it, k, angle, rate, torque, active in _sample_stream(rng, 20000):
         verdict = fast.check_feedback(k, angle, rate, torque, active=active)
         got = (verdict.rejected, int(verdict.latch), verdict.detail)
@@ -240,6 +241,9 @@ def test_supervisor_matches_the_per_axis_form(paper, settings):
             setpoint = tuple(rng.uniform(-2, 2) for _ in range(3))
             if it % 3 == 0:
                 setpoint = tuple(v * 0.5 for v in angle)  # inside the envelope
+            elif it % 5 == 0:
+                setpoint = last_setpoint  # the same tuple again
+            last_setpoint = setpoint
             stopping = rng.random() < 0.1
             if rng.random() < 0.01:
                 fast.on_arm(angle, torque)
