@@ -49,8 +49,8 @@ _FOLLOWING_ERROR = ControllerFault.FOLLOWING_ERROR
 _TRAVEL_BIT = int(ControllerFault.TRAVEL_LIMIT)
 _FROZEN_BIT = int(ControllerFault.FEEDBACK_FROZEN)
 _PI = math.pi
-_NO_RUN = [0, 0, 0]  # the stuck-encoder run counters of live axes (compared, never changed)
 _TWO_PI = 2.0 * math.pi
+_NO_RUN = [0, 0, 0]  # the stuck-encoder run counters of live axes (compared, never changed)
 
 
 def wrap_rad(x: float) -> float:
@@ -142,6 +142,7 @@ class Supervisor:
             worst_step = worst_rate = 0.0  # the largest ratios of the axes judged
             for i in (0, 1, 2):
                 step_bound, rate_bound = bounds[i]
+                # |wrap_rad(angle - angle_ref) - rate_ref dt|, the wrap written out
                 step = abs((angle[i] - ref_angle[i] + _PI) % _TWO_PI - _PI - ref_rate[i] * dt)
                 rate_step = abs(rate[i] - ref_rate[i])
                 rs, rr = step / step_bound, rate_step / rate_bound
