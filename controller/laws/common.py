@@ -59,14 +59,27 @@ def saturate(
     demand_nm: Vec3, limits_nm: Vec3, bounds_nm: tuple[Vec3, Vec3] | None = None
 ) -> tuple[Vec3, tuple[bool, bool, bool]]:
     """Clamp each axis torque to +/- its limit, and into ``bounds_nm`` (lower, upper) when
-    given; report which axes were clamped."""
-    out = []
-    sat = []
-    lower, upper = bounds_nm if bounds_nm is not None else (limits_nm, limits_nm)
-    for i, (value, limit) in enumerate(zip(demand_nm, limits_nm, strict=True)):
-        lo = -limit if bounds_nm is None else max(-limit, lower[i])
-        hi = limit if bounds_nm is None else min(limit, upper[i])
-        clamped = min(max(value, lo), hi)
-        out.append(clamped)
-        sat.append(clamped != value)
-    return (out[0], out[1], out[2]), (sat[0], sat[1], sat[2])
+    given; report which axes were clamped (a NaN demand counts as clamped).
+
+    Each clamp is min(max(demand, lo), hi) written out with the builtins' exact semantics
+    (max keeps its first argument unless the second is greater: a NaN demand stays NaN),
+    the bounds max(-limit, lower) and min(limit, upper)."""
+    d0, d1, d2 = demand_nm
+    l0, l1, l2 = limits_nm
+    if bounds_nm is None:
+        lo0, lo1, lo2, hi0, hi1, hi2 = -l0, -l1, -l2, l0, l1, l2
+    else:
+        (b0, b1, b2), (u0, u1, u2) = bounds_nm
+        lo0 = b0 if b0 > -l0 else -l0
+        lo1 = b1 if b1 > -l1 else -l1
+        lo2 = b2 if b2 > -l2 else -l2
+        hi0 = u0 if u0 < l0 else l0
+        hi1 = u1 if u1 < l1 else l1
+        hi2 = u2 if u2 < l2 else l2
+    t0 = lo0 if lo0 > d0 else d0
+    t1 = lo1 if lo1 > d1 else d1
+    t2 = lo2 if lo2 > d2 else d2
+    t0 = hi0 if hi0 < t0 else t0
+    t1 = hi1 if hi1 < t1 else t1
+    t2 = hi2 if hi2 < t2 else t2
+    return (t0, t1, t2), (t0 != d0, t1 != d1, t2 != d2)
