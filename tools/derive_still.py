@@ -11,7 +11,10 @@ controller.model.solve3, by exact rewrites only (plant_emulator.plant.zero_fold)
 * ``accel_still(q, qd, torque, a, inertia, d0, d1, d2)``: qdd = M^-1 (T - D qd - h) + a as
   one straight-line function: the mass matrix, the folded bias and Cramer's rule inlined in
   their order, M's structural zeros folded out of Cramer's rule, every repeated
-  subexpression (sin/cos of psi and theta) taken once.
+  subexpression (sin/cos of psi and theta) taken once;
+* ``rk4_still(inertia, d0, d1, d2, q, qd, torque, e_start, e_mid, e_end, h)``: one step of
+  the plant's RK4 (plant_emulator.plant.dynamics.Dynamics) with accel_still inlined in its
+  four stages, the stage states as floats (no tuples, no calls: the plant's hot path).
 
 Both compute the same floats as the functions they come from (tests/test_plant_fast.py
 compares the bits; the rewrite rules are in zero_fold's docstring).  Generated at
@@ -22,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import ast
+import copy
 import inspect
 import sys
 import textwrap
@@ -40,6 +44,7 @@ controller.model.solve3 (exact rewrites: plant_emulator.plant.zero_fold); do not
 bias_vector_still: h(q, qd, 0, 0) in N m (bias_vector with the vehicle rates w = wdot = 0).
 accel_still: qdd = M(q)^-1 (torque - D qd - h(q, qd, 0, 0)) + a in rad/s^2, for a still
 case and an acceleration disturbance a; d0..d2 the joint frictions, N m s/rad.
+rk4_still: one RK4 step with accel_still inlined in its four stages (Dynamics' still path).
 """
 
 import math
@@ -111,9 +116,91 @@ def acceleration_source() -> str:
     return specialize_text(text, (), "accel_still")
 
 
+STATE = ("phi", "psi", "theta", "dphi", "dpsi", "dtheta")
+
+
+def rk4_source() -> str:
+    """One RK4 step on a still case as ONE straight-line function: Dynamics._rk4's
+    stages with accel_still inlined four times (its locals renamed per stage, the inputs
+    at the stage's time unpacked once), the stage states as floats, not tuples.  The same
+    operations in the same order as _rk4 calling accel_still: the same floats; zero_fold
+    takes the inertia-only subexpressions once for the four stages."""
+    accel = ast.parse(acceleration_source()).body[0]
+    assert isinstance(accel, ast.FunctionDef)
+    inputs = {"q": STATE[:3], "qd": STATE[3:], "torque": ("t0", "t1", "t2")}
+    head: list[str] = []
+    stage: list[ast.stmt] = []
+    for st in accel.body:
+        if isinstance(st, ast.Expr) and isinstance(st.value, ast.Constant):
+            continue  # docstring
+        if isinstance(st, ast.Assign) and isinstance(st.value, ast.Name):
+            if st.value.id in ("inertia", "torque"):
+                head.append(ast.unparse(st))  # the same for the four stages
+            else:
+                assert tuple(n.id for n in st.targets[0].elts) == inputs[st.value.id]
+            continue
+        stage.append(st)
+    ret = stage.pop()
+    assert isinstance(ret, ast.Return) and isinstance(ret.value, ast.Tuple)
+    local = {n.id for st in stage if isinstance(st, ast.Assign)
+             for n in ast.walk(st.targets[0]) if isinstance(n, ast.Name)}
+
+    def inlined(j: int, env: str) -> list[str]:
+        """Stage j's accel_still: its state names suffixed _j (stage 1: the step's own
+        state), its locals _j, the disturbance a[i] = <env>i."""
+        def rename(n: str) -> str:
+            if n in local or (n in STATE and j > 1):
+                return f"{n}_{j}"
+            return n
+
+        class Stage(ast.NodeTransformer):
+            def visit_Name(self, node: ast.Name) -> ast.Name:
+                return ast.Name(id=rename(node.id), ctx=node.ctx)
+
+            def visit_Subscript(self, node: ast.Subscript) -> ast.expr:
+                if isinstance(node.value, ast.Name) and node.value.id == "a":
+                    assert isinstance(node.slice, ast.Constant)
+                    return ast.Name(id=f"{env}{node.slice.value}", ctx=ast.Load())
+                return self.generic_visit(node)
+
+        out = [ast.unparse(Stage().visit(copy.deepcopy(st))) for st in stage]
+        out += [f"k{j}_{i} = {ast.unparse(Stage().visit(copy.deepcopy(e)))}"
+                for i, e in enumerate(ret.value.elts)]
+        return out
+
+    def advanced(j: int, step: str) -> list[str]:
+        """The state of stage j: q + step * qd_(j-1), qd + step * k_(j-1)."""
+        prev = "" if j == 2 else f"_{j - 1}"
+        out = [f"{STATE[i]}_{j} = {STATE[i]} + {step} * {STATE[i + 3]}{prev}" for i in range(3)]
+        out += [f"{STATE[i + 3]}_{j} = {STATE[i + 3]} + {step} * k{j - 1}_{i}" for i in range(3)]
+        return out
+
+    body = [*head, "phi, psi, theta = q", "dphi, dpsi, dtheta = qd",
+            "ea0, ea1, ea2 = e_start", "em0, em1, em2 = e_mid", "eb0, eb1, eb2 = e_end",
+            "hh = 0.5 * h", "h6 = h / 6.0"]
+    body += inlined(1, "ea") + advanced(2, "hh") + inlined(2, "em") + advanced(3, "hh")
+    body += inlined(3, "em") + advanced(4, "h") + inlined(4, "eb")
+    q_new = ", ".join(
+        f"{s} + h6 * ({d} + 2.0 * {d}_2 + 2.0 * {d}_3 + {d}_4)"
+        for s, d in zip(STATE[:3], STATE[3:], strict=True))
+    qd_new = ", ".join(
+        f"{d} + h6 * (k1_{i} + 2.0 * k2_{i} + 2.0 * k3_{i} + k4_{i})"
+        for i, d in enumerate(STATE[3:]))
+    body.append(f"return (({q_new}), ({qd_new}))")
+    text = ("def rk4(inertia, d0, d1, d2, q, qd, torque, e_start, e_mid, e_end, h):\n"
+            + "".join(textwrap.indent(st, "    ") + "\n" for st in body))
+    folded = specialize_text(text, (), "rk4_still")
+    return folded.replace('"""rk4 specialized for  = 0 (zero_fold)."""', RK4_DOC, 1)
+
+
+RK4_DOC = '''"""One RK4 step of h s from (q, qd) under the held torque, N m (Dynamics._rk4 with
+    accel_still); e_start, e_mid, e_end: the disturbance a (rad/s^2) at t, t + h/2, t + h.
+    Returns the new (q, qd).  The plant (inertia, d0..d2) first, to be bound once."""'''
+
+
 def generate() -> str:
     """The full text of plant_emulator/plant/_still_generated.py."""
-    text = HEADER + bias_source() + "\n\n" + acceleration_source()
+    text = HEADER + bias_source() + "\n\n" + acceleration_source() + "\n\n" + rk4_source()
     assert "sympy" not in text
     return text
 

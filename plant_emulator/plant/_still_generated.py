@@ -4,6 +4,7 @@ controller.model.solve3 (exact rewrites: plant_emulator.plant.zero_fold); do not
 bias_vector_still: h(q, qd, 0, 0) in N m (bias_vector with the vehicle rates w = wdot = 0).
 accel_still: qdd = M(q)^-1 (torque - D qd - h(q, qd, 0, 0)) + a in rad/s^2, for a still
 case and an acceleration disturbance a; d0..d2 the joint frictions, N m s/rad.
+rk4_still: one RK4 step with accel_still inlined in its four stages (Dynamics' still path).
 """
 
 import math
@@ -102,3 +103,239 @@ def accel_still(q, qd, torque, a, inertia, d0, d1, d2):
     s_x1 = (M00 * (r1 * i_py) + r0 * -(m_x8 * i_py) + m_x9 * (m_x8 * r2 - r1 * m_x9)) / s_det
     s_x2 = (M00 * (M11 * r2) + m_x8 * (r1 * m_x9 - m_x8 * r2) + r0 * -(M11 * m_x9)) / s_det
     return (s_x0 + a[0], s_x1 + a[1], s_x2 + a[2])
+
+
+def rk4_still(inertia, d0, d1, d2, q, qd, torque, e_start, e_mid, e_end, h):
+    """One RK4 step of h s from (q, qd) under the held torque, N m (Dynamics._rk4 with
+    accel_still); e_start, e_mid, e_end: the disturbance a (rad/s^2) at t, t + h/2, t + h.
+    Returns the new (q, qd).  The plant (inertia, d0..d2) first, to be bound once."""
+    i_ox, i_oy, i_oz, i_ix, i_iy, i_iz, i_px, i_py, i_pz = inertia
+    t0, t1, t2 = torque
+    phi, psi, theta = q
+    dphi, dpsi, dtheta = qd
+    ea0, ea1, ea2 = e_start
+    em0, em1, em2 = e_mid
+    eb0, eb1, eb2 = e_end
+    hh = 0.5 * h
+    h6 = h / 6.0
+    m_x0_1 = math.cos(psi)
+    m_x1_1 = m_x0_1 ** 2
+    m_x2_1 = math.sin(psi)
+    m_x3_1 = m_x2_1 ** 2
+    m_x4_1 = math.cos(theta)
+    m_x5_1 = m_x4_1 ** 2
+    m_x6_1 = math.sin(theta)
+    m_x7_1 = m_x6_1 ** 2
+    m_x8_1 = -m_x0_1 * m_x4_1 * m_x6_1 * (i_px - i_pz)
+    m_x9_1 = -i_py * m_x2_1
+    b_x1_1 = i_px - i_pz
+    b_x4_1 = m_x4_1 * m_x6_1
+    b_x5_1 = b_x1_1 * b_x4_1
+    b_x6_1 = dpsi ** 2 * b_x5_1
+    b_x14_1 = i_px * m_x5_1
+    b_x17_1 = i_pz * m_x7_1
+    b_x19_1 = dpsi * m_x2_1
+    b_x20_1 = dpsi * i_py
+    b_x21_1 = dtheta * m_x0_1
+    b_x22_1 = i_px * b_x4_1
+    b_x23_1 = i_pz * b_x4_1
+    b_x24_1 = dphi * m_x0_1
+    b_x55_1 = i_px * m_x7_1
+    b_x57_1 = i_pz * m_x5_1
+    b_x110_1 = b_x21_1 * b_x55_1
+    b_x111_1 = b_x21_1 * b_x57_1
+    b_x112_1 = b_x14_1 * b_x21_1
+    b_x113_1 = b_x17_1 * b_x21_1
+    b_x145_1 = -(i_py * b_x21_1)
+    b_x146_1 = dphi ** 2
+    b_x147_1 = i_ix - i_iy - i_py + b_x14_1 + b_x17_1
+    b_x156_1 = b_x5_1 * m_x1_1
+    M00_1 = i_ix * m_x1_1 + i_iy * m_x3_1 + i_ox + i_px * m_x1_1 * m_x5_1 + i_py * m_x3_1 + i_pz * m_x1_1 * m_x7_1
+    M11_1 = i_iz + i_px * m_x7_1 + i_pz * m_x5_1
+    h0_1 = dpsi * (b_x110_1 + b_x111_1 - b_x112_1 - b_x113_1 + b_x145_1) + m_x2_1 * b_x6_1 - 2 * b_x24_1 * (i_ix * b_x19_1 - i_iy * b_x19_1 - m_x2_1 * b_x20_1 + b_x14_1 * b_x19_1 + b_x17_1 * b_x19_1 + b_x21_1 * b_x22_1 - b_x21_1 * b_x23_1)
+    h1_1 = -(dphi * (-b_x110_1 - b_x111_1 + b_x112_1 + b_x113_1 + b_x145_1)) + 2 * dpsi * dtheta * b_x1_1 * m_x4_1 * m_x6_1 + m_x2_1 * b_x146_1 * b_x147_1 * m_x0_1
+    h2_1 = b_x146_1 * b_x156_1 - b_x24_1 * (-dpsi * b_x14_1 - dpsi * b_x17_1 + dpsi * b_x55_1 + dpsi * b_x57_1 + b_x20_1) - b_x6_1
+    r0_1 = t0 - d0 * dphi - h0_1
+    r1_1 = t1 - d1 * dpsi - h1_1
+    r2_1 = t2 - d2 * dtheta - h2_1
+    s_co0_1 = M11_1 * i_py
+    s_co1_1 = -(m_x8_1 * i_py)
+    s_co2_1 = -(M11_1 * m_x9_1)
+    s_det_1 = M00_1 * s_co0_1 + m_x8_1 * s_co1_1 + m_x9_1 * s_co2_1
+    if s_det_1 == 0.0 or not math.isfinite(s_det_1):
+        raise ZeroDivisionError('singular mass matrix')
+    s_x0_1 = (r0_1 * s_co0_1 + m_x8_1 * -(r1_1 * i_py) + m_x9_1 * -(M11_1 * r2_1)) / s_det_1
+    s_x1_1 = (M00_1 * (r1_1 * i_py) + r0_1 * -(m_x8_1 * i_py) + m_x9_1 * (m_x8_1 * r2_1 - r1_1 * m_x9_1)) / s_det_1
+    s_x2_1 = (M00_1 * (M11_1 * r2_1) + m_x8_1 * (r1_1 * m_x9_1 - m_x8_1 * r2_1) + r0_1 * -(M11_1 * m_x9_1)) / s_det_1
+    k1_0 = s_x0_1 + ea0
+    k1_1 = s_x1_1 + ea1
+    k1_2 = s_x2_1 + ea2
+    psi_2 = psi + hh * dpsi
+    theta_2 = theta + hh * dtheta
+    dphi_2 = dphi + hh * k1_0
+    dpsi_2 = dpsi + hh * k1_1
+    dtheta_2 = dtheta + hh * k1_2
+    m_x0_2 = math.cos(psi_2)
+    m_x1_2 = m_x0_2 ** 2
+    m_x2_2 = math.sin(psi_2)
+    m_x3_2 = m_x2_2 ** 2
+    m_x4_2 = math.cos(theta_2)
+    m_x5_2 = m_x4_2 ** 2
+    m_x6_2 = math.sin(theta_2)
+    m_x7_2 = m_x6_2 ** 2
+    m_x8_2 = -m_x0_2 * m_x4_2 * m_x6_2 * (i_px - i_pz)
+    m_x9_2 = -i_py * m_x2_2
+    b_x4_2 = m_x4_2 * m_x6_2
+    b_x5_2 = b_x1_1 * b_x4_2
+    b_x6_2 = dpsi_2 ** 2 * b_x5_2
+    b_x14_2 = i_px * m_x5_2
+    b_x17_2 = i_pz * m_x7_2
+    b_x19_2 = dpsi_2 * m_x2_2
+    b_x20_2 = dpsi_2 * i_py
+    b_x21_2 = dtheta_2 * m_x0_2
+    b_x22_2 = i_px * b_x4_2
+    b_x23_2 = i_pz * b_x4_2
+    b_x24_2 = dphi_2 * m_x0_2
+    b_x55_2 = i_px * m_x7_2
+    b_x57_2 = i_pz * m_x5_2
+    b_x110_2 = b_x21_2 * b_x55_2
+    b_x111_2 = b_x21_2 * b_x57_2
+    b_x112_2 = b_x14_2 * b_x21_2
+    b_x113_2 = b_x17_2 * b_x21_2
+    b_x145_2 = -(i_py * b_x21_2)
+    b_x146_2 = dphi_2 ** 2
+    b_x147_2 = i_ix - i_iy - i_py + b_x14_2 + b_x17_2
+    b_x156_2 = b_x5_2 * m_x1_2
+    M00_2 = i_ix * m_x1_2 + i_iy * m_x3_2 + i_ox + i_px * m_x1_2 * m_x5_2 + i_py * m_x3_2 + i_pz * m_x1_2 * m_x7_2
+    M11_2 = i_iz + i_px * m_x7_2 + i_pz * m_x5_2
+    h0_2 = dpsi_2 * (b_x110_2 + b_x111_2 - b_x112_2 - b_x113_2 + b_x145_2) + m_x2_2 * b_x6_2 - 2 * b_x24_2 * (i_ix * b_x19_2 - i_iy * b_x19_2 - m_x2_2 * b_x20_2 + b_x14_2 * b_x19_2 + b_x17_2 * b_x19_2 + b_x21_2 * b_x22_2 - b_x21_2 * b_x23_2)
+    h1_2 = -(dphi_2 * (-b_x110_2 - b_x111_2 + b_x112_2 + b_x113_2 + b_x145_2)) + 2 * dpsi_2 * dtheta_2 * b_x1_1 * m_x4_2 * m_x6_2 + m_x2_2 * b_x146_2 * b_x147_2 * m_x0_2
+    h2_2 = b_x146_2 * b_x156_2 - b_x24_2 * (-dpsi_2 * b_x14_2 - dpsi_2 * b_x17_2 + dpsi_2 * b_x55_2 + dpsi_2 * b_x57_2 + b_x20_2) - b_x6_2
+    r0_2 = t0 - d0 * dphi_2 - h0_2
+    r1_2 = t1 - d1 * dpsi_2 - h1_2
+    r2_2 = t2 - d2 * dtheta_2 - h2_2
+    s_co0_2 = M11_2 * i_py
+    s_co1_2 = -(m_x8_2 * i_py)
+    s_co2_2 = -(M11_2 * m_x9_2)
+    s_det_2 = M00_2 * s_co0_2 + m_x8_2 * s_co1_2 + m_x9_2 * s_co2_2
+    if s_det_2 == 0.0 or not math.isfinite(s_det_2):
+        raise ZeroDivisionError('singular mass matrix')
+    s_x0_2 = (r0_2 * s_co0_2 + m_x8_2 * -(r1_2 * i_py) + m_x9_2 * -(M11_2 * r2_2)) / s_det_2
+    s_x1_2 = (M00_2 * (r1_2 * i_py) + r0_2 * -(m_x8_2 * i_py) + m_x9_2 * (m_x8_2 * r2_2 - r1_2 * m_x9_2)) / s_det_2
+    s_x2_2 = (M00_2 * (M11_2 * r2_2) + m_x8_2 * (r1_2 * m_x9_2 - m_x8_2 * r2_2) + r0_2 * -(M11_2 * m_x9_2)) / s_det_2
+    k2_0 = s_x0_2 + em0
+    k2_1 = s_x1_2 + em1
+    k2_2 = s_x2_2 + em2
+    psi_3 = psi + hh * dpsi_2
+    theta_3 = theta + hh * dtheta_2
+    dphi_3 = dphi + hh * k2_0
+    dpsi_3 = dpsi + hh * k2_1
+    dtheta_3 = dtheta + hh * k2_2
+    m_x0_3 = math.cos(psi_3)
+    m_x1_3 = m_x0_3 ** 2
+    m_x2_3 = math.sin(psi_3)
+    m_x3_3 = m_x2_3 ** 2
+    m_x4_3 = math.cos(theta_3)
+    m_x5_3 = m_x4_3 ** 2
+    m_x6_3 = math.sin(theta_3)
+    m_x7_3 = m_x6_3 ** 2
+    m_x8_3 = -m_x0_3 * m_x4_3 * m_x6_3 * (i_px - i_pz)
+    m_x9_3 = -i_py * m_x2_3
+    b_x4_3 = m_x4_3 * m_x6_3
+    b_x5_3 = b_x1_1 * b_x4_3
+    b_x6_3 = dpsi_3 ** 2 * b_x5_3
+    b_x14_3 = i_px * m_x5_3
+    b_x17_3 = i_pz * m_x7_3
+    b_x19_3 = dpsi_3 * m_x2_3
+    b_x20_3 = dpsi_3 * i_py
+    b_x21_3 = dtheta_3 * m_x0_3
+    b_x22_3 = i_px * b_x4_3
+    b_x23_3 = i_pz * b_x4_3
+    b_x24_3 = dphi_3 * m_x0_3
+    b_x55_3 = i_px * m_x7_3
+    b_x57_3 = i_pz * m_x5_3
+    b_x110_3 = b_x21_3 * b_x55_3
+    b_x111_3 = b_x21_3 * b_x57_3
+    b_x112_3 = b_x14_3 * b_x21_3
+    b_x113_3 = b_x17_3 * b_x21_3
+    b_x145_3 = -(i_py * b_x21_3)
+    b_x146_3 = dphi_3 ** 2
+    b_x147_3 = i_ix - i_iy - i_py + b_x14_3 + b_x17_3
+    b_x156_3 = b_x5_3 * m_x1_3
+    M00_3 = i_ix * m_x1_3 + i_iy * m_x3_3 + i_ox + i_px * m_x1_3 * m_x5_3 + i_py * m_x3_3 + i_pz * m_x1_3 * m_x7_3
+    M11_3 = i_iz + i_px * m_x7_3 + i_pz * m_x5_3
+    h0_3 = dpsi_3 * (b_x110_3 + b_x111_3 - b_x112_3 - b_x113_3 + b_x145_3) + m_x2_3 * b_x6_3 - 2 * b_x24_3 * (i_ix * b_x19_3 - i_iy * b_x19_3 - m_x2_3 * b_x20_3 + b_x14_3 * b_x19_3 + b_x17_3 * b_x19_3 + b_x21_3 * b_x22_3 - b_x21_3 * b_x23_3)
+    h1_3 = -(dphi_3 * (-b_x110_3 - b_x111_3 + b_x112_3 + b_x113_3 + b_x145_3)) + 2 * dpsi_3 * dtheta_3 * b_x1_1 * m_x4_3 * m_x6_3 + m_x2_3 * b_x146_3 * b_x147_3 * m_x0_3
+    h2_3 = b_x146_3 * b_x156_3 - b_x24_3 * (-dpsi_3 * b_x14_3 - dpsi_3 * b_x17_3 + dpsi_3 * b_x55_3 + dpsi_3 * b_x57_3 + b_x20_3) - b_x6_3
+    r0_3 = t0 - d0 * dphi_3 - h0_3
+    r1_3 = t1 - d1 * dpsi_3 - h1_3
+    r2_3 = t2 - d2 * dtheta_3 - h2_3
+    s_co0_3 = M11_3 * i_py
+    s_co1_3 = -(m_x8_3 * i_py)
+    s_co2_3 = -(M11_3 * m_x9_3)
+    s_det_3 = M00_3 * s_co0_3 + m_x8_3 * s_co1_3 + m_x9_3 * s_co2_3
+    if s_det_3 == 0.0 or not math.isfinite(s_det_3):
+        raise ZeroDivisionError('singular mass matrix')
+    s_x0_3 = (r0_3 * s_co0_3 + m_x8_3 * -(r1_3 * i_py) + m_x9_3 * -(M11_3 * r2_3)) / s_det_3
+    s_x1_3 = (M00_3 * (r1_3 * i_py) + r0_3 * -(m_x8_3 * i_py) + m_x9_3 * (m_x8_3 * r2_3 - r1_3 * m_x9_3)) / s_det_3
+    s_x2_3 = (M00_3 * (M11_3 * r2_3) + m_x8_3 * (r1_3 * m_x9_3 - m_x8_3 * r2_3) + r0_3 * -(M11_3 * m_x9_3)) / s_det_3
+    k3_0 = s_x0_3 + em0
+    k3_1 = s_x1_3 + em1
+    k3_2 = s_x2_3 + em2
+    psi_4 = psi + h * dpsi_3
+    theta_4 = theta + h * dtheta_3
+    dphi_4 = dphi + h * k3_0
+    dpsi_4 = dpsi + h * k3_1
+    dtheta_4 = dtheta + h * k3_2
+    m_x0_4 = math.cos(psi_4)
+    m_x1_4 = m_x0_4 ** 2
+    m_x2_4 = math.sin(psi_4)
+    m_x3_4 = m_x2_4 ** 2
+    m_x4_4 = math.cos(theta_4)
+    m_x5_4 = m_x4_4 ** 2
+    m_x6_4 = math.sin(theta_4)
+    m_x7_4 = m_x6_4 ** 2
+    m_x8_4 = -m_x0_4 * m_x4_4 * m_x6_4 * (i_px - i_pz)
+    m_x9_4 = -i_py * m_x2_4
+    b_x4_4 = m_x4_4 * m_x6_4
+    b_x5_4 = b_x1_1 * b_x4_4
+    b_x6_4 = dpsi_4 ** 2 * b_x5_4
+    b_x14_4 = i_px * m_x5_4
+    b_x17_4 = i_pz * m_x7_4
+    b_x19_4 = dpsi_4 * m_x2_4
+    b_x20_4 = dpsi_4 * i_py
+    b_x21_4 = dtheta_4 * m_x0_4
+    b_x22_4 = i_px * b_x4_4
+    b_x23_4 = i_pz * b_x4_4
+    b_x24_4 = dphi_4 * m_x0_4
+    b_x55_4 = i_px * m_x7_4
+    b_x57_4 = i_pz * m_x5_4
+    b_x110_4 = b_x21_4 * b_x55_4
+    b_x111_4 = b_x21_4 * b_x57_4
+    b_x112_4 = b_x14_4 * b_x21_4
+    b_x113_4 = b_x17_4 * b_x21_4
+    b_x145_4 = -(i_py * b_x21_4)
+    b_x146_4 = dphi_4 ** 2
+    b_x147_4 = i_ix - i_iy - i_py + b_x14_4 + b_x17_4
+    b_x156_4 = b_x5_4 * m_x1_4
+    M00_4 = i_ix * m_x1_4 + i_iy * m_x3_4 + i_ox + i_px * m_x1_4 * m_x5_4 + i_py * m_x3_4 + i_pz * m_x1_4 * m_x7_4
+    M11_4 = i_iz + i_px * m_x7_4 + i_pz * m_x5_4
+    h0_4 = dpsi_4 * (b_x110_4 + b_x111_4 - b_x112_4 - b_x113_4 + b_x145_4) + m_x2_4 * b_x6_4 - 2 * b_x24_4 * (i_ix * b_x19_4 - i_iy * b_x19_4 - m_x2_4 * b_x20_4 + b_x14_4 * b_x19_4 + b_x17_4 * b_x19_4 + b_x21_4 * b_x22_4 - b_x21_4 * b_x23_4)
+    h1_4 = -(dphi_4 * (-b_x110_4 - b_x111_4 + b_x112_4 + b_x113_4 + b_x145_4)) + 2 * dpsi_4 * dtheta_4 * b_x1_1 * m_x4_4 * m_x6_4 + m_x2_4 * b_x146_4 * b_x147_4 * m_x0_4
+    h2_4 = b_x146_4 * b_x156_4 - b_x24_4 * (-dpsi_4 * b_x14_4 - dpsi_4 * b_x17_4 + dpsi_4 * b_x55_4 + dpsi_4 * b_x57_4 + b_x20_4) - b_x6_4
+    r0_4 = t0 - d0 * dphi_4 - h0_4
+    r1_4 = t1 - d1 * dpsi_4 - h1_4
+    r2_4 = t2 - d2 * dtheta_4 - h2_4
+    s_co0_4 = M11_4 * i_py
+    s_co1_4 = -(m_x8_4 * i_py)
+    s_co2_4 = -(M11_4 * m_x9_4)
+    s_det_4 = M00_4 * s_co0_4 + m_x8_4 * s_co1_4 + m_x9_4 * s_co2_4
+    if s_det_4 == 0.0 or not math.isfinite(s_det_4):
+        raise ZeroDivisionError('singular mass matrix')
+    s_x0_4 = (r0_4 * s_co0_4 + m_x8_4 * -(r1_4 * i_py) + m_x9_4 * -(M11_4 * r2_4)) / s_det_4
+    s_x1_4 = (M00_4 * (r1_4 * i_py) + r0_4 * -(m_x8_4 * i_py) + m_x9_4 * (m_x8_4 * r2_4 - r1_4 * m_x9_4)) / s_det_4
+    s_x2_4 = (M00_4 * (M11_4 * r2_4) + m_x8_4 * (r1_4 * m_x9_4 - m_x8_4 * r2_4) + r0_4 * -(M11_4 * m_x9_4)) / s_det_4
+    k4_0 = s_x0_4 + eb0
+    k4_1 = s_x1_4 + eb1
+    k4_2 = s_x2_4 + eb2
+    return ((phi + h6 * (dphi + 2.0 * dphi_2 + 2.0 * dphi_3 + dphi_4), psi + h6 * (dpsi + 2.0 * dpsi_2 + 2.0 * dpsi_3 + dpsi_4), theta + h6 * (dtheta + 2.0 * dtheta_2 + 2.0 * dtheta_3 + dtheta_4)), (dphi + h6 * (k1_0 + 2.0 * k2_0 + 2.0 * k3_0 + k4_0), dpsi + h6 * (k1_1 + 2.0 * k2_1 + 2.0 * k3_1 + k4_1), dtheta + h6 * (k1_2 + 2.0 * k2_2 + 2.0 * k3_2 + k4_2)))

@@ -175,7 +175,7 @@ class Dynamics:
     (see the module docstring).  `exo` is an :class:`Exogenous` or anything with its
     interface (e.g. :class:`plant_emulator.plant.exogenous.ReplayedExogenous`)."""
 
-    __slots__ = ("params", "exo", "_env", "_accel")
+    __slots__ = ("params", "exo", "_env", "_accel", "_step_still", "_integrate")
 
     def __init__(self, params: GimbalParams, exo: Exogenous) -> None:
         self.params = params
@@ -184,11 +184,32 @@ class Dynamics:
         if isinstance(exo, Exogenous) and exo.still_vehicle and not torque_mode:
             self._env: Callable[[float], object] = exo.disturbance_rad_s2
             self._accel = _still_acceleration(params)
+            self._step_still = functools.partial(
+                still.rk4_still, params.inertia, *params.friction_nms_rad
+            )
+            self._integrate = self._rk4_still
         else:
             dist = exo.disturbance_nm if torque_mode else exo.disturbance_rad_s2
             rate, accel = exo.vehicle_rate_rad_s, exo.vehicle_accel_rad_s2
             self._env = lambda t: (rate(t), accel(t), dist(t))
             self._accel = _general_acceleration(params, torque_mode)
+            self._integrate = self._rk4
+
+    def _rk4_still(
+        self, y: tuple[Vec3, Vec3], t: float, torque: Vec3, h: float, substeps: int, env0
+    ) -> tuple[tuple[Vec3, Vec3], object]:
+        """:meth:`_rk4` on a still case: each step one call of the generated rk4_still
+        (accel_still inlined in the four stages: the same operations, the same floats)."""
+        step, env = self._step_still, self._env
+        q, qd = y
+        e0 = env(t) if env0 is None else env0
+        for _ in range(substeps):
+            e_mid = env(t + 0.5 * h)
+            e_end = env(t + h)
+            q, qd = step(q, qd, torque, e0, e_mid, e_end, h)
+            t += h
+            e0 = e_end
+        return (q, qd), e0
 
     def _rk4(
         self, y: tuple[Vec3, Vec3], t: float, torque: Vec3, h: float, substeps: int, env0
@@ -235,7 +256,7 @@ class Dynamics:
         self, state: PlantState, t_s: float, torque_nm: Vec3, period_s: float, substeps: int
     ) -> PlantState:
         """Advance by `period_s` with the torque held, `substeps` RK4 steps (rk4_step)."""
-        (q, qd), _ = self._rk4(
+        (q, qd), _ = self._integrate(
             (state.angle_rad, state.rate_rad_s), t_s, torque_nm, period_s / substeps, substeps,
             None,
         )
@@ -257,9 +278,9 @@ class Dynamics:
         y = (state.angle_rad, state.rate_rad_s)
         env = None
         if delay_s > 0.0:
-            y, env = self._rk4(y, t_s, held_nm, delay_s, 1, None)
+            y, env = self._integrate(y, t_s, held_nm, delay_s, 1, None)
         rest = period_s - delay_s
-        (q, qd), _ = self._rk4(y, t_s + delay_s, torque_nm, rest / substeps, substeps, env)
+        (q, qd), _ = self._integrate(y, t_s + delay_s, torque_nm, rest / substeps, substeps, env)
         return PlantState(angle_rad=q, rate_rad_s=qd)
 
 

@@ -1,0 +1,60 @@
+"""The plant's hot path (the generated fused RK4 step, the emulator's short cuts) computes
+what the plain code computes, bit for bit."""
+
+from __future__ import annotations
+
+import inspect
+import random
+import struct
+
+from plant_emulator.plant import _still_generated as still
+
+
+def _bits(values) -> bytes:
+    return struct.pack(f"{len(values)}d", *values)
+
+
+def _rk4_of_accel_still(plant, q, qd, torque, e0, e_mid, e_end, h):
+    """One RK4 step as Dynamics._rk4 takes it, with accel_still for each stage."""
+    inertia, (d0, d1, d2) = plant.inertia, plant.friction_nms_rad
+
+    def accel(q, qd, a):
+        return still.accel_still(q, qd, torque, a, inertia, d0, d1, d2)
+
+    hh, h6 = 0.5 * h, h / 6.0
+    a1 = accel(q, qd, e0)
+    q2 = tuple(q[i] + hh * qd[i] for i in range(3))
+    qd2 = tuple(qd[i] + hh * a1[i] for i in range(3))
+    a2 = accel(q2, qd2, e_mid)
+    q3 = tuple(q[i] + hh * qd2[i] for i in range(3))
+    qd3 = tuple(qd[i] + hh * a2[i] for i in range(3))
+    a3 = accel(q3, qd3, e_mid)
+    q4 = tuple(q[i] + h * qd3[i] for i in range(3))
+    qd4 = tuple(qd[i] + h * a3[i] for i in range(3))
+    a4 = accel(q4, qd4, e_end)
+    return (
+        tuple(q[i] + h6 * (qd[i] + 2.0 * qd2[i] + 2.0 * qd3[i] + qd4[i]) for i in range(3)),
+        tuple(qd[i] + h6 * (a1[i] + 2.0 * a2[i] + 2.0 * a3[i] + a4[i]) for i in range(3)),
+    )
+
+
+def test_fused_rk4_step_is_four_accel_still_stages_bit_for_bit(paper):
+    plant = paper.plant
+    rng = random.Random(11)
+    for _ in range(3000):
+        q = tuple(rng.uniform(-3.2, 3.2) for _ in range(3))
+        qd = tuple(rng.uniform(-20.0, 20.0) for _ in range(3))
+        torque = tuple(rng.uniform(-60000.0, 60000.0) for _ in range(3))
+        env = [tuple(rng.uniform(-3.0, 3.0) for _ in range(3)) for _ in range(3)]
+        h = rng.choice((0.0002, 0.0008, 0.001, 0.0005 / 3))
+        got = still.rk4_still(plant.inertia, *plant.friction_nms_rad, q, qd, torque, *env, h)
+        want = _rk4_of_accel_still(plant, q, qd, torque, *env, h)
+        assert _bits(got[0] + got[1]) == _bits(want[0] + want[1])
+
+
+def test_fused_rk4_step_takes_the_plant_once():
+    """The inertia is unpacked once, not per stage; every stage keeps its own sin/cos."""
+    src = inspect.getsource(still.rk4_still)
+    assert src.count("= inertia") == 1
+    assert src.count("math.cos(psi") == 4 and src.count("math.sin(theta") == 4
+    assert "(q, qd, torque" not in src  # no calls of accel_still left
