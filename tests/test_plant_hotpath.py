@@ -4,6 +4,7 @@ what the plain code computes, bit for bit."""
 from __future__ import annotations
 
 import inspect
+import math
 import random
 import struct
 
@@ -58,3 +59,53 @@ def test_fused_rk4_step_takes_the_plant_once():
     assert src.count("= inertia") == 1
     assert src.count("math.cos(psi") == 4 and src.count("math.sin(theta") == 4
     assert "(q, qd, torque" not in src  # no calls of accel_still left
+
+
+# ------------------------------------------------------------------ the emulator's short cuts
+def _emulator(paper, **config):
+    from plant_emulator.bench.inproc_bus import InProcessBus
+    from plant_emulator.plant.emulator import EmulatorConfig, EmulatorNode
+
+    bus = InProcessBus(channel=f"hotpath-{id(config)}")
+    return bus, EmulatorNode(bus, paper, EmulatorConfig(**config))
+
+
+def test_limited_is_min_max_for_every_float(paper):
+    """The unrolled clamp gives min(max(v, -limit), limit) itself: NaN, signed zeros, inf."""
+    from controller.enums import DriveState
+
+    bus, emu = _emulator(paper, torque_limit_nm=(5.0, 7.0, 9.0))
+    try:
+        values = (0.0, -0.0, 4.9, 5.0, 5.1, -7.5, 9.0, math.inf, -math.inf, math.nan, 1e308)
+        for v in values:
+            for w in values:
+                target = (v, w, -v)
+                want = tuple(min(max(x, -lim), lim) for x, lim in zip(target, (5.0, 7.0, 9.0)))
+                assert _bits(emu._limited(target)) == _bits(want)
+        emu.drives[list(emu.drives)[1]].state = DriveState.DISABLED
+        assert emu._limited((1.0, 2.0, 3.0)) == (1.0, 0.0, 3.0)
+    finally:
+        bus.shutdown()
+
+
+def test_split_period_is_the_two_steps_also_when_the_plant_diverges(paper):
+    """_integrate_period's one split call against the two emulator steps it replaces, on a
+    normal period and on one whose torque overflows the plant (NaN, counted once)."""
+    from plant_emulator.plant.dynamics import PlantState
+
+    bus, emu = _emulator(paper)
+    try:
+        emu.applied_nm = (100.0, -50.0, 25.0)
+        for torque, state in (((300.0, 200.0, -100.0), emu.state),
+                              ((1e308, 1e308, 1e308), PlantState((0.1, 0.2, 0.3), (1e300,) * 3))):
+            emu.state = state
+            got = emu._integrate_period(7, torque)
+            diverged = emu.stats.plant_diverged
+            period, delay = emu.config.period_s, emu.config.actuation_delay_s
+            mid = emu._rk4(state, 7 * period, emu.applied_nm, delay, 1)
+            want = emu._rk4(mid, 7 * period + delay, torque, period - delay, 1)
+            assert _bits(got.angle_rad + got.rate_rad_s) == _bits(want.angle_rad + want.rate_rad_s)
+            assert emu.stats.plant_diverged == 2 * diverged  # as many as the two steps count
+        assert diverged == 1 and math.isnan(got.angle_rad[0])
+    finally:
+        bus.shutdown()

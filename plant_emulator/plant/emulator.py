@@ -79,6 +79,9 @@ from plant_emulator.plant.dynamics import Exogenous, PlantState, dynamics_for, r
 # frames): dropped on receive before decoding, like a CAN controller's acceptance filter.
 OWN_IDS = frame_ids_sent_by("DRV_PHI", "DRV_PSI", "DRV_THETA", "IMU", "EMU")
 DEFAULT_TIMEOUT_PERIODS = 5
+AXES = tuple(Axis)  # iterating the enum itself builds a generator each time
+_NO_AXES: frozenset[Axis] = frozenset()
+_ENABLED = DriveState.ENABLED
 
 
 def check_timeout(name: str, value_s: float) -> float:
@@ -196,13 +199,15 @@ class EmulatorNode:
         # exogenous inputs: the scenario's sinusoids, or anything with the same interface
         # (e.g. vehicle motion and disturbances replayed from a field recording)
         self.exo = exo if exo is not None else Exogenous(scenario.disturbance, scenario.vehicle)
-        dynamics_for(self.plant, self.exo)  # specialized now, not in a real-time first period
+        # specialized now, not in a real-time first period
+        self._dynamics = dynamics_for(self.plant, self.exo)
         self.state = PlantState(scenario.initial_angle_rad, scenario.initial_rate_rad_s)
         self.encoder = Encoder()
         self.decoder = Decoder()
         self.stats = EmulatorStats()
-        self.drives = {a: Drive() for a in Axis}
-        self.encoder_ok = {a: True for a in Axis}
+        self.drives = {a: Drive() for a in AXES}
+        self._drive_list = tuple(self.drives.items())  # (axis, drive) in axis order
+        self.encoder_ok = {a: True for a in AXES}
         self.applied_nm: Vec3 = ZERO3  # torque acting now
         self.pending: TorqueCommand | None = None  # valid command for the current cycle
         self._virtual_s = 0.0  # lockstep: t_k of the last SYNC, or later (advance_time)
@@ -300,7 +305,7 @@ class EmulatorNode:
         reported (like a CANopen EMCY); True if any was sent."""
         sent = False
         t = (self.cycle or 0) * self.config.period_s
-        for axis in Axis:
+        for axis in AXES:
             d = self.drives[axis]
             if self._reported.get(axis) != (d.state, d.faults):
                 self._reported[axis] = (d.state, d.faults)
@@ -485,27 +490,30 @@ class EmulatorNode:
                 self.stats.watchdog_trips += 1
 
     def _check_command(self, torque_nm: Vec3) -> None:
-        for axis, value in zip(Axis, torque_nm, strict=True):
+        for axis, value in zip(AXES, torque_nm, strict=True):
             if over_torque(value, self.config.torque_limit_nm[axis]):
                 self.drives[axis].latch(DriveFault.OVER_TORQUE)
 
     def _sample_drives(self, t_s: float) -> None:
         """The drives' checks at the sample instant: enable inputs and encoders (the node
         faults of the plan at t_s), finite readings (ENCODER), over-speed."""
-        for index, f in self._node_faults:
-            if f.active(t_s):
-                self._node_samples[index] += 1
-        disabled = self.faults.node_faults_at(t_s, "drive_disable")
-        failed = self.faults.node_faults_at(t_s, "encoder_fail")
-        for axis in Axis:
-            d = self.drives[axis]
+        disabled = failed = _NO_AXES
+        if self._node_faults:
+            for index, f in self._node_faults:
+                if f.active(t_s):
+                    self._node_samples[index] += 1
+            disabled = self.faults.node_faults_at(t_s, "drive_disable")
+            failed = self.faults.node_faults_at(t_s, "encoder_fail")
+        angles, rates = self.state.angle_rad, self.state.rate_rad_s
+        max_rate, encoder_ok, isfinite = self.config.max_rate_rad_s, self.encoder_ok, math.isfinite
+        for axis, d in self._drive_list:
             d.set_enable_input(axis not in disabled)
-            angle, rate = self.state.angle_rad[axis], self.state.rate_rad_s[axis]
-            ok = axis not in failed and math.isfinite(angle) and math.isfinite(rate)
-            self.encoder_ok[axis] = ok
+            angle, rate = angles[axis], rates[axis]
+            ok = axis not in failed and isfinite(angle) and isfinite(rate)
+            encoder_ok[axis] = ok
             if not ok:
                 d.latch(DriveFault.ENCODER)
-            elif over_speed(rate, self.config.max_rate_rad_s):
+            elif over_speed(rate, max_rate):
                 d.latch(DriveFault.OVER_SPEED)
 
     # ------------------------------------------------------------------ physics
@@ -525,14 +533,14 @@ class EmulatorNode:
     def _limited(self, target: Vec3) -> Vec3:
         """`target` as the drives apply it: clamped to the torque limit, 0 unless ENABLED
         (pure: reads the drive states, changes nothing)."""
-        out = []
-        for axis, value in zip(Axis, target, strict=True):
-            limit = self.config.torque_limit_nm[axis]
-            if not self.drives[axis].applies_torque:
-                out.append(0.0)
-            else:
-                out.append(min(max(value, -limit), limit))
-        return (out[0], out[1], out[2])
+        (_, d0), (_, d1), (_, d2) = self._drive_list
+        l0, l1, l2 = self.config.torque_limit_nm
+        t0, t1, t2 = target
+        return (
+            _clamp(t0, l0) if d0.state is _ENABLED else 0.0,
+            _clamp(t1, l1) if d1.state is _ENABLED else 0.0,
+            _clamp(t2, l2) if d2.state is _ENABLED else 0.0,
+        )
 
     def _rk4(
         self, state: PlantState, t_s: float, torque_nm: Vec3, dt_s: float, substeps: int
@@ -540,7 +548,7 @@ class EmulatorNode:
         """rk4_step, except that a simulation that has diverged (overflow, a singular
         mass matrix) stays diverged, non-finite: its encoders then read invalid (ENCODER)
         and the emulator goes on answering instead of dying."""
-        if not all(map(math.isfinite, state.angle_rad + state.rate_rad_s)):
+        if not _finite(state):
             return state
         try:
             return rk4_step(self.plant, self.exo, state, t_s, torque_nm, dt_s, substeps)
@@ -550,10 +558,27 @@ class EmulatorNode:
 
     def _integrate_period(self, k_prev: int, new_torque: Vec3) -> PlantState:
         """The state at t_{k_prev+1}: the applied torque until t_{k_prev} + delay, then
-        new_torque (pure: reads self.state, self.applied_nm, changes nothing)."""
+        new_torque (pure: reads self.state, self.applied_nm, changes nothing).
+
+        One call of the plant's split step (the same floats as the two steps below); a
+        period that does not end finite is integrated again by them, so that a diverging
+        plant reads as it always did (see _rk4)."""
         period, delay = self.config.period_s, self.config.actuation_delay_s
         t = k_prev * period
         state = self.state
+        dyn = self._dynamics
+        if dyn.params is not self.plant or dyn.exo is not self.exo:
+            dyn = self._dynamics = dynamics_for(self.plant, self.exo)
+        if _finite(state):
+            try:
+                out = dyn.step_split(
+                    state, t, self.applied_nm, delay, new_torque, period, self.config.substeps
+                )
+            except (ArithmeticError, ValueError):
+                pass
+            else:
+                if _finite(out):
+                    return out
         if delay > 0.0:
             state = self._rk4(state, t, self.applied_nm, delay, 1)
         return self._rk4(state, t + delay, new_torque, period - delay, self.config.substeps)
@@ -586,6 +611,8 @@ class EmulatorNode:
             )
 
     def _answer(self, k: int) -> None:
+        """The frames of cycle k at t_k: IDENTITY, DRIVE_STATUS, IMU and truth at their
+        rates (status also on a change), the three AXIS_FB last."""
         t = k * self.config.period_s
         cfg = self.config
         self._sample_drives(self.now_s())
@@ -594,14 +621,15 @@ class EmulatorNode:
             # after a controller announced itself (its IDENTITY at start)
             self._identified = True
             self._identity_cycle = k
-            for axis in Axis:
+            for axis in AXES:
                 node = codec.DRIVE_NODES[axis]
                 self._send(Identity(node, codec.protocol_version(), codec.wire_hash()), t)
-        for axis in Axis:
-            d = self.drives[axis]
+        periodic = k % self.status_every == 0
+        reported = self._reported
+        for axis, d in self._drive_list:
             # periodic, and at once on a change of state or faults (like a CANopen EMCY)
-            if k % self.status_every == 0 or self._reported.get(axis) != (d.state, d.faults):
-                self._reported[axis] = (d.state, d.faults)
+            if periodic or reported.get(axis) != (d.state, d.faults):
+                reported[axis] = (d.state, d.faults)
                 self._send(self._status(axis), t)
         if k % self.imu_every == 0:
             p, q, r = self.exo.vehicle_rate_rad_s(t)
@@ -614,22 +642,23 @@ class EmulatorNode:
             if cfg.rate_noise_rad_s > 0
             else (0.0, 0.0, 0.0)
         )
-        for axis in Axis:
-            self._send(self._feedback(axis, k, float(noise[axis])), t)
+        cycle = self.decoder.cycle  # the SYNC answered (free running: the last seen)
+        for axis, d in self._drive_list:
+            self._send(self._feedback(axis, d, cycle, float(noise[axis])), t)
 
-    def _feedback(self, axis: Axis, k: int, noise_rad_s: float) -> AxisFeedback:
-        """AXIS_FB of one axis at t_k: the encoder angle wrapped to [-pi, pi), the rate;
-        zeros with EncoderValid 0 when the encoder has failed."""
-        d = self.drives[axis]
+    def _feedback(self, axis: Axis, d: Drive, cycle: int, noise_rad_s: float) -> AxisFeedback:
+        """AXIS_FB of one axis (drive d) answering `cycle`: the encoder angle wrapped to
+        [-pi, pi), the rate; zeros with EncoderValid 0 when the encoder has failed."""
         ok = self.encoder_ok[axis]
+        state = d.state
         return AxisFeedback(
             axis=axis,
             angle_rad=wrap_angle_rad(self.state.angle_rad[axis]) if ok else 0.0,
             rate_rad_s=self.state.rate_rad_s[axis] + noise_rad_s if ok else 0.0,
-            cycle=self.decoder.cycle,  # the SYNC answered (free running: the last seen)
+            cycle=cycle,
             encoder_valid=ok,
-            drive_enabled=d.applies_torque,
-            drive_fault=d.state is DriveState.FAULT,
+            drive_enabled=state is _ENABLED,  # d.applies_torque
+            drive_fault=state is DriveState.FAULT,
         )
 
     # ------------------------------------------------------------------ own process
@@ -689,7 +718,7 @@ class EmulatorNode:
             if not drive.faults & DriveFault.WATCHDOG:
                 drive.latch(DriveFault.WATCHDOG)
                 self.stats.watchdog_trips += 1
-        for axis in Axis:
+        for axis in AXES:
             d = self.drives[axis]
             self._reported[axis] = (d.state, d.faults)
             self._send(self._status(axis), t)
@@ -751,6 +780,22 @@ class EmulatorNode:
             self.state, self.cycle * dt_s, new_torque, dt_s, self.config.substeps
         )
         self.applied_nm = new_torque
+
+
+def _finite(state: PlantState) -> bool:
+    """Every angle and rate of `state` is finite."""
+    isfinite = math.isfinite
+    a, r = state.angle_rad, state.rate_rad_s
+    return (isfinite(a[0]) and isfinite(a[1]) and isfinite(a[2])
+            and isfinite(r[0]) and isfinite(r[1]) and isfinite(r[2]))
+
+
+def _clamp(value: float, limit: float) -> float:
+    """min(max(value, -limit), limit), spelt out: the same float (NaN and signed zeros
+    too: max/min keep their first argument unless the other compares greater/less)."""
+    low = -limit
+    value = low if low > value else value
+    return limit if limit < value else value
 
 
 def _sleep_until(clock, deadline_s: float, should_stop: Callable[[], bool] | None) -> bool:
