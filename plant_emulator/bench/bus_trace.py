@@ -18,6 +18,7 @@ import numpy as np
 
 from controller.codec import (
     AxisFeedback,
+    Decoded,
     Decoder,
     Rejection,
     Sample,
@@ -36,26 +37,40 @@ class SampleTap:
     """Stands in for a node's :class:`~controller.codec.Decoder` and hands every sample it
     accepts to ``sink`` (e.g. :meth:`TraceBuilder.add`, shared by the nodes of one run, so
     it sees the samples in decode order); anything else (counters, rejection counts,
-    resets) is the wrapped decoder's."""
+    resets) is the wrapped decoder's.
+
+    On the hot path of a lockstep run (every frame of both nodes): the decoder's method is
+    bound once, and ``cycle`` (read and set every cycle) is a property, not a failed
+    attribute lookup.  Other attributes are read through (``__getattr__``); ``cycle`` is
+    the only one that can be set.
+    """
+
+    __slots__ = ("_decoder", "_decode", "_sink")
 
     def __init__(self, decoder: Decoder, sink: Callable[[Sample], None]) -> None:
         self._decoder = decoder
+        self._decode = decoder.decode
         self._sink = sink
 
-    def decode(self, msg: can.Message, *args: Any, **kwargs: Any):
-        result = self._decoder.decode(msg, *args, **kwargs)
+    def decode(self, msg: can.Message) -> Decoded | Rejection:
+        result = self._decode(msg)
         if not isinstance(result, Rejection):
             self._sink(result.sample)
         return result
 
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self._decoder, name)
+    @property
+    def cycle(self) -> int:
+        """The wrapped decoder's cycle k (the controller sets it every cycle)."""
+        return self._decoder.cycle
 
-    def __setattr__(self, name: str, value: Any) -> None:
-        if name.startswith("_"):
-            object.__setattr__(self, name, value)
-        else:  # e.g. the controller setting its decoder's cycle
-            setattr(self._decoder, name, value)
+    @cycle.setter
+    def cycle(self, k: int) -> None:
+        self._decoder.cycle = k
+
+    def __getattr__(self, name: str) -> Any:
+        if name in SampleTap.__slots__:  # not set yet (a copy being built): no recursion
+            raise AttributeError(name)
+        return getattr(self._decoder, name)
 
 
 class TraceBuilder:
