@@ -109,3 +109,37 @@ def test_split_period_is_the_two_steps_also_when_the_plant_diverges(paper):
         assert diverged == 1 and math.isnan(got.angle_rad[0])
     finally:
         bus.shutdown()
+
+
+# ------------------------------------------------------------------ the in-process bus
+def _frame(arbitration_id: int):
+    import can
+
+    return can.Message(arbitration_id=arbitration_id, is_extended_id=False, data=b"\x01")
+
+
+def test_filters_apply_on_arrival_and_a_change_refilters_the_queue():
+    """Filtering on arrival reads as filtering at recv: frames passed over never queue,
+    and set_filters drops what queued up that the new filters reject."""
+    from plant_emulator.bench.harness import RECEIVE_NOTHING
+    from plant_emulator.bench.inproc_bus import InProcessBus
+
+    tx = InProcessBus("hotpath-filters")
+    rx = InProcessBus("hotpath-filters")
+    deaf = InProcessBus("hotpath-filters", can_filters=RECEIVE_NOTHING)
+    try:
+        for i in (0x100, 0x101, 0x102, 0x101):
+            tx.send(_frame(i))
+        assert deaf.pending == 0 and rx.pending == 4
+        rx.set_filters([{"can_id": 0x101, "can_mask": 0x7FF}])
+        assert rx.pending == 2
+        tx.send(_frame(0x102))
+        tx.send(_frame(0x101))
+        assert [rx.recv(timeout=0.0).arbitration_id for _ in range(3)] == [0x101] * 3
+        assert rx.recv(timeout=0.0) is None
+        rx.set_filters(None)
+        tx.send(_frame(0x100))
+        assert rx.recv(timeout=0.0).arbitration_id == 0x100
+    finally:
+        for bus in (tx, rx, deaf):
+            bus.shutdown()

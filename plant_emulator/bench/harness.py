@@ -50,6 +50,10 @@ _channel_ids = itertools.count()
 REALTIME_SPIN_S = 0.0006
 DEFAULT_INTERFACE = "inproc"
 """The python-can interface of run_hil's bus ("virtual" works the same, slower)."""
+RECEIVE_NOTHING = [{"can_id": 0, "can_mask": 0x1FFFFFFF, "extended": True}]
+"""An acceptance filter that passes no frame of the run (only the extended ID 0, and the
+gimbal's frames are all standard): the bench operator's console reads nothing, so on an
+``inproc`` bus no frame is even queued for it."""
 
 
 class MemoryRecorder(can.Listener):
@@ -81,6 +85,8 @@ class MemoryRecorder(can.Listener):
         if self.writer is not None:
             self.writer(msg)
 
+    __call__ = on_message_received  # the nodes call their recorder per frame: one call
+
     def stop(self) -> None:
         if self.writer is not None:
             self.writer.stop()
@@ -105,13 +111,15 @@ class RunResult:
     margins: dict[str, float] = field(default_factory=dict)
 
 
-def _open_bus(interface: str, channel: str) -> can.BusABC:
+def _open_bus(interface: str, channel: str, can_filters=None) -> can.BusABC:
     """One node's bus on `channel`.  "inproc" without its python-can entry point (an
     editable install made before pyproject.toml declared it: `make venv` reinstalls) is
     the same class, opened directly."""
     if interface == "inproc" and interface not in can.VALID_INTERFACES:
-        return InProcessBus(channel=channel)
-    return can.Bus(interface=interface, channel=channel, preserve_timestamps=True)
+        return InProcessBus(channel=channel, can_filters=can_filters)
+    return can.Bus(
+        interface=interface, channel=channel, preserve_timestamps=True, can_filters=can_filters
+    )
 
 
 def run_hil(
@@ -149,7 +157,7 @@ def run_hil(
     recorder = MemoryRecorder(writer)
     ctrl_bus = _open_bus(interface, channel)
     emu_bus = _open_bus(interface, channel)
-    op_bus = _open_bus(interface, channel)
+    op_bus = _open_bus(interface, channel, RECEIVE_NOTHING)
     faults = faults or FaultPlan()
     clock = RealtimeClock(spin_s=REALTIME_SPIN_S) if realtime else LockstepClock()
     emu = EmulatorNode(

@@ -18,7 +18,11 @@ out:
 * ``recv(timeout=0)`` is a deque pop; a blocking ``recv`` (another thread sending) waits
   on a condition, notified only when someone waits.
 
-Receive filters (``can_filters``, ``set_filters``) are honoured as by every python-can bus.
+Receive filters (``can_filters``, ``set_filters``) are honoured as by every python-can bus,
+and applied on arrival, like a CAN controller's acceptance filter: a frame the filters pass
+over never enters the queue (so a bus that only sends, with a filter that passes nothing,
+costs nothing per frame), and ``set_filters`` drops what queued up that the new filters
+reject, so a reader sees what filtering at ``recv`` would give it.
 Order is global per channel: frames arrive in the order they were sent.
 """
 
@@ -72,11 +76,14 @@ class InProcessBus(can.BusABC):
 
     # ---------------------------------------------------------------- sending
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        """Queue `msg` (the object itself) for every other open bus of the channel."""
+        """Queue `msg` (the object itself) for every other open bus of the channel whose
+        filters pass it."""
         if not self._open:
             raise CanOperationError("Cannot operate on a closed bus")
         for bus in self._peers:
             if bus is self and not self.receive_own_messages:
+                continue
+            if bus._filters is not None and not bus._matches_filters(msg):
                 continue
             bus._queue.append(msg)
             if bus._waiters:
@@ -85,18 +92,13 @@ class InProcessBus(can.BusABC):
 
     # ---------------------------------------------------------------- receiving
     def recv(self, timeout: float | None = None) -> can.Message | None:
-        """The next frame (filters applied), or None after `timeout` s (None: wait).
+        """The next frame (filtered on arrival), or None after `timeout` s (None: wait).
         Frames already queued are read without a clock or a lock (the lockstep path)."""
         if not self._open:
             raise CanOperationError("Cannot operate on a closed bus")
-        queue, filters = self._queue, self._filters
-        while True:
-            try:
-                msg = queue.popleft()
-            except IndexError:
-                break
-            if filters is None or self._matches_filters(msg):
-                return msg
+        queue = self._queue
+        if queue:
+            return queue.popleft()
         if timeout is not None and timeout <= 0.0:
             return None
         return super().recv(timeout)
@@ -106,7 +108,7 @@ class InProcessBus(can.BusABC):
             raise CanOperationError("Cannot operate on a closed bus")
         queue = self._queue
         try:
-            return queue.popleft(), False
+            return queue.popleft(), True  # filtered on arrival
         except IndexError:
             pass
         if timeout is not None and timeout <= 0.0:
@@ -124,7 +126,18 @@ class InProcessBus(can.BusABC):
                 self._waiters -= 1
         if not self._open:
             raise CanOperationError("Cannot operate on a closed bus")
-        return queue.popleft(), False
+        return queue.popleft(), True
+
+    def _apply_filters(self, filters: can.typechecking.CanFilters | None) -> None:
+        """New filters (set_filters): frames queued that they reject are dropped, as
+        filtering at recv would have passed over them."""
+        queue: deque[can.Message] | None = getattr(self, "_queue", None)
+        if queue is None or filters is None:  # constructing, or everything passes now
+            return
+        for _ in range(len(queue)):  # in place: a frame another thread sends meanwhile stays
+            msg = queue.popleft()
+            if self._matches_filters(msg):
+                queue.append(msg)
 
     # ---------------------------------------------------------------- lifecycle
     def shutdown(self) -> None:
