@@ -143,3 +143,27 @@ def test_filters_apply_on_arrival_and_a_change_refilters_the_queue():
     finally:
         for bus in (tx, rx, deaf):
             bus.shutdown()
+
+
+def test_common_subexpressions_takes_each_operation_once_and_keeps_the_floats():
+    from plant_emulator.plant.zero_fold import common_subexpressions
+
+    src = ("def f(a, b, c):\n"
+           "    x = a * b + c\n"
+           "    y = (a * b + c) * math.sin(a - b)\n"
+           "    if y == 0.0 or not math.isfinite(a * c):\n"
+           "        raise ZeroDivisionError('guard')\n"
+           "    return (math.sin(a - b) + a * c, -(a * c))\n")
+    out = common_subexpressions(src)
+    assert out.count("a * b") == 1 and out.count("math.sin(a - b)") == 1
+    assert "y = x * " in out  # the whole value of an assignment: its own name
+    assert out.count("a * c") == 2  # the one in the guard's condition may not run: kept
+    env: dict = {"math": math}
+    exec(src, env)
+    f = env["f"]
+    exec(out, env)
+    g = env["f"]
+    rng = random.Random(3)
+    for _ in range(2000):
+        a, b, c = (rng.uniform(-1e3, 1e3) for _ in range(3))
+        assert _bits(f(a, b, c)) == _bits(g(a, b, c))

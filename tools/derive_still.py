@@ -34,7 +34,11 @@ from pathlib import Path
 
 from controller import _model_generated as gen
 from controller.model import solve3
-from plant_emulator.plant.zero_fold import specialize_source, specialize_text
+from plant_emulator.plant.zero_fold import (
+    common_subexpressions,
+    specialize_source,
+    specialize_text,
+)
 
 OUT = Path(__file__).resolve().parents[1] / "plant_emulator" / "plant" / "_still_generated.py"
 
@@ -189,7 +193,7 @@ def rk4_source() -> str:
     body.append(f"return (({q_new}), ({qd_new}))")
     text = ("def rk4(inertia, d0, d1, d2, q, qd, torque, e_start, e_mid, e_end, h):\n"
             + "".join(textwrap.indent(st, "    ") + "\n" for st in body))
-    folded = specialize_text(text, (), "rk4_still")
+    folded = common_subexpressions(specialize_text(text, (), "rk4_still"))
     return folded.replace('"""rk4 specialized for  = 0 (zero_fold)."""', RK4_DOC, 1)
 
 

@@ -126,9 +126,11 @@ def rk4_still(inertia, d0, d1, d2, q, qd, torque, e_start, e_mid, e_end, h):
     m_x5_1 = m_x4_1 ** 2
     m_x6_1 = math.sin(theta)
     m_x7_1 = m_x6_1 ** 2
-    m_x8_1 = -m_x0_1 * m_x4_1 * m_x6_1 * (i_px - i_pz)
-    m_x9_1 = -i_py * m_x2_1
-    b_x1_1 = i_px - i_pz
+    c2 = i_px - i_pz
+    m_x8_1 = -m_x0_1 * m_x4_1 * m_x6_1 * c2
+    c19 = -i_py
+    m_x9_1 = c19 * m_x2_1
+    b_x1_1 = c2
     b_x4_1 = m_x4_1 * m_x6_1
     b_x5_1 = b_x1_1 * b_x4_1
     b_x6_1 = dpsi ** 2 * b_x5_1
@@ -148,10 +150,11 @@ def rk4_still(inertia, d0, d1, d2, q, qd, torque, e_start, e_mid, e_end, h):
     b_x113_1 = b_x17_1 * b_x21_1
     b_x145_1 = -(i_py * b_x21_1)
     b_x146_1 = dphi ** 2
-    b_x147_1 = i_ix - i_iy - i_py + b_x14_1 + b_x17_1
+    c1 = i_ix - i_iy - i_py
+    b_x147_1 = c1 + b_x14_1 + b_x17_1
     b_x156_1 = b_x5_1 * m_x1_1
     M00_1 = i_ix * m_x1_1 + i_iy * m_x3_1 + i_ox + i_px * m_x1_1 * m_x5_1 + i_py * m_x3_1 + i_pz * m_x1_1 * m_x7_1
-    M11_1 = i_iz + i_px * m_x7_1 + i_pz * m_x5_1
+    M11_1 = i_iz + b_x55_1 + b_x57_1
     h0_1 = dpsi * (b_x110_1 + b_x111_1 - b_x112_1 - b_x113_1 + b_x145_1) + m_x2_1 * b_x6_1 - 2 * b_x24_1 * (i_ix * b_x19_1 - i_iy * b_x19_1 - m_x2_1 * b_x20_1 + b_x14_1 * b_x19_1 + b_x17_1 * b_x19_1 + b_x21_1 * b_x22_1 - b_x21_1 * b_x23_1)
     h1_1 = -(dphi * (-b_x110_1 - b_x111_1 + b_x112_1 + b_x113_1 + b_x145_1)) + 2 * dpsi * dtheta * b_x1_1 * m_x4_1 * m_x6_1 + m_x2_1 * b_x146_1 * b_x147_1 * m_x0_1
     h2_1 = b_x146_1 * b_x156_1 - b_x24_1 * (-dpsi * b_x14_1 - dpsi * b_x17_1 + dpsi * b_x55_1 + dpsi * b_x57_1 + b_x20_1) - b_x6_1
@@ -164,9 +167,13 @@ def rk4_still(inertia, d0, d1, d2, q, qd, torque, e_start, e_mid, e_end, h):
     s_det_1 = M00_1 * s_co0_1 + m_x8_1 * s_co1_1 + m_x9_1 * s_co2_1
     if s_det_1 == 0.0 or not math.isfinite(s_det_1):
         raise ZeroDivisionError('singular mass matrix')
-    s_x0_1 = (r0_1 * s_co0_1 + m_x8_1 * -(r1_1 * i_py) + m_x9_1 * -(M11_1 * r2_1)) / s_det_1
-    s_x1_1 = (M00_1 * (r1_1 * i_py) + r0_1 * -(m_x8_1 * i_py) + m_x9_1 * (m_x8_1 * r2_1 - r1_1 * m_x9_1)) / s_det_1
-    s_x2_1 = (M00_1 * (M11_1 * r2_1) + m_x8_1 * (r1_1 * m_x9_1 - m_x8_1 * r2_1) + r0_1 * -(M11_1 * m_x9_1)) / s_det_1
+    c3 = r1_1 * i_py
+    c4 = M11_1 * r2_1
+    s_x0_1 = (r0_1 * s_co0_1 + m_x8_1 * -c3 + m_x9_1 * -c4) / s_det_1
+    c5 = m_x8_1 * r2_1
+    c6 = r1_1 * m_x9_1
+    s_x1_1 = (M00_1 * c3 + r0_1 * s_co1_1 + m_x9_1 * (c5 - c6)) / s_det_1
+    s_x2_1 = (M00_1 * c4 + m_x8_1 * (c6 - c5) + r0_1 * s_co2_1) / s_det_1
     k1_0 = s_x0_1 + ea0
     k1_1 = s_x1_1 + ea1
     k1_2 = s_x2_1 + ea2
@@ -183,8 +190,8 @@ def rk4_still(inertia, d0, d1, d2, q, qd, torque, e_start, e_mid, e_end, h):
     m_x5_2 = m_x4_2 ** 2
     m_x6_2 = math.sin(theta_2)
     m_x7_2 = m_x6_2 ** 2
-    m_x8_2 = -m_x0_2 * m_x4_2 * m_x6_2 * (i_px - i_pz)
-    m_x9_2 = -i_py * m_x2_2
+    m_x8_2 = -m_x0_2 * m_x4_2 * m_x6_2 * c2
+    m_x9_2 = c19 * m_x2_2
     b_x4_2 = m_x4_2 * m_x6_2
     b_x5_2 = b_x1_1 * b_x4_2
     b_x6_2 = dpsi_2 ** 2 * b_x5_2
@@ -204,10 +211,10 @@ def rk4_still(inertia, d0, d1, d2, q, qd, torque, e_start, e_mid, e_end, h):
     b_x113_2 = b_x17_2 * b_x21_2
     b_x145_2 = -(i_py * b_x21_2)
     b_x146_2 = dphi_2 ** 2
-    b_x147_2 = i_ix - i_iy - i_py + b_x14_2 + b_x17_2
+    b_x147_2 = c1 + b_x14_2 + b_x17_2
     b_x156_2 = b_x5_2 * m_x1_2
     M00_2 = i_ix * m_x1_2 + i_iy * m_x3_2 + i_ox + i_px * m_x1_2 * m_x5_2 + i_py * m_x3_2 + i_pz * m_x1_2 * m_x7_2
-    M11_2 = i_iz + i_px * m_x7_2 + i_pz * m_x5_2
+    M11_2 = i_iz + b_x55_2 + b_x57_2
     h0_2 = dpsi_2 * (b_x110_2 + b_x111_2 - b_x112_2 - b_x113_2 + b_x145_2) + m_x2_2 * b_x6_2 - 2 * b_x24_2 * (i_ix * b_x19_2 - i_iy * b_x19_2 - m_x2_2 * b_x20_2 + b_x14_2 * b_x19_2 + b_x17_2 * b_x19_2 + b_x21_2 * b_x22_2 - b_x21_2 * b_x23_2)
     h1_2 = -(dphi_2 * (-b_x110_2 - b_x111_2 + b_x112_2 + b_x113_2 + b_x145_2)) + 2 * dpsi_2 * dtheta_2 * b_x1_1 * m_x4_2 * m_x6_2 + m_x2_2 * b_x146_2 * b_x147_2 * m_x0_2
     h2_2 = b_x146_2 * b_x156_2 - b_x24_2 * (-dpsi_2 * b_x14_2 - dpsi_2 * b_x17_2 + dpsi_2 * b_x55_2 + dpsi_2 * b_x57_2 + b_x20_2) - b_x6_2
@@ -220,9 +227,13 @@ def rk4_still(inertia, d0, d1, d2, q, qd, torque, e_start, e_mid, e_end, h):
     s_det_2 = M00_2 * s_co0_2 + m_x8_2 * s_co1_2 + m_x9_2 * s_co2_2
     if s_det_2 == 0.0 or not math.isfinite(s_det_2):
         raise ZeroDivisionError('singular mass matrix')
-    s_x0_2 = (r0_2 * s_co0_2 + m_x8_2 * -(r1_2 * i_py) + m_x9_2 * -(M11_2 * r2_2)) / s_det_2
-    s_x1_2 = (M00_2 * (r1_2 * i_py) + r0_2 * -(m_x8_2 * i_py) + m_x9_2 * (m_x8_2 * r2_2 - r1_2 * m_x9_2)) / s_det_2
-    s_x2_2 = (M00_2 * (M11_2 * r2_2) + m_x8_2 * (r1_2 * m_x9_2 - m_x8_2 * r2_2) + r0_2 * -(M11_2 * m_x9_2)) / s_det_2
+    c7 = r1_2 * i_py
+    c8 = M11_2 * r2_2
+    s_x0_2 = (r0_2 * s_co0_2 + m_x8_2 * -c7 + m_x9_2 * -c8) / s_det_2
+    c9 = m_x8_2 * r2_2
+    c10 = r1_2 * m_x9_2
+    s_x1_2 = (M00_2 * c7 + r0_2 * s_co1_2 + m_x9_2 * (c9 - c10)) / s_det_2
+    s_x2_2 = (M00_2 * c8 + m_x8_2 * (c10 - c9) + r0_2 * s_co2_2) / s_det_2
     k2_0 = s_x0_2 + em0
     k2_1 = s_x1_2 + em1
     k2_2 = s_x2_2 + em2
@@ -239,8 +250,8 @@ def rk4_still(inertia, d0, d1, d2, q, qd, torque, e_start, e_mid, e_end, h):
     m_x5_3 = m_x4_3 ** 2
     m_x6_3 = math.sin(theta_3)
     m_x7_3 = m_x6_3 ** 2
-    m_x8_3 = -m_x0_3 * m_x4_3 * m_x6_3 * (i_px - i_pz)
-    m_x9_3 = -i_py * m_x2_3
+    m_x8_3 = -m_x0_3 * m_x4_3 * m_x6_3 * c2
+    m_x9_3 = c19 * m_x2_3
     b_x4_3 = m_x4_3 * m_x6_3
     b_x5_3 = b_x1_1 * b_x4_3
     b_x6_3 = dpsi_3 ** 2 * b_x5_3
@@ -260,10 +271,10 @@ def rk4_still(inertia, d0, d1, d2, q, qd, torque, e_start, e_mid, e_end, h):
     b_x113_3 = b_x17_3 * b_x21_3
     b_x145_3 = -(i_py * b_x21_3)
     b_x146_3 = dphi_3 ** 2
-    b_x147_3 = i_ix - i_iy - i_py + b_x14_3 + b_x17_3
+    b_x147_3 = c1 + b_x14_3 + b_x17_3
     b_x156_3 = b_x5_3 * m_x1_3
     M00_3 = i_ix * m_x1_3 + i_iy * m_x3_3 + i_ox + i_px * m_x1_3 * m_x5_3 + i_py * m_x3_3 + i_pz * m_x1_3 * m_x7_3
-    M11_3 = i_iz + i_px * m_x7_3 + i_pz * m_x5_3
+    M11_3 = i_iz + b_x55_3 + b_x57_3
     h0_3 = dpsi_3 * (b_x110_3 + b_x111_3 - b_x112_3 - b_x113_3 + b_x145_3) + m_x2_3 * b_x6_3 - 2 * b_x24_3 * (i_ix * b_x19_3 - i_iy * b_x19_3 - m_x2_3 * b_x20_3 + b_x14_3 * b_x19_3 + b_x17_3 * b_x19_3 + b_x21_3 * b_x22_3 - b_x21_3 * b_x23_3)
     h1_3 = -(dphi_3 * (-b_x110_3 - b_x111_3 + b_x112_3 + b_x113_3 + b_x145_3)) + 2 * dpsi_3 * dtheta_3 * b_x1_1 * m_x4_3 * m_x6_3 + m_x2_3 * b_x146_3 * b_x147_3 * m_x0_3
     h2_3 = b_x146_3 * b_x156_3 - b_x24_3 * (-dpsi_3 * b_x14_3 - dpsi_3 * b_x17_3 + dpsi_3 * b_x55_3 + dpsi_3 * b_x57_3 + b_x20_3) - b_x6_3
@@ -276,9 +287,13 @@ def rk4_still(inertia, d0, d1, d2, q, qd, torque, e_start, e_mid, e_end, h):
     s_det_3 = M00_3 * s_co0_3 + m_x8_3 * s_co1_3 + m_x9_3 * s_co2_3
     if s_det_3 == 0.0 or not math.isfinite(s_det_3):
         raise ZeroDivisionError('singular mass matrix')
-    s_x0_3 = (r0_3 * s_co0_3 + m_x8_3 * -(r1_3 * i_py) + m_x9_3 * -(M11_3 * r2_3)) / s_det_3
-    s_x1_3 = (M00_3 * (r1_3 * i_py) + r0_3 * -(m_x8_3 * i_py) + m_x9_3 * (m_x8_3 * r2_3 - r1_3 * m_x9_3)) / s_det_3
-    s_x2_3 = (M00_3 * (M11_3 * r2_3) + m_x8_3 * (r1_3 * m_x9_3 - m_x8_3 * r2_3) + r0_3 * -(M11_3 * m_x9_3)) / s_det_3
+    c11 = r1_3 * i_py
+    c12 = M11_3 * r2_3
+    s_x0_3 = (r0_3 * s_co0_3 + m_x8_3 * -c11 + m_x9_3 * -c12) / s_det_3
+    c13 = m_x8_3 * r2_3
+    c14 = r1_3 * m_x9_3
+    s_x1_3 = (M00_3 * c11 + r0_3 * s_co1_3 + m_x9_3 * (c13 - c14)) / s_det_3
+    s_x2_3 = (M00_3 * c12 + m_x8_3 * (c14 - c13) + r0_3 * s_co2_3) / s_det_3
     k3_0 = s_x0_3 + em0
     k3_1 = s_x1_3 + em1
     k3_2 = s_x2_3 + em2
@@ -295,8 +310,8 @@ def rk4_still(inertia, d0, d1, d2, q, qd, torque, e_start, e_mid, e_end, h):
     m_x5_4 = m_x4_4 ** 2
     m_x6_4 = math.sin(theta_4)
     m_x7_4 = m_x6_4 ** 2
-    m_x8_4 = -m_x0_4 * m_x4_4 * m_x6_4 * (i_px - i_pz)
-    m_x9_4 = -i_py * m_x2_4
+    m_x8_4 = -m_x0_4 * m_x4_4 * m_x6_4 * c2
+    m_x9_4 = c19 * m_x2_4
     b_x4_4 = m_x4_4 * m_x6_4
     b_x5_4 = b_x1_1 * b_x4_4
     b_x6_4 = dpsi_4 ** 2 * b_x5_4
@@ -316,10 +331,10 @@ def rk4_still(inertia, d0, d1, d2, q, qd, torque, e_start, e_mid, e_end, h):
     b_x113_4 = b_x17_4 * b_x21_4
     b_x145_4 = -(i_py * b_x21_4)
     b_x146_4 = dphi_4 ** 2
-    b_x147_4 = i_ix - i_iy - i_py + b_x14_4 + b_x17_4
+    b_x147_4 = c1 + b_x14_4 + b_x17_4
     b_x156_4 = b_x5_4 * m_x1_4
     M00_4 = i_ix * m_x1_4 + i_iy * m_x3_4 + i_ox + i_px * m_x1_4 * m_x5_4 + i_py * m_x3_4 + i_pz * m_x1_4 * m_x7_4
-    M11_4 = i_iz + i_px * m_x7_4 + i_pz * m_x5_4
+    M11_4 = i_iz + b_x55_4 + b_x57_4
     h0_4 = dpsi_4 * (b_x110_4 + b_x111_4 - b_x112_4 - b_x113_4 + b_x145_4) + m_x2_4 * b_x6_4 - 2 * b_x24_4 * (i_ix * b_x19_4 - i_iy * b_x19_4 - m_x2_4 * b_x20_4 + b_x14_4 * b_x19_4 + b_x17_4 * b_x19_4 + b_x21_4 * b_x22_4 - b_x21_4 * b_x23_4)
     h1_4 = -(dphi_4 * (-b_x110_4 - b_x111_4 + b_x112_4 + b_x113_4 + b_x145_4)) + 2 * dpsi_4 * dtheta_4 * b_x1_1 * m_x4_4 * m_x6_4 + m_x2_4 * b_x146_4 * b_x147_4 * m_x0_4
     h2_4 = b_x146_4 * b_x156_4 - b_x24_4 * (-dpsi_4 * b_x14_4 - dpsi_4 * b_x17_4 + dpsi_4 * b_x55_4 + dpsi_4 * b_x57_4 + b_x20_4) - b_x6_4
@@ -332,9 +347,13 @@ def rk4_still(inertia, d0, d1, d2, q, qd, torque, e_start, e_mid, e_end, h):
     s_det_4 = M00_4 * s_co0_4 + m_x8_4 * s_co1_4 + m_x9_4 * s_co2_4
     if s_det_4 == 0.0 or not math.isfinite(s_det_4):
         raise ZeroDivisionError('singular mass matrix')
-    s_x0_4 = (r0_4 * s_co0_4 + m_x8_4 * -(r1_4 * i_py) + m_x9_4 * -(M11_4 * r2_4)) / s_det_4
-    s_x1_4 = (M00_4 * (r1_4 * i_py) + r0_4 * -(m_x8_4 * i_py) + m_x9_4 * (m_x8_4 * r2_4 - r1_4 * m_x9_4)) / s_det_4
-    s_x2_4 = (M00_4 * (M11_4 * r2_4) + m_x8_4 * (r1_4 * m_x9_4 - m_x8_4 * r2_4) + r0_4 * -(M11_4 * m_x9_4)) / s_det_4
+    c15 = r1_4 * i_py
+    c16 = M11_4 * r2_4
+    s_x0_4 = (r0_4 * s_co0_4 + m_x8_4 * -c15 + m_x9_4 * -c16) / s_det_4
+    c17 = m_x8_4 * r2_4
+    c18 = r1_4 * m_x9_4
+    s_x1_4 = (M00_4 * c15 + r0_4 * s_co1_4 + m_x9_4 * (c17 - c18)) / s_det_4
+    s_x2_4 = (M00_4 * c16 + m_x8_4 * (c18 - c17) + r0_4 * s_co2_4) / s_det_4
     k4_0 = s_x0_4 + eb0
     k4_1 = s_x1_4 + eb1
     k4_2 = s_x2_4 + eb2

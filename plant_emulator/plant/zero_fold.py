@@ -249,3 +249,73 @@ def specialize_zero(
     out = namespace[fname]
     out.__source__ = source
     return out
+
+
+def _pure_subexpressions(node: ast.AST) -> Iterable[ast.expr]:
+    """The operations inside `node` that always run when it runs: BinOp, UnaryOp and
+    calls, not looking into conditions (and/or, comparisons, if-expressions) where a part
+    may not be evaluated."""
+    if isinstance(node, ast.BoolOp | ast.Compare | ast.IfExp):
+        return
+    for child in ast.iter_child_nodes(node):
+        yield from _pure_subexpressions(child)
+    if isinstance(node, ast.BinOp | ast.UnaryOp | ast.Call):
+        yield node  # type: ignore[misc]
+
+
+def _size(node: ast.AST) -> int:
+    return sum(1 for _ in ast.walk(node))
+
+
+class _Replace(ast.NodeTransformer):
+    def __init__(self, key: str, name: str) -> None:
+        self.key, self.name = key, name
+
+    def visit(self, node: ast.AST) -> ast.AST:
+        if isinstance(node, ast.expr) and ast.dump(node) == self.key:
+            return ast.Name(id=self.name, ctx=ast.Load())
+        return super().visit(node)
+
+
+def common_subexpressions(source: str, prefix: str = "c") -> str:
+    """`source` (one straight-line function, every local assigned once) with each operation
+    that it computes more than once on the same names computed once: into the name an
+    assignment already gives it, or a new local `<prefix><n>` assigned just before the
+    statement that first computes it.  The same operations on the same values, each
+    taken once: the same floats (math.sin, math.cos and the arithmetic are pure)."""
+    fdef = ast.parse(source).body[0]
+    assert isinstance(fdef, ast.FunctionDef)
+    body = list(fdef.body)
+    assigned = [n.id for st in body if isinstance(st, ast.Assign)
+                for t in st.targets for n in ast.walk(t) if isinstance(n, ast.Name)]
+    if len(assigned) != len(set(assigned)):
+        raise ValueError("common_subexpressions: a local is assigned twice")
+    fresh = 0
+    while True:
+        where: dict[str, list[int]] = {}
+        nodes: dict[str, ast.expr] = {}
+        for i, st in enumerate(body):
+            roots = [st.value] if isinstance(st, ast.Assign | ast.Return) else []
+            for root in roots:
+                for sub in _pure_subexpressions(root):
+                    key = ast.dump(sub)
+                    where.setdefault(key, []).append(i)
+                    nodes.setdefault(key, sub)
+        repeated = [k for k, at in where.items() if len(at) > 1]
+        if not repeated:
+            break
+        key = max(repeated, key=lambda k: (_size(nodes[k]), -where[k][0]))
+        first = where[key][0]
+        st = body[first]
+        if (isinstance(st, ast.Assign) and ast.dump(st.value) == key
+                and isinstance(st.targets[0], ast.Name)):
+            name, start = st.targets[0].id, first + 1  # already has a name
+        else:
+            fresh += 1
+            name, start = f"{prefix}{fresh}", first
+            body.insert(first, ast.Assign(targets=[ast.Name(id=name, ctx=ast.Store())],
+                                          value=copy.deepcopy(nodes[key]), lineno=0))
+            start += 1
+        body[start:] = [_Replace(key, name).visit(s) for s in body[start:]]
+    fdef.body = body
+    return ast.unparse(ast.fix_missing_locations(fdef)) + "\n"
