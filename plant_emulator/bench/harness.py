@@ -12,7 +12,8 @@ Every frame the controller sees (all of the bus) is recorded in memory and, with
 The bus is any python-can interface that connects buses within one process: "inproc"
 (default: plant_emulator.bench.inproc_bus, no copy of a frame) or "virtual" (python-can's,
 a deep copy per frame and bus); both give the same frames.  The operator's bus sends its
-arm frame and leaves, so no bus keeps a queue that nobody reads.  The trace is built from
+arm frame and heartbeats and reads nothing: its acceptance filter passes no frame of the
+run (RECEIVE_NOTHING; on "inproc" none is even queued for it).  The trace is built from
 the samples the two nodes decoded during the run (bus_trace.SampleTap), in bus order, as
 they come: no frame is decoded twice, no sample is kept.
 """
