@@ -80,7 +80,7 @@ def test_limited_is_min_max_for_every_float(paper):
         for v in values:
             for w in values:
                 target = (v, w, -v)
-                want = tuple(min(max(x, -lim), lim) for x, lim in zip(target, (5.0, 7.0, 9.0)))
+                want = tuple(min(max(x, -lim), lim) for x, lim in zip(target, (5.0, 7.0, 9.0), strict=True))
                 assert _bits(emu._limited(target)) == _bits(want)
         emu.drives[list(emu.drives)[1]].state = DriveState.DISABLED
         assert emu._limited((1.0, 2.0, 3.0)) == (1.0, 0.0, 3.0)

@@ -2,13 +2,21 @@
 
 from __future__ import annotations
 
-import argparse
-import importlib
-import sys
+import os
 
-from controller.errors import GimbalError
-from controller.rt_process import StopRequest, Terminated
-from plant_emulator.cli.commands import HELP
+# Set before numpy is first imported (the subcommands import it): the bench's numpy work
+# (margins over the envelope, linear theory) is on matrices of a few rows, where OpenBLAS's
+# worker threads only spin: `compare`'s margins took 2x the wall time and 2.3x the CPU
+# time of one thread, for the same numbers.  An OPENBLAS_NUM_THREADS given is kept.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import importlib  # noqa: E402
+import sys  # noqa: E402
+
+from controller.errors import GimbalError  # noqa: E402
+from controller.rt_process import StopRequest, Terminated  # noqa: E402
+from plant_emulator.cli.commands import HELP  # noqa: E402
 
 SUBCOMMANDS = tuple(HELP)
 
