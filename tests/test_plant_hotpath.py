@@ -80,7 +80,8 @@ def test_limited_is_min_max_for_every_float(paper):
         for v in values:
             for w in values:
                 target = (v, w, -v)
-                want = tuple(min(max(x, -lim), lim) for x, lim in zip(target, (5.0, 7.0, 9.0), strict=True))
+                limits = zip(target, (5.0, 7.0, 9.0), strict=True)
+                want = tuple(min(max(x, -lim), lim) for x, lim in limits)
                 assert _bits(emu._limited(target)) == _bits(want)
         emu.drives[list(emu.drives)[1]].state = DriveState.DISABLED
         assert emu._limited((1.0, 2.0, 3.0)) == (1.0, 0.0, 3.0)
@@ -90,23 +91,30 @@ def test_limited_is_min_max_for_every_float(paper):
 
 def test_split_period_is_the_two_steps_also_when_the_plant_diverges(paper):
     """_integrate_period's one split call against the two emulator steps it replaces, on a
-    normal period and on one whose torque overflows the plant (NaN, counted once)."""
+    normal period, on one whose rates overflow the plant (NaN, counted once) and on a plant
+    that had diverged before (it stays as it is, not counted)."""
     from plant_emulator.plant.dynamics import PlantState
 
     bus, emu = _emulator(paper)
+    nan = math.nan
     try:
         emu.applied_nm = (100.0, -50.0, 25.0)
-        for torque, state in (((300.0, 200.0, -100.0), emu.state),
-                              ((1e308, 1e308, 1e308), PlantState((0.1, 0.2, 0.3), (1e300,) * 3))):
+        for torque, state, counted in (
+            ((300.0, 200.0, -100.0), emu.state, 0),
+            ((1e308, 1e308, 1e308), PlantState((0.1, 0.2, 0.3), (1e300,) * 3), 1),
+            ((1.0, 1.0, 1.0), PlantState((nan, 0.2, 0.3), (0.0, 0.0, 0.0)), 0),
+            ((1.0, 1.0, 1.0), PlantState((0.1, 0.2, 0.3), (0.0, math.inf, 0.0)), 0),
+        ):
             emu.state = state
+            before = emu.stats.plant_diverged
             got = emu._integrate_period(7, torque)
-            diverged = emu.stats.plant_diverged
+            assert emu.stats.plant_diverged - before == counted
             period, delay = emu.config.period_s, emu.config.actuation_delay_s
             mid = emu._rk4(state, 7 * period, emu.applied_nm, delay, 1)
             want = emu._rk4(mid, 7 * period + delay, torque, period - delay, 1)
+            assert emu.stats.plant_diverged - before == 2 * counted  # as the two steps count
             assert _bits(got.angle_rad + got.rate_rad_s) == _bits(want.angle_rad + want.rate_rad_s)
-            assert emu.stats.plant_diverged == 2 * diverged  # as many as the two steps count
-        assert diverged == 1 and math.isnan(got.angle_rad[0])
+            assert math.isnan(got.angle_rad[0]) or not counted  # a diverged run reads NaN
     finally:
         bus.shutdown()
 

@@ -569,16 +569,15 @@ class EmulatorNode:
         dyn = self._dynamics
         if dyn.params is not self.plant or dyn.exo is not self.exo:
             dyn = self._dynamics = dynamics_for(self.plant, self.exo)
-        if _finite(state):
-            try:
-                out = dyn.step_split(
-                    state, t, self.applied_nm, delay, new_torque, period, self.config.substeps
-                )
-            except (ArithmeticError, ValueError):
-                pass
-            else:
-                if _finite(out):
-                    return out
+        try:
+            out = dyn.step_split(
+                state, t, self.applied_nm, delay, new_torque, period, self.config.substeps
+            )
+        except (ArithmeticError, ValueError):
+            pass
+        else:
+            if _finite(out):  # (a non-finite state never ends finite)
+                return out
         if delay > 0.0:
             state = self._rk4(state, t, self.applied_nm, delay, 1)
         return self._rk4(state, t + delay, new_torque, period - delay, self.config.substeps)
