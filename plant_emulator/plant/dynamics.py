@@ -21,7 +21,9 @@ integrator of ee1c46a):
   RK4's two mid-point stages share it, and so do the end of the actuation-delay step and
   the start of the rest of the period (:meth:`Dynamics.step_split`): 5 evaluations per
   period instead of 8.  The 8 state evaluations of the split remain: each RK4 stage is at
-  another state.
+  another state;
+* on a still case an RK4 step is one generated call (``rk4_still``: accel_still inlined in
+  its four stages, the stage states as floats, each repeated operation taken once).
 """
 
 from __future__ import annotations
