@@ -28,7 +28,6 @@ from controller.rt_process import StopRequest
 MAX_DEFAULT_JOBS = 4  # the compare job has 4 long tasks; more workers only cost memory
 
 _poll: Callable[[], bool] = lambda: False  # noqa: E731  (what stop_requested asks)
-_blas_limit: Any = None  # a worker's threadpoolctl limit, kept for the worker's life
 
 
 @dataclass(frozen=True)
@@ -83,19 +82,13 @@ def _run_here(tasks: Sequence[Task], stop: StopRequest) -> dict[Hashable, Any]:
 
 
 def _init_worker(event) -> None:
-    """A worker: the parent owns stop signals; one BLAS thread (the tasks are single-
-    threaded by design; OpenBLAS's pool otherwise spins on the cores the other workers
-    need -- 4 s of CPU for nothing in `compare`, measured -- and its results are the same
-    with one thread: `compare --jobs 1` and `--jobs 2` print identical JSON)."""
-    global _poll, _blas_limit
+    """A worker: the parent owns stop signals. (One BLAS thread per worker comes from
+    `gimbal-hil` itself, which sets OPENBLAS_NUM_THREADS=1 before numpy loads: forked
+    workers inherit that.)"""
+    global _poll
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, signal.SIG_IGN)
     _poll = event.is_set
-    try:
-        from threadpoolctl import threadpool_limits  # the bench extra
-    except ImportError:
-        return
-    _blas_limit = threadpool_limits(limits=1, user_api="blas")
 
 
 def _run_in_workers(tasks: Sequence[Task], jobs: int, stop: StopRequest) -> dict[Hashable, Any]:
