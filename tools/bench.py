@@ -310,8 +310,7 @@ def table(res: dict[str, Any]) -> str:
         + (" (--quick)" if res["quick"] else ""),
         "contenders: " + ", ".join(
             f"{n} ({wire[n]})" if n in wire else n for n in names),
-        "speed-up: each base against new (lower-is-better figures base / new, the others "
-        "new / base)",
+        "speed-up columns (/REV): new against that base (times: base / new; rates: new / base)",
         "",
     ]
 
@@ -330,8 +329,8 @@ def table(res: dict[str, Any]) -> str:
             ratios += f"{ratio:>10}"
         lines.append(f"  {label:<44}{''.join(cells)}{ratios}  {unit}")
 
-    head = "".join(f"{n[:10]:>10}" for n in names)
-    vs = "".join(f"{'vs ' + b.split()[-1][:7]:>10}" for b in bases)
+    head = "".join(f"{n.split()[-1][:9]:>10}" for n in names)
+    vs = "".join(f"{'/' + b.split()[-1][:8]:>10}" for b in bases)
     lines.append(f"  {'figure':<44}{head}{vs}")
     lines.append("controller cycle (us of CPU time per cycle; wall-clock percentiles in --json)")
     for d in DESIGNS:
