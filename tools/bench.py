@@ -133,6 +133,7 @@ def run(args) -> dict[str, Any]:
     contenders.append(Contender("new", ROOT))
     quick = args.quick
     hil_s = 0.5 if quick else 2.0
+    ref_s = 4 * hil_s  # the reference is ~5x faster: its runs as long in CPU time
     node_cycles = 1500 if quick else 5000
     durations = (1.0, 3.0) if quick else (1.0, 10.0, 60.0)
     # (key, worker args, who: "all" contenders, the "new" tree only, or "inproc": the trees
@@ -144,7 +145,7 @@ def run(args) -> dict[str, Any]:
         jobs.append((f"node/{d}/virtual", ("node", d, str(node_cycles), "virtual"), "all"))
         for rate in ("1000", "2000"):
             jobs.append((f"hil/{d}/{rate}", ("hil", d, rate, str(hil_s)), "all"))
-            jobs.append((f"reference/{d}/{rate}", ("reference", d, rate, str(hil_s)), "all"))
+            jobs.append((f"reference/{d}/{rate}", ("reference", d, rate, str(ref_s)), "all"))
             jobs.append((f"ivp/{d}/{rate}", ("ivp", d, rate, str(hil_s)), "new"))
     # what python-can's virtual bus costs in the same lockstep run (this tree only)
     jobs.append(("hil/ude/1000/virtual", ("hil", "ude", "1000", str(hil_s), "virtual"), "new"))
@@ -180,6 +181,7 @@ def run(args) -> dict[str, Any]:
                             f"main; sys.exit(main(['compare', '--out', '{tmp}/{len(c.name)}']))"]
                     samples.setdefault("demo", {}).setdefault(c.name, []).append(c.wall(argv))
     result = {"machine": started, "reps": args.reps, "quick": quick, "hil_seconds": hil_s,
+              "reference_seconds": ref_s,
               "node_cycles": node_cycles, "contenders": [c.name for c in contenders],
               "wire": {c.name: wire_version(c.tree) for c in contenders},
               "figures": aggregate(samples)}
@@ -340,7 +342,8 @@ def table(res: dict[str, Any]) -> str:
             row(f"{d} node cycle, virtual bus {p[:3]}", f"node/{d}/virtual", p, "us")
         for p in ("p50_us", "p99_us"):
             row(f"{d} node cycle, inproc bus {p[:3]}", f"node/{d}/inproc", p, "us")
-    lines.append(f"lockstep HIL, {res['hil_seconds']:g} s runs "
+    ref = res.get("reference_seconds", res["hil_seconds"])
+    lines.append(f"lockstep HIL, {res['hil_seconds']:g} s runs, the reference {ref:g} s "
                  "(simulated s per CPU s: x real time)")
     for d in DESIGNS:
         for rate in ("1000", "2000"):
