@@ -82,6 +82,8 @@ DEFAULT_TIMEOUT_PERIODS = 5
 AXES = tuple(Axis)  # iterating the enum itself builds a generator each time
 _NO_AXES: frozenset[Axis] = frozenset()
 _ENABLED = DriveState.ENABLED
+_FAULT = DriveState.FAULT
+_NO_NOISE = (0.0, 0.0, 0.0)  # rad/s: rate noise off (still added: -0.0 reads as 0.0)
 
 
 def check_timeout(name: str, value_s: float) -> float:
@@ -318,7 +320,8 @@ class EmulatorNode:
         if msg.arbitration_id in OWN_IDS and not msg.is_extended_id:
             return False  # an echo of our own frame
         result = self.decoder.decode(msg)
-        self._record_rx(msg)
+        if self.recorder is not None:
+            self._record_rx(msg)
         if isinstance(result, Rejection):
             if result.check is not RejectReason.UNKNOWN_ID:
                 self.stats.rejected += 1
@@ -368,11 +371,9 @@ class EmulatorNode:
         """Handle every frame waiting on the bus (no blocking), then run the drives' checks
         between SYNCs; True if anything was sent."""
         sent = False
-        while True:
-            msg = self.bus.recv(timeout=0.0)
-            if msg is None:
-                break
-            sent = self.handle(msg) or sent
+        recv, handle = self.bus.recv, self.handle
+        while (msg := recv(timeout=0.0)) is not None:
+            sent = handle(msg) or sent
         return self._supervise() or sent
 
     def _supervise(self) -> bool:
@@ -490,6 +491,10 @@ class EmulatorNode:
                 self.stats.watchdog_trips += 1
 
     def _check_command(self, torque_nm: Vec3) -> None:
+        """OVER_TORQUE on each drive whose command is beyond its limit (drive.over_torque)."""
+        (t0, t1, t2), (l0, l1, l2) = torque_nm, self.config.torque_limit_nm
+        if abs(t0) <= l0 and abs(t1) <= l1 and abs(t2) <= l2:
+            return  # every axis within its limit (a NaN fails <=: the axes below decide)
         for axis, value in zip(AXES, torque_nm, strict=True):
             if over_torque(value, self.config.torque_limit_nm[axis]):
                 self.drives[axis].latch(DriveFault.OVER_TORQUE)
@@ -613,7 +618,6 @@ class EmulatorNode:
         """The frames of cycle k at t_k: IDENTITY, DRIVE_STATUS, IMU and truth at their
         rates (status also on a change), the three AXIS_FB last."""
         t = k * self.config.period_s
-        cfg = self.config
         self._sample_drives(self.now_s())
         if k % self.identity_every == 0 or not self._identified:
             # at its first answer (a drive may start after the controller), every 1 s, and
@@ -636,29 +640,33 @@ class EmulatorNode:
         if k % self.truth_every == 0:
             self._send(TruthAngles(angle_rad=self.state.angle_rad), t)
             self._send(TruthDisturbance(disturbance_rad_s2=self.exo.disturbance_rad_s2(t)), t)
-        noise = (
-            self.rng.normal(0.0, cfg.rate_noise_rad_s, 3)
-            if cfg.rate_noise_rad_s > 0
-            else (0.0, 0.0, 0.0)
-        )
-        cycle = self.decoder.cycle  # the SYNC answered (free running: the last seen)
-        for axis, d in self._drive_list:
-            self._send(self._feedback(axis, d, cycle, float(noise[axis])), t)
+        # the SYNC answered (free running: the last seen)
+        self._send_feedback(self.decoder.cycle, t)
 
-    def _feedback(self, axis: Axis, d: Drive, cycle: int, noise_rad_s: float) -> AxisFeedback:
-        """AXIS_FB of one axis (drive d) answering `cycle`: the encoder angle wrapped to
-        [-pi, pi), the rate; zeros with EncoderValid 0 when the encoder has failed."""
-        ok = self.encoder_ok[axis]
-        state = d.state
-        return AxisFeedback(
-            axis=axis,
-            angle_rad=wrap_angle_rad(self.state.angle_rad[axis]) if ok else 0.0,
-            rate_rad_s=self.state.rate_rad_s[axis] + noise_rad_s if ok else 0.0,
-            cycle=cycle,
-            encoder_valid=ok,
-            drive_enabled=state is _ENABLED,  # d.applies_torque
-            drive_fault=state is DriveState.FAULT,
-        )
+    def _send_feedback(self, cycle: int, t_s: float) -> None:
+        """The three AXIS_FB answering `cycle`, in axis order, stamped t_s: the encoder angle
+        wrapped to [-pi, pi), the rate (plus the encoder's rate noise, rad/s); zeros with
+        EncoderValid 0 where the encoder has failed.  One loop over the drives, the plant
+        state read once."""
+        noise_s = self.config.rate_noise_rad_s
+        noise = self.rng.normal(0.0, noise_s, 3).tolist() if noise_s > 0 else _NO_NOISE
+        angles, rates, encoder_ok = self.state.angle_rad, self.state.rate_rad_s, self.encoder_ok
+        send = self._send
+        for axis, d in self._drive_list:
+            ok = encoder_ok[axis]
+            state = d.state
+            send(
+                AxisFeedback(
+                    axis=axis,
+                    angle_rad=wrap_angle_rad(angles[axis]) if ok else 0.0,
+                    rate_rad_s=rates[axis] + noise[axis] if ok else 0.0,
+                    cycle=cycle,
+                    encoder_valid=ok,
+                    drive_enabled=state is _ENABLED,  # d.applies_torque
+                    drive_fault=state is _FAULT,
+                ),
+                t_s,
+            )
 
     # ------------------------------------------------------------------ own process
     def serve(
