@@ -22,7 +22,9 @@ Receive filters (``can_filters``, ``set_filters``) are honoured as by every pyth
 and applied on arrival, like a CAN controller's acceptance filter: a frame the filters pass
 over never enters the queue (so a bus that only sends, with a filter that passes nothing,
 costs nothing per frame), and ``set_filters`` drops what queued up that the new filters
-reject, so a reader sees what filtering at ``recv`` would give it.
+reject, so a reader sees what filtering at ``recv`` would give it.  Whom a bus's ``send``
+delivers to is wired when a bus of the channel opens, closes or changes its filters, not
+looked up per frame; a filtered receiver's verdict is memoised per frame ID.
 Order is global per channel: frames arrive in the order they were sent.
 """
 
@@ -70,9 +72,15 @@ class InProcessBus(can.BusABC):
         self._waiters = 0
         self._ready = threading.Condition(threading.Lock())
         self._open = True
+        # whom send() delivers to, by kind (see _rewire): peers without filters take every
+        # frame; a filtered peer's verdict per frame ID is memoised in its _passes
+        self._takers: tuple[InProcessBus, ...] = ()
+        self._filtered: tuple[InProcessBus, ...] = ()
+        self._passes: dict[tuple[int, bool], bool] = {}
         with _channels_lock:
             self._peers = _channels.setdefault(channel, [])
             self._peers.append(self)
+            _rewire(self._peers)
 
     # ---------------------------------------------------------------- sending
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
@@ -80,15 +88,29 @@ class InProcessBus(can.BusABC):
         filters pass it."""
         if not self._open:
             raise CanOperationError("Cannot operate on a closed bus")
-        for bus in self._peers:
-            if bus is self and not self.receive_own_messages:
-                continue
-            if bus._filters is not None and not bus._matches_filters(msg):
-                continue
+        for bus in self._takers:
             bus._queue.append(msg)
             if bus._waiters:
-                with bus._ready:
-                    bus._ready.notify_all()
+                bus._notify()
+        for bus in self._filtered:
+            if bus._accepts(msg):
+                bus._queue.append(msg)
+                if bus._waiters:
+                    bus._notify()
+
+    def _notify(self) -> None:
+        """Wake a recv() waiting on this bus (another thread's)."""
+        with self._ready:
+            self._ready.notify_all()
+
+    def _accepts(self, msg: can.Message) -> bool:
+        """Whether this bus's filters pass `msg` (python-can's _matches_filters, which reads
+        only the frame's ID and whether it is extended: memoised per ID and kind)."""
+        key = (msg.arbitration_id, msg.is_extended_id)
+        verdict = self._passes.get(key)
+        if verdict is None:
+            verdict = self._passes[key] = self._matches_filters(msg)
+        return verdict
 
     # ---------------------------------------------------------------- receiving
     def recv(self, timeout: float | None = None) -> can.Message | None:
@@ -132,7 +154,12 @@ class InProcessBus(can.BusABC):
         """New filters (set_filters): frames queued that they reject are dropped, as
         filtering at recv would have passed over them."""
         queue: deque[can.Message] | None = getattr(self, "_queue", None)
-        if queue is None or filters is None:  # constructing, or everything passes now
+        if queue is None:  # constructing: __init__ wires the channel
+            return
+        self._passes = {}
+        with _channels_lock:
+            _rewire(self._peers)
+        if filters is None:  # everything passes now
             return
         for _ in range(len(queue)):  # in place: a frame another thread sends meanwhile stays
             msg = queue.popleft()
@@ -150,6 +177,8 @@ class InProcessBus(can.BusABC):
             self._peers.remove(self)
             if not self._peers:
                 del _channels[self.channel_id]
+            _rewire(self._peers)
+            self._takers = self._filtered = ()
         with self._ready:
             self._ready.notify_all()
         self._queue.clear()
@@ -163,3 +192,13 @@ class InProcessBus(can.BusABC):
     def _detect_available_configs() -> list[can.typechecking.AutoDetectedConfig]:
         with _channels_lock:
             return [{"interface": "inproc", "channel": c} for c in _channels]
+
+
+def _rewire(peers: list[InProcessBus]) -> None:
+    """Each bus of a channel (`peers`, under _channels_lock) gets whom its send() delivers
+    to: the other open buses (itself too with receive_own_messages), split into those
+    without filters and those with (checked per frame)."""
+    for sender in peers:
+        receivers = [b for b in peers if b is not sender or sender.receive_own_messages]
+        sender._takers = tuple(b for b in receivers if b._filters is None)
+        sender._filtered = tuple(b for b in receivers if b._filters is not None)
