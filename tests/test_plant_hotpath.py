@@ -175,3 +175,29 @@ def test_common_subexpressions_takes_each_operation_once_and_keeps_the_floats():
     for _ in range(2000):
         a, b, c = (rng.uniform(-1e3, 1e3) for _ in range(3))
         assert _bits(f(a, b, c)) == _bits(g(a, b, c))
+
+
+def test_float_factors_writes_int_factors_as_floats_and_keeps_the_floats():
+    from plant_emulator.plant.zero_fold import float_factors
+
+    src = ("def f(a, b):\n"
+           "    x = 2 * a * b + a ** 2 - 3 * (b ** 3) + a * 4\n"
+           "    return (x, -(2 * b) ** 2, a / 2 + 2 ** 3)\n")
+    out = float_factors(src)
+    assert "2.0 * a" in out and "a ** 2.0" in out and "b ** 3.0" in out and "a * 4.0" in out
+    assert "a / 2 " in out  # only products and powers: a quotient keeps its int
+    env: dict = {}
+    exec(src, env)
+    f = env["f"]
+    exec(out, env)
+    g = env["f"]
+    rng = random.Random(5)
+    specials = (0.0, -0.0, math.inf, -math.inf, math.nan, 1e308, -1e-308)
+    for _ in range(3000):
+        a, b = (rng.choice(specials) if rng.random() < 0.1 else rng.uniform(-1e5, 1e5)
+                for _ in range(2))
+        try:
+            want = f(a, b)
+        except OverflowError:
+            continue
+        assert _bits(g(a, b)) == _bits(want)

@@ -14,7 +14,9 @@ controller.model.solve3, by exact rewrites only (plant_emulator.plant.zero_fold)
   subexpression (sin/cos of psi and theta) taken once;
 * ``rk4_still(inertia, d0, d1, d2, q, qd, torque, e_start, e_mid, e_end, h)``: one step of
   the plant's RK4 (plant_emulator.plant.dynamics.Dynamics) with accel_still inlined in its
-  four stages, the stage states as floats (no tuples, no calls: the plant's hot path).
+  four stages, the stage states as floats (no tuples, no calls: the plant's hot path),
+  its int factors and exponents written as floats (``2.0 * x``, ``x ** 2.0``: the same
+  operations on a float x, zero_fold.float_factors).
 
 Both compute the same floats as the functions they come from (tests/test_plant_fast.py
 compares the bits; the rewrite rules are in zero_fold's docstring).  Generated at
@@ -36,6 +38,7 @@ from controller import _model_generated as gen
 from controller.model import solve3
 from plant_emulator.plant.zero_fold import (
     common_subexpressions,
+    float_factors,
     specialize_source,
     specialize_text,
 )
@@ -193,7 +196,7 @@ def rk4_source() -> str:
     body.append(f"return (({q_new}), ({qd_new}))")
     text = ("def rk4(inertia, d0, d1, d2, q, qd, torque, e_start, e_mid, e_end, h):\n"
             + "".join(textwrap.indent(st, "    ") + "\n" for st in body))
-    folded = common_subexpressions(specialize_text(text, (), "rk4_still"))
+    folded = float_factors(common_subexpressions(specialize_text(text, (), "rk4_still")))
     return folded.replace('"""rk4 specialized for  = 0 (zero_fold)."""', RK4_DOC, 1)
 
 

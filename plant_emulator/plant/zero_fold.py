@@ -319,3 +319,29 @@ def common_subexpressions(source: str, prefix: str = "c") -> str:
         body[start:] = [_Replace(key, name).visit(s) for s in body[start:]]
     fdef.body = body
     return ast.unparse(ast.fix_missing_locations(fdef)) + "\n"
+
+
+class _FloatFactors(ast.NodeTransformer):
+    def visit_BinOp(self, node: ast.BinOp) -> ast.BinOp:
+        self.generic_visit(node)
+        if isinstance(node.op, ast.Mult) and _small_int(node.left):
+            node.left = ast.Constant(float(node.left.value))  # type: ignore[attr-defined]
+        elif isinstance(node.op, ast.Mult | ast.Pow) and _small_int(node.right):
+            node.right = ast.Constant(float(node.right.value))  # type: ignore[attr-defined]
+        return node
+
+
+def _small_int(node: ast.expr) -> bool:
+    """An int constant that a double holds exactly."""
+    return (isinstance(node, ast.Constant) and type(node.value) is int
+            and abs(node.value) <= 2**53)
+
+
+def float_factors(source: str) -> str:
+    """`source` with each int constant that multiplies or is an exponent written as the
+    float of the same value: ``2 * x`` -> ``2.0 * x``, ``x ** 2`` -> ``x ** 2.0``.  On a
+    float x the same operation: Python converts the int to that double before it
+    multiplies or calls pow (float_mul, float_pow), so the same floats, without the mixed
+    int-float dispatch (CPython 3.11 specializes float-float arithmetic only)."""
+    tree = _FloatFactors().visit(ast.parse(source))
+    return ast.unparse(ast.fix_missing_locations(tree)) + "\n"
