@@ -201,3 +201,24 @@ def test_float_factors_writes_int_factors_as_floats_and_keeps_the_floats():
         except OverflowError:
             continue
         assert _bits(g(a, b)) == _bits(want)
+
+
+def test_still_split_step_is_the_two_integrations_bit_for_bit(paper):
+    """Dynamics.step_split's written-out still period against the two _integrate calls
+    of its general path (the actuation-delay step, then the rest of the period)."""
+    from plant_emulator.plant.dynamics import Dynamics, Exogenous, PlantState
+
+    dyn = Dynamics(paper.plant, Exogenous(paper.disturbance, paper.vehicle))
+    assert dyn._still
+    rng = random.Random(7)
+    for _ in range(500):
+        state = PlantState(tuple(rng.uniform(-3.2, 3.2) for _ in range(3)),
+                           tuple(rng.uniform(-20.0, 20.0) for _ in range(3)))
+        held, torque = (tuple(rng.uniform(-600.0, 600.0) for _ in range(3)) for _ in range(2))
+        t = rng.randrange(0, 20000) * 0.001
+        period = rng.choice((0.001, 0.0005))
+        delay = rng.choice((0.0002, 0.0001, period / 3))
+        got = dyn.step_split(state, t, held, delay, torque, period, 1)
+        y, env = dyn._integrate((state.angle_rad, state.rate_rad_s), t, held, delay, 1, None)
+        (q, qd), _ = dyn._integrate(y, t + delay, torque, (period - delay) / 1, 1, env)
+        assert _bits(got.angle_rad + got.rate_rad_s) == _bits(q + qd)

@@ -177,7 +177,7 @@ class Dynamics:
     (see the module docstring).  `exo` is an :class:`Exogenous` or anything with its
     interface (e.g. :class:`plant_emulator.plant.exogenous.ReplayedExogenous`)."""
 
-    __slots__ = ("params", "exo", "_env", "_accel", "_step_still", "_integrate")
+    __slots__ = ("params", "exo", "_env", "_accel", "_step_still", "_integrate", "_still")
 
     def __init__(self, params: GimbalParams, exo: Exogenous) -> None:
         self.params = params
@@ -190,7 +190,9 @@ class Dynamics:
                 still.rk4_still, params.inertia, *params.friction_nms_rad
             )
             self._integrate = self._rk4_still
+            self._still = True
         else:
+            self._still = False
             dist = exo.disturbance_nm if torque_mode else exo.disturbance_rad_s2
             rate, accel = exo.vehicle_rate_rad_s, exo.vehicle_accel_rad_s2
             self._env = lambda t: (rate(t), accel(t), dist(t))
@@ -277,12 +279,36 @@ class Dynamics:
         """One period with an actuation delay: `held_nm` for one RK4 step of `delay_s`
         (none if 0), then `torque_nm` for `substeps` steps over the rest of `period_s`;
         the inputs at t + delay are evaluated once for both."""
+        if self._still and substeps == 1 and delay_s > 0.0:
+            return self._split_still(state, t_s, held_nm, delay_s, torque_nm, period_s)
         y = (state.angle_rad, state.rate_rad_s)
         env = None
         if delay_s > 0.0:
             y, env = self._integrate(y, t_s, held_nm, delay_s, 1, None)
         rest = period_s - delay_s
         (q, qd), _ = self._integrate(y, t_s + delay_s, torque_nm, rest / substeps, substeps, env)
+        return PlantState(angle_rad=q, rate_rad_s=qd)
+
+    def _split_still(
+        self,
+        state: PlantState,
+        t_s: float,
+        held_nm: Vec3,
+        delay_s: float,
+        torque_nm: Vec3,
+        period_s: float,
+    ) -> PlantState:
+        """step_split on a still case with one step after the delay (the emulator's
+        period): the two generated steps and the five disturbance evaluations written out,
+        the same floats as the two _rk4_still calls (the same times: t, t + delay/2,
+        t1 = t + delay, t1 + h/2, t1 + h with h = period - delay)."""
+        step, env = self._step_still, self._env
+        t1 = t_s + delay_s
+        h = period_s - delay_s
+        e1 = env(t1)
+        q, qd = step(state.angle_rad, state.rate_rad_s, held_nm,
+                     env(t_s), env(t_s + 0.5 * delay_s), e1, delay_s)
+        q, qd = step(q, qd, torque_nm, e1, env(t1 + 0.5 * h), env(t1 + h), h)
         return PlantState(angle_rad=q, rate_rad_s=qd)
 
 
