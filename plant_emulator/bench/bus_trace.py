@@ -90,22 +90,20 @@ class TraceBuilder:
         self._row = -3  # index of the current cycle's first entry
 
     def add(self, s: Sample) -> None:
+        """Take the next sample in bus order (the kinds tested by how often they come: three
+        AXIS_FB, a SYNC and a TORQUE_CMD per cycle)."""
         kind = type(s)
-        if kind is Sync:
-            last = self._last_counter
-            k = 0 if last is None else self._ks[-1] + ((s.counter - last) % 256)
-            self._last_counter = s.counter
-            self._ks.append(k)
-            for values in self._all:
-                values.extend(_NAN3)
-            self._row += 3
-            return
         row = self._row
-        if row < 0:
-            return
         if kind is AxisFeedback:
-            self._angle[row + s.axis] = s.angle_rad
-            self._rate[row + s.axis] = s.rate_rad_s
+            if row >= 0:
+                i = row + s.axis
+                self._angle[i] = s.angle_rad
+                self._rate[i] = s.rate_rad_s
+            return
+        if kind is Sync:
+            self._open_cycle(s.counter)
+            return
+        if row < 0:
             return
         if kind is TorqueCommand:
             col, v = self._torque, s.torque_nm
@@ -116,6 +114,16 @@ class TraceBuilder:
         else:
             return
         col[row], col[row + 1], col[row + 2] = v
+
+    def _open_cycle(self, counter: int) -> None:
+        """A SYNC with `counter` (8 bits): the next cycle k (unwrapped), its row of NaNs."""
+        last = self._last_counter
+        k = 0 if last is None else self._ks[-1] + ((counter - last) % 256)
+        self._last_counter = counter
+        self._ks.append(k)
+        for values in self._all:
+            values.extend(_NAN3)
+        self._row += 3
 
     def trace(self, period_s: float, design: Design) -> Trace:
         arr = {name: np.frombuffer(values, dtype=float).reshape(-1, 3).copy()
