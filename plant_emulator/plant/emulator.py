@@ -307,10 +307,10 @@ class EmulatorNode:
         reported (like a CANopen EMCY); True if any was sent."""
         sent = False
         t = (self.cycle or 0) * self.config.period_s
-        for axis in AXES:
-            d = self.drives[axis]
-            if self._reported.get(axis) != (d.state, d.faults):
-                self._reported[axis] = (d.state, d.faults)
+        reported = self._reported
+        for axis, d in self._drive_list:
+            if reported.get(axis) != (d.state, d.faults):
+                reported[axis] = (d.state, d.faults)
                 sent = self._send(self._status(axis), t) or sent
         return sent
 
