@@ -222,3 +222,30 @@ def test_still_split_step_is_the_two_integrations_bit_for_bit(paper):
         y, env = dyn._integrate((state.angle_rad, state.rate_rad_s), t, held, delay, 1, None)
         (q, qd), _ = dyn._integrate(y, t + delay, torque, (period - delay) / 1, 1, env)
         assert _bits(got.angle_rad + got.rate_rad_s) == _bits(q + qd)
+
+
+def test_inproc_senders_are_rewired_when_buses_open_and_close():
+    """Whom send() delivers to follows the channel: a bus opened later gets the frames
+    sent after it opened, a closed one none, receive_own_messages its own."""
+    from plant_emulator.bench.inproc_bus import InProcessBus
+
+    a = InProcessBus("hotpath-wiring")
+    b = InProcessBus("hotpath-wiring")
+    own = InProcessBus("hotpath-wiring", receive_own_messages=True)
+    try:
+        a.send(_frame(0x100))
+        late = InProcessBus("hotpath-wiring", can_filters=[{"can_id": 0x101, "can_mask": 0x7FF}])
+        a.send(_frame(0x101))
+        a.send(_frame(0x102))
+        b.shutdown()
+        a.send(_frame(0x101))
+        own.send(_frame(0x103))
+        assert [own.recv(timeout=0.0).arbitration_id for _ in range(5)] == [
+            0x100, 0x101, 0x102, 0x101, 0x103]
+        assert [late.recv(timeout=0.0).arbitration_id for _ in range(2)] == [0x101, 0x101]
+        assert late.recv(timeout=0.0) is None and own.recv(timeout=0.0) is None
+        assert [a.recv(timeout=0.0).arbitration_id for _ in range(1)] == [0x103]
+        late.shutdown()
+    finally:
+        for bus in (a, b, own):
+            bus.shutdown()
