@@ -309,7 +309,7 @@ class Dynamics:
         q, qd = step(state.angle_rad, state.rate_rad_s, held_nm,
                      env(t_s), env(t_s + 0.5 * delay_s), e1, delay_s)
         q, qd = step(q, qd, torque_nm, e1, env(t1 + 0.5 * h), env(t1 + h), h)
-        return PlantState(angle_rad=q, rate_rad_s=qd)
+        return PlantState(q, qd)
 
 
 _cached: Dynamics | None = None

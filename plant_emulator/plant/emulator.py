@@ -280,7 +280,7 @@ class EmulatorNode:
     # ------------------------------------------------------------------ output
     def _send(self, sample, t_s: float) -> bool:
         try:
-            msg = self.encoder.encode(sample, timestamp_s=t_s).message
+            msg = self.encoder.encode(sample, t_s).message
         except CodecError:
             self.stats.encode_errors += 1
             return False
@@ -655,18 +655,16 @@ class EmulatorNode:
         for axis, d in self._drive_list:
             ok = encoder_ok[axis]
             state = d.state
-            send(
-                AxisFeedback(
-                    axis=axis,
-                    angle_rad=wrap_angle_rad(angles[axis]) if ok else 0.0,
-                    rate_rad_s=rates[axis] + noise[axis] if ok else 0.0,
-                    cycle=cycle,
-                    encoder_valid=ok,
-                    drive_enabled=state is _ENABLED,  # d.applies_torque
-                    drive_fault=state is _FAULT,
-                ),
-                t_s,
+            sample = AxisFeedback(  # by position: keywords cost a third more per frame
+                axis,
+                wrap_angle_rad(angles[axis]) if ok else 0.0,  # angle_rad
+                rates[axis] + noise[axis] if ok else 0.0,  # rate_rad_s
+                cycle,
+                ok,  # encoder_valid
+                state is _ENABLED,  # drive_enabled (d.applies_torque)
+                state is _FAULT,  # drive_fault
             )
+            send(sample, t_s)
 
     # ------------------------------------------------------------------ own process
     def serve(
