@@ -1,8 +1,8 @@
 """A run's trace from what crossed the bus: per SYNC cycle, the decoded samples.
 
 :class:`TraceBuilder` takes samples the nodes already decoded, in the order they were
-decoded (``run_hil`` taps both nodes' decoders with :class:`SampleTap`), so a run's frames
-are decoded once, and the trace grows by 16 floats per cycle while the run goes on;
+decoded (``run_hil`` hands it the emulator's samples through its ``sample_sink`` and taps
+the controller's decoder with :class:`SampleTap`), so a run's frames are decoded once, and the trace grows by 16 floats per cycle while the run goes on;
 :func:`trace_from_frames` decodes a frame list (a log) into the same.
 """
 

@@ -14,8 +14,9 @@ The bus is any python-can interface that connects buses within one process: "inp
 a deep copy per frame and bus); both give the same frames.  The operator's bus sends its
 arm frame and heartbeats and reads nothing: its acceptance filter passes no frame of the
 run (RECEIVE_NOTHING; on "inproc" none is even queued for it).  The trace is built from
-the samples the two nodes decoded during the run (bus_trace.SampleTap), in bus order, as
-they come: no frame is decoded twice, no sample is kept.
+the samples the two nodes decoded during the run (the emulator's sample_sink, the
+controller's decoder tapped by bus_trace.SampleTap), in bus order, as they come: no frame
+is decoded twice, no sample is kept.
 """
 
 from __future__ import annotations
@@ -168,7 +169,7 @@ def run_hil(
     peer_poll = fault_run.emulator_poll(emu, clock, faults)
     operator = BenchOperator(op_bus, design, loop.period_s)
     trace = TraceBuilder()  # fed what the two nodes decode, in bus order
-    emu.decoder = SampleTap(emu.decoder, trace.add)  # type: ignore[assignment]
+    emu.sample_sink = trace.add
     try:
         node = ControllerNode(
             ctrl_side,

@@ -176,6 +176,8 @@ class EmulatorNode:
     clock: the node's clock (an object with now_s(), e.g. controller.clock.RealtimeClock)
     for real time; None (default): lockstep virtual time (see the module docstring).
     faults: a FaultPlan injected at this node (frames it sends and receives, its drives).
+    sample_sink: set it to a callable to be handed every sample the node's decoder accepts
+    in handle(), in the order received (a bench's trace: bus_trace.TraceBuilder.add).
     """
 
     def __init__(
@@ -192,6 +194,7 @@ class EmulatorNode:
         self.scenario = scenario
         self.config = config
         self.recorder = recorder
+        self.sample_sink: Callable[[codec.Sample], None] | None = None
         self.clock = clock
         self.bus = bus
         self.cycle: int | None = None  # k of the last SYNC
@@ -329,6 +332,8 @@ class EmulatorNode:
                 self._on_rejected_command(bytes(msg.data), result.check)
             return False
         sample = result.sample
+        if self.sample_sink is not None:
+            self.sample_sink(sample)
         if isinstance(sample, Sync):
             return self._on_sync(self.decoder.cycle)  # the decoder unwrapped the counter
         if isinstance(sample, TorqueCommand):
@@ -442,7 +447,8 @@ class EmulatorNode:
         ):
             self.silenced = True
             return False
-        self._relabel_on_first_resync(k)
+        if not self._cycle_known:
+            self._relabel_on_first_resync(k)
         if self.cycle is not None:
             self._advance(self.cycle, k)
         self.cycle = k
