@@ -73,7 +73,8 @@ class InProcessBus(can.BusABC):
         self._ready = threading.Condition(threading.Lock())
         self._open = True
         # whom send() delivers to, by kind (see _rewire): peers without filters take every
-        # frame; a filtered peer's verdict per frame ID is memoised in its _passes
+        # frame; a filtered peer's verdict per frame ID and kind is memoised in its _passes
+        # (python-can's _matches_filters reads nothing else of a frame)
         self._takers: tuple[InProcessBus, ...] = ()
         self._filtered: tuple[InProcessBus, ...] = ()
         self._passes: dict[tuple[int, bool], bool] = {}
@@ -92,8 +93,14 @@ class InProcessBus(can.BusABC):
             bus._queue.append(msg)
             if bus._waiters:
                 bus._notify()
+        if not self._filtered:
+            return
+        key = (msg.arbitration_id, msg.is_extended_id)  # all that filters read of a frame
         for bus in self._filtered:
-            if bus._accepts(msg):
+            passes = bus._passes.get(key)
+            if passes is None:
+                passes = bus._passes[key] = bus._matches_filters(msg)
+            if passes:
                 bus._queue.append(msg)
                 if bus._waiters:
                     bus._notify()
@@ -102,15 +109,6 @@ class InProcessBus(can.BusABC):
         """Wake a recv() waiting on this bus (another thread's)."""
         with self._ready:
             self._ready.notify_all()
-
-    def _accepts(self, msg: can.Message) -> bool:
-        """Whether this bus's filters pass `msg` (python-can's _matches_filters, which reads
-        only the frame's ID and whether it is extended: memoised per ID and kind)."""
-        key = (msg.arbitration_id, msg.is_extended_id)
-        verdict = self._passes.get(key)
-        if verdict is None:
-            verdict = self._passes[key] = self._matches_filters(msg)
-        return verdict
 
     # ---------------------------------------------------------------- receiving
     def recv(self, timeout: float | None = None) -> can.Message | None:
