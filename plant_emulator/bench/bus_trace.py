@@ -2,8 +2,9 @@
 
 :class:`TraceBuilder` takes samples the nodes already decoded, in the order they were
 decoded (``run_hil`` hands it the emulator's samples through its ``sample_sink`` and taps
-the controller's decoder with :class:`SampleTap`), so a run's frames are decoded once, and the trace grows by 16 floats per cycle while the run goes on;
-:func:`trace_from_frames` decodes a frame list (a log) into the same.
+the controller's decoder with :class:`SampleTap`), so a run's frames are decoded once,
+and the trace grows by 16 floats per cycle while the run goes on; :func:`trace_from_frames`
+decodes a frame list (a log) into the same.
 """
 
 from __future__ import annotations
@@ -100,8 +101,14 @@ class TraceBuilder:
                 self._angle[i] = s.angle_rad
                 self._rate[i] = s.rate_rad_s
             return
-        if kind is Sync:
-            self._open_cycle(s.counter)
+        if kind is Sync:  # a new cycle k (the 8-bit counter unwrapped), its row of NaNs
+            last = self._last_counter
+            k = 0 if last is None else self._ks[-1] + ((s.counter - last) % 256)
+            self._last_counter = s.counter
+            self._ks.append(k)
+            for values in self._all:
+                values.extend(_NAN3)
+            self._row += 3
             return
         if row < 0:
             return
@@ -114,16 +121,6 @@ class TraceBuilder:
         else:
             return
         col[row], col[row + 1], col[row + 2] = v
-
-    def _open_cycle(self, counter: int) -> None:
-        """A SYNC with `counter` (8 bits): the next cycle k (unwrapped), its row of NaNs."""
-        last = self._last_counter
-        k = 0 if last is None else self._ks[-1] + ((counter - last) % 256)
-        self._last_counter = counter
-        self._ks.append(k)
-        for values in self._all:
-            values.extend(_NAN3)
-        self._row += 3
 
     def trace(self, period_s: float, design: Design) -> Trace:
         arr = {name: np.frombuffer(values, dtype=float).reshape(-1, 3).copy()
