@@ -249,3 +249,23 @@ def test_inproc_senders_are_rewired_when_buses_open_and_close():
     finally:
         for bus in (a, b, own):
             bus.shutdown()
+
+
+def test_sampling_skips_only_enable_inputs_that_change_nothing(paper):
+    """_sample_drives leaves out set_enable_input(True) where it is a no-op: every drive
+    state and input ends as the call would leave it."""
+    from controller.enums import DriveState
+    from plant_emulator.plant.drive import Drive
+
+    bus, emu = _emulator(paper)
+    try:
+        drive = emu.drives[list(emu.drives)[0]]
+        for state in DriveState:
+            for enable_input in (True, False):
+                drive.state, drive.enable_input = state, enable_input
+                want = Drive(state=state, faults=drive.faults, enable_input=enable_input)
+                want.set_enable_input(True)
+                emu._sample_drives(0.0)
+                assert (drive.state, drive.enable_input) == (want.state, want.enable_input)
+    finally:
+        bus.shutdown()

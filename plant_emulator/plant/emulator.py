@@ -83,6 +83,7 @@ AXES = tuple(Axis)  # iterating the enum itself builds a generator each time
 _NO_AXES: frozenset[Axis] = frozenset()
 _ENABLED = DriveState.ENABLED
 _FAULT = DriveState.FAULT
+_DISABLED = DriveState.DISABLED
 _NO_NOISE = (0.0, 0.0, 0.0)  # rad/s: rate noise off (still added: -0.0 reads as 0.0)
 
 
@@ -518,7 +519,10 @@ class EmulatorNode:
         angles, rates = self.state.angle_rad, self.state.rate_rad_s
         max_rate, encoder_ok, isfinite = self.config.max_rate_rad_s, self.encoder_ok, math.isfinite
         for axis, d in self._drive_list:
-            d.set_enable_input(axis not in disabled)
+            enabled = axis not in disabled
+            # an input on that was on already changes nothing, unless the drive is DISABLED
+            if not (enabled and d.enable_input and d.state is not _DISABLED):
+                d.set_enable_input(enabled)
             angle, rate = angles[axis], rates[axis]
             ok = axis not in failed and isfinite(angle) and isfinite(rate)
             encoder_ok[axis] = ok
