@@ -175,3 +175,97 @@ def test_common_subexpressions_takes_each_operation_once_and_keeps_the_floats():
     for _ in range(2000):
         a, b, c = (rng.uniform(-1e3, 1e3) for _ in range(3))
         assert _bits(f(a, b, c)) == _bits(g(a, b, c))
+
+
+def test_float_factors_writes_int_factors_as_floats_and_keeps_the_floats():
+    from plant_emulator.plant.zero_fold import float_factors
+
+    src = ("def f(a, b):\n"
+           "    x = 2 * a * b + a ** 2 - 3 * (b ** 3) + a * 4\n"
+           "    return (x, -(2 * b) ** 2, a / 2 + 2 ** 3)\n")
+    out = float_factors(src)
+    assert "2.0 * a" in out and "a ** 2.0" in out and "b ** 3.0" in out and "a * 4.0" in out
+    assert "a / 2 " in out  # only products and powers: a quotient keeps its int
+    env: dict = {}
+    exec(src, env)
+    f = env["f"]
+    exec(out, env)
+    g = env["f"]
+    rng = random.Random(5)
+    specials = (0.0, -0.0, math.inf, -math.inf, math.nan, 1e308, -1e-308)
+    for _ in range(3000):
+        a, b = (rng.choice(specials) if rng.random() < 0.1 else rng.uniform(-1e5, 1e5)
+                for _ in range(2))
+        try:
+            want = f(a, b)
+        except OverflowError:
+            continue
+        assert _bits(g(a, b)) == _bits(want)
+
+
+def test_still_split_step_is_the_two_integrations_bit_for_bit(paper):
+    """Dynamics.step_split's written-out still period against the two _integrate calls
+    of its general path (the actuation-delay step, then the rest of the period)."""
+    from plant_emulator.plant.dynamics import Dynamics, Exogenous, PlantState
+
+    dyn = Dynamics(paper.plant, Exogenous(paper.disturbance, paper.vehicle))
+    assert dyn._still
+    rng = random.Random(7)
+    for _ in range(500):
+        state = PlantState(tuple(rng.uniform(-3.2, 3.2) for _ in range(3)),
+                           tuple(rng.uniform(-20.0, 20.0) for _ in range(3)))
+        held, torque = (tuple(rng.uniform(-600.0, 600.0) for _ in range(3)) for _ in range(2))
+        t = rng.randrange(0, 20000) * 0.001
+        period = rng.choice((0.001, 0.0005))
+        delay = rng.choice((0.0002, 0.0001, period / 3))
+        got = dyn.step_split(state, t, held, delay, torque, period, 1)
+        y, env = dyn._integrate((state.angle_rad, state.rate_rad_s), t, held, delay, 1, None)
+        (q, qd), _ = dyn._integrate(y, t + delay, torque, (period - delay) / 1, 1, env)
+        assert _bits(got.angle_rad + got.rate_rad_s) == _bits(q + qd)
+
+
+def test_inproc_senders_are_rewired_when_buses_open_and_close():
+    """Whom send() delivers to follows the channel: a bus opened later gets the frames
+    sent after it opened, a closed one none, receive_own_messages its own."""
+    from plant_emulator.bench.inproc_bus import InProcessBus
+
+    a = InProcessBus("hotpath-wiring")
+    b = InProcessBus("hotpath-wiring")
+    own = InProcessBus("hotpath-wiring", receive_own_messages=True)
+    try:
+        a.send(_frame(0x100))
+        late = InProcessBus("hotpath-wiring", can_filters=[{"can_id": 0x101, "can_mask": 0x7FF}])
+        a.send(_frame(0x101))
+        a.send(_frame(0x102))
+        b.shutdown()
+        a.send(_frame(0x101))
+        own.send(_frame(0x103))
+        assert [own.recv(timeout=0.0).arbitration_id for _ in range(5)] == [
+            0x100, 0x101, 0x102, 0x101, 0x103]
+        assert [late.recv(timeout=0.0).arbitration_id for _ in range(2)] == [0x101, 0x101]
+        assert late.recv(timeout=0.0) is None and own.recv(timeout=0.0) is None
+        assert [a.recv(timeout=0.0).arbitration_id for _ in range(1)] == [0x103]
+        late.shutdown()
+    finally:
+        for bus in (a, b, own):
+            bus.shutdown()
+
+
+def test_sampling_skips_only_enable_inputs_that_change_nothing(paper):
+    """_sample_drives leaves out set_enable_input(True) where it is a no-op: every drive
+    state and input ends as the call would leave it."""
+    from controller.enums import DriveState
+    from plant_emulator.plant.drive import Drive
+
+    bus, emu = _emulator(paper)
+    try:
+        drive = emu.drives[list(emu.drives)[0]]
+        for state in DriveState:
+            for enable_input in (True, False):
+                drive.state, drive.enable_input = state, enable_input
+                want = Drive(state=state, faults=drive.faults, enable_input=enable_input)
+                want.set_enable_input(True)
+                emu._sample_drives(0.0)
+                assert (drive.state, drive.enable_input) == (want.state, want.enable_input)
+    finally:
+        bus.shutdown()

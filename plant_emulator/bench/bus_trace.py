@@ -1,9 +1,10 @@
 """A run's trace from what crossed the bus: per SYNC cycle, the decoded samples.
 
 :class:`TraceBuilder` takes samples the nodes already decoded, in the order they were
-decoded (``run_hil`` taps both nodes' decoders with :class:`SampleTap`), so a run's frames
-are decoded once, and the trace grows by 16 floats per cycle while the run goes on;
-:func:`trace_from_frames` decodes a frame list (a log) into the same.
+decoded (``run_hil`` hands it the emulator's samples through its ``sample_sink`` and taps
+the controller's decoder with :class:`SampleTap`), so a run's frames are decoded once,
+and the trace grows by 16 floats per cycle while the run goes on; :func:`trace_from_frames`
+decodes a frame list (a log) into the same.
 """
 
 from __future__ import annotations
@@ -90,8 +91,17 @@ class TraceBuilder:
         self._row = -3  # index of the current cycle's first entry
 
     def add(self, s: Sample) -> None:
+        """Take the next sample in bus order (the kinds tested by how often they come: three
+        AXIS_FB, a SYNC and a TORQUE_CMD per cycle)."""
         kind = type(s)
-        if kind is Sync:
+        row = self._row
+        if kind is AxisFeedback:
+            if row >= 0:
+                i = row + s.axis
+                self._angle[i] = s.angle_rad
+                self._rate[i] = s.rate_rad_s
+            return
+        if kind is Sync:  # a new cycle k (the 8-bit counter unwrapped), its row of NaNs
             last = self._last_counter
             k = 0 if last is None else self._ks[-1] + ((s.counter - last) % 256)
             self._last_counter = s.counter
@@ -100,12 +110,7 @@ class TraceBuilder:
                 values.extend(_NAN3)
             self._row += 3
             return
-        row = self._row
         if row < 0:
-            return
-        if kind is AxisFeedback:
-            self._angle[row + s.axis] = s.angle_rad
-            self._rate[row + s.axis] = s.rate_rad_s
             return
         if kind is TorqueCommand:
             col, v = self._torque, s.torque_nm
