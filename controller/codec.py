@@ -850,7 +850,9 @@ class Encoder:
     def __init__(self) -> None:
         self._counters: dict[str, int] = {}
         # the compiled codec is built here, not in a real-time node's first cycle
-        self._compiled_encoders = _compiled().encoders
+        compiled = _compiled()
+        self._compiled_encoders = compiled.encoders
+        self._compiled_frames = compiled.frame_encoders
 
     def encode(self, sample: Sample, timestamp_s: float = 0.0) -> Encoded:
         """Build the next frame for ``sample`` (see :func:`make_frame`): through the
@@ -860,6 +862,20 @@ class Encoder:
             encoded = compiled(self._counters, sample, timestamp_s)
             if encoded is not None:
                 return encoded
+        return self._encode_generic(sample, timestamp_s)
+
+    def encode_frame(self, sample: Sample, timestamp_s: float = 0.0) -> can.Message:
+        """``encode(sample, timestamp_s).message``, without building the :class:`Encoded`
+        (a sender that does not look at what was clamped: the node's every frame)."""
+        compiled = self._compiled_frames.get(type(sample))
+        if compiled is not None:
+            frame = compiled(self._counters, sample, timestamp_s)
+            if frame is not None:
+                return frame
+        return self._encode_generic(sample, timestamp_s).message
+
+    def _encode_generic(self, sample: Sample, timestamp_s: float) -> Encoded:
+        """The generic path (anything the compiled functions do not take)."""
         name, fields = _fields(sample)
         counter = self._counters.get(name, 0)
         encoded = _frame(name, fields, sample, counter, timestamp_s)
@@ -932,7 +948,9 @@ class Decoder:
     def __init__(self, *, follow_bus: bool = True) -> None:
         self._last_counter: dict[int, int] = {}
         # the compiled codec is built here, not in a real-time node's first cycle
-        self._compiled_decoders = _compiled().decoders
+        compiled = _compiled()
+        self._compiled_decoders = compiled.decoders
+        self._compiled_samples = compiled.sample_decoders
         self.unknown_count: int = 0
         self.rejection_counts: Counter[RejectReason] = Counter()
         self.cycle: int = 0
@@ -958,6 +976,25 @@ class Decoder:
                 if self.follow_bus:
                     self._follow(result.sample)
                 return result
+        return self._decode_generic(msg)
+
+    def decode_sample(self, msg: can.Message) -> Sample | Rejection:
+        """``decode(msg)`` for a receiver that needs only the sample: the accepted frame's
+        sample (no :class:`Decoded` around it: no timestamp, no counter gap), or the same
+        :class:`Rejection` (and the same decoder state) as :meth:`decode`."""
+        compiled = self._compiled_samples.get(msg.arbitration_id)
+        if compiled is not None:
+            sample = compiled(self, msg)  # None: not an accepted frame, as in decode()
+            if sample is not None:
+                if self.follow_bus:
+                    self._follow(sample)
+                return sample
+        result = self._decode_generic(msg)
+        return result.sample if isinstance(result, Decoded) else result
+
+    def _decode_generic(self, msg: can.Message) -> Decoded | Rejection:
+        """The checks and decoding of :meth:`decode` for a frame the compiled function
+        did not accept (or has none)."""
         result = self._decode(msg)
         if (
             isinstance(result, Rejection)
@@ -1069,10 +1106,14 @@ class Decoder:
 class _CompiledCodec:
     """The generated functions: encoders by sample type, ``(counters, sample, timestamp_s)
     -> Encoded | None``; decoders by frame ID, ``(decoder, msg) -> Decoded | None``;
-    ``source`` by message name (for reading and tests)."""
+    frame_encoders and sample_decoders: the same without the wrapper (``-> can.Message |
+    None``, ``-> Sample | None``), for the node's hot path; ``source`` by message name
+    (for reading and tests)."""
 
     encoders: Mapping[type, Any]
     decoders: Mapping[int, Any]
+    frame_encoders: Mapping[type, Any]
+    sample_decoders: Mapping[int, Any]
     source: Mapping[str, str]
 
 
@@ -1202,10 +1243,13 @@ def _freshness_bits(spec: _MessageSpec) -> int:
     return 24 - spec.freshness[1] if spec.freshness is not None else 24
 
 
-def _encoder_source(spec: _MessageSpec, b: _Binding, ns: dict[str, Any]) -> str:
+def _encoder_source(spec: _MessageSpec, b: _Binding, ns: dict[str, Any], *,
+                    wrapped: bool = True) -> str:
     """``encode_<message>(counters, s, ts) -> Encoded | None``: the frame
     :meth:`Encoder.encode` builds for sample ``s`` at ``ts`` s with the alive counters
-    ``counters`` (advanced on success), or None (nothing changed) for the generic path."""
+    ``counters`` (advanced on success), or None (nothing changed) for the generic path.
+    ``wrapped`` False: ``frame_<message>``, the same function returning the
+    ``can.Message`` itself (:meth:`Encoder.encode_frame`; the compiled path never clamps)."""
     layouts = {s.name: s for s in spec.wire.layouts}
     src = _Source(ns)
     triples: dict[str, list[str]] = {}
@@ -1288,9 +1332,11 @@ def _encoder_source(spec: _MessageSpec, b: _Binding, ns: dict[str, Any]) -> str:
     src.emit("ts = float(ts)", 3)
     for line in _frame_lines(spec.frame_id, spec.dlc):
         src.emit(line)
-    src.construct("encoded", Encoded, {"message": "frame", "clamped": "()"})
+    if wrapped:
+        src.construct("encoded", Encoded, {"message": "frame", "clamped": "()"})
     src.emit(f"counters[{name!r}] = (k + 1) & {e2e.COUNTER_MODULUS - 1:#x}")
-    return src.function(f"encode_{name}(counters, s, ts)", "encoded",
+    return src.function(f"{'encode' if wrapped else 'frame'}_{name}(counters, s, ts)",
+                        "encoded" if wrapped else "frame",
                         "the generic path raises the error, or copes")
 
 
@@ -1334,10 +1380,13 @@ def _word_field(shift: int, length: int, size: int) -> str:
     return "(" + " | ".join(pieces) + ")"
 
 
-def _decoder_source(spec: _MessageSpec, b: _Binding, key: Any, ns: dict[str, Any]) -> str:
+def _decoder_source(spec: _MessageSpec, b: _Binding, key: Any, ns: dict[str, Any], *,
+                    wrapped: bool = True) -> str:
     """``decode_<message>(d, msg) -> Decoded | None``: what :meth:`Decoder._decode` returns
     for an accepted frame (and its counter stored in ``d``), or None (nothing changed) for
-    any frame it would reject, which it then does."""
+    any frame it would reject, which it then does.  ``wrapped`` False:
+    ``sample_<message>``, the same function returning the sample itself
+    (:meth:`Decoder.decode_sample`)."""
     layouts = {s.name: s for s in spec.wire.layouts}
     src = _Source(ns)
     fid = spec.frame_id
@@ -1446,26 +1495,31 @@ def _decoder_source(spec: _MessageSpec, b: _Binding, key: Any, ns: dict[str, Any
     if b.select is not None:
         values[b.select] = src.const("key", key)
     src.construct("sample", b.sample, values)
-    src.emit("ts = msg.timestamp")
-    src.emit("if ts.__class__ is not float:")
-    src.emit("ts = float(ts)", 3)
-    src.construct("decoded", Decoded, {"sample": "sample", "timestamp_s": "ts",
-                                       "counter_gap": "gap"})
+    if wrapped:
+        src.emit("ts = msg.timestamp")
+        src.emit("if ts.__class__ is not float:")
+        src.emit("ts = float(ts)", 3)
+        src.construct("decoded", Decoded, {"sample": "sample", "timestamp_s": "ts",
+                                           "counter_gap": "gap"})
     if spec.protected:
         src.emit(f"d._last_counter[{fid:#x}] = k")
-    return src.function(f"decode_{spec.name}(d, msg)", "decoded",
+    return src.function(f"{'decode' if wrapped else 'sample'}_{spec.name}(d, msg)",
+                        "decoded" if wrapped else "sample",
                         "the generic path rejects, or raises")
 
 
-def _dispatch_source(b: _Binding, names: Mapping[Any, str], ns: dict[str, Any]) -> str:
-    """The encoder of a sample class whose ``select`` attribute chooses the message."""
+def _dispatch_source(b: _Binding, names: Mapping[Any, str], ns: dict[str, Any],
+                     prefix: str = "encode") -> str:
+    """The encoder of a sample class whose ``select`` attribute chooses the message
+    (``prefix``: ``encode`` for the Encoded ones, ``frame`` for the frame ones)."""
     src = _Source(ns)
     src.emit(f"a = s.{b.select}", 1)
     for key, name in names.items():
         src.emit(f"if a == {src.const('key', key)}:", 1)
-        src.emit(f"return encode_{name}(counters, s, ts)", 2)
+        src.emit(f"return {prefix}_{name}(counters, s, ts)", 2)
     src.emit("return None", 1)
-    return "\n".join([f"def encode_{b.sample.__name__}(counters, s, ts):", *src.lines]) + "\n"
+    return "\n".join([f"def {prefix}_{b.sample.__name__}(counters, s, ts):",
+                      *src.lines]) + "\n"
 
 
 @lru_cache(maxsize=1)
@@ -1481,18 +1535,25 @@ def _compiled() -> _CompiledCodec:
     for b in _BINDINGS:
         names = {key: name for key, name in b.messages.items() if _compilable(specs[name], b)}
         for key, name in names.items():
-            source[name] = (_encoder_source(specs[name], b, ns) + "\n"
-                            + _decoder_source(specs[name], b, key, ns))
-            decoders[specs[name].frame_id] = f"decode_{name}"
+            spec = specs[name]
+            source[name] = "\n".join([
+                _encoder_source(spec, b, ns), _decoder_source(spec, b, key, ns),
+                _encoder_source(spec, b, ns, wrapped=False),
+                _decoder_source(spec, b, key, ns, wrapped=False),
+            ])
+            decoders[spec.frame_id] = name
         if b.select is None and names:
-            encoders[b.sample] = f"encode_{names[None]}"
+            encoders[b.sample] = names[None]
         elif names:
-            source[b.sample.__name__] = _dispatch_source(b, names, ns)
-            encoders[b.sample] = f"encode_{b.sample.__name__}"
+            source[b.sample.__name__] = (_dispatch_source(b, names, ns) + "\n"
+                                         + _dispatch_source(b, names, ns, "frame"))
+            encoders[b.sample] = b.sample.__name__
     code = "\n".join(source.values())
     exec(compile(code, "<codec compiled>", "exec"), ns)  # noqa: S102
     return _CompiledCodec(
-        encoders={t: ns[f] for t, f in encoders.items()},
-        decoders={i: ns[f] for i, f in decoders.items()},
+        encoders={t: ns[f"encode_{f}"] for t, f in encoders.items()},
+        decoders={i: ns[f"decode_{f}"] for i, f in decoders.items()},
+        frame_encoders={t: ns[f"frame_{f}"] for t, f in encoders.items()},
+        sample_decoders={i: ns[f"sample_{f}"] for i, f in decoders.items()},
         source=source,
     )

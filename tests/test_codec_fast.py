@@ -40,12 +40,14 @@ SLOTS = tuple(s for s in can.Message.__slots__ if s != "__weakref__")
 def generic_encoder() -> Encoder:
     enc = Encoder()
     enc._compiled_encoders = {}  # every sample through _fields / _frame
+    enc._compiled_frames = {}
     return enc
 
 
 def generic_decoder(**kwargs: Any) -> Decoder:
     dec = Decoder(**kwargs)
     dec._compiled_decoders = {}  # every frame through _decode
+    dec._compiled_samples = {}
     return dec
 
 
@@ -54,22 +56,42 @@ def frame_state(m: can.Message) -> tuple[Any, ...]:
     return tuple((s, type(getattr(m, s)), getattr(m, s)) for s in SLOTS)
 
 
-def encode_outcome(enc: Encoder, sample: Any, ts: Any) -> tuple[Any, ...]:
+def encode_outcome(enc: Encoder, sample: Any, ts: Any, frame_only: bool = False,
+                   entry: str = "encode") -> tuple[Any, ...]:
+    """What ``enc.<entry>`` did; ``frame_only``: without what was clamped (the
+    ``encode_frame`` entry does not say)."""
     try:
-        e = enc.encode(sample, ts)
+        if entry == "encode_frame":
+            msg, clamped = enc.encode_frame(sample, ts), None
+        else:
+            e = enc.encode(sample, ts)
+            msg, clamped = e.message, e.clamped
     except Exception as exc:  # noqa: BLE001 - the error itself is compared
         return ("raised", type(exc), str(exc), dict(enc._counters))
-    return ("built", frame_state(e.message), e.clamped, dict(enc._counters))
+    if frame_only:
+        return ("built", frame_state(msg), dict(enc._counters))
+    return ("built", frame_state(msg), clamped, dict(enc._counters))
 
 
-def decode_outcome(dec: Decoder, msg: can.Message) -> tuple[Any, ...]:
+def decode_outcome(dec: Decoder, msg: can.Message, entry: str = "decode") -> tuple[Any, ...]:
+    """What ``dec.<entry>`` returned and the decoder's state after it; ``decode_sample``
+    results are compared as ``decode``'s projected onto the sample (see
+    :func:`as_sample`)."""
     try:
-        r = dec.decode(msg)
+        r = dec.decode_sample(msg) if entry == "decode_sample" else dec.decode(msg)
     except Exception as exc:  # noqa: BLE001
         return ("raised", type(exc), str(exc))
     return (r, repr(r), type(getattr(r, "timestamp_s", None)), dict(dec._last_counter),
             dec.cycle, dec._synced, dec.resynced, dict(dec.rejection_counts),
             dec.unknown_count)
+
+
+def as_sample(outcome: tuple[Any, ...]) -> tuple[Any, ...]:
+    """A ``decode`` outcome as ``decode_sample`` reports it: the sample, not the Decoded."""
+    r = outcome[0]
+    if not isinstance(r, Decoded):
+        return outcome
+    return (r.sample, repr(r.sample), type(None), *outcome[3:])
 
 
 # ------------------------------------------------------------------ random samples
@@ -192,17 +214,22 @@ def test_compiled_encoders_take_the_usual_samples():
         encoded = fn({}, sample, 0.25)
         assert isinstance(encoded, codec.Encoded), sample
         assert encoded.message.timestamp == 0.25
+        frame = compiled.frame_encoders[type(sample)]({}, sample, 0.25)
+        assert isinstance(frame, can.Message), sample
+        assert frame_state(frame) == frame_state(encoded.message)
 
 
-def test_encoder_builds_what_the_generic_path_builds():
+@pytest.mark.parametrize("entry", ["encode", "encode_frame"])
+def test_encoder_builds_what_the_generic_path_builds(entry):
     rng = random.Random(20261215)
     fast, generic = Encoder(), generic_encoder()
     built = 0
+    frame_only = entry == "encode_frame"
     for i in range(6000):
         sample = random_sample(rng)
         ts = rng.choice([0.0, 1.5, 3, np.float64(2.5), rng.random()]) if i % 7 else "late"
-        got = encode_outcome(fast, sample, ts)
-        assert got == encode_outcome(generic, sample, ts), sample
+        got = encode_outcome(fast, sample, ts, frame_only, entry)
+        assert got == encode_outcome(generic, sample, ts, frame_only), sample
         built += got[0] == "built"
         if rng.random() < 0.01:
             fast.reset_counters()
@@ -290,8 +317,9 @@ def mutate(rng: random.Random, msg: can.Message, cycle_k: int) -> can.Message:
     return m
 
 
+@pytest.mark.parametrize("entry", ["decode", "decode_sample"])
 @pytest.mark.parametrize("follow_bus", [True, False])
-def test_decoder_returns_what_the_generic_path_returns(follow_bus):
+def test_decoder_returns_what_the_generic_path_returns(follow_bus, entry):
     rng = random.Random(7 + follow_bus)
     enc = Encoder()
     fast, generic = Decoder(follow_bus=follow_bus), generic_decoder(follow_bus=follow_bus)
@@ -312,9 +340,12 @@ def test_decoder_returns_what_the_generic_path_returns(follow_bus):
                 msg = mutate(rng, msg, k)
             elif rng.random() < 0.05:
                 msg = rng.choice(history[-200:])  # a replay
-            got = decode_outcome(fast, msg)
-            assert got == decode_outcome(generic, msg), msg
-            accepted += isinstance(got[0], Decoded)
+            got = decode_outcome(fast, msg, entry)
+            want = decode_outcome(generic, msg)
+            accepted += isinstance(want[0], Decoded)
+            if entry == "decode_sample":
+                want = as_sample(want)
+            assert got == want, msg
         if rng.random() < 0.02:
             fast.reset_counters()
             generic.reset_counters()
@@ -354,7 +385,10 @@ def test_compiled_decoders_take_the_usual_frames():
     compiled = codec._compiled()
     for sample in usual_samples():
         msg = enc.encode(sample, 0.5).message
+        counters = dict(dec._last_counter)
         result = compiled.decoders[msg.arbitration_id](dec, msg)
         assert isinstance(result, Decoded), sample
+        dec._last_counter = counters  # the same frame again, through the sample entry
+        assert compiled.sample_decoders[msg.arbitration_id](dec, msg) == result.sample
         assert result == generic_decoder(follow_bus=False).decode(msg) or isinstance(
             sample, (TorqueCommand, AxisFeedback))  # (the generic one has no cycle yet)
