@@ -196,11 +196,21 @@ class ControllerNode:
         )
         self.identity_every = every_cycles(codec.IDENTITY_CTRL, config.period_s)
         self.stop_cycles = max(1, round(self.supervision.controlled_stop_s / config.period_s))
+        self._free_running = config.input_policy == "free_running"
+        # the handler of each sample type a received frame decodes to (decoded samples are
+        # never subclasses); AXIS_FB is handled in _handle itself
+        self._handlers: dict[type, Callable[[can.Message, object, _Inputs], None]] = {
+            VehicleRates: self._on_vehicle_rates,
+            OperatorSetpoint: self._on_setpoint,
+            OperatorAuth: self._on_auth,
+            DriveStatus: self._on_drive_status,
+            Identity: self._on_identity,
+        }
 
     # ----------------------------------------------------------------- bus I/O
     def _send(self, sample) -> None:
         """Encode, record in the ledger, send (and log) one sample, stamped now_s()."""
-        msg = self.encoder.encode(sample, self.clock.now_s()).message
+        msg = self.encoder.encode_frame(sample, self.clock.now_s())
         self.ledger.record(msg.arbitration_id, msg.data)
         try:
             self.bus.send(msg)
@@ -284,6 +294,8 @@ class ControllerNode:
 
     # ----------------------------------------------------------------- inputs
     def _handle(self, msg: can.Message, k: int, inputs: _Inputs) -> None:
+        """One received frame of cycle k: an echo of ours (or an intruder's), a rejection,
+        or a sample for its handler (AXIS_FB written out: three of them every cycle)."""
         fid = msg.arbitration_id
         if fid in OWN_IDS and not msg.is_extended_id:
             if self.ledger.observe(fid, bytes(msg.data)) is Verdict.FOREIGN:
@@ -291,67 +303,81 @@ class ControllerNode:
                 self.counts["intrusions"] += 1
                 self._fault(ControllerFault.INTRUSION)
             return  # our own frame echoed back by the bus, or a foreign one (counted)
-        result = self.decoder.decode(msg)
-        if isinstance(result, Rejection):
-            self._record_rx(msg)  # the log holds what the controller saw, rejected or not
-            if result.check.name == "UNKNOWN_ID":
-                self.stats.unknown_frames += 1
-                self.counts["unknown_frames"] += 1
-            else:
-                key = f"{result.message_name}:{result.check.name}"
-                self.stats.rejected[key] = self.stats.rejected.get(key, 0) + 1
-                if result.message_name and result.message_name.startswith("AXIS_FB"):
-                    inputs.bad = True
-                    self.counts["feedback_rejected"] += 1
-                    self.warnings |= ControllerWarning.FEEDBACK_REJECTED
+        sample = self.decoder.decode_sample(msg)
+        kind = sample.__class__
+        if kind is Rejection:
+            self._on_rejection(msg, sample, inputs)
             return
-        sample = result.sample
         self.stats.frames_received += 1
         if self.recorder is not None:
             self._record_rx(msg)
-        # the sample types by how often they come: three AXIS_FB and the IMU every cycle
-        if isinstance(sample, AxisFeedback):
-            if self.config.input_policy == "free_running":
+        if kind is AxisFeedback:
+            if self._free_running:
                 self.free_running[sample.axis] = (self.clock.now_s(), sample)
             elif sample.cycle == k:
                 inputs.feedback[sample.axis] = sample
             else:
                 self.stats.stale_feedback += 1
                 self.counts["stale_feedback"] += 1
-        elif isinstance(sample, VehicleRates):
-            p, q, r = sample.p_rad_s, sample.q_rad_s, sample.r_rad_s
-            if isfinite(p) and isfinite(q) and isfinite(r):
-                self.vehicle_rate_rad_s = (p, q, r)
-                self.last_imu_s = self.clock.now_s()
-        elif isinstance(sample, OperatorSetpoint):
-            self.operator.on_setpoint(bytes(msg.data), sample)
-        elif isinstance(sample, OperatorAuth):
-            verdict = self.operator.on_auth(bytes(msg.data), sample, self.clock.now_s())
-            if isinstance(verdict, AuthReject):
-                self.counts["auth_rejected"] += 1
-                self.warnings |= ControllerWarning.AUTH_REJECTED
-                key = f"OPERATOR_AUTH:{verdict.name}"
-                self.stats.rejected[key] = self.stats.rejected.get(key, 0) + 1
-            else:
-                inputs.events.append(verdict)
-        elif isinstance(sample, DriveStatus):
-            if sample.state is not DriveState.ENABLED:
-                self._drive_bad(sample.axis, faulted=sample.state is DriveState.FAULT)
-            elif sample.fault_bits & DriveFault.OVER_TORQUE and self.state is _ACTIVE:
-                # the drive clamps what we command: the torque the UDE integrates is not
-                # the torque applied (AppliedTorque); stop before the estimate winds up
-                self.counts["drive_fault_events"] += 1
-                self._fault(ControllerFault.DRIVE_FAULT)
-        elif isinstance(sample, Identity):
-            self.identities[codec.IDENTITY[sample.node]] = (
-                sample.protocol_version,
-                sample.wire_hash,
-            )
-            if (sample.protocol_version, sample.wire_hash) != (
-                codec.protocol_version(),
-                codec.wire_hash(),
-            ):
-                self._fault(ControllerFault.PROTOCOL_MISMATCH)
+            return
+        handler = self._handlers.get(kind)
+        if handler is not None:  # (the samples of other nodes' frames need nothing here)
+            handler(msg, sample, inputs)
+
+    def _on_rejection(self, msg: can.Message, rejection: Rejection, inputs: _Inputs) -> None:
+        """A frame the codec rejected: counted, and a rejected AXIS_FB marks the cycle."""
+        self._record_rx(msg)  # the log holds what the controller saw, rejected or not
+        if rejection.check.name == "UNKNOWN_ID":
+            self.stats.unknown_frames += 1
+            self.counts["unknown_frames"] += 1
+            return
+        key = f"{rejection.message_name}:{rejection.check.name}"
+        self.stats.rejected[key] = self.stats.rejected.get(key, 0) + 1
+        if rejection.message_name and rejection.message_name.startswith("AXIS_FB"):
+            inputs.bad = True
+            self.counts["feedback_rejected"] += 1
+            self.warnings |= ControllerWarning.FEEDBACK_REJECTED
+
+    def _on_vehicle_rates(self, msg: can.Message, sample: VehicleRates, inputs: _Inputs) -> None:
+        """IMU case rates (rad/s): taken when all three are finite."""
+        p, q, r = sample.p_rad_s, sample.q_rad_s, sample.r_rad_s
+        if isfinite(p) and isfinite(q) and isfinite(r):
+            self.vehicle_rate_rad_s = (p, q, r)
+            self.last_imu_s = self.clock.now_s()
+
+    def _on_setpoint(self, msg: can.Message, sample: OperatorSetpoint, inputs: _Inputs) -> None:
+        self.operator.on_setpoint(bytes(msg.data), sample)
+
+    def _on_auth(self, msg: can.Message, sample: OperatorAuth, inputs: _Inputs) -> None:
+        """An authenticated operator command: an event of this cycle, or a rejection."""
+        verdict = self.operator.on_auth(bytes(msg.data), sample, self.clock.now_s())
+        if isinstance(verdict, AuthReject):
+            self.counts["auth_rejected"] += 1
+            self.warnings |= ControllerWarning.AUTH_REJECTED
+            key = f"OPERATOR_AUTH:{verdict.name}"
+            self.stats.rejected[key] = self.stats.rejected.get(key, 0) + 1
+        else:
+            inputs.events.append(verdict)
+
+    def _on_drive_status(self, msg: can.Message, sample: DriveStatus, inputs: _Inputs) -> None:
+        if sample.state is not DriveState.ENABLED:
+            self._drive_bad(sample.axis, faulted=sample.state is DriveState.FAULT)
+        elif sample.fault_bits & DriveFault.OVER_TORQUE and self.state is _ACTIVE:
+            # the drive clamps what we command: the torque the UDE integrates is not
+            # the torque applied (AppliedTorque); stop before the estimate winds up
+            self.counts["drive_fault_events"] += 1
+            self._fault(ControllerFault.DRIVE_FAULT)
+
+    def _on_identity(self, msg: can.Message, sample: Identity, inputs: _Inputs) -> None:
+        self.identities[codec.IDENTITY[sample.node]] = (
+            sample.protocol_version,
+            sample.wire_hash,
+        )
+        if (sample.protocol_version, sample.wire_hash) != (
+            codec.protocol_version(),
+            codec.wire_hash(),
+        ):
+            self._fault(ControllerFault.PROTOCOL_MISMATCH)
 
     def _collect(self, k: int, t_k: float) -> _Inputs:
         inputs = _Inputs()
@@ -363,7 +389,7 @@ class ControllerNode:
             self.faults & ControllerFault.FEEDBACK_TIMEOUT
         )
         wall_deadline = time.monotonic() + (0.0 if peer_lost else self.config.lockstep_wait_s)
-        free_running = self.config.input_policy == "free_running"
+        free_running = self._free_running
         feedback = inputs.feedback
         while free_running or len(feedback) < 3:
             msg = self._recv(deadline, wall_deadline)
@@ -399,7 +425,7 @@ class ControllerNode:
         if len(feedback) < 3:
             return None
         fb = (feedback[_PHI], feedback[_PSI], feedback[_THETA])
-        if self.config.input_policy == "free_running":
+        if self._free_running:
             key = (id(fb[0]), id(fb[1]), id(fb[2]))
             if key == self._last_feedback and self.last_good is not None:
                 # free-running drives: the latest samples again (no newer one yet); they
