@@ -84,20 +84,23 @@ class SentLedger:
         if frame_id not in self.own_ids:
             return
         key = (frame_id, bytes(data))
-        ring = self._ring
+        ring, pending = self._ring, self._pending
         if len(ring) == self.capacity:
             # forget the oldest entry: echoed if any entry of its content was (echoes
             # consume oldest first), else it aged out still waiting (written out here:
-            # this runs for every frame sent once the ring is full)
+            # this runs for every frame sent once the ring is full; on a bus that does
+            # not echo, nothing ever is)
             oldest = ring.popleft()
-            counts = self._echoed if oldest in self._echoed else self._pending
-            if counts is self._pending:
+            echoed = self._echoed
+            if echoed and oldest in echoed:
+                counts = echoed
+            else:
+                counts = pending
                 self.aged_out += 1
             n = counts.pop(oldest) - 1
             if n:
                 counts[oldest] = n
         ring.append(key)
-        pending = self._pending
         pending[key] = pending.get(key, 0) + 1
 
     def observe(self, frame_id: int, data: bytes | bytearray) -> Verdict:

@@ -38,6 +38,7 @@ def _bucket(value_s: float) -> int:
 
 
 _LAST_FINITE = HIST_BUCKETS - 2  # the last bucket below HIST_HIGH_S
+_log = math.log
 
 
 class Histogram:
@@ -70,10 +71,18 @@ class Histogram:
         return HIST_LOW_S * HIST_RATIO**index
 
     def add(self, value_s: float) -> None:
-        """Count one sample (s)."""
-        if not value_s > 0.0:  # negative, zero or NaN
-            value_s = 0.0
-        self.counts[_bucket(value_s)] += 1
+        """Count one sample (s): :func:`_bucket` written out (it runs twice a cycle)."""
+        if not value_s >= HIST_LOW_S:  # also negative, zero or NaN: bucket 0
+            if not value_s > 0.0:
+                value_s = 0.0
+            i = 0
+        elif value_s >= HIST_HIGH_S:
+            i = HIST_BUCKETS - 1
+        else:
+            i = int(_log(value_s / HIST_LOW_S) / _LOG_RATIO) + 1
+            if i > _LAST_FINITE:
+                i = _LAST_FINITE
+        self.counts[i] += 1
         self.count += 1
         self.sum_s += value_s
         if value_s < self.min_s:

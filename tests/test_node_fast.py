@@ -263,3 +263,21 @@ def test_supervisor_matches_the_per_axis_form(paper, settings):
     frozen, travel = int(ControllerFault.FEEDBACK_FROZEN), int(ControllerFault.TRAVEL_LIMIT)
     # every kind of verdict occurred: accepted, rejected, with each latch
     assert {(False, 0), (True, 0), (False, frozen), (False, travel)} <= seen
+
+
+# --------------------------------------------------------------------------- bookkeeping
+def test_histogram_add_counts_in_the_bucket_of_bucket():
+    """Histogram.add has the bucket index written out: the same bucket as
+    Histogram.bucket, at every range end, NaN, negatives and random magnitudes."""
+    from controller.stats import HIST_HIGH_S, HIST_LOW_S, Histogram
+
+    rng = random.Random(3)
+    values = [0.0, -0.0, -1.0, math.nan, math.inf, -math.inf, HIST_LOW_S,
+              math.nextafter(HIST_LOW_S, 0.0), HIST_HIGH_S, math.nextafter(HIST_HIGH_S, 0.0)]
+    values += [10.0 ** rng.uniform(-9, 3) for _ in range(5000)]
+    for v in values:
+        h = Histogram()
+        h.add(v)
+        kept = v if v > 0.0 else 0.0
+        assert h.counts[Histogram.bucket(kept)] == 1 and h.count == 1, v
+        assert (h.sum_s, h.min_s, h.max_s) == (kept, kept, kept), v
