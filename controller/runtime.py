@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from functools import partial
 from math import isfinite
 
 import can
@@ -40,6 +41,7 @@ from controller.codec import (
     ControllerFault,
     ControllerStatus,
     ControllerWarning,
+    Decoded,
     Decoder,
     DriveFault,
     DriveStatus,
@@ -208,6 +210,20 @@ class ControllerNode:
         }
 
     # ----------------------------------------------------------------- bus I/O
+    @property
+    def decoder(self) -> Decoder:
+        """The node's decoder; a stand-in may be set (a tap that records every accepted
+        sample, a test's fault injector): it is used through its ``decode``."""
+        return self._decoder
+
+    @decoder.setter
+    def decoder(self, decoder: Decoder) -> None:
+        self._decoder = decoder
+        if type(decoder) is Decoder:  # its sample entry: no Decoded built per frame
+            self._decode_sample = decoder.decode_sample
+        else:  # a stand-in wraps decode(): it must see every frame
+            self._decode_sample = partial(_sample_of, decoder.decode)
+
     def _send(self, sample) -> None:
         """Encode, record in the ledger, send (and log) one sample, stamped now_s()."""
         msg = self.encoder.encode_frame(sample, self.clock.now_s())
@@ -303,7 +319,7 @@ class ControllerNode:
                 self.counts["intrusions"] += 1
                 self._fault(ControllerFault.INTRUSION)
             return  # our own frame echoed back by the bus, or a foreign one (counted)
-        sample = self.decoder.decode_sample(msg)
+        sample = self._decode_sample(msg)
         kind = sample.__class__
         if kind is Rejection:
             self._on_rejection(msg, sample, inputs)
@@ -797,6 +813,13 @@ class ControllerNode:
                 cycle_count=self.cycle,
             )
         )
+
+
+def _sample_of(decode: Callable[[can.Message], Decoded | Rejection], msg: can.Message):
+    """``Decoder.decode_sample`` through a decoder's ``decode``: the sample, or the
+    rejection."""
+    result = decode(msg)
+    return result if isinstance(result, Rejection) else result.sample
 
 
 def _check_torque_limits(laws: dict[Design, Law]) -> None:

@@ -290,22 +290,14 @@ class _NanFeedback:
 
     def decode(self, msg):
         r = self.inner.decode(msg)
-        if not isinstance(r, Rejection) and self._hit(r.sample):
+        if (
+            not isinstance(r, Rejection)
+            and isinstance(r.sample, AxisFeedback)
+            and r.sample.axis is Axis.PSI
+            and self.bench.k == self.k0
+        ):
             return Decoded(replace(r.sample, rate_rad_s=math.nan), r.timestamp_s, r.counter_gap)
         return r
-
-    def decode_sample(self, msg):  # the node's entry (decode without the Decoded)
-        r = self.inner.decode_sample(msg)
-        if not isinstance(r, Rejection) and self._hit(r):
-            return replace(r, rate_rad_s=math.nan)
-        return r
-
-    def _hit(self, sample) -> bool:
-        return (
-            isinstance(sample, AxisFeedback)
-            and sample.axis is Axis.PSI
-            and self.bench.k == self.k0
-        )
 
 
 def test_reaction_nonfinite_input(paper):
