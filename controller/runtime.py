@@ -706,7 +706,7 @@ class ControllerNode:
         """One whole cycle k (the clock must already be at or past t_k)."""
         t_k = k * self.config.period_s
         self._cycle = k
-        self.decoder.cycle = k
+        self._decoder.cycle = k  # not through the property: a call less per cycle
         wall0 = time.perf_counter()
         self._send(_SYNCS[k % 256])
         if k % self.identity_every == 0:
