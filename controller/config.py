@@ -357,7 +357,9 @@ def _convert(path: str, value: Any, tp: Any) -> Any:
         return float(value)
     if tp is str:
         if not isinstance(value, str):
-            raise ConfigError(f"{path} must be a string, got {value!r}")
+            hint = (f' (a TOML string is quoted: {path} = "{value}")'
+                    if isinstance(value, int | float) and not isinstance(value, bool) else "")
+            raise ConfigError(f"{path} must be a string, got {value!r}{hint}")
         return value
     if tp is Path:
         return Path(_convert(path, value, str))

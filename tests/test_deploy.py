@@ -257,7 +257,7 @@ def test_check_on_the_vehicle_config(capsys, tmp_path):
     affinity, policy = os.sched_getaffinity(0), os.sched_getscheduler(0)
     rc = controller_main(["check", "--config", "vehicle-can0", "--offline",
                           "--set", f"security.key_file={key_file}",
-                          "--set", f"security.key_kcv_hex={kcv}"])
+                          "--set", f'security.key_kcv_hex="{kcv}"'])
     out = capsys.readouterr().out
     assert f"key:       OK   operator key {key_file}: KCV {kcv}" in out
     assert key.hex() not in out
@@ -266,6 +266,17 @@ def test_check_on_the_vehicle_config(capsys, tmp_path):
     assert re.search(r"rt sched_fifo: (applied: SCHED_FIFO priority 80|NOT applied)", out)
     assert rc == 0, out
     assert 'bus.interface = "socketcan"' in out and "bus.bitrate_bit_s = 1000000 bit/s" in out
+
+
+def test_a_kcv_of_digits_only_must_be_quoted(capsys):
+    """A random key's KCV is all digits one time in 17 (and "1e5..." reads as a float):
+    unquoted on --set it is a TOML number, and the error says how to write it."""
+    rc = controller_main(["check", "--config", "vehicle-can0", "--offline",
+                          "--set", "security.key_kcv_hex=609341"])
+    out = capsys.readouterr().out
+    assert rc != 0
+    assert ('security.key_kcv_hex must be a string, got 609341 (a TOML string is quoted: '
+            'security.key_kcv_hex = "609341")') in out
 
 
 def test_socketcan_link_state_and_bitrate_from_the_kernel():
