@@ -217,6 +217,7 @@ def aggregate(samples) -> dict[str, Any]:
 COMPONENTS = (
     ("<wire_compiled", "codec: compiled layout (wire_compiled)"),
     ("controller/wire_compiled.py", "codec: compiled layout (wire_compiled)"),
+    ("<codec compiled", "codec: per-message code generated at load (codec.py)"),
     ("controller/codec.py", "codec: typed layer (codec.py: samples, checks)"),
     ("controller/e2e.py", "codec: E2E CRC (e2e.py)"),
     ("__create_fn__", "frozen dataclass __init__ (samples, results, states)"),
@@ -224,12 +225,18 @@ COMPONENTS = (
     ("controller/runtime.py", "controller loop (runtime.py)"),
     ("controller/clock.py", "controller loop (runtime.py)"),
     ("controller/laws/", "control law (laws/)"),
+    ("controller/supervisor.py", "controller checks, ledger, stats, log copies"),
+    ("controller/intrusion.py", "controller checks, ledger, stats, log copies"),
+    ("controller/stats.py", "controller checks, ledger, stats, log copies"),
+    ("controller/operator.py", "controller checks, ledger, stats, log copies"),
+    ("controller/bus_log.py", "controller checks, ledger, stats, log copies"),
     ("<dynamics", "plant RHS + RK4 (dynamics.py)"),
     ("plant/dynamics.py", "plant RHS + RK4 (dynamics.py)"),
     ("_still_generated", "plant RHS + RK4 (dynamics.py)"),
     ("controller/model.py", "plant RHS + RK4 (dynamics.py)"),
     ("_model_generated", "plant RHS + RK4 (dynamics.py)"),
     ("plant/emulator.py", "emulator node (emulator.py)"),
+    ("plant/drive.py", "emulator node (emulator.py)"),
     ("inproc_bus.py", "bus (inproc / python-can)"),
     ("can/", "bus (inproc / python-can)"),
     ("replay/peer.py", "replay peer (not the node)"),
@@ -240,6 +247,8 @@ COMPONENTS = (
 
 
 def _component(frame: str) -> str:
+    if not frame.strip():
+        return "no Python frame (interpreter start-up, exit, native code)"
     return next((c for key, c in COMPONENTS if key in frame), "other")
 
 
@@ -262,7 +271,7 @@ def _spy(argv: list[str]) -> dict[str, Any]:
             if any("importlib" in f for f in frames):
                 continue  # start-up
             total += int(n)
-            leaf = frames[-1].rsplit(":", 1)[0]
+            leaf = frames[-1].rsplit(":", 1)[0].strip() or "(no Python frame)"
             by_function[leaf] = by_function.get(leaf, 0) + int(n)
             comp = _component(frames[-1])
             by_component[comp] = by_component.get(comp, 0) + int(n)
