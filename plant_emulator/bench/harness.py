@@ -34,6 +34,7 @@ from controller.enums import Design, LifecycleState
 from controller.laws.design import make_law
 from controller.loop_config import LoopConfig
 from controller.operator import OperatorGate
+from controller.rt_setup import SlackCollector, restore_gc, setup_gc
 from controller.runtime import ControllerNode, CycleStats
 from controller.scenario import Scenario
 from controller.supervision_config import SupervisionConfig
@@ -50,6 +51,13 @@ _channel_ids = itertools.count()
 # sleep() overshoots by up to ~0.6 ms here (p99): sleep until this long before a deadline,
 # then spin
 REALTIME_SPIN_S = 0.0006
+# A real-time run keeps every frame in memory (RunResult.frames: ~5.5 tracked objects a
+# cycle), so the automatic collector's full collections grow with the run: 11.8 ms at
+# 0.5 s of a 1 kHz run, an OVERRUN (torque held for more than max_hold_cycles) and FAULT
+# in every 10 s run measured. As the vehicle's configuration does (configs/vehicle-can0.toml):
+# freeze what set-up made, automatic collection off, generation 0 in the slack of every
+# REALTIME_GC_EVERY_CYCLES-th cycle; restored after the run.
+REALTIME_GC_EVERY_CYCLES = 100
 DEFAULT_INTERFACE = "inproc"
 """The python-can interface of run_hil's bus ("virtual" works the same, slower)."""
 RECEIVE_NOTHING = [{"can_id": 0, "can_mask": 0x1FFFFFFF, "extended": True}]
@@ -170,6 +178,15 @@ def run_hil(
     operator = BenchOperator(op_bus, design, loop.period_s)
     trace = TraceBuilder()  # fed what the two nodes decode, in bus order
     emu.sample_sink = trace.add
+    on_cycle = operator.on_cycle
+    if realtime:
+        collector = SlackCollector(REALTIME_GC_EVERY_CYCLES)
+
+        def on_cycle(k: int, node: ControllerNode) -> None:
+            operator.on_cycle(k, node)
+            collector.cycle()
+
+        setup_gc(freeze=True, collect_every_cycles=REALTIME_GC_EVERY_CYCLES)
     try:
         node = ControllerNode(
             ctrl_side,
@@ -182,7 +199,7 @@ def run_hil(
             operator=OperatorGate(bench_key()),
             recorder=recorder,
             peer_poll=peer_poll,
-            on_cycle=operator.on_cycle,
+            on_cycle=on_cycle,
             should_stop=should_stop,
         )
         node.decoder = SampleTap(node.decoder, trace.add)  # type: ignore[assignment]
@@ -196,6 +213,8 @@ def run_hil(
                 peer_poll()
         fault_run.run_on_without_controller(emu, clock, loop.period_s, alive, cycles)
     finally:
+        if realtime:
+            restore_gc()
         recorder.stop()
         for bus in (ctrl_side, emu.bus, op_bus):
             bus.shutdown()

@@ -1,0 +1,54 @@
+"""A real-time in-process run keeps the garbage collector out of its cycles: set-up
+frozen, automatic collection off, generation 0 only, in the slack after a cycle's frames
+(a full collection of the frames a run keeps took 11.8 ms at 0.5 s of a 1 kHz run and
+latched OVERRUN in every 10 s run); the process's collector is restored afterwards."""
+
+from __future__ import annotations
+
+import gc
+from dataclasses import replace
+
+from controller.enums import Design
+from controller.scenario import load_scenario
+from plant_emulator.bench.harness import REALTIME_GC_EVERY_CYCLES, run_hil
+
+
+def test_realtime_run_collects_only_the_youngest_generation_in_its_slack():
+    seen: list[tuple[bool, int]] = []  # (collector enabled, frozen objects) per cycle
+    generations: list[int] = []  # collections inside the loop, by generation
+    in_loop = [False]
+
+    def should_stop() -> bool:  # polled once per cycle, inside the loop
+        in_loop[0] = True
+        seen.append((gc.isenabled(), gc.get_freeze_count()))
+        return False
+
+    def callback(phase: str, info: dict) -> None:
+        if phase == "start" and in_loop[0]:
+            generations.append(info["generation"])
+
+    enabled_before = gc.isenabled()
+    gc.callbacks.append(callback)
+    try:
+        sc = replace(load_scenario("paper"), duration_s=0.3)
+        run = run_hil(sc, Design.UDE, realtime=True, should_stop=should_stop)
+    finally:
+        gc.callbacks.remove(callback)
+    assert len(seen) >= 100  # cycles run (a late wake-up skips cycles: real time)
+    assert all(not enabled and frozen > 1000 for enabled, frozen in seen)
+    assert generations and set(generations) == {0}  # gen 0 only: no full collection
+    assert len(generations) <= len(seen) // REALTIME_GC_EVERY_CYCLES + 1
+    assert gc.isenabled() == enabled_before and gc.get_freeze_count() == 0
+    assert len(run.frames) > 5 * len(seen)
+
+
+def test_lockstep_run_leaves_the_collector_alone():
+    seen: list[bool] = []
+
+    def should_stop() -> bool:
+        seen.append(gc.isenabled())
+        return False
+
+    sc = replace(load_scenario("paper"), duration_s=0.05)
+    run_hil(sc, Design.PD, should_stop=should_stop)
+    assert seen and all(seen)
