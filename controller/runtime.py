@@ -50,6 +50,7 @@ from controller.codec import (
     OperatorAuth,
     OperatorSetpoint,
     Rejection,
+    Sample,
     Sync,
     TorqueCommand,
     UdeTelemetry,
@@ -128,6 +129,8 @@ class ControllerNode:
     recorder: a python-can Listener (e.g. can.Logger) that gets every frame this node sends
     or receives; in lockstep mode every recorded frame is stamped with the cycle's
     virtual time, so logs are reproducible byte for byte.
+    sample_sink: set it to a callable to be handed every sample the decoder accepts, in
+    decode order (the bench's trace; the emulator has the same hook).
     """
 
     def __init__(
@@ -157,6 +160,7 @@ class ControllerNode:
         self.peer_poll = peer_poll
         self.on_cycle = on_cycle
         self.should_stop = should_stop
+        self.sample_sink: Callable[[Sample], None] | None = None
         limit = laws[design].params.torque_limit_nm
         self.supervision = supervision or SupervisionConfig.bench(torque_limit_nm=limit)
         self.supervisor = Supervisor(self.supervision, config.period_s)
@@ -212,8 +216,8 @@ class ControllerNode:
     # ----------------------------------------------------------------- bus I/O
     @property
     def decoder(self) -> Decoder:
-        """The node's decoder; a stand-in may be set (a tap that records every accepted
-        sample, a test's fault injector): it is used through its ``decode``."""
+        """The node's decoder; a stand-in may be set (a test's fault injector): it is used
+        through its ``decode``."""
         return self._decoder
 
     @decoder.setter
@@ -324,6 +328,8 @@ class ControllerNode:
         if kind is Rejection:
             self._on_rejection(msg, sample, inputs)
             return
+        if self.sample_sink is not None:
+            self.sample_sink(sample)
         self.stats.frames_received += 1
         if self.recorder is not None:
             self._record_rx(msg)

@@ -8,7 +8,7 @@ import numpy as np
 
 from controller.codec import AxisFeedback, Sync, TorqueCommand, TruthDisturbance, UdeTelemetry
 from controller.enums import Axis, Design
-from plant_emulator.bench.bus_trace import SampleTap, TraceBuilder, trace_from_samples
+from plant_emulator.bench.bus_trace import trace_from_samples
 
 
 def _fb(axis: Axis, angle: float) -> AxisFeedback:
@@ -38,16 +38,43 @@ def test_cycles_unwrap_the_counter_and_drop_cycles_without_feedback():
     assert tr.saturated.shape == (3, 3) and not tr.saturated.any()
 
 
-def test_tap_passes_decoded_samples_on_and_everything_else_through():
-    from controller.codec import Decoder, Encoder
+def test_node_sink_gets_the_accepted_samples_and_the_decoder_keeps_its_counters():
+    """ControllerNode.sample_sink (run_hil's trace): every sample the node's decoder
+    accepts, in decode order; a rejected frame is not passed on, and is counted by the
+    decoder as before."""
+    import can
 
-    seen: list = []
-    builder = TraceBuilder()
-    tap = SampleTap(Decoder(), lambda s: (seen.append(s), builder.add(s)))
-    frame = Encoder().encode(Sync(7)).message
-    assert tap.decode(frame).sample == Sync(7)
-    bad = Encoder().encode(TorqueCommand(3, (2.0, 2.0, 2.0))).message
-    bad.data[0] ^= 0xFF  # CRC broken: rejected, not passed on
-    assert tap.decode(bad).check.name == "CRC"
-    assert seen == [Sync(7)]
-    assert sum(tap.rejection_counts.values()) == 1  # the wrapped decoder's own counters
+    from controller.clock import LockstepClock
+    from controller.codec import Decoded, Decoder, Encoder, RejectReason, VehicleRates
+    from controller.laws.design import make_law
+    from controller.loop_config import LoopConfig
+    from controller.runtime import ControllerNode
+    from controller.scenario import load_scenario
+
+    paper = load_scenario("paper")
+    laws = {d: make_law(d, paper.nominal, paper.control) for d in Design}
+    channel = "test-bus-trace-node-sink"
+    node_bus = can.Bus(interface="virtual", channel=channel)
+    peer = can.Bus(interface="virtual", channel=channel)
+    try:
+        node = ControllerNode(node_bus, laws, Design.UDE, LoopConfig(), LockstepClock())
+        seen: list = []
+        node.sample_sink = seen.append
+        enc = Encoder()
+        frames = [enc.encode(VehicleRates(0.01, 0.02, 0.03)).message]
+        bad = enc.encode(_fb(Axis.PHI, 0.4)).message
+        bad.data[0] ^= 0xFF  # CRC broken: rejected, not passed on
+        frames.append(bad)
+        frames += [enc.encode(_fb(a, 0.1 * (i + 1))).message for i, a in enumerate(Axis)]
+        for f in frames:
+            peer.send(f)
+        reference = Decoder(follow_bus=False)  # the same frames decoded apart, at cycle 0
+        expected = [r.sample for f in frames if isinstance(r := reference.decode(f), Decoded)]
+        node.run_cycle(0)
+        assert len(expected) == 4 and type(expected[0]) is VehicleRates
+        assert seen == expected
+        assert dict(node.decoder.rejection_counts) == {RejectReason.CRC: 1}
+    finally:
+        node_bus.shutdown()
+        peer.shutdown()
+

@@ -1,25 +1,22 @@
 """A run's trace from what crossed the bus: per SYNC cycle, the decoded samples.
 
 :class:`TraceBuilder` takes samples the nodes already decoded, in the order they were
-decoded (``run_hil`` hands it the emulator's samples through its ``sample_sink`` and taps
-the controller's decoder with :class:`SampleTap`), so a run's frames are decoded once,
-and the trace grows by 16 floats per cycle while the run goes on; :func:`trace_from_frames`
-decodes a frame list (a log) into the same.
+decoded (``run_hil`` sets it as the ``sample_sink`` of both nodes), so a run's frames are
+decoded once, and the trace grows by 16 floats per cycle while the run goes on;
+:func:`trace_from_frames` decodes a frame list (a log) into the same.
 """
 
 from __future__ import annotations
 
 import math
 from array import array
-from collections.abc import Callable, Iterable
-from typing import Any
+from collections.abc import Iterable
 
 import can
 import numpy as np
 
 from controller.codec import (
     AxisFeedback,
-    Decoded,
     Decoder,
     Rejection,
     Sample,
@@ -32,46 +29,6 @@ from controller.enums import Design
 from plant_emulator.bench.reference import Trace
 
 _NAN3 = (math.nan, math.nan, math.nan)
-
-
-class SampleTap:
-    """Stands in for a node's :class:`~controller.codec.Decoder` and hands every sample it
-    accepts to ``sink`` (e.g. :meth:`TraceBuilder.add`, shared by the nodes of one run, so
-    it sees the samples in decode order); anything else (counters, rejection counts,
-    resets) is the wrapped decoder's.
-
-    On the hot path of a lockstep run (every frame of both nodes): the decoder's method is
-    bound once, and ``cycle`` (read and set every cycle) is a property, not a failed
-    attribute lookup.  Other attributes are read through (``__getattr__``); ``cycle`` is
-    the only one that can be set.
-    """
-
-    __slots__ = ("_decoder", "_decode", "_sink")
-
-    def __init__(self, decoder: Decoder, sink: Callable[[Sample], None]) -> None:
-        self._decoder = decoder
-        self._decode = decoder.decode
-        self._sink = sink
-
-    def decode(self, msg: can.Message) -> Decoded | Rejection:
-        result = self._decode(msg)
-        if not isinstance(result, Rejection):
-            self._sink(result.sample)
-        return result
-
-    @property
-    def cycle(self) -> int:
-        """The wrapped decoder's cycle k (the controller sets it every cycle)."""
-        return self._decoder.cycle
-
-    @cycle.setter
-    def cycle(self, k: int) -> None:
-        self._decoder.cycle = k
-
-    def __getattr__(self, name: str) -> Any:
-        if name in SampleTap.__slots__:  # not set yet (a copy being built): no recursion
-            raise AttributeError(name)
-        return getattr(self._decoder, name)
 
 
 class TraceBuilder:

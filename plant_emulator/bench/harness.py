@@ -14,9 +14,8 @@ The bus is any python-can interface that connects buses within one process: "inp
 a deep copy per frame and bus); both give the same frames.  The operator's bus sends its
 arm frame and heartbeats and reads nothing: its acceptance filter passes no frame of the
 run (RECEIVE_NOTHING; on "inproc" none is even queued for it).  The trace is built from
-the samples the two nodes decoded during the run (the emulator's sample_sink, the
-controller's decoder tapped by bus_trace.SampleTap), in bus order, as they come: no frame
-is decoded twice, no sample is kept.
+the samples the two nodes decoded during the run (their sample_sink hooks), in bus
+order, as they come: no frame is decoded twice, no sample is kept.
 """
 
 from __future__ import annotations
@@ -39,7 +38,7 @@ from controller.runtime import ControllerNode, CycleStats
 from controller.scenario import Scenario
 from controller.supervision_config import SupervisionConfig
 from plant_emulator.bench import fault_run
-from plant_emulator.bench.bus_trace import SampleTap, TraceBuilder
+from plant_emulator.bench.bus_trace import TraceBuilder
 from plant_emulator.bench.inproc_bus import InProcessBus
 from plant_emulator.bench.operator import BenchOperator, bench_key
 from plant_emulator.bench.reference import Trace
@@ -202,7 +201,7 @@ def run_hil(
             on_cycle=on_cycle,
             should_stop=should_stop,
         )
-        node.decoder = SampleTap(node.decoder, trace.add)  # type: ignore[assignment]
+        node.sample_sink = trace.add
         operator.arm()
         alive = fault_run.controller_cycles(faults, loop.period_s, cycles)
         try:
