@@ -94,6 +94,22 @@ def load_from_args(args: argparse.Namespace):
         raise ConfigError(f"{path}: {err}") from err
 
 
+def run_deferring_stops(command: str, args: argparse.Namespace, run) -> int:
+    """``run(args, stop)`` with SIGTERM/SIGINT deferred for all of it (its loop polls
+    them and ends with the zero-torque cycle); a GimbalError is one line on stderr,
+    prefixed with `command`, and exit 2."""
+    from controller.errors import GimbalError
+    from controller.rt_process import StopRequest
+
+    stop = StopRequest()
+    with stop.installed(), stop.deferred():
+        try:
+            return run(args, stop)
+        except GimbalError as err:
+            print(f"{command}: error: {err}", file=sys.stderr)
+            return 2
+
+
 def setup_logging(level: str = "INFO") -> None:
     """The standard `logging` to stderr; under systemd ($JOURNAL_STREAM) without our own
     timestamp (the journal stamps every line)."""

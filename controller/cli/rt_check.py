@@ -14,11 +14,17 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
-from controller.cli.common import add_config_arguments, kv, load_from_args, log, make_laws
+from controller.cli.common import (
+    add_config_arguments,
+    kv,
+    load_from_args,
+    log,
+    make_laws,
+    run_deferring_stops,
+)
 
 # text histogram of the wake-up lateness, bucket upper edges in microseconds
 LATENESS_EDGES_US = (10, 20, 50, 100, 200, 500, 1000)
@@ -81,16 +87,7 @@ def lateness_counts(hist) -> list[tuple[str, int]]:
 
 
 def _do(args: argparse.Namespace) -> int:
-    from controller.errors import GimbalError
-    from controller.rt_process import StopRequest
-
-    stop = StopRequest()
-    with stop.installed(), stop.deferred():
-        try:
-            return _run(args, stop)
-        except GimbalError as err:
-            print(f"gimbal-controller rt-check: error: {err}", file=sys.stderr)
-            return 2
+    return run_deferring_stops("gimbal-controller rt-check", args, _run)
 
 
 def _run(args: argparse.Namespace, stop) -> int:

@@ -21,6 +21,7 @@ from controller.cli.common import (
     load_from_args,
     log,
     make_laws,
+    run_deferring_stops,
     setup_logging,
     wire_identity,
 )
@@ -100,17 +101,7 @@ def stats_line(node) -> str:
 
 
 def _do(args: argparse.Namespace) -> int:
-    from controller.errors import GimbalError
-    from controller.rt_process import StopRequest
-
-    stop = StopRequest()
-    # the whole run defers stop signals: its loop polls them and ends with zero torque
-    with stop.installed(), stop.deferred():
-        try:
-            return _run(args, stop)
-        except GimbalError as err:
-            print(f"gimbal-controller: error: {err}", file=sys.stderr)
-            return 2
+    return run_deferring_stops("gimbal-controller", args, _run)
 
 
 def _run(args: argparse.Namespace, stop) -> int:
