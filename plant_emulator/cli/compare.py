@@ -121,7 +121,8 @@ def reference_run(scenario, design: Design) -> Trace:
     return simulate(scenario, design, actuation_delay_s=ACTUATION_DELAY_S)
 
 
-def design_margins(scenario, design: Design) -> dict[str, Any]:
+def margins_of(scenario, design: Design) -> dict[str, Any]:
+    """The margins report of one design (a task: merge_margins joins them)."""
     return margins_report(scenario, ACTUATION_DELAY_S, designs=(design,), limits=False)
 
 
@@ -135,7 +136,7 @@ def merge_margins(reports: list[dict[str, Any]]) -> dict[str, Any]:
 def compare_tasks(scenario, on_bus: tuple[Design, ...]) -> list[Task]:
     """The independent computations of one comparison (costs: relative CPU time)."""
     tasks = [Task(("bus", d), bus_run, (scenario, d), cost=10.0) for d in on_bus]
-    tasks += [Task(("margins", d), design_margins, (scenario, d), cost=2.0) for d in Design]
+    tasks += [Task(("margins", d), margins_of, (scenario, d), cost=2.0) for d in Design]
     tasks += [Task(("reference", d), reference_run, (scenario, d), cost=2.0) for d in Design]
     tasks.append(Task(("prediction",), _prediction, (scenario,), cost=0.5))
     return tasks
