@@ -38,7 +38,7 @@ class _Lines(can.Listener):
 
 
 def main(argv: list[str]) -> int:
-    from controller.enums import Design
+    from controller.enums import Design, WireProfile
     from controller.laws.design import make_law
     from controller.node.clock import LockstepClock
     from controller.node.loop_config import LoopConfig
@@ -54,7 +54,8 @@ def main(argv: list[str]) -> int:
     sc = load_scenario("paper")
     period = sc.sample_period_s
     if role == "emu":
-        cfg = EmulatorConfig(period_s=period, torque_limit_nm=sc.control.torque_limit_nm)
+        cfg = EmulatorConfig(period_s=period, torque_limit_nm=sc.control.torque_limit_nm,
+                             wire_profile=WireProfile.FD)
         emu = EmulatorNode(_bus(interface, channel), sc, cfg, fd=FdBench().nodes())
         try:
             emu.serve(60.0, max_cycles=int(cycles))
@@ -67,7 +68,8 @@ def main(argv: list[str]) -> int:
     operator = BenchOperator(op_bus, Design.UDE, period)
     laws = {d: make_law(d, sc.nominal, sc.control) for d in Design}
     node = ControllerNode(
-        bus, laws, Design.UDE, LoopConfig(period_s=period, lockstep_wait_s=30.0),
+        bus, laws, Design.UDE, LoopConfig(period_s=period, lockstep_wait_s=30.0,
+                                             wire_profile=WireProfile.FD),
         LockstepClock(),
         supervision=SupervisionConfig.bench(sc.control.torque_limit_nm, sc.nominal),
         operator=OperatorGate(bench_key()), recorder=recorder, on_cycle=operator.on_cycle,

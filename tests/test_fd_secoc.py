@@ -7,13 +7,14 @@ from __future__ import annotations
 import math
 import os
 import shutil
+from dataclasses import replace
 
 import numpy as np
 import pytest
 from cryptography.hazmat.primitives import cmac
 from cryptography.hazmat.primitives.ciphers import algorithms
 
-from controller.enums import Design, LifecycleState
+from controller.enums import Design, LifecycleState, WireProfile
 from controller.wire.fd_freshness import (
     FreshnessError,
     FreshnessReceiver,
@@ -22,6 +23,7 @@ from controller.wire.fd_freshness import (
 from controller.wire.fd_keys import FD_SENDERS, KeyRef, load_fd_keys
 from controller.wire.frame_mac import (
     FailureWindow,
+    FrameMac,
     forgery_probability,
     freshness_value,
     max_guess_rate_per_s,
@@ -120,14 +122,15 @@ def test_receiver_takes_a_verified_freshness_sync_and_refuses_an_earlier_run():
     key = OperatorKey.from_bytes(KEY)
     rx = FreshnessReceiver()
     spec, data2 = _freshness_sync(key, 2, 0)
-    assert rx.on_freshness_sync(key, spec.frame_id, data2, spec.crc_length, 2, 0)
+    mac = FrameMac(key, spec.frame_id, spec.crc_length)
+    assert rx.on_freshness_sync(mac, data2, 2, 0)
     assert (rx.reset_counter, rx.cycle) == (2, 0)
     _, data1 = _freshness_sync(key, 1, 5000)  # recorded in the run before
-    assert not rx.on_freshness_sync(key, spec.frame_id, data1, spec.crc_length, 1, 5000)
-    assert not rx.on_freshness_sync(key, spec.frame_id, data2, spec.crc_length, 2, 0)  # replay
+    assert not rx.on_freshness_sync(mac, data1, 1, 5000)
+    assert not rx.on_freshness_sync(mac, data2, 2, 0)  # replay
     forged = OperatorKey.from_bytes(bytes(16))
     _, bad = _freshness_sync(forged, 3, 0)
-    assert not rx.on_freshness_sync(key, spec.frame_id, bad, spec.crc_length, 3, 0)
+    assert not rx.on_freshness_sync(mac, bad, 3, 0)
     assert rx.reset_counter == 2
     for counter in (0, 1, 2, 3):  # SYNC(0) announced, then three more
         rx.on_sync(counter)
@@ -139,14 +142,15 @@ def test_receiver_verifies_a_frame_once_and_only_of_this_run():
     spec = message_specs()[TORQUE_CMD_FD]
     rx = FreshnessReceiver()
     data = sign_payload(key, spec.frame_id, _frame(12), spec.crc_length, freshness_value(2, 37))
-    assert rx.verify(key, spec.frame_id, data, spec.crc_length, 37, 4) == "freshness"
+    mac = FrameMac(key, spec.frame_id, spec.crc_length)
+    assert rx.verify(mac, data, 37, 4) == "freshness"
     rx.master(2)
     rx.cycle = 40
-    assert rx.verify(key, spec.frame_id, data, spec.crc_length, 37, 4) is None  # k 37 <= 40
-    assert rx.verify(key, spec.frame_id, data, spec.crc_length, 37, 4) == "replay"
+    assert rx.verify(mac, data, 37, 4) is None  # k 37 <= 40
+    assert rx.verify(mac, data, 37, 4) == "replay"
     rx.master(3)  # a restart: the frame of run 2 no longer verifies
     rx.cycle = 40
-    assert rx.verify(key, spec.frame_id, data, spec.crc_length, 37, 4) == "mac"
+    assert rx.verify(mac, data, 37, 4) == "mac"
 
 
 def test_failure_window_trips_on_the_third_failure_within_a_second():
@@ -196,7 +200,8 @@ def test_bench_node_keys_load_on_the_bench_only(tmp_path):
 def runs(paper):
     cycles = 1500
     classical = run_hil(paper, Design.UDE, cycles=cycles)
-    fd = run_hil(paper, Design.UDE, cycles=cycles, fd=FdBench(), interface="virtual")
+    fd = run_hil(replace(paper, wire_profile=WireProfile.FD), Design.UDE, cycles=cycles,
+                 fd=FdBench(), interface="virtual")
     return classical, fd, cycles
 
 
@@ -243,6 +248,7 @@ def test_the_fd_table_is_optional_and_loads_the_keys_and_the_reset_counter(tmp_p
     assert config_from_dict(data).fd is None  # a classical bus: no [fd]
     with pytest.raises(ConfigError, match=r"needs an \[fd\] table"):
         fd_link(config_from_dict(data), 0.001)
+    data = dict(data, bus=dict(data["bus"], wire_profile="fd"))
     cfg = config_from_dict(dict(data, fd=_fd_table(tmp_path)))
     link = fd_link(cfg, 0.001)  # the emulator config's bus is virtual: bench keys allowed
     assert link.keys.kcvs() == BENCH_NODE_KEY_KCVS
@@ -260,7 +266,7 @@ def test_a_node_that_cannot_persist_its_reset_counter_sends_no_mac_d_frame(tmp_p
     from controller.wire.samples import ControllerFault
 
     fd = FdBench(reset_counter=ResetCounterFile(tmp_path / "missing-dir" / "fd.reset"))
-    run = run_hil(paper, Design.UDE, cycles=50, fd=fd)
+    run = run_hil(replace(paper, wire_profile=WireProfile.FD), Design.UDE, cycles=50, fd=fd)
     names = {message_specs_by_id_name(m.arbitration_id) for m in run.frames if not m.is_rx}
     assert not names & {"TORQUE_CMD_FD", "FRESHNESS_SYNC"}  # nothing MAC'd went out
     assert run.final_state is LifecycleState.FAULT
@@ -272,3 +278,22 @@ def message_specs_by_id_name(fid: int) -> str:
     from controller.wire.specs import message_specs_by_id
 
     return message_specs_by_id()[fid].name
+
+
+def test_delta_quantizer_sums_to_the_integral_within_half_an_lsb_and_clamps():
+    from plant_emulator.plant.fd_nodes import DeltaQuantizer
+
+    lsb, limit = 1e-6, 1e-3
+    q = DeltaQuantizer(lsb, limit)
+    rng = np.random.default_rng(19)
+    total, sent = np.zeros(3), np.zeros(3)
+    for _ in range(2000):
+        d = rng.normal(0.0, 2e-4, 3)
+        out, saturated = q.step(tuple(d))
+        assert not saturated
+        assert all(abs(round(v / lsb) * lsb - v) < 1e-15 for v in out)  # on the LSB
+        total += d
+        sent += out
+        assert np.all(np.abs(total - sent) <= 0.5 * lsb + 1e-12)
+    out, saturated = q.step((5e-3, -5e-3, 0.0))
+    assert saturated and out[0] == limit and out[1] == -limit

@@ -29,6 +29,7 @@ import os
 import signal
 import socket
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import can
@@ -61,7 +62,7 @@ from vcan_kit import (
 )
 
 from controller.cli import EXIT_FAULT
-from controller.enums import Design, LifecycleState
+from controller.enums import Design, LifecycleState, WireProfile
 from controller.wire.samples import Sync
 from controller.wire.specs import SYNC, TORQUE_CMD, frame_id, frame_ids_sent_by
 from plant_emulator.bench.fd_bench import FdBench
@@ -312,7 +313,8 @@ def test_socketcan_fd_profile_processes_equal_one_process_run(tmp_path, paper):
     """The fd profile over the kernel's CAN FD path: 12- and 16-byte frames with bit-rate
     switch through CAN_RAW_FD_FRAMES sockets, between two processes in lockstep: every frame
     the controller sent and received equals the in-process run's, in order."""
-    reference = run_hil(paper, Design.UDE, cycles=CYCLES, fd=FdBench())
+    reference = run_hil(replace(paper, wire_profile=WireProfile.FD), Design.UDE,
+                        cycles=CYCLES, fd=FdBench())
     ref = [(m.arbitration_id, int(m.is_fd), "rx" if m.is_rx else "tx", bytes(m.data).hex())
            for m in reference.frames]
     before = receivers()

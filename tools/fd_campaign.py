@@ -1,29 +1,37 @@
 """Print the fd profile's attack campaign figures and its cost beside the classical profile.
 
-    .venv/bin/python tools/fd_campaign.py [--cycles-bench N]
+    .venv/bin/python tools/fd_campaign.py [--cycles-bench N] [--rounds R]
 
 The campaign is plant_emulator.bench.fd_campaign (tests/test_fd_attacks.py asserts its
-figures); the cost is the node's compute time per cycle (read excluded: p50 of the law,
-the command and its MAC) and the whole cycle's wall time per cycle of the fd and the
-classical profile, run alternately in one process, and the MAC's own cost per cycle
+figures).  The cost, of the fd and the classical (relative) profile run alternately in one
+process: the node cycle p50, the figure the issue's 1.3x target is judged on (the
+controller node's own cycle -- read, supervise, control, write, MAC sign and verify -- fed
+a recorded run's frames by a peer whose own time is taken out: tools/bench_worker.py's
+node task, CPU time); the node's compute p50 (law, command, MAC); the whole lockstep
+cycle's wall time (both nodes, the bus, the trace); and the MAC's own cost per cycle
 (1 sign + 5 verifies) timed alone.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(1, str(ROOT / "tools"))
+os.chdir(ROOT)  # bench_worker measures the tree of its working directory: this one
 
 from controller.enums import Design  # noqa: E402
-from controller.spec.scenario import load_scenario  # noqa: E402
-from controller.wire.frame_mac import freshness_value, sign_payload, verify_payload  # noqa: E402
+from controller.spec.scenario import load_scenario, profile_of  # noqa: E402
+from controller.wire.frame_mac import FrameMac, freshness_value  # noqa: E402
 from plant_emulator.bench import fd_campaign as c  # noqa: E402
-from plant_emulator.bench.fd_bench import FdBench, bench_fd_keys  # noqa: E402
+from plant_emulator.bench.fd_bench import bench_fd_keys  # noqa: E402
 from plant_emulator.bench.harness import run_hil  # noqa: E402
 
 
@@ -50,32 +58,58 @@ def campaign(sc) -> None:
 
 
 def cost(sc, cycles: int, rounds: int) -> None:
-    compute = {"classical": [], "fd": []}
-    wall = {"classical": [], "fd": []}
-    for _ in range(rounds):  # alternately, so that both see the same machine
-        for name, fd in (("classical", None), ("fd", FdBench())):
+    """The fd profile's cost beside the classical (relative) one, run alternately in this
+    process so that both see the same machine; the load average is printed beside."""
+    import bench_worker  # tools/: the node-cycle task of tools/bench.py (cwd: the repo)
+
+    profiles = ("relative", "inertial", "fd")
+    node: dict[str, list[float]] = {p: [] for p in profiles}
+    compute: dict[str, list[float]] = {p: [] for p in profiles}
+    wall: dict[str, list[float]] = {p: [] for p in profiles}
+    for _ in range(rounds):
+        for profile in profiles:
+            r = bench_worker.task_node("ude", str(cycles), "inproc", "1", profile)
+            assert r["state"] == "ACTIVE", r
+            node[profile].append(r["p50_us"])
+            run_sc = replace(sc, wire_profile=profile_of(profile))
             t0 = time.perf_counter()
-            r = run_hil(sc, Design.UDE, cycles=cycles, fd=fd)
-            wall[name].append((time.perf_counter() - t0) / cycles * 1e6)
-            compute[name].append(r.controller.timing_us()["compute"]["p50"])
-    cp = {k: statistics.median(v) for k, v in compute.items()}
-    wp = {k: statistics.median(v) for k, v in wall.items()}
-    print(f"node compute p50 (law + command + MAC), median of {rounds} runs of {cycles} "
-          f"cycles: classical {cp['classical']:.1f} us, fd {cp['fd']:.1f} us "
-          f"({cp['fd'] / cp['classical']:.2f}x)")
-    print(f"whole lockstep cycle (both nodes, bus, verification), per cycle: classical "
-          f"{wp['classical']:.0f} us, fd {wp['fd']:.0f} us ({wp['fd'] / wp['classical']:.2f}x)")
+            run = run_hil(run_sc, Design.UDE, cycles=cycles)
+            wall[profile].append((time.perf_counter() - t0) / cycles * 1e6)
+            compute[profile].append(run.controller.timing_us()["compute"]["p50"])
+    load = os.getloadavg()[0]
+    med = {name: {k: statistics.median(v) for k, v in d.items()}
+           for name, d in (("node", node), ("compute", compute), ("wall", wall))}
+
+    def pair(name: str, fmt: str, base: str = "relative") -> str:
+        a, b = med[name][base], med[name]["fd"]
+        return f"classical {base} {a:{fmt}} us, fd {b:{fmt}} us ({b / a:.2f}x)"
+
+    ratio = med["node"]["fd"] / med["node"]["relative"]
+    print(f"node cycle p50 -- the 1.3x target's figure: the controller node's own cycle (read, "
+          f"supervise, control, write, MAC sign and verify; the feeding peer's time taken out; "
+          f"CPU), median of {rounds} alternating runs of {cycles} cycles, load {load:.1f}: "
+          f"{pair('node', '.1f')}: {'met' if ratio <= 1.3 else 'MISSED'} (target <= 1.3x)")
+    # the fd profile carries the platform gyro and case IMU frames the relative profile has
+    # not: beside the classical profile that carries them too, the same law on both
+    print(f"node cycle p50 beside the classical profile with the same sensor frames: "
+          f"{pair('node', '.1f', 'inertial')}")
+    print(f"node compute p50 (law + command + MAC): {pair('compute', '.1f')}")
+    print(f"whole lockstep cycle (both nodes, bus, trace), wall per cycle: {pair('wall', '.0f')}")
     keys = bench_fd_keys()
-    k, data, fv = keys.of("CTRL"), bytes(12), freshness_value(1, 5)
-    signed = sign_payload(k, 0x101, data, 8, fv)
-    n = 20000
-    t0 = time.perf_counter()
+    fv = freshness_value(1, 5)
+    sign = FrameMac(keys.of("CTRL"), 0x101, 8)
+    verifiers = [(FrameMac(keys.of("DRV_PHI"), 0x114, 12), bytes(16)),
+                 (FrameMac(keys.of("PGYRO"), 0x109, 8), bytes(12))]
+    signed = [(m, m.sign(d, fv)) for m, d in verifiers]
+    frames = [signed[0]] * 3 + [signed[1]] * 2  # 3 AXIS_FD + 2 rate frames
+    n, data = 20000, bytes(12)
+    t0 = time.thread_time()
     for _ in range(n):
-        sign_payload(k, 0x101, data, 8, fv)
-        for _ in range(5):
-            verify_payload(k, 0x101, signed, 8, fv)
-    per_cycle_us = (time.perf_counter() - t0) / n * 1e6
-    print(f"MAC cost per cycle (1 sign + 5 verifies): {per_cycle_us:.1f} us")
+        sign.sign(data, fv)
+        for m, f in frames:
+            m.verify(f, fv)
+    per_cycle_us = (time.thread_time() - t0) / n * 1e6
+    print(f"MAC cost per cycle (1 sign + 5 verifies, CPU): {per_cycle_us:.1f} us")
 
 
 def main() -> int:

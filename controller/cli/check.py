@@ -109,6 +109,7 @@ def _do(args: argparse.Namespace) -> int:
     _busload(rep, cfg)
     _poles(rep, cfg)
     _operator_key(rep, cfg)
+    _fd_keys(rep, cfg)
     _realtime(rep, cfg)
     if args.offline:
         rep.line("bus", "WARN", "not opened (--offline)")
@@ -144,6 +145,26 @@ def _operator_key(rep: Report, cfg) -> None:
     else:
         rep.line("key", "OK", f"operator key {key.source}: KCV {key.kcv_hex}"
                  + (" (the bench key)" if key.is_bench else ""))
+
+
+def _fd_keys(rep: Report, cfg) -> None:
+    """[fd] (the fd wire profile): its six keys load as `run` loads them, and its reset
+    counter file reads (the next start's value); the key check values, never the keys."""
+    if cfg.fd is None:
+        return
+    from controller.deploy.config import fd_link
+    from controller.errors import ConfigError
+
+    try:
+        link = fd_link(cfg, cfg.loop.period_s)
+        counter = link.store.read()
+    except ConfigError as err:
+        rep.line("fd", "FAIL", str(err))
+        return
+    kcvs = " ".join(f"{node} {kcv}" for node, kcv in link.keys.kcvs().items())
+    rep.line("fd", "OK", f"fd keys: KCV {kcvs}" + (" (bench keys)" if link.keys.any_bench else "")
+             + f"; reset counter {counter} in {cfg.fd.reset_counter_file} (the next start "
+             f"runs on {counter + 1})")
 
 
 def _busload(rep: Report, cfg) -> None:

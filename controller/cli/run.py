@@ -128,6 +128,20 @@ def _open_bus(cfg, notifier):
     return wait_for_bus(cfg.bus, cfg.watchdogs.bus_ready_timeout_s, on_attempt=attempt)
 
 
+def _fd_link(cfg, period_s: float):
+    """The fd profile's link from [fd] (its six keys loaded and checked, the reset counter
+    file named; the counter is advanced when the node starts), or None on a classical bus."""
+    from controller.deploy.config import fd_link
+    from controller.enums import WireProfile
+
+    if cfg.bus.profile is not WireProfile.FD:
+        return None
+    link = fd_link(cfg, period_s)
+    log.info(kv("fd_keys", kcvs=",".join(f"{n}:{k}" for n, k in link.keys.kcvs().items()),
+                bench=link.keys.any_bench, reset_counter_file=cfg.fd.reset_counter_file))
+    return link
+
+
 def _do(args: argparse.Namespace) -> int:
     return run_deferring_stops("gimbal-controller", args, _run)
 
@@ -167,6 +181,7 @@ def _run(args: argparse.Namespace, stop) -> int:
     key = gate.key
     log.info(kv("operator_key", kcv=key.kcv_hex if key else "none",
                 bench=bool(key and key.is_bench)))
+    fd = _fd_link(cfg, period)  # the fd profile's keys: checked here too, before the bus
     notifier = Notifier.from_env(watchdog=cfg.watchdogs.service_watchdog)
     bus, notes = _open_bus(cfg, notifier)
     for note in notes:
@@ -203,6 +218,7 @@ def _run(args: argparse.Namespace, stop) -> int:
             on_cycle=CycleHooks(notifier, collector, stats_every),
             should_stop=stop.requested,
             inertial=InertialSetup.from_spec(cfg.design.model, cfg.design.control),
+            fd=fd,
         )
         if args.arm:
             node.request(OperatorEvent(OperatorCommandKind.ARM, cfg.design.design, ZERO3, 0))

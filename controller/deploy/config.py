@@ -462,11 +462,21 @@ def fd_link(cfg: DeploymentConfig, period_s: float):
     keys of [fd] loaded and checked as the operator key is (start-up errors naming the file
     and the node, never the key), and the reset counter file. The counter itself is
     incremented and persisted when the node starts, before its first MAC'd frame."""
+    from controller.node.fd_link import FdLink
+    from controller.wire.fd_freshness import ResetCounterFile
+
+    keys = fd_keys(cfg)
+    return FdLink(keys, ResetCounterFile(cfg.fd.reset_counter_file), period_s)
+
+
+def fd_keys(cfg: DeploymentConfig, interface: str | None = None):
+    """The six keys of [fd] (controller.wire.fd_keys.FdKeys), loaded and checked as the
+    operator key is; the committed bench keys only with [security] allow_bench_key or on the
+    virtual interface (``interface``: the bus of the node that loads them, default the
+    configuration's)."""
     if cfg.fd is None:
         raise ConfigError("the fd wire profile needs an [fd] table (reset counter, keys)")
     from controller.deploy.key_access import unreadable_reason
-    from controller.node.fd_link import FdLink
-    from controller.wire.fd_freshness import ResetCounterFile
     from controller.wire.fd_keys import load_fd_keys
 
     refs = cfg.fd.key_refs()
@@ -474,9 +484,8 @@ def fd_link(cfg: DeploymentConfig, period_s: float):
         unreadable = unreadable_reason(ref.path)
         if unreadable is not None:
             raise ConfigError(unreadable)
-    bench_ok = cfg.security.allow_bench_key or cfg.bus.interface == "virtual"
-    keys = load_fd_keys(refs, allow_bench_key=bench_ok)
-    return FdLink(keys, ResetCounterFile(cfg.fd.reset_counter_file), period_s)
+    on = cfg.bus.interface if interface is None else interface
+    return load_fd_keys(refs, allow_bench_key=cfg.security.allow_bench_key or on == "virtual")
 
 
 # ----------------------------------------------------------------------------- mapping
@@ -508,6 +517,12 @@ def config_from_dict(data: dict[str, Any]) -> DeploymentConfig:
             kwargs[f.name] = dataclass_from_table(cls, table, f.metadata.get("exclude", ()))
     root.close()
     bus, design = kwargs["bus"], kwargs["design"]
+    fd_profile = bus.profile is WireProfile.FD
+    if fd_profile != (kwargs.get("fd") is not None):  # the profile and its link agree
+        raise ConfigError('bus.wire_profile "fd" needs an [fd] table (reset counter, keys)'
+                          if fd_profile else
+                          f'fd: an [fd] table is for bus.wire_profile = "fd" (this bus is '
+                          f'{bus.profile.profile_name!r})')
     check_mode_profile("design.control.stabilization", design.control.stabilization,
                        "bus.wire_profile", bus.profile.profile_name)
     kwargs["loop"] = dataclasses.replace(kwargs["loop"], wire_profile=bus.profile)

@@ -27,9 +27,10 @@ from controller.node.lifecycle import Lifecycle
 from controller.wire.fd_freshness import FreshnessError, FreshnessReceiver
 from controller.wire.fd_keys import FdKeys
 from controller.wire.frame_mac import (
+    CYCLE_NUMBER_BITS,
+    MAX_CYCLE_NUMBER,
     FailureWindow,
-    freshness_value,
-    sign_payload,
+    FrameMac,
 )
 from controller.wire.profiles import profile_view
 from controller.wire.samples import (
@@ -40,7 +41,6 @@ from controller.wire.samples import (
     ControllerWarning,
     FaultBits2,
     FreshnessSync,
-    PlatformRatesFd,
     TorqueCommandFd,
     VehicleRates,
     WarningBits2,
@@ -60,6 +60,41 @@ FD_COUNTERS = ("mac_failures", "replay_rejected", "freshness_rejected", "frames_
 
 _NO_STOP = (False, False, False)
 
+# AxisFeedback and VehicleRates built through their slots, as the compiled codec builds
+# its samples (controller.wire.codegen): a frozen dataclass's __init__ sets each field with
+# object.__setattr__, three times the cost, and three of them are built every cycle
+_new = object.__new__
+_FB_SET = tuple(AxisFeedback.__dict__[f].__set__ for f in (
+    "axis", "angle_rad", "rate_rad_s", "cycle", "encoder_valid", "drive_enabled", "drive_fault"))
+_VR_SET = tuple(VehicleRates.__dict__[f].__set__ for f in ("p_rad_s", "q_rad_s", "r_rad_s"))
+
+
+def _axis_feedback(s: AxisFeedbackFd) -> AxisFeedback:
+    """The AxisFeedback fields of a verified AXIS_FD (the same values: its other fields, the
+    drive's safe-stop state and applied torque, the controller does not read)."""
+    out = _new(AxisFeedback)
+    a, b, c, d, e, f, g = _FB_SET
+    a(out, s.axis)
+    b(out, s.angle_rad)
+    c(out, s.rate_rad_s)
+    d(out, s.cycle)
+    e(out, s.encoder_valid)
+    f(out, s.drive_enabled)
+    g(out, s.drive_fault)
+    return out
+
+
+def _vehicle_rates(delta_angle_rad, period_s: float) -> VehicleRates:
+    """VEHICLE_RATES' rates (rad/s) of a verified CASE_RATES_FD's delta angles over one
+    period."""
+    out = _new(VehicleRates)
+    p, q, r = delta_angle_rad
+    a, b, c = _VR_SET
+    a(out, p / period_s)
+    b(out, q / period_s)
+    c(out, r / period_s)
+    return out
+
 
 class FdLink:
     """The fd profile at the controller (see the module docstring).
@@ -68,8 +103,6 @@ class FdLink:
     :class:`~controller.wire.fd_freshness.ResetCounterFile`, or a MemoryResetCounter on a
     bench); period_s: the control period (FRESHNESS_SYNC's slot and rate in cycles).
     """
-
-    profile = WireProfile.FD
 
     def __init__(self, keys: FdKeys, reset_counter, period_s: float) -> None:
         self.keys = keys
@@ -85,18 +118,15 @@ class FdLink:
         self.sync_every = every_cycles(FRESHNESS_SYNC, period_s)
         # FRESHNESS_SYNC's slot (GenMsgSlot) in its period of cycles
         self.sync_slot = profile_view(WireProfile.FD).by_name[FRESHNESS_SYNC].slot
-        self._ctrl_key = keys.of("CTRL")
-        self._sign_ids = {self.specs[n].frame_id: self.specs[n].crc_length
-                          for n in (TORQUE_CMD_FD, FRESHNESS_SYNC)}
-        self._axis_specs = {a: self.specs[n] for a, n in AXIS_FD.items()}
-        self._rate_specs = {CaseRatesFd: self.specs[CASE_RATES_FD],
-                            PlatformRatesFd: self.specs[PLATFORM_RATES_FD]}
-        self._keys_of = {s.name: keys.of_message(s.name) for s in
-                         (*self._axis_specs.values(), *self._rate_specs.values())}
-        self.specs_by_id = {s.frame_id: s for s in (*self._axis_specs.values(),
-                                                     *self._rate_specs.values())}
-        self._rx = {fid: (self._keys_of[s.name], s.crc_length)
-                    for fid, s in self.specs_by_id.items()}
+        ctrl = keys.of("CTRL")
+        # what the controller signs and verifies: one FrameMac per frame ID, built once
+        self._signers = {s.frame_id: FrameMac(ctrl, s.frame_id, s.crc_length)
+                         for s in (self.specs[TORQUE_CMD_FD], self.specs[FRESHNESS_SYNC])}
+        received = (*(self.specs[n] for n in AXIS_FD.values()), self.specs[CASE_RATES_FD],
+                    self.specs[PLATFORM_RATES_FD])
+        self.specs_by_id = {s.frame_id: s for s in received}
+        self._rx = {s.frame_id: FrameMac(keys.of_message(s.name), s.frame_id, s.crc_length)
+                    for s in received}
         self._period_s = period_s
         self._life: Lifecycle | None = None
         self._now_s = None
@@ -134,37 +164,43 @@ class FdLink:
     def sign(self, msg, sample) -> bool:
         """Put the MAC into an encoded TORQUE_CMD_FD / FRESHNESS_SYNC (False: it must not
         be sent, no reset counter was persisted); other frames pass unchanged."""
-        crc_length = self._sign_ids.get(msg.arbitration_id)
-        if crc_length is None:
+        signer = self._signers.get(msg.arbitration_id)
+        if signer is None:
             return True
-        if self.reset_counter is None:
+        r = self.reset_counter
+        if r is None:
             return False
         k = sample.cycle if type(sample) is TorqueCommandFd else sample.cycle_number
-        msg.data = bytearray(sign_payload(self._ctrl_key, msg.arbitration_id, msg.data,
-                                          crc_length, freshness_value(self.reset_counter, k)))
+        msg.data = signer.sign(msg.data, (r << CYCLE_NUMBER_BITS) | k)
         return True
 
     # ----------------------------------------------------------------- receiving
     def verified(self, msg, sample, k: int):
         """The classical sample of a verified fd frame of cycle k, or None (rejected,
-        counted; the caller marks the cycle)."""
-        kind = type(sample)
+        counted; the caller marks the cycle).  The receiver's check
+        (:meth:`~controller.wire.fd_freshness.FreshnessReceiver.verify_cycle`) written
+        out: five of these run every cycle."""
         fid = msg.arbitration_id
-        key, crc_length = self._rx[fid]
         # the decoder (the time master's: its cycle is k) rebuilt the frame's k already
-        why = self.receiver.verify_cycle(key, fid, msg.data, crc_length, sample.cycle)
-        if why is not None:
-            self._reject(why)
+        r, cycle = self.receiver.reset_counter, sample.cycle
+        if r is None or not 0 <= cycle <= MAX_CYCLE_NUMBER:
+            self._reject("freshness")
             return None
+        fv = (r << CYCLE_NUMBER_BITS) | cycle
+        last = self.receiver.guard.last
+        if fv <= last.get(fid, -1):
+            self._reject("replay")
+            return None
+        if not self._rx[fid].verify(msg.data, fv):
+            self._reject("mac")
+            return None
+        last[fid] = fv
         self.counts["frames_verified"] += 1
+        kind = type(sample)
         if kind is AxisFeedbackFd:
-            s = sample
-            return AxisFeedback(s.axis, s.angle_rad, s.rate_rad_s, s.cycle, s.encoder_valid,
-                                s.drive_enabled, s.drive_fault)
+            return _axis_feedback(sample)
         if kind is CaseRatesFd:
-            period_s = self._period_s
-            p, q, r = sample.delta_angle_rad
-            return VehicleRates(p / period_s, q / period_s, r / period_s)
+            return _vehicle_rates(sample.delta_angle_rad, self._period_s)
         return sample  # PlatformRatesFd: verified (the inertial modes read it)
 
     def _reject(self, why: str) -> None:

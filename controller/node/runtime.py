@@ -42,6 +42,7 @@ from controller.node.stabilization import InertialSetup, Stabilization
 from controller.node.stats import CycleStats, format_timing_us  # noqa: F401 (re-exported)
 from controller.node.supervision_config import SupervisionConfig
 from controller.node.supervisor import Supervisor
+from controller.wire.fd_keys import check_fd_link
 from controller.wire.samples import ControllerFault, ControllerWarning, Sync
 from controller.wire.specs import COUNTER_GROUPS, COUNTER_GROUPS2, TORQUE_CMD, load_database
 from controller.wire.wire_hash import identity_key
@@ -76,8 +77,8 @@ class ControllerNode:
 
     supervision: thresholds, limits and timeouts (controller.node.supervision_config); None
     takes SupervisionConfig.bench() for the laws' torque limit.
-    fd: the fd profile (controller.node.fd_link.FdLink: its keys and persisted reset
-    counter); None: the classical default profile.
+    fd: the fd profile's link (controller.node.fd_link.FdLink: its keys and persisted reset
+    counter), given exactly when config.wire_profile is fd (ConfigError otherwise).
     operator: the gate that verifies authenticated operator frames (None: a gate without a
     key, so nothing can arm the loop but :meth:`request`, the in-process bench's door).
     peer_poll: in-process runs only, called while waiting for input to let the peer (the
@@ -118,6 +119,7 @@ class ControllerNode:
     ) -> None:
         if design not in laws:
             raise ConfigError(f"design {design!r} has no law")
+        check_fd_link(config.wire_profile, fd, "controller")
         _check_torque_limits(laws)
         self.bus = bus
         self.config = config
@@ -138,7 +140,7 @@ class ControllerNode:
         stop_cycles = max(1, round(cfg.controlled_stop_s / config.period_s))
         self.lifecycle = life = Lifecycle(
             design, supervisor, operator, cfg.operator_timeout_s, stop_cycles, stats, counts,
-            identity=identity_key(fd.profile if fd is not None else config.wire_profile),
+            identity=identity_key(config.wire_profile),
         )
         self.outputs = out = Outputs(bus, clock, recorder, life, config, stats, counts)
         self.fd = fd
@@ -155,7 +157,8 @@ class ControllerNode:
         )
         self.stabilization = stab = Stabilization(
             inertial.laws if inertial else None, inertial.spec if inertial else InertialSpec(),
-            inertial.mode if inertial else "relative", config, counts)
+            inertial.mode if inertial else "relative", config, counts,
+            inertial.sensors if inertial else None)
         self.control = ctl = Control(laws, life, fb, out, supervisor, config.period_s, counts,
                                      stab)
         out.stabilization = stab

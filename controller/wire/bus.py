@@ -67,23 +67,23 @@ def add_bus_arguments(parser) -> None:
 # ----------------------------------------------------------------------------- filters
 
 
-def node_frame_ids(node: str) -> tuple[frozenset[int], frozenset[int]]:
-    """(IDs `node` receives, IDs `node` sends) in the default wire profile, from the DBC's
-    receivers and senders."""
-    from controller.wire.profiles import profile_view
+def node_frame_ids(node: str, profile=None) -> tuple[frozenset[int], frozenset[int]]:
+    """(IDs `node` receives, IDs `node` sends) in `profile` (default: the default wire
+    profile), from the DBC's receivers and senders."""
+    from controller.wire.profiles import DEFAULT_PROFILE, profile_view
     from controller.wire.specs import load_database
 
-    ids = profile_view().frame_ids
+    ids = profile_view(DEFAULT_PROFILE if profile is None else profile).frame_ids
     messages = [m for m in load_database().messages if m.frame_id in ids]
     received = frozenset(m.frame_id for m in messages if node in m.receivers)
     sent = frozenset(m.frame_id for m in messages if node in m.senders)
     return received, sent
 
 
-def receive_filters(node: str = "CTRL") -> list[dict[str, Any]]:
+def receive_filters(node: str = "CTRL", profile=None) -> list[dict[str, Any]]:
     """python-can ``can_filters`` admitting exactly what `node` reads plus its own IDs
-    (standard 11-bit frames), sorted by ID."""
-    received, sent = node_frame_ids(node)
+    (standard 11-bit frames) in `profile` (default: the default one), sorted by ID."""
+    received, sent = node_frame_ids(node, profile)
     return [
         {"can_id": i, "can_mask": CAN_SFF_MASK, "extended": False}
         for i in sorted(received | sent)
@@ -190,6 +190,13 @@ def bitrate_problem(link: LinkState, bitrate_bit_s: int) -> str | None:
     return None
 
 
+FD_OPEN_KWARGS: dict[str, dict[str, Any]] = {
+    "virtual": {"protocol": can.CanProtocol.CAN_FD},
+    "inproc": {},  # carries any frame as it is
+}
+"""How python-can opens an interface for CAN FD frames where it is not ``fd=True``."""
+
+
 def open_configured_bus(cfg, *, node: str = "CTRL") -> tuple[can.BusABC, list[str]]:
     """Open the bus of a :class:`controller.deploy.config.BusConfig`; returns it and notes on
     what was applied (filters, bit rate). On SocketCAN a link whose bit rate differs from
@@ -220,8 +227,14 @@ def open_configured_bus(cfg, *, node: str = "CTRL") -> tuple[can.BusABC, list[st
             notes.append(link.describe())
     else:
         notes.append(f"bitrate_bit_s {cfg.bitrate_bit_s}: {note}")
+    from controller.wire.profiles import profile_view
+
+    profile = cfg.profile
+    if profile_view(profile).is_fd:  # CAN FD frames (FD_OPEN_KWARGS)
+        kwargs.update(FD_OPEN_KWARGS.get(cfg.interface, {"fd": True}))
+        notes.append(f"CAN FD frames (wire profile {profile.profile_name})")
     if cfg.receive_filters:
-        kwargs["can_filters"] = receive_filters(node)
+        kwargs["can_filters"] = receive_filters(node, profile)
         where = "kernel" if cfg.interface == "socketcan" else "python-can"
         notes.append(f"receive filters ({where}): {format_filters(kwargs['can_filters'])}")
     return open_bus(cfg.interface, cfg.channel, **kwargs), notes

@@ -32,12 +32,11 @@ from controller.wire.frame_mac import (
     CYCLE_NUMBER_BITS,
     MAX_CYCLE_NUMBER,
     MAX_RESET_COUNTER,
+    FrameMac,
     ReplayGuard,
     freshness_value,
-    verify_payload,
 )
 from controller.wire.freshness import rebuild_cycle
-from controller.wire.secoc import OperatorKey
 
 RESET_COUNTER_HEADER = "# gimbal-hil fd profile reset counter (FV = ResetCounter << 40 | k)"
 
@@ -75,6 +74,15 @@ class ResetCounterFile:
         if value > MAX_RESET_COUNTER:
             raise FreshnessError(f"{self.path}: the reset counter is exhausted (2**24 starts): "
                                  "the keys of the fd profile must be replaced")
+        self.persist(value)
+        return value
+
+    def persist(self, value: int) -> None:
+        """Write ``value`` durably (a receiver's highest accepted reset counter: the emulated
+        drives keep theirs so), never below what the file holds."""
+        if not 0 <= value <= MAX_RESET_COUNTER or value < self.read():
+            raise FreshnessError(f"{self.path}: a reset counter never goes back "
+                                 f"({value} below {self.read()}) or beyond 24 bits")
         tmp = self.path.with_name(self.path.name + ".tmp")
         try:
             fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
@@ -92,7 +100,6 @@ class ResetCounterFile:
         except OSError as err:
             raise FreshnessError(f"{self.path}: cannot persist the reset counter "
                                  f"({err.strerror})") from None
-        return value
 
 
 class MemoryResetCounter:
@@ -110,6 +117,12 @@ class MemoryResetCounter:
             raise FreshnessError("the reset counter is exhausted (2**24 starts)")
         self.value += 1
         return self.value
+
+    def persist(self, value: int) -> None:
+        if not self.value <= value <= MAX_RESET_COUNTER:
+            raise FreshnessError(f"a reset counter never goes back ({value} below "
+                                 f"{self.value}) or beyond 24 bits")
+        self.value = value
 
 
 @dataclass(slots=True)
@@ -133,17 +146,26 @@ class FreshnessReceiver:
         self.reset_counter = self.highest_reset_counter = reset_counter
         self.guard = ReplayGuard()
 
-    def on_freshness_sync(self, key: OperatorKey, frame_id: int, data: bytes,
-                          crc_length: int, reset_counter: int, cycle_number: int) -> bool:
+    def on_freshness_sync(self, mac: FrameMac, data: bytes, reset_counter: int,
+                          cycle_number: int, persist=None) -> bool:
         """A FRESHNESS_SYNC (E2E-checked by the codec) with its carried R and cycle number
-        (the k of the SYNC sent last, or next at start): True if it verified and was taken."""
+        (the k of the SYNC sent last, or next at start), ``mac`` its FrameMac (K_CTRL): True
+        if it verified and was taken.  ``persist``: called with a new highest R before it is
+        taken (a receiver's store, so that a restart does not forget it); if it raises
+        FreshnessError the frame is refused."""
         if reset_counter < self.highest_reset_counter:
             return False  # of an earlier run: replayed
         fv = freshness_value(reset_counter, cycle_number)
+        frame_id = mac.frame_id
         if not self.guard.fresh(frame_id, fv):
             return False
-        if not verify_payload(key, frame_id, data, crc_length, fv):
+        if not mac.verify(data, fv):
             return False
+        if persist is not None and reset_counter > self.highest_reset_counter:
+            try:
+                persist(reset_counter)
+            except FreshnessError:
+                return False
         if reset_counter != self.reset_counter:
             self.guard = ReplayGuard()  # a new run: every FV starts over above the old R
         self.guard.accept(frame_id, fv)
@@ -156,19 +178,18 @@ class FreshnessReceiver:
         those low bits (0 cycles for the SYNC a FRESHNESS_SYNC at start announced)."""
         self.cycle += (counter - self.cycle) % 256
 
-    def verify(self, key: OperatorKey, frame_id: int, data: bytes, crc_length: int,
-               low: int, bits: int) -> str | None:
-        """Judge a MAC'd frame that carries ``low`` (``bits`` bits of its k): None if
-        accepted (its FV recorded), else why not: ``"freshness"`` (no FRESHNESS_SYNC yet),
-        ``"replay"`` (FV not above the last accepted of its ID), ``"mac"`` (the MAC does not
-        verify: forged, of another run, or of another key)."""
+    def verify(self, mac: FrameMac, data: bytes, low: int, bits: int) -> str | None:
+        """Judge a MAC'd frame (``mac``: the FrameMac of its ID and sender) that carries
+        ``low`` (``bits`` bits of its k): None if accepted (its FV recorded), else why not:
+        ``"freshness"`` (no FRESHNESS_SYNC yet), ``"replay"`` (FV not above the last
+        accepted of its ID), ``"mac"`` (the MAC does not verify: forged, of another run, or
+        of another key)."""
         if self.reset_counter is None:
             return "freshness"
-        return self.verify_cycle(key, frame_id, data, crc_length,
+        return self.verify_cycle(mac, data,
                                  rebuild_cycle(self.cycle, low & ((1 << bits) - 1), bits))
 
-    def verify_cycle(self, key: OperatorKey, frame_id: int, data: bytes, crc_length: int,
-                     k: int) -> str | None:
+    def verify_cycle(self, mac: FrameMac, data: bytes, k: int) -> str | None:
         """:meth:`verify` for a frame whose k is known (the controller's decoder rebuilt it
         from its own cycle, the time master's)."""
         r = self.reset_counter
@@ -176,9 +197,10 @@ class FreshnessReceiver:
             return "freshness"
         fv = (r << CYCLE_NUMBER_BITS) | k
         last = self.guard.last
+        frame_id = mac.frame_id
         if fv <= last.get(frame_id, -1):
             return "replay"
-        if not verify_payload(key, frame_id, data, crc_length, fv):
+        if not mac.verify(data, fv):
             return "mac"
         last[frame_id] = fv
         return None

@@ -18,6 +18,8 @@ import os
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+from controller.enums import WireProfile
+from controller.errors import ConfigError
 from controller.wire.secoc import KeyFileError, OperatorKey, load_key
 from controller.wire.specs import message_specs
 
@@ -73,3 +75,17 @@ def load_fd_keys(refs: Mapping[str, KeyRef], *, allow_bench_key: bool) -> FdKeys
         keys[node] = load_key(ref.path, expected_kcv_hex=ref.kcv_hex,
                               allow_bench_key=allow_bench_key, what=f"{node} key")
     return FdKeys(keys)
+
+
+def check_fd_link(profile, link, node: str) -> None:
+    """A node reads its wire profile from its configuration alone; its fd link (keys, the
+    freshness store) must agree with it.  ``profile``: the configuration's WireProfile;
+    ``link``: the node's fd side or None; ``node``: its name in the message.
+    :class:`~controller.errors.ConfigError` (one line) for an fd link on a classical
+    profile, or the fd profile without one (it could MAC nothing)."""
+    if link is not None and profile is not WireProfile.FD:
+        raise ConfigError(f"{node}: an fd link (keys, reset counter) needs wire_profile "
+                          f"\"fd\"; the configuration says {profile.profile_name!r}")
+    if link is None and profile is WireProfile.FD:
+        raise ConfigError(f"{node}: wire_profile \"fd\" needs the fd link (the [fd] keys "
+                          "and reset counter)")

@@ -10,7 +10,8 @@ The sender applies E2E first (the codec), then the MAC (:func:`sign_payload`); a
 checks both: a MAC that fails is a security event (forged, replayed from another freshness,
 or of another key), a MAC that verifies over a CRC that fails a faulty sender.  K_sender is
 the key of the message's DBC sender (:mod:`controller.wire.fd_keys`); the CMAC itself is
-the operator path's (:func:`controller.wire.secoc.truncated_cmac`): one MAC implementation.
+the operator path's (``cryptography``'s AES-CMAC): one MAC implementation.  A node builds a
+:class:`FrameMac` per frame ID it signs or verifies, once.
 
 The freshness value FV = ResetCounter << 40 | k: the controller's persisted reset counter (24
 bits, incremented and written to disk before the first MAC'd frame of every run:
@@ -46,7 +47,7 @@ from collections import deque
 from dataclasses import dataclass, field
 
 from controller.wire.response_time import frame_us
-from controller.wire.secoc import MAC_BYTES, OperatorKey, truncated_cmac
+from controller.wire.secoc import MAC_BYTES, OperatorKey
 
 RESET_COUNTER_BITS = 24
 """Bits of the persisted reset counter in FV: 2**24 restarts end a key's life."""
@@ -80,29 +81,80 @@ def split_freshness(fv: int) -> tuple[int, int]:
     return fv >> CYCLE_NUMBER_BITS, fv & MAX_CYCLE_NUMBER
 
 
+class FrameMac:
+    """The MAC of one frame ID under its sender's key, built once per node and ID: a CMAC
+    context with the domain and the ID already absorbed (``cryptography``'s CMAC, copied
+    per frame: one copy, two updates and a finalize are the whole per-frame cost).
+
+    Measured beside an RFC 4493 CMAC on a reused AES-ECB encryptor with the subkeys
+    precomputed (tests/cmac_reference.py, the test oracle): the copied context is the faster
+    of the two in CPython (the reference's XORs on Python ints cost more than the context's
+    copy), so the project keeps one implementation, cryptography's, and proves it against
+    the reference and RFC 4493's vectors (tests/test_cmac.py)."""
+
+    __slots__ = ("frame_id", "crc_length", "_context")
+
+    def __init__(self, key: OperatorKey, frame_id: int, crc_length: int) -> None:
+        if not 0 <= frame_id <= 0x7FF:
+            raise ValueError(f"frame_id must be an 11-bit identifier, got {frame_id:#x}")
+        self.frame_id, self.crc_length = frame_id, crc_length
+        context = key._frame_mac_context()
+        context.update(frame_id.to_bytes(2, "little"))
+        self._context = context
+
+    def __repr__(self) -> str:
+        return f"FrameMac(frame_id={self.frame_id:#x}, crc_length={self.crc_length})"
+
+    def __reduce__(self):  # never pickled: it holds the key
+        raise TypeError("FrameMac is not picklable")
+
+    def mac(self, data, fv: int) -> bytes:
+        """The 4 MAC bytes over ``data[:crc_length]`` (the rest of ``data`` is ignored)."""
+        context = self._context.copy()
+        context.update(data[:self.crc_length])
+        context.update(fv.to_bytes(8, "little"))
+        return context.finalize()[:MAC_BYTES]
+
+    def sign(self, data, fv: int) -> bytearray:
+        """``data`` (an encoded frame whose Mac bytes are anything) with its MAC in place."""
+        n = self.crc_length
+        if len(data) != n + MAC_BYTES:
+            raise ValueError(f"a CMAC32 frame is {n} + {MAC_BYTES} bytes, got {len(data)}")
+        context = self._context.copy()
+        context.update(data[:n])
+        context.update(fv.to_bytes(8, "little"))
+        out = bytearray(data)
+        out[n:] = context.finalize()[:MAC_BYTES]
+        return out
+
+    def verify(self, data, fv: int) -> bool:
+        """True if ``data``'s last 4 bytes are the MAC of its first ``crc_length`` and ``fv``
+        (constant-time compare; False for a payload of the wrong length)."""
+        n = self.crc_length
+        if len(data) != n + MAC_BYTES:
+            return False
+        context = self._context.copy()
+        context.update(data[:n])
+        context.update(fv.to_bytes(8, "little"))
+        return hmac.compare_digest(context.finalize()[:MAC_BYTES], data[n:])
+
+
 def frame_mac(key: OperatorKey, frame_id: int, protected: bytes, fv: int) -> bytes:
     """The 4 MAC bytes over ``protected`` (bytes 0..DLC-5 of the frame) and ``fv``."""
-    return truncated_cmac(key._frame_mac_context(),
-                          frame_id.to_bytes(2, "little") + protected + fv.to_bytes(8, "little"))
+    return FrameMac(key, frame_id, len(protected)).mac(protected, fv)
 
 
 def sign_payload(key: OperatorKey, frame_id: int, data: bytes, crc_length: int,
                  fv: int) -> bytes:
     """``data`` (an encoded frame whose Mac bytes are anything) with its MAC in place."""
-    protected = bytes(data[:crc_length])
-    if len(data) != crc_length + MAC_BYTES:
-        raise ValueError(f"a CMAC32 frame is {crc_length} + {MAC_BYTES} bytes, got {len(data)}")
-    return protected + frame_mac(key, frame_id, protected, fv)
+    return bytes(FrameMac(key, frame_id, crc_length).sign(data, fv))
 
 
 def verify_payload(key: OperatorKey, frame_id: int, data: bytes, crc_length: int,
                    fv: int) -> bool:
     """True if the frame's last 4 bytes are the MAC of its first ``crc_length`` and ``fv``
     (constant-time compare; False for a payload of the wrong length)."""
-    if len(data) != crc_length + MAC_BYTES:
-        return False
-    expected = frame_mac(key, frame_id, bytes(data[:crc_length]), fv)
-    return hmac.compare_digest(expected, bytes(data[crc_length:]))
+    return FrameMac(key, frame_id, crc_length).verify(data, fv)
 
 
 @dataclass(slots=True)

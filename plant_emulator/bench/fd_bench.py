@@ -37,15 +37,17 @@ def bench_fd_keys() -> FdKeys:
 @dataclass
 class FdBench:
     """The fd profile of one bench: keys and the controller's reset counter (one object
-    across the restarts of a bench: each new controller increments it)."""
+    across the restarts of a bench: each new controller increments it); drives_store: the
+    emulated drives' persisted freshness (a ResetCounterFile), None: in memory."""
 
     keys: FdKeys = field(default_factory=bench_fd_keys)
     reset_counter: object = field(default_factory=MemoryResetCounter)
+    drives_store: object = None
 
     def link(self, period_s: float) -> FdLink:
         """A controller's side (a new controller: the next reset counter at its start)."""
         return FdLink(self.keys, self.reset_counter, period_s)
 
     def nodes(self) -> FdNodes:
-        """The emulated senders' side."""
-        return FdNodes(self.keys)
+        """The emulated senders' side (a new emulator: its drives read drives_store)."""
+        return FdNodes(self.keys, self.drives_store)

@@ -27,7 +27,7 @@ from itertools import count
 
 import can
 
-from controller.enums import Design, LifecycleState
+from controller.enums import Design, LifecycleState, WireProfile
 from controller.laws.design import make_law
 from controller.node.clock import LockstepClock
 from controller.node.loop_config import LoopConfig
@@ -100,7 +100,9 @@ def play(scenario: Scenario, attacks, cycles: int, *, fd: FdBench | None = None,
         return b
 
     period = scenario.sample_period_s
-    cfg = EmulatorConfig(period_s=period, torque_limit_nm=scenario.control.torque_limit_nm)
+    fd_profile = WireProfile.FD  # the campaign's profile, whatever the scenario's
+    cfg = EmulatorConfig(period_s=period, torque_limit_nm=scenario.control.torque_limit_nm,
+                         wire_profile=fd_profile)
     nodes = fd.nodes()
     nodes.receiver.highest_reset_counter = highest_reset_counter
     emu = EmulatorNode(bus(), scenario, cfg, fd=nodes)
@@ -118,7 +120,8 @@ def play(scenario: Scenario, attacks, cycles: int, *, fd: FdBench | None = None,
         operator.on_cycle(k)
 
     node = ControllerNode(
-        bus(), laws, design, LoopConfig(period_s=period), LockstepClock(),
+        bus(), laws, design, LoopConfig(period_s=period, wire_profile=fd_profile),
+        LockstepClock(),
         supervision=SupervisionConfig.bench(scenario.control.torque_limit_nm, scenario.nominal),
         operator=OperatorGate(bench_key()), peer_poll=chain_polls(attacker.poll, emu.poll),
         on_cycle=on_cycle, fd=fd.link(period))

@@ -26,6 +26,7 @@ from controller.errors import ConfigError, GimbalError
 from controller.node.clock import RealtimeClock
 from controller.numbers import DELAY_S, PERIOD_S, RUN_S, count
 from controller.spec.scenario import MAX_RUN_CYCLES, load_scenario
+from controller.wire.bus import FD_OPEN_KWARGS as _FD_BUS
 from controller.wire.bus import add_bus_arguments, open_bus
 from plant_emulator.cli.fault_args import add_fault_arguments, fault_plan
 from plant_emulator.log_io import open_writer
@@ -96,8 +97,51 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="LOG_OR_CSV",
         help="plant replay: vehicle rates and disturbances from a bus log or a CSV",
     )
+    p.add_argument(
+        "--config",
+        default=None,
+        metavar="CONFIG",
+        help="the controller's deployment configuration (a file or a shipped example): its "
+        "[bus] wire_profile, and on the fd profile its [fd] keys (default: the scenario's "
+        "profile, classical only)",
+    )
+    p.add_argument(
+        "--fd-store",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="fd profile: the drives' persisted freshness (the highest reset counter they "
+        "accepted; written before a new run's FRESHNESS_SYNC is taken); required with an fd "
+        "configuration",
+    )
     add_fault_arguments(p)
     return p
+
+
+def _profile_and_fd(args: argparse.Namespace, scenario):
+    """The wire profile (the configuration's, else the scenario's) and, on the fd profile,
+    the emulated nodes' keys from [fd] (bench keys only where the controller takes them: the
+    virtual interface or [security] allow_bench_key) with the drives' store."""
+    if args.config is None:
+        if args.fd_store is not None:
+            raise ConfigError("--fd-store: needs --config (an fd configuration's [fd] keys)")
+        return scenario.wire_profile, None
+    from controller.deploy.config import fd_keys, load_config
+    from controller.enums import WireProfile
+    from controller.wire.fd_freshness import ResetCounterFile
+    from plant_emulator.plant.fd_nodes import FdNodes
+
+    _, cfg = load_config(args.config)
+    profile = cfg.bus.profile
+    if profile is not WireProfile.FD:
+        if args.fd_store is not None:
+            raise ConfigError("--fd-store: the configuration's wire profile is not fd")
+        return profile, None
+    if args.fd_store is None:
+        raise ConfigError("--fd-store FILE is required on the fd profile (the drives' "
+                          "persisted freshness)")
+    keys = fd_keys(cfg, args.interface)  # bench keys only where the controller takes them
+    return profile, FdNodes(keys, ResetCounterFile(args.fd_store))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -112,6 +156,7 @@ def _run(args: argparse.Namespace, stop: StopRequest) -> int:
     writer = None
     try:
         scenario = load_scenario(args.scenario)
+        profile, fd = _profile_and_fd(args, scenario)
         cfg = EmulatorConfig(
             period_s=args.free_running or scenario.sample_period_s,
             actuation_delay_s=args.actuation_delay,
@@ -119,16 +164,18 @@ def _run(args: argparse.Namespace, stop: StopRequest) -> int:
                 args, args.free_running or scenario.sample_period_s
             ),
             torque_limit_nm=scenario.control.torque_limit_nm,
-            wire_profile=scenario.wire_profile,
+            wire_profile=profile,
         )
         faults = fault_plan(args, scenario)
         if faults.kill_time_s("kill_controller") is not None:
             raise ConfigError("kill_controller: the emulator cannot kill the controller")
-        bus = open_bus(args.interface, args.channel, args.bitrate)
+        bus = open_bus(args.interface, args.channel, args.bitrate,
+                       **(_FD_BUS.get(args.interface, {"fd": True}) if fd is not None else {}))
         writer = open_writer(args.log, flush_period_s=cfg.period_s) if args.log else None
         exo = load_exogenous(args.exo, period_s=cfg.period_s) if args.exo else None
         clock = RealtimeClock() if args.realtime else None
-        emu = EmulatorNode(bus, scenario, cfg, recorder=writer, exo=exo, clock=clock, faults=faults)
+        emu = EmulatorNode(bus, scenario, cfg, recorder=writer, exo=exo, clock=clock,
+                           faults=faults, fd=fd)
         should_stop = _killer(emu, faults.kill_time_s("kill_emulator"), stop.requested)
         try:
             freeze_heap()
@@ -175,6 +222,8 @@ def _run(args: argparse.Namespace, stop: StopRequest) -> int:
                 },
                 "faults": emu.fault_counts(),
                 "final_angle_rad": list(emu.state.angle_rad),
+                **({"fd": dict(emu.fd.counts), "fd_highest_reset_counter":
+                    emu.fd.receiver.highest_reset_counter} if emu.fd is not None else {}),
             }
         )
     )

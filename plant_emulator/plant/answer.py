@@ -63,8 +63,7 @@ class CycleFrames:
         self.bank = bank
         self.config = config
         self.fd = fd
-        # the fd link's profile when there is one, else the configured one
-        profile = fd.profile if fd is not None else config.wire_profile
+        profile = config.wire_profile  # the node checked it against fd
         # the platform gyro (fd: PLATFORM_RATES_FD every cycle, from the truth at t_k)
         self.platform_gyro: PlatformGyro | None = None
         self.applied_nm: Vec3 = (0.0, 0.0, 0.0)  # the torque acting at the last answer

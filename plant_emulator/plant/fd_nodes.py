@@ -18,10 +18,10 @@ they send, the platform gyro and the case IMU MAC their rate frames.
 
 from __future__ import annotations
 
-from controller.enums import Axis, DriveState, WireProfile
+from controller.enums import Axis, DriveState
 from controller.wire.fd_freshness import FreshnessReceiver
 from controller.wire.fd_keys import FdKeys
-from controller.wire.frame_mac import FailureWindow, freshness_value, sign_payload
+from controller.wire.frame_mac import CYCLE_NUMBER_BITS, FailureWindow, FrameMac
 from controller.wire.samples import (
     AxisFeedbackFd,
     CaseRatesFd,
@@ -58,34 +58,41 @@ class DeltaQuantizer:
 
     def step(self, delta_rad) -> tuple[tuple[float, float, float], bool]:
         """The wire's delta angles for the true ``delta_rad`` and whether one saturated."""
-        out, saturated, lsb, limit = [], False, self.lsb_rad, self.limit_rad
-        for i, d in enumerate(delta_rad):
-            want = self._carry[i] + d
-            q = round(want / lsb) * lsb
-            if abs(q) > limit:
-                q, saturated = (limit if q > 0 else -limit), True
-            self._carry[i] = want - q
-            out.append(q)
-        return (out[0], out[1], out[2]), saturated
+        lsb, limit, carry = self.lsb_rad, self.limit_rad, self._carry
+        x, y, z = carry[0] + delta_rad[0], carry[1] + delta_rad[1], carry[2] + delta_rad[2]
+        qx, qy, qz = round(x / lsb) * lsb, round(y / lsb) * lsb, round(z / lsb) * lsb
+        saturated = abs(qx) > limit or abs(qy) > limit or abs(qz) > limit
+        if saturated:  # clamp to the signal's range, the remainder carried on
+            qx, qy, qz = (max(-limit, min(limit, q)) for q in (qx, qy, qz))
+        carry[0], carry[1], carry[2] = x - qx, y - qy, z - qz
+        return (qx, qy, qz), saturated
 
 
 class FdNodes:
-    """The fd profile at the emulator: keys of every emulated sender and K_CTRL."""
+    """The fd profile at the emulator: keys of every emulated sender and K_CTRL.
 
-    profile = WireProfile.FD
+    store: the drives' persisted freshness (a
+    :class:`~controller.wire.fd_freshness.ResetCounterFile`: the highest reset counter they
+    accepted, written before a FRESHNESS_SYNC of a new run is taken), so that after an
+    emulator restart the controller's frames of an earlier run (a lower R) stay refused;
+    None: kept in memory only (a bench that never restarts its emulator)."""
 
-    def __init__(self, keys: FdKeys) -> None:
+    def __init__(self, keys: FdKeys, store=None) -> None:
         self.keys = keys
+        self.store = store
         specs = message_specs()
-        self.receiver = FreshnessReceiver()
+        self.receiver = FreshnessReceiver(
+            highest_reset_counter=store.read() if store is not None else 0)
         self.window = FailureWindow()
         self.counts: dict[str, int] = dict.fromkeys(FD_EMULATOR_COUNTERS, 0)
         self.compromised = False  # the failure window tripped: the compromised-command stop
-        self._ctrl = keys.of("CTRL")
-        self._cmd = specs[TORQUE_CMD_FD]
-        self._sync = specs[FRESHNESS_SYNC]
-        # what the emulated nodes sign: frame ID -> (key, CRC length)
-        self._signers = {specs[n].frame_id: (keys.of_message(n), specs[n].crc_length)
+        ctrl, cmd, sync = keys.of("CTRL"), specs[TORQUE_CMD_FD], specs[FRESHNESS_SYNC]
+        # what the emulated nodes verify and sign: one FrameMac per frame ID, built once
+        self._cmd_mac = FrameMac(ctrl, cmd.frame_id, cmd.crc_length)
+        self._cmd_counter_bits = cmd.freshness[1]
+        self._sync_mac = FrameMac(ctrl, sync.frame_id, sync.crc_length)
+        self._signers = {specs[n].frame_id: FrameMac(keys.of_message(n), specs[n].frame_id,
+                                                     specs[n].crc_length)
                          for n in (*AXIS_FD.values(), PLATFORM_RATES_FD, CASE_RATES_FD)}
         pr, cr = specs[PLATFORM_RATES_FD].signals, specs[CASE_RATES_FD].signals
         self.gyro_quantizer = DeltaQuantizer(pr["DeltaAngleX"].scale, pr["DeltaAngleX"].maximum)
@@ -113,9 +120,10 @@ class FdNodes:
         return sample
 
     def on_freshness_sync(self, data: bytes, sample: FreshnessSync) -> bool:
-        ok = self.receiver.on_freshness_sync(self._ctrl, self._sync.frame_id, data,
-                                             self._sync.crc_length, sample.reset_counter,
-                                             sample.cycle_number)
+        store = self.store
+        ok = self.receiver.on_freshness_sync(self._sync_mac, data, sample.reset_counter,
+                                             sample.cycle_number,
+                                             store.persist if store is not None else None)
         self.counts["freshness_syncs" if ok else "freshness_syncs_refused"] += 1
         return ok
 
@@ -126,8 +134,7 @@ class FdNodes:
                        ) -> TorqueCommand | None:
         """The command a verified TORQUE_CMD_FD carries, or None: refused (counted; True in
         :attr:`compromised` once the failure window trips)."""
-        why = self.receiver.verify(self._ctrl, self._cmd.frame_id, data, self._cmd.crc_length,
-                                   sample.cycle, self._cmd.freshness[1])
+        why = self.receiver.verify(self._cmd_mac, data, sample.cycle, self._cmd_counter_bits)
         if why is None:
             self.counts["commands_verified"] += 1
             return TorqueCommand(sample.cycle, sample.torque_nm, sample.stop_request,
@@ -147,10 +154,9 @@ class FdNodes:
         signer = self._signers.get(msg.arbitration_id)
         if signer is None:
             return
-        key, crc_length = signer
-        k = self.receiver.cycle
-        fv = freshness_value(self.receiver.reset_counter or 0, max(0, k))
-        msg.data = bytearray(sign_payload(key, msg.arbitration_id, msg.data, crc_length, fv))
+        receiver = self.receiver  # its R (24 bits) and k (>= 0, 40 bits) were checked
+        msg.data = signer.sign(msg.data, ((receiver.reset_counter or 0) << CYCLE_NUMBER_BITS)
+                               | max(0, receiver.cycle))
 
     @staticmethod
     def axis_feedback(axis: Axis, angle_rad: float, rate_rad_s: float, cycle: int, ok: bool,

@@ -1,0 +1,187 @@
+"""The programs on the fd profile, built from the configuration alone: `gimbal-controller
+run` and `check` with [bus] wire_profile = "fd" take their FdLink (keys, reset counter
+file) from [fd]; `gimbal-emulator --config` takes the same keys and keeps the drives'
+freshness in its --fd-store, so frames of a controller run before an emulator restart stay
+refused after it.  The two programs run in lockstep on one process's virtual bus (the
+emulator's loop in a thread, as a second process would run it)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import threading
+import uuid
+
+import pytest
+
+from controller.cli import main as controller_main
+from controller.deploy.config import load_config
+from controller.deploy.rt_process import StopRequest
+from controller.errors import ConfigError
+from controller.resources import config_path
+from controller.wire.fd_freshness import ResetCounterFile
+from controller.wire.fd_keys import FD_SENDERS
+from controller.wire.secoc import BENCH_NODE_KEY_KCVS
+from plant_emulator.bench.fd_bench import bench_key_file
+from plant_emulator.cli import emulator as emulator_cli
+
+CYCLES = 400
+
+
+def _fd_config(tmp_path, *, profile: str = "fd", fd_table: bool = True):
+    """configs/emulator.toml on `profile`, with an [fd] table of the bench keys copied to
+    tmp_path (mode 0600) and a reset counter file there."""
+    text = config_path("emulator").read_text()
+    text = text.replace("receive_filters = true",
+                        f'receive_filters = true\nwire_profile = "{profile}"', 1)
+    if fd_table:
+        lines = ["", "[fd]", f'reset_counter_file = "{tmp_path / "ctrl.fd"}"']
+        for node in FD_SENDERS:
+            key = tmp_path / f"{node.lower()}.key"
+            shutil.copyfile(bench_key_file(node), key)
+            key.chmod(0o600)
+            lines += [f'{node.lower()}_key_file = "{key}"',
+                      f'{node.lower()}_key_kcv_hex = "{BENCH_NODE_KEY_KCVS[node]}"']
+        text += "\n".join(lines) + "\n"
+    path = tmp_path / "fd.toml"
+    path.write_text(text)
+    return path
+
+
+def _json_lines(text: str) -> list[dict]:
+    return [json.loads(line) for line in text.splitlines() if line.startswith("{")]
+
+
+def _run_pair(config, store, channel: str, capsys):
+    """The emulator program (its loop in a thread) and `gimbal-controller run --lockstep`
+    on one virtual channel: (controller summary, emulator summary)."""
+    # the emulator ends after the run's SYNCs (its cycles and the shutdown cycle's), or 30 s
+    # after the last one: its idle timeout runs from its own start, and the controller
+    # program's start-up (configuration, keys, real-time set-up) may take seconds
+    args = emulator_cli.build_parser().parse_args(
+        ["-i", "virtual", "-c", channel, "--config", str(config), "--fd-store", str(store),
+         "--idle-timeout", "30", "--max-cycles", str(CYCLES + 1)])
+    codes: list[int] = []
+    emu = threading.Thread(target=lambda: codes.append(emulator_cli._run(args, StopRequest())))
+    emu.start()
+    try:
+        code = controller_main(["run", "--config", str(config), "-i", "virtual", "-c", channel,
+                                "--lockstep", "--duration", str(CYCLES / 1000), "--arm",
+                                "--json"])
+    finally:
+        emu.join(timeout=30)
+    out = _json_lines(capsys.readouterr().out)
+    (ctrl,) = [o for o in out if "timing_us" in o]
+    (emu_out,) = [o for o in out if "syncs" in o]
+    assert code == 0 and codes == [0]
+    return ctrl, emu_out
+
+
+def test_controller_and_emulator_programs_run_the_fd_profile_from_the_config(tmp_path, capsys):
+    config = _fd_config(tmp_path)
+    store = tmp_path / "drives.fd"
+    ctrl, emu = _run_pair(config, store, f"fd-programs-{uuid.uuid4().hex}", capsys)
+    assert ctrl["state"] == "ACTIVE" and ctrl["fault_bits"] == 0
+    assert ctrl["lockstep_timeouts"] == 0 and ctrl["missed_deadlines"] == 0
+    # every command the drives took was MAC'd and verified; nothing failed a MAC
+    fd = emu["fd"]
+    assert fd["mac_failures"] == 0 and fd["replay_rejected"] == 0
+    assert fd["commands_verified"] >= CYCLES - 1 and emu["commands_applied"] >= CYCLES - 1
+    assert fd["freshness_syncs"] >= CYCLES // 100
+    # the controller's reset counter went to disk before its first MAC'd frame (run 1);
+    # the drives persisted the highest they accepted
+    assert ResetCounterFile(tmp_path / "ctrl.fd").read() == 1
+    assert emu["fd_highest_reset_counter"] == 1 and ResetCounterFile(store).read() == 1
+
+
+def test_check_loads_the_fd_keys_and_reads_the_reset_counter(tmp_path, capsys):
+    config = _fd_config(tmp_path)
+    code = controller_main(["check", "--config", str(config), "--offline"])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    line = next(ln for ln in out.splitlines() if ln.startswith("fd:"))
+    assert "OK" in line and BENCH_NODE_KEY_KCVS["CTRL"] in line and "(bench keys)" in line
+    assert "reset counter 0" in line
+
+
+def test_bench_keys_are_refused_off_the_bench(tmp_path, capsys):
+    config = _fd_config(tmp_path)
+    code = controller_main(["check", "--config", str(config), "--offline",
+                            "-i", "socketcan", "-c", "can0"])
+    out = capsys.readouterr().out
+    line = next(ln for ln in out.splitlines() if ln.startswith("fd:"))
+    assert code == 3 and "FAIL" in line and "bench key" in line
+
+
+@pytest.mark.parametrize("profile, fd_table, match", [
+    ("fd", False, r'bus.wire_profile "fd" needs an \[fd\] table'),
+    ("relative", True, r'an \[fd\] table is for bus.wire_profile = "fd"'),
+])
+def test_the_profile_and_the_fd_table_must_agree(tmp_path, profile, fd_table, match):
+    with pytest.raises(ConfigError, match=match):
+        load_config(_fd_config(tmp_path, profile=profile, fd_table=fd_table))
+
+
+def test_a_node_refuses_an_fd_link_on_a_classical_configuration(paper):
+    from controller.enums import Design
+    from controller.node.loop_config import LoopConfig
+    from plant_emulator.bench.fd_bench import FdBench
+    from plant_emulator.bench.harness import run_hil
+
+    with pytest.raises(ConfigError, match='an fd link .* needs wire_profile "fd"'):
+        run_hil(paper, Design.UDE, loop=LoopConfig(period_s=paper.sample_period_s), cycles=5,
+                fd=FdBench())
+
+
+# --------------------------------------------------------------------------- emulator restart
+
+
+def _replay_into_restarted_emulator(frames, nodes, scenario):
+    """The controller's frames of an earlier run (SYNC, FRESHNESS_SYNC, TORQUE_CMD_FD...)
+    fed, in their order, into a new emulator whose drives hold `nodes`."""
+    import can
+
+    from controller.enums import WireProfile
+    from plant_emulator.plant.emulator import EmulatorConfig, EmulatorNode
+
+    bus = can.Bus(interface="virtual", channel=f"fd-restart-{uuid.uuid4().hex}")
+    try:
+        cfg = EmulatorConfig(period_s=scenario.sample_period_s,
+                             torque_limit_nm=scenario.control.torque_limit_nm,
+                             wire_profile=WireProfile.FD)
+        emu = EmulatorNode(bus, scenario, cfg, fd=nodes)
+        for msg in frames:
+            if not msg.is_rx:  # what the controller sent
+                emu.handle(msg)
+    finally:
+        bus.shutdown()
+    return emu
+
+
+def test_frames_recorded_before_an_emulator_restart_are_refused_after_it(tmp_path, paper):
+    """Two controller runs (reset counters 1 and 2) against drives that persist their
+    freshness; then the emulator restarts and run 1's frames are replayed into it: its
+    FRESHNESS_SYNC is of a lower reset counter than the store holds, so no command of it
+    verifies.  Drives that kept the counter in memory only would take them (the contrast)."""
+    from dataclasses import replace
+
+    from controller.enums import Design, WireProfile
+    from plant_emulator.bench.fd_bench import FdBench
+    from plant_emulator.bench.harness import run_hil
+    from plant_emulator.plant.fd_nodes import FdNodes
+
+    sc = replace(paper, wire_profile=WireProfile.FD)
+    store = ResetCounterFile(tmp_path / "drives.fd")
+    bench = FdBench(drives_store=store)
+    first = run_hil(sc, Design.UDE, cycles=300, fd=bench)
+    second = run_hil(sc, Design.UDE, cycles=300, fd=bench)
+    assert first.final_state.name == second.final_state.name == "ACTIVE"
+    assert store.read() == 2  # what the drives accepted last, on disk
+
+    restarted = _replay_into_restarted_emulator(first.frames, FdNodes(bench.keys, store), sc)
+    counts = restarted.fd.counts
+    assert counts["freshness_syncs"] == 0 and counts["freshness_syncs_refused"] >= 3
+    assert counts["commands_verified"] == 0 and restarted.stats.commands_applied == 0
+    assert counts["freshness_rejected"] >= 299  # no freshness of this run: refused
+    forgetful = _replay_into_restarted_emulator(first.frames, FdNodes(bench.keys), sc)
+    assert forgetful.fd.counts["commands_verified"] >= 299  # the attack the store stops
