@@ -27,6 +27,8 @@ MAX_DAMPING_RATIO = 0.999
 
 MAX_SEED = 2**64 - 1
 """The largest random seed taken (numpy's and Python's generators take any 64-bit one)."""
+MAX_CAMPAIGN_RUNS = 1_000_000
+"""The most runs one campaign file may ask for (a million runs of 10 s: weeks on 2 cores)."""
 
 MAX_BITRATE_BIT_S = 8_000_000
 """The highest CAN bit rate: ISO 11898-1 CAN FD's data phase tops out at 8 Mbit/s (the

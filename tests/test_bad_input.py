@@ -156,6 +156,14 @@ CONFIGS = [
      "missing key loop.max_hold_cycles"),
     ("wrong_unit", _sub(EMULATOR_TOML, r"^period_s = 0.001", "period_ms = 1").encode(),
      "missing key loop.period_s (unknown key loop.period_ms: wrong unit?)"),
+    # beyond the OS's wait range: select() and Condition.wait raise OverflowError on it
+    ("lockstep_wait_1e308", _sub(EMULATOR_TOML, r"^lockstep_wait_s = .*$",
+                                 "lockstep_wait_s = 1e308").encode(),
+     "loop.lockstep_wait_s must be in (0, 3600.0], got 1e+308"),
+    ("hold_a_second", _sub(EMULATOR_TOML, r"^max_hold_cycles = .*$",
+                           "max_hold_cycles = 1000").encode(),
+     "loop.max_hold_cycles must hold the last sample for at most 0.1 s (<= 100 cycles of "
+     "period_s=0.001), got 1000"),
 ]
 
 

@@ -37,6 +37,8 @@ NOT_NUMERIC = (str, Path)
 # what each subcommand needs besides the option under test to get past argparse
 REQUIRED = {
     "gimbal-hil replay": ["run.asc"],
+    "gimbal-hil campaign run": ["smoke.toml", "--out", "results"],
+    "gimbal-hil campaign replay": ["0", "--out", "results"],
     "gimbal-hil plot": ["run.asc", "-o", "x.png"],
     "gimbal-hil proxy": ["--a-interface", "virtual", "--a-channel", "a",
                          "--b-interface", "virtual", "--b-channel", "b"],
@@ -46,17 +48,22 @@ REQUIRED = {
 }
 
 
+def _walk(prog: str, words: list[str], parser: argparse.ArgumentParser):
+    """(program, subcommand words, parser) of `parser` and its subcommands, at any depth
+    (``gimbal-hil campaign run``)."""
+    subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    if not subs:
+        return [(prog, words, parser)]
+    return [c for sub in subs for name, p in sub.choices.items()
+            for c in _walk(prog, [*words, name], p)]
+
+
 def _commands():
     """(program, subcommand words, parser) of every command of the three programs."""
-    out = []
-    for prog, parser in (("gimbal-hil", hil_parser()), ("gimbal-emulator", emulator_parser()),
-                         ("gimbal-controller", controller_parser())):
-        subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
-        if not subs:
-            out.append((prog, [], parser))
-        for sub in subs:
-            out.extend((prog, [name], p) for name, p in sub.choices.items())
-    return out
+    return [c for prog, parser in (("gimbal-hil", hil_parser()),
+                                   ("gimbal-emulator", emulator_parser()),
+                                   ("gimbal-controller", controller_parser()))
+            for c in _walk(prog, [], parser)]
 
 
 def _numeric_options():
@@ -86,6 +93,8 @@ def _domain(kind) -> Number:
 
 def test_every_numeric_option_declares_its_domain():
     assert len(OPTIONS) > 40, OPTIONS  # the walk finds the options
+    nested = {(" ".join(w), o) for p, w, o, _ in OPTIONS if len(w) > 1}
+    assert {("campaign run", "--jobs"), ("campaign run", "--limit")} <= nested, nested
     bare = [f"{p} {' '.join(w)} {o}" for p, w, o, kind in PARSED
             if not isinstance(getattr(kind, "element", kind), Number)]
     assert not bare, f"numeric options without a Number type: {bare}"

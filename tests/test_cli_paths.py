@@ -174,6 +174,36 @@ def test_rt_check_png_is_checked_before_the_run(tmp_path, capsys):
     assert "event=rt" not in err  # refused before the run's real-time set-up
 
 
+@pytest.mark.parametrize(("output", "message"), [
+    ("missing/x.asc", "--out {path}: the directory {parent} does not exist"),
+    ("x.xyz", "--out {path}: cannot write format '.xyz'; use one of .asc, .blf, .csv, .log, "
+              ".trc, .mf4"),
+    ("a_dir.asc", "--out {path}: is a directory, not a file"),
+])
+def test_replay_out_is_checked_before_the_log_is_read(tmp_path, capsys, output, message):
+    """The check comes first: a corrupt log with a bad --out names the --out."""
+    bad_log = tmp_path / "bad.asc"
+    bad_log.write_text("not a log\n")
+    path = tmp_path / output
+    if output == "a_dir.asc":
+        path.mkdir()
+    before = sorted(tmp_path.iterdir())
+    assert _exit(hil_main, ["replay", str(bad_log), "--out", str(path)]) == 2
+    line = _err_line(capsys)
+    assert line == "gimbal-hil replay: error: " + message.format(
+        path=path, parent=path.parent), line
+    assert sorted(tmp_path.iterdir()) == before  # nothing written, no directory made
+
+
+def test_sweep_png_is_checked_before_the_sweep(tmp_path, capsys):
+    path = tmp_path / "no" / "s.png"
+    argv = ["sweep", "--duration", "3600", "--png", str(path)]  # an hour's sweep: refused first
+    assert _exit(hil_main, argv) == 2
+    assert _err_line(capsys) == (f"gimbal-hil sweep: error: --png {path}: the directory "
+                                 f"{path.parent} does not exist")
+    assert list(tmp_path.iterdir()) == []
+
+
 # ------------------------------------------------------------------ base install
 
 BASE = ("import sys\n"

@@ -129,6 +129,22 @@ def figure_path(path: Path, option: str) -> Path:
         raise ConfigError(f"{option} {path}: {'no' if not suffix else 'unknown'} image format"
                           f"{'' if not suffix else ' ' + repr('.' + suffix)}; the file name "
                           f"ends in one of {', '.join('.' + f for f in sorted(formats))}")
+    return output_path(path, option)
+
+
+def output_path(path: Path, option: str, suffixes: tuple[str, ...] = ()) -> Path:
+    """The file an output option names, checked before the work that fills it: its suffix one
+    of `suffixes` (any, if empty), its directory an existing, writable one (none is created: a
+    misspelt directory is an error, not a new tree), not a directory itself; ConfigError
+    naming `option` otherwise."""
+    from controller.errors import ConfigError
+
+    suffix = path.suffix.lower()
+    if suffixes and suffix not in suffixes:
+        raise ConfigError(f"{option} {path}: cannot write format {suffix or '(no extension)'!r}; "
+                          f"use one of {', '.join(suffixes)}")
+    if path.is_dir():
+        raise ConfigError(f"{option} {path}: is a directory, not a file")
     parent = path.parent
     if not parent.is_dir():
         raise ConfigError(f"{option} {path}: the directory {parent} does not exist")

@@ -9,6 +9,13 @@ from controller.enums import WireProfile
 from controller.errors import ConfigError
 
 INPUT_POLICIES = ("sync", "free_running")
+# the longest a lockstep cycle waits for a peer in another process, s: an hour is far beyond
+# any peer that still answers (a software-emulated VM answers within seconds), and it keeps
+# the OS's wait (select, Condition.wait) inside its time_t range, which 1e308 s is not
+MAX_LOCKSTEP_WAIT_S = 3600.0
+# the longest the last good feedback sample may stand in for missing ones, s: the longest
+# period the loop accepts (0.1 s); a hold beyond it is a loop that no longer controls
+MAX_HOLD_S = 0.1
 
 
 @dataclass(frozen=True, slots=True)
@@ -59,13 +66,20 @@ class LoopConfig:
             value = getattr(self, name)
             if not isinstance(value, int) or value < 0:
                 raise ConfigError(f"{name} must be a non-negative integer, got {value!r}")
+        if self.max_hold_cycles * self.period_s > MAX_HOLD_S * (1.0 + 1e-9):
+            raise ConfigError(
+                f"max_hold_cycles must hold the last sample for at most {MAX_HOLD_S} s "
+                f"(<= {int(MAX_HOLD_S / self.period_s + 1e-9)} cycles of period_s="
+                f"{self.period_s}), got {self.max_hold_cycles!r}")
         if self.input_policy not in INPUT_POLICIES:
             raise ConfigError(
                 f"input_policy must be one of {INPUT_POLICIES}, got {self.input_policy!r}"
             )
         if not (math.isfinite(self.max_sample_age_s) and self.max_sample_age_s > 0.0):
             raise ConfigError(f"max_sample_age_s must be > 0, got {self.max_sample_age_s!r}")
-        if not (math.isfinite(self.lockstep_wait_s) and self.lockstep_wait_s > 0.0):
-            raise ConfigError(f"lockstep_wait_s must be > 0, got {self.lockstep_wait_s!r}")
+        if not (math.isfinite(self.lockstep_wait_s)
+                and 0.0 < self.lockstep_wait_s <= MAX_LOCKSTEP_WAIT_S):
+            raise ConfigError(f"lockstep_wait_s must be in (0, {MAX_LOCKSTEP_WAIT_S}], "
+                              f"got {self.lockstep_wait_s!r}")
         if not isinstance(self.wire_profile, WireProfile):
             raise ConfigError(f"wire_profile must be a WireProfile, got {self.wire_profile!r}")

@@ -387,7 +387,6 @@ def sweep_figure(result: dict[str, Any], path: Path) -> Path:
     if image is not None:
         fig.colorbar(image, ax=axes[0].tolist(), label="log10 peak e_ss, deg")
     fig.suptitle("Robustness sweep (X: unstable)")
-    path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path

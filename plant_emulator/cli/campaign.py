@@ -8,30 +8,17 @@ signal N, with the rows finished so far written and summarized.
 
 from __future__ import annotations
 
-import argparse
 import os
 from pathlib import Path
 
 from controller.errors import ConfigError
+from controller.numbers import MAX_CAMPAIGN_RUNS, PROCESSES, count
 from plant_emulator.cli.commands import HELP
 from plant_emulator.cli.progress import add_progress_arguments, progress
 
 EXECUTOR_CHOICES = ("local", "processes")
-
-
-def _integer(what: str, low: int):
-    """argparse type: an integer >= low (`what` names it in the error)."""
-
-    def parse(text: str) -> int:
-        try:
-            n = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"not {what}: {text!r}") from None
-        if n < low:
-            raise argparse.ArgumentTypeError(f"must be >= {low}, got {n}")
-        return n
-
-    return parse
+RUNS = count(1, MAX_CAMPAIGN_RUNS, why="a campaign's MAX_CAMPAIGN_RUNS")
+RUN_ID = count(0, MAX_CAMPAIGN_RUNS - 1, why="a run id of a campaign of MAX_CAMPAIGN_RUNS")
 
 
 def add_subparser(subparsers) -> None:
@@ -43,7 +30,7 @@ def add_subparser(subparsers) -> None:
     r.add_argument("--executor", choices=EXECUTOR_CHOICES, default="local",
                    help="local: a dask LocalCluster (default); processes: plain forked "
                         "processes")
-    r.add_argument("--jobs", type=_integer("a number of workers", 1), default=None,
+    r.add_argument("--jobs", type=PROCESSES, default=None,
                    help="workers (default: the cores this process may use)")
     r.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
                    help="run on an existing Dask cluster (its workers need this package)")
@@ -53,13 +40,13 @@ def add_subparser(subparsers) -> None:
     r.add_argument("--resume", action="store_true",
                    help="go on with DIR's results: skip finished runs (a changed campaign is "
                         "refused)")
-    r.add_argument("--limit", type=_integer("a number of runs", 1), default=None,
+    r.add_argument("--limit", type=RUNS, default=None,
                    metavar="N", help="run only the runs 0 .. N-1 (a first look; --resume "
                    "later does the rest)")
     add_progress_arguments(r)
     r.set_defaults(func=_do_run)
     rp = sub.add_parser("replay", help="re-run one run with its bus log and truth file")
-    rp.add_argument("run_id", type=_integer("a run id", 0))
+    rp.add_argument("run_id", type=RUN_ID)
     rp.add_argument("--out", type=Path, required=True, help="the campaign's results directory")
     rp.set_defaults(func=_do_replay)
 

@@ -30,11 +30,13 @@ import json
 from dataclasses import replace
 from pathlib import Path
 
+from controller.cli.options import output_path
 from controller.errors import ConfigError
 from controller.laws.design import DESIGN_NAMES
 from controller.numbers import PERIOD_S, POSITIVE_S, Number, count
 from controller.spec.scenario import MAX_DAMPING_RATIO, MAX_RUN_CYCLES, load_scenario
 from controller.wire.bus import add_bus_arguments, open_bus
+from controller.wire.bus_log import WRITE_SUFFIXES
 from plant_emulator.cli.commands import HELP
 from plant_emulator.cli.progress import add_progress_arguments, progress
 from plant_emulator.log_io import read_log, write_log
@@ -215,6 +217,8 @@ def _do_replay(args) -> int:
     if args.live:
         return _do_live(args)
     options = _options(args)
+    if args.out is not None:  # before the replay: a bad --out does not lose its work
+        output_path(args.out, "--out", WRITE_SUFFIXES)
     log = read_log(args.log, allow_backwards=args.allow_backwards,
                    strict=not args.allow_truncated)
     # the cycles are counted once the log is cut into them: the total is set then

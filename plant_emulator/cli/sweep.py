@@ -9,7 +9,7 @@ import json
 import math
 from pathlib import Path
 
-from controller.cli.options import require_bench
+from controller.cli.options import figure_path, require_bench
 from controller.laws.design import DESIGN_NAMES
 from controller.numbers import PROCESSES, RUN_S, SEED, Number, seconds
 from controller.spec.scenario import MAX_SAMPLE_PERIOD_S, load_scenario
@@ -27,6 +27,8 @@ from plant_emulator.plant.drive import encoder_rate_range_rad_s
 
 _DEFAULT = SweepSpec()
 
+DEFAULT_PNG = Path("out/sweep.png")
+
 
 def _floats(domain: Number):
     """argparse type: comma-separated numbers, each in `domain`."""
@@ -34,7 +36,9 @@ def _floats(domain: Number):
     def parse(text: str) -> tuple[float, ...]:
         values = tuple(domain(v.strip()) for v in text.split(",") if v.strip())
         if not values:
-            raise argparse.ArgumentTypeError(f"no number in {text!r}")
+            raise argparse.ArgumentTypeError(
+                f"must be {domain.domain()}, one or more separated by commas; no number in "
+                f"{text!r}")
         return values
 
     parse.__name__ = "list"
@@ -87,7 +91,8 @@ def add_subparser(subparsers) -> None:
     p.add_argument("--seed", type=SEED, default=1, help="noise seed")
     p.add_argument("--workers", type=PROCESSES, default=2, help="processes (default 2)")
     p.add_argument(
-        "--png", type=Path, default=Path("out/sweep.png"), help="figure (default out/sweep.png)"
+        "--png", type=Path, default=None,
+        help=f"figure (default {DEFAULT_PNG}, its directory made if missing)"
     )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     add_progress_arguments(p)
@@ -96,6 +101,10 @@ def add_subparser(subparsers) -> None:
 
 def _do_sweep(args) -> int:
     require_bench("", "scipy", "matplotlib")
+    if args.png is None:
+        args.png = DEFAULT_PNG
+        DEFAULT_PNG.parent.mkdir(exist_ok=True)
+    figure_path(args.png, "--png")  # before the sweep: a bad --png does not lose its work
     scenario = load_scenario(args.scenario)
     noise = (
         None
