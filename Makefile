@@ -42,8 +42,10 @@ bench: $(STAMP)
 	$(PY) tools/bench_campaign.py
 	$(PY) tools/inertial_targets.py --out out/bench/inertial.json
 
-# a campaign's figures: one 10 s relative UDE run's real-time factor on one core, then
-# smoke.toml's throughput on 1 and 2 workers and the scheduling overhead per run
+# a campaign's figures against issue 18's targets: one 10 s relative UDE run's real-time
+# factor on one core beside a bare solve_ivp of the same closed loop (wall ratio), the
+# inertial and fd profiles' runs, smoke.toml's throughput on 1 and 2 workers and the
+# scheduling overhead per run, robustness.toml's first runs and its 1000 runs projected
 bench-campaign: $(STAMP)
 	$(PY) tools/bench_campaign.py
 

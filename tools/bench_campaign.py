@@ -1,14 +1,23 @@
-"""`make bench-campaign` (part of `make bench`): a campaign's figures on this machine.
+"""`make bench-campaign` (part of `make bench`): every figure of the campaign issue's targets.
 
     .venv/bin/python tools/bench_campaign.py                     # smoke.toml, 8 runs
     .venv/bin/python tools/bench_campaign.py --runs 4 --executor processes --json
 
 1. One relative-mode UDE run of the paper's scenario, 10 s, as a campaign runs it (run_hil
-   streaming, the metrics on the fly), in this process: its wall and CPU time and the
-   real-time factor on one core (simulated s / CPU s).
+   streaming, the metrics on the fly, the plant's compiled step where numba is installed),
+   in this process: its wall and CPU time and the real-time factor on one core (simulated
+   s / CPU s); beside it, in the same process, a bare scipy solve_ivp simulation of the
+   same closed loop (tools/bench_worker.py task_ivp: the law on the exact state every
+   sample, RK45 over each piece of held torque, no bus) and the ratio of the two walls
+   (target <= 0.8, goal 0.5); and the inertial profile (scenarios/rocking.toml, Design-4)
+   and the fd profile (the paper's scenario over CAN FD with MACs) as the same streaming
+   run of the same length.
 2. The campaign's first --runs runs on 1 worker, then on 2: throughput (runs/s) and its
-   ratio, and the scheduling overhead per run ((workers x wall - sum of the runs' walls) /
-   runs, beside a run's mean wall).
+   ratio (target >= 1.8), and the scheduling overhead per run ((workers x wall - sum of
+   the runs' walls) / runs, beside a run's mean wall; target <= 5 %).
+3. robustness.toml's first --robustness-runs runs on 2 workers, and the wall of its 1000
+   runs projected from them (target <= 10 min, goal 5): a projection, labelled as such
+   (`gimbal-hil campaign run campaigns/robustness.toml` measures the real one).
 
 The machine's load average is printed before and after: on a shared machine a ratio means
 more than an absolute time, and a load above the core count means neither is clean.
@@ -22,13 +31,26 @@ import json
 import os
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
+from bench_worker import task_ivp
+
+from controller.enums import Design, WireProfile
+from controller.node.loop_config import LoopConfig
+from controller.spec.scenario import load_scenario
+from plant_emulator.bench.bus_trace import StreamingTrace
 from plant_emulator.bench.campaign.drive import run_campaign
-from plant_emulator.bench.campaign.runner import execute
+from plant_emulator.bench.campaign.runner import INPUT_DEADLINE_FRACTION, execute
 from plant_emulator.bench.campaign.spec import campaign_from_dict, load_campaign
+from plant_emulator.bench.fd_bench import FdBench
+from plant_emulator.bench.harness import run_hil
+from plant_emulator.plant import compiled
+from plant_emulator.plant.emulator import EmulatorConfig
 
 ROOT = Path(__file__).resolve().parents[1]
+ACTUATION_DELAY_S = 0.0002  # gimbal-hil run's default, and task_ivp's
+ROBUSTNESS = ROOT / "campaigns" / "robustness.toml"
 
 
 def single_run(duration_s: float) -> dict:
@@ -39,6 +61,36 @@ def single_run(duration_s: float) -> dict:
     return {"simulated_s": duration_s, "wall_s": row["wall_time_s"],
             "cpu_s": row["cpu_time_s"], "rtf_cpu": duration_s / row["cpu_time_s"],
             "rtf_wall": duration_s / row["wall_time_s"], "status": row["status"]}
+
+
+def profile_run(scenario: str, design: Design, duration_s: float, fd: bool) -> dict:
+    """One streaming lockstep run of `scenario` (as `gimbal-hil run` streams it, the plant's
+    compiled step enabled as in a campaign): wall and CPU time, real-time factor."""
+    compiled.enable()
+    sc = replace(load_scenario(scenario), duration_s=duration_s)
+    if fd:  # the configurations carry the profile; the fd link agrees with them
+        sc = replace(sc, wire_profile=WireProfile.FD)
+    period, profile = sc.sample_period_s, sc.wire_profile
+    loop = LoopConfig(period_s=period, input_deadline_s=INPUT_DEADLINE_FRACTION * period,
+                      wire_profile=profile)
+    emu = EmulatorConfig(period_s=period, actuation_delay_s=ACTUATION_DELAY_S,
+                         torque_limit_nm=sc.control.torque_limit_nm, wire_profile=profile)
+    window = min(sc.steady_state_window_s[0], 0.5 * duration_s)
+    stream = StreamingTrace(period, design, window)
+    c0, t0 = time.process_time(), time.perf_counter()
+    r = run_hil(sc, design, loop=loop, emulator=emu, stream=stream, inertial_from_s=window,
+                fd=FdBench() if fd else None, count_frames=False)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return {"simulated_s": duration_s, "wall_s": wall, "cpu_s": cpu,
+            "rtf_cpu": duration_s / cpu, "rtf_wall": duration_s / wall,
+            "final_state": r.final_state.name, "profile": "fd" if fd else profile.name.lower()}
+
+
+def ivp_run(duration_s: float) -> dict:
+    """tools/bench_worker.py's bare solve_ivp closed loop of the paper's UDE, 1 kHz."""
+    r = task_ivp("ude", "1000", str(duration_s))
+    r["simulated_s"] = duration_s
+    return r
 
 
 def throughput(path: Path, runs: int, executor: str, jobs: int) -> dict:
@@ -61,32 +113,64 @@ def main() -> int:
     ap.add_argument("--runs", type=int, default=8)
     ap.add_argument("--executor", choices=("local", "processes"), default="local")
     ap.add_argument("--duration", type=float, default=10.0, help="the single run's length, s")
+    ap.add_argument("--robustness-runs", type=int, default=16,
+                    help="robustness.toml's first N runs on 2 workers (0: none)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     load0 = os.getloadavg()
     t0 = time.perf_counter()
+    compiled.enable()  # numba's import and cache load before anything is timed
     single = single_run(args.duration)
+    ivp = ivp_run(args.duration)
+    profiles = {"inertial": profile_run("rocking", Design.UDE2, args.duration, fd=False),
+                "fd": profile_run("paper", Design.UDE, args.duration, fd=True)}
     one = throughput(args.campaign, args.runs, args.executor, 1)
     two = throughput(args.campaign, args.runs, args.executor, 2)
-    out = {"load_before": load0, "load_after": os.getloadavg(), "cores": os.cpu_count(),
-           "single_run": single, "one_worker": one, "two_workers": two,
-           "speedup_2_vs_1": two["runs_per_s"] / one["runs_per_s"],
-           "bench_wall_s": time.perf_counter() - t0}
+    out = {"load_before": load0, "cores": os.cpu_count(),
+           "plant_compiled": compiled.compiled("rk4_still") is not None,
+           "single_run": single, "solve_ivp": ivp, "wall_vs_solve_ivp":
+           single["wall_s"] / ivp["wall_s"], "profiles": profiles,
+           "one_worker": one, "two_workers": two,
+           "speedup_2_vs_1": two["runs_per_s"] / one["runs_per_s"]}
+    if args.robustness_runs:
+        rob = throughput(ROBUSTNESS, args.robustness_runs, args.executor, 2)
+        rob["projected_1000_runs_min"] = 1000 / rob["runs_per_s"] / 60
+        out["robustness"] = rob
+    out["load_after"] = os.getloadavg()
+    out["bench_wall_s"] = time.perf_counter() - t0
     if args.json:
         print(json.dumps(out, indent=2))
         return 0
     s = single
-    print(f"load average {load0[0]:.1f} before, {out['load_after'][0]:.1f} after, "
-          f"{out['cores']} cores")
+    print(f"load average {load0[0]:.1f} before, {out['cores']} cores")
     print(f"one relative UDE run of {s['simulated_s']:g} s (paper, streaming): wall "
           f"{s['wall_s']:.2f} s, CPU {s['cpu_s']:.2f} s: real-time factor {s['rtf_cpu']:.2f} "
-          f"on one core ({s['rtf_wall']:.2f} by the wall clock)")
+          f"on one core ({s['rtf_wall']:.2f} by the wall clock; target >= 10, goal 20; "
+          f"plant step {'compiled' if out['plant_compiled'] else 'pure Python: no numba'})")
+    v = ivp
+    print(f"bare scipy solve_ivp (RK45) of the same closed loop, {v['simulated_s']:g} s, "
+          f"no bus: wall {v['wall_s']:.2f} s, CPU {v['cpu_s']:.2f} s: real-time factor "
+          f"{v['realtime_factor']:.2f}")
+    print(f"bus-level run wall / solve_ivp wall: {out['wall_vs_solve_ivp']:.2f} "
+          f"(target <= 0.8, goal 0.5)")
+    for name, p in profiles.items():
+        print(f"{name} profile, {p['simulated_s']:g} s streaming ({p['profile']} frames, "
+              f"{p['final_state']}): wall {p['wall_s']:.2f} s, CPU {p['cpu_s']:.2f} s: "
+              f"real-time factor {p['rtf_cpu']:.2f} on one core")
     for name, r in (("1 worker ", one), ("2 workers", two)):
         print(f"{args.campaign.name} x{r['runs']} on {name} ({args.executor}): "
               f"{r['runs_per_s']:.3f} runs/s, run wall {r['run_wall_mean_s']:.2f} s, CPU "
               f"{r['cpu_per_run_s']:.2f} s, overhead {r['overhead_per_run_s']:.3f} s per run "
               f"= {r['overhead_pct']:.1f} % (start {r['startup_s']:.1f} s)")
-    print(f"throughput 2 workers / 1 worker: {out['speedup_2_vs_1']:.2f}x")
+    print(f"throughput 2 workers / 1 worker: {out['speedup_2_vs_1']:.2f}x (target >= 1.8; "
+          f"overhead target <= 5 %)")
+    if "robustness" in out:
+        r = out["robustness"]
+        print(f"robustness.toml x{r['runs']} on 2 workers: {r['runs_per_s']:.3f} runs/s, CPU "
+              f"{r['cpu_per_run_s']:.2f} s per run: its 1000 runs projected at "
+              f"{r['projected_1000_runs_min']:.1f} min (target <= 10, goal 5; a projection "
+              f"from these runs)")
+    print(f"load average {out['load_after'][0]:.1f} after")
     return 0
 
 

@@ -264,6 +264,15 @@ def task_node(design: str, cycles: str, interface: str, reps: str = "1",
     sc = _scenario(0.001, n * 0.001)
     loop, emu = _configs(sc)
     fd_kwargs: dict[str, Any] = {}
+    if profile != "relative":  # the configuration carries the profile (inertial: the
+        # classical profile with the platform gyro and case IMU frames; fd: MAC'd), the link
+        # agrees with it; the law is the relative one on every profile: only the wire differs
+        from controller.enums import WireProfile
+
+        wire = WireProfile[profile.upper()]
+        sc = replace(sc, wire_profile=wire)
+        loop = replace(loop, wire_profile=wire)
+        emu = replace(emu, wire_profile=wire)
     if profile == "fd":
         from plant_emulator.bench.fd_bench import FdBench
 
@@ -327,22 +336,34 @@ def task_node(design: str, cycles: str, interface: str, reps: str = "1",
 def task_mac(number: str) -> dict[str, Any]:
     """The fd profile's MAC cost per control cycle at the controller: 1 sign
     (TORQUE_CMD_FD, 12 bytes) + 5 verifies (3 AXIS_FD of 16 bytes, 2 rate frames of 12),
-    CPU time, the best of 5."""
-    from controller.wire.frame_mac import freshness_value, sign_payload, verify_payload
+    CPU time, the best of 5; on the per-ID FrameMac the nodes hold where the tree has it."""
+    from controller.wire import frame_mac
     from plant_emulator.bench.fd_bench import bench_fd_keys
 
+    freshness_value, sign_payload, verify_payload = (
+        frame_mac.freshness_value, frame_mac.sign_payload, frame_mac.verify_payload)
     key = bench_fd_keys().of("CTRL")
     fv = freshness_value(1, 12345)
     small, big = bytes(12), bytes(16)
     s12 = sign_payload(key, 0x101, small, 8, fv)
     s16 = sign_payload(key, 0x114, big, 12, fv)
+    if hasattr(frame_mac, "FrameMac"):  # built once per ID, as the nodes do
+        m101, m114, m109 = (frame_mac.FrameMac(key, i, n)
+                            for i, n in ((0x101, 8), (0x114, 12), (0x109, 8)))
 
-    def cycle() -> None:
-        sign_payload(key, 0x101, small, 8, fv)
-        for _ in range(3):
-            verify_payload(key, 0x114, s16, 12, fv)
-        for _ in range(2):
-            verify_payload(key, 0x109, s12, 8, fv)
+        def cycle() -> None:
+            m101.sign(small, fv)
+            for _ in range(3):
+                m114.verify(s16, fv)
+            for _ in range(2):
+                m109.verify(s12, fv)
+    else:
+        def cycle() -> None:
+            sign_payload(key, 0x101, small, 8, fv)
+            for _ in range(3):
+                verify_payload(key, 0x114, s16, 12, fv)
+            for _ in range(2):
+                verify_payload(key, 0x109, s12, 8, fv)
 
     n = int(number)
     best = math.inf

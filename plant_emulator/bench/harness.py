@@ -32,7 +32,7 @@ from pathlib import Path
 import can
 
 from controller.deploy.rt_setup import SlackCollector, restore_gc, setup_gc
-from controller.enums import Design, LifecycleState, OperatorCommandKind
+from controller.enums import Design, LifecycleState, OperatorCommandKind, WireProfile
 from controller.laws.design import make_law
 from controller.node.clock import LockstepClock, RealtimeClock
 from controller.node.loop_config import LoopConfig
@@ -41,6 +41,7 @@ from controller.node.runtime import ControllerNode, CycleStats
 from controller.node.stabilization import InertialSetup
 from controller.node.supervision_config import SupervisionConfig
 from controller.spec.scenario import Scenario
+from controller.wire.fd_keys import check_fd_link
 from controller.wire.schedule import cycle_schedule
 from plant_emulator.bench import fault_run
 from plant_emulator.bench.bus_trace import StreamingTrace, TraceBuilder
@@ -177,6 +178,7 @@ def run_hil(
     truth_path: Path | None = None,
     fd: FdBench | None = None,
     operator_commands: Mapping[int, tuple[OperatorCommandKind, int]] | None = None,
+    count_frames: bool = True,
 ) -> RunResult:
     """Run `design` against the emulated plant for `cycles` (default: the scenario's);
     should_stop (polled every cycle) ends it early, cleanly (result.controller.stopped).
@@ -188,16 +190,24 @@ def run_hil(
     stream: None keeps every frame (RunResult.frames) and the whole trace (.trace), as
     the tests and the golden logs need; a StreamingTrace keeps neither (see the module).
     progress: called with the cycles done every PROGRESS_EVERY_CYCLES cycles.
-    fd: run the fd profile (bench.fd_bench.FdBench: the bench keys and reset counter).
+    fd: the fd profile's keys and reset counter (bench.fd_bench.FdBench) for a scenario
+    whose [bus] wire_profile is fd (default: a new FdBench, the bench keys); the profile is
+    the configuration's alone, an fd given to a classical one is refused (ConfigError).
     operator_commands: authenticated operator commands sent at the end of given cycles
-    (cycle -> (command, its Design field): a SELECT_MODE's field is the mode's number)."""
+    (cycle -> (command, its Design field): a SELECT_MODE's field is the mode's number).
+    count_frames False: a streaming run without a log file gives the node no recorder at
+    all (frames_logged 0): no received frame is copied and restamped only to be counted
+    (a campaign run: 3.5 copies a cycle)."""
     profile = scenario.wire_profile
+    if fd is None and profile is WireProfile.FD:
+        fd = FdBench()
     loop = loop or LoopConfig(period_s=scenario.sample_period_s, wire_profile=profile)
     emulator = emulator or EmulatorConfig(
         period_s=loop.period_s, torque_limit_nm=scenario.control.torque_limit_nm,
         wire_profile=profile,
     )
     cycles = scenario.cycles if cycles is None else cycles
+    check_fd_link(loop.wire_profile, fd, "bench")  # before any bus is opened
     channel = f"gimbal-hil-{os.getpid()}-{next(_channel_ids)}"
     laws = {d: make_law(d, scenario.nominal, scenario.control) for d in Design}
     truth_writer = TruthWriter(truth_path) if truth_path is not None else None  # may refuse
@@ -208,7 +218,7 @@ def run_hil(
     )
     recorder = MemoryRecorder(writer, keep=stream is None)
     score = InertialScore(inertial_from_s) if inertial_from_s is not None else None
-    is_fd = fd is not None  # the fd profile: CAN FD buses
+    is_fd = loop.wire_profile is WireProfile.FD  # the fd profile: CAN FD buses
     ctrl_bus = _open_bus(interface, channel, fd=is_fd)
     emu_bus = _open_bus(interface, channel, fd=is_fd)
     op_bus = _open_bus(interface, channel, RECEIVE_NOTHING, fd=is_fd)
@@ -239,12 +249,14 @@ def run_hil(
             supervision=supervision
             or SupervisionConfig.bench(scenario.control.torque_limit_nm, scenario.nominal),
             operator=OperatorGate(bench_key()),
-            recorder=recorder,
+            recorder=recorder if count_frames or writer is not None or stream is None
+            else None,
             peer_poll=peer_poll,
             on_cycle=on_cycle,
             should_stop=should_stop,
             fd=fd.link(loop.period_s) if fd is not None else None,
-            inertial=InertialSetup.from_spec(scenario.nominal, scenario.control),
+            inertial=InertialSetup.from_spec(scenario.nominal, scenario.control,
+                                             scenario.sensors),
         )
         node.sample_sink = trace.add
         operator.arm()

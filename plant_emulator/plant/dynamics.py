@@ -24,7 +24,10 @@ integrator of ee1c46a):
   period instead of 8.  The 8 state evaluations of the split remain: each RK4 stage is at
   another state;
 * on a still case an RK4 step is one generated call (``rk4_still``: accel_still inlined in
-  its four stages, the stage states as floats, each repeated operation taken once).
+  its four stages, the stage states as floats, each repeated operation taken once), or
+  that same function compiled, where a process enables it (a campaign worker:
+  :mod:`plant_emulator.plant.compiled`, the same bits; so is the full bias of a
+  moving case).
 """
 
 from __future__ import annotations
@@ -39,6 +42,7 @@ from controller.laws.model import ZERO3, GimbalParams, Vec3, joint_acceleration,
 from controller.spec.scenario import DisturbanceSpec
 from controller.spec.vehicle import VehicleSpec
 from plant_emulator.plant import _still_generated as still
+from plant_emulator.plant import compiled
 from plant_emulator.plant.attitude import Quat
 from plant_emulator.plant.motion import CaseMotion, CaseState
 from plant_emulator.plant.vehicle import case_motion
@@ -158,7 +162,7 @@ def _general_acceleration(params: GimbalParams, torque_mode: bool) -> _Accel:
     bias wherever w and wdot are zero (the same floats: zero_fold)."""
     inertia = params.inertia
     d0, d1, d2 = params.friction_nms_rad
-    mass, full, still_bias = gen.mass_matrix, gen.bias_vector, still.bias_vector_still
+    mass, full, still_bias = gen.mass_matrix, compiled.bias_vector(), still.bias_vector_still
 
     def accel(q: Vec3, qd: Vec3, torque: Vec3, env) -> Vec3:
         w, wd, dist = env
@@ -195,9 +199,7 @@ class Dynamics:
         if isinstance(exo, Exogenous) and exo.still_vehicle and not torque_mode:
             self._env: Callable[[float], object] = exo.disturbance_rad_s2
             self._accel = _still_acceleration(params)
-            self._step_still = functools.partial(
-                still.rk4_still, params.inertia, *params.friction_nms_rad
-            )
+            self._step_still = compiled.rk4_still_step(params.inertia, *params.friction_nms_rad)
             self._integrate = self._rk4_still
             self._still = True
         else:

@@ -19,7 +19,7 @@ from pathlib import Path
 from controller.errors import GimbalError
 
 LIBRARIES = ("numpy", "scipy", "cantools", "python-can", "crccheck", "cryptography",
-             "pyarrow", "dask", "distributed")
+             "pyarrow", "dask", "distributed", "numba", "llvmlite")
 """The distributions whose versions a run's bits or a campaign's results depend on."""
 _PACKAGES = ("controller", "plant_emulator")
 _SUFFIXES = (".py", ".dbc", ".toml", ".key")

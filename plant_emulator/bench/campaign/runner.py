@@ -50,6 +50,7 @@ from plant_emulator.bench.campaign.environment import EnvironmentMismatch, check
 from plant_emulator.bench.campaign.spec import Campaign, RunSetup, build_run
 from plant_emulator.bench.harness import RunResult, run_hil
 from plant_emulator.bench.report import UDE_DESIGNS
+from plant_emulator.plant import compiled
 from plant_emulator.plant.emulator import EmulatorConfig
 
 METRICS: dict[str, str] = {
@@ -254,7 +255,10 @@ def execute(
     truth_path: Path | None = None,
 ) -> dict[str, Any]:
     """Run `run_id` of `campaign` and return its row (results.py's columns). Never raises
-    for the run's own failures: an exception is a row with status "error"."""
+    for the run's own failures: an exception is a row with status "error".
+    The plant's compiled step is enabled (plant.compiled: the same bits; a worker
+    runs hundreds of runs, so numba's import and cache load pay for themselves)."""
+    compiled.enable()
     t0, c0 = time.perf_counter(), time.process_time()
     row: dict[str, Any] = {"run_id": run_id, "error": ""}
     try:
@@ -300,6 +304,7 @@ def _run(campaign: Campaign, setup: RunSetup, log_path: Path | None,
         inertial_from_s=window,
         log_path=log_path,
         truth_path=truth_path,
+        count_frames=False,
     )
     metrics = run_metrics(setup, result, watch)
     status, fails = verdict(campaign, setup, metrics, watch.timed_out)

@@ -66,6 +66,7 @@ from typing import Any
 
 from controller.errors import ConfigError
 from controller.laws.design import DESIGN_NAMES
+from controller.numbers import MAX_CAMPAIGN_RUNS
 from controller.spec.scenario import Scenario, WireLimits, scenario_from_dict, scenario_path
 from controller.tables import UNITS, Table, check_choice, in_file, read_toml
 from controller.wire.samples import ControllerFault
@@ -81,7 +82,7 @@ from plant_emulator.faults.spec import FaultSpec, fault_from_table
 SCHEMA_VERSION = 1
 """The results' schema version (results.py); part of the campaign hash, so results of
 another schema are never resumed."""
-MAX_RUNS = 1_000_000
+MAX_RUNS = MAX_CAMPAIGN_RUNS
 MODES = ("relative",)
 """The stabilization modes a campaign may run: the controller node runs `relative` (the
 paper's); `inertial` joins here when the node implements it."""

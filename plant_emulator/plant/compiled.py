@@ -1,0 +1,200 @@
+"""The plant's generated hot functions compiled from their own source (numba, optional).
+
+Two generated functions carry most of the emulated plant's arithmetic: on a still case
+``_still_generated.rk4_still`` (one RK4 step, two calls per emulated period: the actuation
+delay's step and the rest of the period), on a moving case the model's full bias
+``controller.laws._model_generated.bias_vector`` (four calls per RK4 step).  Both are
+straight-line Python.  :func:`rk4_still_step` and :func:`bias_vector` give them compiled
+when this process has enabled it and numba is installed (the bench extra), else the pure
+functions themselves.
+
+A compiled function is the same function, not a copy: its own source (inspect), parsed,
+with each ``a ** b`` made a call of the C library's pow, then compiled by numba without
+fast-math.  The same floats, because
+
+* CPython's float ``**`` calls the C library's pow(a, b) (an int exponent as a float);
+  LLVM would rewrite ``x ** 2.0`` (a call it knows by the name ``pow``) into x * x, which
+  differs from glibc's pow in about one value of 1200; the call goes to glibc's alias
+  ``powf64`` (the same function: glibc exports pow under its _Float64 names too), a name
+  LLVM does not rewrite;
+* math.sin and math.cos are the C library's in both; without fast-math LLVM neither
+  reassociates nor contracts a * b + c into a fused multiply-add; the rest is IEEE
+  arithmetic in the source's order (an int literal is converted exactly, as Python does);
+* where Python raises (an overflow, a singular mass matrix, the sine of an infinity) numba
+  gives an infinity or a NaN: a compiled call that raises or returns a non-finite value is
+  computed again by the pure function, which then raises or returns what the pure path
+  does.
+
+``tests/test_plant_compiled.py`` compares the bits on random states and the golden logs
+with the compiled path on and off; the compiled functions are checked on a few states
+before they are used (a C library without powf64, or with another pow, keeps the pure
+ones).  numba caches the machine code beside the generated files (``cache=True``, keyed by
+the bytecode, the file's stamp and the CPU), so a process pays the compilation (seconds)
+once per install and numba's import (~0.5 s) once: worth it for a campaign worker
+(hundreds of runs), not for one short run. So it is off unless a process enables it
+(:func:`enable`: the campaign runner does) or the environment says: ``GIMBAL_HIL_JIT=1``
+on everywhere, ``GIMBAL_HIL_JIT=0`` off everywhere, enable() too.
+"""
+
+from __future__ import annotations
+
+import ast
+import functools
+import inspect
+import math
+import os
+import random
+import sys
+import textwrap
+from collections.abc import Callable
+
+from controller.laws import _model_generated as model
+from plant_emulator.plant import _still_generated as still
+
+ENV_VAR = "GIMBAL_HIL_JIT"
+"""The environment's say: "1" compiled everywhere, "0" never, unset: as enable() says."""
+CHECK_STATES = 32
+"""States on which a compiled function's bits are compared with the pure one's first."""
+_POW_NAME = "_libm_pow"
+
+_enabled = False
+
+Vec3 = tuple[float, float, float]
+Step = Callable[..., tuple[Vec3, Vec3]]
+
+
+def enable(on: bool = True) -> None:
+    """Use the compiled functions in the Dynamics this process builds from now on (unless
+    GIMBAL_HIL_JIT=0, or numba is missing: then the pure ones); numba's import and the
+    compilation (or cache load) happen here, once per process, not in a run."""
+    global _enabled
+    _enabled = on
+    if wanted():
+        _compiled()
+
+
+def wanted() -> bool:
+    """Whether the compiled functions are tried (the environment first, then enable())."""
+    env = os.environ.get(ENV_VAR, "")
+    if env in ("0", "1"):
+        return env == "1"
+    return _enabled
+
+
+class _PowToCall(ast.NodeTransformer):
+    """``a ** b`` -> ``_libm_pow(a, b)`` (the C library's pow, as CPython calls it)."""
+
+    def visit_BinOp(self, node: ast.BinOp) -> ast.AST:
+        self.generic_visit(node)
+        if isinstance(node.op, ast.Pow):
+            call = ast.Call(ast.Name(_POW_NAME, ast.Load()), [node.left, node.right], [])
+            return ast.copy_location(call, node)
+        return node
+
+
+def _compile(fn: Callable, signature) -> Callable:
+    """`fn` (a generated function of this package: only math and its arguments) compiled
+    from its own source with `**` as the C library's pow."""
+    import numba
+    from numba import types
+
+    tree = ast.parse(textwrap.dedent(inspect.getsource(fn)))
+    tree = ast.fix_missing_locations(_PowToCall().visit(tree))
+    ast.increment_lineno(tree, fn.__code__.co_firstlineno - 1)
+    f64 = types.float64
+    namespace = {"math": math, "__name__": fn.__module__,
+                 _POW_NAME: types.ExternalFunction("powf64", f64(f64, f64))}
+    # the generated file's name: numba's cache sits beside it and follows its stamp
+    filename = sys.modules[fn.__module__].__file__
+    exec(compile(tree, filename, "exec"), namespace)  # noqa: S102 (our own source)
+    return numba.njit(signature, cache=True)(namespace[fn.__name__])
+
+
+@functools.cache
+def _compiled() -> dict[str, Callable] | None:
+    """{"rk4_still", "bias_vector"} compiled (see the module), or None without numba."""
+    try:
+        from numba import types
+    except ImportError:
+        return None
+    f64 = types.float64
+    v3, v9 = types.UniTuple(f64, 3), types.UniTuple(f64, 9)
+    return {
+        "rk4_still": _compile(still.rk4_still, types.UniTuple(v3, 2)(
+            v9, f64, f64, f64, v3, v3, v3, v3, v3, v3, f64)),
+        "bias_vector": _compile(model.bias_vector, v3(v3, v3, v3, v3, v9)),
+    }
+
+
+def compiled(name: str) -> Callable | None:
+    """The compiled function `name` ("rk4_still", "bias_vector"), or None without numba."""
+    fns = _compiled()
+    return None if fns is None else fns[name]
+
+
+def _vec(rng: random.Random, scale: float) -> Vec3:
+    return (rng.uniform(-scale, scale), rng.uniform(-scale, scale), rng.uniform(-scale, scale))
+
+
+def _same_bits(fast: Callable, pure: Callable, draw: Callable[[random.Random], tuple]) -> bool:
+    """`fast` gives `pure`'s floats on CHECK_STATES states drawn by `draw` (states where
+    the pure function raises are left to the fallback)."""
+    rng = random.Random(0)
+    for _ in range(CHECK_STATES):
+        args = draw(rng)
+        try:
+            want = pure(*args)
+        except (ArithmeticError, ValueError):
+            continue
+        if fast(*args) != want:
+            return False
+    return True
+
+
+def rk4_still_step(inertia: tuple, d0: float, d1: float, d2: float) -> Step:
+    """The still RK4 step of one plant, step(q, qd, torque, e_start, e_mid, e_end, h) ->
+    (q, qd): compiled if wanted() and it gives the pure bits here, else the pure one."""
+    pure = functools.partial(still.rk4_still, inertia, d0, d1, d2)
+    fast = compiled("rk4_still") if wanted() else None
+    if fast is None or not _same_bits(  # angles to +-pi, rates 3 rad/s, torques 60 kN m
+            functools.partial(fast, inertia, d0, d1, d2), pure,
+            lambda rng: (_vec(rng, math.pi), _vec(rng, 3.0), _vec(rng, 6e4), _vec(rng, 10.0),
+                         _vec(rng, 10.0), _vec(rng, 10.0), rng.uniform(1e-5, 2e-3))):
+        return pure
+    isfinite = math.isfinite
+
+    def step(q, qd, torque, e_start, e_mid, e_end, h):
+        try:
+            out = fast(inertia, d0, d1, d2, q, qd, torque, e_start, e_mid, e_end, h)
+        except ZeroDivisionError:  # the pure step raises it, or what Python raises first
+            return pure(q, qd, torque, e_start, e_mid, e_end, h)
+        (a, b, c), (d, e, f) = out
+        if isfinite(a + b + c + d + e + f):
+            return out
+        return pure(q, qd, torque, e_start, e_mid, e_end, h)  # Python's raise or value
+
+    step.compiled = True  # type: ignore[attr-defined]
+    return step
+
+
+def bias_vector() -> Callable[[Vec3, Vec3, Vec3, Vec3, tuple], Vec3]:
+    """The model's bias h(q, qd, w, wd, inertia), N m: compiled if wanted() and it gives
+    the pure bits, else the pure one."""
+    pure = model.bias_vector
+    fast = compiled("bias_vector") if wanted() else None
+    if fast is None or not _same_bits(  # rates 3 rad/s, vehicle rates 1, accelerations 10
+            fast, pure, lambda rng: (_vec(rng, math.pi), _vec(rng, 3.0), _vec(rng, 1.0),
+                                     _vec(rng, 10.0), tuple(rng.uniform(100.0, 5000.0)
+                                                            for _ in range(9)))):
+        return pure
+    isfinite = math.isfinite
+
+    def bias(q, qd, w, wd, inertia):
+        out = fast(q, qd, w, wd, inertia)
+        a, b, c = out
+        if isfinite(a + b + c):
+            return out
+        return pure(q, qd, w, wd, inertia)  # Python's raise or value
+
+    bias.compiled = True  # type: ignore[attr-defined]
+    return bias

@@ -1,0 +1,155 @@
+"""The plant's compiled functions (plant_emulator.plant.compiled) give the pure ones'
+bits: on random states, on the golden logs, on a smoke campaign's rows, and where Python
+raises."""
+
+from __future__ import annotations
+
+import math
+import random
+import struct
+
+import pytest
+
+from controller.laws import _model_generated as model
+from plant_emulator.plant import _still_generated as still
+from plant_emulator.plant import compiled as jit
+
+pytest.importorskip("numba")
+
+PAPER_INERTIA = (2000.0, 2100.0, 2200.0, 1500.0, 1400.0, 1300.0, 900.0, 800.0, 700.0)
+
+
+def _bits(out) -> bytes:
+    (a, b, c), (d, e, f) = out
+    return struct.pack("<6d", a, b, c, d, e, f)
+
+
+@pytest.fixture
+def compiled(monkeypatch):
+    monkeypatch.delenv(jit.ENV_VAR, raising=False)
+    jit.enable()
+    yield
+    jit.enable(False)
+
+
+def _state(rng: random.Random) -> tuple:
+    def vec(scale: float) -> tuple[float, float, float]:
+        return tuple(rng.uniform(-scale, scale) for _ in range(3))
+
+    inertia = tuple(rng.uniform(100.0, 5000.0) for _ in range(9))
+    frictions = tuple(rng.uniform(0.0, 500.0) for _ in range(3))
+    h = rng.choice([0.0002, 0.0008, 0.001, rng.uniform(1e-5, 2e-3)])
+    return (inertia, *frictions, vec(4.0), vec(3.0), vec(6e4), vec(10.0), vec(10.0),
+            vec(10.0), h)
+
+
+def test_compiled_step_has_the_pure_bits_on_random_states():
+    fast = jit.compiled("rk4_still")
+    assert fast is not None
+    rng = random.Random(18)
+    for _ in range(20_000):
+        args = _state(rng)
+        assert _bits(fast(*args)) == _bits(still.rk4_still(*args)), args
+
+
+def test_x_squared_is_pow_not_a_product():
+    """The case LLVM would get wrong (pow(x, 2.0) -> x * x): a value whose glibc pow
+    differs from x * x, through the compiled step's first stage (dpsi ** 2.0)."""
+    rng = random.Random(2)
+    x = next(v for v in (rng.uniform(-3, 3) for _ in range(100_000)) if v ** 2.0 != v * v)
+    fast = jit.compiled("rk4_still")
+    args = (PAPER_INERTIA, 100.0, 110.0, 120.0, (0.1, 0.2, 0.3), (0.01, x, 0.03),
+            (100.0, -50.0, 20.0), (0.0,) * 3, (0.0,) * 3, (0.0,) * 3, 0.001)
+    assert _bits(fast(*args)) == _bits(still.rk4_still(*args))
+
+
+def test_compiled_bias_has_the_pure_bits_on_random_states():
+    fast = jit.compiled("bias_vector")
+    rng = random.Random(19)
+
+    def vec(scale: float) -> tuple[float, float, float]:
+        return tuple(rng.uniform(-scale, scale) for _ in range(3))
+
+    for _ in range(20_000):
+        args = (vec(4.0), vec(3.0), vec(1.0), vec(10.0),
+                tuple(rng.uniform(100.0, 5000.0) for _ in range(9)))
+        a, b = fast(*args), model.bias_vector(*args)
+        assert struct.pack("<3d", *a) == struct.pack("<3d", *b), args
+
+
+def test_bound_step_is_compiled_only_when_enabled(monkeypatch):
+    monkeypatch.delenv(jit.ENV_VAR, raising=False)
+    jit.enable(False)
+    assert not getattr(jit.rk4_still_step(PAPER_INERTIA, 1.0, 2.0, 3.0), "compiled", False)
+    monkeypatch.setenv(jit.ENV_VAR, "1")
+    assert jit.rk4_still_step(PAPER_INERTIA, 1.0, 2.0, 3.0).compiled
+    monkeypatch.setenv(jit.ENV_VAR, "0")
+    jit.enable()
+    try:
+        assert not getattr(jit.rk4_still_step(PAPER_INERTIA, 1.0, 2.0, 3.0), "compiled",
+                           False)
+    finally:
+        jit.enable(False)
+
+
+@pytest.mark.parametrize(("qd", "error"), [
+    ((0.0, 1e160, 0.0), OverflowError),  # dpsi ** 2.0 overflows: Python raises
+    ((0.0, math.inf, 0.0), ValueError),  # math.sin of an infinite stage angle
+])
+def test_where_python_raises_the_compiled_step_raises_the_same(compiled, qd, error):
+    step = jit.rk4_still_step(PAPER_INERTIA, 100.0, 110.0, 120.0)
+    assert step.compiled
+    args = ((0.1, 0.2, 0.3), qd, (0.0,) * 3, (0.0,) * 3, (0.0,) * 3, (0.0,) * 3, 0.001)
+    with pytest.raises(error):
+        still.rk4_still(PAPER_INERTIA, 100.0, 110.0, 120.0, *args)
+    with pytest.raises(error):
+        step(*args)
+
+
+def test_singular_mass_matrix_raises_as_the_pure_step(compiled):
+    step = jit.rk4_still_step((0.0,) * 9, 0.0, 0.0, 0.0)
+    args = ((0.0,) * 3,) * 6 + (0.001,)
+    with pytest.raises(ZeroDivisionError):
+        step(*args)
+
+
+@pytest.mark.parametrize("design", ["pd", "ude"])
+def test_golden_logs_with_the_compiled_step(compiled, tmp_path, design):
+    """tools/regen_golden.py's runs with the compiled plant: the committed logs, byte for
+    byte (the pure path: tests/test_replay.py and regen_golden --check)."""
+    import importlib.util
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    spec = importlib.util.spec_from_file_location("regen_golden",
+                                                  root / "tools" / "regen_golden.py")
+    regen = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(regen)
+    fresh = regen.generate(design, tmp_path / f"golden_{design}.asc")
+    assert regen.difference(regen.golden_path(design), fresh) is None
+
+
+def test_smoke_campaign_rows_are_the_same_compiled_or_not(monkeypatch):
+    """Every run of campaigns/smoke.toml (still and moving vehicles, faults, both UDE
+    designs), executed with the compiled functions and without: the same row, wall time,
+    CPU time and worker aside."""
+    from pathlib import Path
+
+    from plant_emulator.bench.campaign.runner import execute
+    from plant_emulator.bench.campaign.spec import load_campaign
+
+    campaign = load_campaign(Path(__file__).resolve().parents[1] / "campaigns" / "smoke.toml")
+    timing = {"wall_time_s", "cpu_time_s", "worker"}
+
+    def row(run_id: int, env: str) -> dict:
+        monkeypatch.setenv(jit.ENV_VAR, env)
+        r = execute(campaign, run_id)
+        assert r["status"] != "error", r["error"]
+        return {k: v for k, v in r.items() if k not in timing}
+
+    vehicles = set()
+    for run_id in range(campaign.runs):
+        pure, fast = row(run_id, "0"), row(run_id, "1")
+        assert repr(fast) == repr(pure), run_id  # repr: NaN == NaN, -0.0 != 0.0
+        vehicles.add(pure.get("vehicle"))
+    assert len(vehicles) > 1  # a moving case ran: the compiled bias was exercised
