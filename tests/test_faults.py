@@ -34,7 +34,7 @@ from plant_emulator.faults import (
     parse_fault_arg,
     plan_from_table,
 )
-from plant_emulator.faults.campaign import random_fault
+from plant_emulator.faults.campaign import BUS_KINDS, random_fault
 from plant_emulator.faults.frames import uniform
 from plant_emulator.faults.proxy import FaultProxy
 from plant_emulator.faults.spec import FaultSpec
@@ -100,6 +100,10 @@ def test_every_kind_parses_from_a_table_and_a_command_line():
         "babble": "frame_id=0x7FF,rate_hz=2000,dlc=3",
         "send_error": "target=TORQUE_CMD,rate=0.25",
         "imu_stop": "",
+        "sensor_lost": "target=platform_gyro",
+        "sensor_stuck": "target=case_imu,rate_rad_s=0.01",
+        "sensor_saturated": "target=platform_gyro,component=2",
+        "sensor_noisy": "target=platform_gyro,factor=10",
         "drive_disable": "target=theta",
         "encoder_fail": "target=psi",
         "brake_fail": "target=phi",
@@ -208,8 +212,12 @@ def test_random_draws_are_pure_and_uniform():
 def test_campaign_draws_valid_faults_of_every_kind_reproducibly():
     drawn = [random_fault(5, n, 1.0, 0.5) for n in range(400)]
     assert drawn == [random_fault(5, n, 1.0, 0.5) for n in range(400)]
-    assert {f.kind for f in drawn} == set(KINDS)
+    assert {f.kind for f in drawn} == set(BUS_KINDS)
     assert all(isinstance(f, FaultSpec) for f in drawn)
+    sensor = [random_fault(5, n, 1.0, 0.5, tuple(set(KINDS) - set(BUS_KINDS)))
+              for n in range(40)]
+    assert {f.kind for f in sensor} == set(KINDS) - set(BUS_KINDS)
+    assert {f.target for f in sensor} == {"platform_gyro", "case_imu"}
 
 
 # --------------------------------------------------------------------------- injector

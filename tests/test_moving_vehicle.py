@@ -420,8 +420,10 @@ ENCODER_LSB_DEG = math.degrees(1.5e-6)  # AXIS_FB Angle's resolution
 def test_moving_run_replays_to_its_figures_from_its_truth_file(tmp_path):
     """A recorded Design-4 run under rocking, replayed closed loop: from the log's
     VEHICLE_RATES (200 Hz, 1e-4 rad/s, central differences) the gimbal-angle figures move
-    (theta's peak by more than half); from the run's truth file they are the recorded ones
-    to the encoder's LSB, and so are the platform's inertial error figures."""
+    (theta's peak by more than half); from the run's truth file interpolated (the replay's
+    scenario a rocking phase 1e-9 deg off, so not the recording's motion) they are the
+    recorded ones to the encoder's LSB, and so are the platform's inertial error figures
+    (tests/test_inertial_replay.py: with the recording's own scenario, bit for bit)."""
     from plant_emulator.log_io import read_log, write_log
     from plant_emulator.replay import ReplayOptions, closed_loop_whatif
 
@@ -429,8 +431,11 @@ def test_moving_run_replays_to_its_figures_from_its_truth_file(tmp_path):
     live = run_hil(sc, Design.UDE2, truth_path=tmp_path / "t.csv", inertial_from_s=1.0)
     log = read_log(write_log(tmp_path / "r.asc", live.frames, lockstep=True))
     rates = closed_loop_whatif(log, ReplayOptions(sc))
-    truth = closed_loop_whatif(log, ReplayOptions(sc), truth=tmp_path / "t.csv")
-    assert truth.motion_source == "the truth file"
+    rocking = sc.vehicle.rocking[0]
+    nudged = replace(rocking, phase_deg=tuple(p + 1e-9 for p in rocking.phase_deg))
+    other = replace(sc, vehicle=replace(sc.vehicle, rocking=(nudged,)))
+    truth = closed_loop_whatif(log, ReplayOptions(other), truth=tmp_path / "t.csv")
+    assert truth.motion_source.startswith("the truth file (the case's attitude at t = 0")
     assert truth.recorded_inertial == live.inertial  # the file scores as the live run did
     for got, want in zip(truth.peak_angle_deg, truth.recorded_peak_angle_deg, strict=True):
         assert got == pytest.approx(want, abs=ENCODER_LSB_DEG)

@@ -14,6 +14,11 @@ and quantized as on the bus:
   control instant;
 * platform gyro: the true integral of w_p over each period (integrated with the plant),
   quantized to 1e-7 rad with the remainder carried, delivered `gyro_latency` periods late;
+  or, with `--gyro PRESET` (run's `gyro`), that integral handed to the emulator's own gyro
+  model (plant_emulator.plant.sensors.Gyro: the preset's data-sheet errors, seeded, its
+  own group delay the only latency) and carried as PLATFORM_RATES carries it (the DBC's
+  LSB, the remainder carried: rate_frames.WireDelta), so that a sketch run and a bus run
+  with the same preset and seed see the same sensor errors, sample for sample;
 * case IMU: the true case rate sampled at `case_rate_hz` with the VEHICLE_RATES LSB 1e-4
   rad/s, delivered one control period after its time of validity (known to the law).
 
@@ -44,7 +49,11 @@ from controller.laws.common import Measurement  # noqa: E402
 from controller.laws.design import make_law  # noqa: E402
 from controller.laws.model import joint_acceleration  # noqa: E402
 from controller.spec.scenario import Scenario, load_scenario  # noqa: E402
+from controller.spec.vehicle import GYRO_PRESETS  # noqa: E402
+from controller.wire.specs import PLATFORM_RATES, load_database  # noqa: E402
 from plant_emulator.plant import motion as motion_profiles  # noqa: E402
+from plant_emulator.plant.rate_frames import WireDelta  # noqa: E402
+from plant_emulator.plant.sensors import Gyro, GyroSpec, preset  # noqa: E402
 
 ROCKING_AMPLITUDE_DEG = 5.0
 ROCKING_FREQUENCY_HZ = 1.0
@@ -60,6 +69,13 @@ ROCKING = motion_profiles.rocking(
     (ROCKING_AMPLITUDE_DEG,) * 3, (ROCKING_FREQUENCY_HZ,) * 3, ROCKING_PHASES_DEG
 )
 STILL = motion_profiles.EulerMotion()
+
+
+def _platform_rates_wire() -> WireDelta:
+    """PLATFORM_RATES' delta-angle carry: the DBC's LSB and range."""
+    msg = load_database().get_message_by_name(PLATFORM_RATES)
+    sig = next(s for s in msg.signals if s.name.startswith("DeltaAngle"))
+    return WireDelta(float(sig.scale), float(sig.maximum))
 
 
 def _quantize(x: float, lsb: float) -> float:
@@ -84,7 +100,9 @@ def run(
     *,
     motion: motion_profiles.MotionProfile = ROCKING,
     duration_s: float | None = None,
-    gyro_latency: int = 1,
+    gyro_latency: int | None = None,
+    gyro: GyroSpec | None = None,
+    gyro_seed: int = 1,
     case_rate_hz: float = 200.0,
     prediction: bool = True,
     pointing_ramp: tuple[float, float] | None = None,
@@ -96,8 +114,12 @@ def run(
     the same design under the same motion, for comparison). pointing_ramp (psi_deg,
     ramp_s): the pointing command turns about the reference z to psi_deg over ramp_s from
     t = 0.5 s (the gimbal-lock check). gyro_lost_s: from then on the platform gyro is
-    silent (direct falls back to indirect). trace(t, q_platform_true, q, state, out) is
-    called every cycle if given."""
+    silent (direct falls back to indirect). gyro: the platform gyro's error model (a
+    sensors.GyroSpec at the control period, seeded by gyro_seed; None: the ideal,
+    quantized sensor of the module docstring). gyro_latency: samples of transport delay
+    on top of the sensor (None: 1 for the ideal sensor, 0 with a model, whose own group
+    delay is then the latency, as on the bus). trace(t, q_platform_true, q, state, out)
+    is called every cycle if given."""
     period = scenario.sample_period_s
     n = int(round((duration_s or scenario.duration_s) / period))
     plant = scenario.plant
@@ -152,6 +174,10 @@ def run(
         params = inertial.make_params(design, scenario.nominal, scenario.control, reference)
         lstate = inertial.initial_state(params, q, case0)
 
+    if gyro_latency is None:
+        gyro_latency = 1 if gyro is None else 0
+    sensor = None if gyro is None else Gyro(gyro.with_period(period), gyro_seed)
+    wire = _platform_rates_wire()
     gyro_cum_true = [0.0, 0.0, 0.0]
     gyro_cum_q = [0.0, 0.0, 0.0]
     gyro_queue: list[tuple[float, float, float]] = []
@@ -223,13 +249,18 @@ def run(
         # plant over [t, t + T]
         q, qd, dth = rk4(t, q, qd, torque)
         # the gyro: the integral of w_p, quantized with the remainder carried
-        d_out = []
-        for i in range(3):
-            gyro_cum_true[i] += dth[i]
-            qv = _quantize(gyro_cum_true[i], GYRO_DELTA_LSB_RAD)
-            d_out.append(qv - gyro_cum_q[i])
-            gyro_cum_q[i] = qv
-        gyro_queue.append(tuple(d_out))  # type: ignore[arg-type]
+        if sensor is not None:  # the emulator's model, then the wire's carry
+            sample = sensor.sample(t + period, dth)
+            d_wire, _ = wire.put(sample.delta_angle_rad, sample.saturated != 0)
+            gyro_queue.append(d_wire)
+        else:
+            d_out = []
+            for i in range(3):
+                gyro_cum_true[i] += dth[i]
+                qv = _quantize(gyro_cum_true[i], GYRO_DELTA_LSB_RAD)
+                d_out.append(qv - gyro_cum_q[i])
+                gyro_cum_q[i] = qv
+            gyro_queue.append(tuple(d_out))  # type: ignore[arg-type]
         if len(gyro_queue) > 8:
             gyro_queue.pop(0)
         if not all(math.isfinite(x) for x in q + qd):
@@ -261,6 +292,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", default=str(ROOT / "scenarios" / "paper.toml"))
     ap.add_argument("--duration-s", type=float, default=10.0)
+    ap.add_argument("--gyro", choices=GYRO_PRESETS, default=None,
+                    help="the platform gyro's error model (a preset of the emulator's)")
+    ap.add_argument("--seed", type=int, default=1, help="the gyro model's seed")
     args = ap.parse_args(argv)
     try:
         scenario = load_scenario(args.scenario)
@@ -268,8 +302,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"inertial_sketch: {err}", file=sys.stderr)
         return 2
     print(f"{'design':7} {'mode':26} {'peak deg':>10} {'RMS deg':>10} {'peak torque N.m':>16}")
+    gyro = None if args.gyro is None else preset(args.gyro, scenario.sample_period_s)
     for design, mode, kw in CASES:
-        r = run(scenario, design, mode, duration_s=args.duration_s, **kw)
+        r = run(scenario, design, mode, duration_s=args.duration_s, gyro=gyro,
+                gyro_seed=args.seed, **kw)
         print(
             f"{r.design:7} {r.mode:26} {r.peak_error_deg:10.5f} {r.rms_error_deg:10.5f}"
             f" {r.peak_torque_nm:16.0f}"

@@ -6,10 +6,12 @@ Each row is scenarios/rocking.toml (+-5 deg, 1 Hz rocking about the three case a
 paper's disturbance, lockstep over the in-process CAN bus: the real controller node and
 emulator, the inertial wire profile) with one design, source and sensor grade, run once
 per seed (the platform gyro's and the case IMU's seeds; the ideal sensors have no random
-part, so one run stands for every seed). Figures: the platform's inertial error (deg,
-against the attitude held at t = 0) peak and RMS over t >= 2 s, the maximum over the
-seeds; the peak torque over t >= 2 s as a fraction of the torque limit. The drift row
-(--drift-s, default 600 s; 0 skips it, the run takes a quarter of an hour here) holds the
+part, so one run stands for every seed); the last row is the tactical one on the fd
+profile (CAN FD, the MAC'd PLATFORM_RATES_FD and CASE_RATES_FD, the bench keys).
+Figures: the platform's inertial error (deg, against the attitude held at t = 0) peak
+and RMS over t >= 2 s, the maximum over the seeds; the peak torque over t >= 2 s as a
+fraction of the torque limit. The drift row (--drift-s, default 600 s; 0 skips it, the
+run takes a quarter of an hour here) holds the
 same scenario for that long with the tactical gyro, one seed, against the preset's own
 drift budget: per axis 1 sigma sqrt((B t)^2 + N^2 t) for its bias instability B and angle
 random walk N (the bias the bench never averages: the run arms at once, and the preset's
@@ -34,10 +36,11 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from controller.enums import Design  # noqa: E402
+from controller.enums import Design, WireProfile  # noqa: E402
 from controller.errors import GimbalError  # noqa: E402
 from controller.spec.scenario import Scenario, load_scenario  # noqa: E402
 from plant_emulator.bench.bus_trace import StreamingTrace  # noqa: E402
+from plant_emulator.bench.fd_bench import FdBench  # noqa: E402
 from plant_emulator.bench.harness import run_hil  # noqa: E402
 from plant_emulator.bench.report import streamed_report  # noqa: E402
 from plant_emulator.plant.sensors import preset  # noqa: E402
@@ -58,6 +61,7 @@ class Case:
     peak_target_deg: float
     rms_target_deg: float | None = None
     torque_fraction_target: float | None = None
+    profile: WireProfile = WireProfile.INERTIAL
 
     @property
     def random(self) -> bool:
@@ -71,6 +75,8 @@ CASES = (
     Case("Design-4 direct, ADIS16495", Design.UDE2, "direct", "adis16495", 0.02),
     Case("Design-3 direct, tactical FOG", Design.UDE, "direct", "tactical_fog", 0.05),
     Case("Design-4 indirect, ideal sensors", Design.UDE2, "indirect", "ideal", 0.005),
+    Case("Design-4 direct, tactical FOG, fd", Design.UDE2, "direct", "tactical_fog", 0.003,
+         0.0015, 0.25, WireProfile.FD),
 )
 
 
@@ -79,7 +85,8 @@ def scenario_for(base: Scenario, case: Case, seed: int, duration_s: float) -> Sc
     control = replace(base.control, inertial=replace(base.control.inertial, source=case.source))
     sensors = replace(base.sensors, platform_gyro=case.gyro, platform_gyro_seed=seed,
                       case_imu_seed=seed)
-    return replace(base, control=control, sensors=sensors, duration_s=duration_s)
+    return replace(base, control=control, sensors=sensors, duration_s=duration_s,
+                   wire_profile=case.profile)
 
 
 def run_case(base: Scenario, case: Case, seeds: tuple[int, ...], duration_s: float) -> dict:
@@ -89,7 +96,8 @@ def run_case(base: Scenario, case: Case, seeds: tuple[int, ...], duration_s: flo
     for seed in seeds if case.random else seeds[:1]:
         sc = scenario_for(base, case, seed, duration_s)
         stream = StreamingTrace(sc.sample_period_s, case.design, WINDOW_START_S)
-        run = run_hil(sc, case.design, stream=stream, inertial_from_s=WINDOW_START_S)
+        fd = FdBench() if case.profile is WireProfile.FD else None  # the bench keys
+        run = run_hil(sc, case.design, stream=stream, inertial_from_s=WINDOW_START_S, fd=fd)
         rep = streamed_report(case.design, stream.metrics, WINDOW_START_S)
         ie = run.inertial
         rows.append({
@@ -149,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
         results.append(res)
         if not args.json:
             peak = _verdict(res["peak_deg"], case.peak_target_deg)
-            print(f"{res['case']:34} seeds {','.join(map(str, res['seeds'])):9} "
+            print(f"{res['case']:37} seeds {','.join(map(str, res['seeds'])):9} "
                   f"peak {res['peak_deg']:.5f} deg {peak}"
                   + (f"; rms {res['rms_deg']:.5f} {_verdict(res['rms_deg'], case.rms_target_deg)}"
                      if case.rms_target_deg else "")
@@ -161,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
         res = run_drift(base, args.drift_s, results[0]["peak_deg"])
         results.append(res)
         if not args.json:
-            print(f"{res['case']:34} seed 1          peak {res['peak_deg']:.5f} deg "
+            print(f"{res['case']:37} seed 1          peak {res['peak_deg']:.5f} deg "
                   f"{_verdict(res['peak_deg'], res['peak_target_deg'])} (the budget)",
                   flush=True)
     if args.json:

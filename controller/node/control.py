@@ -28,7 +28,7 @@ from __future__ import annotations
 
 from math import isfinite
 
-from controller.enums import Design, StabilizationMode, StabSource
+from controller.enums import Axis, Design, StabilizationMode, StabSource
 from controller.laws.common import Measurement
 from controller.laws.design import Law, handover_state
 from controller.laws.model import ZERO3, Vec3
@@ -38,7 +38,7 @@ from controller.node.outputs import Outputs
 from controller.node.stabilization import Stabilization
 from controller.node.supervisor import Supervisor
 from controller.node.travel import braking_bounds
-from controller.wire.samples import ControllerFault, ControllerWarning, WarningBits2
+from controller.wire.samples import ControllerFault, ControllerWarning, FaultBits2, WarningBits2
 
 
 class Control:
@@ -122,6 +122,10 @@ class Control:
         try:
             if inertial:
                 out = stab.step(life.design, meas, k, bounds, life.pointing)
+                health = stab.health
+                if health.feedback_suspect is not None:  # the cross-check blames an encoder
+                    axis, health.feedback_suspect = Axis(health.feedback_suspect), None
+                    life.fault(ControllerFault.SENSOR, axis, bits2=FaultBits2.CROSS_CHECK)
                 if out is None:  # both inertial sensors lost: the relative hold
                     self._relative_hold(meas)
                     return self._law(meas, k)

@@ -115,8 +115,7 @@ class Inputs:
     ) -> None:
         self.bus = bus
         self.fd = fd
-        # the fd link's profile when there is one, else the configured one
-        self.profile = profile = fd.profile if fd is not None else config.wire_profile
+        self.profile = profile = config.wire_profile  # the node checked it against fd
         self._own_identity = own_identity("CTRL", self.profile)
         self._identity_key = identity_key(self.profile)
         self.clock = clock
@@ -162,7 +161,7 @@ class Inputs:
             CaseRates: self._on_case_rates,
         }
         if fd is not None:  # verified first (handle), then handed on as classical samples
-            self._handlers[PlatformRatesFd] = _verified_only
+            self._handlers[PlatformRatesFd] = self._on_platform_rates
         self.stabilization = None  # set by the node (controller.node.stabilization)
 
     @property
@@ -287,6 +286,8 @@ class Inputs:
                 self._decoder.restore_counter(fid, counter)
                 _mac_rejected(self, msg, kind, inputs)
                 return
+            if kind is CaseRatesFd:  # the inertial modes' case IMU (delta angles over 1 ms)
+                self.stabilization.on_case_rates(sample, self._decoder.cycle)
             sample = verified  # handed on as the classical sample (AXIS_FB, VEHICLE_RATES)
             kind = sample.__class__
         if fid in _PROTECTED_IDS:
@@ -362,8 +363,10 @@ class Inputs:
             return
         self._feedback.on_applied_torque(self._life.k, sample.axis, sample.applied_torque_nm)
 
-    def _on_platform_rates(self, msg: can.Message, sample: PlatformRates,
+    def _on_platform_rates(self, msg: can.Message, sample: PlatformRates | PlatformRatesFd,
                            inputs: CycleInputs) -> None:
+        """The platform gyro's delta angles (PLATFORM_RATES, or PLATFORM_RATES_FD once
+        verified: the same fields)."""
         self.stabilization.on_platform_rates(sample, self._decoder.cycle)
 
     def _on_case_rates(self, msg: can.Message, sample: CaseRates, inputs: CycleInputs) -> None:
@@ -410,10 +413,6 @@ def _poll_until(bus: can.BusABC, clock, deadline_s: float) -> can.Message | None
         msg = bus.recv(timeout=0.0)
         if msg is not None or clock.now_s() >= deadline_s:
             return msg
-
-
-def _verified_only(msg: can.Message, sample: object, inputs: CycleInputs) -> None:
-    """PLATFORM_RATES_FD: verified and counted; the relative mode does not use it."""
 
 
 def _sample_of(decode: Callable[[can.Message], Decoded | Rejection], msg: can.Message):

@@ -14,8 +14,27 @@ INERTIAL holds the platform's attitude in space.  Sources (StabSource) in INERTI
   to DIRECT after RETURN_CYCLES good gyro frames in a row (hysteresis: a flickering gyro
   does not toggle the source).  Each switch is bumpless inside the law (the torque applied
   is its first demand, the UDE's estimate re-based).
+* On the fd profile the same frames come MAC'd (PLATFORM_RATES_FD, CASE_RATES_FD: the same
+  fields, the case IMU's over 1 ms), verified by the fd link before they reach here.  A gyro
+  that has not answered since the node started (its first frame opens its interval and
+  carries no angle) is not lost: an engagement before its first angle runs indirect for at
+  most max_hold_cycles cycles and takes the gyro at its first good frame (``_opening``).
 * ENCODERS: both inertial sensors lost: the relative hold (the relative law holds the
   measured gimbal angles of that instant), CASE_IMU_LOST latched.
+
+Sensor faults (the rows of controller.node.reactions): a gyro frame at the gyro's range
+(GYRO_SATURATED, or its own flag), its built-in test failed (GYRO_BIT), its deltas stuck or
+its noise beyond its data sheet (GYRO_STUCK, GYRO_NOISY: controller.node.cross_check) make
+the gyro distrusted: the law runs INDIRECT at once (no hold: a wrong sample is not a missing
+one), visibly (FALLBACK, the bit latched), until CLEAR_FAULTS.  The cross-check of gyro,
+encoders and case IMU blaming an encoder (CROSS_CHECK) is a feedback fault of that axis:
+controller.node.sensor_health's feedback_suspect names it and the node's lifecycle reacts by
+its row.
+The case IMU at its range or stuck (the cross-check) is distrusted the same way: CASE_IMU_LOST
+latched, its samples unused until CLEAR_FAULTS (the direct loop goes on without it; the
+indirect one, the gyro gone too, becomes the relative hold).
+The checks need the sensors' data-sheet figures (`sensors`: the bench scenario's
+[sensors]); without them only loss, flags and the frame's range are checked.
 
 The reference frame (RefFrame SPACE_AT_ENGAGE) is the platform's own attitude at
 engagement: the pointing (POINTING_SETPOINT's Z-Y-X angles, zeros by default) is held in it,
@@ -45,15 +64,20 @@ from controller.laws.design import InertialSpec
 from controller.laws.gyro_bias import BiasAverage
 from controller.laws.inertial import InertialParams, InertialState, Source
 from controller.laws.model import ZERO3, Vec3
+from controller.node.cross_check import CheckFigures
 from controller.node.loop_config import LoopConfig
+from controller.node.sensor_health import SensorHealth
+from controller.wire.profiles import profile_view
 from controller.wire.samples import (
     CaseRates,
+    CaseRatesFd,
     FaultBits2,
     PlatformRates,
+    PlatformRatesFd,
     PointingSetpoint,
     WarningBits2,
 )
-from controller.wire.schedule import cycle_schedule
+from controller.wire.specs import CASE_RATES, CASE_RATES_FD, PLATFORM_RATES, PLATFORM_RATES_FD
 
 RETURN_CYCLES = 50
 """Good gyro frames in a row before INDIRECT returns to DIRECT: 50 ms, an eighth of the
@@ -74,12 +98,30 @@ _NO_WARNING = WarningBits2(0)
 _SOURCES = {Source.DIRECT: StabSource.DIRECT, Source.INDIRECT: StabSource.INDIRECT}
 
 
+def rate_frame_periods(profile) -> tuple[int, int]:
+    """(the platform gyro's, the case IMU's) frame period in control cycles on `profile`:
+    PLATFORM_RATES and CASE_RATES on the inertial profile, the MAC'd PLATFORM_RATES_FD and
+    CASE_RATES_FD (the same fields, verified by the fd link first) on the fd profile; 0
+    where the profile has none."""
+    view = profile_view(profile)
+
+    def every(*names: str) -> int:
+        for name in names:
+            m = view.by_name.get(name)
+            if m is not None:
+                return m.every_cycles(view.cycle_ms)
+        return 0
+
+    return every(PLATFORM_RATES, PLATFORM_RATES_FD), every(CASE_RATES, CASE_RATES_FD)
+
+
 class Stabilization:
     """The mode, the source and the inertial law's state of one node (see the module
     docstring). laws: the inertial law of every design (None: no inertial mode)."""
 
     def __init__(self, laws: dict[Design, InertialParams] | None, spec: InertialSpec,
-                 mode: str, config: LoopConfig, counts: dict[str, int]) -> None:
+                 mode: str, config: LoopConfig, counts: dict[str, int],
+                 sensors=None) -> None:
         self.laws = laws
         self.spec = spec
         self.mode = StabilizationMode.INERTIAL if mode == "inertial" else \
@@ -95,16 +137,22 @@ class Stabilization:
         self._period_s = config.period_s
         self._max_hold = config.max_hold_cycles
         self._use_gyro = spec.source == "direct"
-        schedule = cycle_schedule(config.wire_profile)
+        gyro_every, case_every = rate_frame_periods(config.wire_profile)
         # the profile carries the platform gyro and the case IMU's delta angles
-        self.capable = laws is not None and schedule.gyro.every > 0 and \
-            schedule.case_imu.every > 0
-        self._case_interval_s = max(1, schedule.case_imu.every) * config.period_s
+        self.capable = laws is not None and gyro_every > 0 and case_every > 0
+        self._case_interval_s = max(1, case_every) * config.period_s
+        figures = None if sensors is None or not self.capable else CheckFigures.of(
+            sensors.platform_gyro, sensors.case_imu, config.period_s,
+            case_every, spec.case_imu_latency_s)
+        self.health = SensorHealth(figures, self._latch, counts)
+        self._case_delta: Vec3 = ZERO3
+        self._case_cycle = -1
         self._gyro: Vec3 | None = None  # this cycle's gyro delta
         self._gyro_k = -1
         self._last_gyro: Vec3 | None = None
         self._gyro_missing = 0
         self._gyro_good = 0
+        self._gyro_opening = False  # engaged before the gyro's first interval (_opening)
         self._case_rate: Vec3 | None = None
         self._case_accel: Vec3 = ZERO3  # the difference quotient of the last two samples
         self._case_valid_s = 0.0
@@ -121,32 +169,31 @@ class Stabilization:
 
     @property
     def case_rate_rad_s(self) -> Vec3 | None:
-        """The newest case-IMU rate (rad/s, case axes), or None."""
-        return self._case_rate
+        """The newest case-IMU rate (rad/s, case axes), or None (none, or distrusted)."""
+        return None if self.health.case_distrusted else self._case_rate
 
     # ----------------------------------------------------------------- the frames
-    def on_platform_rates(self, sample: PlatformRates, k: int) -> bool:
+    def on_platform_rates(self, sample: PlatformRates | PlatformRatesFd, k: int) -> bool:
         """A decoded PLATFORM_RATES; True if it is this cycle's, usable."""
-        if sample.saturated:
-            self._latch(FaultBits2.GYRO_SATURATED)
-        if sample.bit_fail:
-            self._latch(FaultBits2.GYRO_BIT)
-        if sample.cycle != k or not sample.valid or sample.bit_fail or sample.saturated \
-                or sample.restart:
-            return False
         d = sample.delta_angle_rad
+        self.health.gyro_frame(d, sample.saturated, sample.bit_fail)
+        if sample.cycle != k or not sample.valid or sample.bit_fail or sample.saturated \
+                or sample.restart or self.health.gyro_distrusted:
+            return False
         if not (math.isfinite(d[0]) and math.isfinite(d[1]) and math.isfinite(d[2])):
             return False
         self._gyro, self._gyro_k = d, k
         return True
 
-    def on_case_rates(self, sample: CaseRates, k: int) -> None:
+    def on_case_rates(self, sample: CaseRates | CaseRatesFd, k: int) -> None:
         """A decoded CASE_RATES: the mean rate over its interval, valid at its middle less
         the stated latency (absolute time of the node's cycles)."""
         d = sample.delta_angle_rad
-        if not sample.valid or sample.saturated or sample.bit_fail or not (
-                math.isfinite(d[0]) and math.isfinite(d[1]) and math.isfinite(d[2])):
+        usable = sample.valid and not sample.saturated and not sample.bit_fail and (
+            math.isfinite(d[0]) and math.isfinite(d[1]) and math.isfinite(d[2]))
+        if not self.health.case_frame(d, usable, sample.restart):
             return
+        self._case_delta, self._case_cycle = d, sample.cycle
         h = self._case_interval_s
         w = (d[0] / h, d[1] / h, d[2] / h)
         valid_s = sample.cycle * self._period_s - 0.5 * h - self.spec.case_imu_latency_s
@@ -166,8 +213,10 @@ class Stabilization:
         self.fault_bits2 |= bit
 
     def clear(self) -> None:
-        """CLEAR_FAULTS: the second fault word too."""
+        """CLEAR_FAULTS: the second fault word too; the gyro trusted again (its checks
+        start over)."""
         self.fault_bits2 = _NONE
+        self.health.clear()
 
     # ----------------------------------------------------------------- READY
     def at_rest(self, meas: Measurement | None) -> None:
@@ -210,7 +259,9 @@ class Stabilization:
             period_s=self._period_s)
         self._gyro_missing = 0
         self._gyro_good = RETURN_CYCLES
+        self._gyro_opening = self._last_gyro is None
         self._case_new = self._case_rate is not None
+        self.health.reset()
 
     def _engaged(self, design: Design, angle_rad: Vec3) -> InertialParams:
         """The law of `design` for this engagement: Earth's rate (if configured) resolved
@@ -251,8 +302,10 @@ class Stabilization:
         if pointing is not self._pointing_sample:
             self._pointing_sample = pointing
             self.set_pointing(pointing)
+        self.health.cycle(k, meas, self._gyro if self._gyro_k == k else None,
+                          (self._case_cycle, self._case_delta) if self._case_new else None)
         dth = self._gyro_of(k)
-        case = self._case_rate
+        case = None if self.health.case_distrusted else self._case_rate
         if case is not None and k - self._case_k > CASE_IMU_TIMEOUT_CYCLES:
             case = None
         if dth is None and case is None:
@@ -278,7 +331,7 @@ class Stabilization:
 
     def _gyro_of(self, k: int) -> Vec3 | None:
         """This cycle's gyro delta, or the held one, or None (the law runs indirect)."""
-        if not self._use_gyro:
+        if not self._use_gyro or self.health.gyro_distrusted or self._opening(k):
             return None
         if self._gyro_k == k:
             dth = self._gyro
@@ -298,6 +351,20 @@ class Stabilization:
             self._counts["fallbacks"] = self._counts.get("fallbacks", 0) + 1
         self._latch(FaultBits2.GYRO_LOST)
         return None
+
+    def _opening(self, k: int) -> bool:
+        """True while an engagement waits for the gyro's first interval: a gyro that has
+        not answered since the node started (its first frame, the restart frame, opens the
+        interval and carries no angle) is not lost; the law runs indirect for those cycles,
+        at most max_hold_cycles of them, and takes the gyro at its first good frame without
+        the return hysteresis (it was never lost). Past them it is lost as any other."""
+        if not self._gyro_opening:
+            return False
+        if self._gyro_k == k or self._gyro_missing >= self._max_hold:
+            self._gyro_opening = False
+            return False
+        self._gyro_missing += 1
+        return True
 
     def disengage(self) -> None:
         """Out of ACTIVE (or back to relative): the law restarts at the next engagement."""
@@ -327,15 +394,17 @@ class Stabilization:
 @dataclass(frozen=True)
 class InertialSetup:
     """What a node needs for the inertial mode: the inertial law of every design, the
-    [control.inertial] settings and the mode it starts in."""
+    [control.inertial] settings, the mode it starts in and the sensors' presets."""
 
     laws: dict[Design, InertialParams]
     spec: InertialSpec
     mode: str = "relative"
+    sensors: object | None = None  # a SensorsSpec: the presets the checks' gates use
 
     @classmethod
-    def from_spec(cls, nominal, control) -> InertialSetup:
-        """From the nominal model and the validated design specification."""
+    def from_spec(cls, nominal, control, sensors=None) -> InertialSetup:
+        """From the nominal model and the validated design specification (`sensors`: the
+        inertial sensors' presets, controller.spec.vehicle.SensorsSpec; None: unknown)."""
         return cls(inertial.make_laws(nominal, control), control.inertial,
-                   control.stabilization)
+                   control.stabilization, sensors)
 

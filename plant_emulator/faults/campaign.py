@@ -34,8 +34,13 @@ _FORGE = (
 )
 
 
+# the inertial sensors' kinds act only on the inertial profile's frames: a campaign draws
+# them when asked (its default draw, and so every seed's faults, is that of the bus faults)
+BUS_KINDS = tuple(k for k in KINDS if KINDS[k].target != "sensor")
+
+
 def random_fault(
-    seed: int, n: int, start_s: float, max_duration_s: float, kinds: tuple[str, ...] = tuple(KINDS)
+    seed: int, n: int, start_s: float, max_duration_s: float, kinds: tuple[str, ...] = BUS_KINDS
 ) -> FaultSpec:
     """Fault number `n` of campaign `seed`: a kind drawn from `kinds`, starting at start_s,
     lasting up to max_duration_s (s), with drawn parameters (the same for the same seed
@@ -53,6 +58,10 @@ def random_fault(
         d["target"] = pick(_AXES)
     elif KINDS[kind].target == "message":
         d["target"] = pick(_MESSAGES)
+    elif KINDS[kind].target == "sensor":
+        d["target"] = pick(("platform_gyro", "case_imu"))
+    if kind == "sensor_noisy":
+        d["factor"] = float(rng.uniform(2.0, 100.0))
     if kind == "drop":
         if rng.random() < 0.5:
             d["count"] = int(rng.integers(1, 12))

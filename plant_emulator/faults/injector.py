@@ -34,6 +34,12 @@ DEFAULT_AGE_FRAMES = 256
 DEFAULT_BABBLE_HZ = 5000.0
 BABBLE_BURST_MAX = 100  # frames one call may emit (a bus carries ~8 per ms at 1 Mbit/s)
 _ANGLE_LO, _ANGLE_HI, _ANGLE_LSB, *_ = signal_range(AXIS_FB[Axis.PHI], "Angle")
+_RATE_LO, _RATE_HI, _RATE_LSB, *_ = signal_range(AXIS_FB[Axis.PHI], "Rate")
+
+
+def _rate_raw(rate_rad_s: float) -> int:
+    """The raw Rate of a stuck encoder's given rate (clamped to the DBC range)."""
+    return round(min(max(rate_rad_s, _RATE_LO), _RATE_HI) / _RATE_LSB)
 ENOBUFS = 105
 
 
@@ -118,6 +124,7 @@ class FaultInjector:
             "forge": self._forge,
             "send_error": self._send_error,
             "imu_stop": self._drop_all,
+            "sensor_lost": self._drop_all,
             "babble": self._none,
             "drive_disable": self._drive_disable,
             "encoder_fail": self._encoder_fail,
@@ -288,7 +295,8 @@ class FaultInjector:
         if frozen is None:
             return [msg]
         st.hits += 1
-        return [self._rewrite(msg, {"Angle": frozen["Angle"], "Rate": frozen["Rate"]})]
+        rate = frozen["Rate"] if f.rate_rad_s is None else _rate_raw(f.rate_rad_s)
+        return [self._rewrite(msg, {"Angle": frozen["Angle"], "Rate": rate})]
 
     def _jump(self, index, f, st, msg, t, route, can_fail):
         raw = fr.raw_signals(msg)

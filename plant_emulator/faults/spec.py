@@ -36,7 +36,9 @@ replay           frame    replaced by the frame of the same ID sent ``age_frames
 stale            frame    replaced by the last frame of that ID before the fault
                           (same bytes, same counter)
 stuck_encoder    frame    AXIS_FB of the axis: angle and rate frozen at their last
-                          value before the fault; counters, flags fresh, CRC valid
+                          value before the fault (the rate at ``rate_rad_s`` if
+                          given: a drive deriving it from angle differences reads
+                          0); counters, flags fresh, CRC valid
 jump_encoder     frame    AXIS_FB of the axis: angle + ``offset_rad`` (clamped to
                           the DBC range), CRC valid
 out_of_range     frame    ``signal`` set to ``value`` outside its DBC range (one LSB
@@ -48,6 +50,16 @@ babble           frame    a node sends ``frame_id`` (0x000) at ``rate_hz`` (5000
 send_error       frame    the sender's bus.send raises can.CanOperationError
                           (ENOBUFS), the frame is lost (probability ``rate``, 1)
 imu_stop         frame    VEHICLE_RATES dropped (no target)
+sensor_lost      frame    the sensor's frame dropped (target platform_gyro:
+                          PLATFORM_RATES, or case_imu: CASE_RATES)
+sensor_stuck     sensor   the sensor's output stuck: every axis at ``rate_rad_s``
+                          (rad/s, all three), or (not given) each axis at its last
+                          output before the fault; no flag set
+sensor_saturated sensor   the sensor's ``component`` axis (0 x, 1 y, 2 z; 0) pinned
+                          at its range (the preset's or the frame's, the smaller),
+                          its over-range flag failing to say so
+sensor_noisy     sensor   white noise added so that the angle random walk is
+                          ``factor`` (> 1) times the preset's (needs an ARW)
 drive_disable    node     the axis's drive loses its enable input: DISABLED,
                           torque off, DriveEnabled 0 (the emulator's drive model;
                           a proxy rewrites the frames to the same picture)
@@ -77,22 +89,27 @@ from controller.tables import REQUIRED, Table, check_number
 from controller.wire.contract import signal_range
 from controller.wire.specs import (
     AXIS_FB,
+    CASE_RATES,
     DRIVE_STATUS,
     MESSAGE_NAMES,
+    PLATFORM_RATES,
     VEHICLE_RATES,
     frame_id,
     load_database,
 )
 
-FRAME, NODE, PROCESS = "frame", "node", "process"
+FRAME, NODE, PROCESS, SENSOR = "frame", "node", "process", "sensor"
+SENSOR_FRAMES: Mapping[str, str] = {"platform_gyro": PLATFORM_RATES, "case_imu": CASE_RATES}
+"""The sensor targets and the frame each answers in (the inertial profile)."""
 MAX_AGE_FRAMES = 4096  # replay history kept per ID
 MAX_BABBLE_HZ = 100_000.0
+MAX_STUCK_RATE_RAD_S = 10.0  # above every preset's range (375 deg/s = 6.5 rad/s)
 
 
 @dataclass(frozen=True, slots=True)
 class _Kind:
     layer: str
-    target: str  # "message": a message/group/"*"; "axis"; "none"
+    target: str  # "message": a message/group/"*"; "axis"; "sensor"; "none"
     allowed: frozenset[str] = frozenset()
     required: frozenset[str] = frozenset()
     fixed_target: str | None = None  # the kind's implied message (imu_stop)
@@ -110,13 +127,17 @@ KINDS: Mapping[str, _Kind] = {
     "corrupt": _kind(FRAME, "message", "byte xor rate"),
     "replay": _kind(FRAME, "message", "age_frames"),
     "stale": _kind(FRAME, "message"),
-    "stuck_encoder": _kind(FRAME, "axis"),
+    "stuck_encoder": _kind(FRAME, "axis", "rate_rad_s"),
     "jump_encoder": _kind(FRAME, "axis", "offset_rad", "offset_rad"),
     "out_of_range": _kind(FRAME, "message", "signal value", "signal"),
     "forge": _kind(FRAME, "message", "signal value", "signal value"),
     "babble": _kind(FRAME, "none", "frame_id rate_hz dlc"),
     "send_error": _kind(FRAME, "message", "rate"),
     "imu_stop": _kind(FRAME, "none", fixed=VEHICLE_RATES),
+    "sensor_lost": _kind(FRAME, "sensor"),
+    "sensor_stuck": _kind(SENSOR, "sensor", "rate_rad_s"),
+    "sensor_saturated": _kind(SENSOR, "sensor", "component"),
+    "sensor_noisy": _kind(SENSOR, "sensor", "factor", "factor"),
     "drive_disable": _kind(NODE, "axis"),
     "encoder_fail": _kind(NODE, "axis"),
     "brake_fail": _kind(NODE, "axis"),
@@ -158,6 +179,9 @@ class FaultSpec:
     frame_id: int | None = None
     rate_hz: float | None = None
     dlc: int | None = None
+    rate_rad_s: float | None = None
+    component: int | None = None
+    factor: float | None = None
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -200,6 +224,9 @@ class FaultSpec:
                 "frame_id",
                 "rate_hz",
                 "dlc",
+                "rate_rad_s",
+                "component",
+                "factor",
             )
             if getattr(self, name) is not None
         ]
@@ -311,6 +338,11 @@ _PARAMS: Mapping[str, Callable[[Table, Any], Any]] = {
     "rate_hz": lambda t, d: t.number("rate_hz", low=0.0, high=MAX_BABBLE_HZ, low_open=True,
                                      default=d),
     "dlc": lambda t, d: t.integer("dlc", low=0, high=8, default=d),
+    # a stuck rate within any preset's range; a noise factor up to 1e4 (beyond: no sensor)
+    "rate_rad_s": lambda t, d: t.number("rate_rad_s", low=-MAX_STUCK_RATE_RAD_S,
+                                        high=MAX_STUCK_RATE_RAD_S, default=d),
+    "component": lambda t, d: t.integer("component", low=0, high=2, default=d),
+    "factor": lambda t, d: t.number("factor", low=1.0, high=1.0e4, low_open=True, default=d),
 }
 
 
@@ -349,6 +381,10 @@ def fault_from_table(t: Table) -> FaultSpec:
         axis = _AXES[target]
         names = (AXIS_FB[axis],)
         ids = frozenset({frame_id(AXIS_FB[axis])})
+    elif kind.target == "sensor":
+        target = t.choice("target", tuple(SENSOR_FRAMES))
+        names = (SENSOR_FRAMES[target],)
+        ids = frozenset({frame_id(names[0])})
     elif kind.fixed_target is not None:
         target, names = kind.fixed_target, (kind.fixed_target,)
         ids = frozenset({frame_id(kind.fixed_target)})

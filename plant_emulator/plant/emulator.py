@@ -44,6 +44,7 @@ from controller.laws.model import ZERO3, Vec3
 from controller.spec.scenario import Scenario
 from controller.wire.bus_log import received_copy
 from controller.wire.codec import Decoder, Encoder, Rejection, RejectReason
+from controller.wire.fd_keys import check_fd_link
 from controller.wire.samples import (
     ControllerStatus,
     DriveFault,
@@ -84,8 +85,8 @@ class EmulatorNode:
     clock: the node's clock (an object with now_s(), e.g. controller.node.clock.RealtimeClock)
     for real time; None (default): lockstep virtual time (see the module docstring).
     faults: a FaultPlan injected at this node (frames it sends and receives, its drives).
-    fd: the fd profile (plant_emulator.plant.fd_nodes.FdNodes: the emulated senders' keys
-    and K_CTRL); None: the classical default profile.
+    fd: the fd profile's nodes (plant_emulator.plant.fd_nodes.FdNodes: the emulated
+    senders' keys and K_CTRL), given exactly when config.wire_profile is fd.
     sample_sink: set it to a callable to be handed every sample the node's decoder accepts
     in handle(), in the order received (a bench's trace: bus_trace.TraceBuilder.add).
     truth_sink: a callable handed the TruthSample of every SYNC's t_k (--truth, inertial
@@ -111,7 +112,8 @@ class EmulatorNode:
     ) -> None:
         self.scenario = scenario
         self.fd = fd
-        self.profile = fd.profile if fd is not None else config.wire_profile
+        check_fd_link(config.wire_profile, fd, "emulator")
+        self.profile = config.wire_profile
         self.config = config
         self.recorder = recorder
         self.sample_sink: Callable[[Sample], None] | None = None
@@ -129,11 +131,12 @@ class EmulatorNode:
         self.drives = bank.drives
         self.frames = CycleFrames(self._send, bank, config, fd)
         self.case_imu, self.platform_gyro = scenario_sensors(
-            scenario.sensors, exo, config.period_s, self.frames.imu_every * config.period_s)
+            scenario.sensors, exo, config.period_s, self.frames.imu_every * config.period_s,
+            delta_angles=fd is not None)
         self.frames.vehicle_rates = self.case_imu.rates_rad_s
         self.frames.platform_gyro = self.platform_gyro if fd is not None else None
         self.frames.inertial = InertialFrames.of(scenario.sensors, exo, self.frames.schedule,
-                                                 config.period_s)
+                                                 config.period_s, lambda: self._node_faults)
         self.truth_sink: Callable[[TruthSample], None] | None = None
         self.state = PlantState(scenario.initial_angle_rad, scenario.initial_rate_rad_s)
         self.applied_nm: Vec3 = ZERO3  # torque acting now
@@ -181,8 +184,7 @@ class EmulatorNode:
         return self.poll()
 
     def set_plant_state(self, state: PlantState) -> None:
-        """Bench aid: the plant is in `state` from now on (a speculative look-ahead from
-        the old state is dropped)."""
+        """Bench aid: the plant is in `state` from now on (its look-ahead is dropped)."""
         self.state = state
         self.integrator.ahead = None
 

@@ -185,6 +185,11 @@ class ReplayedExogenous:
         """Time of the last sample (s)."""
         return self._t_end
 
+    @property
+    def disturbance_samples(self) -> tuple[list[float], list[Vec3]]:
+        """The recorded disturbance samples: (times, values)."""
+        return self._dist.t, self._dist.v
+
     # --- sources
     @classmethod
     def from_csv(cls, path: str | Path, **kwargs) -> ReplayedExogenous:

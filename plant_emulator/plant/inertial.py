@@ -136,11 +136,21 @@ class CaseImu:
 
 
 def scenario_sensors(
-    sensors: SensorsSpec, exo, period_s: float, imu_period_s: float
+    sensors: SensorsSpec, exo, period_s: float, imu_period_s: float, *,
+    delta_angles: bool = False,
 ) -> tuple[CaseImu, PlatformGyro]:
-    """The emulator's case IMU (sampled every imu_period_s, the VEHICLE_RATES period) and
-    platform gyro (every period_s, on SYNC) from the scenario's [sensors]."""
-    imu = None if sensors.case_imu is None else preset(sensors.case_imu, imu_period_s)
+    """The emulator's case IMU (sampled every imu_period_s, its frame's period) and
+    platform gyro (every period_s, on SYNC) from the scenario's [sensors].
+
+    delta_angles: the case IMU's frame carries delta angles over its period (the fd
+    profile's CASE_RATES_FD), so an absent case_imu is the ideal preset over that period
+    (the interval's exact rotation: its mean rate, as on the inertial profile's CASE_RATES),
+    not VEHICLE_RATES' true rate at the instant, which such a frame would state half a
+    period early; motion without an attitude (replayed rates) keeps its recorded rates."""
+    name = sensors.case_imu
+    if name is None and delta_angles and hasattr(exo, "case_attitude"):
+        name = "ideal"
+    imu = None if name is None else preset(name, imu_period_s)
     return (
         CaseImu(exo, imu, sensors.case_imu_seed, imu_period_s),
         PlatformGyro(preset(sensors.platform_gyro, period_s), sensors.platform_gyro_seed),

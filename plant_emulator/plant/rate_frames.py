@@ -12,10 +12,18 @@ the frames is the sensor's integral to +-LSB/2 for ever.  Beyond the signal's ra
 sender clamps and sets the saturated flag; the integral is then broken, so the next frame
 carries the restart flag and the carry starts afresh.  The first frame after the sensor
 starts (no interval yet) carries zero and the restart flag.
+
+Sensor faults (the plan's sensor_stuck, sensor_saturated, sensor_noisy:
+plant_emulator.plant.fault_hooks.SensorFaults) act on each sensor's output before the wire;
+`faults` returns the NodeFaults in force (the emulator's, replaced with its plan).
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
+
+from controller.laws.gyro_figures import GYRO_FIGURES
 from controller.spec.vehicle import SensorsSpec
 from controller.wire.samples import CaseRates, PlatformRates
 from controller.wire.schedule import CycleSchedule
@@ -72,25 +80,36 @@ class InertialFrames:
     docstring). `exo` gives the case's attitude and the reference's (an Exogenous)."""
 
     def __init__(self, sensors: SensorsSpec, exo, period_s: float,
-                 schedule: CycleSchedule) -> None:
+                 schedule: CycleSchedule, faults: Callable | None = None) -> None:
         self.exo = exo
         self.schedule = schedule
+        self.faults = faults
+        self.period_s = period_s
+        gyro_fig = GYRO_FIGURES[sensors.platform_gyro]
+        case_fig = GYRO_FIGURES[sensors.case_imu or "ideal"]
+        self._arw = (gyro_fig.arw_rad_rt_s, case_fig.arw_rad_rt_s)
         self.gyro = PlatformGyro(preset(sensors.platform_gyro, period_s),
                                  sensors.platform_gyro_seed)
         self.case_period_s = schedule.case_imu.every * period_s
         self._gyro_wire = WireDelta(*_lsb_and_range(PLATFORM_RATES))
         self._case_wire = WireDelta(*_lsb_and_range(CASE_RATES))
+        # the largest delta each sensor's output or frame carries (rad per sample)
+        self._max_rad = tuple(
+            min(wire.max_rad, math.inf if fig.range_deg_s is None
+                else math.radians(fig.range_deg_s) * dt)
+            for wire, fig, dt in ((self._gyro_wire, gyro_fig, period_s),
+                                  (self._case_wire, case_fig, self.case_period_s)))
         start = -self.case_period_s  # the case's motion is defined before t = 0
         spec = preset(sensors.case_imu or "ideal", self.case_period_s)
         self._case = BodyGyro(spec, sensors.case_imu_seed, start, self._case_attitude(start))
 
     @classmethod
     def of(cls, sensors: SensorsSpec, exo, schedule: CycleSchedule,
-           period_s: float) -> InertialFrames | None:
+           period_s: float, faults: Callable | None = None) -> InertialFrames | None:
         """The sensors of a profile whose schedule has them (None for the others)."""
         if not schedule.gyro.every:
             return None
-        return cls(sensors, exo, period_s, schedule)
+        return cls(sensors, exo, period_s, schedule, faults)
 
     def _case_attitude(self, t_s: float):
         exo = self.exo
@@ -104,7 +123,12 @@ class InertialFrames:
             wire.restart = False  # this frame says it; the next one is a first interval
             return PlatformRates(k, _ZERO, True, False, False, True)
         restart = wire.restart
-        delta, saturated = wire.put(sample.delta_angle_rad, sample.saturated != 0)
+        delta = sample.delta_angle_rad
+        faults = self.faults() if self.faults is not None else None
+        if faults is not None and faults.gyro.faults:
+            delta = faults.gyro.apply(truth.t_s, delta, self.period_s, self._arw[0],
+                                      self._max_rad[0], wire.lsb_rad)
+        delta, saturated = wire.put(delta, sample.saturated != 0)
         wire.restart = saturated
         return PlatformRates(k, delta, True, saturated, False, restart)
 
@@ -115,6 +139,11 @@ class InertialFrames:
         sample = self._case.sample(t_s, self._case_attitude(t_s))
         wire = self._case_wire
         restart = wire.restart
-        delta, saturated = wire.put(sample.delta_angle_rad, sample.saturated != 0)
+        delta = sample.delta_angle_rad
+        faults = self.faults() if self.faults is not None else None
+        if faults is not None and faults.case_imu.faults:
+            delta = faults.case_imu.apply(t_s, delta, self.case_period_s, self._arw[1],
+                                          self._max_rad[1], wire.lsb_rad)
+        delta, saturated = wire.put(delta, sample.saturated != 0)
         wire.restart = saturated
         return CaseRates(k, delta, True, saturated, False, restart)

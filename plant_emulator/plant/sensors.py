@@ -62,6 +62,7 @@ from typing import NamedTuple
 
 from controller.errors import ConfigError
 from controller.laws.gyro_delays import GYRO_GROUP_DELAY_SAMPLES
+from controller.laws.gyro_figures import GYRO_FIGURES
 from controller.laws.model import Vec3
 from controller.spec.vehicle import GYRO_PRESETS
 
@@ -438,6 +439,24 @@ class Gyro:
 
 
 # --------------------------------------------------------------------------- presets
+def _from_figures(name: str, sample_period_s: float) -> GyroSpec:
+    """The preset `name` from its figures (controller.laws.gyro_figures, cited below)."""
+    f = GYRO_FIGURES[name]
+    return GyroSpec(
+        name=name,
+        sample_period_s=sample_period_s,
+        arw_deg_rt_h=f.arw_deg_rt_h,
+        bias_instability_deg_h=f.bias_instability_deg_h,
+        turn_on_bias_deg_h=f.turn_on_bias_deg_h,
+        scale_factor_ppm=f.scale_factor_ppm,
+        misalignment_mrad=f.misalignment_mrad,
+        range_deg_s=f.range_deg_s,
+        delta_angle_lsb_rad=f.delta_angle_lsb_rad,
+        bandwidth_hz=None,
+        delay_samples=GYRO_GROUP_DELAY_SAMPLES[name],
+    )
+
+
 # Grades: A = the manufacturer's own text; B = a third party quoting it (driver code, an
 # issue thread); C = not found, an ASSUMPTION stated as such.  A "+-" bound of a data sheet
 # is used as the 1 sigma of the draw (conservative).
@@ -462,19 +481,7 @@ def tactical_fog(sample_period_s: float = 1.0e-3) -> GyroSpec:
     * Bandwidth: not found (C; the manual says only "high-bandwidth"): no extra filter;
       group delay 1 sample (C, assumption: no KVH latency figure was found).
     """
-    return GyroSpec(
-        name="tactical_fog",
-        sample_period_s=sample_period_s,
-        arw_deg_rt_h=0.012,
-        bias_instability_deg_h=0.1,
-        turn_on_bias_deg_h=0.0,
-        scale_factor_ppm=500.0,
-        misalignment_mrad=0.1,
-        range_deg_s=375.0,
-        delta_angle_lsb_rad=None,
-        bandwidth_hz=None,
-        delay_samples=GYRO_GROUP_DELAY_SAMPLES["tactical_fog"],
-    )
+    return _from_figures("tactical_fog", sample_period_s)
 
 
 def adis16495(sample_period_s: float = 1.0e-3) -> GyroSpec:
@@ -494,19 +501,7 @@ def adis16495(sample_period_s: float = 1.0e-3) -> GyroSpec:
       default), 1 sample of delay (assumption).  Output rate 4250/(DEC_RATE + 1) SPS
       (B, Linux driver): sample it at such a rate.
     """
-    return GyroSpec(
-        name="adis16495",
-        sample_period_s=sample_period_s,
-        arw_deg_rt_h=0.09,
-        bias_instability_deg_h=0.8,
-        turn_on_bias_deg_h=0.0,
-        scale_factor_ppm=500.0,
-        misalignment_mrad=0.05 * _DEG * 1e3,
-        range_deg_s=125.0,
-        delta_angle_lsb_rad=360.0 / 2**31 * _DEG,
-        bandwidth_hz=None,
-        delay_samples=GYRO_GROUP_DELAY_SAMPLES["adis16495"],
-    )
+    return _from_figures("adis16495", sample_period_s)
 
 
 def industrial_mems(sample_period_s: float = 1.0e-3) -> GyroSpec:
@@ -519,13 +514,7 @@ def industrial_mems(sample_period_s: float = 1.0e-3) -> GyroSpec:
     * Everything else as :func:`adis16495` (turn-on bias 0, scale factor 500 ppm, no
       extra filter, 1 sample of delay: C, the same assumptions).
     """
-    return replace(
-        adis16495(sample_period_s),
-        name="industrial_mems",
-        arw_deg_rt_h=0.15,
-        bias_instability_deg_h=2.0,
-        delay_samples=GYRO_GROUP_DELAY_SAMPLES["industrial_mems"],
-    )
+    return _from_figures("industrial_mems", sample_period_s)
 
 
 def ideal(sample_period_s: float = 1.0e-3) -> GyroSpec:

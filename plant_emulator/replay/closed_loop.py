@@ -3,8 +3,10 @@ log's recorded vehicle motion and disturbances.
 
 The vehicle's motion comes from the log's VEHICLE_RATES (200 Hz, quantized to 1e-4 rad/s,
 the acceleration by central differences), or, with the run's --truth file, from the
-recorded truth: the case's attitude at every cycle (a recorded attitude, its rates and
-acceleration from a spline through it; the Earth rate of the scenario's latitude_deg added).
+recorded truth: the scenario's own motion and disturbance when the recording shows them
+exactly (replay.exact_inputs: the run is then reproduced bit for bit), else the case's
+attitude at every cycle (a recorded attitude, its rates and acceleration from a spline
+through it; the Earth rate of the scenario's latitude_deg added).
 The platform's inertial error is scored on the replay, and on the truth file (the recorded
 run's own figure) over the same window."""
 
@@ -29,6 +31,7 @@ from plant_emulator.plant.motion_recorded import load_motion_file
 from plant_emulator.replay.compare import Comparison, compare_cycles
 from plant_emulator.replay.controller import ReplayOptions, _name, _recorded_design
 from plant_emulator.replay.cycles import Cycle, split_cycles
+from plant_emulator.replay.exact_inputs import replay_exogenous
 from plant_emulator.replay.frames import decode_signals
 
 
@@ -70,11 +73,17 @@ def closed_loop_whatif(
     rec_design, _ = _recorded_design(recorded)
     design = next((d for d in (options.design, rec_design) if d is not None), Design.UDE)
     motion = None
+    source = "the log's VEHICLE_RATES"
     if truth is not None:
         recorded_attitude = load_motion_file(truth, kind="quaternion")
         motion = CaseMotion(recorded_attitude, scenario.vehicle.latitude_deg)
     exo = ReplayedExogenous.from_log(log, period_s=period, case=motion)
-    loop = options.loop or LoopConfig(period_s=period, input_deadline_s=0.6 * period)
+    if truth is not None:
+        exact, source = replay_exogenous(scenario, exo, truth)
+        exo = exact or exo
+    # the recorded run's wire profile (the inertial profile's sensors and frame rates)
+    loop = options.loop or LoopConfig(period_s=period, input_deadline_s=0.6 * period,
+                                      wire_profile=scenario.wire_profile)
     cycles = recorded[-1].k + 1
     start_s = min(scenario.steady_state_window_s[0], 0.5 * cycles * period)
     shown = options.progress
@@ -104,7 +113,7 @@ def closed_loop_whatif(
         len(recorded),
         inertial=getattr(result, "inertial", None),
         recorded_inertial=recorded_inertial,
-        motion_source="the truth file" if truth is not None else "the log's VEHICLE_RATES",
+        motion_source=source,
     )
 
 

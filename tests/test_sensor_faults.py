@@ -1,0 +1,266 @@
+"""The inertial sensors' faults over the bus (black box: the real controller node and emulator
+in lockstep on the inertial wire profile, scenarios/rocking.toml's motion, Design-4 direct,
+the tactical gyro): each fault injected at the emulator at 1 s is detected at its cycle, the
+row's reaction follows (CTRL_STATUS2: source, latched bit, FALLBACK), the loop stays ACTIVE
+and the platform's inertial error stays bounded through the fallback; and the cross-check
+catches an encoder frozen reading rate 0 that no check of the encoders alone sees.
+
+The bound through a fallback: five times the indirect mode's sketch figure with the HIL
+margin (tests/test_inertial_hil.py: 5 x 1.5 x 0.0034 deg), the bound the lost-gyro test of
+the inertial mode uses; it covers the hand-over from direct to indirect."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from bus_checks import status2_samples
+
+from controller.enums import Axis, Design, LifecycleState, StabSource, WireProfile
+from controller.laws import kinematics as kin
+from controller.node.cross_check import (
+    CONFIRM_WINDOWS,
+    NOISE_WINDOW_CYCLES,
+    NOISE_WINDOWS,
+    WINDOW_CYCLES,
+    CheckFigures,
+    CrossCheck,
+    Finding,
+)
+from controller.spec.scenario import load_scenario
+from controller.wire.samples import ControllerFault, FaultBits2, WarningBits2
+from plant_emulator.bench.harness import run_hil
+from plant_emulator.faults.spec import plan_from_table
+
+pytestmark = pytest.mark.slow
+
+K_FAULT = 1000  # the faults start at 1 s (cycle 1000)
+FALLBACK_BOUND_DEG = 5 * 1.5 * 0.0034
+T = 0.001
+
+
+@pytest.fixture(scope="module")
+def rocking():
+    return load_scenario("scenarios/rocking.toml")
+
+
+def _run(scenario, fault: dict, seconds: float = 2.5, source: str | None = None, **kw):
+    control = scenario.control
+    if source is not None:
+        control = dataclasses.replace(
+            control, inertial=dataclasses.replace(control.inertial, source=source))
+    sc = dataclasses.replace(scenario, duration_s=seconds, control=control)
+    plan = plan_from_table({"fault": [dict(fault, duration_s=10.0)]})
+    return run_hil(sc, Design.UDE2, faults=plan, inertial_from_s=0.5, **kw)
+
+
+def _first(status2, bit: FaultBits2) -> int | None:
+    return next((k for k, s in status2 if s.fault_bits2 & bit), None)
+
+
+def _fell_back(run, bit: FaultBits2, first_k: int, last_k: int) -> int:
+    """Checks the fallback's picture on the bus; returns the detection cycle."""
+    assert run.final_state is LifecycleState.ACTIVE and run.fault_bits == 0
+    status2 = status2_samples(run.frames, WireProfile.INERTIAL)
+    k = _first(status2, bit)
+    assert k is not None and first_k <= k <= last_k, k
+    after = [s for kk, s in status2 if kk >= k]
+    assert all(s.source is StabSource.INDIRECT and s.fault_bits2 & bit for s in after)
+    warned = WarningBits2(0)
+    for s in after[:2]:
+        warned |= s.warning_bits2
+    assert warned & WarningBits2.FALLBACK
+    assert all(s.source is StabSource.DIRECT for kk, s in status2 if 100 < kk < K_FAULT)
+    assert run.inertial.peak_deg < FALLBACK_BOUND_DEG
+    return k
+
+
+def test_gyro_lost(rocking):
+    """PLATFORM_RATES gone: held max_hold_cycles (3), GYRO_LOST latched on the 4th."""
+    run = _run(rocking, {"kind": "sensor_lost", "target": "platform_gyro", "start_s": 1.0})
+    assert _fell_back(run, FaultBits2.GYRO_LOST, K_FAULT + 3, K_FAULT + 3) == K_FAULT + 3
+
+
+def test_gyro_saturated_without_its_flag(rocking):
+    """One axis pinned at the frame's range (the FOG's 375 deg/s is beyond the frame's
+    1.638 rad/s): caught on the first such frame, its flag never set."""
+    run = _run(rocking, {"kind": "sensor_saturated", "target": "platform_gyro",
+                         "start_s": 1.0, "component": 1})
+    assert _fell_back(run, FaultBits2.GYRO_SATURATED, K_FAULT, K_FAULT) == K_FAULT
+
+
+def test_gyro_stuck(rocking):
+    """The gyro's output frozen at its last value: bit-identical deltas. The platform held
+    still shows nothing at first; the loop drives the platform against the stuck rate until
+    the encoders and the case IMU say it turned beyond the gate (2 windows in a row)."""
+    run = _run(rocking, {"kind": "sensor_stuck", "target": "platform_gyro", "start_s": 1.0})
+    k = _fell_back(run, FaultBits2.GYRO_STUCK, K_FAULT + WINDOW_CYCLES, K_FAULT + 60)
+    assert k == K_FAULT + 24  # as measured
+
+
+def test_gyro_noisy(rocking):
+    """The ARW ten times the tactical FOG's: the noise check's batch of 5 windows of 0.1 s
+    that holds the noise trips (not before the first whole noisy window)."""
+    run = _run(rocking, {"kind": "sensor_noisy", "target": "platform_gyro",
+                         "start_s": 1.0, "factor": 10.0})
+    batch = NOISE_WINDOW_CYCLES * NOISE_WINDOWS
+    k = _fell_back(run, FaultBits2.GYRO_NOISY, K_FAULT + NOISE_WINDOW_CYCLES,
+                   K_FAULT + 2 * batch + NOISE_WINDOW_CYCLES)
+    assert k == K_FAULT + 504  # as measured
+
+
+def test_case_imu_lost_in_the_indirect_mode_is_the_relative_hold(rocking):
+    """Indirect source (the gyro unused), CASE_RATES gone: after the case IMU's timeout
+    (10 cycles) CASE_IMU_LOST, the relative law holds the gimbal angles (ENCODERS)."""
+    run = _run(rocking, {"kind": "sensor_lost", "target": "case_imu", "start_s": 1.0},
+               seconds=1.5, source="indirect")
+    assert run.final_state is LifecycleState.ACTIVE and run.fault_bits == 0
+    status2 = status2_samples(run.frames, WireProfile.INERTIAL)
+    k = _first(status2, FaultBits2.CASE_IMU_LOST)
+    # the last sample before the fault answered cycle 998 (CASE_RATES: even cycles); the
+    # timeout: a sample more than 10 cycles old
+    assert k == K_FAULT - 2 + 11
+    assert all(s.source is StabSource.ENCODERS for kk, s in status2 if kk >= k)
+
+
+def test_no_sensor_check_trips_on_a_healthy_run_of_each_gyro(rocking):
+    """The tactical FOG and the ADIS16495-class MEMS, 2.5 s of rocking: no sensor bit."""
+    for gyro in ("tactical_fog", "adis16495"):
+        sc = dataclasses.replace(rocking, duration_s=2.5,
+                                 sensors=dataclasses.replace(rocking.sensors, platform_gyro=gyro))
+        run = run_hil(sc, Design.UDE2)
+        assert run.final_state is LifecycleState.ACTIVE and run.fault_bits == 0
+        assert all(s.fault_bits2 == 0 and s.source is StabSource.DIRECT
+                   for k, s in status2_samples(run.frames, WireProfile.INERTIAL) if k > 100)
+
+
+# a turning point of psi's rate in rocking.toml under Design-4 direct (its truth: |psi_dot|
+# 7.7e-4 rad/s at 1.584 s): frozen there the encoder's angle and its zero rate agree with
+# each other and step by less than the acceleration bound, so no check of the encoders alone
+# sees it (on the relative profile the model-based check needs 608 cycles, 38 deg)
+K_TURN = 1584
+
+
+def test_cross_check_catches_an_encoder_frozen_at_rate_zero(rocking, tmp_path):
+    """psi's AXIS_FB frozen with rate 0 at a turning point of the rocking: CROSS_CHECK (no
+    encoder check), psi blamed and stopped (SS1, the others held), within 10 cycles and
+    before 0.5 deg of error (the issue's target)."""
+    truth = tmp_path / "t.csv"
+    run = _run(rocking, {"kind": "stuck_encoder", "target": "psi", "start_s": K_TURN * T,
+                         "rate_rad_s": 0.0}, seconds=1.7, truth_path=truth)
+    status2 = status2_samples(run.frames, WireProfile.INERTIAL)
+    k = _first(status2, FaultBits2.CROSS_CHECK)
+    assert k is not None and K_TURN < k <= K_TURN + 10
+    assert k == K_TURN + 8  # as measured
+    first = next(s for kk, s in status2 if kk == k)
+    assert first.fault_bits2 == FaultBits2.CROSS_CHECK
+    assert first.stop_request == 1 << Axis.PSI  # the blamed axis only; the others hold
+    assert ControllerFault(run.fault_bits) & ControllerFault.SENSOR
+    assert not ControllerFault(run.fault_bits) & (ControllerFault.FEEDBACK_FROZEN
+                                                  | ControllerFault.FEEDBACK_IMPLAUSIBLE)
+    rows = np.array(list(csv.reader(truth.open()))[1:], dtype=float)
+    psi = dict(zip(np.round(rows[:, 0] / T).astype(int), rows[:, 2], strict=True))
+    # the frozen reading is the last before the fault's first frame: psi at K_TURN - 1
+    error_deg = math.degrees(abs(psi[k] - psi[K_TURN - 1]))
+    assert error_deg < 0.5
+    assert error_deg == pytest.approx(0.00579, abs=1e-5)  # as measured
+
+
+# --------------------------------------------------------------------------- the pure check
+
+
+def _figures(gyro="tactical_fog"):
+    return CheckFigures.of(gyro, None, T, 2, 0.0)
+
+
+def _feed(cross, cycles, *, rate_case=(0.3, -0.2, 0.1), stuck_from=None):
+    """Exact sensors (the ideal presets): the case turning and rocking, the gimbal
+    angles a slow sinusoid; the gyro reads the platform's true increments (P = C G(q)), the
+    encoders q, the case IMU its delta every 2 cycles; the gyro
+    repeats its last delta from `stuck_from`. Returns the findings (cycle, finding)."""
+    found, last = [], None
+
+    def case_at(t):  # a turn plus a rocking: an ideal case IMU never repeats itself
+        return kin.from_rotation_vector(tuple(w * t + 0.05 * math.sin(5 * t + j)
+                                              for j, w in enumerate(rate_case)))
+
+    def at(k):
+        t = k * T
+        q = (0.2 * math.sin(2 * math.pi * t), 0.1 * math.sin(3 * t), -0.15 * math.sin(2 * t))
+        return q, kin.platform_attitude(case_at(t), q)
+
+    for k in range(1, cycles):
+        (_, p0), (q1, p1) = at(k - 1), at(k)
+        cross.encoders(k, q1, (0.0, 0.0, 0.0))
+        delta = kin.to_rotation_vector(kin.multiply(kin.conjugate(p0), p1))
+        if stuck_from is not None and k >= stuck_from:
+            delta = last
+        last = delta
+        cross.gyro(k, delta)
+        if k % 2 == 0:
+            c0, c1 = case_at((k - 2) * T), case_at(k * T)
+            cross.case(k, kin.to_rotation_vector(kin.multiply(kin.conjugate(c0), c1)))
+            f = cross.check()
+            if f is not None:
+                found.append((k, f))
+    return found
+
+
+def test_pure_cross_check_is_quiet_on_consistent_sensors():
+    cross = CrossCheck(_figures("ideal"))
+    assert _feed(cross, 1200) == []
+    assert 0.0 < cross.last_ratio < 0.5  # the margin to the gate (exact sensors, quantized)
+
+
+@pytest.mark.parametrize("axis", list(Axis))
+def test_pure_cross_check_blames_the_frozen_encoder(axis):
+    """One encoder frozen (the others exact): CROSS_CHECK within two windows and the
+    confirmation, that axis blamed."""
+    cross = CrossCheck(_figures("ideal"))
+    found = []
+    orig = cross.encoders
+
+    def encoders(k, angle, rate):
+        if k >= 500:
+            angle = tuple(held[j] if j == axis else angle[j] for j in range(3))
+        else:
+            held[:] = angle
+        orig(k, angle, rate)
+
+    held = [0.0, 0.0, 0.0]
+    cross.encoders = encoders
+    found = _feed(cross, 700)
+    assert found and found[0][1] is Finding.CROSS_CHECK
+    assert 500 < found[0][0] <= 500 + WINDOW_CYCLES + 2 * CONFIRM_WINDOWS
+    assert cross.blamed_axis == axis
+
+
+def test_pure_cross_check_finds_the_stuck_gyro():
+    found = _feed(CrossCheck(_figures("ideal")), 700, stuck_from=500)
+    assert found and found[0][1] is Finding.STUCK
+    assert 500 < found[0][0] <= 500 + WINDOW_CYCLES + 2 * CONFIRM_WINDOWS
+
+
+def test_saturation_is_the_range_less_one_lsb():
+    fig = _figures()
+    assert fig.gyro_max_rad == pytest.approx(0.00163835)  # the frame's, below 375 deg/s
+    assert fig.saturated((0.0, fig.gyro_max_rad, 0.0))
+    assert not fig.saturated((0.0, fig.gyro_max_rad - 2 * fig.gyro_lsb_rad, 0.0))
+
+
+@pytest.mark.parametrize("kind", ["sensor_stuck", "sensor_saturated"])
+def test_case_imu_stuck_or_saturated_in_the_direct_mode_is_distrusted(rocking, kind):
+    """The case IMU stuck at its last output, or one axis pinned at its frame's range with
+    its flag failing: CASE_IMU_LOST latched (its samples unused), the direct loop goes on
+    with the gyro (no stop, no fallback), the platform held as before."""
+    run = _run(rocking, {"kind": kind, "target": "case_imu", "start_s": 1.0})
+    assert run.final_state is LifecycleState.ACTIVE and run.fault_bits == 0
+    status2 = status2_samples(run.frames, WireProfile.INERTIAL)
+    k = _first(status2, FaultBits2.CASE_IMU_LOST)
+    assert k is not None and K_FAULT <= k <= K_FAULT + 2 * WINDOW_CYCLES + 4, k
+    assert all(s.source is StabSource.DIRECT and s.fault_bits2 == FaultBits2.CASE_IMU_LOST
+               for kk, s in status2 if kk >= k)
+    assert run.inertial.peak_deg < FALLBACK_BOUND_DEG

@@ -1,0 +1,205 @@
+"""Where the direct inertial loop's error comes from on a noisy gyro: the loop's own error
+and the integrated sensor error, per seed, and where issue 16's targets fall in the
+sensor's own distribution.
+
+    .venv/bin/python tools/inertial_budget.py [--gyro tactical_fog adis16495]
+        [--seeds 1 2 3 4 5] [--sets 100]
+
+The direct law's attitude estimate is the platform gyro's integral (controller.laws.
+inertial): q_hat = q_true exp(s), s the integral of what the gyro emits minus the true
+increments (angle random walk, bias instability, scale factor, misalignment,
+quantization). In the direct mode nothing else observes the attitude, so nothing bounds s.
+The loop drives q_hat onto the reference; its own error with an ideal gyro, e0(t) (the
+ideal row of tools/inertial_targets.py), does not change with the gyro's noise. So the
+platform's true error is e0(t) - s(t) to first order, and this tool predicts each seed's
+figure from the ideal run and the sensor model alone (driven with zero input: the platform
+holds still in space to about 1e-5 rad/s, where 500 ppm of scale factor is 5e-9 rad/s).
+
+Printed, per preset:
+* per seed: the closed-loop sketch with that gyro model and seed (tools/inertial_sketch.py,
+  which equals the bus run of tools/inertial_targets.py for the same seed to the printed
+  digits), the prediction e0 - s, and the sensor integral |s| alone;
+* the spectrum of the noise-driven part of the platform's error (the noisy run's error
+  minus the ideal run's, averaged over the seeds and the three axes) against the data
+  sheet's integrated angle random walk, 2 N^2 / (2 pi f)^2 one-sided plus the bias
+  instability bank's share, as a ratio per band, with that part's RMS in the band: the
+  ratio is |T(f)|^2 of the loop from gyro error to platform attitude, about 1 where the
+  loop follows its reference, above 1 around Design-4's complementary-sensitivity peak,
+  below 1 beyond its bandwidth; the integrated ARW falls as 1/f^2, so the bands above a
+  few hertz carry a negligible share of the error whatever their ratio;
+* the distribution, over `--sets` sets of five seeds (seeds 1 .. 5 sets, the sensor model
+  alone with e0), of the figure the targets score (the maximum over five seeds of the peak
+  over t >= 2 s, and of the RMS): median, 10th and 90th percentile, and the fraction of sets
+  that meets each target.
+Exit status 0; 2 with one line on stderr for a bad scenario.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+for p in (ROOT, ROOT / "tools"):
+    if str(p) not in sys.path:
+        sys.path.insert(0, str(p))
+
+import inertial_sketch as sketch  # noqa: E402
+
+from controller.enums import Design  # noqa: E402
+from controller.errors import GimbalError  # noqa: E402
+from controller.laws import kinematics as kin  # noqa: E402
+from controller.spec.scenario import Scenario, load_scenario  # noqa: E402
+from controller.spec.vehicle import GYRO_PRESETS  # noqa: E402
+from plant_emulator.plant.sensors import Gyro, GyroSpec, preset  # noqa: E402
+
+SCENARIO = ROOT / "scenarios" / "rocking.toml"
+WINDOW_START_S = 2.0
+SET_SIZE = 5  # the targets are the maximum over seeds 1-5
+# issue 16's targets for Design-4 direct, deg: (peak, RMS or None)
+TARGETS_DEG = {"tactical_fog": (0.003, 0.0015), "adis16495": (0.02, None)}
+BANDS_HZ = ((0.5, 2.0), (2.0, 10.0), (10.0, 30.0), (30.0, 100.0), (100.0, 400.0))
+WELCH_SEGMENT = 2048  # samples (2.048 s at 1 kHz: 0.49 Hz resolution)
+
+
+def _error_path(scenario: Scenario, spec: GyroSpec | None, seed: int) -> np.ndarray:
+    """The platform's true inertial error (rad, rotation vector of q_hold^-1 q_platform,
+    reference axes), every cycle, of the closed-loop sketch with the gyro model `spec`
+    (None: ideal)."""
+    hold = kin.platform_attitude(sketch.ROCKING.state(0.0)[0], (0.0, 0.0, 0.0))
+    inv = kin.conjugate(hold)
+    rows: list[tuple[float, float, float]] = []
+
+    def trace(t, q_platform, q, state, out) -> None:
+        rows.append(kin.to_rotation_vector(kin.multiply(inv, q_platform)))
+
+    sketch.run(scenario, Design.UDE2, "direct", gyro=spec, gyro_seed=seed, trace=trace)
+    return np.array(rows)
+
+
+def sensor_integral_rad(spec: GyroSpec, seed: int, cycles: int) -> np.ndarray:
+    """s(t_k): the sum of the sensor's errors over the samples the law has integrated at
+    cycle k (samples 1 .. k: sample k answers SYNC(k)), rad per axis, for zero input, after
+    PLATFORM_RATES' quantization with the remainder carried (as the bus carries it)."""
+    gyro, wire = Gyro(spec, seed), sketch._platform_rates_wire()
+    period = spec.sample_period_s
+    out = np.empty((cycles, 3))
+    zero = (0.0, 0.0, 0.0)
+    for k in range(cycles):
+        out[k] = wire.put(gyro.sample((k + 1) * period, zero).delta_angle_rad, False)[0]
+    return np.vstack([np.zeros((1, 3)), np.cumsum(out, axis=0)[:-1]])
+
+
+def scored(e_rad: np.ndarray, period_s: float) -> tuple[float, float]:
+    """(peak, RMS) in deg of |e| over t >= WINDOW_START_S."""
+    start = int(round(WINDOW_START_S / period_s))
+    a = np.degrees(np.linalg.norm(e_rad[start:], axis=1))
+    return float(a.max()), float(math.sqrt(float(np.mean(a * a))))
+
+
+def integrated_arw_psd(spec: GyroSpec, f_hz: np.ndarray) -> np.ndarray:
+    """One-sided PSD of the integrated rate error, rad^2/Hz: (2 N^2 + the bias bank's
+    4 sigma^2 Tc / (1 + (2 pi f Tc)^2)) / (2 pi f)^2, N the ARW in rad/sqrt(s)."""
+    n = math.radians(spec.arw_deg_rt_h) / 60.0
+    rate = np.full_like(f_hz, 2.0 * n * n)
+    for tc, sigma in spec.bias_bank:
+        rate += 4.0 * sigma * sigma * tc / (1.0 + (2.0 * math.pi * f_hz * tc) ** 2)
+    return rate / (2.0 * math.pi * f_hz) ** 2
+
+
+def band_ratios(residuals: list[np.ndarray], spec: GyroSpec,
+                period_s: float) -> list[tuple[float, float]]:
+    """Per band of BANDS_HZ: (the measured PSD of the residuals (Welch, linear detrend,
+    averaged over runs and axes) over integrated_arw_psd, both summed over the band; the
+    residual's RMS in the band per axis, deg)."""
+    from scipy.signal import welch
+
+    psd = None
+    count = 0
+    for r in residuals:
+        for j in range(3):
+            f, p = welch(r[:, j], fs=1.0 / period_s, nperseg=WELCH_SEGMENT, detrend="linear")
+            psd = p if psd is None else psd + p
+            count += 1
+    psd = psd / count
+    ratios = []
+    for lo, hi in BANDS_HZ:
+        m = (f >= lo) & (f < hi)
+        band_rms = math.degrees(math.sqrt(float(psd[m].sum()) * (f[1] - f[0])))
+        ratios.append((float(psd[m].sum() / integrated_arw_psd(spec, f[m]).sum()), band_rms))
+    return ratios
+
+
+def _verdict(fraction: float) -> str:
+    return f"{100 * fraction:.0f} % of the sets"
+
+
+def budget(scenario: Scenario, gyro: str, seeds: list[int], sets: int,
+           e0: np.ndarray) -> None:
+    period = scenario.sample_period_s
+    spec = preset(gyro, period)
+    cycles = e0.shape[0]
+    peak_t, rms_t = TARGETS_DEG.get(gyro, (None, None))
+    print(f"\n{gyro}: ARW {spec.arw_deg_rt_h} deg/rt-h, bias instability "
+          f"{spec.bias_instability_deg_h} deg/h")
+    print(f"  {'seed':>4} {'closed loop':>22} {'e0 - s (prediction)':>22} {'|s| alone':>10}")
+    residuals = []
+    for seed in seeds:
+        e = _error_path(scenario, spec, seed)
+        s = sensor_integral_rad(spec, seed, cycles)
+        (pk, rm), (ppk, prm) = scored(e, period), scored(e0 - s, period)
+        print(f"  {seed:4d} peak {pk:.5f} rms {rm:.5f}  peak {ppk:.5f} rms {prm:.5f}"
+              f" {scored(s, period)[0]:10.5f}", flush=True)
+        residuals.append(e - e0)
+    ratios = band_ratios(residuals, spec, period)
+    print("  the noise-driven error's spectrum / the integrated ARW (+ bias instability), "
+          "and its RMS per axis in the band:")
+    print("   " + "; ".join(f"{lo:g}-{hi:g} Hz {r:.2f} ({a:.1e} deg)"
+                            for (lo, hi), (r, a) in zip(BANDS_HZ, ratios, strict=True)))
+    figures = np.array([scored(e0 - sensor_integral_rad(spec, seed, cycles), period)
+                        for seed in range(1, sets * SET_SIZE + 1)])
+    worst = figures.reshape(sets, SET_SIZE, 2).max(axis=1)
+    walk = np.array([scored(sensor_integral_rad(spec, seed, cycles), period)[0]
+                     for seed in range(1, sets * SET_SIZE + 1)]).reshape(sets, SET_SIZE).max(1)
+    print(f"  over {sets} sets of {SET_SIZE} seeds (the sensor model alone, with e0):")
+    for col, name, target in ((0, "peak", peak_t), (1, "RMS", rms_t)):
+        v = worst[:, col]
+        line = (f"   max-of-{SET_SIZE} {name:4}: median {np.median(v):.5f}, "
+                f"p10 {np.percentile(v, 10):.5f}, p90 {np.percentile(v, 90):.5f} deg")
+        if target is not None:
+            line += f"; <= {target:g} in {_verdict(float(np.mean(v <= target)))}"
+        print(line)
+    print(f"   the sensor's walk |s| alone, max-of-{SET_SIZE} peak: median "
+          f"{np.median(walk):.5f}, p90 {np.percentile(walk, 90):.5f} deg", flush=True)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--gyro", nargs="+", choices=GYRO_PRESETS,
+                    default=["tactical_fog", "adis16495"])
+    ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3, 4, 5])
+    ap.add_argument("--sets", type=int, default=100, help="sets of five seeds drawn")
+    args = ap.parse_args(argv)
+    if args.sets < 1:
+        print("inertial_budget: --sets must be >= 1", file=sys.stderr)
+        return 2
+    try:
+        scenario = load_scenario(SCENARIO)
+    except GimbalError as err:
+        print(f"inertial_budget: {err}", file=sys.stderr)
+        return 2
+    e0 = _error_path(scenario, None, 0)
+    pk, rm = scored(e0, scenario.sample_period_s)
+    print(f"the loop's own error e0 (ideal gyro, Design-4 direct): peak {pk:.5f} rms {rm:.5f}"
+          " deg")
+    for gyro in args.gyro:
+        budget(scenario, gyro, args.seeds, args.sets, e0)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
