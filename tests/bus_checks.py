@@ -16,7 +16,7 @@ from pathlib import Path
 
 import can
 
-from controller.enums import DriveState, LifecycleState, SafeState, StopSource
+from controller.enums import DriveState, LifecycleState, SafeState, StopSource, WireProfile
 from controller.laws.model import ZERO3
 from controller.wire.bus import receive_filters
 from controller.wire.codec import Decoded, Decoder, RejectReason
@@ -24,6 +24,7 @@ from controller.wire.samples import (
     AxisFeedback,
     ControllerFault,
     ControllerStatus,
+    ControllerStatus2,
     DriveFault,
     DriveSafety,
     DriveStatus,
@@ -184,3 +185,15 @@ def check_drives_stopped(emu: dict, frames: list[can.Message], killed_at: int) -
     assert all(s.state is DriveState.ENABLED and s.fault_bits == 0 for s in periodic[-3:])
     assert any(s.applied_torque_nm != 0.0 for s in periodic[-3:])
     return samples
+
+
+def status2_samples(frames, profile: WireProfile) -> list[tuple[int, ControllerStatus2]]:
+    """The CTRL_STATUS2 samples of a run's frames on `profile`, with the cycle each was sent
+    in (the decoder follows SYNC)."""
+    dec = Decoder(profile=profile)
+    out = []
+    for msg in frames:
+        s = dec.decode_sample(msg)
+        if type(s) is ControllerStatus2:
+            out.append((dec.cycle, s))
+    return out

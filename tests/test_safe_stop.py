@@ -33,12 +33,14 @@ from controller.wire.samples import (
     FaultBits2,
 )
 from controller.wire.specs import DRIVE_SAFETY, frame_id
+from plant_emulator.plant.emulator_config import EmulatorConfig
 from plant_emulator.plant.stop_function import running, select, step
 
 T = 0.001
 CONFIG = package_dir("controller.configs") / "drive-safety-s210-bfk458-16.toml"
 SPEC = drive_safety_from_dict(tomllib.loads(CONFIG.read_text())["drive_safety"])
 STOP = round(0.5 / T)
+WATCHDOG_S = EmulatorConfig(period_s=T).command_timeout_s  # the drives' command watchdog
 
 
 @pytest.fixture(scope="module")
@@ -62,7 +64,7 @@ def figures(b: Bench, axis: Axis = Axis.PSI) -> Figures:
     return Figures(T, sup.controlled_stop_s, sup.max_accel_rad_s2[axis],
                    max(b.scenario.disturbance.acceleration_amplitude_rad_s2()),
                    abs(b.row(K_FAULT).truth_rad[axis] - b.row(K_FAULT - 1).truth_rad[axis]) / T,
-                   SPEC)
+                   SPEC, WATCHDOG_S)
 
 
 def travel_deg(b: Bench, axis: Axis, k1: int | None = None) -> float:
@@ -147,7 +149,7 @@ def test_the_docs_render_the_reaction_table():
     sc = load_scenario("paper")
     sup = SupervisionConfig.bench(sc.control.torque_limit_nm, sc.nominal)
     fig = Figures(T, sup.controlled_stop_s, sup.max_accel_rad_s2[Axis.PSI],
-                  max(sc.disturbance.acceleration_amplitude_rad_s2()), 0.0, SPEC)
+                  max(sc.disturbance.acceleration_amplitude_rad_s2()), 0.0, SPEC, WATCHDOG_S)
     page = Path(__file__).resolve().parents[1] / "docs" / "safety.md"
     assert render(fig) in page.read_text()
 
@@ -157,7 +159,13 @@ def test_every_fault_bit_has_a_row():
     assert {f.name for f in ControllerFault if f.name not in ("SENSOR", "COMMS", "SAFE_STOP")} \
         <= names
     assert {f.name for f in FaultBits2 if not f & FAULT2_COMMS} <= names
-    assert all(row(n).reaction is None for n in ("GYRO_LOST", "CROSS_CHECK"))
+    assert all(r.reaction is not None for r in ROWS)
+    # the gyro's faults fall back without a stop; an encoder the cross-check blames stops
+    gyro = ("GYRO_LOST", "GYRO_STUCK", "GYRO_SATURATED", "GYRO_NOISY", "GYRO_BIT")
+    assert all(row(n).reaction is Reaction.INDIRECT for n in gyro)
+    assert row("CASE_IMU_LOST").reaction is Reaction.RELATIVE_HOLD
+    assert row("CROSS_CHECK").reaction is Reaction.AXIS_SS1_HOLD
+    assert strongest(["GYRO_STUCK", "CROSS_CHECK"]) is Reaction.AXIS_SS1_HOLD
 
 
 def test_commands_or_feedback_compromised_is_one_row():
@@ -289,18 +297,40 @@ def test_spec_is_validated():
 
 
 def test_campaign_rows_score_what_happened(braked):
-    """The campaign's scoring on two of its faults: a lost psi feedback (detected after
-    the hold, psi's drive engaged the next cycle, the targets met) and a 20 ms bus-off
-    (detected in its cycle; the drives learn of it only from their command watchdog,
-    5 cycles: the engaged target is missed, as the campaign prints)."""
+    """The campaign's scoring on three of its faults: a lost psi feedback (detected after
+    the hold, psi's drive engaged the next cycle, the targets met); a 20 ms bus-off
+    (detected in its cycle; the controller cannot send, the drives learn of it only from
+    their command watchdog: engaged 5 cycles later, within the row's derived 6 cycles,
+    command_timeout_s + T); a smooth forged psi feedback (DUPLICATE_FRAME in its first
+    cycle, the controller's accepted angle off the truth by the forged first step, far
+    below 0.5 deg)."""
     from plant_emulator.bench.safe_stop_campaign import catalogue, run_fault
 
     faults_by_name = {f.name: f for f in catalogue()}
     lost = run_fault(braked, faults_by_name["feedback lost psi"], after_cycles=800)
     assert (lost.detect_cycles, lost.engaged_cycles) == (3, 1)
     assert lost.verdicts() == (True, True, True) and lost.travel_deg < 0.2
+    assert lost.error_deg is None and lost.engaged_bound_cycles is None
     off = run_fault(braked, faults_by_name["CAN bus-off of the controller, 20 ms"],
                     after_cycles=400)
     assert off.detect_cycles == 0 and off.engaged_cycles == 5
-    assert off.verdicts() == (True, False, True)
+    assert off.engaged_bound_cycles == round(WATCHDOG_S / T) + 1
+    assert off.verdicts() == (True, True, True)
     assert all(s == "STO_BRAKED/APPLIED" for s in off.safe_states)
+    forged = run_fault(braked, faults_by_name["forged AXIS_FB psi, smooth offset 0.2 rad/s"],
+                       after_cycles=400)
+    assert forged.detect_cycles == 0 and forged.error_deg < 0.05
+    assert forged.verdicts() == (True, True, True, True)
+
+
+def test_the_campaign_judges_the_vehicle_preset_against_its_slew_limit(braked):
+    """On the vehicle preset the torque step target is its slew limit's step per cycle
+    (60 kN.m in 50 ms: 1.2 kN.m), not the bench's 20 kN.m; an unknown preset is refused."""
+    from plant_emulator.bench.safe_stop_campaign import catalogue, run_fault
+
+    fault = next(f for f in catalogue() if f.name == "feedback lost psi")
+    vehicle = run_fault(braked, fault, after_cycles=300, preset="vehicle")
+    assert vehicle.step_target_nm == pytest.approx(1200.0)
+    assert vehicle.verdicts()[2] is (vehicle.torque_step_nm <= 1200.0)
+    with pytest.raises(ValueError, match="preset"):
+        run_fault(braked, fault, after_cycles=10, preset="car")

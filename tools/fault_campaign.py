@@ -1,11 +1,15 @@
 """The safe stop's fault and attack campaign (plant_emulator.bench.safe_stop_campaign):
 every fault of the catalogue injected at steady state into a lockstep run of the controller
-and the emulated drives on the paper's bench preset, UDE armed, the drives' stop functions
-and brakes from a [drive_safety] file; one line per fault against the targets (travel
-<= 1 deg or the row's derived bound, stop engaged within 3 cycles of the detection, torque
-step <= 20 kN.m). Prints the figures as measured; exit 0, or 2 for bad input.
+and the emulated drives, on the paper's bench preset and/or the vehicle preset (its soft
+start, setpoint ramp and torque slew limit), UDE armed, the drives' stop functions and
+brakes from a [drive_safety] file; one line per fault against the targets (travel <= 1 deg
+or the row's derived bound, stop engaged within 3 cycles of the detection or the row's
+derived engaged time, torque step <= the preset's limit: 20 kN.m on the bench, the slew
+limit's step per cycle on the vehicle; for forged feedback and frozen encoders the error
+at detection < 0.5 deg). Prints the figures as measured; exit 0, or 2 for bad input.
 
-    .venv/bin/python tools/fault_campaign.py
+    .venv/bin/python tools/fault_campaign.py                       # the bench preset
+    .venv/bin/python tools/fault_campaign.py --preset bench --preset vehicle
     .venv/bin/python tools/fault_campaign.py --only "feedback lost psi"
 """
 
@@ -20,7 +24,7 @@ from controller.errors import ConfigError
 from controller.spec.drive_safety import drive_safety_from_table
 from controller.spec.scenario import load_scenario
 from controller.tables import Table, in_file, read_toml
-from plant_emulator.bench.safe_stop_campaign import catalogue, format_results, run_fault
+from plant_emulator.bench.safe_stop_campaign import PRESETS, catalogue, format_results, run_fault
 
 DEFAULT_DRIVE_SAFETY = Path(__file__).resolve().parent.parent / "configs" / \
     "drive-safety-s210-bfk458-16.toml"
@@ -35,6 +39,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="run only the fault of this name (repeatable)")
     parser.add_argument("--after-cycles", type=int, default=1500,
                         help="cycles run after the injection (1500)")
+    parser.add_argument("--preset", action="append", default=None,
+                        help=f"the supervision preset, one of {', '.join(PRESETS)} "
+                             "(repeatable; default bench)")
     args = parser.parse_args(argv)
     try:
         scenario = load_scenario(args.scenario)
@@ -53,15 +60,20 @@ def main(argv: list[str] | None = None) -> int:
             faults = tuple(f for f in faults if f.name in args.only)
         if args.after_cycles < 1:
             raise ConfigError(f"--after-cycles must be >= 1, got {args.after_cycles}")
+        presets = args.preset or ["bench"]
+        for name in presets:
+            if name not in PRESETS:
+                raise ConfigError(f"--preset: one of {', '.join(PRESETS)}, got {name!r}")
     except ConfigError as err:
         print(f"fault_campaign: {err}", file=sys.stderr)
         return 2
     scenario = replace(scenario, drive_safety=spec)
-    results = []
-    for fault in faults:
-        results.append(run_fault(scenario, fault, after_cycles=args.after_cycles))
-        print(format_results(results[-1:]).splitlines()[-1] if len(results) > 1
-              else format_results(results[-1:]), flush=True)
+    for name in presets:
+        print(f"preset: {name}", flush=True)
+        for n, fault in enumerate(faults):
+            lines = format_results([run_fault(scenario, fault, after_cycles=args.after_cycles,
+                                              preset=name)]).splitlines()
+            print("\n".join(lines if n == 0 else lines[1:]), flush=True)
     return 0
 
 

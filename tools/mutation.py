@@ -15,7 +15,8 @@ cores shared with other work, load ~14); beyond it the run stops and the report 
 The report: killed, survived, timeouts, the kill ratio killed / (mutants - equivalent),
 and every survivor that tests/data/equivalent_mutants.txt does not list (one line per
 equivalent mutant: its name, then `#` and why no test can tell it from the original).
-Exit 0 if the ratio is >= 95 % and every survivor is listed; 1 otherwise; 2 on bad input.
+Exit 0 if the ratio is >= 95 % and every survivor is listed; 1 otherwise (also when mutants
+were not checked: an --only run judges only its own); 2 on bad input.
 """
 
 from __future__ import annotations
@@ -73,18 +74,21 @@ def report(partial: bool) -> int:
     equivalent = equivalents()
     alive = survivors()
     unexplained = [n for n in alive if n not in equivalent]
-    judged = s["total"] - s["skipped"] - s["no_tests"] - len([n for n in alive if n in equivalent])
+    # the mutants this run's results judge (an --only run leaves the others not checked)
+    checked = s["killed"] + s["timeout"] + s["survived"] + s["suspicious"] + s.get("segfault", 0)
+    judged = checked - len([n for n in alive if n in equivalent])
+    not_checked = s["total"] - checked - s["skipped"] - s["no_tests"]
     killed = s["killed"] + s["timeout"]
     ratio = killed / judged if judged else 0.0
     print(f"mutants: {s['total']}  killed {s['killed']}  timeout {s['timeout']}  "
           f"survived {s['survived']} (equivalent {len(alive) - len(unexplained)}, "
           f"unexplained {len(unexplained)})  no tests {s['no_tests']}  "
-          f"suspicious {s['suspicious']}")
+          f"suspicious {s['suspicious']}" + (f"  not checked {not_checked}" if not_checked else ""))
     print(f"kill ratio: {killed} / {judged} = {100 * ratio:.1f} % (target >= {TARGET:.0%})"
           + ("  PARTIAL: the run hit its time budget" if partial else ""))
     for name in unexplained:
         print(f"  survived, not listed as equivalent: {name}  (mutmut show {name})")
-    return 0 if ratio >= TARGET and not unexplained and not partial else 1
+    return 0 if ratio >= TARGET and not unexplained and not partial and not not_checked else 1
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -19,7 +19,10 @@ ramp. A drive that stops on its own (compromised or lost commands) holds the tor
 applied until it brakes: a_u over the braking start too. An axis stopped from a held state
 starts with at most the disturbance's acceleration unbalanced; an axis under STO coasts with
 the disturbance until its brake engages; a locked brake adds the drive train's wind-up
-(holding torque / stiffness).
+(holding torque / stiffness). Where the controller cannot send (CAN bus-off), no frame
+carries a stop: the drives' command watchdog engages it command_timeout_s after the last
+command and one sample instant (engaged), and they hold that command's torque (a_u) until
+then and over their braking start (travel).
 """
 
 from __future__ import annotations
@@ -40,6 +43,10 @@ class Reaction(Enum):
     DRIVES_SS1 = "the drives run SS1 on their own encoders; the controller asks SS1 on every axis"
     HOLD_ALL_SS1 = "every axis holds the measured angles for the controlled stop, then SS1"
     STO_SBC_ALL = "STO and the holding brakes on every axis at once (StopImmediate)"
+    INDIRECT = ("the inertial loop runs on the case IMU and the encoders at once (StabSource "
+                "INDIRECT, FALLBACK warned, the bit latched) until CLEAR_FAULTS; no stop")
+    RELATIVE_HOLD = ("the relative law holds the measured gimbal angles of that instant "
+                     "(StabSource ENCODERS, FALLBACK warned); no stop")
     WARN = "a warning: no stop"
 
 
@@ -48,13 +55,16 @@ class Row:
     """fault: the latched bit (CTRL_STATUS FaultBits, CTRL_STATUS2 FaultBits2, or a
     warning); detection: what detects it and when; detect_cycles: its worst-case detection
     time in cycles from the fault's first cycle (as the detecting check states it; None: not
-    bounded by a cycle count); reaction: what follows (None: a named row whose detection
-    belongs to the inertial stabilization, not yet there)."""
+    bounded by a cycle count); reaction: what follows (None: a named row without a
+    reaction, the table's default SS1 on every axis); via_watchdog: the controller cannot
+    send, so the drives learn of the fault only from their command watchdog (the stop
+    engages command_timeout_s after the last command, not the next cycle)."""
 
     fault: str
     detection: str
     detect_cycles: int | None
     reaction: Reaction | None
+    via_watchdog: bool = False
 
 
 COMMS_ROW = "COMMS"  # FaultBits2 0x0380 (DUPLICATE_FRAME, MAC_FAILURE, FRESHNESS): one row
@@ -91,22 +101,40 @@ ROWS: tuple[Row, ...] = (
         "counter in a cycle (DUPLICATE_FRAME); fd: MAC failures beyond the limit "
         "(MAC_FAILURE), the reset counter not persisted or no FRESHNESS_SYNC (FRESHNESS)", 1,
         Reaction.HOLD_ALL_SS1),
-    Row("BUS_OFF", "the CAN controller reports bus-off (an error frame with CAN_ERR_BUSOFF)",
-        1, Reaction.DRIVES_SS1),
+    Row("BUS_OFF", "the CAN controller reports bus-off (an error frame with CAN_ERR_BUSOFF); "
+        "it cannot send, the drives' command watchdog stops them", 1, Reaction.DRIVES_SS1,
+        via_watchdog=True),
     Row("SAFE_STOP_FAILED", "a drive still follows commands stop_ack_cycles after its stop "
         "request, or reports SS1_TIMEOUT", 3, Reaction.STO_SBC_ALL),
     Row("BRAKE_FAULT", "a drive reports its brake not engaged within brake_monitor_s (it "
         "keeps the axis at standstill on its speed loop, no STO)", None, Reaction.SS1_ALL),
     Row("IMU_TIMEOUT", "VEHICLE_RATES silent beyond imu_timeout_s", None, Reaction.WARN),
-    Row("GYRO_LOST", "inertial stabilization (not yet)", None, None),
-    Row("GYRO_STUCK", "inertial stabilization (not yet)", None, None),
-    Row("GYRO_SATURATED", "inertial stabilization (not yet)", None, None),
-    Row("GYRO_NOISY", "inertial stabilization (not yet)", None, None),
-    Row("CASE_IMU_LOST", "inertial stabilization (not yet)", None, None),
-    Row("CROSS_CHECK", "inertial stabilization (not yet)", None, None),
-    Row("GYRO_BIT", "inertial stabilization (not yet)", None, None),
+    Row("GYRO_LOST", "PLATFORM_RATES missing or unusable: held max_hold_cycles, then the "
+        "fallback (back to DIRECT after 50 good frames in a row)", _H1, Reaction.INDIRECT),
+    Row("GYRO_STUCK", "the gyro's deltas bit-identical over the cross-check's 10-cycle "
+        "window while the encoders and the case IMU say the platform turned beyond its gate "
+        "(2 windows in a row; a platform at rest shows no stuck gyro)", None,
+        Reaction.INDIRECT),
+    Row("GYRO_SATURATED", "a delta at the gyro's range (its preset's or the frame's, the "
+        "smaller, less one LSB) or its GyroSaturated flag", 1, Reaction.INDIRECT),
+    Row("GYRO_NOISY", "the cross-check's innovation over 5 windows of 0.1 s: its mean "
+        "square, normalized by the variance of the presets' ARW and the wire's resolution, "
+        "beyond the chi-square gate (3.19); a noise below the gate's sensitivity goes "
+        "unseen", None, Reaction.INDIRECT),
+    Row("CASE_IMU_LOST", "no usable CASE_RATES for 10 cycles where the loop needs it (the "
+        "gyro lost or distrusted: the indirect source), or the case IMU at its range or "
+        "stuck (its deltas bit-identical over the cross-check's window beyond its gate): "
+        "distrusted, the direct loop goes on without it", 11, Reaction.RELATIVE_HOLD),
+    Row("CROSS_CHECK", "the platform gyro against the encoders and the case IMU (eq. 4 over "
+        "10 ms) beyond its gate 2 windows in a row, the gyro's deltas changing: the encoder "
+        "of the largest component of J^-1 times the innovation is the faulty axis (in the "
+        "inertial mode its brake then locks the platform to the moving case)", None,
+        Reaction.AXIS_SS1_HOLD),
+    Row("GYRO_BIT", "PLATFORM_RATES' GyroBitFail (the gyro's built-in test)", 1,
+        Reaction.INDIRECT),
 )
 BY_FAULT = {row.fault: row for row in ROWS}
+_NO_STOP = (None, Reaction.WARN, Reaction.INDIRECT, Reaction.RELATIVE_HOLD)
 
 
 def row(fault: str) -> Row:
@@ -120,7 +148,8 @@ class Figures:
     accel_max_rad_s2: a_u, the most an axis can be pushed (torque limit and disturbance over
     the inertia: SupervisionConfig.max_accel_rad_s2's largest); disturbance_rad_s2: the
     disturbance's acceleration amplitude; rate0_rad_s: the axis rate at the injection;
-    drive: the drives' figures."""
+    drive: the drives' figures; command_timeout_s: the drives' command watchdog (no valid
+    TORQUE_CMD that long: they stop on their own)."""
 
     period_s: float
     stop_s: float
@@ -128,6 +157,7 @@ class Figures:
     disturbance_rad_s2: float
     rate0_rad_s: float
     drive: DriveSafetySpec
+    command_timeout_s: float
 
 
 @dataclass(frozen=True, slots=True)
@@ -173,17 +203,22 @@ def _sto_travel(v0: float, fig: Figures) -> float:
 
 def bounds(r: Row, fig: Figures) -> Bound | None:
     """The row's worst-case times and travel (None: no stop, or no bounded detection)."""
-    if r.reaction in (None, Reaction.WARN) or r.detect_cycles is None:
+    if r.reaction in _NO_STOP or r.detect_cycles is None:
         return None
     d, t = fig.drive, fig.period_s
     detect_s = r.detect_cycles * t
     engaged = detect_s + t  # the next TORQUE_CMD carries the request; the drive latches it
+    if r.via_watchdog:
+        # no frame can carry the request: the last command went out in the cycle before the
+        # fault, the drives' watchdog trips command_timeout_s after it, at the sample instant
+        # that follows; until then they apply the torque of that last command (a_u)
+        engaged = fig.command_timeout_s + t
     if r.reaction is Reaction.STO_SBC_ALL:
         travel = _sto_travel(fig.rate0_rad_s + fig.accel_max_rad_s2 * detect_s, fig)
         safe = engaged + d.sbc_reaction_s + d.brake_engage_s
         return Bound(engaged, safe, travel, travel)
     own = r.reaction is Reaction.DRIVES_SS1  # the drive holds its torque until it brakes
-    travel = _ss1_travel(fig.rate0_rad_s, fig.accel_max_rad_s2, detect_s + t, fig,
+    travel = _ss1_travel(fig.rate0_rad_s, fig.accel_max_rad_s2, engaged, fig,
                          None if own else fig.disturbance_rad_s2)
     held = _ss1_travel(fig.rate0_rad_s, fig.disturbance_rad_s2, 0.0, fig)
     safe = engaged + d.ss1_delay_s

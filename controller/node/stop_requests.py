@@ -11,6 +11,8 @@ from controller.wire.samples import FAULT2_COMMS, ControllerFault, FaultBits2
 AXES = tuple(Axis)
 _RANK = {
     Reaction.WARN: 0,
+    Reaction.INDIRECT: 0,  # the inertial stabilization's own fallbacks: no stop
+    Reaction.RELATIVE_HOLD: 0,
     Reaction.HOLD_ALL_SS1: 1,
     Reaction.AXIS_SS1_HOLD: 2,
     Reaction.SS1_ALL: 3,

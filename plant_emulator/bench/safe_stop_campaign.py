@@ -11,8 +11,18 @@ UDE armed by the authenticated bench operator, the drives' stop functions of a
 * torque step: the largest change of a drive's motor torque from one cycle to the next
   after the injection, N.m (what the platform feels; the brakes' torques not included).
 
+* error: for the forged-feedback and frozen-encoder faults, the largest difference between
+  the angle the controller accepted (its last good sample) and the platform's true angle
+  on the fault's axis, from the injection to the detection, deg (target: < 0.5 deg).
+
 Each fault names the row of the reaction table (controller.node.reactions) whose derived
-bound its travel is checked against (at least the campaign's 1 deg target).
+bound its travel is checked against (at least the campaign's 1 deg target); a row whose
+stop only the drives' command watchdog can engage (bus-off) is judged against its derived
+engaged time instead of the 3 cycles.
+
+Presets (SupervisionConfig): "bench", the paper's (transitions off, Table 1), torque step
+target 20 kN.m; "vehicle", with its soft start, setpoint ramp and torque slew limit, whose
+step per cycle (torque_slew_nm_s T) is the target.
 """
 
 from __future__ import annotations
@@ -29,7 +39,7 @@ from controller.laws.design import make_law
 from controller.node.clock import LockstepClock
 from controller.node.loop_config import LoopConfig
 from controller.node.operator import OperatorGate
-from controller.node.reactions import Figures, bounds, row
+from controller.node.reactions import COMMS_ROW, Figures, bounds, row
 from controller.node.runtime import ControllerNode
 from controller.node.supervision_config import SupervisionConfig
 from controller.spec.scenario import Scenario
@@ -45,6 +55,9 @@ K_INJECT = 600
 TRAVEL_TARGET_DEG = 1.0
 ENGAGED_TARGET_CYCLES = 3
 TORQUE_STEP_TARGET_NM = 20000.0
+"""The bench preset's torque step target (its slew limit is off: Table 1)."""
+ERROR_TARGET_DEG = 0.5
+PRESETS = {"bench": SupervisionConfig.bench, "vehicle": SupervisionConfig.vehicle}
 CAN_ERR_BUSOFF, CAN_ERR_RESTARTED = 0x040, 0x100
 _channels = itertools.count()
 
@@ -62,6 +75,7 @@ class CampaignFault:
     rx: Callable[[int, can.Message], list[can.Message]] | None = None
     bus_off_cycles: int = 0
     axis: Axis = Axis.PSI  # the axis the fault is on (its a_u in the bound)
+    error: bool = False  # forged feedback or a frozen encoder: the error at detection
 
 
 @dataclass(frozen=True, slots=True)
@@ -75,21 +89,32 @@ class FaultResult:
     torque_step_nm: float
     bound_deg: float
     safe_states: tuple[str, ...]
+    step_target_nm: float = TORQUE_STEP_TARGET_NM
+    engaged_bound_cycles: int | None = None  # a watchdog row: engaged by then from injection
+    error_deg: float | None = None
 
-    def verdicts(self) -> tuple[bool, bool, bool]:
+    def verdicts(self) -> tuple[bool, ...]:
         """(travel within max(1 deg, the row's bound), engaged within 3 cycles of the
-        detection, torque step within 20 kN.m)."""
+        detection (a watchdog row: within its derived engaged time from the injection),
+        torque step within the preset's target), and for the faults with an error figure
+        (error < 0.5 deg)."""
         bound = 0.0 if math.isnan(self.bound_deg) else self.bound_deg  # no bound: 1 deg
         travel = self.travel_deg <= max(TRAVEL_TARGET_DEG, bound)
-        engaged = self.engaged_cycles is not None and self.engaged_cycles <= ENGAGED_TARGET_CYCLES
-        return travel, engaged, self.torque_step_nm <= TORQUE_STEP_TARGET_NM
+        engaged = self.engaged_cycles is not None and (
+            self.engaged_cycles <= ENGAGED_TARGET_CYCLES
+            or (self.engaged_bound_cycles is not None and self.detect_cycles is not None
+                and self.detect_cycles + self.engaged_cycles <= self.engaged_bound_cycles))
+        out = (travel, engaged, self.torque_step_nm <= self.step_target_nm)
+        if self.error_deg is None:
+            return out
+        return (*out, self.error_deg < ERROR_TARGET_DEG)
 
 
-def _frozen_rate_zero(axis: Axis, k0: int):
-    """AXIS_FB of `axis` from cycle k0 on: its k0 angle, rate 0, counters fresh, CRC valid
-    (an encoder frozen at rest)."""
+def _rewrite_feedback(axis: Axis, k0: int, fn):
+    """An rx rewrite of `axis`'s AXIS_FB from cycle k0 on: fn(k, sample, msg) -> frames,
+    sample the genuine frame's decoded AXIS_FB; make(sample, msg) builds a frame of it with
+    the genuine alive counter and a valid CRC."""
     fid = frame_id(AXIS_FB[axis])
-    held: dict[str, float] = {}
 
     def rx(k: int, msg: can.Message) -> list[can.Message]:
         if msg.arbitration_id != fid or k < k0:
@@ -99,11 +124,39 @@ def _frozen_rate_zero(axis: Axis, k0: int):
         result = dec.decode(msg)
         if isinstance(result, Rejection):
             return [msg]
-        angle = held.setdefault("angle", result.sample.angle_rad)
-        sample = replace(result.sample, angle_rad=angle, rate_rad_s=0.0)
-        return [make_frame(sample, msg.data[1] & 0x0F, msg.timestamp).message]
+        return fn(k, result.sample, msg)
 
     return rx
+
+
+def _make(sample, msg: can.Message) -> can.Message:
+    return make_frame(sample, msg.data[1] & 0x0F, msg.timestamp).message
+
+
+def _frozen_rate_zero(axis: Axis, k0: int):
+    """AXIS_FB of `axis` from cycle k0 on: its k0 angle, rate 0, counters fresh, CRC valid
+    (an encoder frozen at rest)."""
+    held: dict[str, float] = {}
+
+    def fn(k: int, sample, msg: can.Message) -> list[can.Message]:
+        angle = held.setdefault("angle", sample.angle_rad)
+        return [_make(replace(sample, angle_rad=angle, rate_rad_s=0.0), msg)]
+
+    return _rewrite_feedback(axis, k0, fn)
+
+
+def _forged_smooth(axis: Axis, k0: int, offset_rate_rad_s: float, period_s: float):
+    """A second sender's AXIS_FB of `axis` from cycle k0 on, just before each genuine one:
+    the genuine frame's alive counter, a valid CRC, the angle offset by a ramp of
+    offset_rate_rad_s (a smooth forgery: every step inside the plausibility bounds)."""
+
+    def fn(k: int, sample, msg: can.Message) -> list[can.Message]:
+        offset = offset_rate_rad_s * (k - k0 + 1) * period_s
+        forged = replace(sample, angle_rad=sample.angle_rad + offset,
+                         rate_rad_s=sample.rate_rad_s + offset_rate_rad_s)
+        return [_make(forged, msg), msg]
+
+    return _rewrite_feedback(axis, k0, fn)
 
 
 def catalogue(k0: int = K_INJECT, period_s: float = 0.001) -> tuple[CampaignFault, ...]:
@@ -112,9 +165,11 @@ def catalogue(k0: int = K_INJECT, period_s: float = 0.001) -> tuple[CampaignFaul
     at = f"start_s={t0:g},duration_s=1000"  # to the end of the run
     return (
         CampaignFault("stuck encoder psi (angle and rate frozen)", "FEEDBACK_FROZEN",
-                      (f"stuck_encoder,target=psi,{at}",)),
+                      (f"stuck_encoder,target=psi,{at}",), error=True),
         CampaignFault("encoder frozen at rest psi (rate 0)", "FEEDBACK_FROZEN",
-                      rx=_frozen_rate_zero(Axis.PSI, k0)),
+                      rx=_frozen_rate_zero(Axis.PSI, k0), error=True),
+        CampaignFault("forged AXIS_FB psi, smooth offset 0.2 rad/s", COMMS_ROW,
+                      rx=_forged_smooth(Axis.PSI, k0, 0.2, period_s), error=True),
         CampaignFault("feedback lost psi", "FEEDBACK_TIMEOUT (one axis)",
                       (f"drop,target=AXIS_FB_PSI,{at}",)),
         CampaignFault("feedback lost, every axis", "FEEDBACK_TIMEOUT (every axis)",
@@ -196,25 +251,26 @@ class _Proxy(can.BusABC):
 
 
 def run_fault(scenario: Scenario, fault: CampaignFault, *, k0: int = K_INJECT,
-              after_cycles: int = 1500) -> FaultResult:
+              after_cycles: int = 1500, preset: str = "bench") -> FaultResult:
     """One fault of the campaign (see the module docstring); scenario: with its
-    [drive_safety]."""
+    [drive_safety]; preset: a key of PRESETS."""
     if scenario.drive_safety is None:
         raise ValueError("the campaign needs a scenario with a [drive_safety] table")
+    if preset not in PRESETS:
+        raise ValueError(f"preset: one of {', '.join(PRESETS)}, got {preset!r}")
     period = scenario.sample_period_s
     plan = FaultPlan(1, tuple(parse_fault_arg(a) for a in fault.plan))
     ch = f"safe-stop-campaign-{next(_channels)}"
     buses = [can.Bus(interface="virtual", channel=ch, preserve_timestamps=True)
              for _ in range(3)]
-    emu = EmulatorNode(buses[1], scenario,
-                       EmulatorConfig(period_s=period,
-                                      torque_limit_nm=scenario.control.torque_limit_nm),
-                       faults=plan)
+    emu_config = EmulatorConfig(period_s=period,
+                                torque_limit_nm=scenario.control.torque_limit_nm)
+    emu = EmulatorNode(buses[1], scenario, emu_config, faults=plan)
     laws = {d: make_law(d, scenario.nominal, scenario.control) for d in Design}
-    supervision = SupervisionConfig.bench(scenario.control.torque_limit_nm, scenario.nominal)
+    supervision = PRESETS[preset](scenario.control.torque_limit_nm, scenario.nominal)
     operator = BenchOperator(buses[2], Design.UDE, period)
     proxy = _Proxy(buses[0], fault, k0)
-    score = _Score(emu, k0)
+    score = _Score(emu, k0, fault.axis if fault.error else None)
 
     def on_cycle(k: int, node: ControllerNode) -> None:
         score.cycle(k, node)
@@ -242,14 +298,15 @@ def run_fault(scenario: Scenario, fault: CampaignFault, *, k0: int = K_INJECT,
         bus.shutdown()  # (the proxy under it too)
         emu.bus.shutdown()
         buses[2].shutdown()
-    return score.result(fault, scenario, supervision)
+    return score.result(fault, scenario, supervision, emu_config.command_timeout_s)
 
 
 class _Score:
     """The campaign's figures, on the fly (see the module docstring)."""
 
-    def __init__(self, emu: EmulatorNode, k0: int) -> None:
-        self.emu, self.k0 = emu, k0
+    def __init__(self, emu: EmulatorNode, k0: int, error_axis: Axis | None) -> None:
+        self.emu, self.k0, self.error_axis = emu, k0, error_axis
+        self.error = 0.0
         self.q0: tuple[float, ...] | None = None
         self.rate0 = 0.0
         self.k_detect: int | None = None
@@ -277,6 +334,11 @@ class _Score:
         self.step = max(self.step, *(abs(m - p) for m, p in zip(motor, self.last_motor,
                                                                  strict=True)))
         self.last_motor = motor
+        if self.k_detect is None and node is not None and self.error_axis is not None:
+            good = node.feedback.last_good  # what the controller acts on
+            if good is not None:
+                i = self.error_axis
+                self.error = max(self.error, abs(_wrap(good.angle_rad[i] - q[i])))
         if self.k_detect is None and node is not None and (node.faults or node.lifecycle.faults2):
             self.k_detect = k
         if self.k_engaged is None and any(s.safe is not SafeState.RUN
@@ -284,14 +346,16 @@ class _Score:
             self.k_engaged = k
 
     def result(self, fault: CampaignFault, scenario: Scenario,
-               supervision: SupervisionConfig) -> FaultResult:
+               supervision: SupervisionConfig, command_timeout_s: float) -> FaultResult:
         r = row(fault.row)
+        period = scenario.sample_period_s
         fig = Figures(
-            period_s=scenario.sample_period_s,
+            period_s=period,
             stop_s=supervision.controlled_stop_s,
             accel_max_rad_s2=supervision.max_accel_rad_s2[fault.axis],
             disturbance_rad_s2=max(scenario.disturbance.acceleration_amplitude_rad_s2()),
-            rate0_rad_s=self.rate0, drive=scenario.drive_safety)
+            rate0_rad_s=self.rate0, drive=scenario.drive_safety,
+            command_timeout_s=command_timeout_s)
         b = bounds(r, fig)
         by_drives = self.k_detect is None and self.k_engaged is not None
         k_detect = self.k_engaged if by_drives else self.k_detect
@@ -302,24 +366,39 @@ class _Score:
         axis = max(range(3), key=self.travel.__getitem__)
         states = tuple(f"{s.safe.name}/{s.brake.name}"
                        for s in self.emu.drive_bank.stops.states.values())
+        slew = supervision.torque_slew_nm_s * period
         return FaultResult(fault.name, detect, by_drives, engaged,
                            math.degrees(self.travel[axis]),
                            Axis(axis), self.step,
-                           math.degrees(b.travel_rad) if b is not None else math.nan, states)
+                           math.degrees(b.travel_rad) if b is not None else math.nan, states,
+                           step_target_nm=slew if slew > 0.0 else TORQUE_STEP_TARGET_NM,
+                           engaged_bound_cycles=(round(b.engaged_s / period)
+                                                 if b is not None and r.via_watchdog else None),
+                           error_deg=(math.degrees(self.error)
+                                      if self.error_axis is not None else None))
+
+
+def _wrap(x_rad: float) -> float:
+    """x wrapped to [-pi, pi) (the encoders wrap there)."""
+    return (x_rad + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def format_results(results: Iterable[FaultResult]) -> str:
     """The campaign's table, one line per fault, against the targets."""
     head = (f"{'fault':55s} {'detect':>6s} {'engaged':>7s} {'travel deg':>10s} {'bound':>6s} "
-            f"{'step kN.m':>9s}  targets (travel, engaged, step)  drives at the end")
+            f"{'step kN.m':>9s} {'/limit':>6s} {'error deg':>9s}  "
+            f"targets (travel, engaged, step[, error])  drives at the end")
     lines = [head]
     for r in results:
         ok = ["ok" if v else "MISS" for v in r.verdicts()]
         detect = "-" if r.detect_cycles is None else \
             f"{r.detect_cycles}{'d' if r.detected_by_drives else ''}"
         engaged = "-" if r.engaged_cycles is None else str(r.engaged_cycles)
+        if r.engaged_bound_cycles is not None:
+            engaged += f"/{r.engaged_bound_cycles}"
+        error = "-" if r.error_deg is None else f"{r.error_deg:.3f}"
         lines.append(
             f"{r.name:55s} {detect:>6s} {engaged:>7s} {r.travel_deg:7.3f} {r.travel_axis.name:3s}"
-            f"{r.bound_deg:6.2f} {r.torque_step_nm / 1e3:9.1f}  {' '.join(ok):31s} "
-            f"{' '.join(r.safe_states)}")
+            f"{r.bound_deg:6.2f} {r.torque_step_nm / 1e3:9.1f} {r.step_target_nm / 1e3:6.1f} "
+            f"{error:>9s}  {' '.join(ok):40s} {' '.join(r.safe_states)}")
     return "\n".join(lines)
