@@ -644,4 +644,6 @@ def test_rt_check_reports_the_loop_figures_without_torque(capsys, tmp_path):
                if m.arbitration_id == frame_id("TORQUE_CMD")]
     assert len(torques) == cycles + 1
     assert sum(1 for m in sent if m.arbitration_id == frame_id("SYNC")) == cycles + 1
+    rejected = [d for d in torques if not hasattr(d, "sample")]
+    assert rejected == [], rejected  # every command the node sent decodes, in order
     assert all(d.sample.torque_nm == (0.0, 0.0, 0.0) for d in torques)

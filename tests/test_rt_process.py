@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import itertools
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -22,18 +21,32 @@ from controller.wire.samples import TorqueCommand
 from plant_emulator.bench.harness import run_hil
 
 
-def test_signals_raise_outside_deferred_and_are_only_recorded_inside():
+@pytest.fixture
+def default_stop_signals():
+    """SIGINT and SIGTERM as a foreground process starts with them (Python's default
+    handlers), whatever an earlier test in this process left; restored after."""
+    before = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGINT)}
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    yield
+    for s, handler in before.items():
+        signal.signal(s, handler)
+
+
+def test_signals_raise_outside_deferred_and_are_only_recorded_inside(default_stop_signals):
     before = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGINT)}
     stop = StopRequest()
     with stop.installed():
         with pytest.raises(Terminated) as err:  # set-up, pure computation: stop at once
-            os.kill(os.getpid(), signal.SIGINT)  # delivered to this (main) thread
+            # raise_signal: to this (main) thread; os.kill(getpid()) may be taken by any
+            # thread an earlier test left running, and the handler then runs too late
+            signal.raise_signal(signal.SIGINT)
         assert err.value.code == 128 + signal.SIGINT and err.value.signal_name == "SIGINT"
     stop = StopRequest()
     with stop.installed(), stop.deferred() as requested:
         assert not requested()
-        os.kill(os.getpid(), signal.SIGTERM)
-        os.kill(os.getpid(), signal.SIGINT)  # a second one cannot cut the shutdown short
+        signal.raise_signal(signal.SIGTERM)
+        signal.raise_signal(signal.SIGINT)  # a second one cannot cut the shutdown short
         assert requested() and stop.signum == signal.SIGTERM
     with pytest.raises(Terminated) as err:
         stop.raise_if_requested()
