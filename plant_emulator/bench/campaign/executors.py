@@ -16,6 +16,12 @@
   that dies before it hands back its row (a signal, the OOM killer) is retried up to
   allowed_failures times, then its row is "killed".
 
+Every worker warms up once, in its start-up and never in a timed run (:func:`warm_up`: the
+harness imported, numba imported and the plant's compiled step loaded from its cache): a
+Dask worker through a worker plugin (:func:`_worker_plugin`, so a worker that joins or is
+restarted later warms up too), the forked processes by inheriting the parent's, warmed up
+before the first fork.
+
 Each executor's :meth:`rows` yields finished rows as they come and stops early when
 `should_stop()` says so (Ctrl-C): the runs not started are cancelled, those in flight
 are abandoned (their workers stopped), the rows already yielded stand.
@@ -37,6 +43,7 @@ from plant_emulator.bench.campaign import environment
 from plant_emulator.bench.campaign.runner import execute, run_task
 from plant_emulator.bench.campaign.seeds import run_seed
 from plant_emulator.bench.campaign.spec import Campaign, draw
+from plant_emulator.plant import compiled
 
 EXECUTORS = ("local", "processes")
 POLL_S = 0.05
@@ -58,6 +65,7 @@ class ProcessExecutor:
     def __init__(self, campaign: Campaign, jobs: int) -> None:
         self.campaign = campaign
         self.workers = jobs
+        warm_up()  # once here: every forked run inherits it
         self._ctx = multiprocessing.get_context("fork")
         self._running: dict[int, tuple[Any, Any]] = {}
 
@@ -144,6 +152,7 @@ class DaskExecutor:
                 raise ConfigError(f"--scheduler {address}: cannot reach a scheduler with "
                                   f"workers there ({type(err).__name__}: {err})") from err
         self.environment = environment.fingerprint()
+        self.client.register_plugin(_worker_plugin(), name=WARM_UP_PLUGIN)
         self._check_workers()
         self.workers = sum(self.client.nthreads().values())
         self._futures: list[Any] = []
@@ -195,11 +204,37 @@ class DaskExecutor:
             self.cluster.close()
 
 
-def _warm_worker() -> dict[str, str]:
-    """On a worker: the harness imported (so a first run does not pay for it), and the
-    worker's fingerprint."""
-    import plant_emulator.bench.campaign.runner  # noqa: F401
+def warm_up() -> None:
+    """What every run of a process needs once, done before the first: the harness imported
+    (runner imports it), numba imported and the plant's compiled step loaded (or compiled
+    into numba's cache by the first process after an install), the fingerprint computed."""
+    compiled.enable()
+    environment.fingerprint()
 
+
+WARM_UP_PLUGIN = "gimbal-hil-campaign-warm-up"
+"""The worker plugin's name: registering it again (another campaign on the same cluster)
+replaces it, and a worker that has it warms up once."""
+
+
+def _worker_plugin():
+    """A distributed.WorkerPlugin whose setup() runs warm_up() on each worker, those there
+    now and those that join later (a worker restarted after a run killed it)."""
+    from distributed import WorkerPlugin
+
+    class WarmUp(WorkerPlugin):
+        idempotent = True
+
+        def setup(self, worker) -> None:
+            warm_up()
+
+    return WarmUp()
+
+
+def _warm_worker() -> dict[str, str]:
+    """On a worker: warm_up() (already done by the plugin: a no-op then), and the worker's
+    fingerprint."""
+    warm_up()
     return environment.fingerprint()
 
 
