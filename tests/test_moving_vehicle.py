@@ -31,6 +31,7 @@ from plant_emulator.plant.inertial import (
     platform_gyro_sample,
     truth_at,
 )
+from plant_emulator.plant.motion import AngleSignal, CaseMotion, EulerMotion, Sinusoid
 from plant_emulator.plant.sensors import ideal, tactical_fog
 from plant_emulator.plant.vehicle import case_motion
 
@@ -201,6 +202,29 @@ def test_exogenous_takes_the_case_motion_and_keeps_the_still_fast_path(paper):
     # a still heading (an offset, no turn) is still; the Earth rate is not
     assert Exogenous(paper.disturbance, VehicleSpec(heading_deg=40.0)).still_vehicle
     assert not Exogenous(paper.disturbance, VehicleSpec(latitude_deg=0.0)).still_vehicle
+
+
+def _bits(q) -> list[str]:
+    return [float(x).hex() for x in q]
+
+
+@pytest.mark.parametrize("profile", [
+    EulerMotion(),
+    EulerMotion(roll=AngleSignal(offset_deg=-0.0), pitch=AngleSignal(offset_deg=2.5),
+                yaw=AngleSignal(offset_deg=-137.25, rate_deg_s=-0.0)),
+    # a sinusoid of frequency 0 is a constant too: a * sin(0 * t + phase)
+    EulerMotion(yaw=AngleSignal(offset_deg=40.0, sinusoids=(Sinusoid(3.0, 0.0, -0.0),
+                                                             Sinusoid(1.5, 0.0, 30.0)))),
+])
+def test_a_still_case_gives_the_attitudes_of_its_motion_bit_for_bit(paper, profile):
+    """The still case's attitudes, computed once, are the motion's own floats at every
+    t >= 0 (signed zeros included), and the motion's at t < 0."""
+    motion = CaseMotion(profile)
+    exo = Exogenous(paper.disturbance, motion)
+    assert exo.still_vehicle
+    for t in (0.0, 1e-300, 0.001, 0.123, 2.5, 3600.0, 86400.0, -0.001):
+        assert _bits(exo.case_attitude(t)) == _bits(motion.state(t)[0])
+        assert _bits(exo.reference_attitude(t)) == _bits(motion.reference_attitude(t))
 
 
 class _Wire:

@@ -74,6 +74,9 @@ class TraceBuilder:
         # a profile whose encoders skip cycles (inertial: AXIS_FB at 500 Hz, staggered): a
         # cycle starts with each axis' last feedback, overwritten where a frame comes
         self.hold_feedback = False
+        # watch(sample): every sample but the AXIS_FB ones, before it is taken here (a run's
+        # follower of SYNC, commands and status, without a second call per feedback frame)
+        self.watch: Callable[[Sample], None] | None = None
 
     @property
     def held_cycles(self) -> int:
@@ -91,6 +94,9 @@ class TraceBuilder:
                 self._angle[i] = s.angle_rad
                 self._rate[i] = s.rate_rad_s
             return
+        watch = self.watch
+        if watch is not None:
+            watch(s)
         if kind is Sync:  # a new cycle k (the 8-bit counter unwrapped), its row of NaNs
             last = self._last_counter
             k = 0 if last is None else self._k + ((s.counter - last) % 256)
@@ -206,6 +212,15 @@ class StreamingTrace:
     @hold_feedback.setter
     def hold_feedback(self, value: bool) -> None:
         self._builder.hold_feedback = value
+
+    @property
+    def watch(self) -> Callable[[Sample], None] | None:
+        """Called with every sample but AXIS_FB (TraceBuilder.watch)."""
+        return self._builder.watch
+
+    @watch.setter
+    def watch(self, watch: Callable[[Sample], None] | None) -> None:
+        self._builder.watch = watch
 
     def _take(self, ks: np.ndarray, cols: dict[str, np.ndarray]) -> None:
         self.metrics.add(

@@ -74,12 +74,17 @@ class Exogenous:
     still_vehicle: bool = field(init=False, repr=False, compare=False)
     _omega_rad_s: float = field(init=False, repr=False, compare=False)
     _accel_amplitude: Vec3 = field(init=False, repr=False, compare=False)
+    _still_attitudes: tuple[Quat, Quat] | None = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         v = self.vehicle
         case = v if isinstance(v, CaseMotion) else case_motion(v)
         object.__setattr__(self, "case", case)
         object.__setattr__(self, "still_vehicle", case.is_still)
+        # a still case: its attitude and the reference are the same floats at every t >= 0
+        # (each angle is offset + 0 * t, the Earth rate excluded), computed once here
+        object.__setattr__(self, "_still_attitudes", (
+            case.state(0.0)[0], case.reference_attitude(0.0)) if case.is_still else None)
         object.__setattr__(self, "_omega_rad_s", 2.0 * math.pi * self.disturbance.frequency_hz)
         object.__setattr__(
             self, "_accel_amplitude", self.disturbance.acceleration_amplitude_rad_s2()
@@ -116,11 +121,17 @@ class Exogenous:
 
     def case_attitude(self, t_s: float) -> Quat:
         """The case's attitude relative to NED (scalar first, case axes into NED axes)."""
+        still = self._still_attitudes
+        if still is not None and 0.0 <= t_s < math.inf:
+            return still[0]
         return self.case.state(t_s)[0]
 
     def reference_attitude(self, t_s: float) -> Quat:
         """NED's attitude relative to the inertial frame that was NED at t = 0 (the
         identity when the Earth rate is excluded)."""
+        still = self._still_attitudes
+        if still is not None and 0.0 <= t_s < math.inf:
+            return still[1]
         return self.case.reference_attitude(t_s)
 
 

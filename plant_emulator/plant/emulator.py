@@ -193,7 +193,9 @@ class EmulatorNode:
         """Process one frame; True if frames were sent in answer."""
         if msg.arbitration_id in OWN_IDS and not msg.is_extended_id:
             return False  # an echo of our own frame
-        counter = self.decoder.last_counter(msg.arbitration_id)  # (a refused MAC gives it back)
+        fd = self.fd
+        # the fd profile: the counter a refused MAC gives back (none to give back otherwise)
+        counter = self.decoder.last_counter(msg.arbitration_id) if fd is not None else None
         result = self.decoder.decode(msg)
         if self.recorder is not None:
             # a drive's log holds the SYNCs and commands it saw, so that it can be checked
@@ -207,8 +209,8 @@ class EmulatorNode:
                 self.drive_bank.reject(bytes(msg.data), result.check)
             return False
         sample = result.sample
-        if self.fd is not None:  # MAC'd commands verified before they act (fd_nodes)
-            sample = self.fd.screen(sample, bytes(msg.data), self.now_s(), self.drive_bank)
+        if fd is not None:  # MAC'd commands verified before they act (fd_nodes)
+            sample = fd.screen(sample, bytes(msg.data), self.now_s(), self.drive_bank)
             if sample is None:  # refused (a stop it causes is reported by supervise())
                 self.decoder.restore_counter(msg.arbitration_id, counter)
                 return False

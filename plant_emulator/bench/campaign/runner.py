@@ -103,13 +103,13 @@ class HeldTrace(StreamingTrace):
 
 
 class SafeStopWatch:
-    """Follows a run's samples (wrapping its StreamingTrace's sink): the cycle k (from
-    SYNC), the last cycle < `cycles` that commanded non-zero torque, the first CTRL_STATUS
-    in FAULT, since when every drive reports itself not ENABLED, and the first TORQUE_CMD
-    that asks a drive to stop with no torque asked of it (the reaction table's one-axis
-    rows: that axis stops, the others hold). `deadline_k`: the
-    cycle by which a safe stop must be in force (None: none expected), else should_stop()
-    ends the run (``timed_out``)."""
+    """Follows a run's samples (its StreamingTrace's watch: every sample but AXIS_FB): the
+    cycle k (from SYNC), the last cycle < `cycles` that commanded non-zero torque, the
+    first CTRL_STATUS in FAULT, since when every drive reports itself not ENABLED, and the
+    first TORQUE_CMD that asks a drive to stop with no torque asked of it (the reaction
+    table's one-axis rows: that axis stops, the others hold). `deadline_k`: the cycle by
+    which a safe stop must be in force (None: none expected), else should_stop() ends the
+    run (``timed_out``)."""
 
     def __init__(self, stream: StreamingTrace, cycles: int, deadline_k: int | None) -> None:
         self.k = -1
@@ -122,10 +122,8 @@ class SafeStopWatch:
         self.stop_k: int | None = None  # the first cycle a stop was asked of a drive
         self.deadline_k = deadline_k
         self.timed_out = False
-        inner = stream.add
 
-        def add(s) -> None:
-            inner(s)
+        def see(s) -> None:
             kind = type(s)
             if kind is Sync:
                 self.k += 1
@@ -147,7 +145,7 @@ class SafeStopWatch:
                 elif self.drives_off_k is None:
                     self.drives_off_k = self.k
 
-        stream.add = add
+        stream.watch = see
 
     def safe_now(self) -> bool:
         return ((self.fault_k is not None and not self.torque_now)
