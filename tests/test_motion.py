@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import math
 
+import numpy as np
 import pytest
 
 from controller.errors import ConfigError
@@ -369,3 +370,34 @@ def test_recorded_parquet(tmp_path):
     pq.write_table(table, tmp_path / "m.parquet")
     rec = load_motion_file(tmp_path / "m.parquet")
     assert rec.state(0.2)[1] == pytest.approx(TURNING.state(0.2)[1], abs=1e-15)
+
+
+def _written_out(sig: AngleSignal, t: float) -> tuple[float, float, float]:
+    """AngleSignal's definition as the formula reads, every product formed at the call."""
+    deg = math.pi / 180.0
+    angle = (sig.offset_deg + sig.rate_deg_s * t) * deg
+    rate = sig.rate_deg_s * deg
+    accel = 0.0
+    for s in sig.sinusoids:
+        a = s.amplitude_deg * deg
+        if a == 0.0:
+            continue
+        w = 2.0 * math.pi * s.frequency_hz
+        x = w * t + s.phase_deg * deg
+        angle += a * math.sin(x)
+        rate += a * w * math.cos(x)
+        accel -= a * w * w * math.sin(x)
+    return (angle, rate, accel)
+
+
+def test_angle_signal_gives_the_written_out_formula_bit_for_bit():
+    """evaluate() forms its constant products once: the same floats as the formula."""
+    rng = np.random.default_rng(7)
+    for _ in range(40):
+        n = int(rng.integers(0, 30))
+        sines = tuple(Sinusoid(float(rng.uniform(0, 10)), float(rng.uniform(0, 5)),
+                               float(rng.uniform(-360, 360))) for _ in range(n))
+        sig = AngleSignal(float(rng.uniform(-90, 90)), float(rng.uniform(-2, 2)), sines)
+        for t in (0.0, *rng.uniform(0, 100, 20)):
+            got, want = sig.evaluate(float(t)), _written_out(sig, float(t))
+            assert [x.hex() for x in got] == [x.hex() for x in want]

@@ -469,3 +469,25 @@ def test_moving_run_replays_to_its_figures_from_its_truth_file(tmp_path):
     for name in ("peak_deg", "rms_deg", "jitter_deg"):
         assert getattr(m, name) == pytest.approx(getattr(r, name), abs=2 * ENCODER_LSB_DEG)
     assert abs(rates.inertial.peak_deg - r.peak_deg) > abs(m.peak_deg - r.peak_deg)
+
+
+@pytest.mark.parametrize("vehicle", [
+    ROCKING,
+    # a turn from a roll offset of -0.0: the roll is -0.0 at t = -0.0, +0.0 at t = 0.0
+    CaseMotion(EulerMotion(roll=AngleSignal(offset_deg=-0.0, rate_deg_s=1.0))),
+])
+def test_the_case_states_kept_are_the_motions_own_floats(paper, vehicle):
+    """Exogenous keeps the last instants' case states: asked again, in any order, for the
+    same and for other instants (0.0 and -0.0 among them), each is motion.state's."""
+    motion = vehicle if isinstance(vehicle, CaseMotion) else case_motion(vehicle)
+    exo = Exogenous(paper.disturbance, vehicle)
+    rng = np.random.default_rng(3)
+    times = [0.0, -0.0, 0.25, 1e-3, 0.25 + 1e-3, 7.0]
+    times += [float(t) for t in rng.uniform(-1.0, 10.0, 40)]
+    asked = [0.0, -0.0, 0.0, 0.25, 0.25, -0.0, 1e-3, 0.0]
+    asked += [times[int(i)] for i in rng.integers(0, len(times), 400)]
+    for t in asked:
+        want = motion.state(t)
+        got = exo.case_state(t)
+        assert [[x.hex() for x in v] for v in got] == [[x.hex() for x in v] for v in want]
+        assert _bits(exo.case_attitude(t)) == _bits(want[0])

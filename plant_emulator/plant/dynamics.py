@@ -56,6 +56,10 @@ class PlantState:
     rate_rad_s: Vec3
 
 
+CASE_STATES_KEPT = 8
+"""How many instants' case states an Exogenous keeps (Exogenous.case_state)."""
+
+
 @dataclass(frozen=True, slots=True)
 class Exogenous:
     """The plant's exogenous inputs as functions of time (pure): the disturbance and the
@@ -75,6 +79,7 @@ class Exogenous:
     _omega_rad_s: float = field(init=False, repr=False, compare=False)
     _accel_amplitude: Vec3 = field(init=False, repr=False, compare=False)
     _still_attitudes: tuple[Quat, Quat] | None = field(init=False, repr=False, compare=False)
+    _states: dict[float, CaseState] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         v = self.vehicle
@@ -85,6 +90,7 @@ class Exogenous:
         # (each angle is offset + 0 * t, the Earth rate excluded), computed once here
         object.__setattr__(self, "_still_attitudes", (
             case.state(0.0)[0], case.reference_attitude(0.0)) if case.is_still else None)
+        object.__setattr__(self, "_states", {})
         object.__setattr__(self, "_omega_rad_s", 2.0 * math.pi * self.disturbance.frequency_hz)
         object.__setattr__(
             self, "_accel_amplitude", self.disturbance.acceleration_amplitude_rad_s2()
@@ -104,8 +110,22 @@ class Exogenous:
 
     def case_state(self, t_s: float) -> CaseState:
         """(case attitude relative to NED, rate rad/s and acceleration rad/s^2 relative to
-        inertial space in case axes) at t_s."""
-        return self.case.state(t_s)
+        inertial space in case axes) at t_s.
+
+        The motion is a pure function of t, asked several times for the same instant in a
+        period (the end of one integration step is the start of the next, the truth and
+        the gyros take the attitude at the sample): the last few instants' states are kept
+        by their time and handed out again, the same floats. t = 0 is not kept (0.0 and
+        -0.0 are one key and may give states that differ in a zero's sign)."""
+        states = self._states
+        state = states.get(t_s)
+        if state is None:
+            state = self.case.state(t_s)
+            if t_s != 0.0:
+                if len(states) >= CASE_STATES_KEPT:
+                    states.clear()
+                states[t_s] = state
+        return state
 
     def vehicle_rate_rad_s(self, t_s: float) -> Vec3:
         """Case rates (p, q, r) relative to inertial space, rad/s."""
@@ -124,7 +144,7 @@ class Exogenous:
         still = self._still_attitudes
         if still is not None and 0.0 <= t_s < math.inf:
             return still[0]
-        return self.case.state(t_s)[0]
+        return self.case_state(t_s)[0]
 
     def reference_attitude(self, t_s: float) -> Quat:
         """NED's attitude relative to the inertial frame that was NED at t = 0 (the

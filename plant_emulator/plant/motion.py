@@ -129,6 +129,10 @@ class AngleSignal:
     sinusoids: tuple[Sinusoid, ...] = ()
     # (amplitude rad, omega rad/s, phase rad) of each sinusoid with a nonzero amplitude
     _terms: tuple[tuple[float, float, float], ...] = field(init=False, repr=False, compare=False)
+    # each term as (omega, phase, a, a * omega, a * omega * omega): evaluate's products of
+    # the constants, formed once in its order of operations (the same floats)
+    _products: tuple[tuple[float, float, float, float, float], ...] = field(
+        init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "offset_deg", _finite("offset_deg", self.offset_deg))
@@ -144,6 +148,8 @@ class AngleSignal:
             if s.amplitude_deg != 0.0
         )
         object.__setattr__(self, "_terms", terms)
+        object.__setattr__(self, "_products", tuple(
+            (w, ph, a, a * w, a * w * w) for a, w, ph in terms))
 
     @property
     def is_constant(self) -> bool:
@@ -155,12 +161,13 @@ class AngleSignal:
         angle = (self.offset_deg + self.rate_deg_s * t_s) * _DEG
         rate = self.rate_deg_s * _DEG
         accel = 0.0
-        for a, w, ph in self._terms:
+        sin, cos = math.sin, math.cos
+        for w, ph, a, aw, aww in self._products:  # a*w*c is (a*w)*c, a*w*w*s ((a*w)*w)*s
             x = w * t_s + ph
-            s, c = math.sin(x), math.cos(x)
+            s = sin(x)
             angle += a * s
-            rate += a * w * c
-            accel -= a * w * w * s
+            rate += aw * cos(x)
+            accel -= aww * s
         return (angle, rate, accel)
 
 
