@@ -13,6 +13,8 @@ import pytest
 from controller.laws import _model_generated as model
 from plant_emulator.plant import _still_generated as still
 from plant_emulator.plant import compiled as jit
+from plant_emulator.plant import motion
+from plant_emulator.plant.motion import AngleSignal, Sinusoid
 
 pytest.importorskip("numba")
 
@@ -153,3 +155,46 @@ def test_smoke_campaign_rows_are_the_same_compiled_or_not(monkeypatch):
         assert repr(fast) == repr(pure), run_id  # repr: NaN == NaN, -0.0 != 0.0
         vehicles.add(pure.get("vehicle"))
     assert len(vehicles) > 1  # a moving case ran: the compiled bias was exercised
+
+
+def _signal(rng: random.Random, terms: int) -> AngleSignal:
+    return AngleSignal(rng.uniform(-90.0, 90.0), rng.uniform(-2.0, 2.0), tuple(
+        Sinusoid(rng.uniform(0.0, 10.0), rng.uniform(0.0, 5.0), rng.uniform(-360.0, 360.0))
+        for _ in range(terms)))
+
+
+def _hex(v) -> list[str]:
+    return [x.hex() for x in v]
+
+
+def test_compiled_sinusoid_sums_have_the_pure_bits_on_random_signals():
+    fast = jit.compiled("sinusoid_sums")
+    assert fast is not None
+    rng = random.Random(31)
+    for _ in range(2_000):
+        sig = _signal(rng, rng.randrange(1, 40))
+        for t in (0.0, rng.uniform(0.0, 10.0), rng.uniform(0.0, 86400.0)):
+            want = motion.sinusoid_sums(sig._products, t, 0.25, -0.5)
+            assert _hex(fast(sig._rows, t, 0.25, -0.5)) == _hex(want)
+
+
+def test_angle_signal_is_compiled_only_when_enabled_and_keeps_pythons_raise(monkeypatch):
+    monkeypatch.delenv(jit.ENV_VAR, raising=False)
+    rng = random.Random(5)
+    sig = _signal(rng, 24)
+    times = [rng.uniform(0.0, 100.0) for _ in range(200)]
+    jit.enable(False)
+    assert motion._fast_sums[0] is None
+    pure = [sig.evaluate(t) for t in times]
+    try:
+        jit.enable()
+        assert motion._fast_sums[0] is not None
+        assert [_hex(sig.evaluate(t)) for t in times] == [_hex(v) for v in pure]
+        with pytest.raises(ValueError, match="math domain"):  # sin(inf), as in Python
+            sig.evaluate(math.inf)
+        monkeypatch.setenv(jit.ENV_VAR, "0")
+        jit.use_sinusoid_sums()  # what each moving case's Dynamics does
+        assert motion._fast_sums[0] is None
+    finally:
+        monkeypatch.delenv(jit.ENV_VAR, raising=False)
+        jit.enable(False)

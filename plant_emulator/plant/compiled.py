@@ -6,7 +6,9 @@ delay's step and the rest of the period), on a moving case the model's full bias
 ``controller.laws._model_generated.bias_vector`` (four calls per RK4 step).  Both are
 straight-line Python.  :func:`rk4_still_step` and :func:`bias_vector` give them compiled
 when this process has enabled it and numba is installed (the bench extra), else the pure
-functions themselves.
+functions themselves.  A moving case's Euler angles are sums of sinusoids
+(``motion.sinusoid_sums``, 24 per angle for a random motion, evaluated several times a
+period): :func:`use_sinusoid_sums` has AngleSignal.evaluate call them compiled likewise.
 
 A compiled function is the same function, not a copy: its own source (inspect), parsed,
 with each ``a ** b`` made a call of the C library's pow, then compiled by numba without
@@ -50,6 +52,7 @@ from collections.abc import Callable
 
 from controller.laws import _model_generated as model
 from plant_emulator.plant import _still_generated as still
+from plant_emulator.plant import motion
 
 ENV_VAR = "GIMBAL_HIL_JIT"
 """The environment's say: "1" compiled everywhere, "0" never, unset: as enable() says."""
@@ -71,6 +74,7 @@ def enable(on: bool = True) -> None:
     _enabled = on
     if wanted():
         _compiled()
+    use_sinusoid_sums()
 
 
 def wanted() -> bool:
@@ -123,11 +127,14 @@ def _compiled() -> dict[str, Callable] | None:
         "rk4_still": _compile(still.rk4_still, types.UniTuple(v3, 2)(
             v9, f64, f64, f64, v3, v3, v3, v3, v3, v3, f64)),
         "bias_vector": _compile(model.bias_vector, v3(v3, v3, v3, v3, v9)),
+        "sinusoid_sums": _compile(motion.sinusoid_sums, v3(
+            types.Array(f64, 2, "C"), f64, f64, f64)),
     }
 
 
 def compiled(name: str) -> Callable | None:
-    """The compiled function `name` ("rk4_still", "bias_vector"), or None without numba."""
+    """The compiled function `name` ("rk4_still", "bias_vector", "sinusoid_sums"), or None
+    without numba."""
     fns = _compiled()
     return None if fns is None else fns[name]
 
@@ -198,3 +205,38 @@ def bias_vector() -> Callable[[Vec3, Vec3, Vec3, Vec3, tuple], Vec3]:
 
     bias.compiled = True  # type: ignore[attr-defined]
     return bias
+
+
+def _sinusoid_rows(rng: random.Random) -> tuple:
+    """A signal's rows as AngleSignal forms them: amplitudes to 10 deg, up to 5 Hz, 24 terms."""
+    rows = []
+    for _ in range(24):
+        a, w = rng.uniform(0.0, 0.2), 2.0 * math.pi * rng.uniform(0.0, 5.0)
+        rows.append((w, rng.uniform(-7.0, 7.0), a, a * w, a * w * w))
+    return tuple(rows)
+
+
+def use_sinusoid_sums() -> None:
+    """AngleSignal.evaluate's sums compiled from now on if wanted() (enable(), or
+    GIMBAL_HIL_JIT) and they give the pure bits here, else the pure function (set by
+    enable() and by each moving case's Dynamics)."""
+    motion._fast_sums[0] = _checked_sums() if wanted() else None
+
+
+@functools.cache
+def _checked_sums() -> Callable | None:
+    """motion.sinusoid_sums compiled, taking the rows as a 2-d array (AngleSignal._rows),
+    if it gives the pure bits here; else None."""
+    fast = compiled("sinusoid_sums")
+    if fast is None:
+        return None
+    import numpy as np
+
+    def draw(rng: random.Random) -> tuple:
+        return (_sinusoid_rows(rng), rng.uniform(0.0, 3600.0), rng.uniform(-1.0, 1.0),
+                rng.uniform(-1.0, 1.0))
+
+    if not _same_bits(lambda rows, t, a, r: fast(np.array(rows), t, a, r),
+                      motion.sinusoid_sums, draw):
+        return None
+    return fast

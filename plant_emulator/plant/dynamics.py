@@ -249,6 +249,7 @@ class Dynamics:
                 self._env = lambda t: (rate(t), accel(t), dist(t))
             self._accel = _general_acceleration(params, torque_mode)
             self._integrate = self._rk4
+            compiled.use_sinusoid_sums()  # the case's motion: its sums compiled if wanted
 
     def _rk4_still(
         self, y: tuple[Vec3, Vec3], t: float, torque: Vec3, h: float, substeps: int, env0

@@ -37,9 +37,11 @@ still fast path, the paper's Table 1 unchanged).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
+
+import numpy as np
 
 from controller.errors import ConfigError
 from controller.laws.model import ZERO3, Vec3
@@ -120,6 +122,27 @@ class Sinusoid:
             raise ConfigError(f"frequency_hz must be >= 0, got {self.frequency_hz!r}")
 
 
+def sinusoid_sums(terms, t_s: float, angle: float, rate: float) -> Vec3:
+    """(angle, rate, 0) plus each term's sinusoid at t_s: terms are rows (omega, phase, a,
+    a * omega, a * omega * omega) (a * w * c is (a * w) * c, a * w * w * s ((a * w) * w) * s:
+    the same floats as the products formed at the call). Straight-line arithmetic of math
+    and its arguments: plant.compiled compiles this same source (a 2-d array of the rows)."""
+    accel = 0.0
+    sin, cos = math.sin, math.cos
+    for w, ph, a, aw, aww in terms:
+        x = w * t_s + ph
+        s = sin(x)
+        angle += a * s
+        rate += aw * cos(x)
+        accel -= aww * s
+    return (angle, rate, accel)
+
+
+_fast_sums: list[Callable | None] = [None]
+"""sinusoid_sums compiled (plant.compiled.enable sets it where numba is there and gives the
+pure bits), or None: the pure function."""
+
+
 @dataclass(frozen=True, slots=True)
 class AngleSignal:
     """One Euler angle: offset_deg + rate_deg_s t + sum of sinusoids, deg."""
@@ -133,6 +156,7 @@ class AngleSignal:
     # the constants, formed once in its order of operations (the same floats)
     _products: tuple[tuple[float, float, float, float, float], ...] = field(
         init=False, repr=False, compare=False)
+    _rows: np.ndarray = field(init=False, repr=False, compare=False)  # the same, an array
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "offset_deg", _finite("offset_deg", self.offset_deg))
@@ -148,8 +172,9 @@ class AngleSignal:
             if s.amplitude_deg != 0.0
         )
         object.__setattr__(self, "_terms", terms)
-        object.__setattr__(self, "_products", tuple(
-            (w, ph, a, a * w, a * w * w) for a, w, ph in terms))
+        products = tuple((w, ph, a, a * w, a * w * w) for a, w, ph in terms)
+        object.__setattr__(self, "_products", products)
+        object.__setattr__(self, "_rows", np.array(products, dtype=np.float64).reshape(-1, 5))
 
     @property
     def is_constant(self) -> bool:
@@ -160,15 +185,15 @@ class AngleSignal:
         """(angle rad, rate rad/s, acceleration rad/s^2) at t_s."""
         angle = (self.offset_deg + self.rate_deg_s * t_s) * _DEG
         rate = self.rate_deg_s * _DEG
-        accel = 0.0
-        sin, cos = math.sin, math.cos
-        for w, ph, a, aw, aww in self._products:  # a*w*c is (a*w)*c, a*w*w*s ((a*w)*w)*s
-            x = w * t_s + ph
-            s = sin(x)
-            angle += a * s
-            rate += aw * cos(x)
-            accel -= aww * s
-        return (angle, rate, accel)
+        products = self._products
+        if not products:
+            return (angle, rate, 0.0)
+        fast = _fast_sums[0]
+        if fast is not None:
+            out = fast(self._rows, t_s, angle, rate)
+            if math.isfinite(out[0] + out[1] + out[2]):
+                return out  # else Python's raise (the sine of an infinity) or value
+        return sinusoid_sums(products, t_s, angle, rate)
 
 
 _STILL = AngleSignal()
