@@ -31,6 +31,7 @@ from plant_emulator.plant.inertial import (
     platform_gyro_sample,
     truth_at,
 )
+from plant_emulator.plant.motion import AngleSignal, CaseMotion, EulerMotion, Sinusoid
 from plant_emulator.plant.sensors import ideal, tactical_fog
 from plant_emulator.plant.vehicle import case_motion
 
@@ -201,6 +202,29 @@ def test_exogenous_takes_the_case_motion_and_keeps_the_still_fast_path(paper):
     # a still heading (an offset, no turn) is still; the Earth rate is not
     assert Exogenous(paper.disturbance, VehicleSpec(heading_deg=40.0)).still_vehicle
     assert not Exogenous(paper.disturbance, VehicleSpec(latitude_deg=0.0)).still_vehicle
+
+
+def _bits(q) -> list[str]:
+    return [float(x).hex() for x in q]
+
+
+@pytest.mark.parametrize("profile", [
+    EulerMotion(),
+    EulerMotion(roll=AngleSignal(offset_deg=-0.0), pitch=AngleSignal(offset_deg=2.5),
+                yaw=AngleSignal(offset_deg=-137.25, rate_deg_s=-0.0)),
+    # a sinusoid of frequency 0 is a constant too: a * sin(0 * t + phase)
+    EulerMotion(yaw=AngleSignal(offset_deg=40.0, sinusoids=(Sinusoid(3.0, 0.0, -0.0),
+                                                             Sinusoid(1.5, 0.0, 30.0)))),
+])
+def test_a_still_case_gives_the_attitudes_of_its_motion_bit_for_bit(paper, profile):
+    """The still case's attitudes, computed once, are the motion's own floats at every
+    t >= 0 (signed zeros included), and the motion's at t < 0."""
+    motion = CaseMotion(profile)
+    exo = Exogenous(paper.disturbance, motion)
+    assert exo.still_vehicle
+    for t in (0.0, 1e-300, 0.001, 0.123, 2.5, 3600.0, 86400.0, -0.001):
+        assert _bits(exo.case_attitude(t)) == _bits(motion.state(t)[0])
+        assert _bits(exo.reference_attitude(t)) == _bits(motion.reference_attitude(t))
 
 
 class _Wire:
@@ -445,3 +469,25 @@ def test_moving_run_replays_to_its_figures_from_its_truth_file(tmp_path):
     for name in ("peak_deg", "rms_deg", "jitter_deg"):
         assert getattr(m, name) == pytest.approx(getattr(r, name), abs=2 * ENCODER_LSB_DEG)
     assert abs(rates.inertial.peak_deg - r.peak_deg) > abs(m.peak_deg - r.peak_deg)
+
+
+@pytest.mark.parametrize("vehicle", [
+    ROCKING,
+    # a turn from a roll offset of -0.0: the roll is -0.0 at t = -0.0, +0.0 at t = 0.0
+    CaseMotion(EulerMotion(roll=AngleSignal(offset_deg=-0.0, rate_deg_s=1.0))),
+])
+def test_the_case_states_kept_are_the_motions_own_floats(paper, vehicle):
+    """Exogenous keeps the last instants' case states: asked again, in any order, for the
+    same and for other instants (0.0 and -0.0 among them), each is motion.state's."""
+    motion = vehicle if isinstance(vehicle, CaseMotion) else case_motion(vehicle)
+    exo = Exogenous(paper.disturbance, vehicle)
+    rng = np.random.default_rng(3)
+    times = [0.0, -0.0, 0.25, 1e-3, 0.25 + 1e-3, 7.0]
+    times += [float(t) for t in rng.uniform(-1.0, 10.0, 40)]
+    asked = [0.0, -0.0, 0.0, 0.25, 0.25, -0.0, 1e-3, 0.0]
+    asked += [times[int(i)] for i in rng.integers(0, len(times), 400)]
+    for t in asked:
+        want = motion.state(t)
+        got = exo.case_state(t)
+        assert [[x.hex() for x in v] for v in got] == [[x.hex() for x in v] for v in want]
+        assert _bits(exo.case_attitude(t)) == _bits(want[0])
