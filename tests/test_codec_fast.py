@@ -28,6 +28,7 @@ from controller.enums import (
     WireProfile,
 )
 from controller.wire import codec, e2e
+from controller.wire.bindings import BINDINGS
 from controller.wire.codec import Decoded, Decoder, Encoded, Encoder
 from controller.wire.freshness import expected_freshness
 from controller.wire.profiles import profile_view
@@ -58,6 +59,8 @@ from controller.wire.samples import (
     VehicleRates,
 )
 from controller.wire.specs import IDENTITY, message_specs, message_specs_by_id
+
+VIEWS = {b.sample: b.view for b in BINDINGS if b.view is not None}
 
 SLOTS = tuple(s for s in can.Message.__slots__ if s != "__weakref__")
 
@@ -103,12 +106,23 @@ def decode_outcome(dec: Decoder, msg: can.Message, entry: str = "decode") -> tup
     results are compared as ``decode``'s projected onto the sample (see
     :func:`as_sample`)."""
     try:
-        r = dec.decode_sample(msg) if entry == "decode_sample" else dec.decode(msg)
+        r = getattr(dec, entry)(msg)
     except Exception as exc:  # noqa: BLE001
         return ("raised", type(exc), str(exc))
     return (r, repr(r), type(getattr(r, "timestamp_s", None)), dict(dec._last_counter),
             dec.cycle, dec._synced, dec.resynced, dict(dec.rejection_counts),
             dec.unknown_count)
+
+
+def as_view(outcome: tuple[Any, ...]) -> tuple[Any, ...]:
+    """A ``decode_sample`` outcome as a ``views`` decoder reports it: a sample whose binding
+    has a view (AXIS_FD's AxisFeedback), that view of the sample's fields."""
+    r = outcome[0]
+    view = VIEWS.get(type(r))
+    if view is None:
+        return outcome
+    v = view(**{f: getattr(r, f) for f in view.__dataclass_fields__})
+    return (v, repr(v), *outcome[2:])
 
 
 def as_sample(outcome: tuple[Any, ...]) -> tuple[Any, ...]:
@@ -427,14 +441,17 @@ def mutate(rng: random.Random, msg: can.Message, cycle_k: int) -> can.Message:
 
 
 @pytest.mark.parametrize("profile", list(WireProfile))
-@pytest.mark.parametrize("entry", ["decode", "decode_sample"])
+@pytest.mark.parametrize("entry", ["decode", "decode_sample", "views"])
 @pytest.mark.parametrize("follow_bus", [True, False])
 def test_decoder_returns_what_the_generic_path_returns(follow_bus, entry, profile):
+    """``views``: a views decoder's decode_sample (and decode: the generic path) against
+    the plain generic decoder's, its samples projected on their views."""
     rng = random.Random(7 + follow_bus + 10 * int(profile))
     enc = Encoder()
-    fast = Decoder(follow_bus=follow_bus, profile=profile)
+    views = entry == "views"
+    fast = Decoder(follow_bus=follow_bus, profile=profile, views=views)
     generic = generic_decoder(follow_bus=follow_bus, profile=profile)
-    accepted = 0
+    accepted = taken = 0
     k = rng.randrange(1 << 24)
     history: list[can.Message] = []
     for i in range(400):
@@ -451,17 +468,22 @@ def test_decoder_returns_what_the_generic_path_returns(follow_bus, entry, profil
                 msg = mutate(rng, msg, k)
             elif rng.random() < 0.05:
                 msg = rng.choice(history[-200:])  # a replay
-            got = decode_outcome(fast, msg, entry)
+            got = decode_outcome(fast, msg, "decode_sample" if views else entry)
             want = decode_outcome(generic, msg)
             accepted += isinstance(want[0], Decoded)
-            if entry == "decode_sample":
+            if entry != "decode":
                 want = as_sample(want)
+            if views:
+                want = as_view(want)
+                taken += type(got[0]) in VIEWS.values()
             assert got == want, msg
         if rng.random() < 0.02:
             fast.reset_counters()
             generic.reset_counters()
     # accepted frames and every kind of rejection
     assert 0.3 * len(history) < accepted < 0.9 * len(history)
+    if views and profile is WireProfile.FD:  # AXIS_FD into AxisFeedback
+        assert taken > 300
 
 
 def test_decoder_matches_the_generic_path_at_every_range_limit():
@@ -487,10 +509,21 @@ def test_decoder_matches_the_generic_path_at_every_range_limit():
                     data = e2e.protect(data[:n], data[1] & 0x0F, spec.data_ids, fresh) + data[n:]
                 msg = can.Message(arbitration_id=spec.frame_id, is_extended_id=False,
                                   is_fd=spec.is_fd, dlc=spec.dlc, data=data)
-                fast = Decoder(follow_bus=False, profile=profile)
-                generic = generic_decoder(follow_bus=False, profile=profile)
+                args = {"follow_bus": False, "profile": profile}
+                fast = Decoder(**args)
+                generic = generic_decoder(**args)
                 fast.cycle = generic.cycle = k
                 assert decode_outcome(fast, msg) == decode_outcome(generic, msg), (name, raw)
+                plain = generic_decoder(**args)
+                plain.cycle = k
+                want = as_view(as_sample(decode_outcome(plain, msg)))
+                for entry in ("decode_sample", "decode"):  # views: compiled, and generic
+                    fast = Decoder(**args, views=True)
+                    generic = generic_decoder(**args, views=True)
+                    fast.cycle = generic.cycle = k
+                    got = decode_outcome(fast, msg, entry)
+                    assert as_sample(got) == as_sample(decode_outcome(generic, msg, entry)) \
+                        == want, (name, raw, entry)
 
 
 def test_compiled_decoders_take_the_usual_frames():

@@ -120,6 +120,11 @@ class Binding:
     converted by ``key`` first; error text prefixed ``family``), or is None for a single
     message (``messages = {None: name}``).  A decoded sample's ``select`` attribute is the
     key of its message and its ``cycle``, for a Cycle24 message, the rebuilt k.
+
+    ``view``: a sample class whose fields are some of ``sample``'s, of the same meaning
+    (AXIS_FD's AxisFeedback: what the controller reads of it).  A receiver that reads only
+    those decodes the frame straight into it (the same checks: a
+    :class:`~controller.wire.codec.Decoder` made with ``views``).
     """
 
     sample: type
@@ -128,6 +133,13 @@ class Binding:
     select: str | None = None
     key: Any = None  # e.g. Axis: the select value's conversion
     family: str = ""
+    view: type | None = None
+
+    def __post_init__(self) -> None:
+        if self.view is not None and not set(self.view.__dataclass_fields__) <= set(
+                self.sample.__dataclass_fields__):
+            raise CodecError(f"{self.view.__name__} is no view of {self.sample.__name__}: "
+                             "its fields must be some of the sample's")
 
 
 def _triple_binds(prefix: str, kind: str, attr: str) -> tuple[Bind, ...]:
@@ -216,7 +228,7 @@ BINDINGS: tuple[Binding, ...] = (
         Bind("AppliedTorque", "phys", "applied_torque_nm"),
         Bind("DriveFaultBits", "int", "drive_fault_bits"),
         _MAC_BIND,
-    ), AXIS_FD, "axis", Axis, "AXIS_FD"),
+    ), AXIS_FD, "axis", Axis, "AXIS_FD", view=AxisFeedback),
     Binding(PointingSetpoint, (
         Bind("RefFrame", "int", "ref_frame", enum=RefFrame),
         Bind("PointYaw", "phys", "yaw_rad"),

@@ -247,8 +247,9 @@ def _phys(spec: SignalSpec, raw: int) -> float:
     return float(raw * spec.scale + spec.offset)
 
 
-def _build(spec: MessageSpec, raw: Mapping[str, int], cycle: int) -> Sample:
-    """Sample from range-checked raw values (``cycle``: the rebuilt k of a Cycle24 frame)."""
+def _build(spec: MessageSpec, raw: Mapping[str, int], cycle: int, view: bool = False) -> Sample:
+    """Sample from range-checked raw values (``cycle``: the rebuilt k of a Cycle24 frame);
+    ``view``: the binding's view, where it has one, of those values."""
     b, key = BINDING_OF_MESSAGE[spec.name]
     values: dict[str, Any] = {}
     triples: dict[str, list[Any]] = {}
@@ -271,6 +272,8 @@ def _build(spec: MessageSpec, raw: Mapping[str, int], cycle: int) -> Sample:
         values[b.select] = key
     if spec.freshness is not None:
         values["cycle"] = cycle
+    if view and b.view is not None:
+        return b.view(**{f: values[f] for f in b.view.__dataclass_fields__})
     return b.sample(**values)
 
 
@@ -299,10 +302,15 @@ class Decoder:
     counter, 4 bits; AXIS_FB: SyncCounter, 8 bits) as the latest k' <= :attr:`cycle`, and
     its CRC is checked with k'; a frame from 16 (TORQUE_CMD) or 256 (AXIS_FB) cycles ago, or
     any replay, fails it.
+
+    ``views``: a message whose binding has a view (:attr:`controller.wire.bindings.Binding.
+    view`: AXIS_FD's AxisFeedback, what the controller reads of it) decodes into that view,
+    the same checks made (the node's decoder: AXIS_FD straight into AxisFeedback, in the
+    compiled path's one unpack).
     """
 
-    def __init__(self, *, follow_bus: bool = True,
-                 profile: ProfileRef = DEFAULT_PROFILE) -> None:
+    def __init__(self, *, follow_bus: bool = True, profile: ProfileRef = DEFAULT_PROFILE,
+                 views: bool = False) -> None:
         self._last_counter: dict[int, int] = {}
         self.profile = profile_view(profile)
         ids = self.profile.frame_ids
@@ -312,6 +320,12 @@ class Decoder:
         compiled = _compiled()
         self._compiled_decoders = {i: f for i, f in compiled.decoders.items() if i in ids}
         self._compiled_samples = {i: f for i, f in compiled.sample_decoders.items() if i in ids}
+        self.views = views
+        if views:  # decode_sample: the views' functions; decode(): the generic path builds them
+            self._compiled_samples.update(
+                (i, f) for i, f in compiled.view_decoders.items() if i in ids)
+            self._compiled_decoders = {i: f for i, f in self._compiled_decoders.items()
+                                       if i not in compiled.view_decoders}
         self.unknown_count: int = 0
         self.rejection_counts: Counter[RejectReason] = Counter()
         self.cycle: int = 0
@@ -466,7 +480,7 @@ class Decoder:
                              f"{sig.raw_lo}..{sig.raw_hi}"
                              + ("" if sig.choices is None
                                 else f" or not in {sorted(sig.choices)}"))
-        sample = _build(spec, raw, cycle)
+        sample = _build(spec, raw, cycle, self.views)
         return Decoded(sample, float(msg.timestamp), gap)
 
 

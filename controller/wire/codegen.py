@@ -38,14 +38,16 @@ class CompiledCodec:
     """The generated functions: encoders by sample type, ``(counters, sample, timestamp_s)
     -> Encoded | None``; decoders by frame ID, ``(decoder, msg) -> Decoded | None``;
     frame_encoders and sample_decoders: the same without the wrapper (``-> can.Message |
-    None``, ``-> Sample | None``), for the node's hot path; ``source`` by message name
-    (for reading and tests)."""
+    None``, ``-> Sample | None``), for the node's hot path; view_decoders: by frame ID, of
+    the messages whose binding has a ``view``, the sample decoder building the view (the
+    same checks, ``-> view | None``); ``source`` by message name (for reading and tests)."""
 
     encoders: Mapping[type, Any]
     decoders: Mapping[int, Any]
     frame_encoders: Mapping[type, Any]
     sample_decoders: Mapping[int, Any]
     source: Mapping[str, str]
+    view_decoders: Mapping[int, Any]
 
 
 def _plain_dataclass(cls: type) -> bool:
@@ -325,14 +327,19 @@ def _word_field(shift: int, length: int, size: int) -> str:
 
 
 def _decoder_source(spec: MessageSpec, b: Binding, key: Any, ns: dict[str, Any],
-                    decoded: type | None) -> str:
+                    decoded: type | None, view: type | None = None) -> str:
     """``decode_<message>(d, msg) -> Decoded | None``: what
     :meth:`controller.wire.codec.Decoder._decode` returns for an accepted frame, built as a
     ``decoded`` (the codec's ``Decoded``; its counter stored in ``d``), or None (nothing
     changed) for any frame it would reject, which it then does.  ``decoded`` None:
     ``sample_<message>``, the same function returning the sample itself
-    (:meth:`controller.wire.codec.Decoder.decode_sample`)."""
+    (:meth:`controller.wire.codec.Decoder.decode_sample`).  ``view`` (the binding's
+    :attr:`~controller.wire.bindings.Binding.view`, ``decoded`` None): ``view_<message>``,
+    every check the same, returning the view built from the sample's fields it has; the
+    signals of no view field are range-checked, never converted."""
     wrapped = decoded is not None
+    out = b.sample if view is None else view
+    wanted = set(out.__dataclass_fields__)
     layouts = {s.name: s for s in spec.wire.layouts}
     src = _Source(ns)
     fid = spec.frame_id
@@ -349,6 +356,8 @@ def _decoder_source(spec: MessageSpec, b: Binding, key: Any, ns: dict[str, Any],
     for i, bind in enumerate(b.binds):
         lay = layouts[bind.signal]
         checked = not (lay.choices is None and wire_compiled.full_width(lay))
+        if bind.attr not in wanted and not checked:
+            continue  # a view's: a signal it does not carry and nothing checks
         if not (bind.attr == "cycle" and spec.freshness is not None and not checked):
             read[i] = lay  # (else: the rebuilt k is the sample's cycle)
     aligned = {i: lay for i, lay in read.items() if _byte_aligned(lay)}
@@ -421,6 +430,13 @@ def _decoder_source(spec: MessageSpec, b: Binding, key: Any, ns: dict[str, Any],
                 cond += f" or {r} not in {src.const('choices', lay.choices)}"
             src.emit(f"if {cond}:")
             src.emit("return None", 3)
+        if bind.attr not in wanted:  # a view's: checked above, not converted
+            if bind.enum is not None and not (
+                    lay.choices is not None
+                    and set(lay.choices) <= {int(m.value) for m in bind.enum}):
+                raise CodecError(f"{spec.name}.{bind.signal}: a view skips its enum, whose "
+                                 "members must cover the VAL_ table")
+            continue
         if bind.kind == "phys":
             expr = f"{r} * {sig.scale!r}"
             if sig.offset != 0 or sig.scale < 0:
@@ -444,7 +460,7 @@ def _decoder_source(spec: MessageSpec, b: Binding, key: Any, ns: dict[str, Any],
         values[attr] = f"({', '.join(items)},)"
     if b.select is not None:
         values[b.select] = src.const("key", key)
-    src.construct("sample", b.sample, values)
+    src.construct("sample", out, values)
     if wrapped:
         src.emit("ts = msg.timestamp")
         src.emit("if ts.__class__ is not float:")
@@ -453,7 +469,8 @@ def _decoder_source(spec: MessageSpec, b: Binding, key: Any, ns: dict[str, Any],
                                            "counter_gap": "gap"})
     if spec.protected:
         src.emit(f"d._last_counter[{fid:#x}] = k")
-    return src.function(f"{'decode' if wrapped else 'sample'}_{spec.name}(d, msg)",
+    prefix = "decode" if wrapped else "sample" if view is None else "view"
+    return src.function(f"{prefix}_{spec.name}(d, msg)",
                         "decoded" if wrapped else "sample",
                         "the generic path rejects, or raises")
 
@@ -483,6 +500,7 @@ def compile_codec(encoded: type, decoded: type) -> CompiledCodec:
     source: dict[str, str] = {}
     encoders: dict[type, str] = {}
     decoders: dict[int, str] = {}
+    views: dict[int, str] = {}
     for b in BINDINGS:
         names = {key: name for key, name in b.messages.items() if _compilable(specs[name], b)}
         for key, name in names.items():
@@ -493,6 +511,9 @@ def compile_codec(encoded: type, decoded: type) -> CompiledCodec:
                 _decoder_source(spec, b, key, ns, None),
             ])
             decoders[spec.frame_id] = name
+            if b.view is not None:
+                source[name] += "\n" + _decoder_source(spec, b, key, ns, None, b.view)
+                views[spec.frame_id] = name
         if b.select is None and names:
             encoders[b.sample] = names[None]
         elif names:
@@ -507,4 +528,5 @@ def compile_codec(encoded: type, decoded: type) -> CompiledCodec:
         frame_encoders={t: ns[f"frame_{f}"] for t, f in encoders.items()},
         sample_decoders={i: ns[f"sample_{f}"] for i, f in decoders.items()},
         source=source,
+        view_decoders={i: ns[f"view_{f}"] for i, f in views.items()},
     )
