@@ -67,9 +67,11 @@ _new = object.__new__
 _FB_SET = tuple(AxisFeedback.__dict__[f].__set__ for f in (
     "axis", "angle_rad", "rate_rad_s", "cycle", "encoder_valid", "drive_enabled", "drive_fault"))
 _VR_SET = tuple(VehicleRates.__dict__[f].__set__ for f in ("p_rad_s", "q_rad_s", "r_rad_s"))
+_TC_SET = tuple(TorqueCommandFd.__dict__[f].__set__ for f in (
+    "cycle", "torque_nm", "stop_request", "stop_immediate", "mac"))
 
 
-def _axis_feedback(s: AxisFeedbackFd) -> AxisFeedback:
+def classical_feedback(s: AxisFeedbackFd) -> AxisFeedback:
     """The AxisFeedback fields of a verified AXIS_FD (the same values: its other fields, the
     drive's safe-stop state and applied torque, the controller does not read)."""
     out = _new(AxisFeedback)
@@ -125,8 +127,9 @@ class FdLink:
         received = (*(self.specs[n] for n in AXIS_FD.values()), self.specs[CASE_RATES_FD],
                     self.specs[PLATFORM_RATES_FD])
         self.specs_by_id = {s.frame_id: s for s in received}
-        self._rx = {s.frame_id: FrameMac(keys.of_message(s.name), s.frame_id, s.crc_length)
-                    for s in received}
+        # per received ID, its FrameMac's verify (built once: the hot path looks up one)
+        self._verify = {s.frame_id: FrameMac(keys.of_message(s.name), s.frame_id,
+                                             s.crc_length).verify for s in received}
         self._period_s = period_s
         self._life: Lifecycle | None = None
         self._now_s = None
@@ -151,15 +154,23 @@ class FdLink:
     # ----------------------------------------------------------------- sending
     def torque_command(self, k: int, torque_nm, stop_request=_NO_STOP,
                        stop_immediate: bool = False) -> TorqueCommandFd:
-        """TORQUE_CMD_FD(k) with the stop requests in force (its MAC: :meth:`sign`)."""
-        return TorqueCommandFd(k, torque_nm, stop_request, stop_immediate, 0)
+        """TORQUE_CMD_FD(k) with the stop requests in force (its MAC: :meth:`sign`); built
+        through its slots, as the AxisFeedback above (one every cycle)."""
+        out = _new(TorqueCommandFd)
+        a, b, c, d, e = _TC_SET
+        a(out, k)
+        b(out, torque_nm)
+        c(out, stop_request)
+        d(out, stop_immediate)
+        e(out, 0)
+        return out
 
     def freshness_sync(self, k: int) -> FreshnessSync:
         return FreshnessSync(reset_counter=self.reset_counter or 0, cycle_number=k, mac=0)
 
     def sync_due(self, k: int) -> bool:
         """FRESHNESS_SYNC in cycle k (after TORQUE_CMD_FD): its slot of every 100 ms."""
-        return self.can_sign and k % self.sync_every == self.sync_slot
+        return k % self.sync_every == self.sync_slot and self.reset_counter is not None
 
     def sign(self, msg, sample) -> bool:
         """Put the MAC into an encoded TORQUE_CMD_FD / FRESHNESS_SYNC (False: it must not
@@ -175,33 +186,38 @@ class FdLink:
         return True
 
     # ----------------------------------------------------------------- receiving
-    def verified(self, msg, sample, k: int):
-        """The classical sample of a verified fd frame of cycle k, or None (rejected,
-        counted; the caller marks the cycle).  The receiver's check
-        (:meth:`~controller.wire.fd_freshness.FreshnessReceiver.verify_cycle`) written
-        out: five of these run every cycle."""
-        fid = msg.arbitration_id
-        # the decoder (the time master's: its cycle is k) rebuilt the frame's k already
-        r, cycle = self.receiver.reset_counter, sample.cycle
+    @property
+    def received_ids(self) -> frozenset[int]:
+        """The frame IDs whose MAC the controller verifies (AXIS_FD_*, the rate frames)."""
+        return frozenset(self._verify)
+
+    def accept(self, fid: int, data, cycle: int) -> bool:
+        """True if the MAC'd frame ``fid`` of cycle ``cycle`` (rebuilt by the codec, the
+        time master's: from the low bits the frame carries) is fresh and its MAC over the
+        raw ``data`` verifies (its FV then recorded); else False, rejected and counted (the
+        caller marks the cycle).  The receiver's check
+        (:meth:`~controller.wire.fd_freshness.FreshnessReceiver.verify_cycle`) written out:
+        five of these run every cycle."""
+        r = self.receiver.reset_counter
         if r is None or not 0 <= cycle <= MAX_CYCLE_NUMBER:
             self._reject("freshness")
-            return None
+            return False
         fv = (r << CYCLE_NUMBER_BITS) | cycle
         last = self.receiver.guard.last
         if fv <= last.get(fid, -1):
             self._reject("replay")
-            return None
-        if not self._rx[fid].verify(msg.data, fv):
+            return False
+        if not self._verify[fid](data, fv):
             self._reject("mac")
-            return None
+            return False
         last[fid] = fv
         self.counts["frames_verified"] += 1
-        kind = type(sample)
-        if kind is AxisFeedbackFd:
-            return _axis_feedback(sample)
-        if kind is CaseRatesFd:
-            return _vehicle_rates(sample.delta_angle_rad, self._period_s)
-        return sample  # PlatformRatesFd: verified (the inertial modes read it)
+        return True
+
+    def vehicle_rates(self, sample: CaseRatesFd) -> VehicleRates:
+        """VEHICLE_RATES' rates of a verified CASE_RATES_FD (its delta angles over one
+        period)."""
+        return _vehicle_rates(sample.delta_angle_rad, self._period_s)
 
     def _reject(self, why: str) -> None:
         life = self._life

@@ -26,7 +26,7 @@ import can
 
 from controller.enums import Axis, DriveState
 from controller.node.drive_watch import DriveWatch
-from controller.node.fd_link import FdLink
+from controller.node.fd_link import FdLink, classical_feedback
 from controller.node.feedback import Feedback
 from controller.node.intrusion import Verdict
 from controller.node.lifecycle import ACTIVE, Lifecycle
@@ -115,6 +115,8 @@ class Inputs:
     ) -> None:
         self.bus = bus
         self.fd = fd
+        # the IDs of the MAC'd frames (none on a classical profile): dispatched by ID
+        self._macd_ids = frozenset() if fd is None else fd.received_ids
         self.profile = profile = config.wire_profile  # the node checked it against fd
         self._own_identity = own_identity("CTRL", self.profile)
         self._identity_key = identity_key(self.profile)
@@ -123,7 +125,7 @@ class Inputs:
         self.should_stop = should_stop
         self.sample_sink: Callable[[Sample], None] | None = None
         # we are the time master: k is ours; the frames of our wire profile only
-        self.decoder = Decoder(follow_bus=False, profile=profile)
+        self.decoder = Decoder(follow_bus=False, profile=profile, views=True)
         self.schedule = schedule = cycle_schedule(profile)
         # how many AXIS_FB answer SYNC(k), by k mod the longest feedback period
         n = max(schedule.feedback_every(a) for a in Axis)
@@ -272,24 +274,16 @@ class Inputs:
             return  # our own frame echoed back by the bus, or a foreign one (counted)
         if msg.is_error_frame:
             self.watch.on_error_frame(msg)
-        fd = self.fd
-        if fd is not None:  # a frame refused by its MAC does not take its alive counter
-            counter = self._decoder.last_counter(fid)
-        sample = self._decode_sample(msg)
-        kind = sample.__class__
-        if kind is Rejection:
-            self._on_rejection(msg, sample, inputs, k)
-            return
-        if fd is not None and kind in _MACD:
-            verified = fd.verified(msg, sample, k)
-            if verified is None:
-                self._decoder.restore_counter(fid, counter)
-                _mac_rejected(self, msg, kind, inputs)
+        if fid in self._macd_ids:  # the fd profile's MAC'd frames: verified first
+            sample = _verified_sample(self, msg, fid, k, inputs)
+            if sample is None:
                 return
-            if kind is CaseRatesFd:  # the inertial modes' case IMU (delta angles over 1 ms)
-                self.stabilization.on_case_rates(sample, self._decoder.cycle)
-            sample = verified  # handed on as the classical sample (AXIS_FB, VEHICLE_RATES)
-            kind = sample.__class__
+        else:
+            sample = self._decode_sample(msg)
+            if sample.__class__ is Rejection:
+                self._on_rejection(msg, sample, inputs, k)
+                return
+        kind = sample.__class__
         if fid in _PROTECTED_IDS:
             self._accepted[fid] = (k, bytes(msg.data))
         if self.sample_sink is not None:
@@ -384,9 +378,6 @@ class Inputs:
             self._fault(ControllerFault.PROTOCOL_MISMATCH)
 
 
-_MACD = (AxisFeedbackFd, CaseRatesFd, PlatformRatesFd)  # the MAC'd frames the node verifies
-
-
 def _wait_over(clock, deadline_s: float, wall_deadline_s: float) -> bool:
     """The wait's deadline has passed: clock time in real time, else the wall-clock bound."""
     if clock.realtime:
@@ -422,13 +413,41 @@ def _sample_of(decode: Callable[[can.Message], Decoded | Rejection], msg: can.Me
     return result if isinstance(result, Rejection) else result.sample
 
 
-def _mac_rejected(node: Inputs, msg: can.Message, kind: type, inputs: CycleInputs) -> None:
+def _verified_sample(node: Inputs, msg: can.Message, fid: int, k: int,
+                     inputs: CycleInputs):
+    """The sample of a MAC'd frame of cycle k, decoded (AXIS_FD straight into its view,
+    AxisFeedback), then its freshness and MAC over the raw bytes verified before
+    anything reads it, handed on as the classical sample
+    (AXIS_FB's AxisFeedback, VEHICLE_RATES); or None: rejected (by the codec or by the
+    FdLink: counted, the cycle marked)."""
+    decoder = node._decoder
+    counter = decoder.last_counter(fid)  # a frame refused by its MAC gives it back
+    sample = node._decode_sample(msg)
+    kind = sample.__class__
+    if kind is Rejection:
+        node._on_rejection(msg, sample, inputs, k)
+        return None
+    if not node.fd.accept(fid, msg.data, sample.cycle):
+        decoder.restore_counter(fid, counter)
+        _mac_rejected(node, msg, fid, inputs)
+        return None
+    if kind is AxisFeedback:  # AXIS_FD decoded into its view (the node's decoder)
+        return sample
+    if kind is AxisFeedbackFd:  # (a stand-in decoder's)
+        return classical_feedback(sample)
+    if kind is CaseRatesFd:  # the inertial modes' case IMU (delta angles over 1 ms)
+        node.stabilization.on_case_rates(sample, decoder.cycle)
+        return node.fd.vehicle_rates(sample)
+    return sample  # PlatformRatesFd: verified (the inertial modes read it)
+
+
+def _mac_rejected(node: Inputs, msg: can.Message, fid: int, inputs: CycleInputs) -> None:
     """An fd frame whose MAC or freshness failed (counted by the FdLink); a rejected
     AXIS_FD marks the cycle as a rejected AXIS_FB does."""
     node._record_rx(msg)
-    key = f"{node.fd.specs_by_id[msg.arbitration_id].name}:MAC_OR_FRESHNESS"
+    key = f"{node.fd.specs_by_id[fid].name}:MAC_OR_FRESHNESS"
     node._stats.rejected[key] = node._stats.rejected.get(key, 0) + 1
-    if kind is AxisFeedbackFd:
+    if fid in _FEEDBACK_IDS:
         inputs.bad = True
         node._counts["feedback_rejected"] += 1
 
