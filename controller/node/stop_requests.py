@@ -75,7 +75,8 @@ class StopRequests:
 
     def mask(self) -> int:
         """CTRL_STATUS2.StopRequest: bit 0 phi, 1 psi, 2 theta."""
-        return sum(1 << i for i, on in enumerate(self.axes) if on)
+        phi, psi, theta = self.bits  # (axes as of the last stop: every cycle, no loop)
+        return phi | psi << 1 | theta << 2
 
     def clear(self) -> None:
         self.axes = [False, False, False]
