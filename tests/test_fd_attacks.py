@@ -7,7 +7,8 @@ from collections import Counter
 
 import pytest
 
-from controller.enums import LifecycleState
+from controller.enums import LifecycleState, WireProfile
+from controller.wire.codec import Decoder
 from controller.wire.samples import ControllerFault
 from controller.wire.specs import message_specs_by_id
 from plant_emulator.bench import fd_campaign as c
@@ -82,3 +83,38 @@ def test_the_operator_attacks_are_rejected_on_the_fd_profile(paper):
     run = c.play(paper, c.operator_attacks(300), 600)
     assert run.node.stats.rejected == {"OPERATOR_AUTH:BAD_MAC": 1}
     assert run.states[-1] is LifecycleState.ACTIVE and run.node.faults == 0
+
+
+class _PlainDecoder:
+    """A stand-in for the controller's decoder (as a test's fault injector is): a Decoder
+    without views seen through its decode(), so that AXIS_FD arrives as AxisFeedbackFd."""
+
+    def __init__(self, inner: Decoder) -> None:
+        object.__setattr__(self, "inner", inner)
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def __setattr__(self, name, value):
+        setattr(self.inner, name, value)
+
+    def decode(self, msg):
+        return self.inner.decode(msg)
+
+
+def test_a_stand_in_decoder_without_views_verifies_and_rejects_alike(paper, feedback,
+                                                                     monkeypatch):
+    """The forged feedback offset against a node whose decoder hands on the full AXIS_FD
+    sample: the same frames verified and refused, the same angles acted on."""
+    class Node(c.ControllerNode):
+        def __init__(self, *args, **kwargs) -> None:
+            super().__init__(*args, **kwargs)
+            self.decoder = _PlainDecoder(Decoder(follow_bus=False, profile=WireProfile.FD))
+
+    monkeypatch.setattr(c, "ControllerNode", Node)
+    run = c.play(paper, [c.feedback_offset()], CYCLES)
+    assert type(run.node.decoder) is _PlainDecoder
+    assert run.fd_counts == feedback.fd_counts
+    assert run.fd_counts[-1]["mac_failures"] == c.ATTACK_CYCLES
+    assert run.node.stats.rejected == feedback.node.stats.rejected
+    assert run.seen == feedback.seen and run.states == feedback.states
