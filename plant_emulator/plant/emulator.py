@@ -162,8 +162,7 @@ class EmulatorNode:
         self.bus = with_injector(self.bus, self.injector, OWN_IDS)
 
     def fault_counts(self) -> dict[str, int]:
-        """Per fault of the plan ("index:kind:target"): frames it affected, or for a node
-        fault the samples during which it acted."""
+        """Per fault of the plan ("index:kind:target"): frames affected (node faults: samples)."""
         frame_counts = self.injector.counts() if self.injector is not None else {}
         return self._node_faults.counts(frame_counts)
 
@@ -193,8 +192,7 @@ class EmulatorNode:
         """Process one frame; True if frames were sent in answer."""
         if msg.arbitration_id in OWN_IDS and not msg.is_extended_id:
             return False  # an echo of our own frame
-        fd = self.fd
-        # the fd profile: the counter a refused MAC gives back (none to give back otherwise)
+        fd = self.fd  # fd: the counter a refused MAC gives back (none otherwise)
         counter = self.decoder.last_counter(msg.arbitration_id) if fd is not None else None
         result = self.decoder.decode(msg)
         if self.recorder is not None:
