@@ -194,15 +194,19 @@ def test_a_drive_that_silently_applies_no_torque_is_a_drive_fault(paper):
     AppliedTorque 0 while the command is larger than the following-torque window (M_psi x
     the disturbance allowance: 33.6 kN.m) or the per-cycle innovation gate sees the missing
     acceleration first. Here the gate: the loop raises the torque against the drift, and
-    once its model acceleration is beyond the allowance the samples fail the gate, held
-    max_hold_cycles, FEEDBACK_IMPLAUSIBLE: 32 cycles, 0.04 deg."""
+    once its model acceleration is beyond the allowance the samples fail the gate, each
+    inside the gate of the prediction without psi's torque, held max_hold_cycles: DRIVE_FAULT
+    (its torque row, not FEEDBACK_IMPLAUSIBLE: the samples are good, the drive is not) in 32
+    cycles, 0.04 deg; psi alone is asked STO (its drive cannot brake it), the others hold."""
     b = Bench(paper)
     b.schedule(K_FAULT - 1, silent_psi_drive)
     b.run(K_FAULT + 400)
     k = b.first_fault(K_FAULT)
     assert k is not None and k - K_FAULT <= 50
-    assert b.row(k).faults == F.FEEDBACK_IMPLAUSIBLE
+    assert b.row(k).faults == F.DRIVE_FAULT
     assert b.node.counts["implausible_samples"] >= HOLD + 1  # the held run, and a first one
+    stops = b.node.lifecycle.stops
+    assert stops.axes == [False, True, False] and stops.sto == [False, True, False]
     moved = abs(b.row(k).truth_rad[PSI] - b.row(K_FAULT).truth_rad[PSI])
     assert moved < 0.1 * DEG, moved / DEG
 

@@ -181,6 +181,52 @@ def test_commands_or_feedback_compromised_is_one_row():
     assert strongest(both) is Reaction.AXIS_SS1_HOLD
 
 
+def test_a_torque_fault_of_a_drive_is_its_sto_row_on_its_axis():
+    """DRIVE_FAULT of the torque variant: its own row (STO + SBC on that axis), ranked above
+    the one-axis SS1 rows and below the every-axis ones; without the variant the plain
+    DRIVE_FAULT row (SS1)."""
+    assert fault_rows(ControllerFault.DRIVE_FAULT, FaultBits2(0), Axis.PSI, "torque") == \
+        ["DRIVE_FAULT (torque)"]
+    assert fault_rows(ControllerFault.DRIVE_FAULT, FaultBits2(0), Axis.PSI, None) == \
+        ["DRIVE_FAULT"]
+    assert strongest(["FEEDBACK_FROZEN", "DRIVE_FAULT (torque)"]) is Reaction.AXIS_STO_HOLD
+    assert strongest(["DRIVE_FAULT (torque)", "TRAVEL_LIMIT"]) is Reaction.SS1_ALL
+
+
+def test_a_frame_asks_sto_of_the_sto_axes_first_then_every_axis():
+    """StopRequests.frame: SS1 only, the stopped axes without StopImmediate; STO on psi
+    alone, psi with StopImmediate; SS1 asked of the others too, psi's STO frames go on until
+    IMMEDIATE_FRAMES of them have gone out since its request, then every axis without
+    StopImmediate (psi's drive keeps the STO it latched); `sent` names the axes a frame
+    asked."""
+    from controller.node.stop_requests import IMMEDIATE_FRAMES, StopRequests
+
+    ss1 = StopRequests()
+    ss1.stop(Axis.PHI)
+    assert ss1.frame() == ((True, False, False), False) and ss1.sent == [True, False, False]
+    stops = StopRequests()
+    stops.stop(Axis.PSI, immediate=True)
+    assert stops.frame() == ((False, True, False), True)
+    stops.stop_all()
+    frames = [stops.frame() for _ in range(IMMEDIATE_FRAMES + 2)]
+    assert frames[:IMMEDIATE_FRAMES - 1] == [((False, True, False), True)] * (IMMEDIATE_FRAMES - 1)
+    assert frames[IMMEDIATE_FRAMES - 1:] == [((True, True, True), False)] * 3
+    assert stops.sent == [True, True, True] and stops.mask() == 7 and stops.immediate
+    late = StopRequests()
+    late.stop_all()
+    assert late.frame() == ((True, True, True), False)
+    late.stop(Axis.THETA, immediate=True)  # STO asked after SS1: its frames first again
+    assert [late.frame() for _ in range(IMMEDIATE_FRAMES)] == \
+        [((False, False, True), True)] * IMMEDIATE_FRAMES
+    assert late.frame() == ((True, True, True), False)
+    every = StopRequests()
+    every.stop_all(immediate=True)
+    assert [every.frame() for _ in range(IMMEDIATE_FRAMES + 1)] == \
+        [((True, True, True), True)] * (IMMEDIATE_FRAMES + 1)
+    every.clear()
+    assert every.frame() == ((False, False, False), False) and every.sent == [False] * 3
+
+
 # --------------------------------------------------------------------------- on the bus
 
 
@@ -247,6 +293,42 @@ def test_row_ss1_past_its_time_limit(braked):
     coast = SPEC.ss1_delay_s + SPEC.brake_engage_s + 0.01
     bound = fig.disturbance_rad_s2 * 1.5 * coast ** 2 / 2  # the true plant's psi: +10 %
     assert travel_deg(b, Axis.PSI) < math.degrees(bound)
+
+
+def test_row_a_drive_that_applies_no_torque_goes_to_sto_and_its_brake_at_once(braked):
+    """psi's power stage applies no torque (it stays ENABLED, no bit): the innovation gate
+    finds psi moving as without its torque, DRIVE_FAULT on its torque row; TORQUE_CMD asks
+    psi alone STO (StopReqPsi + StopImmediate), its DRIVE_SAFETY says STO (REQUEST) the next
+    cycle and STO_BRAKED once the brake is in (SBC reaction + t1), no SS1 and no
+    SS1_TIMEOUT; phi and theta run on through the hold and then SS1 (every frame after the
+    hold asks them, without StopImmediate). psi travels less than 1 deg (SS1 from the same
+    detection: 4.4 deg, coasting to the SS1 timeout)."""
+    at = f"start_s={K_FAULT * T},duration_s=10"
+    b = Bench(braked, faults=faults(f"power_loss,target=psi,{at}"))
+    b.run(K_FAULT + STOP + 200)
+    k = b.first_fault(K_FAULT)
+    assert b.row(k).faults == ControllerFault.DRIVE_FAULT and k - K_FAULT <= 50
+    assert row("DRIVE_FAULT (torque)").reaction is Reaction.AXIS_STO_HOLD
+    psi = safety_frames(b, Axis.PSI)
+    sto = next(t for t, s in psi if s.safe_state is not SafeState.RUN)
+    assert sto == pytest.approx((k + 1) * T)
+    assert all(s.safe_state is not SafeState.SS1 for _, s in psi)
+    assert not any(s.fault_bits2 & DriveFault2.SS1_TIMEOUT for _, s in psi)
+    assert all(s.stop_source is StopSource.REQUEST for _, s in psi if s.safe_state is not
+               SafeState.RUN)
+    braked_t = next(t for t, s in psi if s.safe_state is SafeState.STO_BRAKED)
+    assert braked_t <= sto + SPEC.sbc_reaction_s + SPEC.brake_engage_s + 2 * T
+    for axis in (Axis.PHI, Axis.THETA):
+        first = next(t for t, s in safety_frames(b, axis) if s.safe_state is SafeState.SS1)
+        assert first == pytest.approx((k + STOP + 1) * T)
+    frames = b.torque_frames()
+    asked = [f for f in frames if any(f.stop_request)]
+    assert asked[0].stop_request == (False, True, False) and asked[0].stop_immediate
+    late = [f for f in asked if f.cycle > k + STOP]
+    assert late and all(f.stop_request == (True, True, True) and not f.stop_immediate
+                        for f in late)
+    assert not b.node.lifecycle.faults2 & FaultBits2.SAFE_STOP_FAILED
+    assert travel_deg(b, Axis.PSI) < 1.0
 
 
 def test_row_compromised_commands_drives_ss1_on_their_own(braked):

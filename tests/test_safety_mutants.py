@@ -517,3 +517,65 @@ def test_the_gate_keeps_its_mass_matrix_up_to_remass_rad(paper, axis):
     beyond = tuple(2 * REMASS_RAD if i == axis else 0.0 for i in range(3))
     fresh = _gate(paper).acceleration(beyond, ZERO3, torque)
     assert g.acceleration(beyond, ZERO3, torque) == fresh
+
+
+def _unpowered(paper, angle_psi: float, rate_psi: float):
+    """Full psi torque over the two cycles before a psi sample one cycle after a reference
+    at rest (no friction): the prediction is the full acceleration a over the cycle, the
+    prediction without psi's torque none. The verdict of the sample (angle_psi, rate_psi)."""
+    torque = (0.0, 60000.0, 0.0)
+    nominal = replace(paper.nominal, friction_nms_rad=ZERO3)
+    g = _gate(paper, nominal)
+    g.judge(0, ZERO3, ZERO3, torque)
+    g.accepted(0, ZERO3, ZERO3)
+    return g.judge(1, (0.0, angle_psi, 0.0), (0.0, rate_psi, 0.0), torque)
+
+
+def test_a_sample_that_moves_as_without_its_torque_is_unpowered(paper):
+    """Mutants: the torque taken off another axis' prediction, or another axis' torque
+    taken off. psi at rest under full psi torque (a = 17.9 rad/s^2, beyond the gate of
+    10 + 0.2 a): rejected, and inside the gates of the prediction without psi's torque."""
+    verdict = _unpowered(paper, 0.0, 0.0)
+    assert verdict.rejected and verdict.axis == PSI and verdict.unpowered
+
+
+def test_a_sample_that_fits_neither_prediction_is_not_unpowered(paper):
+    """Mutant: `or` for `and` (either gate of the prediction without torque enough). A psi
+    sample at rest but 0.01 rad off (its rate fits no torque, its angle does not), and one
+    on its angle but at -0.5 rad/s (the reverse): rejected, not unpowered."""
+    for angle, rate in ((0.01, 0.0), (0.0, -0.5)):
+        verdict = _unpowered(paper, angle, rate)
+        assert verdict.rejected and verdict.axis == PSI and not verdict.unpowered
+
+
+def test_a_sample_exactly_on_the_unpowered_rate_gate_is_unpowered(paper):
+    """Mutant: `<` for `<=` on the rate gate of the prediction without torque. A psi rate of
+    minus that gate exactly (d T + 2 rate_lsb, no noise; the innovation is the rate itself,
+    the prediction without torque none): unpowered; one float further: not."""
+    cfg = bench_cfg(paper)
+    noise = 4.0 * cfg.rate_noise_rad_s
+    on_gate = cfg.disturbance_rad_s2[PSI] * T + 2 * cfg.rate_lsb_rad_s + 2 * noise
+    on = _unpowered(paper, 0.0, -on_gate)
+    off = _unpowered(paper, 0.0, math.nextafter(-on_gate, -1.0))
+    assert on.rejected and on.unpowered
+    assert off.rejected and not off.unpowered
+
+
+def test_a_sample_exactly_on_the_unpowered_angle_gate_is_unpowered(paper):
+    """Mutant: `<` for `<=` on the angle gate of the prediction without torque. The dyadic
+    gate of test_a_sample_exactly_on_the_angle_gate_passes (no friction, 8 rad/s^2, T =
+    2^-10 s) without torque, full negative psi torque commanded over the cycle (the sample
+    at rest is off the commanded rate): a psi angle exactly on the gate is unpowered, 2^-40
+    rad further is not."""
+    cfg = _dyadic(paper, disturbance_rad_s2=(8.0, 8.0, 8.0))
+    nominal = replace(paper.nominal, friction_nms_rad=ZERO3)
+    torque = (0.0, -60000.0, 0.0)
+    g = InnovationGate(gate_limits(cfg), nominal, T2)
+    g.judge(0, ZERO3, ZERO3, torque)
+    g.accepted(0, ZERO3, ZERO3)
+    on_gate = 8.0 * (T2 * T2 * 0.5) + 2 * cfg.angle_lsb_rad + cfg.rate_lsb_rad_s * 1 * T2
+    h = copy.deepcopy(g)
+    on = g.judge(1, (0.0, on_gate, 0.0), ZERO3, torque)
+    off = h.judge(1, (0.0, on_gate + 2.0 ** -40, 0.0), ZERO3, torque)
+    assert on.rejected and on.unpowered
+    assert off.rejected and not off.unpowered

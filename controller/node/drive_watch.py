@@ -50,9 +50,10 @@ class DriveWatch:
             self._life.fault(ControllerFault(0), sample.axis, bits2=bits)
 
     def on_feedback(self, fb: tuple[AxisFeedback, ...]) -> None:
-        """This cycle's AXIS_FB: a drive asked to stop that still follows commands for more
-        than STOP_ACK_CYCLES cycles is SAFE_STOP_FAILED (then STO and the brakes at once)."""
-        stopped = self._life.stops.axes
+        """This cycle's AXIS_FB: a drive asked to stop (in a frame sent) that still follows
+        commands for more than STOP_ACK_CYCLES cycles is SAFE_STOP_FAILED (then STO and the
+        brakes at once)."""
+        stopped = self._life.stops.sent
         for f in fb:
             i = f.axis
             if not stopped[i] or not (f.drive_enabled and not f.drive_fault):

@@ -44,6 +44,7 @@ from controller.node.lifecycle import ACTIVE, INIT, Lifecycle
 from controller.node.loop_config import LoopConfig
 from controller.node.outputs import Outputs
 from controller.node.stats import CycleStats
+from controller.node.stop_requests import TORQUE_VARIANT
 from controller.node.supervisor import Supervisor
 from controller.wire.samples import AxisFeedback, ControllerFault, ControllerWarning, VehicleRates
 from controller.wire.schedule import CycleSchedule, cycle_schedule
@@ -146,6 +147,7 @@ class Feedback:
         self.hold_count = 0
         self.missed_in_row = 0
         self.implausible_in_row = 0
+        self.unpowered_in_row = 0  # of those, rejected by the gate as unpowered (one axis)
         self.vehicle_rate_rad_s: Vec3 = ZERO3
         self.last_imu_s: float | None = None
         self.imu_lost = False
@@ -198,12 +200,19 @@ class Feedback:
             # feedback lost or implausible: the reaction table's row, on the axis at fault
             # where it is one axis
             bad = self.bad_axes
-            self._fault(
-                ControllerFault.FEEDBACK_IMPLAUSIBLE
-                if implausible
-                else ControllerFault.FEEDBACK_TIMEOUT,
-                next(iter(bad)) if len(bad) == 1 else None,
-            )
+            if implausible and self.unpowered_in_row == self.implausible_in_row:
+                # every rejected sample of the run moved as with none of its axis' torque:
+                # that drive applies none, its axis cannot run SS1 (STO and its brake)
+                self._counts["drive_fault_events"] += 1
+                self._fault(ControllerFault.DRIVE_FAULT, next(iter(bad)),
+                            variant=TORQUE_VARIANT)
+            else:
+                self._fault(
+                    ControllerFault.FEEDBACK_IMPLAUSIBLE
+                    if implausible
+                    else ControllerFault.FEEDBACK_TIMEOUT,
+                    next(iter(bad)) if len(bad) == 1 else None,
+                )
             if self._life.stops.any and self.last_good is not None:
                 return self.measurement_without_stopped(feedback, k)
         return None
@@ -268,7 +277,7 @@ class Feedback:
                 self._frozen_trip(prev, angle, rate)
             if judged.rejected:
                 self.bad_axes = {Axis(judged.axis)} if judged.axis is not None else set()
-                return self._implausible()
+                return self._implausible(judged.unpowered and judged.axis is not None)
         verdict = self._supervisor.check_feedback(
             k, angle, rate, self._outputs.last_torque_nm, active=life.state is ACTIVE,
             skip=life.stops.bits,
@@ -288,6 +297,7 @@ class Feedback:
             if bad:
                 self._fault(bad)
         self.implausible_in_row = 0
+        self.unpowered_in_row = 0
         return Measurement(angle, rate, self.vehicle_rate_rad_s, life.setpoint_rad)
 
     @property
@@ -307,11 +317,13 @@ class Feedback:
         if self.following is not None:
             self.following.reset()
 
-    def _implausible(self) -> None:
-        """A sample rejected by a plausibility check: held like a missing one."""
+    def _implausible(self, unpowered: bool = False) -> None:
+        """A sample rejected by a plausibility check: held like a missing one (unpowered:
+        the gate found it moving as with none of its axis' torque)."""
         self._counts["implausible_samples"] += 1
         self._life.warnings |= ControllerWarning.FEEDBACK_REJECTED
         self.implausible_in_row += 1
+        self.unpowered_in_row = self.unpowered_in_row + 1 if unpowered else 0
         return None
 
     def _frozen_trip(self, last: tuple[Vec3, Vec3] | None, angle: Vec3, rate: Vec3,
@@ -348,15 +360,15 @@ class Feedback:
                         axes.pop() if len(axes) == 1 else None)
 
     def on_applied_torque(self, k: int, axis: Axis, applied_nm: float) -> None:
-        """An ENABLED drive's AppliedTorque read in cycle k: DRIVE_FAULT if it does not
-        follow the commands while ACTIVE."""
+        """An ENABLED drive's AppliedTorque read in cycle k: DRIVE_FAULT on its axis if it
+        does not follow the commands while ACTIVE (its row: it cannot run SS1)."""
         following = self.following
         if following is None or self._life.state is not ACTIVE:
             return
         following.record(k - 1, self._outputs.last_torque_nm)
         if following.check(k, int(axis), applied_nm) is not None:
             self._counts["drive_fault_events"] += 1
-            self._fault(ControllerFault.DRIVE_FAULT)
+            self._fault(ControllerFault.DRIVE_FAULT, axis, variant=TORQUE_VARIANT)
 
     def on_vehicle_rates(
         self, msg: can.Message, sample: VehicleRates, inputs: object

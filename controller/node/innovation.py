@@ -27,7 +27,10 @@ quantization (2 LSB of each of two samples) and noise (4 sigma):
 
 A sample outside a gate is implausible (rejected like a missing one; the caller latches
 FEEDBACK_IMPLAUSIBLE when they persist).  Later samples are gated against the last accepted
-one, so one glitch costs one held cycle.
+one, so one glitch costs one held cycle.  A rejected sample that lies inside the gates of the
+prediction without its axis' torque (a_j less [M(q)^-1]_ii T_j,i, the same uncertainty) is
+`unpowered`: the axis moves as if its drive applied none of it (a power stage that applies
+nothing), which the caller tells apart from a bad sample when it persists.
 
 Frozen encoder (model-based): while an axis repeats its sample bit for bit (angle and rate),
 the platform can only stay within an angle LSB if the disturbance cancels what the torque
@@ -66,12 +69,14 @@ _TWO_PI = 2.0 * _PI
 @dataclass(frozen=True, slots=True)
 class GateVerdict:
     """rejected: outside a gate; frozen: the model-based frozen check tripped; detail: one
-    line naming the axis, the innovation and its gate; axis: the rejected sample's axis."""
+    line naming the axis, the innovation and its gate; axis: the rejected sample's axis;
+    unpowered: the rejected sample fits the prediction without its axis' torque."""
 
     rejected: bool
     frozen: bool = False
     detail: str = ""
     axis: int | None = None
+    unpowered: bool = False
 
 
 _PASS = GateVerdict(False)
@@ -109,6 +114,7 @@ class InnovationGate:
         self._minv: tuple | None = None  # M(q)^-1 rows at _minv_q
         self._minv_q: Vec3 | None = None
         self._accel: dict[int, Vec3] = {}  # cycle j -> a_T of the command of cycle j
+        self._torque: dict[int, Vec3] = {}  # cycle j -> the command of cycle j, N m
         self._ref: tuple[int, Vec3, Vec3] | None = None  # last accepted (k, angle, rate)
         self._frozen_prev: tuple[Vec3, Vec3] | None = None
         self._frozen_v = [0.0, 0.0, 0.0]  # the unexplained rate of each frozen run, rad/s
@@ -118,6 +124,7 @@ class InnovationGate:
         """Forget the reference, the torque history and the frozen runs."""
         self._ref = None
         self._accel.clear()
+        self._torque.clear()
         self._frozen_prev = None  # the next sample restarts every frozen run
 
     # ------------------------------------------------------------------ the model
@@ -153,13 +160,17 @@ class InnovationGate:
         axis' stand-in at rest)."""
         accel = self._accel
         accel[k - 1] = self.acceleration(angle, rate, last_torque_nm)
+        torque = self._torque
+        torque[k - 1] = last_torque_nm
         if len(accel) > MAX_GATE_CYCLES + 2:
             for j in [j for j in accel if j < k - 2 - MAX_GATE_CYCLES]:
                 del accel[j]
+                torque.pop(j, None)
         frozen = self._frozen(angle, rate, accel[k - 1], skip)
         verdict = self._gate(k, angle, rate, skip)
         if verdict is not None:
-            return GateVerdict(True, frozen, verdict[0], verdict[1])
+            return GateVerdict(True, frozen, verdict[0], verdict[1],
+                               self._unpowered(k, angle, rate, verdict[1]))
         return GateVerdict(False, True, "model-based frozen check") if frozen else _PASS
 
     def accepted(self, k: int, angle: Vec3, rate: Vec3) -> None:
@@ -178,32 +189,13 @@ class InnovationGate:
         accel = self._accel
         if not 1 <= n <= MAX_GATE_CYCLES or any(j not in accel for j in range(k_ref - 1, k)):
             return None  # a gap longer than the history, or a command not seen
-        lim = self.limits
-        t = self.period_s
-        frac = lim.model_error_fraction
         worst_r = worst_a = 0.0
         for i in (0, 1, 2):
             if skip[i]:
                 continue
-            r_lo = r_hi = r_unc = a_lo = a_hi = a_unc = 0.0
-            for j in range(1, n + 1):  # the interval [t_(k_ref + j - 1), t_(k_ref + j)]
-                a1, a2 = accel[k_ref + j - 1][i], accel[k_ref + j - 2][i]
-                lo, hi = (a1, a2) if a1 <= a2 else (a2, a1)
-                u = lim.disturbance_rad_s2[i] + frac * max(abs(a1), abs(a2))
-                w = t * t * (n - j + 0.5)
-                r_lo += lo * t
-                r_hi += hi * t
-                r_unc += u * t
-                a_lo += lo * w
-                a_hi += hi * w
-                a_unc += u * w
-            noise = 4.0 * lim.rate_noise_rad_s
-            dr = rate[i] - ref_rate[i]
-            r_inn = r_lo - dr if dr < r_lo else (dr - r_hi if dr > r_hi else 0.0)
-            r_gate = r_unc + 2 * lim.rate_lsb_rad_s + 2 * noise
-            da = (angle[i] - ref_angle[i] + _PI) % _TWO_PI - _PI - ref_rate[i] * n * t
-            a_inn = a_lo - da if da < a_lo else (da - a_hi if da > a_hi else 0.0)
-            a_gate = a_unc + 2 * lim.angle_lsb_rad + (lim.rate_lsb_rad_s + noise) * n * t
+            r_inn, r_gate, a_inn, a_gate = self._innovation(i, n, k_ref, ref_angle[i],
+                                                            ref_rate[i], angle[i], rate[i],
+                                                            accel)
             rr, ra = r_inn / r_gate, a_inn / a_gate
             if rr > 1.0 or ra > 1.0:
                 return (f"axis {i}: rate innovation {r_inn:.3g} rad/s (gate {r_gate:.3g}), "
@@ -215,6 +207,50 @@ class InnovationGate:
         if worst_a > margins["angle_innovation"]:
             margins["angle_innovation"] = worst_a
         return None
+
+    def _innovation(self, i: int, n: int, k_ref: int, ref_angle: float, ref_rate: float,
+                    angle: float, rate: float,
+                    accel: dict[int, Vec3]) -> tuple[float, float, float, float]:
+        """(rate innovation, rate gate, angle innovation, angle gate) of axis i's sample n
+        cycles after the reference of cycle k_ref, with the accelerations `accel` (cycle j
+        -> a_T of the command of cycle j)."""
+        lim = self.limits
+        t = self.period_s
+        frac = lim.model_error_fraction
+        r_lo = r_hi = r_unc = a_lo = a_hi = a_unc = 0.0
+        for j in range(1, n + 1):  # the interval [t_(k_ref + j - 1), t_(k_ref + j)]
+            a1, a2 = accel[k_ref + j - 1][i], accel[k_ref + j - 2][i]
+            lo, hi = (a1, a2) if a1 <= a2 else (a2, a1)
+            u = lim.disturbance_rad_s2[i] + frac * max(abs(a1), abs(a2))
+            w = t * t * (n - j + 0.5)
+            r_lo += lo * t
+            r_hi += hi * t
+            r_unc += u * t
+            a_lo += lo * w
+            a_hi += hi * w
+            a_unc += u * w
+        noise = 4.0 * lim.rate_noise_rad_s
+        dr = rate - ref_rate
+        r_inn = r_lo - dr if dr < r_lo else (dr - r_hi if dr > r_hi else 0.0)
+        r_gate = r_unc + 2 * lim.rate_lsb_rad_s + 2 * noise
+        da = (angle - ref_angle + _PI) % _TWO_PI - _PI - ref_rate * n * t
+        a_inn = a_lo - da if da < a_lo else (da - a_hi if da > a_hi else 0.0)
+        a_gate = a_unc + 2 * lim.angle_lsb_rad + (lim.rate_lsb_rad_s + noise) * n * t
+        return r_inn, r_gate, a_inn, a_gate
+
+    def _unpowered(self, k: int, angle: Vec3, rate: Vec3, axis: int) -> bool:
+        """The rejected sample of `axis` inside both gates of the prediction without that
+        axis' torque (the module docstring)."""
+        k_ref, ref_angle, ref_rate = self._ref
+        m_ii = self._minv[axis][axis]
+        torque = self._torque
+        without = {j: tuple(a[i] - m_ii * torque[j][axis] if i == axis else a[i]
+                            for i in (0, 1, 2))
+                   for j, a in self._accel.items() if j in torque}
+        r_inn, r_gate, a_inn, a_gate = self._innovation(
+            axis, k - k_ref, k_ref, ref_angle[axis], ref_rate[axis], angle[axis], rate[axis],
+            without)
+        return r_inn <= r_gate and a_inn <= a_gate
 
     def _frozen(self, angle: Vec3, rate: Vec3, a_t: Vec3,
                 skip: tuple[bool, bool, bool]) -> bool:

@@ -32,7 +32,7 @@ from controller.laws.common import Measurement
 from controller.laws.design import Law
 from controller.laws.model import ZERO3, Vec3
 from controller.node.operator import OperatorEvent, OperatorGate
-from controller.node.reactions import Reaction
+from controller.node.reactions import ONE_AXIS, Reaction
 from controller.node.stats import CycleStats
 from controller.node.stop_requests import StopRequests, fault_rows, strongest
 from controller.node.supervisor import Supervisor
@@ -66,6 +66,7 @@ _ARM_BLOCKERS = (
 _NO_FAULTS = ControllerFault(0)
 _NO_FAULTS2 = FaultBits2(0)
 _AT_ONCE = (Reaction.SS1_ALL, Reaction.DRIVES_SS1, Reaction.STO_SBC_ALL)
+_IMMEDIATE = (Reaction.STO_SBC_ALL, Reaction.AXIS_STO_HOLD)  # STO + SBC, not SS1
 
 
 class _Measured(Protocol):
@@ -158,12 +159,13 @@ class Lifecycle:
         if reaction is Reaction.WARN:
             return
         stops = self.stops
-        if reaction in _AT_ONCE or (reaction is Reaction.AXIS_SS1_HOLD and axis is None):
-            stops.stop_all(immediate=reaction is Reaction.STO_SBC_ALL)
+        immediate = reaction in _IMMEDIATE
+        if reaction in _AT_ONCE or (reaction in ONE_AXIS and axis is None):
+            stops.stop_all(immediate=immediate)
             self._to_fault()
             return
-        if reaction is Reaction.AXIS_SS1_HOLD:
-            stops.stop(axis)
+        if reaction in ONE_AXIS:
+            stops.stop(axis, immediate=immediate)
         if (self.state is ACTIVE and not stops.all_stopped
                 and self._feedback.last_good is not None):
             self.fault_hold = True  # the others hold with their good feedback, then stop

@@ -125,19 +125,19 @@ class Outputs:
         stops = self._life.stops
         fd = self.fd
         if fd is not None:
-            self.send(fd.torque_command(k, torque_nm, stops.bits, stops.immediate))
+            self.send(fd.torque_command(k, torque_nm, *stops.frame()))
         elif stops.any:
-            self.send(TorqueCommand(k, torque_nm, stops.bits, stops.immediate))
+            self.send(TorqueCommand(k, torque_nm, *stops.frame()))
         else:
             self.send(TorqueCommand(k, torque_nm))
 
     def zero_torque(self, k: int) -> None:
         """TORQUE_CMD(k) of zero torque, whatever the cycle computed (an escaped error, the
         shutdown cycle), the stop requests kept; last_torque_nm is left as it was."""
-        stops = self._life.stops
+        bits, immediate = self._life.stops.frame()
         fd = self.fd
-        self.send(TorqueCommand(k, ZERO3, stops.bits, stops.immediate) if fd is None
-                  else fd.torque_command(k, ZERO3, stops.bits, stops.immediate))
+        self.send(TorqueCommand(k, ZERO3, bits, immediate) if fd is None
+                  else fd.torque_command(k, ZERO3, bits, immediate))
 
     def status(self, k: int, d_hat: Vec3) -> None:
         """CTRL_STATUS, CTRL_COUNTERS and UDE_TELEMETRY of cycle k, each at its rate."""

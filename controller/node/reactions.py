@@ -5,10 +5,11 @@ table and a test checks the page against :func:`render`).
 The reactions keep what is still good: a fault on one axis stops that axis (SS1 by its
 drive: TORQUE_CMD StopReq) while the other axes hold the measured angles with their good
 feedback for controlled_stop_s, then stop too (SS1: the drive brakes on its own encoder, its
-holding brake engages at standstill, then STO). A fault that leaves no axis to trust stops
-every axis at once; commands that cannot be trusted are stopped by the drives themselves
-(DOUBLE_COMMAND: SS1 on their own encoders); a stop that fails is forced (StopImmediate:
-STO and the brakes at once).
+holding brake engages at standstill, then STO). A drive that does not apply its torque cannot
+brake its axis: that axis goes to STO with its brake at once, the others hold as above. A
+fault that leaves no axis to trust stops every axis at once; commands that cannot be
+trusted are stopped by the drives themselves (DOUBLE_COMMAND: SS1 on their own encoders); a
+stop that fails is forced (StopImmediate: STO and the brakes at once).
 
 Worst-case figures per row (:func:`bounds`), from the detection time and the cited drive and
 brake figures (controller.spec.drive_safety): the faulty axis is pushed by at most a_u (the
@@ -39,6 +40,9 @@ class Reaction(Enum):
 
     AXIS_SS1_HOLD = ("SS1 on the faulty axis; the others hold the measured angles for the "
                      "controlled stop, then SS1")
+    AXIS_STO_HOLD = ("STO and the holding brake on the faulty axis at once (its drive cannot "
+                     "brake it: SS1 needs its torque); the others hold the measured angles for "
+                     "the controlled stop, then SS1")
     SS1_ALL = "SS1 on every axis at once"
     DRIVES_SS1 = "the drives run SS1 on their own encoders; the controller asks SS1 on every axis"
     HOLD_ALL_SS1 = "every axis holds the measured angles for the controlled stop, then SS1"
@@ -82,6 +86,12 @@ ROWS: tuple[Row, ...] = (
         Reaction.AXIS_SS1_HOLD),
     Row("DRIVE_FAULT", "a drive disabled or faulted (AXIS_FB flags of that cycle)", 1,
         Reaction.AXIS_SS1_HOLD),
+    Row("DRIVE_FAULT (torque)", "a drive that does not apply the torque it is commanded: "
+        "the innovation gate finds its axis moving as with none of its torque and not as "
+        "commanded, more than max_hold_cycles in a row, or its AppliedTorque (DRIVE_STATUS, "
+        "100 ms) off the commands by more than following_torque_nm; both wait until the "
+        "torque the loop asks is beyond what the disturbance allowance explains", None,
+        Reaction.AXIS_STO_HOLD),
     Row("TRAVEL_LIMIT", "an angle beyond its travel limit", 1, Reaction.SS1_ALL),
     Row("NONFINITE_INPUT", "a NaN/inf in a measurement or a law output", 1, Reaction.SS1_ALL),
     Row("ESTIMATOR_UNHEALTHY", "|d_hat| beyond what actuator and disturbance explain", 1,
@@ -135,6 +145,9 @@ ROWS: tuple[Row, ...] = (
 )
 BY_FAULT = {row.fault: row for row in ROWS}
 _NO_STOP = (None, Reaction.WARN, Reaction.INDIRECT, Reaction.RELATIVE_HOLD)
+ONE_AXIS = (Reaction.AXIS_SS1_HOLD, Reaction.AXIS_STO_HOLD)
+"""The reactions that stop the faulty axis and hold the others (every axis when the fault
+names none)."""
 
 
 def row(fault: str) -> Row:

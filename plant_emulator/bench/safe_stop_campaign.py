@@ -65,14 +65,15 @@ _channels = itertools.count()
 @dataclass(frozen=True, slots=True)
 class CampaignFault:
     """name; plan: fault-plan arguments (``gimbal-hil run --fault`` syntax, times in s from
-    the injection); rx: a frame rewrite on the controller's receive side (an attack through
-    a proxy), (k, msg) -> frames; bus_off_cycles: the controller's CAN controller off the
+    the injection); rx: makes a frame rewrite on the controller's receive side (an attack
+    through a proxy), (k, msg) -> frames, a new one with its own state for each run (a
+    fault may run on several presets); bus_off_cycles: the controller's CAN controller off the
     bus for that many cycles; row: the reaction table's row the bound comes from."""
 
     name: str
     row: str
     plan: tuple[str, ...] = ()
-    rx: Callable[[int, can.Message], list[can.Message]] | None = None
+    rx: Callable[[], Callable[[int, can.Message], list[can.Message]]] | None = None
     bus_off_cycles: int = 0
     axis: Axis = Axis.PSI  # the axis the fault is on (its a_u in the bound)
     error: bool = False  # forged feedback or a frozen encoder: the error at detection
@@ -167,9 +168,9 @@ def catalogue(k0: int = K_INJECT, period_s: float = 0.001) -> tuple[CampaignFaul
         CampaignFault("stuck encoder psi (angle and rate frozen)", "FEEDBACK_FROZEN",
                       (f"stuck_encoder,target=psi,{at}",), error=True),
         CampaignFault("encoder frozen at rest psi (rate 0)", "FEEDBACK_FROZEN",
-                      rx=_frozen_rate_zero(Axis.PSI, k0), error=True),
+                      rx=lambda: _frozen_rate_zero(Axis.PSI, k0), error=True),
         CampaignFault("forged AXIS_FB psi, smooth offset 0.2 rad/s", COMMS_ROW,
-                      rx=_forged_smooth(Axis.PSI, k0, 0.2, period_s), error=True),
+                      rx=lambda: _forged_smooth(Axis.PSI, k0, 0.2, period_s), error=True),
         CampaignFault("feedback lost psi", "FEEDBACK_TIMEOUT (one axis)",
                       (f"drop,target=AXIS_FB_PSI,{at}",)),
         CampaignFault("feedback lost, every axis", "FEEDBACK_TIMEOUT (every axis)",
@@ -191,7 +192,7 @@ def catalogue(k0: int = K_INJECT, period_s: float = 0.001) -> tuple[CampaignFaul
         CampaignFault("no torque psi, feedback lost psi (SS1 past its limit)",
                       "SAFE_STOP_FAILED",
                       (f"power_loss,target=psi,{at}", f"drop,target=AXIS_FB_PSI,{at}")),
-        CampaignFault("drive applies no torque psi", "DRIVE_FAULT",
+        CampaignFault("drive applies no torque psi", "DRIVE_FAULT (torque)",
                       (f"power_loss,target=psi,{at}",)),
         CampaignFault("CAN bus-off of the controller, 20 ms", "BUS_OFF", bus_off_cycles=20),
     )
@@ -204,6 +205,7 @@ class _Proxy(can.BusABC):
 
     def __init__(self, inner: can.BusABC, fault: CampaignFault, k0: int) -> None:
         self.inner, self.fault, self.k0 = inner, fault, k0
+        self.rx = fault.rx() if fault.rx is not None else None  # this run's rewrite
         self.k = 0
         self.flushed = 0
         self._queue: list[can.Message] = []
@@ -236,7 +238,7 @@ class _Proxy(can.BusABC):
                 return None, False
             if self._off():
                 continue  # off the bus: lost
-            rx = self.fault.rx
+            rx = self.rx
             out = [msg] if rx is None else rx(self.k, msg)
             if out:
                 self._queue.extend(out[1:])
