@@ -12,12 +12,14 @@ import tomllib
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 from test_safety_found import K_FAULT, Bench, faults, frozen_psi, on_axis
 
 from controller.enums import Axis, BrakeState, SafeState, StopSource
 from controller.errors import ConfigError
-from controller.node.reactions import ROWS, Figures, Reaction, bounds, render, row
+from controller.laws.model import mass_matrix
+from controller.node.reactions import ROWS, Figures, Reaction, bounds, render, row, step_bound
 from controller.node.stop_requests import fault_rows, strongest
 from controller.node.supervision_config import SupervisionConfig
 from controller.resources import package_dir
@@ -145,11 +147,14 @@ def test_bad_drive_safety_is_one_config_error_line(paper):
 
 def test_the_docs_render_the_reaction_table():
     """docs/safety.md shows the table as controller.node.reactions renders it for the
-    bench preset with the S210 / BFK458-16 drive safety (psi, from rest)."""
+    bench preset with the S210 / BFK458-16 drive safety (psi, from rest; the torque step
+    of the heaviest axis at q = 0)."""
     sc = load_scenario("paper")
     sup = SupervisionConfig.bench(sc.control.torque_limit_nm, sc.nominal)
-    fig = Figures(T, sup.controlled_stop_s, sup.max_accel_rad_s2[Axis.PSI],
-                  max(sc.disturbance.acceleration_amplitude_rad_s2()), 0.0, SPEC, WATCHDOG_S)
+    d = max(sc.disturbance.acceleration_amplitude_rad_s2())
+    hold = (1 + sup.model_error_fraction) * max(np.diag(mass_matrix(sc.nominal, (0.0,) * 3))) * d
+    fig = Figures(T, sup.controlled_stop_s, sup.max_accel_rad_s2[Axis.PSI], d, 0.0, SPEC,
+                  WATCHDOG_S, float(hold), max(sup.torque_limit_nm))
     page = Path(__file__).resolve().parents[1] / "docs" / "safety.md"
     assert render(fig) in page.read_text()
 
@@ -179,6 +184,22 @@ def test_commands_or_feedback_compromised_is_one_row():
                       FaultBits2.DUPLICATE_FRAME, None, None)
     # the duplicated AXIS_FB: its one-axis row without an axis, every axis stops at once
     assert strongest(both) is Reaction.AXIS_SS1_HOLD
+
+
+def test_a_stop_s_torque_step_is_the_holding_torque_or_the_limit():
+    """step_bound: a stop takes off at once the torque that holds its axis (hold_torque_nm);
+    where the drive that stops cannot brake (SS1 failed) or does not apply what it is told,
+    up to the torque limit; a row that stops nothing has none. Bound carries it."""
+    fig = replace(Figures(T, 0.5, 45.7, 2.0, 0.0, SPEC, WATCHDOG_S), hold_torque_nm=8000.0,
+                  torque_limit_nm=60000.0)
+    assert step_bound(row("FEEDBACK_TIMEOUT (one axis)"), fig) == 8000.0
+    assert step_bound(row("INTRUSION (TORQUE_CMD)"), fig) == 8000.0
+    assert step_bound(row("SAFE_STOP_FAILED"), fig) == 60000.0
+    assert step_bound(row("DRIVE_FAULT (torque)"), fig) == 60000.0
+    assert step_bound(row("IMU_TIMEOUT"), fig) is None
+    assert step_bound(row("GYRO_LOST"), fig) is None
+    assert bounds(row("FEEDBACK_FROZEN"), fig).torque_step_nm == 8000.0
+    assert bounds(row("SAFE_STOP_FAILED"), fig).torque_step_nm == 60000.0
 
 
 def test_a_torque_fault_of_a_drive_is_its_sto_row_on_its_axis():
@@ -413,6 +434,13 @@ def test_the_campaign_judges_the_vehicle_preset_against_its_slew_limit(braked):
     fault = next(f for f in catalogue() if f.name == "feedback lost psi")
     vehicle = run_fault(braked, fault, after_cycles=300, preset="vehicle")
     assert vehicle.step_target_nm == pytest.approx(1200.0)
-    assert vehicle.verdicts()[2] is (vehicle.torque_step_nm <= 1200.0)
+    # the row's derived step: the torque that holds the heaviest axis against the
+    # disturbance, (1 + model error) M_ii d (the injection's angles are within 0.1 deg of 0)
+    m_ii = max(np.diag(mass_matrix(braked.nominal, (0.0, 0.0, 0.0))))
+    d = max(braked.disturbance.acceleration_amplitude_rad_s2())
+    assert vehicle.step_bound_nm == pytest.approx(1.2 * m_ii * d, rel=1e-3)
+    assert vehicle.verdicts()[2] is (vehicle.torque_step_nm <= vehicle.step_bound_nm)
+    assert replace(vehicle, torque_step_nm=vehicle.step_bound_nm * 1.01).verdicts()[2] is False
+    assert replace(vehicle, step_bound_nm=0.0).verdicts()[2] is (vehicle.torque_step_nm <= 1200.0)
     with pytest.raises(ValueError, match="preset"):
         run_fault(braked, fault, after_cycles=10, preset="car")

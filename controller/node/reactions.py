@@ -162,7 +162,10 @@ class Figures:
     the inertia: SupervisionConfig.max_accel_rad_s2's largest); disturbance_rad_s2: the
     disturbance's acceleration amplitude; rate0_rad_s: the axis rate at the injection;
     drive: the drives' figures; command_timeout_s: the drives' command watchdog (no valid
-    TORQUE_CMD that long: they stop on their own)."""
+    TORQUE_CMD that long: they stop on their own); hold_torque_nm: the most torque that
+    holds an axis still against the disturbance, (1 + model error) M_ii(q) times its
+    amplitude, the largest of the axes (0: not stated); torque_limit_nm: the drives' torque
+    limit."""
 
     period_s: float
     stop_s: float
@@ -171,18 +174,30 @@ class Figures:
     rate0_rad_s: float
     drive: DriveSafetySpec
     command_timeout_s: float
+    hold_torque_nm: float = 0.0
+    torque_limit_nm: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)
 class Bound:
     """engaged_s: the fault's first cycle to its stop function engaged (the drive leaves
     RUN); safe_s: to every stopped axis at STO with its brake applied; travel_rad: the
-    faulty axis' largest travel from the injection (held axes: `held_travel_rad`)."""
+    faulty axis' largest travel from the injection (held axes: `held_travel_rad`);
+    torque_step_nm: the largest step of a stopping drive's motor torque from one cycle to
+    the next. A stop takes off at once the torque that holds its axis: STO removes the
+    torque-generating energy without a ramp (IEC 61800-5-2), at the end of SS1 at standstill
+    with the brake applied and at the STO of a drive that cannot brake; the SS1 the
+    controller asks starts from its frame's torque (none) and the drive's speed loop takes
+    the disturbance back from there. At steady state that torque is the one that holds the
+    axis against the disturbance (hold_torque_nm); a stop whose SS1 failed (the drive's
+    speed loop may be at its limit when STO comes) or whose drive does not apply what it is
+    commanded steps by up to the torque limit (:func:`step_bound`)."""
 
     engaged_s: float
     safe_s: float
     travel_rad: float
     held_travel_rad: float
+    torque_step_nm: float = 0.0
 
 
 def _pushed(v0: float, a: float, t: float) -> tuple[float, float]:
@@ -229,7 +244,7 @@ def bounds(r: Row, fig: Figures) -> Bound | None:
     if r.reaction is Reaction.STO_SBC_ALL:
         travel = _sto_travel(fig.rate0_rad_s + fig.accel_max_rad_s2 * detect_s, fig)
         safe = engaged + d.sbc_reaction_s + d.brake_engage_s
-        return Bound(engaged, safe, travel, travel)
+        return Bound(engaged, safe, travel, travel, step_bound(r, fig))
     own = r.reaction is Reaction.DRIVES_SS1  # the drive holds its torque until it brakes
     travel = _ss1_travel(fig.rate0_rad_s, fig.accel_max_rad_s2, engaged, fig,
                          None if own else fig.disturbance_rad_s2)
@@ -239,14 +254,28 @@ def bounds(r: Row, fig: Figures) -> Bound | None:
         safe += fig.stop_s
     if r.reaction is Reaction.HOLD_ALL_SS1:
         travel = held
-    return Bound(engaged, safe, travel, held)
+    return Bound(engaged, safe, travel, held, step_bound(r, fig))
+
+
+def step_bound(r: Row, fig: Figures) -> float | None:
+    """The row's largest step of a stopping drive's motor torque, N.m (Bound.torque_step_nm;
+    None: the row stops nothing). It does not depend on the detection: the torque a stop
+    takes off is the one that holds the axis, or, where the drive that stops is one that
+    cannot brake or does not follow its commands (STO_SBC_ALL, AXIS_STO_HOLD), up to the
+    torque limit."""
+    if r.reaction in _NO_STOP:
+        return None
+    if r.reaction in (Reaction.STO_SBC_ALL, Reaction.AXIS_STO_HOLD):
+        return max(fig.hold_torque_nm, fig.torque_limit_nm)
+    return fig.hold_torque_nm
 
 
 def render(fig: Figures) -> str:
     """The table as docs/safety.md shows it (markdown), with the bounds for `fig`."""
     lines = ["| fault | detected by | detection (cycles) | reaction | engaged (ms) | "
-             "safe, braked (ms) | travel, faulty axis (deg) | travel, held axes (deg) |",
-             "|---|---|---|---|---|---|---|---|"]
+             "safe, braked (ms) | travel, faulty axis (deg) | travel, held axes (deg) | "
+             "torque step (kN.m) |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in ROWS:
         b = bounds(r, fig)
         reaction = (r.reaction.value if r.reaction is not None
@@ -257,5 +286,7 @@ def render(fig: Figures) -> str:
         else:
             figures = (f"{b.engaged_s * 1e3:.0f} | {b.safe_s * 1e3:.0f} | "
                        f"{math.degrees(b.travel_rad):.2f} | {math.degrees(b.held_travel_rad):.2f}")
+        step = step_bound(r, fig)
+        figures += " | -" if step is None else f" | {step / 1e3:.1f}"
         lines.append(f"| {r.fault} | {r.detection} | {cycles} | {reaction} | {figures} |")
     return "\n".join(lines) + "\n"

@@ -33,13 +33,15 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, replace
 
 import can
+import numpy as np
 
 from controller.enums import Axis, Design, SafeState
 from controller.laws.design import make_law
+from controller.laws.model import mass_matrix
 from controller.node.clock import LockstepClock
 from controller.node.loop_config import LoopConfig
 from controller.node.operator import OperatorGate
-from controller.node.reactions import COMMS_ROW, Figures, bounds, row
+from controller.node.reactions import COMMS_ROW, Figures, bounds, row, step_bound
 from controller.node.runtime import ControllerNode
 from controller.node.supervision_config import SupervisionConfig
 from controller.spec.scenario import Scenario
@@ -93,19 +95,21 @@ class FaultResult:
     step_target_nm: float = TORQUE_STEP_TARGET_NM
     engaged_bound_cycles: int | None = None  # a watchdog row: engaged by then from injection
     error_deg: float | None = None
+    step_bound_nm: float = 0.0  # the row's derived torque step (Bound.torque_step_nm)
 
     def verdicts(self) -> tuple[bool, ...]:
         """(travel within max(1 deg, the row's bound), engaged within 3 cycles of the
         detection (a watchdog row: within its derived engaged time from the injection),
-        torque step within the preset's target), and for the faults with an error figure
-        (error < 0.5 deg)."""
+        torque step within max(the preset's target, the row's derived step)), and for the
+        faults with an error figure (error < 0.5 deg)."""
         bound = 0.0 if math.isnan(self.bound_deg) else self.bound_deg  # no bound: 1 deg
         travel = self.travel_deg <= max(TRAVEL_TARGET_DEG, bound)
         engaged = self.engaged_cycles is not None and (
             self.engaged_cycles <= ENGAGED_TARGET_CYCLES
             or (self.engaged_bound_cycles is not None and self.detect_cycles is not None
                 and self.detect_cycles + self.engaged_cycles <= self.engaged_bound_cycles))
-        out = (travel, engaged, self.torque_step_nm <= self.step_target_nm)
+        step = self.torque_step_nm <= max(self.step_target_nm, self.step_bound_nm)
+        out = (travel, engaged, step)
         if self.error_deg is None:
             return out
         return (*out, self.error_deg < ERROR_TARGET_DEG)
@@ -351,13 +355,17 @@ class _Score:
                supervision: SupervisionConfig, command_timeout_s: float) -> FaultResult:
         r = row(fault.row)
         period = scenario.sample_period_s
+        disturbance = max(scenario.disturbance.acceleration_amplitude_rad_s2())
+        m_ii = [abs(float(m)) for m in np.diag(mass_matrix(scenario.nominal, self.q0))]
         fig = Figures(
             period_s=period,
             stop_s=supervision.controlled_stop_s,
             accel_max_rad_s2=supervision.max_accel_rad_s2[fault.axis],
-            disturbance_rad_s2=max(scenario.disturbance.acceleration_amplitude_rad_s2()),
+            disturbance_rad_s2=disturbance,
             rate0_rad_s=self.rate0, drive=scenario.drive_safety,
-            command_timeout_s=command_timeout_s)
+            command_timeout_s=command_timeout_s,
+            hold_torque_nm=(1.0 + supervision.model_error_fraction) * max(m_ii) * disturbance,
+            torque_limit_nm=max(supervision.torque_limit_nm))
         b = bounds(r, fig)
         by_drives = self.k_detect is None and self.k_engaged is not None
         k_detect = self.k_engaged if by_drives else self.k_detect
@@ -377,7 +385,8 @@ class _Score:
                            engaged_bound_cycles=(round(b.engaged_s / period)
                                                  if b is not None and r.via_watchdog else None),
                            error_deg=(math.degrees(self.error)
-                                      if self.error_axis is not None else None))
+                                      if self.error_axis is not None else None),
+                           step_bound_nm=step_bound(r, fig) or 0.0)
 
 
 def _wrap(x_rad: float) -> float:
@@ -388,7 +397,7 @@ def _wrap(x_rad: float) -> float:
 def format_results(results: Iterable[FaultResult]) -> str:
     """The campaign's table, one line per fault, against the targets."""
     head = (f"{'fault':55s} {'detect':>6s} {'engaged':>7s} {'travel deg':>10s} {'bound':>6s} "
-            f"{'step kN.m':>9s} {'/limit':>6s} {'error deg':>9s}  "
+            f"{'step kN.m':>9s} {'/limit':>6s} {'/bound':>6s} {'error deg':>9s}  "
             f"targets (travel, engaged, step[, error])  drives at the end")
     lines = [head]
     for r in results:
@@ -402,5 +411,6 @@ def format_results(results: Iterable[FaultResult]) -> str:
         lines.append(
             f"{r.name:55s} {detect:>6s} {engaged:>7s} {r.travel_deg:7.3f} {r.travel_axis.name:3s}"
             f"{r.bound_deg:6.2f} {r.torque_step_nm / 1e3:9.1f} {r.step_target_nm / 1e3:6.1f} "
+            f"{r.step_bound_nm / 1e3:6.1f} "
             f"{error:>9s}  {' '.join(ok):40s} {' '.join(r.safe_states)}")
     return "\n".join(lines)
