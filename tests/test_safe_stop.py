@@ -219,7 +219,7 @@ def test_a_frame_asks_sto_of_the_sto_axes_first_then_every_axis():
     alone, psi with StopImmediate; SS1 asked of the others too, psi's STO frames go on until
     IMMEDIATE_FRAMES of them have gone out since its request, then every axis without
     StopImmediate (psi's drive keeps the STO it latched); `sent` names the axes a frame
-    asked."""
+    asked, mask() and last the frame CTRL_STATUS2 mirrors."""
     from controller.node.stop_requests import IMMEDIATE_FRAMES, StopRequests
 
     ss1 = StopRequests()
@@ -227,12 +227,15 @@ def test_a_frame_asks_sto_of_the_sto_axes_first_then_every_axis():
     assert ss1.frame() == ((True, False, False), False) and ss1.sent == [True, False, False]
     stops = StopRequests()
     stops.stop(Axis.PSI, immediate=True)
+    assert stops.mask() == 0 and stops.last == ((False, False, False), False)  # none sent
     assert stops.frame() == ((False, True, False), True)
+    assert stops.mask() == 2 and stops.last[1]  # CTRL_STATUS2 mirrors the frame sent
     stops.stop_all()
     frames = [stops.frame() for _ in range(IMMEDIATE_FRAMES + 2)]
     assert frames[:IMMEDIATE_FRAMES - 1] == [((False, True, False), True)] * (IMMEDIATE_FRAMES - 1)
     assert frames[IMMEDIATE_FRAMES - 1:] == [((True, True, True), False)] * 3
-    assert stops.sent == [True, True, True] and stops.mask() == 7 and stops.immediate
+    assert stops.sent == [True, True, True] and stops.mask() == 7 and not stops.last[1]
+    assert stops.immediate  # psi's STO stays asked
     late = StopRequests()
     late.stop_all()
     assert late.frame() == ((True, True, True), False)
@@ -246,6 +249,7 @@ def test_a_frame_asks_sto_of_the_sto_axes_first_then_every_axis():
         [((True, True, True), True)] * (IMMEDIATE_FRAMES + 1)
     every.clear()
     assert every.frame() == ((False, False, False), False) and every.sent == [False] * 3
+    assert every.mask() == 0 and not every.immediate
 
 
 # --------------------------------------------------------------------------- on the bus

@@ -519,16 +519,27 @@ def test_the_gate_keeps_its_mass_matrix_up_to_remass_rad(paper, axis):
     assert g.acceleration(beyond, ZERO3, torque) == fresh
 
 
-def _unpowered(paper, angle_psi: float, rate_psi: float):
+def _unpowered(paper, angle_psi: float, rate_psi: float, torque=(0.0, 60000.0, 0.0)):
     """Full psi torque over the two cycles before a psi sample one cycle after a reference
     at rest (no friction): the prediction is the full acceleration a over the cycle, the
     prediction without psi's torque none. The verdict of the sample (angle_psi, rate_psi)."""
-    torque = (0.0, 60000.0, 0.0)
     nominal = replace(paper.nominal, friction_nms_rad=ZERO3)
     g = _gate(paper, nominal)
     g.judge(0, ZERO3, ZERO3, torque)
     g.accepted(0, ZERO3, ZERO3)
     return g.judge(1, (0.0, angle_psi, 0.0), (0.0, rate_psi, 0.0), torque)
+
+
+@pytest.mark.parametrize(("torque", "axis"), [((60000.0, 60000.0, 0.0), Axis.PHI),
+                                              ((0.0, 60000.0, 60000.0), PSI)])
+def test_only_the_rejected_axis_loses_its_torque_in_the_unpowered_prediction(paper, torque,
+                                                                             axis):
+    """Mutants: the prediction without torque built from another axis' component (the axes
+    iterated wrong). Full torque on two axes (M(0) is diagonal: each axis' acceleration is
+    its own torque's), every axis at rest: the first of them is rejected and unpowered; with
+    the other axis' acceleration in its place it would not be."""
+    verdict = _unpowered(paper, 0.0, 0.0, torque)
+    assert verdict.rejected and verdict.axis == axis and verdict.unpowered
 
 
 def test_a_sample_that_moves_as_without_its_torque_is_unpowered(paper):

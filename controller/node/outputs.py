@@ -173,7 +173,7 @@ class Outputs:
         stops = life.stops
         if not self._status2 and self._reported2 is None and not bits2 and not stops.any:
             return  # nothing to say yet (every cycle of a fault-free relative run)
-        key = (stab.mode, stab.source, bits2, stops.mask(), stops.immediate)
+        key = (stab.mode, stab.source, bits2, stops.mask(), stops.last[1])
         if k % self.status_every != self._status2_slot and key == self._reported2:
             return
         self._reported2 = key

@@ -75,6 +75,7 @@ class StopRequests:
         self.immediate = False
         self.bits: tuple[bool, bool, bool] = NO_STOP  # the stopped axes, prebuilt
         self.sent = [False, False, False]
+        self.last: tuple[tuple[bool, bool, bool], bool] = (NO_STOP, False)  # the last frame's
         self._sto_frames = 0  # frames asking STO since the last STO request
 
     def stop(self, axis: Axis, *, immediate: bool = False) -> None:
@@ -111,11 +112,13 @@ class StopRequests:
         for i in (0, 1, 2):
             if out[0][i]:
                 sent[i] = True
+        self.last = out
         return out
 
     def mask(self) -> int:
-        """CTRL_STATUS2.StopRequest: bit 0 phi, 1 psi, 2 theta."""
-        phi, psi, theta = self.bits  # (axes as of the last stop: every cycle, no loop)
+        """CTRL_STATUS2.StopRequest, the mirror of the last TORQUE_CMD's StopReq (its
+        StopImmediate: last[1]): bit 0 phi, 1 psi, 2 theta."""
+        phi, psi, theta = self.last[0]  # (the last frame's: every cycle, no loop)
         return phi | psi << 1 | theta << 2
 
     def clear(self) -> None:
@@ -124,4 +127,5 @@ class StopRequests:
         self.immediate = False
         self.bits = NO_STOP
         self.sent = [False, False, False]
+        self.last = (NO_STOP, False)
         self._sto_frames = 0
