@@ -448,3 +448,27 @@ def test_the_campaign_judges_the_vehicle_preset_against_its_slew_limit(braked):
     assert replace(vehicle, step_bound_nm=0.0).verdicts()[2] is (vehicle.torque_step_nm <= 1200.0)
     with pytest.raises(ValueError, match="preset"):
         run_fault(braked, fault, after_cycles=10, preset="car")
+
+
+def test_each_campaign_run_gets_its_own_frame_rewrite():
+    """A campaign fault's rx makes a new rewrite per run: the frozen encoder of a second run
+    (another preset) freezes at its own first angle, not at the one the first run froze at
+    (shared, the vehicle run's encoder jumped to the bench run's angle and was caught at
+    once)."""
+    from controller.wire.codec import Decoder, make_frame
+    from controller.wire.samples import AxisFeedback
+    from plant_emulator.bench.safe_stop_campaign import K_INJECT, catalogue
+
+    fault = next(f for f in catalogue() if f.name == "encoder frozen at rest psi (rate 0)")
+
+    def angle_out(rewrite, angle_rad: float) -> float:
+        sample = AxisFeedback(Axis.PSI, angle_rad, 0.01, K_INJECT, True, True, False)
+        msg = make_frame(sample, K_INJECT % 16, 0.0).message
+        dec = Decoder(follow_bus=False)
+        dec.cycle = K_INJECT
+        return dec.decode(rewrite(K_INJECT, msg)[0]).sample.angle_rad
+
+    first, second = fault.rx(), fault.rx()
+    assert angle_out(first, 0.1) == pytest.approx(0.1, abs=1e-5)
+    assert angle_out(second, -0.2) == pytest.approx(-0.2, abs=1e-5)
+    assert angle_out(first, 0.3) == pytest.approx(0.1, abs=1e-5)  # frozen at its own
