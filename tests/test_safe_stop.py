@@ -12,12 +12,14 @@ import tomllib
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 from test_safety_found import K_FAULT, Bench, faults, frozen_psi, on_axis
 
 from controller.enums import Axis, BrakeState, SafeState, StopSource
 from controller.errors import ConfigError
-from controller.node.reactions import ROWS, Figures, Reaction, bounds, render, row
+from controller.laws.model import mass_matrix
+from controller.node.reactions import ROWS, Figures, Reaction, bounds, render, row, step_bound
 from controller.node.stop_requests import fault_rows, strongest
 from controller.node.supervision_config import SupervisionConfig
 from controller.resources import package_dir
@@ -145,11 +147,14 @@ def test_bad_drive_safety_is_one_config_error_line(paper):
 
 def test_the_docs_render_the_reaction_table():
     """docs/safety.md shows the table as controller.node.reactions renders it for the
-    bench preset with the S210 / BFK458-16 drive safety (psi, from rest)."""
+    bench preset with the S210 / BFK458-16 drive safety (psi, from rest; the torque step
+    of the heaviest axis at q = 0)."""
     sc = load_scenario("paper")
     sup = SupervisionConfig.bench(sc.control.torque_limit_nm, sc.nominal)
-    fig = Figures(T, sup.controlled_stop_s, sup.max_accel_rad_s2[Axis.PSI],
-                  max(sc.disturbance.acceleration_amplitude_rad_s2()), 0.0, SPEC, WATCHDOG_S)
+    d = max(sc.disturbance.acceleration_amplitude_rad_s2())
+    hold = (1 + sup.model_error_fraction) * max(np.diag(mass_matrix(sc.nominal, (0.0,) * 3))) * d
+    fig = Figures(T, sup.controlled_stop_s, sup.max_accel_rad_s2[Axis.PSI], d, 0.0, SPEC,
+                  WATCHDOG_S, float(hold), max(sup.torque_limit_nm))
     page = Path(__file__).resolve().parents[1] / "docs" / "safety.md"
     assert render(fig) in page.read_text()
 
@@ -179,6 +184,72 @@ def test_commands_or_feedback_compromised_is_one_row():
                       FaultBits2.DUPLICATE_FRAME, None, None)
     # the duplicated AXIS_FB: its one-axis row without an axis, every axis stops at once
     assert strongest(both) is Reaction.AXIS_SS1_HOLD
+
+
+def test_a_stop_s_torque_step_is_the_holding_torque_or_the_limit():
+    """step_bound: a stop takes off at once the torque that holds its axis (hold_torque_nm);
+    where the drive that stops cannot brake (SS1 failed) or does not apply what it is told,
+    up to the torque limit; a row that stops nothing has none. Bound carries it."""
+    fig = replace(Figures(T, 0.5, 45.7, 2.0, 0.0, SPEC, WATCHDOG_S), hold_torque_nm=8000.0,
+                  torque_limit_nm=60000.0)
+    assert step_bound(row("FEEDBACK_TIMEOUT (one axis)"), fig) == 8000.0
+    assert step_bound(row("INTRUSION (TORQUE_CMD)"), fig) == 8000.0
+    assert step_bound(row("SAFE_STOP_FAILED"), fig) == 60000.0
+    assert step_bound(row("DRIVE_FAULT (torque)"), fig) == 60000.0
+    assert step_bound(row("IMU_TIMEOUT"), fig) is None
+    assert step_bound(row("GYRO_LOST"), fig) is None
+    assert bounds(row("FEEDBACK_FROZEN"), fig).torque_step_nm == 8000.0
+    assert bounds(row("SAFE_STOP_FAILED"), fig).torque_step_nm == 60000.0
+
+
+def test_a_torque_fault_of_a_drive_is_its_sto_row_on_its_axis():
+    """DRIVE_FAULT of the torque variant: its own row (STO + SBC on that axis), ranked above
+    the one-axis SS1 rows and below the every-axis ones; without the variant the plain
+    DRIVE_FAULT row (SS1)."""
+    assert fault_rows(ControllerFault.DRIVE_FAULT, FaultBits2(0), Axis.PSI, "torque") == \
+        ["DRIVE_FAULT (torque)"]
+    assert fault_rows(ControllerFault.DRIVE_FAULT, FaultBits2(0), Axis.PSI, None) == \
+        ["DRIVE_FAULT"]
+    assert strongest(["FEEDBACK_FROZEN", "DRIVE_FAULT (torque)"]) is Reaction.AXIS_STO_HOLD
+    assert strongest(["DRIVE_FAULT (torque)", "TRAVEL_LIMIT"]) is Reaction.SS1_ALL
+
+
+def test_a_frame_asks_sto_of_the_sto_axes_first_then_every_axis():
+    """StopRequests.frame: SS1 only, the stopped axes without StopImmediate; STO on psi
+    alone, psi with StopImmediate; SS1 asked of the others too, psi's STO frames go on until
+    IMMEDIATE_FRAMES of them have gone out since its request, then every axis without
+    StopImmediate (psi's drive keeps the STO it latched); `sent` names the axes a frame
+    asked, mask() and last the frame CTRL_STATUS2 mirrors."""
+    from controller.node.stop_requests import IMMEDIATE_FRAMES, StopRequests
+
+    ss1 = StopRequests()
+    ss1.stop(Axis.PHI)
+    assert ss1.frame() == ((True, False, False), False) and ss1.sent == [True, False, False]
+    stops = StopRequests()
+    stops.stop(Axis.PSI, immediate=True)
+    assert stops.mask() == 0 and stops.last == ((False, False, False), False)  # none sent
+    assert stops.frame() == ((False, True, False), True)
+    assert stops.mask() == 2 and stops.last[1]  # CTRL_STATUS2 mirrors the frame sent
+    stops.stop_all()
+    frames = [stops.frame() for _ in range(IMMEDIATE_FRAMES + 2)]
+    assert frames[:IMMEDIATE_FRAMES - 1] == [((False, True, False), True)] * (IMMEDIATE_FRAMES - 1)
+    assert frames[IMMEDIATE_FRAMES - 1:] == [((True, True, True), False)] * 3
+    assert stops.sent == [True, True, True] and stops.mask() == 7 and not stops.last[1]
+    assert stops.immediate  # psi's STO stays asked
+    late = StopRequests()
+    late.stop_all()
+    assert late.frame() == ((True, True, True), False)
+    late.stop(Axis.THETA, immediate=True)  # STO asked after SS1: its frames first again
+    assert [late.frame() for _ in range(IMMEDIATE_FRAMES)] == \
+        [((False, False, True), True)] * IMMEDIATE_FRAMES
+    assert late.frame() == ((True, True, True), False)
+    every = StopRequests()
+    every.stop_all(immediate=True)
+    assert [every.frame() for _ in range(IMMEDIATE_FRAMES + 1)] == \
+        [((True, True, True), True)] * (IMMEDIATE_FRAMES + 1)
+    every.clear()
+    assert every.frame() == ((False, False, False), False) and every.sent == [False] * 3
+    assert every.mask() == 0 and not every.immediate
 
 
 # --------------------------------------------------------------------------- on the bus
@@ -247,6 +318,42 @@ def test_row_ss1_past_its_time_limit(braked):
     coast = SPEC.ss1_delay_s + SPEC.brake_engage_s + 0.01
     bound = fig.disturbance_rad_s2 * 1.5 * coast ** 2 / 2  # the true plant's psi: +10 %
     assert travel_deg(b, Axis.PSI) < math.degrees(bound)
+
+
+def test_row_a_drive_that_applies_no_torque_goes_to_sto_and_its_brake_at_once(braked):
+    """psi's power stage applies no torque (it stays ENABLED, no bit): the innovation gate
+    finds psi moving as without its torque, DRIVE_FAULT on its torque row; TORQUE_CMD asks
+    psi alone STO (StopReqPsi + StopImmediate), its DRIVE_SAFETY says STO (REQUEST) the next
+    cycle and STO_BRAKED once the brake is in (SBC reaction + t1), no SS1 and no
+    SS1_TIMEOUT; phi and theta run on through the hold and then SS1 (every frame after the
+    hold asks them, without StopImmediate). psi travels less than 1 deg (SS1 from the same
+    detection: 4.4 deg, coasting to the SS1 timeout)."""
+    at = f"start_s={K_FAULT * T},duration_s=10"
+    b = Bench(braked, faults=faults(f"power_loss,target=psi,{at}"))
+    b.run(K_FAULT + STOP + 200)
+    k = b.first_fault(K_FAULT)
+    assert b.row(k).faults == ControllerFault.DRIVE_FAULT and k - K_FAULT <= 50
+    assert row("DRIVE_FAULT (torque)").reaction is Reaction.AXIS_STO_HOLD
+    psi = safety_frames(b, Axis.PSI)
+    sto = next(t for t, s in psi if s.safe_state is not SafeState.RUN)
+    assert sto == pytest.approx((k + 1) * T)
+    assert all(s.safe_state is not SafeState.SS1 for _, s in psi)
+    assert not any(s.fault_bits2 & DriveFault2.SS1_TIMEOUT for _, s in psi)
+    assert all(s.stop_source is StopSource.REQUEST for _, s in psi if s.safe_state is not
+               SafeState.RUN)
+    braked_t = next(t for t, s in psi if s.safe_state is SafeState.STO_BRAKED)
+    assert braked_t <= sto + SPEC.sbc_reaction_s + SPEC.brake_engage_s + 2 * T
+    for axis in (Axis.PHI, Axis.THETA):
+        first = next(t for t, s in safety_frames(b, axis) if s.safe_state is SafeState.SS1)
+        assert first == pytest.approx((k + STOP + 1) * T)
+    frames = b.torque_frames()
+    asked = [f for f in frames if any(f.stop_request)]
+    assert asked[0].stop_request == (False, True, False) and asked[0].stop_immediate
+    late = [f for f in asked if f.cycle > k + STOP]
+    assert late and all(f.stop_request == (True, True, True) and not f.stop_immediate
+                        for f in late)
+    assert not b.node.lifecycle.faults2 & FaultBits2.SAFE_STOP_FAILED
+    assert travel_deg(b, Axis.PSI) < 1.0
 
 
 def test_row_compromised_commands_drives_ss1_on_their_own(braked):
@@ -331,6 +438,37 @@ def test_the_campaign_judges_the_vehicle_preset_against_its_slew_limit(braked):
     fault = next(f for f in catalogue() if f.name == "feedback lost psi")
     vehicle = run_fault(braked, fault, after_cycles=300, preset="vehicle")
     assert vehicle.step_target_nm == pytest.approx(1200.0)
-    assert vehicle.verdicts()[2] is (vehicle.torque_step_nm <= 1200.0)
+    # the row's derived step: the torque that holds the heaviest axis against the
+    # disturbance, (1 + model error) M_ii d (the injection's angles are within 0.1 deg of 0)
+    m_ii = max(np.diag(mass_matrix(braked.nominal, (0.0, 0.0, 0.0))))
+    d = max(braked.disturbance.acceleration_amplitude_rad_s2())
+    assert vehicle.step_bound_nm == pytest.approx(1.2 * m_ii * d, rel=1e-3)
+    assert vehicle.verdicts()[2] is (vehicle.torque_step_nm <= vehicle.step_bound_nm)
+    assert replace(vehicle, torque_step_nm=vehicle.step_bound_nm * 1.01).verdicts()[2] is False
+    assert replace(vehicle, step_bound_nm=0.0).verdicts()[2] is (vehicle.torque_step_nm <= 1200.0)
     with pytest.raises(ValueError, match="preset"):
         run_fault(braked, fault, after_cycles=10, preset="car")
+
+
+def test_each_campaign_run_gets_its_own_frame_rewrite():
+    """A campaign fault's rx makes a new rewrite per run: the frozen encoder of a second run
+    (another preset) freezes at its own first angle, not at the one the first run froze at
+    (shared, the vehicle run's encoder jumped to the bench run's angle and was caught at
+    once)."""
+    from controller.wire.codec import Decoder, make_frame
+    from controller.wire.samples import AxisFeedback
+    from plant_emulator.bench.safe_stop_campaign import K_INJECT, catalogue
+
+    fault = next(f for f in catalogue() if f.name == "encoder frozen at rest psi (rate 0)")
+
+    def angle_out(rewrite, angle_rad: float) -> float:
+        sample = AxisFeedback(Axis.PSI, angle_rad, 0.01, K_INJECT, True, True, False)
+        msg = make_frame(sample, K_INJECT % 16, 0.0).message
+        dec = Decoder(follow_bus=False)
+        dec.cycle = K_INJECT
+        return dec.decode(rewrite(K_INJECT, msg)[0]).sample.angle_rad
+
+    first, second = fault.rx(), fault.rx()
+    assert angle_out(first, 0.1) == pytest.approx(0.1, abs=1e-5)
+    assert angle_out(second, -0.2) == pytest.approx(-0.2, abs=1e-5)
+    assert angle_out(first, 0.3) == pytest.approx(0.1, abs=1e-5)  # frozen at its own
