@@ -364,8 +364,11 @@ def test_counter_wraps_without_gap():
     assert all(isinstance(g, Decoded) and g.counter_gap == 0 for g in gaps)
 
 
-def test_torque_counter_is_cycle_mod_16():
+@pytest.mark.parametrize("compiled", [True, False], ids=["compiled", "generic"])
+def test_torque_counter_is_cycle_mod_16(compiled):
     dec = _decoder_at(0)
+    if not compiled:  # every frame through the generic checks
+        dec._compiled_decoders, dec._compiled_samples = {}, {}
     results = []
     for k in (254, 255, 256, 259):
         dec.cycle = k
@@ -374,9 +377,16 @@ def test_torque_counter_is_cycle_mod_16():
         results.append(dec.decode(frame))
     assert [r.sample.cycle for r in results] == [254, 255, 256, 259]
     assert [r.counter_gap for r in results] == [0, 0, 0, 2]
-    dec.cycle = 259 + 16  # the same counter 16 cycles on: the new command of that cycle
-    rep = dec.decode(make_frame(TorqueCommand(259 + 16, (0.0, 0.0, 0.0)), 0).message)
+    # the same counter 16 cycles on (a sender that stalled 15 cycles): the new command of
+    # that cycle, its k rebuilt and checked by the CRC, is no repeat; 15 commands were lost
+    dec.cycle = 259 + 16
+    new = make_frame(TorqueCommand(259 + 16, (1.0, 0.0, 0.0)), 0).message
+    late = dec.decode(new)
+    assert isinstance(late, Decoded) and late.sample.cycle == 275 and late.counter_gap == 15
+    rep = dec.decode(new)  # that frame again in its cycle: a repeat
     assert isinstance(rep, Rejection) and rep.check is RejectReason.COUNTER_REPEATED
+    other = make_frame(TorqueCommand(259 + 16, (2.0, 0.0, 0.0)), 0).message
+    assert dec.decode(other).check is RejectReason.COUNTER_REPEATED  # a second sender
     # and the old frame of cycle 259, replayed 16 cycles on, fails its CRC (freshness)
     old = make_frame(TorqueCommand(259, (0.0, 0.0, 0.0)), 0).message
     assert _decoder_at(259 + 16).decode(old).check is RejectReason.CRC

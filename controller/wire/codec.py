@@ -338,7 +338,10 @@ class Decoder:
         self._last_counter.clear()
 
     def last_counter(self, frame_id: int) -> int | None:
-        """The alive counter the last accepted frame of ``frame_id`` had (None: none yet)."""
+        """The alive counter the last accepted frame of ``frame_id`` had (None: none yet);
+        for a message whose counter is the cycle's low bits (TORQUE_CMD, the delta-angle
+        frames), the cycle k rebuilt from it: a counter that repeats because its sender
+        skipped a multiple of 16 cycles (a stalled wall-clock loop) is then no repeat."""
         return self._last_counter.get(frame_id)
 
     def restore_counter(self, frame_id: int, counter: int | None) -> None:
@@ -461,13 +464,16 @@ class Decoder:
                                  + (f" and cycle {cycle}" if fresh else ""))
             last = self._last_counter.get(fid)
             if last is not None:
-                delta = e2e.counter_delta(last, chk.counter)
+                if spec.counter_is_cycle and cycle > last:
+                    delta = cycle - last  # k itself: a sender 16 cycles late is no repeat
+                else:
+                    delta = e2e.counter_delta(last % e2e.COUNTER_MODULUS, chk.counter)
                 if delta == 0:
                     return Rejection(fid, spec.name, RejectReason.COUNTER_REPEATED,
                                      f"counter {chk.counter} repeated")
                 # a counter that is k mod 16 moves by the message's period in cycles
                 gap = (delta - 1) // counter_steps().get(spec.name, 1)
-            self._last_counter[fid] = chk.counter
+            self._last_counter[fid] = cycle if spec.counter_is_cycle else chk.counter
         try:
             raw = spec.wire.decode(data)
         except Exception as exc:  # noqa: BLE001 - never raise on received bytes

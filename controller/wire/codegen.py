@@ -403,8 +403,12 @@ def _decoder_source(spec: MessageSpec, b: Binding, key: Any, ns: dict[str, Any],
         src.emit(f"last = d._last_counter.get({fid:#x})")
         src.emit("if last is None:")
         src.emit("gap = 0", 3)
-        src.emit("else:")
         step = counter_steps().get(spec.name, 1)  # a k mod 16 counter moves by its period
+        if spec.counter_is_cycle:  # the last k (Decoder.last_counter): ahead of it, no repeat
+            src.emit("elif cyc > last:")
+            ahead = "cyc - last - 1"
+            src.emit(f"gap = {ahead}" if step == 1 else f"gap = ({ahead}) // {step}", 3)
+        src.emit("else:")
         gap = f"((k - last) & {e2e.COUNTER_MODULUS - 1:#x}) - 1"
         src.emit(f"gap = {gap}" if step == 1 else f"gap = ({gap}) // {step}", 3)
         src.emit("if gap < 0:", 3)
@@ -468,7 +472,7 @@ def _decoder_source(spec: MessageSpec, b: Binding, key: Any, ns: dict[str, Any],
         src.construct("decoded", decoded, {"sample": "sample", "timestamp_s": "ts",
                                            "counter_gap": "gap"})
     if spec.protected:
-        src.emit(f"d._last_counter[{fid:#x}] = k")
+        src.emit(f"d._last_counter[{fid:#x}] = {'cyc' if spec.counter_is_cycle else 'k'}")
     prefix = "decode" if wrapped else "sample" if view is None else "view"
     return src.function(f"{prefix}_{spec.name}(d, msg)",
                         "decoded" if wrapped else "sample",
