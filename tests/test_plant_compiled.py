@@ -13,7 +13,7 @@ import pytest
 from controller.laws import _model_generated as model
 from plant_emulator.plant import _still_generated as still
 from plant_emulator.plant import compiled as jit
-from plant_emulator.plant import motion
+from plant_emulator.plant import motion, moving_step
 from plant_emulator.plant.motion import AngleSignal, Sinusoid
 
 pytest.importorskip("numba")
@@ -43,15 +43,6 @@ def _state(rng: random.Random) -> tuple:
     h = rng.choice([0.0002, 0.0008, 0.001, rng.uniform(1e-5, 2e-3)])
     return (inertia, *frictions, vec(4.0), vec(3.0), vec(6e4), vec(10.0), vec(10.0),
             vec(10.0), h)
-
-
-def test_compiled_step_has_the_pure_bits_on_random_states():
-    fast = jit.compiled("rk4_still")
-    assert fast is not None
-    rng = random.Random(18)
-    for _ in range(20_000):
-        args = _state(rng)
-        assert _bits(fast(*args)) == _bits(still.rk4_still(*args)), args
 
 
 def test_x_squared_is_pow_not_a_product():
@@ -113,6 +104,54 @@ def test_singular_mass_matrix_raises_as_the_pure_step(compiled):
     args = ((0.0,) * 3,) * 6 + (0.001,)
     with pytest.raises(ZeroDivisionError):
         step(*args)
+
+
+def _moving_state(rng: random.Random) -> tuple:
+    """A moving case's step arguments: either disturbance mode; one env in ten still
+    (w = wdot = 0: the still bias), the rest turning."""
+    def vec(scale: float) -> tuple[float, float, float]:
+        return tuple(rng.uniform(-scale, scale) for _ in range(3))
+
+    def env() -> tuple:
+        if rng.random() < 0.1:
+            return ((0.0,) * 3, (-0.0, 0.0, 0.0), vec(10.0))
+        return (vec(1.0), vec(10.0), vec(rng.choice([10.0, 2e4])))
+
+    inertia = tuple(rng.uniform(100.0, 5000.0) for _ in range(9))
+    frictions = tuple(rng.uniform(0.0, 500.0) for _ in range(3))
+    h = rng.choice([0.0002, 0.0008, 0.001, rng.uniform(1e-5, 2e-3)])
+    return (inertia, *frictions, rng.random() < 0.5, vec(4.0), vec(3.0), vec(6e4), env(),
+            env(), env(), h)
+
+
+@pytest.mark.parametrize(("name", "pure", "draw"), [
+    ("rk4_still", still.rk4_still, _state),
+    # a moving case's step: the mass matrix with int 0 entries, solve3, the full or the
+    # still bias, both disturbance modes
+    ("rk4_moving", moving_step.rk4_moving, _moving_state),
+])
+def test_compiled_step_has_the_pure_bits_on_random_states(name, pure, draw):
+    fast = jit.compiled(name)
+    assert fast is not None
+    rng = random.Random(18)
+    for _ in range(20_000):
+        args = draw(rng)
+        assert _bits(fast(*args)) == _bits(pure(*args)), args
+
+
+def test_bound_moving_step_is_compiled_only_when_enabled_and_raises_as_python(monkeypatch):
+    monkeypatch.setenv(jit.ENV_VAR, "0")
+    assert not getattr(jit.rk4_moving_step(PAPER_INERTIA, 1.0, 2.0, 3.0, False), "compiled",
+                       False)
+    monkeypatch.setenv(jit.ENV_VAR, "1")
+    assert jit.rk4_moving_step(PAPER_INERTIA, 1.0, 2.0, 3.0, True).compiled
+    env = ((0.1, 0.0, 0.0), (0.0, 0.2, 0.0), (0.0,) * 3)
+    singular = jit.rk4_moving_step((0.0,) * 9, 0.0, 0.0, 0.0, False)
+    with pytest.raises(ZeroDivisionError):
+        singular((0.0,) * 3, (0.0,) * 3, (0.0,) * 3, env, env, env, 0.001)
+    step = jit.rk4_moving_step(PAPER_INERTIA, 100.0, 110.0, 120.0, False)
+    with pytest.raises(OverflowError):  # dpsi ** 2.0 overflows: Python raises
+        step((0.1, 0.2, 0.3), (0.0, 1e160, 0.0), (0.0,) * 3, env, env, env, 0.001)
 
 
 @pytest.mark.parametrize("design", ["pd", "ude"])

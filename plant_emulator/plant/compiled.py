@@ -1,19 +1,24 @@
 """The plant's generated hot functions compiled from their own source (numba, optional).
 
-Two generated functions carry most of the emulated plant's arithmetic: on a still case
-``_still_generated.rk4_still`` (one RK4 step, two calls per emulated period: the actuation
-delay's step and the rest of the period), on a moving case the model's full bias
-``controller.laws._model_generated.bias_vector`` (four calls per RK4 step).  Both are
-straight-line Python.  :func:`rk4_still_step` and :func:`bias_vector` give them compiled
-when this process has enabled it and numba is installed (the bench extra), else the pure
-functions themselves.  A moving case's Euler angles are sums of sinusoids
-(``motion.sinusoid_sums``, 24 per angle for a random motion, evaluated several times a
-period): :func:`use_sinusoid_sums` has AngleSignal.evaluate call them compiled likewise.
+Two functions carry most of the emulated plant's arithmetic, one RK4 step each (two calls
+per emulated period: the actuation delay's step and the rest of the period): on a still
+case the generated ``_still_generated.rk4_still``, on a moving case
+``moving_step.rk4_moving`` (its four stages call the model's mass matrix, its full bias
+``controller.laws._model_generated.bias_vector`` and ``solve3``, compiled with it).  Both
+are straight-line Python.  :func:`rk4_still_step` and :func:`rk4_moving_step` give them
+compiled when this process has enabled it and numba is installed (the bench extra), else
+the pure functions themselves (:func:`bias_vector` the full bias alone, likewise).  A
+moving case's Euler angles are sums of sinusoids (``motion.sinusoid_sums``, 24 per angle
+for a random motion, evaluated several times a period): :func:`use_sinusoid_sums` has
+AngleSignal.evaluate call them compiled likewise.
 
 A compiled function is the same function, not a copy: its own source (inspect), parsed,
 with each ``a ** b`` made a call of the C library's pow, then compiled by numba without
 fast-math.  The same floats, because
 
+* the model's mass matrix holds int 0 at its structural zeros: numba keeps them int64
+  as Python keeps them int, and converts them exactly where they meet a float, as Python
+  does (0 * 0 stays an int 0 in both);
 * CPython's float ``**`` calls the C library's pow(a, b) (an int exponent as a float);
   LLVM would rewrite ``x ** 2.0`` (a call it knows by the name ``pow``) into x * x, which
   differs from glibc's pow in about one value of 1200; the call goes to glibc's alias
@@ -51,8 +56,9 @@ import textwrap
 from collections.abc import Callable
 
 from controller.laws import _model_generated as model
+from controller.laws.model import solve3
 from plant_emulator.plant import _still_generated as still
-from plant_emulator.plant import motion
+from plant_emulator.plant import motion, moving_step
 
 ENV_VAR = "GIMBAL_HIL_JIT"
 """The environment's say: "1" compiled everywhere, "0" never, unset: as enable() says."""
@@ -96,9 +102,10 @@ class _PowToCall(ast.NodeTransformer):
         return node
 
 
-def _compile(fn: Callable, signature) -> Callable:
-    """`fn` (a generated function of this package: only math and its arguments) compiled
-    from its own source with `**` as the C library's pow."""
+def _compile(fn: Callable, signature, callees: dict[str, Callable] | None = None) -> Callable:
+    """`fn` (a generated function of this package: only math, its arguments and the
+    compiled `callees` by their names in its source) compiled from its own source with
+    `**` as the C library's pow; signature None: typed at its first call (a callee)."""
     import numba
     from numba import types
 
@@ -107,23 +114,33 @@ def _compile(fn: Callable, signature) -> Callable:
     ast.increment_lineno(tree, fn.__code__.co_firstlineno - 1)
     f64 = types.float64
     namespace = {"math": math, "__name__": fn.__module__,
-                 _POW_NAME: types.ExternalFunction("powf64", f64(f64, f64))}
+                 _POW_NAME: types.ExternalFunction("powf64", f64(f64, f64)), **(callees or {})}
     # the generated file's name: numba's cache sits beside it and follows its stamp
     filename = sys.modules[fn.__module__].__file__
     exec(compile(tree, filename, "exec"), namespace)  # noqa: S102 (our own source)
+    if signature is None:
+        return numba.njit(cache=True)(namespace[fn.__name__])
     return numba.njit(signature, cache=True)(namespace[fn.__name__])
 
 
 @functools.cache
 def _compiled() -> dict[str, Callable] | None:
-    """{"rk4_still", "bias_vector"} compiled (see the module), or None without numba."""
+    """{"rk4_still", "bias_vector", "sinusoid_sums", "rk4_moving"} compiled (see the
+    module), or None without numba."""
     try:
         from numba import types
     except ImportError:
         return None
     f64 = types.float64
     v3, v9 = types.UniTuple(f64, 3), types.UniTuple(f64, 9)
+    env = types.UniTuple(v3, 3)  # (w, wdot, disturbance)
+    callees = {fn.__name__: _compile(fn, None) for fn in (
+        model.bias_vector, model.mass_matrix, still.bias_vector_still, solve3)}
+    accel = _compile(moving_step.accel_moving, None, callees)
     return {
+        "rk4_moving": _compile(moving_step.rk4_moving, types.UniTuple(v3, 2)(
+            v9, f64, f64, f64, types.boolean, v3, v3, v3, env, env, env, f64),
+            {"accel_moving": accel}),
         "rk4_still": _compile(still.rk4_still, types.UniTuple(v3, 2)(
             v9, f64, f64, f64, v3, v3, v3, v3, v3, v3, f64)),
         "bias_vector": _compile(model.bias_vector, v3(v3, v3, v3, v3, v9)),
@@ -133,8 +150,8 @@ def _compiled() -> dict[str, Callable] | None:
 
 
 def compiled(name: str) -> Callable | None:
-    """The compiled function `name` ("rk4_still", "bias_vector", "sinusoid_sums"), or None
-    without numba."""
+    """The compiled function `name` ("rk4_still", "bias_vector", "sinusoid_sums",
+    "rk4_moving"), or None without numba."""
     fns = _compiled()
     return None if fns is None else fns[name]
 
@@ -158,21 +175,14 @@ def _same_bits(fast: Callable, pure: Callable, draw: Callable[[random.Random], t
     return True
 
 
-def rk4_still_step(inertia: tuple, d0: float, d1: float, d2: float) -> Step:
-    """The still RK4 step of one plant, step(q, qd, torque, e_start, e_mid, e_end, h) ->
-    (q, qd): compiled if wanted() and it gives the pure bits here, else the pure one."""
-    pure = functools.partial(still.rk4_still, inertia, d0, d1, d2)
-    fast = compiled("rk4_still") if wanted() else None
-    if fast is None or not _same_bits(  # angles to +-pi, rates 3 rad/s, torques 60 kN m
-            functools.partial(fast, inertia, d0, d1, d2), pure,
-            lambda rng: (_vec(rng, math.pi), _vec(rng, 3.0), _vec(rng, 6e4), _vec(rng, 10.0),
-                         _vec(rng, 10.0), _vec(rng, 10.0), rng.uniform(1e-5, 2e-3))):
-        return pure
+def _guarded_step(fast: Step, pure: Step) -> Step:
+    """An RK4 step that calls `fast` (a compiled step, its plant bound) and gives `pure`'s
+    value or raise where `fast` raises ZeroDivisionError or returns a non-finite value."""
     isfinite = math.isfinite
 
     def step(q, qd, torque, e_start, e_mid, e_end, h):
         try:
-            out = fast(inertia, d0, d1, d2, q, qd, torque, e_start, e_mid, e_end, h)
+            out = fast(q, qd, torque, e_start, e_mid, e_end, h)
         except ZeroDivisionError:  # the pure step raises it, or what Python raises first
             return pure(q, qd, torque, e_start, e_mid, e_end, h)
         (a, b, c), (d, e, f) = out
@@ -182,6 +192,45 @@ def rk4_still_step(inertia: tuple, d0: float, d1: float, d2: float) -> Step:
 
     step.compiled = True  # type: ignore[attr-defined]
     return step
+
+
+def rk4_still_step(inertia: tuple, d0: float, d1: float, d2: float) -> Step:
+    """The still RK4 step of one plant, step(q, qd, torque, e_start, e_mid, e_end, h) ->
+    (q, qd): compiled if wanted() and it gives the pure bits here, else the pure one."""
+    pure = functools.partial(still.rk4_still, inertia, d0, d1, d2)
+    fast = compiled("rk4_still") if wanted() else None
+    if fast is None:
+        return pure
+    fast = functools.partial(fast, inertia, d0, d1, d2)
+    if not _same_bits(  # angles to +-pi, rates 3 rad/s, torques 60 kN m
+            fast, pure,
+            lambda rng: (_vec(rng, math.pi), _vec(rng, 3.0), _vec(rng, 6e4), _vec(rng, 10.0),
+                         _vec(rng, 10.0), _vec(rng, 10.0), rng.uniform(1e-5, 2e-3))):
+        return pure
+    return _guarded_step(fast, pure)
+
+
+def rk4_moving_step(inertia: tuple, d0: float, d1: float, d2: float,
+                    torque_mode: bool) -> Step:
+    """The moving case's RK4 step of one plant, step(q, qd, torque, e0, e_mid, e_end, h) ->
+    (q, qd) (moving_step.rk4_moving, each env a (w, wdot, disturbance) of float 3-tuples):
+    compiled if wanted() and it gives the pure bits here, else the pure one."""
+    pure = functools.partial(moving_step.rk4_moving, inertia, d0, d1, d2, torque_mode)
+    fast = compiled("rk4_moving") if wanted() else None
+    if fast is None:
+        return pure
+    fast = functools.partial(fast, inertia, d0, d1, d2, torque_mode)
+    dist = 2e4 if torque_mode else 10.0  # N m or rad/s^2
+
+    def draw(rng: random.Random) -> tuple:  # vehicle rates 1 rad/s, accelerations 10 rad/s^2
+        def env() -> tuple:
+            return (_vec(rng, 1.0), _vec(rng, 10.0), _vec(rng, dist))
+        return (_vec(rng, math.pi), _vec(rng, 3.0), _vec(rng, 6e4), env(), env(), env(),
+                rng.uniform(1e-5, 2e-3))
+
+    if not _same_bits(fast, pure, draw):
+        return pure
+    return _guarded_step(fast, pure)
 
 
 def bias_vector() -> Callable[[Vec3, Vec3, Vec3, Vec3, tuple], Vec3]:

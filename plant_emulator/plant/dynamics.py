@@ -26,8 +26,8 @@ integrator of ee1c46a):
 * on a still case an RK4 step is one generated call (``rk4_still``: accel_still inlined in
   its four stages, the stage states as floats, each repeated operation taken once), or
   that same function compiled, where a process enables it (a campaign worker:
-  :mod:`plant_emulator.plant.compiled`, the same bits; so is the full bias of a
-  moving case).
+  :mod:`plant_emulator.plant.compiled`, the same bits); on a moving case one call of
+  :func:`plant_emulator.plant.moving_step.rk4_moving` (compiled likewise).
 """
 
 from __future__ import annotations
@@ -37,12 +37,11 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from controller.laws import _model_generated as gen
-from controller.laws.model import ZERO3, GimbalParams, Vec3, joint_acceleration, solve3
+from controller.laws.model import ZERO3, GimbalParams, Vec3, joint_acceleration
 from controller.spec.scenario import DisturbanceSpec
 from controller.spec.vehicle import VehicleSpec
 from plant_emulator.plant import _still_generated as still
-from plant_emulator.plant import compiled
+from plant_emulator.plant import compiled, moving_step
 from plant_emulator.plant.attitude import Quat
 from plant_emulator.plant.motion import CaseMotion, CaseState
 from plant_emulator.plant.vehicle import case_motion
@@ -189,31 +188,16 @@ def _still_acceleration(params: GimbalParams) -> _Accel:
 
 
 def _general_acceleration(params: GimbalParams, torque_mode: bool) -> _Accel:
-    """qdd for any inputs; env = (w, wdot, disturbance) at the stage's time.  The still
-    bias wherever w and wdot are zero (the same floats: zero_fold)."""
-    inertia = params.inertia
+    """qdd for any inputs; env = (w, wdot, disturbance) at the stage's time
+    (moving_step.accel_moving: the still bias wherever w and wdot are zero, the same
+    floats: zero_fold)."""
     d0, d1, d2 = params.friction_nms_rad
-    mass, full, still_bias = gen.mass_matrix, compiled.bias_vector(), still.bias_vector_still
+    accel, inertia = moving_step.accel_moving, params.inertia
 
-    def accel(q: Vec3, qd: Vec3, torque: Vec3, env) -> Vec3:
-        w, wd, dist = env
-        if torque_mode:
-            torque = (torque[0] + dist[0], torque[1] + dist[1], torque[2] + dist[2])
-        bias = still_bias if w == ZERO3 and wd == ZERO3 else full
-        h = bias(q, qd, w, wd, inertia)
-        x = solve3(
-            mass(q, inertia),
-            (
-                torque[0] - d0 * qd[0] - h[0],
-                torque[1] - d1 * qd[1] - h[1],
-                torque[2] - d2 * qd[2] - h[2],
-            ),
-        )
-        if torque_mode:
-            return x
-        return (x[0] + dist[0], x[1] + dist[1], x[2] + dist[2])
+    def acceleration(q: Vec3, qd: Vec3, torque: Vec3, env) -> Vec3:
+        return accel(inertia, d0, d1, d2, q, qd, torque, env, torque_mode)
 
-    return accel
+    return acceleration
 
 
 class Dynamics:
@@ -221,7 +205,8 @@ class Dynamics:
     (see the module docstring).  `exo` is an :class:`Exogenous` or anything with its
     interface (e.g. :class:`plant_emulator.plant.exogenous.ReplayedExogenous`)."""
 
-    __slots__ = ("params", "exo", "_env", "_accel", "_step_still", "_integrate", "_still")
+    __slots__ = ("params", "exo", "_env", "_accel", "_step_still", "_step_moving",
+                 "_integrate", "_still")
 
     def __init__(self, params: GimbalParams, exo: Exogenous) -> None:
         self.params = params
@@ -248,6 +233,12 @@ class Dynamics:
                 rate, accel = exo.vehicle_rate_rad_s, exo.vehicle_accel_rad_s2
                 self._env = lambda t: (rate(t), accel(t), dist(t))
             self._accel = _general_acceleration(params, torque_mode)
+            inertia, (d0, d1, d2) = params.inertia, params.friction_nms_rad
+            if isinstance(exo, Exogenous):  # its env: float 3-tuples (compiled if wanted)
+                self._step_moving = compiled.rk4_moving_step(inertia, d0, d1, d2, torque_mode)
+            else:
+                self._step_moving = functools.partial(
+                    moving_step.rk4_moving, inertia, d0, d1, d2, torque_mode)
             self._integrate = self._rk4
             compiled.use_sinusoid_sums()  # the case's motion: its sums compiled if wanted
 
@@ -272,34 +263,13 @@ class Dynamics:
     ) -> tuple[tuple[Vec3, Vec3], object]:
         """`substeps` RK4 steps of h from y = (q, qd) at t; env0 = the env at t (or None).
         Returns the new (q, qd) and the env at its time."""
-        accel, env = self._accel, self._env
-        hh = 0.5 * h
-        h6 = h / 6.0
+        step, env = self._step_moving, self._env
         q, qd = y
         e0 = env(t) if env0 is None else env0
         for _ in range(substeps):
             e_mid = env(t + 0.5 * h)
             e_end = env(t + h)
-            a1 = accel(q, qd, torque, e0)
-            q2 = (q[0] + hh * qd[0], q[1] + hh * qd[1], q[2] + hh * qd[2])
-            qd2 = (qd[0] + hh * a1[0], qd[1] + hh * a1[1], qd[2] + hh * a1[2])
-            a2 = accel(q2, qd2, torque, e_mid)
-            q3 = (q[0] + hh * qd2[0], q[1] + hh * qd2[1], q[2] + hh * qd2[2])
-            qd3 = (qd[0] + hh * a2[0], qd[1] + hh * a2[1], qd[2] + hh * a2[2])
-            a3 = accel(q3, qd3, torque, e_mid)
-            q4 = (q[0] + h * qd3[0], q[1] + h * qd3[1], q[2] + h * qd3[2])
-            qd4 = (qd[0] + h * a3[0], qd[1] + h * a3[1], qd[2] + h * a3[2])
-            a4 = accel(q4, qd4, torque, e_end)
-            q = (
-                q[0] + h6 * (qd[0] + 2.0 * qd2[0] + 2.0 * qd3[0] + qd4[0]),
-                q[1] + h6 * (qd[1] + 2.0 * qd2[1] + 2.0 * qd3[1] + qd4[1]),
-                q[2] + h6 * (qd[2] + 2.0 * qd2[2] + 2.0 * qd3[2] + qd4[2]),
-            )
-            qd = (
-                qd[0] + h6 * (a1[0] + 2.0 * a2[0] + 2.0 * a3[0] + a4[0]),
-                qd[1] + h6 * (a1[1] + 2.0 * a2[1] + 2.0 * a3[1] + a4[1]),
-                qd[2] + h6 * (a1[2] + 2.0 * a2[2] + 2.0 * a3[2] + a4[2]),
-            )
+            q, qd = step(q, qd, torque, e0, e_mid, e_end, h)
             t += h
             e0 = e_end
         return (q, qd), e0
