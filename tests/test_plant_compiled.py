@@ -237,3 +237,31 @@ def test_angle_signal_is_compiled_only_when_enabled_and_keeps_pythons_raise(monk
     finally:
         monkeypatch.delenv(jit.ENV_VAR, raising=False)
         jit.enable(False)
+
+
+def _state_hex(state) -> list[str]:
+    quat, w, wd = state
+    return _hex((*quat, *w, *wd))
+
+
+def test_euler_motion_state_compiled_has_the_pure_bits_and_keeps_pythons_raise(monkeypatch):
+    """EulerMotion.state as one compiled call (euler_signals_state: the three angles' sums
+    and the Euler kinematics): the pure path's attitude, rate and acceleration, bit for bit,
+    for still, rocking and random-like angles; the sine of an infinity raises as in Python."""
+    monkeypatch.delenv(jit.ENV_VAR, raising=False)
+    rng = random.Random(8)
+    motions = [motion.EulerMotion(*(_signal(rng, rng.choice([0, 1, 3, 24])) for _ in range(3)))
+               for _ in range(300)]
+    times = [0.0] + [rng.uniform(0.0, 3600.0) for _ in range(5)]
+    jit.enable(False)
+    assert motion._fast_state[0] is None
+    pure = [[_state_hex(m.state(t)) for t in times] for m in motions]
+    try:
+        jit.enable()
+        assert motion._fast_state[0] is not None
+        assert [[_state_hex(m.state(t)) for t in times] for m in motions] == pure
+        with pytest.raises(ValueError, match="math domain"):
+            motion.EulerMotion(roll=_signal(rng, 2)).state(math.inf)
+    finally:
+        jit.enable(False)
+    assert motion._fast_state[0] is None

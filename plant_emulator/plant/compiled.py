@@ -10,7 +10,8 @@ compiled when this process has enabled it and numba is installed (the bench extr
 the pure functions themselves (:func:`bias_vector` the full bias alone, likewise).  A
 moving case's Euler angles are sums of sinusoids (``motion.sinusoid_sums``, 24 per angle
 for a random motion, evaluated several times a period): :func:`use_sinusoid_sums` has
-AngleSignal.evaluate call them compiled likewise.
+AngleSignal.evaluate call them compiled likewise, and EulerMotion.state its three angles
+and the Euler kinematics as one compiled call (``motion.euler_signals_state``).
 
 A compiled function is the same function, not a copy: its own source (inspect), parsed,
 with each ``a ** b`` made a call of the C library's pow, then compiled by numba without
@@ -59,6 +60,7 @@ from controller.laws import _model_generated as model
 from controller.laws.model import solve3
 from plant_emulator.plant import _still_generated as still
 from plant_emulator.plant import motion, moving_step
+from plant_emulator.plant.attitude import quat_from_euler_zyx
 
 ENV_VAR = "GIMBAL_HIL_JIT"
 """The environment's say: "1" compiled everywhere, "0" never, unset: as enable() says."""
@@ -125,8 +127,8 @@ def _compile(fn: Callable, signature, callees: dict[str, Callable] | None = None
 
 @functools.cache
 def _compiled() -> dict[str, Callable] | None:
-    """{"rk4_still", "bias_vector", "sinusoid_sums", "rk4_moving"} compiled (see the
-    module), or None without numba."""
+    """{"rk4_still", "bias_vector", "sinusoid_sums", "euler_signals_state", "rk4_moving"}
+    compiled (see the module), or None without numba."""
     try:
         from numba import types
     except ImportError:
@@ -134,6 +136,7 @@ def _compiled() -> dict[str, Callable] | None:
     f64 = types.float64
     v3, v9 = types.UniTuple(f64, 3), types.UniTuple(f64, 9)
     env = types.UniTuple(v3, 3)  # (w, wdot, disturbance)
+    rows = types.Array(f64, 2, "C")  # AngleSignal._rows
     callees = {fn.__name__: _compile(fn, None) for fn in (
         model.bias_vector, model.mass_matrix, still.bias_vector_still, solve3)}
     accel = _compile(moving_step.accel_moving, None, callees)
@@ -144,14 +147,19 @@ def _compiled() -> dict[str, Callable] | None:
         "rk4_still": _compile(still.rk4_still, types.UniTuple(v3, 2)(
             v9, f64, f64, f64, v3, v3, v3, v3, v3, v3, f64)),
         "bias_vector": _compile(model.bias_vector, v3(v3, v3, v3, v3, v9)),
-        "sinusoid_sums": _compile(motion.sinusoid_sums, v3(
-            types.Array(f64, 2, "C"), f64, f64, f64)),
+        "sinusoid_sums": _compile(motion.sinusoid_sums, v3(rows, f64, f64, f64)),
+        "euler_signals_state": _compile(
+            motion.euler_signals_state,
+            types.Tuple((types.UniTuple(f64, 4), v3, v3))(*(rows, f64, f64) * 3, f64),
+            {"sinusoid_sums": _compile(motion.sinusoid_sums, None), "_DEG": motion._DEG,
+             "euler_zyx_state": _compile(motion.euler_zyx_state, None, {
+                 "quat_from_euler_zyx": _compile(quat_from_euler_zyx, None)})}),
     }
 
 
 def compiled(name: str) -> Callable | None:
     """The compiled function `name` ("rk4_still", "bias_vector", "sinusoid_sums",
-    "rk4_moving"), or None without numba."""
+    "euler_signals_state", "rk4_moving"), or None without numba."""
     fns = _compiled()
     return None if fns is None else fns[name]
 
@@ -266,26 +274,59 @@ def _sinusoid_rows(rng: random.Random) -> tuple:
 
 
 def use_sinusoid_sums() -> None:
-    """AngleSignal.evaluate's sums compiled from now on if wanted() (enable(), or
-    GIMBAL_HIL_JIT) and they give the pure bits here, else the pure function (set by
+    """AngleSignal.evaluate's sums, and EulerMotion.state as one call
+    (motion.euler_signals_state), compiled from now on if wanted() (enable(), or
+    GIMBAL_HIL_JIT) and they give the pure bits here, else the pure functions (set by
     enable() and by each moving case's Dynamics)."""
     motion._fast_sums[0] = _checked_sums() if wanted() else None
+    motion._fast_state[0] = _checked_state() if wanted() else None
+
+
+def _checked(name: str, call: Callable[[Callable], Callable], pure: Callable,
+             draw: Callable[[random.Random], tuple]) -> Callable | None:
+    """The compiled function `name` if call(it) gives `pure`'s bits on the states `draw`
+    draws here, else None."""
+    fast = compiled(name)
+    if fast is None or not _same_bits(call(fast), pure, draw):
+        return None
+    return fast
 
 
 @functools.cache
 def _checked_sums() -> Callable | None:
     """motion.sinusoid_sums compiled, taking the rows as a 2-d array (AngleSignal._rows),
     if it gives the pure bits here; else None."""
-    fast = compiled("sinusoid_sums")
-    if fast is None:
-        return None
     import numpy as np
 
-    def draw(rng: random.Random) -> tuple:
-        return (_sinusoid_rows(rng), rng.uniform(0.0, 3600.0), rng.uniform(-1.0, 1.0),
-                rng.uniform(-1.0, 1.0))
+    return _checked(
+        "sinusoid_sums", lambda fast: lambda rows, t, a, r: fast(np.array(rows), t, a, r),
+        motion.sinusoid_sums,
+        lambda rng: (_sinusoid_rows(rng), rng.uniform(0.0, 3600.0), rng.uniform(-1.0, 1.0),
+                     rng.uniform(-1.0, 1.0)))
 
-    if not _same_bits(lambda rows, t, a, r: fast(np.array(rows), t, a, r),
-                      motion.sinusoid_sums, draw):
-        return None
-    return fast
+
+def _signal(rng: random.Random) -> motion.AngleSignal:
+    """An Euler angle as a motion profile forms it: an offset to 180 deg, a rate to 5 deg/s,
+    0 to 24 sinusoids to 10 deg and 5 Hz."""
+    return motion.AngleSignal(
+        offset_deg=rng.uniform(-180.0, 180.0), rate_deg_s=rng.choice([0.0, rng.uniform(-5, 5)]),
+        sinusoids=tuple(motion.Sinusoid(rng.uniform(0.0, 10.0), rng.uniform(0.0, 5.0),
+                                        rng.uniform(0.0, 360.0))
+                        for _ in range(rng.choice([0, 1, 24]))))
+
+
+def _signal_args(signals: tuple, rows: str) -> tuple:
+    """euler_signals_state's arguments but the time, each angle's rows as `rows` holds them
+    ("_rows": arrays, "_products": tuples)."""
+    return tuple(x for a in signals for x in (getattr(a, rows), a.offset_deg, a.rate_deg_s))
+
+
+@functools.cache
+def _checked_state() -> Callable | None:
+    """motion.euler_signals_state compiled (EulerMotion._signals: the rows as 2-d arrays),
+    if it gives the pure bits here; else None."""
+    return _checked(
+        "euler_signals_state",
+        lambda fast: lambda r, p, y, t: fast(*_signal_args((r, p, y), "_rows"), t),
+        lambda r, p, y, t: motion.euler_signals_state(*_signal_args((r, p, y), "_products"), t),
+        lambda rng: (*(_signal(rng) for _ in range(3)), rng.uniform(0.0, 3600.0)))

@@ -143,6 +143,23 @@ _fast_sums: list[Callable | None] = [None]
 pure bits), or None: the pure function."""
 
 
+def euler_signals_state(rows_r, offset_r, rate_r, rows_p, offset_p, rate_p, rows_y, offset_y,
+                        rate_y, t_s: float) -> CaseState:
+    """EulerMotion.state from each angle's (rows, offset_deg, rate_deg_s) (AngleSignal's
+    _rows and fields): its evaluate's operations for roll, pitch and yaw (no rows: the
+    sums add nothing), then euler_zyx_state.  plant.compiled compiles this same source
+    (the rows as 2-d arrays), so that a case state is one call."""
+    roll = sinusoid_sums(rows_r, t_s, (offset_r + rate_r * t_s) * _DEG, rate_r * _DEG)
+    pitch = sinusoid_sums(rows_p, t_s, (offset_p + rate_p * t_s) * _DEG, rate_p * _DEG)
+    yaw = sinusoid_sums(rows_y, t_s, (offset_y + rate_y * t_s) * _DEG, rate_y * _DEG)
+    return euler_zyx_state(roll, pitch, yaw)
+
+
+_fast_state: list[Callable | None] = [None]
+"""euler_signals_state compiled (set with _fast_sums), or None: EulerMotion.state's pure
+path."""
+
+
 @dataclass(frozen=True, slots=True)
 class AngleSignal:
     """One Euler angle: offset_deg + rate_deg_s t + sum of sinusoids, deg."""
@@ -209,11 +226,16 @@ class EulerMotion:
     roll: AngleSignal = _STILL
     pitch: AngleSignal = _STILL
     yaw: AngleSignal = _STILL
+    # euler_signals_state's arguments but the time: each angle's (rows, offset, rate)
+    _signals: tuple = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         for name in ("roll", "pitch", "yaw"):
             if not isinstance(getattr(self, name), AngleSignal):
                 raise ConfigError(f"{name} must be an AngleSignal")
+        object.__setattr__(self, "_signals", tuple(
+            x for a in (self.roll, self.pitch, self.yaw)
+            for x in (a._rows, a.offset_deg, a.rate_deg_s)))
 
     @property
     def is_still(self) -> bool:
@@ -221,6 +243,12 @@ class EulerMotion:
         return self.roll.is_constant and self.pitch.is_constant and self.yaw.is_constant
 
     def state(self, t_s: float) -> CaseState:
+        fast = _fast_state[0]
+        if fast is not None:
+            out = fast(*self._signals, t_s)
+            (a, b, c, d), (e, f, g), (h, i, j) = out
+            if math.isfinite(a + b + c + d + e + f + g + h + i + j):
+                return out  # else Python's raise (the sine of an infinity) or value
         return euler_zyx_state(
             self.roll.evaluate(t_s), self.pitch.evaluate(t_s), self.yaw.evaluate(t_s)
         )
