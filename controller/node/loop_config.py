@@ -39,6 +39,10 @@ class LoopConfig:
     wake-up of a sleeping process is the larger part of a frame's latency on these VMs).
     wire_profile: the frame set the node sends and expects (controller.wire.profiles; the
     deployment takes it from [bus] wire_profile, a bench from the scenario's [bus]).
+    cycle_timing: time each cycle's input wait and compute by the wall clock
+    (CycleStats.input_wait_s, compute_s, latency_s: what `gimbal-controller` reports and
+    the Design-4 fallback monitor reads); off in a lockstep campaign run, whose figures are
+    all simulated: no cycle then depends on the wall clock.
     """
 
     period_s: float = 0.001
@@ -51,6 +55,7 @@ class LoopConfig:
     lockstep_wait_s: float = 2.0
     busy_poll: bool = False
     wire_profile: WireProfile = WireProfile.RELATIVE
+    cycle_timing: bool = True
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.period_s) and 0.0 < self.period_s <= 0.1):

@@ -177,6 +177,7 @@ class ControllerNode:
         self._update = ctl.step
         self._command = out.command
         self._status = out.status
+        self._timed = config.cycle_timing
 
     # what the parts hold, on the node (read by tests, tools and the bench)
     state = _Part("lifecycle")
@@ -213,17 +214,19 @@ class ControllerNode:
     def run_cycle(self, k: int) -> None:
         """One whole cycle k (the clock must already be at or past t_k)."""
         self.lifecycle.k = k
-        wall0 = _perf_counter()
+        timed = self._timed
+        wall0 = _perf_counter() if timed else 0.0
         inputs = self._read(k)  # SYNC(k) out, the frames of cycle k in
-        wall1 = _perf_counter()
+        wall1 = _perf_counter() if timed else 0.0
         meas = self._supervise(inputs, k)  # feedback, timeouts, operator commands
         torque, d_hat = self._update(meas, k)  # the law (zero outside ACTIVE)
         self._command(k, torque, d_hat)  # TORQUE_CMD(k)
-        wall2 = _perf_counter()
+        wall2 = _perf_counter() if timed else 0.0
         self._status(k, d_hat)  # CTRL_STATUS, CTRL_COUNTERS, UDE_TELEMETRY at their rates
         stats = self.stats
         stats.cycles += 1
-        stats.record_cycle(wall1 - wall0, wall2 - wall1)
+        if timed:  # LoopConfig.cycle_timing
+            stats.record_cycle(wall1 - wall0, wall2 - wall1)
         if self.on_cycle is not None:
             self.on_cycle(k, self)
 

@@ -291,7 +291,9 @@ def _run(campaign: Campaign, setup: RunSetup, log_path: Path | None,
     result = run_hil(
         sc,
         design,
-        loop=LoopConfig(period_s=period, input_deadline_s=INPUT_DEADLINE_FRACTION * period),
+        # no wall-clock cycle timing: nothing of a campaign row reads it
+        loop=LoopConfig(period_s=period, input_deadline_s=INPUT_DEADLINE_FRACTION * period,
+                        cycle_timing=False),
         emulator=EmulatorConfig(period_s=period, actuation_delay_s=setup.actuation_delay_s,
                                 torque_limit_nm=sc.control.torque_limit_nm,
                                 rate_noise_rad_s=setup.rate_noise_rad_s,
