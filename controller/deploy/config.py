@@ -377,8 +377,9 @@ class DeploymentConfig:
     dataclass that are not configured here; "parse": a parser of its own)."""
 
     bus: BusConfig
-    loop: LoopConfig = field(
-        metadata={"exclude": ("status_every", "telemetry_every", "wire_profile")})
+    loop: LoopConfig = field(  # a deployment always times its cycles (cycle_timing)
+        metadata={"exclude": ("status_every", "telemetry_every", "wire_profile",
+                              "cycle_timing")})
     design: DesignConfig = field(metadata={"parse": _design_from_table})
     watchdogs: WatchdogConfig
     realtime: RealtimeConfig
