@@ -157,6 +157,34 @@ def test_drift_budget_and_timing_budget_figures():
     )
 
 
+def _case_walk_rad(interval_s, h=0.002, seconds=10.0):
+    """How far the case integral of exact delta angles (the +-5 deg, 1 Hz three-axis
+    rocking, increments over h as CASE_RATES carries them, as mean rates) walks from the
+    truth between its third sample and `seconds` (rad): the first sample's own
+    extrapolation error taken out."""
+    rock = sketch.ROCKING
+    est = case_estimate.CaseEstimate(attitude=rock.state(0.0)[0])
+    prev = rock.state(0.0)[0]
+    errors = []
+    for k in range(1, int(round(seconds / h)) + 1):
+        q = rock.state(k * h)[0]
+        d = kin.to_rotation_vector(kin.multiply(kin.conjugate(prev), q))
+        prev = q
+        est = case_estimate.book(est, (d[0] / h, d[1] / h, d[2] / h), (k - 0.5) * h, (0, 0, 0),
+                                 True, interval_s)
+        truth = rock.state((k - 0.5) * h)[0]
+        errors.append(kin.to_rotation_vector(kin.multiply(kin.conjugate(truth), est.attitude)))
+    return math.dist(errors[2], errors[-1])
+
+
+def test_delta_angles_are_composed_without_a_coning_drift():
+    """CASE_RATES' delta angles composed exactly do not walk; the point-sample rule (its
+    coning term for rates at instants) walks by micro-radians in 10 s of rocking."""
+    exact, point = _case_walk_rad(0.002), _case_walk_rad(0.0)
+    assert exact < 3e-7  # 8.8e-8: the middle of an interval taken as exp(-dtheta / 2) back
+    assert point > 10.0 * exact
+
+
 def test_reference_params_are_validated():
     with pytest.raises(ConfigError):
         inertial.ReferenceParams(follow_hold_rad=math.radians(86.0))

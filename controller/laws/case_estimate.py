@@ -10,6 +10,13 @@ the bus) with a known time of validity, older than the control instant by its la
   its coning term (Bortz's rotation vector to second order) dt^2 / 12 w_-1 x w; Earth's
   rate is removed in the current attitude. The trapezoid alone drifts by 0.002 deg in 10 s
   of +-5 deg, 1 Hz three-axis rocking at 200 Hz; this rule by < 1e-5 deg.
+* Delta-angle samples (CASE_RATES: the mean rate over an interval of `interval_s`, the
+  increment's rotation vector over that interval): successive intervals are composed
+  exactly, q_end(k) = q_end(k-1) exp(dtheta_k), the attitude kept at the interval's middle
+  as q_end(k) exp(-dtheta_k / 2); the coning is inside each increment already, so the
+  rule above (made for point samples) would add its own: 2e-4 deg in 10 s of the +-5 deg
+  rocking at 500 Hz. A sample that does not follow its predecessor by one interval
+  (a lost frame) takes the rule above.
 * Prediction: a sample valid h seconds before the control instant is extrapolated by the
   same quadratic, w(now) = w + h wd + h^2 wdd / 2, and the attitude by its integral.
 
@@ -83,10 +90,13 @@ def predict(est: CaseEstimate, t_s: float) -> tuple[Quat, Vec3, Vec3]:
 
 
 def book(
-    est: CaseEstimate, w: Vec3, t_valid_s: float, earth_rate_ref_rad_s: Vec3, integrate: bool
+    est: CaseEstimate, w: Vec3, t_valid_s: float, earth_rate_ref_rad_s: Vec3, integrate: bool,
+    interval_s: float = 0.0,
 ) -> CaseEstimate:
     """A new sample w (rad/s, case axes, bias removed) valid at t_valid_s: the derivatives
-    from the samples before it, and (if `integrate`) the attitude advanced to its time."""
+    from the samples before it, and (if `integrate`) the attitude advanced to its time.
+    interval_s > 0: w is a delta angle over that interval divided by it (the module
+    docstring); 0: a point sample of the rate."""
     n = est.samples
     if n == 0:  # the first sample: take the attitude to its time
         q0 = est.attitude
@@ -108,7 +118,16 @@ def book(
     half = 0.5 * dt
     wd = (sec[0] + half * wdd[0], sec[1] + half * wdd[1], sec[2] + half * wdd[2])  # at t_valid
     q_case = est.attitude
-    if integrate:
+    if integrate and interval_s > 0.0 and abs(dt - interval_s) < 0.25 * interval_s:
+        e = kin.rotate_inverse(q_case, earth_rate_ref_rad_s)
+        h, hh = interval_s, 0.5 * interval_s
+        q_end = kin.multiply(q_case, kin.from_rotation_vector(
+            ((w0[0] - e[0]) * hh, (w0[1] - e[1]) * hh, (w0[2] - e[2]) * hh)))
+        d = ((w[0] - e[0]) * h, (w[1] - e[1]) * h, (w[2] - e[2]) * h)
+        q_end = kin.multiply(q_end, kin.from_rotation_vector(d))
+        q_case = kin.normalize(kin.multiply(q_end, kin.from_rotation_vector(
+            (-0.5 * d[0], -0.5 * d[1], -0.5 * d[2]))))
+    elif integrate:
         e = kin.rotate_inverse(q_case, earth_rate_ref_rad_s)
         k3 = dt * dt * dt / 12.0
         k2 = dt * dt / 12.0
