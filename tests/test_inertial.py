@@ -233,6 +233,49 @@ def test_attitude_error_sign_turns_the_platform_back(paper):
     assert out.torque_nm[0] == pytest.approx(-156.25 * 0.01 / p.b_per_kgm2[0], rel=1e-3)
 
 
+def _biased_gyro_error(p, bias_rad_s, seconds, case_gap=None, period=0.001):
+    """The direct law's attitude error (platform x, rad) after `seconds` with a gyro biased
+    by `bias_rad_s` about x and everything at rest: the case IMU (every 2 cycles, valid
+    1 ms before) reads zero, silent over case_gap = (from_s, to_s)."""
+    q = (0.0, 0.0, 0.0)
+    st = inertial.initial_state(p, q)
+    out = None
+    for k in range(int(round(seconds / period))):
+        t = k * period
+        silent = case_gap is not None and case_gap[0] <= t < case_gap[1]
+        m = inertial.InertialMeasurement(
+            q, (0.0, 0.0, 0.0), gyro_delta_rad=(bias_rad_s * period, 0.0, 0.0),
+            case_rate_rad_s=None if silent else (0.0, 0.0, 0.0),
+            case_rate_age_s=0.001 + (k % 2) * period, case_rate_new=k % 2 == 0)
+        st, out = inertial.step(p, st, m, period)
+    return out.error_rad[0]
+
+
+def test_complementary_filter_bounds_the_gyro_walk_by_the_case_imu(paper):
+    """[control.inertial] case_blend_hz: a gyro bias b walks the gyro's integral by b t;
+    the complementary filter of gain K = 2 pi f holds it at b / K (first order). The case's
+    motion while its IMU is silent is unknown: the case estimate is re-based on the gyro's
+    at its return, so the walk of the gap stays and the filter bounds the walk from there."""
+    from dataclasses import replace
+
+    b = 1.0e-4  # rad/s
+    alone = _params(paper, Design.UDE2)
+    assert alone.blend_per_s == 0.0  # paper.toml: the gyro alone
+    assert _biased_gyro_error(alone, b, 20.0) == pytest.approx(b * 20.0, rel=1e-3)
+    blended = replace(alone, blend_per_s=2.0 * math.pi * 0.2)
+    e = _biased_gyro_error(blended, b, 20.0)
+    assert e == pytest.approx(b / blended.blend_per_s, rel=0.02)
+    # a platform turning in space faster than ANCHOR_RATE_RAD_S re-bases the case integral
+    # on the gyro (a platform engaged while it turns): the gyro's integral alone
+    fast = 2.0 * inertial.ANCHOR_RATE_RAD_S
+    assert _biased_gyro_error(blended, fast, 1.0) == pytest.approx(fast * 1.0, rel=1e-3)
+    # silent 10..12 s: the walk grows by b * 2 s, then by b / K more (1/K = 0.8 s), no further
+    gap = _biased_gyro_error(blended, b, 12.0, case_gap=(10.0, 12.0))
+    assert gap == pytest.approx(e + b * 2.0, rel=0.02)
+    assert _biased_gyro_error(blended, b, 20.0, case_gap=(10.0, 12.0)) == pytest.approx(
+        gap + b / blended.blend_per_s, rel=0.02)
+
+
 @pytest.mark.parametrize("design", [Design.PD, Design.FL, Design.UDE, Design.UDE2])
 def test_bumpless_start_from_the_previous_torque(paper, design):
     p = _params(paper, design)

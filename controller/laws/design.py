@@ -7,6 +7,7 @@ it selects; reading it from TOML (a scenario's [control], a configuration's
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -52,8 +53,12 @@ class InertialSpec:
     gyro_bias_window_s: float = 10.0
     case_imu_latency_s: float = 0.0
     latitude_deg: float | None = None
+    case_blend_hz: float = 0.0
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.case_blend_hz) and self.case_blend_hz >= 0.0):
+            raise ConfigError(f"control.inertial.case_blend_hz must be >= 0, "
+                              f"got {self.case_blend_hz!r}")
         if self.source not in INERTIAL_SOURCES:
             raise ConfigError(f"control.inertial.source must be one of {INERTIAL_SOURCES}, "
                               f"got {self.source!r}")

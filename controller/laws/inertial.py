@@ -39,10 +39,21 @@ Sensors and the two sources
                                                       + dtheta_prev x dtheta / 12
 
   (the last term: the coning correction of Bortz's rotation vector for two successive
-  increments). The encoders serve the Jacobian only.
+  increments). The encoders serve the Jacobian; with `blend_per_s` = K > 0 ([control.
+  inertial] case_blend_hz) the estimate is also a complementary filter,
+
+      q_hat <- q_hat * exp(K T r),   r = rotation vector of q_hat^-1 (q_case * G(q))
+
+  with q_case the case IMU's integral predicted to the control instant (below) and G(q)
+  the encoders' gimbal rotation: the gyro's integral above K, the case IMU's below it, so
+  the gyro's angle random walk and bias are bounded (to N / sqrt(2 K) and b / K per axis)
+  by the case IMU's own. The case integral starts from the gyro's (ANCHOR_RATE_RAD_S);
+  without a case IMU sample the gyro runs alone and the case integral is re-based at its
+  return (the case's motion in the gap is unknown).
 * indirect (the fallback without a platform gyro): the case IMU's rate w_v, sampled at
   its own rate (200 Hz) with a known time of validity, is integrated to the case attitude
-  (trapezoid between samples, coning term, bias and Earth rate removed) and EXTRAPOLATED
+  (CASE_RATES' delta angles composed exactly; point rates by the trapezoid between samples
+  and a coning term: case_estimate; bias and Earth rate removed) and EXTRAPOLATED
   to the control instant with its derivative (latency prediction): for a sample valid h
   seconds ago, w_v(now) = w_s + h wd_s and the case attitude now is the settled integral
   times exp((h w_s + h^2 wd_s / 2) / 2). Then q_hat = q_case * gimbal_rotation(encoders)
@@ -109,6 +120,15 @@ from controller.laws.model import ZERO3, GimbalParams, Vec3, solve3
 
 # Earth's rotation rate (WGS-84, NIMA TR8350.2 Sec. 3.2.4), rad/s.
 EARTH_RATE_RAD_S = 7.292115e-5
+
+
+ANCHOR_RATE_RAD_S = 0.01
+"""Above this platform rate in space (0.57 deg/s) the direct source's complementary filter
+re-bases the case integral on the gyro's instead of blending: a platform engaged while it
+turns (a switch from the relative mode under way) carries that rate times the gyro's
+latency (1.5 ms: 8.6e-4 deg at this rate) in the gyro's integral; held still in space
+under the rocking it turns at about 1e-4 rad/s (0.0014 deg at 1 Hz). Twelve times the
+ADIS16495's per-sample rate noise at 1 kHz (8.3e-4 rad/s)."""
 
 
 class Source(IntEnum):
@@ -181,7 +201,9 @@ class InertialParams:
     """One inertial law. design: PD, FL, UDE or UDE2. b_per_kgm2: the g_o diagonal,
     1/(kg m^2). gains: the outer loop. torque_limit_nm: per joint, N m. nominal: the
     controller's model (FL). tau_s, filter_order: the UDE filter (UDE designs).
-    observer: the UDE's parameters, derived (None for PD and FL)."""
+    observer: the UDE's parameters, derived (None for PD and FL). blend_per_s: the direct
+    source's complementary-filter gain K (rad/s, 2 pi times [control.inertial]
+    case_blend_hz; 0: the gyro's integral alone)."""
 
     design: Design
     b_per_kgm2: Vec3
@@ -191,6 +213,7 @@ class InertialParams:
     tau_s: float
     filter_order: int
     reference: ReferenceParams = field(default_factory=ReferenceParams)
+    blend_per_s: float = 0.0
     observer: ude.UdeParams | None = field(init=False, repr=False, compare=False)
     onset_cos: float = field(init=False, repr=False, compare=False)
     transfer_tau_s: float = field(init=False, repr=False, compare=False)
@@ -265,6 +288,7 @@ def make_params(
         tau_s=control.ude_tau_s,
         filter_order=order,
         reference=ReferenceParams() if reference is None else reference,
+        blend_per_s=2.0 * math.pi * control.inertial.case_blend_hz,
     )
 
 
@@ -280,6 +304,8 @@ class InertialMeasurement:
     case_rate_rad_s: the newest case-IMU rate sample, case axes, rad/s, or None.
     case_rate_age_s: how long before this cycle's instant that sample was valid, s.
     case_rate_new: True in the cycle in which that sample arrived.
+    case_interval_s: > 0: that sample is a delta angle over this interval divided by it
+    (CASE_RATES), composed exactly (case_estimate.book); 0: a point sample of the rate.
     torque_bounds_nm: (lower, upper) per axis or None, as in common.Measurement.
     """
 
@@ -291,6 +317,7 @@ class InertialMeasurement:
     case_rate_age_s: float = 0.0
     case_rate_new: bool = False
     torque_bounds_nm: tuple[Vec3, Vec3] | None = None
+    case_interval_s: float = 0.0
 
     def __post_init__(self) -> None:
         if self.gyro_delta_rad is None and self.case_rate_rad_s is None:
@@ -358,6 +385,7 @@ def step(
     earth = ref.earth_rate_ref_rad_s
     has_earth = params.has_earth_rate
     dth = meas.gyro_delta_rad
+    blend = params.blend_per_s
     source = Source.DIRECT if dth is not None else Source.INDIRECT
     bumpless = state.bumpless_torque_nm
     switched = state.source is not None and source is not state.source
@@ -367,12 +395,17 @@ def step(
             q_case = kin.multiply(state.attitude, kin.conjugate(kin.gimbal_rotation(q)))
             state = _replace(state, case=case_estimate.anchored(state.case, q_case, t_s))
     w_raw = meas.case_rate_rad_s
+    first_pair = new_pair = False  # a case sample booked with one (or more) before it
     if w_raw is not None and meas.case_rate_new:
         bc = state.case_bias_rad_s
         w_c = (w_raw[0] - bc[0], w_raw[1] - bc[1], w_raw[2] - bc[2])
         t_valid = t_s - meas.case_rate_age_s
-        booked = case_estimate.book(state.case, w_c, t_valid, earth, dth is None)
+        booked = case_estimate.book(state.case, w_c, t_valid, earth,
+                                    dth is None or blend > 0.0, meas.case_interval_s)
+        first_pair = state.case.samples == 1 and booked.samples == 2
+        new_pair = booked.samples == 2
         state = _replace(state, case=booked)
+    case_est = state.case
 
     # the platform's attitude and rate relative to the reference frame
     if dth is not None:
@@ -392,6 +425,24 @@ def step(
         attitude = kin.normalize(kin.multiply(state.attitude, kin.from_rotation_vector(phi)))
         w_p = (i0 / period_s, i1 / period_s, i2 / period_s)
         gyro_dtheta = dth
+        # the case integral is re-based on the gyro's at the case IMU's second sample (its
+        # rate and derivative known: the prediction takes the attitude back to the sample's
+        # time within h^3 wdd / 6), and while the platform turns in space faster than
+        # ANCHOR_RATE_RAD_S: the gyro's integral carries the rate at engagement times the
+        # gyro's latency, unknown here, until the platform comes to rest
+        anchor = blend > 0.0 and (first_pair or (new_pair and max(abs(i0), abs(i1), abs(i2))
+                                                 > ANCHOR_RATE_RAD_S * period_s))
+        if blend > 0.0 and (w_raw is None or anchor):  # no case IMU now: the gyro alone
+            q_c = kin.multiply(attitude, kin.conjugate(kin.gimbal_rotation(q)))
+            case_est = (case_estimate.anchored(case_est, q_c, t_s) if anchor
+                        else CaseEstimate(attitude=q_c, t_s=t_s))
+        elif blend > 0.0 and case_est.samples >= 2:  # the complementary filter
+            q_case, _, _ = case_estimate.predict(case_est, t_s)
+            q_ind = kin.platform_attitude(q_case, q)
+            r = kin.to_rotation_vector(kin.multiply(kin.conjugate(attitude), q_ind))
+            g = blend * period_s
+            attitude = kin.normalize(kin.multiply(
+                attitude, kin.from_rotation_vector((g * r[0], g * r[1], g * r[2]))))
         if state.case.samples and params.design is Design.FL:
             _, w_case, wd_case = case_estimate.predict(state.case, t_s)
         else:
@@ -479,7 +530,7 @@ def step(
         t_s + period_s,
         source,
         attitude,
-        state.case,
+        case_est,
         gyro_dtheta,
         state.gyro_bias_rad_s,
         state.case_bias_rad_s,

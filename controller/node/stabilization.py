@@ -5,7 +5,9 @@ Modes (CTRL_STATUS2.StabMode): RELATIVE runs the relative laws (controller.node.
 INERTIAL holds the platform's attitude in space.  Sources (StabSource) in INERTIAL:
 
 * DIRECT: the platform gyro (PLATFORM_RATES, the delta angle over the cycle that ends at
-  SYNC(k)) closes the loop in platform axes; the encoders give the Jacobian.
+  SYNC(k)) closes the loop in platform axes; the encoders give the Jacobian, and with
+  [control.inertial] case_blend_hz > 0 they and the case IMU bound the gyro's integral
+  below that frequency (the law's complementary filter).
 * INDIRECT: the case IMU (CASE_RATES: its delta angles over 2 ms, the mean rate valid at the
   middle of the interval less the configured latency) and the encoders, with the law's
   latency prediction.  The fallback when the gyro is lost: a missing or unusable gyro frame
@@ -319,7 +321,7 @@ class Stabilization:
         age = k * self._period_s - self._case_valid_s if case is not None else 0.0
         m = inertial.InertialMeasurement(
             meas.angle_rad, meas.rate_rad_s, self.pointing, dth, case, age,
-            self._case_new and case is not None, bounds)
+            self._case_new and case is not None, bounds, self._case_interval_s)
         self._case_new = False
         self.law_state, out = inertial.step(params, state, m, self._period_s)
         source = _SOURCES[out.source]

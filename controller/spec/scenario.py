@@ -232,6 +232,7 @@ def inertial_from_table(t: Table) -> InertialSpec:
                                     low_open=True),
         case_imu_latency_s=t.number("case_imu_latency_s", default=0.0, low=0.0, high=0.1),
         latitude_deg=t.number("latitude_deg", default=None, low=-90.0, high=90.0),
+        case_blend_hz=t.number("case_blend_hz", default=0.0, low=0.0, high=10.0),
     )
     t.close()
     return spec
