@@ -5,10 +5,12 @@ sensor's own distribution.
     .venv/bin/python tools/inertial_budget.py [--gyro tactical_fog adis16495]
         [--seeds 1 2 3 4 5] [--sets 100]
 
-The direct law's attitude estimate is the platform gyro's integral (controller.laws.
-inertial): q_hat = q_true exp(s), s the integral of what the gyro emits minus the true
-increments (angle random walk, bias instability, scale factor, misalignment,
-quantization). In the direct mode nothing else observes the attitude, so nothing bounds s.
+The direct law's attitude estimate without its complementary filter ([control.inertial]
+case_blend_hz = 0, forced here over scenarios/rocking.toml's 0.2 Hz) is the platform gyro's
+integral (controller.laws.inertial): q_hat = q_true exp(s), s the integral of what the gyro
+emits minus the true increments (angle random walk, bias instability, scale factor,
+misalignment, quantization). Then nothing else observes the attitude, so nothing bounds s:
+this tool splits the error of that estimator (the filter's case IMU bounds s).
 The loop drives q_hat onto the reference; its own error with an ideal gyro, e0(t) (the
 ideal row of tools/inertial_targets.py), does not change with the gyro's noise. So the
 platform's true error is e0(t) - s(t) to first order, and this tool predicts each seed's
@@ -39,6 +41,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -192,6 +195,8 @@ def main(argv: list[str] | None = None) -> int:
     except GimbalError as err:
         print(f"inertial_budget: {err}", file=sys.stderr)
         return 2
+    inertial = replace(scenario.control.inertial, case_blend_hz=0.0)  # the gyro alone
+    scenario = replace(scenario, control=replace(scenario.control, inertial=inertial))
     e0 = _error_path(scenario, None, 0)
     pk, rm = scored(e0, scenario.sample_period_s)
     print(f"the loop's own error e0 (ideal gyro, Design-4 direct): peak {pk:.5f} rms {rm:.5f}"

@@ -1,6 +1,7 @@
 """The inertial stabilization's benchmark figures against issue 16's targets, over the bus.
 
     .venv/bin/python tools/inertial_targets.py [--seeds 1 2 3 4 5] [--duration 10] [--json]
+        [--case-blend-hz F] [--case-imu PRESET] [--case-imu-latency S] [--row LABEL]
 
 Each row is scenarios/rocking.toml (+-5 deg, 1 Hz rocking about the three case axes, the
 paper's disturbance, lockstep over the in-process CAN bus: the real controller node and
@@ -19,8 +20,11 @@ turn-on bias is 0; the residual term of controller.laws.gyro_bias.drift_budget_r
 absent), 3 sigma on the norm of three axes, plus the loop's own peak error of the ideal
 row. Targets (issue 16, "Targets"): benchmark figures, printed with the margin or the
 miss, never asserted here (the HIL tests assert bounds derived from the sketch with a
-stated margin). `make bench` runs it. Exit status 0; 2 with one line on stderr for a bad
-scenario.
+stated margin). `make bench` runs it. --case-blend-hz, --case-imu and --case-imu-latency
+replace the scenario's [control.inertial] case_blend_hz, [sensors] case_imu and
+[control.inertial] case_imu_latency_s (what the direct source's complementary filter is
+worth with another case IMU); --row runs only the rows of that label (repeatable). Exit
+status 0; 2 with one line on stderr for a bad scenario or option.
 """
 
 from __future__ import annotations
@@ -39,6 +43,7 @@ if str(ROOT) not in sys.path:
 from controller.enums import Design, WireProfile  # noqa: E402
 from controller.errors import GimbalError  # noqa: E402
 from controller.spec.scenario import Scenario, load_scenario  # noqa: E402
+from controller.spec.vehicle import GYRO_PRESETS  # noqa: E402
 from plant_emulator.bench.bus_trace import StreamingTrace  # noqa: E402
 from plant_emulator.bench.fd_bench import FdBench  # noqa: E402
 from plant_emulator.bench.harness import run_hil  # noqa: E402
@@ -145,14 +150,37 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=None, help="also write the JSON here")
     ap.add_argument("--drift-s", type=float, default=600.0,
                     help="the drift row's hold, s (0: no drift row)")
+    ap.add_argument("--case-blend-hz", type=float, default=None,
+                    help="[control.inertial] case_blend_hz instead of the scenario's")
+    ap.add_argument("--case-imu", choices=GYRO_PRESETS, default=None,
+                    help="[sensors] case_imu instead of the scenario's (ideal)")
+    ap.add_argument("--case-imu-latency", type=float, default=None,
+                    help="[control.inertial] case_imu_latency_s instead of the scenario's")
+    ap.add_argument("--row", action="append", default=None,
+                    help="run only the row of this label (repeatable)")
     args = ap.parse_args(argv)
     try:
         base = load_scenario(SCENARIO)
+        inertial = base.control.inertial
+        if args.case_blend_hz is not None:
+            inertial = replace(inertial, case_blend_hz=args.case_blend_hz)
+        if args.case_imu_latency is not None:
+            inertial = replace(inertial, case_imu_latency_s=args.case_imu_latency)
+        base = replace(base, control=replace(base.control, inertial=inertial))
+        if args.case_imu is not None:
+            base = replace(base, sensors=replace(base.sensors, case_imu=args.case_imu))
     except GimbalError as err:
         print(f"inertial_targets: {err}", file=sys.stderr)
         return 2
+    labels = {c.label for c in CASES}
+    if args.row is not None and not set(args.row) <= labels:
+        print(f"inertial_targets: unknown row {sorted(set(args.row) - labels)}; rows: "
+              f"{', '.join(c.label for c in CASES)}", file=sys.stderr)
+        return 2
     results = []
     for case in CASES:
+        if args.row is not None and case.label not in args.row:
+            continue
         res = run_case(base, case, tuple(args.seeds), args.duration)
         results.append(res)
         if not args.json:
@@ -165,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
                      f"{_verdict(res['torque_fraction'], case.torque_fraction_target)}"
                      if case.torque_fraction_target else "")
                   + ("" if res["all_active"] else "  (a run did not end ACTIVE)"), flush=True)
-    if args.drift_s > 0:
+    if args.drift_s > 0 and args.row is None:
         res = run_drift(base, args.drift_s, results[0]["peak_deg"])
         results.append(res)
         if not args.json:
