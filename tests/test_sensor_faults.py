@@ -95,12 +95,10 @@ def test_gyro_saturated_without_its_flag(rocking):
 def test_gyro_stuck(rocking):
     """The gyro's output frozen at its last value: bit-identical deltas. The platform held
     still shows nothing at first; the loop drives the platform against the stuck rate until
-    the encoders and the case IMU say it turned beyond the gate (2 windows in a row).
-    (24 cycles with the gyro's integral alone; 22 with rocking.toml's complementary filter,
-    which turns the estimate towards the case IMU's and so the platform sooner.)"""
+    the encoders and the case IMU say it turned beyond the gate (2 windows in a row)."""
     run = _run(rocking, {"kind": "sensor_stuck", "target": "platform_gyro", "start_s": 1.0})
     k = _fell_back(run, FaultBits2.GYRO_STUCK, K_FAULT + WINDOW_CYCLES, K_FAULT + 60)
-    assert k == K_FAULT + 22  # as measured
+    assert k == K_FAULT + 24  # as measured
 
 
 def test_gyro_noisy(rocking):

@@ -10,9 +10,12 @@ from controller.enums import Design, StabSource, WireProfile
 from controller.laws import inertial
 from controller.laws.common import Measurement
 from controller.laws.design import InertialSpec
+from controller.laws.gyro_delays import GYRO_GROUP_DELAY_SAMPLES
+from controller.node.cross_check import CheckFigures
 from controller.node.loop_config import LoopConfig
 from controller.node.stabilization import RETURN_CYCLES, Stabilization
 from controller.spec.scenario import load_scenario
+from controller.spec.vehicle import SensorsSpec
 from controller.wire.samples import CaseRates, FaultBits2, PlatformRates, WarningBits2
 
 BIAS_RAD_S = (2e-5, -1e-5, 5e-6)  # ~4 deg/h: a MEMS-class turn-on bias
@@ -88,3 +91,35 @@ def test_a_restart_or_invalid_gyro_frame_is_not_used():
                                       5)  # another cycle's
     assert not stab.on_platform_rates(PlatformRates(5, (1e-5,) * 3, True, True, False, False), 5)
     assert stab.fault_bits2 & FaultBits2.GYRO_SATURATED
+
+
+@pytest.mark.parametrize("case_imu", ["ideal", "tactical_fog", "adis16495"])
+@pytest.mark.parametrize("stated_s", [0.0, 0.0005])
+def test_case_sample_time_of_validity_is_the_cross_checks(monkeypatch, case_imu, stated_s):
+    """A CASE_RATES sample (2 ms of delta angle ending at SYNC(k)) is valid at the middle of
+    its interval less its preset's group delay (one 2 ms sample for a real preset) and the
+    latency stated beyond it: the law's age of the sample is the one the cross-check puts
+    its integral at (its end on the cycle grid, the remainder beside it)."""
+    sc = load_scenario("paper")
+    laws = inertial.make_laws(sc.nominal, sc.control)
+    sensors = SensorsSpec(case_imu=case_imu, platform_gyro="tactical_fog")
+    stab = Stabilization(laws, InertialSpec(source="direct", case_imu_latency_s=stated_s),
+                         "inertial", LoopConfig(wire_profile=WireProfile.INERTIAL),
+                         {"fault_latches": 0}, sensors)
+    ages = []
+    real_step = inertial.step
+
+    def step(params, state, m, period_s):
+        if m.case_rate_new:
+            ages.append(m.case_rate_age_s)
+        return real_step(params, state, m, period_s)
+
+    monkeypatch.setattr(inertial, "step", step)
+    k = 10
+    stab.on_platform_rates(_gyro(k), k)
+    stab.on_case_rates(CaseRates(k, (0.0, 0.0, 0.0), True, False, False, False), k)
+    stab.step(Design.UDE2, STILL, k, None)
+    h = 2 * T
+    fig = CheckFigures.of("tactical_fog", case_imu, T, 2, stated_s)
+    assert ages == [pytest.approx(0.5 * h + GYRO_GROUP_DELAY_SAMPLES[case_imu] * h + stated_s)]
+    assert ages[0] == pytest.approx(0.5 * h + fig.case_delay_cycles * T + fig.case_residual_s)

@@ -40,9 +40,11 @@ class InertialSpec:
     pointing holds in space; beyond it the reference heading follows the case by a washout
     of follow_time_constant_s (s) (None, the default: hold only). gyro_bias_window_s: the
     platform gyro's bias is averaged over this long while READY at rest (s) and removed
-    from engagement on. case_imu_latency_s: the case IMU's stated latency, s: its sample's
-    time of validity is the middle of its interval less this (0: the sample is the mean
-    over its interval, no more delay). latitude_deg: the latitude (deg) whose Earth rate the
+    from engagement on. case_imu_latency_s: the case IMU's latency beyond its preset's
+    group delay (transport, a filter the preset does not know), s: its sample's time of
+    validity is the middle of its interval less the preset's group delay ([sensors]
+    case_imu) and this (controller.laws.gyro_delays.case_imu_delay_s; 0: the preset's
+    delay alone). latitude_deg: the latitude (deg) whose Earth rate the
     reference frame (local level) and the bias average remove; None: Earth rate excluded,
     the reference is inertial (and holds 15.04 deg/h against the ground).
     """

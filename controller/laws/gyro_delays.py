@@ -24,3 +24,12 @@ GYRO_GROUP_DELAY_SAMPLES = MappingProxyType(
         "ideal": 0.0,
     }
 )
+
+
+def case_imu_delay_s(case_imu: str | None, interval_s: float, stated_s: float) -> float:
+    """How long before the middle of its interval a case-IMU delta angle's rotation
+    happened, s: its preset's group delay (samples of `interval_s`; None: the ideal case
+    IMU, none) plus the latency stated beyond it ([control.inertial] case_imu_latency_s).
+    One rule for the case IMU's time of validity, in the direct source's complementary
+    filter, the indirect source's prediction and the cross-check's windows alike."""
+    return GYRO_GROUP_DELAY_SAMPLES[case_imu or "ideal"] * interval_s + stated_s

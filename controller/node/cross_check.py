@@ -66,7 +66,7 @@ from dataclasses import dataclass
 from enum import Enum
 
 from controller.laws import kinematics as kin
-from controller.laws.gyro_delays import GYRO_GROUP_DELAY_SAMPLES
+from controller.laws.gyro_delays import GYRO_GROUP_DELAY_SAMPLES, case_imu_delay_s
 from controller.laws.gyro_figures import GYRO_FIGURES, GyroFigures
 from controller.laws.model import Vec3
 from controller.wire.contract import signal_range
@@ -144,8 +144,7 @@ class CheckFigures:
         _, _, r_lsb, *_ = signal_range(fb, "Rate")
         if gyro.range_deg_s is not None:
             g_max = min(g_max, math.radians(gyro.range_deg_s) * period_s)
-        latency_s = (case_latency_s + GYRO_GROUP_DELAY_SAMPLES[case_imu or "ideal"]
-                     * case_every * period_s)
+        latency_s = case_imu_delay_s(case_imu, case_every * period_s, case_latency_s)
         delay = round(latency_s / period_s)
         return cls(period_s, case_every, gyro, case,
                    round(GYRO_GROUP_DELAY_SAMPLES[platform_gyro]), delay,

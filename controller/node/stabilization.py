@@ -9,7 +9,8 @@ INERTIAL holds the platform's attitude in space.  Sources (StabSource) in INERTI
   [control.inertial] case_blend_hz > 0 they and the case IMU bound the gyro's integral
   below that frequency (the law's complementary filter).
 * INDIRECT: the case IMU (CASE_RATES: its delta angles over 2 ms, the mean rate valid at the
-  middle of the interval less the configured latency) and the encoders, with the law's
+  middle of the interval less its preset's group delay and the latency stated beyond it:
+  controller.laws.gyro_delays.case_imu_delay_s) and the encoders, with the law's
   latency prediction.  The fallback when the gyro is lost: a missing or unusable gyro frame
   is replaced by the last good one for at most max_hold_cycles cycles (GYRO_HELD), then the
   law runs indirect (GYRO_LOST latched in FaultBits2, FALLBACK warned, counted); it returns
@@ -64,6 +65,7 @@ from controller.laws import kinematics as kin
 from controller.laws.common import Measurement
 from controller.laws.design import InertialSpec
 from controller.laws.gyro_bias import BiasAverage
+from controller.laws.gyro_delays import case_imu_delay_s
 from controller.laws.inertial import InertialParams, InertialState, Source
 from controller.laws.model import ZERO3, Vec3
 from controller.node.cross_check import CheckFigures
@@ -143,6 +145,11 @@ class Stabilization:
         # the profile carries the platform gyro and the case IMU's delta angles
         self.capable = laws is not None and gyro_every > 0 and case_every > 0
         self._case_interval_s = max(1, case_every) * config.period_s
+        # its time of validity: the middle of its interval less this (the preset's group
+        # delay when `sensors` names it, and the stated latency beyond it)
+        self._case_delay_s = case_imu_delay_s(
+            None if sensors is None else sensors.case_imu, self._case_interval_s,
+            spec.case_imu_latency_s)
         figures = None if sensors is None or not self.capable else CheckFigures.of(
             sensors.platform_gyro, sensors.case_imu, config.period_s,
             case_every, spec.case_imu_latency_s)
@@ -198,7 +205,7 @@ class Stabilization:
         self._case_delta, self._case_cycle = d, sample.cycle
         h = self._case_interval_s
         w = (d[0] / h, d[1] / h, d[2] / h)
-        valid_s = sample.cycle * self._period_s - 0.5 * h - self.spec.case_imu_latency_s
+        valid_s = sample.cycle * self._period_s - 0.5 * h - self._case_delay_s
         prev = self._case_rate
         if prev is not None and valid_s > self._case_valid_s:  # the case's acceleration
             dt = valid_s - self._case_valid_s
