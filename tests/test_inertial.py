@@ -276,6 +276,28 @@ def test_complementary_filter_bounds_the_gyro_walk_by_the_case_imu(paper):
         gap + b / blended.blend_per_s, rel=0.02)
 
 
+def test_complementary_filter_ignores_a_first_case_sample_that_is_not_the_case(paper):
+    """A delayed case IMU's first output is its delay line's start (zero) while the case
+    already turns: the case integral is re-based on the gyro's once the rate's derivatives
+    come from later samples (case_estimate.SETTLED_SAMPLES), so the filter does not pull
+    the platform's estimate towards that start-up error (2 ms x 0.5 rad/s plus the
+    prediction over its derivatives, ~3e-3 rad)."""
+    from dataclasses import replace
+
+    p = replace(_params(paper, Design.UDE2), blend_per_s=2.0 * math.pi * 0.2)
+    w, period, age = 0.5, 0.001, 0.003  # rad/s about x; the sample 2 ms late + half its 2 ms
+    st = inertial.initial_state(p, (0.0, 0.0, 0.0))
+    for k in range(5000):  # the outer gimbal turns the platform back: still in space
+        q = (-w * k * period, 0.0, 0.0)
+        new = k % 2 == 0
+        m = inertial.InertialMeasurement(
+            q, (-w, 0.0, 0.0), gyro_delta_rad=(0.0, 0.0, 0.0),
+            case_rate_rad_s=(0.0 if k < 2 else w, 0.0, 0.0), case_rate_age_s=age + (k % 2) * period,
+            case_rate_new=new, case_interval_s=0.002)
+        st, out = inertial.step(p, st, m, period)
+    assert abs(out.error_rad[0]) < 1e-6
+
+
 @pytest.mark.parametrize("design", [Design.PD, Design.FL, Design.UDE, Design.UDE2])
 def test_bumpless_start_from_the_previous_torque(paper, design):
     p = _params(paper, design)

@@ -33,6 +33,12 @@ from controller.laws import kinematics as kin
 from controller.laws.kinematics import IDENTITY, Quat
 from controller.laws.model import ZERO3, Vec3
 
+SETTLED_SAMPLES = 4
+"""From this many samples on, the rate's derivatives come from samples after the first (the
+second derivative from the last three): a first sample that is not the case's rate (a
+delayed sensor's start-up output, its filter's zeros; the first after a gap) no longer
+enters the prediction."""
+
 
 def timing_error_budget_s(error_budget_rad: float, case_rate_peak_rad_s: float) -> float:
     """The largest error in a case-IMU sample's time of validity (s) that keeps the
@@ -48,7 +54,7 @@ def timing_error_budget_s(error_budget_rad: float, case_rate_peak_rad_s: float) 
 class CaseEstimate:
     """attitude: the case attitude in the reference frame, valid at t_s (s): the newest
     sample's time of validity once samples > 0, else the start or a hand-over instant.
-    samples: how many samples are booked (0, 1, 2 = two or more). rate_rad_s,
+    samples: how many samples are booked (0 to SETTLED_SAMPLES, that many or more). rate_rad_s,
     rate_dot_rad_s2, rate_ddot_rad_s3: the newest sample (bias removed) and its first and
     second derivative estimates. secant_rad_s2, dt_s: the last two samples' difference
     quotient and spacing."""
@@ -140,7 +146,7 @@ def book(
             0.5 * (w0[2] + w[2]) * dt - k3 * wdd[2] - e[2] * dt + k2 * c2,
         )
         q_case = kin.normalize(kin.multiply(q_case, kin.from_rotation_vector(phi)))
-    return CaseEstimate(q_case, t_valid_s, 2, w, wd, wdd, sec, dt)
+    return CaseEstimate(q_case, t_valid_s, min(n + 1, SETTLED_SAMPLES), w, wd, wdd, sec, dt)
 
 
 def anchored(est: CaseEstimate, q_case_now: Quat, t_s: float) -> CaseEstimate:

@@ -395,15 +395,16 @@ def step(
             q_case = kin.multiply(state.attitude, kin.conjugate(kin.gimbal_rotation(q)))
             state = _replace(state, case=case_estimate.anchored(state.case, q_case, t_s))
     w_raw = meas.case_rate_rad_s
-    first_pair = new_pair = False  # a case sample booked with one (or more) before it
+    settled = new_pair = False  # the case estimate's derivatives settled; two samples or more
     if w_raw is not None and meas.case_rate_new:
         bc = state.case_bias_rad_s
         w_c = (w_raw[0] - bc[0], w_raw[1] - bc[1], w_raw[2] - bc[2])
         t_valid = t_s - meas.case_rate_age_s
         booked = case_estimate.book(state.case, w_c, t_valid, earth,
                                     dth is None or blend > 0.0, meas.case_interval_s)
-        first_pair = state.case.samples == 1 and booked.samples == 2
-        new_pair = booked.samples == 2
+        settled = (state.case.samples == case_estimate.SETTLED_SAMPLES - 1
+                   and booked.samples == case_estimate.SETTLED_SAMPLES)
+        new_pair = booked.samples >= 2
         state = _replace(state, case=booked)
     case_est = state.case
 
@@ -425,18 +426,18 @@ def step(
         attitude = kin.normalize(kin.multiply(state.attitude, kin.from_rotation_vector(phi)))
         w_p = (i0 / period_s, i1 / period_s, i2 / period_s)
         gyro_dtheta = dth
-        # the case integral is re-based on the gyro's at the case IMU's second sample (its
-        # rate and derivative known: the prediction takes the attitude back to the sample's
-        # time within h^3 wdd / 6), and while the platform turns in space faster than
-        # ANCHOR_RATE_RAD_S: the gyro's integral carries the rate at engagement times the
-        # gyro's latency, unknown here, until the platform comes to rest
-        anchor = blend > 0.0 and (first_pair or (new_pair and max(abs(i0), abs(i1), abs(i2))
+        # the case integral is re-based on the gyro's once its derivatives have settled
+        # (case_estimate.SETTLED_SAMPLES: the prediction takes the attitude back to the
+        # sample's time within h^3 wdd / 6; the gyro alone until then), and while the
+        # platform turns in space faster than ANCHOR_RATE_RAD_S: the gyro's integral carries
+        # the rate at engagement times the gyro's latency, unknown here, until it comes to rest
+        anchor = blend > 0.0 and (settled or (new_pair and max(abs(i0), abs(i1), abs(i2))
                                                  > ANCHOR_RATE_RAD_S * period_s))
         if blend > 0.0 and (w_raw is None or anchor):  # no case IMU now: the gyro alone
             q_c = kin.multiply(attitude, kin.conjugate(kin.gimbal_rotation(q)))
             case_est = (case_estimate.anchored(case_est, q_c, t_s) if anchor
                         else CaseEstimate(attitude=q_c, t_s=t_s))
-        elif blend > 0.0 and case_est.samples >= 2:  # the complementary filter
+        elif blend > 0.0 and case_est.samples >= case_estimate.SETTLED_SAMPLES:  # the filter
             q_case, _, _ = case_estimate.predict(case_est, t_s)
             q_ind = kin.platform_attitude(q_case, q)
             r = kin.to_rotation_vector(kin.multiply(kin.conjugate(attitude), q_ind))
