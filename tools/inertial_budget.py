@@ -6,7 +6,7 @@ sensor's own distribution.
         [--seeds 1 2 3 4 5] [--sets 100]
 
 The direct law's attitude estimate without its complementary filter ([control.inertial]
-case_blend_hz = 0, forced here over scenarios/rocking.toml's 0.2 Hz) is the platform gyro's
+case_blend_hz = 0, forced here whatever the scenario sets) is the platform gyro's
 integral (controller.laws.inertial): q_hat = q_true exp(s), s the integral of what the gyro
 emits minus the true increments (angle random walk, bias instability, scale factor,
 misalignment, quantization). Then nothing else observes the attitude, so nothing bounds s:
