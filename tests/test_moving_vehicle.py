@@ -290,6 +290,24 @@ def test_case_imu_preset_is_the_mean_rate_with_its_errors(paper):
     assert a == b and a != rates
 
 
+def test_a_delayed_case_imu_has_run_before_the_start(paper):
+    """The case's motion is defined before t = 0 and its IMU has run there: the tactical
+    FOG (one sample of delay) gives from t = 0 on the mean rate over the interval before
+    the last (its errors aside: < 2e-3 rad/s of ~0.5 rad/s), not its delay line's zeros
+    (a case at rest while it turns)."""
+    from plant_emulator.plant.attitude import rotation_increment
+
+    fog = replace(paper, vehicle=ROCKING,
+                  sensors=SensorsSpec(case_imu="tactical_fog", case_imu_seed=5))
+    node, rates = _drive(fog, 50)
+    t_imu = node.frames.imu_every * fog.sample_period_s
+    motion = case_motion(ROCKING)
+    for i, got in enumerate(rates[:5]):
+        t = (i - 1) * t_imu
+        d = rotation_increment(motion.state(t - t_imu)[0], motion.state(t)[0])
+        assert got == pytest.approx(tuple(x / t_imu for x in d), abs=2e-3)
+
+
 def test_platform_gyro_sampling_reproduces_the_platform_attitude(paper):
     """The platform gyro (ideal), sampled every SYNC of a rocking run: its delta angles
     summed as q <- q exp(delta) give the platform's true attitude back, to rounding; the

@@ -14,6 +14,7 @@ the platform gyro on the platform (inner body).
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 from controller.errors import ConfigError
@@ -74,6 +75,22 @@ class BodyGyro:
         return self.gyro.sample(t_s, increment)
 
 
+def running_case_gyro(spec: GyroSpec, seed: int, attitude) -> BodyGyro:
+    """The case IMU's gyro model as a sensor that has run before t = 0 (the case's motion
+    is defined there; `attitude(t)`: the case's attitude relative to inertial space): its
+    next interval is [-period, 0], and a delayed preset has already emitted the samples its
+    delay holds, so its output at t = 0 is the past motion delayed, not its delay line's
+    start (zeros: a case at rest while it turns)."""
+    period = spec.sample_period_s
+    ahead = math.ceil(spec.delay_samples)
+    start = -(1 + ahead) * period
+    gyro = BodyGyro(spec, seed, start, attitude(start))
+    for i in range(1, ahead + 1):
+        t = start + i * period
+        gyro.sample(t, attitude(t))
+    return gyro
+
+
 class PlatformGyro:
     """The gyro on the platform (inner body), started at its first sample."""
 
@@ -105,7 +122,8 @@ class CaseImu:
     over the last sample period, with the preset's errors.
 
     Its first sample, at t = 0, covers [-period_s, 0] (the motion profile is defined
-    before the run starts), so every output is one whole interval of the model.
+    before the run starts), so every output is one whole interval of the model, and a
+    delayed preset's first outputs are the motion before t = 0 (running_case_gyro).
     """
 
     __slots__ = ("exo", "_gyro")
@@ -118,9 +136,7 @@ class CaseImu:
                 raise ConfigError(
                     "a case IMU model needs the case's attitude: replayed rates carry none"
                 )
-            start = -period_s
-            self._gyro = BodyGyro(spec.with_period(period_s), seed, start,
-                                  self._attitude(start))
+            self._gyro = running_case_gyro(spec.with_period(period_s), seed, self._attitude)
 
     def _attitude(self, t_s: float) -> Quat:
         exo = self.exo

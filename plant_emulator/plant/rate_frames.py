@@ -30,10 +30,10 @@ from controller.wire.schedule import CycleSchedule
 from controller.wire.specs import CASE_RATES, PLATFORM_RATES, load_database
 from plant_emulator.plant.attitude import quat_mul
 from plant_emulator.plant.inertial import (
-    BodyGyro,
     PlatformGyro,
     TruthSample,
     platform_gyro_sample,
+    running_case_gyro,
 )
 from plant_emulator.plant.sensors import preset
 
@@ -99,9 +99,9 @@ class InertialFrames:
                 else math.radians(fig.range_deg_s) * dt)
             for wire, fig, dt in ((self._gyro_wire, gyro_fig, period_s),
                                   (self._case_wire, case_fig, self.case_period_s)))
-        start = -self.case_period_s  # the case's motion is defined before t = 0
         spec = preset(sensors.case_imu or "ideal", self.case_period_s)
-        self._case = BodyGyro(spec, sensors.case_imu_seed, start, self._case_attitude(start))
+        # the case's motion is defined before t = 0: the sensor has run there
+        self._case = running_case_gyro(spec, sensors.case_imu_seed, self._case_attitude)
 
     @classmethod
     def of(cls, sensors: SensorsSpec, exo, schedule: CycleSchedule,
