@@ -157,6 +157,34 @@ def test_drift_budget_and_timing_budget_figures():
     )
 
 
+def _case_walk_rad(interval_s, h=0.002, seconds=10.0):
+    """How far the case integral of exact delta angles (the +-5 deg, 1 Hz three-axis
+    rocking, increments over h as CASE_RATES carries them, as mean rates) walks from the
+    truth between its third sample and `seconds` (rad): the first sample's own
+    extrapolation error taken out."""
+    rock = sketch.ROCKING
+    est = case_estimate.CaseEstimate(attitude=rock.state(0.0)[0])
+    prev = rock.state(0.0)[0]
+    errors = []
+    for k in range(1, int(round(seconds / h)) + 1):
+        q = rock.state(k * h)[0]
+        d = kin.to_rotation_vector(kin.multiply(kin.conjugate(prev), q))
+        prev = q
+        est = case_estimate.book(est, (d[0] / h, d[1] / h, d[2] / h), (k - 0.5) * h, (0, 0, 0),
+                                 True, interval_s)
+        truth = rock.state((k - 0.5) * h)[0]
+        errors.append(kin.to_rotation_vector(kin.multiply(kin.conjugate(truth), est.attitude)))
+    return math.dist(errors[2], errors[-1])
+
+
+def test_delta_angles_are_composed_without_a_coning_drift():
+    """CASE_RATES' delta angles composed exactly do not walk; the point-sample rule (its
+    coning term for rates at instants) walks by micro-radians in 10 s of rocking."""
+    exact, point = _case_walk_rad(0.002), _case_walk_rad(0.0)
+    assert exact < 3e-7  # 8.8e-8: the middle of an interval taken as exp(-dtheta / 2) back
+    assert point > 10.0 * exact
+
+
 def test_reference_params_are_validated():
     with pytest.raises(ConfigError):
         inertial.ReferenceParams(follow_hold_rad=math.radians(86.0))
@@ -203,6 +231,71 @@ def test_attitude_error_sign_turns_the_platform_back(paper):
     assert out.error_rad[0] == pytest.approx(0.01, rel=1e-4)
     assert out.torque_nm[0] < 0.0  # roll torque pushes it back (phi drives platform x at q=0)
     assert out.torque_nm[0] == pytest.approx(-156.25 * 0.01 / p.b_per_kgm2[0], rel=1e-3)
+
+
+def _biased_gyro_error(p, bias_rad_s, seconds, case_gap=None, period=0.001):
+    """The direct law's attitude error (platform x, rad) after `seconds` with a gyro biased
+    by `bias_rad_s` about x and everything at rest: the case IMU (every 2 cycles, valid
+    1 ms before) reads zero, silent over case_gap = (from_s, to_s)."""
+    q = (0.0, 0.0, 0.0)
+    st = inertial.initial_state(p, q)
+    out = None
+    for k in range(int(round(seconds / period))):
+        t = k * period
+        silent = case_gap is not None and case_gap[0] <= t < case_gap[1]
+        m = inertial.InertialMeasurement(
+            q, (0.0, 0.0, 0.0), gyro_delta_rad=(bias_rad_s * period, 0.0, 0.0),
+            case_rate_rad_s=None if silent else (0.0, 0.0, 0.0),
+            case_rate_age_s=0.001 + (k % 2) * period, case_rate_new=k % 2 == 0)
+        st, out = inertial.step(p, st, m, period)
+    return out.error_rad[0]
+
+
+def test_complementary_filter_bounds_the_gyro_walk_by_the_case_imu(paper):
+    """[control.inertial] case_blend_hz: a gyro bias b walks the gyro's integral by b t;
+    the complementary filter of gain K = 2 pi f holds it at b / K (first order). The case's
+    motion while its IMU is silent is unknown: the case estimate is re-based on the gyro's
+    at its return, so the walk of the gap stays and the filter bounds the walk from there."""
+    from dataclasses import replace
+
+    b = 1.0e-4  # rad/s
+    alone = _params(paper, Design.UDE2)
+    assert alone.blend_per_s == 0.0  # paper.toml: the gyro alone
+    assert _biased_gyro_error(alone, b, 20.0) == pytest.approx(b * 20.0, rel=1e-3)
+    blended = replace(alone, blend_per_s=2.0 * math.pi * 0.2)
+    e = _biased_gyro_error(blended, b, 20.0)
+    assert e == pytest.approx(b / blended.blend_per_s, rel=0.02)
+    # a platform turning in space faster than ANCHOR_RATE_RAD_S re-bases the case integral
+    # on the gyro (a platform engaged while it turns): the gyro's integral alone
+    fast = 2.0 * inertial.ANCHOR_RATE_RAD_S
+    assert _biased_gyro_error(blended, fast, 1.0) == pytest.approx(fast * 1.0, rel=1e-3)
+    # silent 10..12 s: the walk grows by b * 2 s, then by b / K more (1/K = 0.8 s), no further
+    gap = _biased_gyro_error(blended, b, 12.0, case_gap=(10.0, 12.0))
+    assert gap == pytest.approx(e + b * 2.0, rel=0.02)
+    assert _biased_gyro_error(blended, b, 20.0, case_gap=(10.0, 12.0)) == pytest.approx(
+        gap + b / blended.blend_per_s, rel=0.02)
+
+
+def test_complementary_filter_ignores_a_first_case_sample_that_is_not_the_case(paper):
+    """A delayed case IMU's first output is its delay line's start (zero) while the case
+    already turns: the case integral is re-based on the gyro's once the rate's derivatives
+    come from later samples (case_estimate.SETTLED_SAMPLES), so the filter does not pull
+    the platform's estimate towards that start-up error (2 ms x 0.5 rad/s plus the
+    prediction over its derivatives, ~3e-3 rad)."""
+    from dataclasses import replace
+
+    p = replace(_params(paper, Design.UDE2), blend_per_s=2.0 * math.pi * 0.2)
+    w, period, age = 0.5, 0.001, 0.003  # rad/s about x; the sample 2 ms late + half its 2 ms
+    st = inertial.initial_state(p, (0.0, 0.0, 0.0))
+    for k in range(5000):  # the outer gimbal turns the platform back: still in space
+        q = (-w * k * period, 0.0, 0.0)
+        new = k % 2 == 0
+        m = inertial.InertialMeasurement(
+            q, (-w, 0.0, 0.0), gyro_delta_rad=(0.0, 0.0, 0.0),
+            case_rate_rad_s=(0.0 if k < 2 else w, 0.0, 0.0), case_rate_age_s=age + (k % 2) * period,
+            case_rate_new=new, case_interval_s=0.002)
+        st, out = inertial.step(p, st, m, period)
+    assert abs(out.error_rad[0]) < 1e-6
 
 
 @pytest.mark.parametrize("design", [Design.PD, Design.FL, Design.UDE, Design.UDE2])

@@ -10,6 +10,13 @@ the bus) with a known time of validity, older than the control instant by its la
   its coning term (Bortz's rotation vector to second order) dt^2 / 12 w_-1 x w; Earth's
   rate is removed in the current attitude. The trapezoid alone drifts by 0.002 deg in 10 s
   of +-5 deg, 1 Hz three-axis rocking at 200 Hz; this rule by < 1e-5 deg.
+* Delta-angle samples (CASE_RATES: the mean rate over an interval of `interval_s`, the
+  increment's rotation vector over that interval): successive intervals are composed
+  exactly, q_end(k) = q_end(k-1) exp(dtheta_k), the attitude kept at the interval's middle
+  as q_end(k) exp(-dtheta_k / 2); the coning is inside each increment already, so the
+  rule above (made for point samples) would add its own: 2e-4 deg in 10 s of the +-5 deg
+  rocking at 500 Hz. A sample that does not follow its predecessor by one interval
+  (a lost frame) takes the rule above.
 * Prediction: a sample valid h seconds before the control instant is extrapolated by the
   same quadratic, w(now) = w + h wd + h^2 wdd / 2, and the attitude by its integral.
 
@@ -26,6 +33,12 @@ from controller.laws import kinematics as kin
 from controller.laws.kinematics import IDENTITY, Quat
 from controller.laws.model import ZERO3, Vec3
 
+SETTLED_SAMPLES = 4
+"""From this many samples on, the rate's derivatives come from samples after the first (the
+second derivative from the last three): a first sample that is not the case's rate (a
+delayed sensor's start-up output, its filter's zeros; the first after a gap) no longer
+enters the prediction."""
+
 
 def timing_error_budget_s(error_budget_rad: float, case_rate_peak_rad_s: float) -> float:
     """The largest error in a case-IMU sample's time of validity (s) that keeps the
@@ -41,7 +54,7 @@ def timing_error_budget_s(error_budget_rad: float, case_rate_peak_rad_s: float) 
 class CaseEstimate:
     """attitude: the case attitude in the reference frame, valid at t_s (s): the newest
     sample's time of validity once samples > 0, else the start or a hand-over instant.
-    samples: how many samples are booked (0, 1, 2 = two or more). rate_rad_s,
+    samples: how many samples are booked (0 to SETTLED_SAMPLES, that many or more). rate_rad_s,
     rate_dot_rad_s2, rate_ddot_rad_s3: the newest sample (bias removed) and its first and
     second derivative estimates. secant_rad_s2, dt_s: the last two samples' difference
     quotient and spacing."""
@@ -83,10 +96,13 @@ def predict(est: CaseEstimate, t_s: float) -> tuple[Quat, Vec3, Vec3]:
 
 
 def book(
-    est: CaseEstimate, w: Vec3, t_valid_s: float, earth_rate_ref_rad_s: Vec3, integrate: bool
+    est: CaseEstimate, w: Vec3, t_valid_s: float, earth_rate_ref_rad_s: Vec3, integrate: bool,
+    interval_s: float = 0.0,
 ) -> CaseEstimate:
     """A new sample w (rad/s, case axes, bias removed) valid at t_valid_s: the derivatives
-    from the samples before it, and (if `integrate`) the attitude advanced to its time."""
+    from the samples before it, and (if `integrate`) the attitude advanced to its time.
+    interval_s > 0: w is a delta angle over that interval divided by it (the module
+    docstring); 0: a point sample of the rate."""
     n = est.samples
     if n == 0:  # the first sample: take the attitude to its time
         q0 = est.attitude
@@ -108,7 +124,16 @@ def book(
     half = 0.5 * dt
     wd = (sec[0] + half * wdd[0], sec[1] + half * wdd[1], sec[2] + half * wdd[2])  # at t_valid
     q_case = est.attitude
-    if integrate:
+    if integrate and interval_s > 0.0 and abs(dt - interval_s) < 0.25 * interval_s:
+        e = kin.rotate_inverse(q_case, earth_rate_ref_rad_s)
+        h, hh = interval_s, 0.5 * interval_s
+        q_end = kin.multiply(q_case, kin.from_rotation_vector(
+            ((w0[0] - e[0]) * hh, (w0[1] - e[1]) * hh, (w0[2] - e[2]) * hh)))
+        d = ((w[0] - e[0]) * h, (w[1] - e[1]) * h, (w[2] - e[2]) * h)
+        q_end = kin.multiply(q_end, kin.from_rotation_vector(d))
+        q_case = kin.normalize(kin.multiply(q_end, kin.from_rotation_vector(
+            (-0.5 * d[0], -0.5 * d[1], -0.5 * d[2]))))
+    elif integrate:
         e = kin.rotate_inverse(q_case, earth_rate_ref_rad_s)
         k3 = dt * dt * dt / 12.0
         k2 = dt * dt / 12.0
@@ -121,7 +146,7 @@ def book(
             0.5 * (w0[2] + w[2]) * dt - k3 * wdd[2] - e[2] * dt + k2 * c2,
         )
         q_case = kin.normalize(kin.multiply(q_case, kin.from_rotation_vector(phi)))
-    return CaseEstimate(q_case, t_valid_s, 2, w, wd, wdd, sec, dt)
+    return CaseEstimate(q_case, t_valid_s, min(n + 1, SETTLED_SAMPLES), w, wd, wdd, sec, dt)
 
 
 def anchored(est: CaseEstimate, q_case_now: Quat, t_s: float) -> CaseEstimate:

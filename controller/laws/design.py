@@ -7,6 +7,7 @@ it selects; reading it from TOML (a scenario's [control], a configuration's
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,9 +40,11 @@ class InertialSpec:
     pointing holds in space; beyond it the reference heading follows the case by a washout
     of follow_time_constant_s (s) (None, the default: hold only). gyro_bias_window_s: the
     platform gyro's bias is averaged over this long while READY at rest (s) and removed
-    from engagement on. case_imu_latency_s: the case IMU's stated latency, s: its sample's
-    time of validity is the middle of its interval less this (0: the sample is the mean
-    over its interval, no more delay). latitude_deg: the latitude (deg) whose Earth rate the
+    from engagement on. case_imu_latency_s: the case IMU's latency beyond its preset's
+    group delay (transport, a filter the preset does not know), s: its sample's time of
+    validity is the middle of its interval less the preset's group delay ([sensors]
+    case_imu) and this (controller.laws.gyro_delays.case_imu_delay_s; 0: the preset's
+    delay alone). latitude_deg: the latitude (deg) whose Earth rate the
     reference frame (local level) and the bias average remove; None: Earth rate excluded,
     the reference is inertial (and holds 15.04 deg/h against the ground).
     """
@@ -52,8 +55,12 @@ class InertialSpec:
     gyro_bias_window_s: float = 10.0
     case_imu_latency_s: float = 0.0
     latitude_deg: float | None = None
+    case_blend_hz: float = 0.0
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.case_blend_hz) and self.case_blend_hz >= 0.0):
+            raise ConfigError(f"control.inertial.case_blend_hz must be >= 0, "
+                              f"got {self.case_blend_hz!r}")
         if self.source not in INERTIAL_SOURCES:
             raise ConfigError(f"control.inertial.source must be one of {INERTIAL_SOURCES}, "
                               f"got {self.source!r}")
