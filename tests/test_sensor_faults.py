@@ -169,6 +169,39 @@ def test_cross_check_catches_an_encoder_frozen_at_rate_zero(rocking, tmp_path):
     assert error_deg == pytest.approx(0.00579, abs=1e-5)  # as measured
 
 
+def test_a_cross_check_stop_on_the_moving_vehicle_ends_braked_to_the_case(rocking, tmp_path):
+    """The frozen psi encoder of the test above, run on until the stop is complete: psi's
+    SS1, the others' hold, then SS1, end with every drive's holding brake applied
+    (DRIVE_SAFETY) and the gimbals locked (the truth's angles still within the lock's
+    compliance) while the vehicle rocks on: the platform turns with the case instead of
+    swinging freely under the disturbance (rocking.toml's [drive_safety]: without it a stop
+    is torque off, and the gimbals run off by tens of degrees in the second after)."""
+    from controller.enums import BrakeState, SafeState
+    from controller.wire.codec import Decoder
+    from controller.wire.samples import DriveSafety
+
+    assert rocking.drive_safety is not None  # the vehicle's drives have their brakes
+    truth = tmp_path / "t.csv"
+    run = _run(rocking, {"kind": "stuck_encoder", "target": "psi", "start_s": K_TURN * T,
+                         "rate_rad_s": 0.0}, seconds=3.6, truth_path=truth)
+    assert run.final_state is LifecycleState.FAULT
+    dec = Decoder(profile=WireProfile.INERTIAL)
+    safety = {}
+    for msg in run.frames:
+        sample = dec.decode_sample(msg)
+        if type(sample) is DriveSafety:
+            safety[sample.axis] = sample  # each drive's last
+    assert set(safety) == set(Axis)
+    assert all(s.brake_state is BrakeState.APPLIED and s.safe_state is SafeState.STO_BRAKED
+               for s in safety.values()), safety
+    rows = np.array(list(csv.reader(truth.open()))[1:], dtype=float)
+    locked = rows[rows[:, 0] >= 2.6]  # the stop began at ~1.59 s and ends within 0.71 s
+    travel_deg = np.degrees(locked[:, 1:4].max(axis=0) - locked[:, 1:4].min(axis=0))
+    assert travel_deg.max() < 0.01, travel_deg  # braked: the gimbals do not move
+    case_turn_deg = np.degrees(np.abs(locked[:, 5:8]).max())  # the case still rocks
+    assert case_turn_deg > 1.0
+
+
 # --------------------------------------------------------------------------- the pure check
 
 
