@@ -15,7 +15,7 @@ import pytest
 from controller.enums import Design
 from controller.errors import ConfigError
 from controller.laws import _model_generated as gen
-from controller.laws import case_estimate, inertial, ude, ude_frames
+from controller.laws import case_blend, case_estimate, inertial, ude, ude_frames
 from controller.laws import kinematics as kin
 from controller.laws.gyro_bias import BiasAverage, drift_budget_rad
 from controller.spec.scenario import load_scenario
@@ -267,7 +267,7 @@ def test_complementary_filter_bounds_the_gyro_walk_by_the_case_imu(paper):
     assert e == pytest.approx(b / blended.blend_per_s, rel=0.02)
     # a platform turning in space faster than ANCHOR_RATE_RAD_S re-bases the case integral
     # on the gyro (a platform engaged while it turns): the gyro's integral alone
-    fast = 2.0 * inertial.ANCHOR_RATE_RAD_S
+    fast = 2.0 * case_blend.ANCHOR_RATE_RAD_S
     assert _biased_gyro_error(blended, fast, 1.0) == pytest.approx(fast * 1.0, rel=1e-3)
     # silent 10..12 s: the walk grows by b * 2 s, then by b / K more (1/K = 0.8 s), no further
     gap = _biased_gyro_error(blended, b, 12.0, case_gap=(10.0, 12.0))

@@ -47,9 +47,8 @@ Sensors and the two sources
   with q_case the case IMU's integral predicted to the control instant (below) and G(q)
   the encoders' gimbal rotation: the gyro's integral above K, the case IMU's below it, so
   the gyro's angle random walk and bias are bounded (to N / sqrt(2 K) and b / K per axis)
-  by the case IMU's own. The case integral starts from the gyro's (ANCHOR_RATE_RAD_S);
-  without a case IMU sample the gyro runs alone and the case integral is re-based at its
-  return (the case's motion in the gap is unknown).
+  by the case IMU's own (controller.laws.case_blend: when the case integral is re-based on
+  the gyro's, and the gyro alone without a case IMU sample).
 * indirect (the fallback without a platform gyro): the case IMU's rate w_v, sampled at
   its own rate (200 Hz) with a known time of validity, is integrated to the case attitude
   (CASE_RATES' delta angles composed exactly; point rates by the trapezoid between samples
@@ -109,7 +108,7 @@ from enum import IntEnum
 from controller.enums import Design
 from controller.errors import ConfigError
 from controller.laws import _model_generated as gen
-from controller.laws import case_estimate, ude, ude_frames
+from controller.laws import case_blend, case_estimate, ude, ude_frames
 from controller.laws import kinematics as kin
 from controller.laws.case_estimate import CaseEstimate
 from controller.laws.common import check_limits, check_nonzero, saturate
@@ -120,15 +119,6 @@ from controller.laws.model import ZERO3, GimbalParams, Vec3, solve3
 
 # Earth's rotation rate (WGS-84, NIMA TR8350.2 Sec. 3.2.4), rad/s.
 EARTH_RATE_RAD_S = 7.292115e-5
-
-
-ANCHOR_RATE_RAD_S = 0.01
-"""Above this platform rate in space (0.57 deg/s) the direct source's complementary filter
-re-bases the case integral on the gyro's instead of blending: a platform engaged while it
-turns (a switch from the relative mode under way) carries that rate times the gyro's
-latency (1.5 ms: 8.6e-4 deg at this rate) in the gyro's integral; held still in space
-under the rocking it turns at about 1e-4 rad/s (0.0014 deg at 1 Hz). Twelve times the
-ADIS16495's per-sample rate noise at 1 kHz (8.3e-4 rad/s)."""
 
 
 class Source(IntEnum):
@@ -426,24 +416,10 @@ def step(
         attitude = kin.normalize(kin.multiply(state.attitude, kin.from_rotation_vector(phi)))
         w_p = (i0 / period_s, i1 / period_s, i2 / period_s)
         gyro_dtheta = dth
-        # the case integral is re-based on the gyro's once its derivatives have settled
-        # (case_estimate.SETTLED_SAMPLES: the prediction takes the attitude back to the
-        # sample's time within h^3 wdd / 6; the gyro alone until then), and while the
-        # platform turns in space faster than ANCHOR_RATE_RAD_S: the gyro's integral carries
-        # the rate at engagement times the gyro's latency, unknown here, until it comes to rest
-        anchor = blend > 0.0 and (settled or (new_pair and max(abs(i0), abs(i1), abs(i2))
-                                                 > ANCHOR_RATE_RAD_S * period_s))
-        if blend > 0.0 and (w_raw is None or anchor):  # no case IMU now: the gyro alone
-            q_c = kin.multiply(attitude, kin.conjugate(kin.gimbal_rotation(q)))
-            case_est = (case_estimate.anchored(case_est, q_c, t_s) if anchor
-                        else CaseEstimate(attitude=q_c, t_s=t_s))
-        elif blend > 0.0 and case_est.samples >= case_estimate.SETTLED_SAMPLES:  # the filter
-            q_case, _, _ = case_estimate.predict(case_est, t_s)
-            q_ind = kin.platform_attitude(q_case, q)
-            r = kin.to_rotation_vector(kin.multiply(kin.conjugate(attitude), q_ind))
-            g = blend * period_s
-            attitude = kin.normalize(kin.multiply(
-                attitude, kin.from_rotation_vector((g * r[0], g * r[1], g * r[2]))))
+        if blend > 0.0:  # the complementary filter with the case IMU (case_blend)
+            attitude, case_est = case_blend.blend(
+                attitude, case_est, q, t_s, (i0, i1, i2), period_s, blend, w_raw is not None,
+                settled, new_pair)
         if state.case.samples and params.design is Design.FL:
             _, w_case, wd_case = case_estimate.predict(state.case, t_s)
         else:
