@@ -282,3 +282,38 @@ def test_a_lost_feedback_frame_is_held_not_read_as_an_unstable_run():
     assert angle.tolist() == [[0.01, 0.02, 0.03], [0.01, 0.021, 0.031], [0.011, 0.021, 0.031]]
     assert trace.metrics.axis_metrics(0.0)[0].peak_ess_deg == pytest.approx(
         math.degrees(0.011))
+
+
+def _corrupt_campaign(stop_s: float | None):
+    """smoke.toml with every run's fault 5 % of AXIS_FB_PHI corrupted from 1.2 s for 0.5 s,
+    expected to latch FEEDBACK_TIMEOUT (3 E2E CRC failures in 1 s), with the schedule's own
+    safe-stop deadline `stop_s` (None: the criteria's 10 ms)."""
+    data = smoke_data()
+    schedule = {"expect_fault_bits": ["FEEDBACK_TIMEOUT"],
+                "fault": [{"kind": "corrupt", "target": "AXIS_FB_PHI", "start_s": 1.2,
+                           "duration_s": 0.5, "rate": 0.05}]}
+    if stop_s is not None:
+        schedule["safe_stop_max_s"] = stop_s
+    data["faults"] = {"phi_feedback_corrupt": schedule}
+    data["parameters"]["faults"] = {"dist": "choice", "values": ["phi_feedback_corrupt"]}
+    data["parameters"]["design"] = {"dist": "choice", "values": ["ude2"]}
+    data["campaign"]["runs"] = 1
+    return campaign_from_dict(data, SMOKE)
+
+
+def test_a_schedule_detected_by_counting_has_its_own_safe_stop_deadline():
+    """Random CRC failures latch on the third within 1 s, tens of cycles after the onset:
+    with the criteria's 10 ms the run is a timeout, with the schedule's 0.3 s it passes (the
+    stop came, and in time); a deadline for a schedule that expects no stop is refused."""
+    from plant_emulator.bench.campaign.runner import execute
+
+    strict, own = execute(_corrupt_campaign(None), 0), execute(_corrupt_campaign(0.3), 0)
+    assert strict["status"] == "timeout" and strict["fault_bits"] == 0
+    assert own["status"] == "pass", own
+    assert own["fault_bits"] & 0x0001  # FEEDBACK_TIMEOUT
+    assert 0.010 < own["time_to_safe_stop_s"] <= 0.3
+    data = smoke_data()
+    data["faults"]["psi_feedback_lost"].pop("expect_fault_bits")
+    data["faults"]["psi_feedback_lost"]["safe_stop_max_s"] = 0.3
+    with pytest.raises(ConfigError, match="safe_stop_max_s: a deadline for the safe stop"):
+        campaign_from_dict(data, SMOKE)

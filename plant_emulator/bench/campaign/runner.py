@@ -232,13 +232,21 @@ def verdict(campaign: Campaign, setup: RunSetup, m: dict[str, Any],
     fails["inertial_error"] = not expects_stop and over(m["inertial_error_peak_deg"],
                                                         cr.inertial_error_max_deg)
     fails["torque"] = over(m["torque_peak_nm"], cr.torque_max_nm)
-    fails["safe_stop"] = expects_stop and over(m["time_to_safe_stop_s"], cr.safe_stop_max_s)
+    fails["safe_stop"] = expects_stop and over(m["time_to_safe_stop_s"],
+                                               safe_stop_limit_s(campaign, setup.schedule))
     bits, s = m["fault_bits"], setup.schedule
     fails["fault_bits"] = (bits & s.expect) != s.expect or bool(bits & ~(s.expect | s.allow))
     fails = {k: v for k, v in fails.items() if k in cr.names()}
     if timed_out:
         return "timeout", fails
     return ("fail" if any(fails.values()) else "pass"), fails
+
+
+def safe_stop_limit_s(campaign: Campaign, schedule) -> float | None:
+    """The deadline of a schedule's safe stop after its onset: its own, else the
+    criteria's safe_stop_max_s."""
+    own = schedule.safe_stop_max_s
+    return campaign.criteria.safe_stop_max_s if own is None else own
 
 
 def worker_name() -> str:
@@ -283,7 +291,7 @@ def _run(campaign: Campaign, setup: RunSetup, log_path: Path | None,
     window = sc.steady_state_window_s[0]
     stream = HeldTrace(period, design, window)
     onset = setup.onset_s
-    limit = campaign.criteria.safe_stop_max_s
+    limit = safe_stop_limit_s(campaign, setup.schedule)
     deadline_k = (math.ceil(round((onset + limit) / period, 9))
                   if setup.schedule.expect and onset is not None and limit is not None
                   else None)

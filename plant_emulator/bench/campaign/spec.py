@@ -44,6 +44,7 @@
     target = "AXIS_FB_PSI"
     start_s = 1.0
     duration_s = 0.2
+                                # (safe_stop_max_s = S: this schedule's own deadline)
 
 A parameter named by a scenario key is written into a copy of the base scenario's TOML and
 the whole scenario is validated by controller.spec.scenario, so a drawn value obeys the
@@ -120,12 +121,15 @@ class Schedule:
     """A fault or attack schedule: its faults (times from the run's start) and what they
     must cause: the ControllerFault bits that must latch (`expect`) and those that may
     (`allow`); any other latched bit fails the run. A safe stop is expected when `expect`
-    is not empty."""
+    is not empty, within `safe_stop_max_s` of the onset (None: the criteria's): a fault
+    that is detected by counting (three CRC failures in a second) takes longer than one
+    that is seen in the cycle it arrives."""
 
     name: str
     faults: tuple[FaultSpec, ...] = ()
     expect: int = 0
     allow: int = 0
+    safe_stop_max_s: float | None = None
 
     @property
     def onset_s(self) -> float | None:
@@ -209,12 +213,16 @@ def _schedules(root: Table) -> dict[str, Schedule]:
         t = table.table(name)
         faults = tuple(fault_from_table(f) for f in t.tables("fault", default=()))
         expect, allow = _fault_bits(t, "expect_fault_bits"), _fault_bits(t, "allow_fault_bits")
+        stop_s = t.number("safe_stop_max_s", default=None, low=0.0, low_open=True, high=60.0)
+        if stop_s is not None and not expect:
+            raise ConfigError(f"{t.key('safe_stop_max_s')}: a deadline for the safe stop of "
+                              f"a schedule that expects none (no expect_fault_bits)")
         t.close()
         if any(f.layer == "process" for f in faults):
             raise ConfigError(f"{t.path}: a campaign run is one process (the controller and "
                               f"the emulator in lockstep): kill_* faults are for the "
                               f"cross-process bench")
-        out[name] = Schedule(name, faults, expect, allow)
+        out[name] = Schedule(name, faults, expect, allow, stop_s)
     table.close()
     return out
 
