@@ -19,9 +19,12 @@
    ((workers x wall - sum of the runs' walls) / runs, beside a run's mean wall; target
    <= 5 %), and the workers' CPU share (the runs' CPU time over workers x wall: below
    ~95 % the machine's other load, not the campaign, took the rest).
-3. robustness.toml's first --robustness-runs runs on 2 workers, and the wall of its 1000
-   runs projected from them (target <= 10 min, goal 5): a projection, labelled as such
-   (`gimbal-hil campaign run campaigns/robustness.toml` measures the real one).
+3. robustness.toml's first --robustness-runs runs on 1 worker, then on 2: the same
+   throughput, overhead and ratio on runs of a real campaign's length (smoke.toml's 0.2 s
+   runs, 4 per worker, end with one worker idle for a good part of the wall), and the
+   wall of its 1000 runs projected from the 2 workers' (target <= 10 min, goal 5): a
+   projection, labelled as such (`gimbal-hil campaign run campaigns/robustness.toml`
+   measures the real one).
 
 The machine's load average is printed before and after: on a shared machine a ratio means
 more than an absolute time, and a load above the core count means neither is clean.
@@ -121,7 +124,7 @@ def main() -> int:
     ap.add_argument("--executor", choices=("local", "processes"), default="local")
     ap.add_argument("--duration", type=float, default=10.0, help="the single run's length, s")
     ap.add_argument("--robustness-runs", type=int, default=16,
-                    help="robustness.toml's first N runs on 2 workers (0: none)")
+                    help="robustness.toml's first N runs on 1, then 2 workers (0: none)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     load0 = os.getloadavg()
@@ -144,9 +147,12 @@ def main() -> int:
            "pair_ratios": [b["runs_per_s"] / a["runs_per_s"] for a, b in pairs],
            "speedup_2_vs_1": two["runs_per_s"] / one["runs_per_s"]}
     if args.robustness_runs:
+        rob1 = throughput(ROBUSTNESS, args.robustness_runs, args.executor, 1)
         rob = throughput(ROBUSTNESS, args.robustness_runs, args.executor, 2)
         rob["projected_1000_runs_min"] = 1000 / rob["runs_per_s"] / 60
         out["robustness"] = rob
+        out["robustness_one_worker"] = rob1
+        out["robustness_speedup_2_vs_1"] = rob["runs_per_s"] / rob1["runs_per_s"]
     out["load_after"] = os.getloadavg()
     out["bench_wall_s"] = time.perf_counter() - t0
     if args.json:
@@ -179,7 +185,15 @@ def main() -> int:
     print(f"throughput 2 workers / 1 worker: {out['speedup_2_vs_1']:.2f}x, best of each "
           f"(pairs {ratios}; target >= 1.8; overhead target <= 5 %)")
     if "robustness" in out:
-        r = out["robustness"]
+        r, r1 = out["robustness"], out["robustness_one_worker"]
+        for name, x in (("1 worker ", r1), ("2 workers", r)):
+            print(f"robustness.toml x{x['runs']} on {name} ({args.executor}): "
+                  f"{x['runs_per_s']:.3f} runs/s, run wall {x['run_wall_mean_s']:.2f} s, "
+                  f"overhead {x['overhead_per_run_s']:.3f} s per run = "
+                  f"{x['overhead_pct']:.1f} %, CPU share {x['cpu_share_pct']:.0f} %")
+        print(f"robustness.toml throughput 2 workers / 1 worker: "
+              f"{out['robustness_speedup_2_vs_1']:.2f}x (target >= 1.8; runs of a real "
+              f"campaign's length: the smoke pairs' 0.2 s runs end with one worker idle)")
         print(f"robustness.toml x{r['runs']} on 2 workers: {r['runs_per_s']:.3f} runs/s, CPU "
               f"{r['cpu_per_run_s']:.2f} s per run: its 1000 runs projected at "
               f"{r['projected_1000_runs_min']:.1f} min (target <= 10, goal 5; a projection "
