@@ -71,7 +71,6 @@ from controller.laws.model import ZERO3, Vec3
 from controller.node.cross_check import CheckFigures
 from controller.node.loop_config import LoopConfig
 from controller.node.sensor_health import SensorHealth
-from controller.wire.profiles import profile_view
 from controller.wire.samples import (
     CaseRates,
     CaseRatesFd,
@@ -81,7 +80,7 @@ from controller.wire.samples import (
     PointingSetpoint,
     WarningBits2,
 )
-from controller.wire.specs import CASE_RATES, CASE_RATES_FD, PLATFORM_RATES, PLATFORM_RATES_FD
+from controller.wire.schedule import cycle_schedule
 
 RETURN_CYCLES = 50
 """Good gyro frames in a row before INDIRECT returns to DIRECT: 50 ms, an eighth of the
@@ -100,23 +99,6 @@ it the latency prediction extrapolates a 1 Hz rocking by more than the indirect 
 _NONE = FaultBits2(0)
 _NO_WARNING = WarningBits2(0)
 _SOURCES = {Source.DIRECT: StabSource.DIRECT, Source.INDIRECT: StabSource.INDIRECT}
-
-
-def rate_frame_periods(profile) -> tuple[int, int]:
-    """(the platform gyro's, the case IMU's) frame period in control cycles on `profile`:
-    PLATFORM_RATES and CASE_RATES on the inertial profile, the MAC'd PLATFORM_RATES_FD and
-    CASE_RATES_FD (the same fields, verified by the fd link first) on the fd profile; 0
-    where the profile has none."""
-    view = profile_view(profile)
-
-    def every(*names: str) -> int:
-        for name in names:
-            m = view.by_name.get(name)
-            if m is not None:
-                return m.every_cycles(view.cycle_ms)
-        return 0
-
-    return every(PLATFORM_RATES, PLATFORM_RATES_FD), every(CASE_RATES, CASE_RATES_FD)
 
 
 class Stabilization:
@@ -141,7 +123,7 @@ class Stabilization:
         self._period_s = config.period_s
         self._max_hold = config.max_hold_cycles
         self._use_gyro = spec.source == "direct"
-        gyro_every, case_every = rate_frame_periods(config.wire_profile)
+        gyro_every, case_every = cycle_schedule(config.wire_profile).rate_periods
         # the profile carries the platform gyro and the case IMU's delta angles
         self.capable = laws is not None and gyro_every > 0 and case_every > 0
         self._case_interval_s = max(1, case_every) * config.period_s

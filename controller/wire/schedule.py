@@ -14,7 +14,14 @@ from dataclasses import dataclass
 
 from controller.enums import Axis, WireProfile
 from controller.wire.profiles import profile_view
-from controller.wire.specs import AXIS_FB, AXIS_FD, CASE_RATES, PLATFORM_RATES
+from controller.wire.specs import (
+    AXIS_FB,
+    AXIS_FD,
+    CASE_RATES,
+    CASE_RATES_FD,
+    PLATFORM_RATES,
+    PLATFORM_RATES_FD,
+)
 
 
 @dataclass(frozen=True, slots=True)
@@ -37,13 +44,23 @@ class CycleSchedule:
 
     feedback: per axis, when its AXIS_FB (fd profile: AXIS_FD) answers SYNC; gyro:
     PLATFORM_RATES; case_imu: CASE_RATES (never in a profile without them: the fd profile's
-    MAC'd rate frames are the fd link's). `staggered`: some AXIS_FB skips cycles.
+    MAC'd rate frames are the fd link's: gyro_fd, PLATFORM_RATES_FD; case_imu_fd,
+    CASE_RATES_FD). `staggered`: some AXIS_FB skips cycles.
     """
 
     profile: WireProfile
     feedback: tuple[Every, Every, Every]
     gyro: Every
     case_imu: Every
+    gyro_fd: Every = _NEVER
+    case_imu_fd: Every = _NEVER
+
+    @property
+    def rate_periods(self) -> tuple[int, int]:
+        """(the platform gyro's, the case IMU's) frame period in cycles, classical or MAC'd
+        (the same fields); 0 where the profile has none."""
+        return (self.gyro.every or self.gyro_fd.every,
+                self.case_imu.every or self.case_imu_fd.every)
 
     @property
     def staggered(self) -> bool:
@@ -76,4 +93,6 @@ def cycle_schedule(profile: WireProfile) -> CycleSchedule:
         (feedback(Axis.PHI), feedback(Axis.PSI), feedback(Axis.THETA)),
         every(PLATFORM_RATES),
         every(CASE_RATES),
+        every(PLATFORM_RATES_FD),
+        every(CASE_RATES_FD),
     )
