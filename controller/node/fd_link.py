@@ -28,7 +28,6 @@ from controller.wire.fd_freshness import FreshnessError, FreshnessReceiver
 from controller.wire.fd_keys import FdKeys
 from controller.wire.frame_mac import (
     CYCLE_NUMBER_BITS,
-    MAX_CYCLE_NUMBER,
     FailureWindow,
     FrameMac,
 )
@@ -127,9 +126,9 @@ class FdLink:
         received = (*(self.specs[n] for n in AXIS_FD.values()), self.specs[CASE_RATES_FD],
                     self.specs[PLATFORM_RATES_FD])
         self.specs_by_id = {s.frame_id: s for s in received}
-        # per received ID, its FrameMac's verify (built once: the hot path looks up one)
-        self._verify = {s.frame_id: FrameMac(keys.of_message(s.name), s.frame_id,
-                                             s.crc_length).verify for s in received}
+        # per received ID, its FrameMac (built once: the hot path looks up one)
+        self._macs = {s.frame_id: FrameMac(keys.of_message(s.name), s.frame_id, s.crc_length)
+                      for s in received}
         self._period_s = period_s
         self._life: Lifecycle | None = None
         self._now_s = None
@@ -189,28 +188,18 @@ class FdLink:
     @property
     def received_ids(self) -> frozenset[int]:
         """The frame IDs whose MAC the controller verifies (AXIS_FD_*, the rate frames)."""
-        return frozenset(self._verify)
+        return frozenset(self._macs)
 
     def accept(self, fid: int, data, cycle: int) -> bool:
         """True if the MAC'd frame ``fid`` of cycle ``cycle`` (rebuilt by the codec, the
         time master's: from the low bits the frame carries) is fresh and its MAC over the
         raw ``data`` verifies (its FV then recorded); else False, rejected and counted (the
-        caller marks the cycle).  The receiver's check
-        (:meth:`~controller.wire.fd_freshness.FreshnessReceiver.verify_cycle`) written out:
-        five of these run every cycle."""
-        r = self.receiver.reset_counter
-        if r is None or not 0 <= cycle <= MAX_CYCLE_NUMBER:
-            self._reject("freshness")
+        caller marks the cycle; the receiver's check,
+        :meth:`~controller.wire.fd_freshness.FreshnessReceiver.verify_cycle`)."""
+        why = self.receiver.verify_cycle(self._macs[fid], data, cycle)
+        if why is not None:
+            self._reject(why)
             return False
-        fv = (r << CYCLE_NUMBER_BITS) | cycle
-        last = self.receiver.guard.last
-        if fv <= last.get(fid, -1):
-            self._reject("replay")
-            return False
-        if not self._verify[fid](data, fv):
-            self._reject("mac")
-            return False
-        last[fid] = fv
         self.counts["frames_verified"] += 1
         return True
 
