@@ -7,7 +7,7 @@ case the generated ``_still_generated.rk4_still``, on a moving case
 ``controller.laws._model_generated.bias_vector`` and ``solve3``, compiled with it).  Both
 are straight-line Python.  :func:`rk4_still_step` and :func:`rk4_moving_step` give them
 compiled when this process has enabled it and numba is installed (the bench extra), else
-the pure functions themselves (:func:`bias_vector` the full bias alone, likewise).  A
+the pure functions themselves.  A
 moving case's Euler angles are sums of sinusoids (``motion.sinusoid_sums``, 24 per angle
 for a random motion, evaluated several times a period): :func:`use_sinusoid_sums` has
 AngleSignal.evaluate call them compiled likewise, and EulerMotion.state its three angles
@@ -239,29 +239,6 @@ def rk4_moving_step(inertia: tuple, d0: float, d1: float, d2: float,
     if not _same_bits(fast, pure, draw):
         return pure
     return _guarded_step(fast, pure)
-
-
-def bias_vector() -> Callable[[Vec3, Vec3, Vec3, Vec3, tuple], Vec3]:
-    """The model's bias h(q, qd, w, wd, inertia), N m: compiled if wanted() and it gives
-    the pure bits, else the pure one."""
-    pure = model.bias_vector
-    fast = compiled("bias_vector") if wanted() else None
-    if fast is None or not _same_bits(  # rates 3 rad/s, vehicle rates 1, accelerations 10
-            fast, pure, lambda rng: (_vec(rng, math.pi), _vec(rng, 3.0), _vec(rng, 1.0),
-                                     _vec(rng, 10.0), tuple(rng.uniform(100.0, 5000.0)
-                                                            for _ in range(9)))):
-        return pure
-    isfinite = math.isfinite
-
-    def bias(q, qd, w, wd, inertia):
-        out = fast(q, qd, w, wd, inertia)
-        a, b, c = out
-        if isfinite(a + b + c):
-            return out
-        return pure(q, qd, w, wd, inertia)  # Python's raise or value
-
-    bias.compiled = True  # type: ignore[attr-defined]
-    return bias
 
 
 def _sinusoid_rows(rng: random.Random) -> tuple:
