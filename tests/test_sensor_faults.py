@@ -209,11 +209,12 @@ def _figures(gyro="tactical_fog"):
     return CheckFigures.of(gyro, None, T, 2, 0.0)
 
 
-def _feed(cross, cycles, *, rate_case=(0.3, -0.2, 0.1), stuck_from=None):
+def _feed(cross, cycles, *, rate_case=(0.3, -0.2, 0.1), stuck_from=None, drop_case=()):
     """Exact sensors (the ideal presets): the case turning and rocking, the gimbal
     angles a slow sinusoid; the gyro reads the platform's true increments (P = C G(q)), the
-    encoders q, the case IMU its delta every 2 cycles; the gyro
-    repeats its last delta from `stuck_from`. Returns the findings (cycle, finding)."""
+    encoders q, the case IMU its delta every 2 cycles (none in the cycles `drop_case`: a
+    lost frame); the gyro repeats its last delta from `stuck_from`. Returns the findings
+    (cycle, finding)."""
     found, last = [], None
 
     def case_at(t):  # a turn plus a rocking: an ideal case IMU never repeats itself
@@ -233,7 +234,9 @@ def _feed(cross, cycles, *, rate_case=(0.3, -0.2, 0.1), stuck_from=None):
             delta = last
         last = delta
         cross.gyro(k, delta)
-        if k % 2 == 0:
+        if k in drop_case:
+            cross.lost_case()
+        elif k % 2 == 0:
             c0, c1 = case_at((k - 2) * T), case_at(k * T)
             cross.case(k, kin.to_rotation_vector(kin.multiply(kin.conjugate(c0), c1)))
             f = cross.check()
@@ -246,6 +249,15 @@ def test_pure_cross_check_is_quiet_on_consistent_sensors():
     cross = CrossCheck(_figures("ideal"))
     assert _feed(cross, 1200) == []
     assert 0.0 < cross.last_ratio < 0.5  # the margin to the gate (exact sensors, quantized)
+
+
+def test_pure_cross_check_is_quiet_across_a_lost_case_imu_frame():
+    """A lost CASE_RATES restarts the case integral: no window may compare the old
+    integral with the new one (that difference is the whole case attitude, not an encoder
+    fault), and the check resumes once a window lies inside the new integral."""
+    cross = CrossCheck(_figures("ideal"))
+    assert _feed(cross, 1200, drop_case=(600,)) == []
+    assert 0.0 < cross.last_ratio < 0.5
 
 
 @pytest.mark.parametrize("axis", list(Axis))

@@ -226,6 +226,7 @@ class CrossCheck:
         self._case_delta: Vec3 | None = None
         self._case_run = 0
         self._last_case_k = -1
+        self._case_from = 0  # the time of the current case integral's first sample
         self._last_gyro_t = -1
         self._last_rate: Vec3 | None = None
         self._over = 0
@@ -270,8 +271,9 @@ class CrossCheck:
         """A new case-IMU sample received in cycle k (its delta over its interval)."""
         fig = self.fig
         if self._c is None or k != self._last_case_k + fig.case_every:
-            self._c = kin.IDENTITY
+            self._c = kin.IDENTITY  # a new integral: no window may reach back past it
             self._case_run = 1
+            self._case_from = k - fig.case_delay_cycles
         else:
             self._c = kin.normalize(kin.multiply(self._c, kin.from_rotation_vector(delta_rad)))
             self._case_run = self._case_run + 1 if delta_rad == self._case_delta else 1
@@ -287,8 +289,10 @@ class CrossCheck:
 
     def _innovation(self, b: int, n: int) -> tuple[Vec3, float, float, Vec3, float] | None:
         """(innovation, sigma, bound, q_b, noise variance) over [b - n, b], or None if a
-        sensor is missing."""
+        sensor is missing or the window reaches back past the case integral's restart."""
         a = b - n
+        if a < self._case_from:
+            return None
         ea, eb = self._enc.get(a), self._enc.get(b)
         ga, gb = self._gyro.get(a), self._gyro.get(b)
         ca, cb = self._case.get(a), self._case.get(b)
