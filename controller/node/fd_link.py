@@ -16,8 +16,9 @@ watchdog stops them), and it cannot arm.  Then:
   summarized as ControllerFault.COMMS: a controlled stop on the feedback that still
   verifies, then FAULT).
 
-The verified fd samples are handed on as the classical ones (AxisFeedback, the IMU's rates
-as VehicleRates): the rest of the node does not know the profile.
+The verified fd samples are handled as the classical ones (AXIS_FD decoded into
+AxisFeedback; the rate frames have CASE_RATES' and PLATFORM_RATES' fields): the rest of the
+node does not know the profile.
 """
 
 from __future__ import annotations
@@ -35,13 +36,11 @@ from controller.wire.profiles import profile_view
 from controller.wire.samples import (
     AxisFeedback,
     AxisFeedbackFd,
-    CaseRatesFd,
     ControllerFault,
     ControllerWarning,
     FaultBits2,
     FreshnessSync,
     TorqueCommandFd,
-    VehicleRates,
     WarningBits2,
 )
 from controller.wire.specs import (
@@ -59,13 +58,12 @@ FD_COUNTERS = ("mac_failures", "replay_rejected", "freshness_rejected", "frames_
 
 _NO_STOP = (False, False, False)
 
-# AxisFeedback and VehicleRates built through their slots, as the compiled codec builds
+# AxisFeedback and TorqueCommandFd built through their slots, as the compiled codec builds
 # its samples (controller.wire.codegen): a frozen dataclass's __init__ sets each field with
-# object.__setattr__, three times the cost, and three of them are built every cycle
+# object.__setattr__, three times the cost (a TORQUE_CMD_FD every cycle)
 _new = object.__new__
 _FB_SET = tuple(AxisFeedback.__dict__[f].__set__ for f in (
     "axis", "angle_rad", "rate_rad_s", "cycle", "encoder_valid", "drive_enabled", "drive_fault"))
-_VR_SET = tuple(VehicleRates.__dict__[f].__set__ for f in ("p_rad_s", "q_rad_s", "r_rad_s"))
 _TC_SET = tuple(TorqueCommandFd.__dict__[f].__set__ for f in (
     "cycle", "torque_nm", "stop_request", "stop_immediate", "mac"))
 
@@ -82,18 +80,6 @@ def classical_feedback(s: AxisFeedbackFd) -> AxisFeedback:
     e(out, s.encoder_valid)
     f(out, s.drive_enabled)
     g(out, s.drive_fault)
-    return out
-
-
-def _vehicle_rates(delta_angle_rad, period_s: float) -> VehicleRates:
-    """VEHICLE_RATES' rates (rad/s) of a verified CASE_RATES_FD's delta angles over one
-    period."""
-    out = _new(VehicleRates)
-    p, q, r = delta_angle_rad
-    a, b, c = _VR_SET
-    a(out, p / period_s)
-    b(out, q / period_s)
-    c(out, r / period_s)
     return out
 
 
@@ -202,11 +188,6 @@ class FdLink:
             return False
         self.counts["frames_verified"] += 1
         return True
-
-    def vehicle_rates(self, sample: CaseRatesFd) -> VehicleRates:
-        """VEHICLE_RATES' rates of a verified CASE_RATES_FD (its delta angles over one
-        period)."""
-        return _vehicle_rates(sample.delta_angle_rad, self._period_s)
 
     def _reject(self, why: str) -> None:
         life = self._life

@@ -162,8 +162,9 @@ class Inputs:
             PlatformRates: self._on_platform_rates,
             CaseRates: self._on_case_rates,
         }
-        if fd is not None:  # verified first (handle), then handed on as classical samples
+        if fd is not None:  # verified first (handle), then handled as the classical ones
             self._handlers[PlatformRatesFd] = self._on_platform_rates
+            self._handlers[CaseRatesFd] = self._on_case_rates
         self.stabilization = None  # set by the node (controller.node.stabilization)
 
     @property
@@ -363,9 +364,11 @@ class Inputs:
         verified: the same fields)."""
         self.stabilization.on_platform_rates(sample, self._decoder.cycle)
 
-    def _on_case_rates(self, msg: can.Message, sample: CaseRates, inputs: CycleInputs) -> None:
-        """The case IMU's delta angles: the inertial mode's case rate, and the relative
-        laws' vehicle rate (VEHICLE_RATES' place on this profile)."""
+    def _on_case_rates(self, msg: can.Message, sample: CaseRates | CaseRatesFd,
+                       inputs: CycleInputs) -> None:
+        """The case IMU's delta angles (CASE_RATES, or CASE_RATES_FD once verified: the same
+        fields): the inertial mode's case rate, and the relative laws' vehicle rate
+        (VEHICLE_RATES' place on these profiles; none while the case IMU is distrusted)."""
         stab = self.stabilization
         stab.on_case_rates(sample, self._decoder.cycle)
         rate = stab.case_rate_rad_s
@@ -435,10 +438,7 @@ def _verified_sample(node: Inputs, msg: can.Message, fid: int, k: int,
         return sample
     if kind is AxisFeedbackFd:  # (a stand-in decoder's)
         return classical_feedback(sample)
-    if kind is CaseRatesFd:  # the inertial modes' case IMU (delta angles over 1 ms)
-        node.stabilization.on_case_rates(sample, decoder.cycle)
-        return node.fd.vehicle_rates(sample)
-    return sample  # PlatformRatesFd: verified (the inertial modes read it)
+    return sample  # PLATFORM_RATES_FD, CASE_RATES_FD: verified (the same fields)
 
 
 def _mac_rejected(node: Inputs, msg: can.Message, fid: int, inputs: CycleInputs) -> None:
