@@ -68,7 +68,7 @@ from enum import Enum
 from controller.laws import kinematics as kin
 from controller.laws.gyro_delays import GYRO_GROUP_DELAY_SAMPLES, case_imu_delay_s
 from controller.laws.gyro_figures import GYRO_FIGURES, GyroFigures
-from controller.laws.model import Vec3
+from controller.laws.model import Vec3, solve3
 from controller.wire.contract import signal_range
 from controller.wire.specs import AXIS_FB, CASE_RATES, PLATFORM_RATES
 
@@ -193,15 +193,11 @@ def noise_gate() -> float:
 
 
 def _solve_jacobian(q_rad: Vec3, v: Vec3) -> Vec3:
-    """J(q)^-1 v (eq. 4's Jacobian; det = -cos(psi), regular away from gimbal lock)."""
-    (a, b, c), (d, e, f), (g, h, i) = kin.jacobian(q_rad)
-    det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
-    if abs(det) < 1e-6:
+    """J(q)^-1 v (eq. 4's Jacobian; det = -cos(psi), regular away from gimbal lock: zero
+    within 1e-6 of it)."""
+    if abs(math.cos(q_rad[1])) < 1e-6:
         return (0.0, 0.0, 0.0)
-    x, y, z = v
-    return ((x * (e * i - f * h) - b * (y * i - f * z) + c * (y * h - e * z)) / det,
-            (a * (y * i - f * z) - x * (d * i - f * g) + c * (d * z - y * g)) / det,
-            (a * (e * z - y * h) - b * (d * z - y * g) + x * (d * h - e * g)) / det)
+    return solve3(kin.jacobian(q_rad), v)
 
 
 class CrossCheck:

@@ -44,6 +44,7 @@ from controller.node.operator import OperatorGate
 from controller.node.reactions import COMMS_ROW, Figures, bounds, row, step_bound
 from controller.node.runtime import ControllerNode
 from controller.node.supervision_config import SupervisionConfig
+from controller.node.supervisor import wrap_rad
 from controller.spec.scenario import Scenario
 from controller.wire.codec import Decoder, Rejection, make_frame
 from controller.wire.specs import AXIS_FB, frame_id
@@ -344,7 +345,7 @@ class _Score:
             good = node.feedback.last_good  # what the controller acts on
             if good is not None:
                 i = self.error_axis
-                self.error = max(self.error, abs(_wrap(good.angle_rad[i] - q[i])))
+                self.error = max(self.error, abs(wrap_rad(good.angle_rad[i] - q[i])))
         if self.k_detect is None and node is not None and (node.faults or node.lifecycle.faults2):
             self.k_detect = k
         if self.k_engaged is None and any(s.safe is not SafeState.RUN
@@ -387,11 +388,6 @@ class _Score:
                            error_deg=(math.degrees(self.error)
                                       if self.error_axis is not None else None),
                            step_bound_nm=step_bound(r, fig) or 0.0)
-
-
-def _wrap(x_rad: float) -> float:
-    """x wrapped to [-pi, pi) (the encoders wrap there)."""
-    return (x_rad + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def format_results(results: Iterable[FaultResult]) -> str:
