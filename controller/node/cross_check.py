@@ -283,9 +283,10 @@ class CrossCheck:
         """A case-IMU sample missing or unusable: its integral starts again."""
         self._c = None
 
-    def _innovation(self, b: int, n: int) -> tuple[Vec3, float, float, Vec3, float] | None:
-        """(innovation, sigma, bound, q_b, noise variance) over [b - n, b], or None if a
-        sensor is missing or the window reaches back past the case integral's restart."""
+    def _innovation(self, b: int, n: int, noise: bool = False):
+        """(innovation, sigma, bound, q_b) over [b - n, b] for the short window's gate, or
+        with `noise` (innovation, noise variance) for the noise window's statistic; None if
+        a sensor is missing or the window reaches back past the case integral's restart."""
         a = b - n
         if a < self._case_from:
             return None
@@ -301,12 +302,13 @@ class CrossCheck:
                              kin.multiply(d_c, kin.gimbal_rotation(eb[0])))
         d_y = kin.multiply(kin.conjugate(ga[0]), gb[0])
         innov = kin.to_rotation_vector(kin.multiply(kin.conjugate(model), d_y))
+        y_angle, c_angle = kin.angle_rad(d_y), kin.angle_rad(d_c)
+        if noise:
+            return innov, self.fig.noise_variance(n, (ea[1], eb[1]), y_angle, c_angle)
         drate = max(self._enc[t][1] for t in range(a + 1, b + 1))
         dw = math.sqrt(sum((cb[1][j] - ca[1][j]) ** 2 for j in range(3)))
-        y_angle, c_angle = kin.angle_rad(d_y), kin.angle_rad(d_c)
         sigma, bound = self.fig.gate_terms(n, drate, y_angle, c_angle, dw)
-        var = self.fig.noise_variance(n, (ea[1], eb[1]), y_angle, c_angle)
-        return innov, sigma, bound, eb[0], var
+        return innov, sigma, bound, eb[0]
 
     def check(self) -> Finding | None:
         """After a new case-IMU sample: the short window and (each NOISE_WINDOW_CYCLES) the
@@ -321,7 +323,7 @@ class CrossCheck:
         if short is None:
             self._over = 0
             return None
-        innov, sigma, bound, q_b, _ = short
+        innov, sigma, bound, q_b = short
         gate = K_SIGMA * sigma + bound
         worst = max(abs(innov[0]), abs(innov[1]), abs(innov[2]))
         self.last_ratio = worst / gate
@@ -345,12 +347,12 @@ class CrossCheck:
     def _noise(self, b: int) -> Finding | None:
         if self._noise_end >= 0 and b < self._noise_end + NOISE_WINDOW_CYCLES:
             return None
-        long = self._innovation(b, NOISE_WINDOW_CYCLES)
+        long = self._innovation(b, NOISE_WINDOW_CYCLES, noise=True)
         if long is None:
             self._noise_sum, self._noise_n, self._noise_end = 0.0, 0, -1
             return None
         self._noise_end = b
-        innov, _, _, _, var = long
+        innov, var = long
         self._noise_sum += sum(x * x for x in innov) / (3.0 * var)
         self._noise_n += 1
         if self._noise_n < NOISE_WINDOWS:
