@@ -118,8 +118,8 @@ class FaultResult:
 
 def _rewrite_feedback(axis: Axis, k0: int, fn):
     """An rx rewrite of `axis`'s AXIS_FB from cycle k0 on: fn(k, sample, msg) -> frames,
-    sample the genuine frame's decoded AXIS_FB; make(sample, msg) builds a frame of it with
-    the genuine alive counter and a valid CRC."""
+    sample the genuine frame's decoded AXIS_FB (fn builds its frames with :func:`_make`:
+    the genuine alive counter and a valid CRC)."""
     fid = frame_id(AXIS_FB[axis])
 
     def rx(k: int, msg: can.Message) -> list[can.Message]:
