@@ -76,6 +76,12 @@ PLAYER_WAIT_S = 30.0
 clock runs on while the host deschedules the whole VM (software emulation on a loaded host),
 so a 2 s wait can expire with the peer's next frame not yet sent; equality of the frames is the
 claim, not the pace."""
+# canplayer plays the drives' frames this many times slower than recorded: the guest is
+# software-emulated, and a lockstep controller that runs a cycle slower than the player's
+# 1 ms falls behind a growing backlog of played frames, its own echoes queued behind them;
+# past its ledger's ~30 cycles an echo reads as a foreign frame (INTRUSION). What the test
+# checks (the frames, byte for byte, in the node's virtual time) does not depend on it.
+PLAYBACK_SLOWDOWN = 5
 KILL_AT = 100  # the watcher SIGKILLs the controller at the first SYNC(c >= KILL_AT)
 SO_RCVBUFFORCE = getattr(socket, "SO_RCVBUFFORCE", 33)  # root (the guest): past rmem_max
 pytestmark = MARKS
@@ -280,7 +286,8 @@ def test_canplayer_replay_into_the_controller_gives_the_reference_commands(
     assert {frame_id(n) for n in ("AXIS_FB_PHI", "VEHICLE_RATES", "TRUTH_ANGLES")} <= {
         m.arbitration_id for m in played}
     log = tmp_path / "drives.log"  # candump -l's format, which canplayer reads
-    log.write_text("".join(f"({m.timestamp:.6f}) {CHANNEL} {m.arbitration_id:03X}#"
+    log.write_text("".join(f"({m.timestamp * PLAYBACK_SLOWDOWN:.6f}) {CHANNEL} "
+                           f"{m.arbitration_id:03X}#"
                            f"{bytes(m.data).hex().upper()}\n" for m in played))
     before = receivers()
     ctrl = Node("ctrl", CONTROLLER,
