@@ -198,3 +198,20 @@ def test_codec_frames_are_what_cantools_builds():
     raw = _cantools_decode(msg, bytes(rates.data))
     assert (raw["RateP"], raw["RateQ"], raw["RateR"]) == (1000, -2000, 32767)
     assert _cantools_encode(msg, raw) == bytes(rates.data)
+
+
+@pytest.mark.parametrize(("choices", "refuses"), [
+    (None, False),                          # no VAL_ table
+    (frozenset({0, 1, 2, 3, 4}), False),    # names every value of the limits 0..4
+    (frozenset({0, 1, 3, 4}), True),        # leaves 2 out
+    (frozenset({0, 1, 2, 3, 4, 6}), True),  # names a value beyond the limits too
+])
+def test_choices_refuse_only_where_the_table_leaves_out_a_value_of_the_limits(choices,
+                                                                              refuses):
+    lay = wire_compiled.SignalLayout(name="S", big_endian=False, shift=0, mask=0x7,
+                                     sign_bit=0, raw_lo=0, raw_hi=4, choices=choices)
+    assert wire_compiled.choices_refuse(lay) is refuses
+    # what the compiled decoders test of such a signal refuses the same values as the
+    # generic range check (controller.wire.wire_compiled._in_range)
+    tested = [v for v in range(8) if not 0 <= v <= 4 or (refuses and v not in choices)]
+    assert tested == [v for v in range(8) if not wire_compiled._in_range(lay, v)]

@@ -353,6 +353,23 @@ def _word_field(shift: int, length: int, size: int) -> str:
     return "(" + " | ".join(pieces) + ")"
 
 
+def _checked(lay: wire_compiled.SignalLayout) -> bool:
+    """Whether a decoder must check the raw value of ``lay``: its raw limits are narrower
+    than its bit width, or its VAL_ table refuses a value inside them (a table naming
+    every value of the limits adds nothing to the range check: no test is written)."""
+    return not wire_compiled.full_width(lay) or wire_compiled.choices_refuse(lay)
+
+
+def _view_skips_enum(spec: MessageSpec, bind, lay: wire_compiled.SignalLayout) -> None:
+    """A view that does not convert an enum signal accepts what the sample's decoding
+    accepts only if the enum's members cover the VAL_ table (CodecError otherwise)."""
+    if bind.enum is not None and not (
+            lay.choices is not None
+            and set(lay.choices) <= {int(m.value) for m in bind.enum}):
+        raise CodecError(f"{spec.name}.{bind.signal}: a view skips its enum, whose "
+                         "members must cover the VAL_ table")
+
+
 def _decoder_source(spec: MessageSpec, b: Binding, key: Any, ns: dict[str, Any],
                     decoded: type | None, view: type | None = None, auth: bool = False) -> str:
     """``decode_<message>(d, msg) -> Decoded | None``: what
@@ -390,8 +407,10 @@ def _decoder_source(spec: MessageSpec, b: Binding, key: Any, ns: dict[str, Any],
     read: dict[int, wire_compiled.SignalLayout] = {}
     for i, bind in enumerate(b.binds):
         lay = layouts[bind.signal]
-        checked = not (lay.choices is None and wire_compiled.full_width(lay))
+        checked = _checked(lay)
         if bind.attr not in wanted and not checked:
+            if lay.choices is not None:
+                _view_skips_enum(spec, bind, lay)
             continue  # a view's: a signal it does not carry and nothing checks
         if not (bind.attr == "cycle" and spec.freshness is not None and not checked):
             read[i] = lay  # (else: the rebuilt k is the sample's cycle)
@@ -464,18 +483,15 @@ def _decoder_source(spec: MessageSpec, b: Binding, key: Any, ns: dict[str, Any],
             if lay.sign_bit:
                 field = f"(({field} ^ {lay.sign_bit:#x}) - {lay.sign_bit:#x})"
             src.emit(f"{r} = {field}")
-        if not (lay.choices is None and wire_compiled.full_width(lay)):
-            cond = f"not {lay.raw_lo} <= {r} <= {lay.raw_hi}"
-            if lay.choices is not None:
-                cond += f" or {r} not in {src.const('choices', lay.choices)}"
-            src.emit(f"if {cond}:")
+        if _checked(lay):
+            conds = [] if wire_compiled.full_width(lay) else \
+                [f"not {lay.raw_lo} <= {r} <= {lay.raw_hi}"]
+            if wire_compiled.choices_refuse(lay):
+                conds.append(f"{r} not in {src.const('choices', lay.choices)}")
+            src.emit(f"if {' or '.join(conds)}:")
             src.emit("return None", 3)
         if bind.attr not in wanted:  # a view's: checked above, not converted
-            if bind.enum is not None and not (
-                    lay.choices is not None
-                    and set(lay.choices) <= {int(m.value) for m in bind.enum}):
-                raise CodecError(f"{spec.name}.{bind.signal}: a view skips its enum, whose "
-                                 "members must cover the VAL_ table")
+            _view_skips_enum(spec, bind, lay)
             continue
         if bind.kind == "phys":
             expr = f"{r} * {sig.scale!r}"

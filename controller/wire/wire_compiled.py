@@ -232,6 +232,13 @@ def full_width(s: SignalLayout) -> bool:
     return (s.raw_lo, s.raw_hi) == (0, s.mask)
 
 
+def choices_refuse(s: SignalLayout) -> bool:
+    """True if the signal's VAL_ table leaves out a raw value inside its raw limits (a
+    membership test then refuses what the range check passes); False without a table, or
+    with one that names every value of the limits and nothing else."""
+    return s.choices is not None and s.choices != frozenset(range(s.raw_lo, s.raw_hi + 1))
+
+
 def _range_source(layouts: tuple[SignalLayout, ...]) -> str:
     lines = ["def out_of_range(r):"]
     for i, s in enumerate(layouts):
