@@ -242,12 +242,14 @@ def _operator_kwargs() -> dict[str, Any]:
 
 
 def task_node(design: str, cycles: str, interface: str, reps: str = "1",
-              profile: str = "relative") -> dict[str, Any]:
+              profile: str = "relative", without: str = "") -> dict[str, Any]:
     """The controller's whole node cycle (SYNC out, decode 3 feedback frames and the IMU,
     law, torque and status out; no recorder), fed the inputs of a recorded lockstep run by
     a peer whose own time is taken out; `reps` passes over the same inputs. ``profile`` fd:
     the fd profile's run (its MAC'd frames verified, TORQUE_CMD_FD signed: the node under
-    test starts with the recorded run's reset counter, so the recorded MACs verify)."""
+    test starts with the recorded run's reset counter, so the recorded MACs verify).
+    ``without``: message names (comma-separated) whose recorded frames the peer withholds
+    (what those frames cost the node: tools/fd_campaign.py)."""
     import can
 
     from controller.enums import Design
@@ -279,12 +281,13 @@ def task_node(design: str, cycles: str, interface: str, reps: str = "1",
         fd_kwargs = {"fd": FdBench()}
     run = run_hil(sc, _design(design), loop=loop, emulator=emu, **fd_kwargs)
     sync_id = frame_id(SYNC)
+    withheld = {frame_id(name) for name in without.split(",") if name}
     inputs: dict[int, list] = {}
     k = -1
     for m in run.frames:
         if m.arbitration_id == sync_id and not m.is_rx:
             k += 1
-        elif m.is_rx and k >= 0:
+        elif m.is_rx and k >= 0 and m.arbitration_id not in withheld:
             inputs.setdefault(k, []).append(m)
     laws = {d: make_law(d, sc.nominal, sc.control) for d in Design}
     clock_ns, cpu_clock = time.perf_counter_ns, time.thread_time_ns

@@ -9,9 +9,10 @@ controller node's own cycle -- read, supervise, control, write, MAC sign and ver
 a recorded run's frames by a peer whose own time is taken out: tools/bench_worker.py's
 node task, CPU time); the node's compute p50 (law, command, MAC); the whole lockstep
 cycle's wall time (both nodes, the bus, the trace); the fd node's cycle with its MACs made
-no-ops (what its frames cost without them); the frames the node takes per cycle; and the
-MAC's own cost per cycle (1 sign + 5 verifies) timed alone, beside one MAC's cost
-amid the node's cycles (each call timed, in both).
+no-ops (what its frames cost without them); the fd node's cycle with its rate frames
+withheld (what the platform gyro and case IMU frames cost); the frames the node takes per
+cycle; and the MAC's own cost per cycle (1 sign + 5 verifies) timed alone, beside one MAC's
+cost amid the node's cycles (each call timed, in both).
 """
 
 from __future__ import annotations
@@ -79,8 +80,12 @@ def cost(sc, cycles: int, rounds: int) -> None:
     wall: dict[str, list[float]] = {p: [] for p in profiles}
     taken: dict[str, list[float]] = {p: [] for p in profiles}
     no_mac: list[float] = []
+    no_rates: list[float] = []
     for _ in range(rounds):
         no_mac.append(node_without_macs_us(cycles))
+        r = bench_worker.task_node("ude", str(cycles), "inproc", "1", "fd", RATE_FRAMES)
+        assert r["state"] == "ACTIVE", r
+        no_rates.append(r["p50_us"])
         for profile in profiles:
             r = bench_worker.task_node("ude", str(cycles), "inproc", "1", profile)
             assert r["state"] == "ACTIVE", r
@@ -115,6 +120,10 @@ def cost(sc, cycles: int, rounds: int) -> None:
           f"frames cost without their MACs; same rounds): {bare:.1f} us "
           f"({bare / med['node']['relative']:.2f}x relative, "
           f"{bare / med['node']['inertial']:.2f}x inertial)")
+    bare = statistics.median(no_rates)
+    print(f"node cycle p50 of the fd profile with its platform gyro and case IMU frames "
+          f"withheld (what those two MAC'd frames a cycle cost; same rounds): {bare:.1f} us "
+          f"({bare / med['node']['relative']:.2f}x relative)")
     print("frames the node takes per cycle (accepted, every kind): " + ", ".join(
         f"{p} {statistics.median(taken[p]):.2f}" for p in profiles))
     print(f"node compute p50 (law + command + MAC): {pair('compute', '.1f')}")
@@ -138,6 +147,10 @@ def cost(sc, cycles: int, rounds: int) -> None:
     print(f"one MAC (sign or verify), each call timed: {in_cycle:.2f} us amid the cycles of "
           f"the fd runs, {alone:.2f} us in the loop above ({in_cycle / alone:.1f}x: between "
           f"two MACs the cycle's other work runs); 6 a cycle amid it: {6 * in_cycle:.1f} us")
+
+
+RATE_FRAMES = "PLATFORM_RATES_FD,CASE_RATES_FD"
+"""The fd profile's rate frames, each cycle's two MAC'd frames beside the three AXIS_FD."""
 
 
 def node_without_macs_us(cycles: int) -> float:
