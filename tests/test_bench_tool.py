@@ -93,6 +93,23 @@ def test_worker_reports_a_run_of_this_tree():
     assert result["cpu_s"] > 0 and result["realtime_factor"] > 0
 
 
+def test_worker_node_task_withholds_the_frames_it_is_told_to():
+    """The fd node task with its rate frames withheld (tools/fd_campaign.py): the node
+    takes two frames a cycle fewer and still runs the loop."""
+    def node(*without):
+        out = subprocess.run(
+            [sys.executable, str(ROOT / "tools" / "bench_worker.py"), "node", "ude", "300",
+             "inproc", "1", "fd", *without],
+            cwd=ROOT, capture_output=True, text=True, check=True,
+        )
+        return json.loads(out.stdout.strip().splitlines()[-1])
+
+    full, bare = node(), node("PLATFORM_RATES_FD,CASE_RATES_FD")
+    assert full["state"] == bare["state"] == "ACTIVE"
+    assert full["mac_failures"] == bare["mac_failures"] == 0
+    assert full["frames_per_cycle"] - bare["frames_per_cycle"] == pytest.approx(2.0, abs=0.01)
+
+
 def test_table_shows_the_run_max_rss_against_duration():
     figures = {
         "run-rss/10": {"base": {"max_rss_mib": 83.5}, "new": {"max_rss_mib": 73.0}},
