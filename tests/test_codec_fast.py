@@ -30,7 +30,6 @@ from controller.enums import (
 from controller.wire import codec, e2e
 from controller.wire.bindings import BINDINGS
 from controller.wire.codec import Decoded, Decoder, Encoded, Encoder
-from controller.wire.codegen import REFUSED, VERIFIED
 from controller.wire.freshness import expected_freshness
 from controller.wire.profiles import profile_view
 from controller.wire.samples import (
@@ -60,6 +59,7 @@ from controller.wire.samples import (
     VehicleRates,
 )
 from controller.wire.specs import IDENTITY, message_specs, message_specs_by_id
+from controller.wire.verdicts import REFUSED, VERIFIED
 
 VIEWS = {b.sample: b.view for b in BINDINGS if b.view is not None}
 

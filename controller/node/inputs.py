@@ -37,7 +37,6 @@ from controller.node.operator import OperatorEvent, OperatorGate
 from controller.node.outputs import OWN_IDS, Outputs
 from controller.node.stats import CycleStats
 from controller.wire.codec import Decoded, Decoder, Rejection
-from controller.wire.codegen import REFUSED, VERIFIED
 from controller.wire.samples import (
     AxisFeedback,
     AxisFeedbackFd,
@@ -69,6 +68,7 @@ from controller.wire.specs import (
     frame_id,
     message_specs_by_id,
 )
+from controller.wire.verdicts import REFUSED, VERIFIED
 from controller.wire.wire_hash import identity_key, key_of, own_identity
 
 _TORQUE_ID = frame_id(TORQUE_CMD)

@@ -395,8 +395,8 @@ class Decoder:
         message ``frame_id``, ``f(decoder, msg, verify)``: after the frame checks, with k'
         rebuilt (as :meth:`frame_cycle`), ``verify(msg.data, k')`` first (SecOC before
         E2E); then the sample (or view) :meth:`decode_sample` gives.  It returns
-        :data:`~controller.wire.codegen.REFUSED` (``verify`` said no: nothing else judged,
-        no state changed), :data:`~controller.wire.codegen.VERIFIED` (verified, then an E2E
+        :data:`~controller.wire.verdicts.REFUSED` (``verify`` said no: nothing else judged,
+        no state changed), :data:`~controller.wire.verdicts.VERIFIED` (verified, then an E2E
         or range check failed: :meth:`decode_sample` says which, without verifying), or
         None (``verify`` not called: :meth:`frame_cycle` and :meth:`decode_sample` do it
         the generic way).  None if ``frame_id`` has none, or this decoder follows the bus

@@ -31,6 +31,7 @@ from controller.wire.bindings import BINDINGS, Binding
 from controller.wire.freshness import CYCLE_MODULUS
 from controller.wire.profiles import counter_steps
 from controller.wire.specs import COUNTER_SIGNAL, CRC_SIGNAL, MessageSpec, SignalSpec, message_specs
+from controller.wire.verdicts import REFUSED, VERIFIED
 
 
 @dataclass(frozen=True, slots=True)
@@ -54,27 +55,6 @@ class CompiledCodec:
     view_decoders: Mapping[int, Any]
     auth_decoders: Mapping[int, Any]
     auth_view_decoders: Mapping[int, Any]
-
-
-class _Verdict:
-    """What an authenticating decoder returns for a frame it did not decode (its name)."""
-
-    __slots__ = ("name",)
-
-    def __init__(self, name: str) -> None:
-        self.name = name
-
-    def __repr__(self) -> str:
-        return self.name
-
-
-REFUSED = _Verdict("REFUSED")
-"""An authenticating decoder's answer for a frame its ``verify`` refused: nothing else of
-it was judged, no decoder state changed."""
-VERIFIED = _Verdict("VERIFIED")
-"""An authenticating decoder's answer for a frame ``verify`` took whose E2E or range checks
-then failed (nothing changed past the MAC): the generic path (which never verifies) says
-why."""
 
 
 def _plain_dataclass(cls: type) -> bool:
@@ -353,13 +333,6 @@ def _word_field(shift: int, length: int, size: int) -> str:
     return "(" + " | ".join(pieces) + ")"
 
 
-def _checked(lay: wire_compiled.SignalLayout) -> bool:
-    """Whether a decoder must check the raw value of ``lay``: its raw limits are narrower
-    than its bit width, or its VAL_ table refuses a value inside them (a table naming
-    every value of the limits adds nothing to the range check: no test is written)."""
-    return not wire_compiled.full_width(lay) or wire_compiled.choices_refuse(lay)
-
-
 def _view_skips_enum(spec: MessageSpec, bind, lay: wire_compiled.SignalLayout) -> None:
     """A view that does not convert an enum signal accepts what the sample's decoding
     accepts only if the enum's members cover the VAL_ table (CodecError otherwise)."""
@@ -407,7 +380,7 @@ def _decoder_source(spec: MessageSpec, b: Binding, key: Any, ns: dict[str, Any],
     read: dict[int, wire_compiled.SignalLayout] = {}
     for i, bind in enumerate(b.binds):
         lay = layouts[bind.signal]
-        checked = _checked(lay)
+        checked = wire_compiled.checked(lay)
         if bind.attr not in wanted and not checked:
             if lay.choices is not None:
                 _view_skips_enum(spec, bind, lay)
@@ -483,7 +456,7 @@ def _decoder_source(spec: MessageSpec, b: Binding, key: Any, ns: dict[str, Any],
             if lay.sign_bit:
                 field = f"(({field} ^ {lay.sign_bit:#x}) - {lay.sign_bit:#x})"
             src.emit(f"{r} = {field}")
-        if _checked(lay):
+        if wire_compiled.checked(lay):
             conds = [] if wire_compiled.full_width(lay) else \
                 [f"not {lay.raw_lo} <= {r} <= {lay.raw_hi}"]
             if wire_compiled.choices_refuse(lay):

@@ -239,6 +239,13 @@ def choices_refuse(s: SignalLayout) -> bool:
     return s.choices is not None and s.choices != frozenset(range(s.raw_lo, s.raw_hi + 1))
 
 
+def checked(s: SignalLayout) -> bool:
+    """Whether a decoder must check the raw value of ``s``: its raw limits are narrower
+    than its bit width, or its VAL_ table refuses a value inside them (a table naming
+    every value of the limits adds nothing to the range check: no test is written)."""
+    return not full_width(s) or choices_refuse(s)
+
+
 def _range_source(layouts: tuple[SignalLayout, ...]) -> str:
     lines = ["def out_of_range(r):"]
     for i, s in enumerate(layouts):
