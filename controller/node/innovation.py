@@ -126,6 +126,17 @@ class InnovationGate:
         self._frozen_prev: tuple[Vec3, Vec3] | None = None
         self._frozen_v = [0.0, 0.0, 0.0]  # the unexplained rate of each frozen run, rad/s
         self._frozen_x = [0.0, 0.0, 0.0]  # and its displacement, rad
+        # the gates' constant terms, computed once as the formulas compute them (same
+        # operations, same order: the same bits)
+        t = period_s
+        noise = 4.0 * limits.rate_noise_rad_s
+        self._rate_lsb2 = 2 * limits.rate_lsb_rad_s
+        self._noise2 = 2 * noise
+        self._angle_lsb2 = 2 * limits.angle_lsb_rad
+        self._lsb_noise = limits.rate_lsb_rad_s + noise
+        # per n, the angle weights T^2 (n - j + 1/2) of j = 1..n
+        self._weights = {n: tuple(t * t * (n - j + 0.5) for j in range(1, n + 1))
+                         for n in range(1, MAX_GATE_CYCLES + 1)}
 
     def reset(self) -> None:
         """Forget the reference, the torque history and the frozen runs."""
@@ -168,15 +179,22 @@ class InnovationGate:
         axis' stand-in at rest); carried: the axes whose value is carried forward from their
         last slot (a staggered profile: not a measurement, not judged)."""
         accel = self._accel
-        accel[k - 1] = self.acceleration(angle, rate, last_torque_nm)
+        a_t = accel[k - 1] = self.acceleration(angle, rate, last_torque_nm)
         torque = self._torque
         torque[k - 1] = last_torque_nm
         if len(accel) > MAX_GATE_CYCLES + 2:
-            for j in [j for j in accel if j < k - 2 - MAX_GATE_CYCLES]:
-                del accel[j]
-                torque.pop(j, None)
-        frozen = self._frozen(angle, rate, accel[k - 1], skip)
-        if carried is not _NO_SKIP:
+            # the history is kept from cycle k - 2 - MAX_GATE_CYCLES on (older cycles are
+            # never read): cycle by cycle that drops one, the oldest; after a gap, all
+            # that are older
+            oldest = k - 3 - MAX_GATE_CYCLES
+            if accel.pop(oldest, None) is not None:
+                torque.pop(oldest, None)
+            if len(accel) > MAX_GATE_CYCLES + 2:
+                for j in [j for j in accel if j < k - 2 - MAX_GATE_CYCLES]:
+                    del accel[j]
+                    torque.pop(j, None)
+        frozen = self._frozen(angle, rate, a_t, skip)
+        if carried[0] or carried[1] or carried[2]:
             skip = (skip[0] or carried[0], skip[1] or carried[1], skip[2] or carried[2])
         verdict = self._gate(k, angle, rate, skip)
         if verdict is not None:
@@ -210,7 +228,10 @@ class InnovationGate:
             if not 1 <= n <= MAX_GATE_CYCLES:
                 continue  # a gap longer than the history
             if k_ref != known:
-                if any(j not in accel for j in range(k_ref - 1, k)):
+                if n == 1:  # the commands of cycles k_ref - 1 and k_ref
+                    if k_ref not in accel or k_ref - 1 not in accel:
+                        continue
+                elif any(j not in accel for j in range(k_ref - 1, k)):
                     continue  # a command not seen
                 known = k_ref
             r_inn, r_gate, a_inn, a_gate = self._innovation(i, n, k_ref, ref_angle, ref_rate,
@@ -233,28 +254,41 @@ class InnovationGate:
         """(rate innovation, rate gate, angle innovation, angle gate) of axis i's sample n
         cycles after the reference of cycle k_ref, with the accelerations `accel` (cycle j
         -> a_T of the command of cycle j)."""
-        lim = self.limits
         t = self.period_s
-        frac = lim.model_error_fraction
-        r_lo = r_hi = r_unc = a_lo = a_hi = a_unc = 0.0
-        for j in range(1, n + 1):  # the interval [t_(k_ref + j - 1), t_(k_ref + j)]
-            a1, a2 = accel[k_ref + j - 1][i], accel[k_ref + j - 2][i]
+        frac = self.limits.model_error_fraction
+        dist = self.limits.disturbance_rad_s2[i]
+        if n == 1:  # the one interval [t_k_ref, t_(k_ref + 1)]: the loop below, once
+            a1, a2 = accel[k_ref][i], accel[k_ref - 1][i]
             lo, hi = (a1, a2) if a1 <= a2 else (a2, a1)
-            u = lim.disturbance_rad_s2[i] + frac * max(abs(a1), abs(a2))
-            w = t * t * (n - j + 0.5)
-            r_lo += lo * t
-            r_hi += hi * t
-            r_unc += u * t
-            a_lo += lo * w
-            a_hi += hi * w
-            a_unc += u * w
-        noise = 4.0 * lim.rate_noise_rad_s
+            m1, m2 = abs(a1), abs(a2)
+            u = dist + frac * (m2 if m2 > m1 else m1)
+            w = self._weights[1][0]
+            r_lo = 0.0 + lo * t
+            r_hi = 0.0 + hi * t
+            r_unc = 0.0 + u * t
+            a_lo = 0.0 + lo * w
+            a_hi = 0.0 + hi * w
+            a_unc = 0.0 + u * w
+        else:
+            r_lo = r_hi = r_unc = a_lo = a_hi = a_unc = 0.0
+            weights = self._weights[n]
+            for j in range(1, n + 1):  # the interval [t_(k_ref + j - 1), t_(k_ref + j)]
+                a1, a2 = accel[k_ref + j - 1][i], accel[k_ref + j - 2][i]
+                lo, hi = (a1, a2) if a1 <= a2 else (a2, a1)
+                u = dist + frac * max(abs(a1), abs(a2))
+                w = weights[j - 1]  # T^2 (n - j + 1/2)
+                r_lo += lo * t
+                r_hi += hi * t
+                r_unc += u * t
+                a_lo += lo * w
+                a_hi += hi * w
+                a_unc += u * w
         dr = rate - ref_rate
         r_inn = r_lo - dr if dr < r_lo else (dr - r_hi if dr > r_hi else 0.0)
-        r_gate = r_unc + 2 * lim.rate_lsb_rad_s + 2 * noise
+        r_gate = r_unc + self._rate_lsb2 + self._noise2
         da = (angle - ref_angle + _PI) % _TWO_PI - _PI - ref_rate * n * t
         a_inn = a_lo - da if da < a_lo else (da - a_hi if da > a_hi else 0.0)
-        a_gate = a_unc + 2 * lim.angle_lsb_rad + (lim.rate_lsb_rad_s + noise) * n * t
+        a_gate = a_unc + self._angle_lsb2 + self._lsb_noise * n * t
         return r_inn, r_gate, a_inn, a_gate
 
     def _unpowered(self, k: int, angle: Vec3, rate: Vec3, axis: int) -> bool:
@@ -275,6 +309,14 @@ class InnovationGate:
         """The model-based frozen check of this sample (module docstring); True if it trips."""
         prev = self._frozen_prev
         self._frozen_prev = (angle, rate)
+        if prev is None or (
+            (prev[0][0] != angle[0] or prev[1][0] != rate[0])
+            and (prev[0][1] != angle[1] or prev[1][1] != rate[1])
+            and (prev[0][2] != angle[2] or prev[1][2] != rate[2])
+        ):  # no axis repeats its sample (nearly every cycle): every run restarts
+            v, x = self._frozen_v, self._frozen_x
+            v[0] = v[1] = v[2] = x[0] = x[1] = x[2] = 0.0
+            return False
         lim = self.limits
         t = self.period_s
         tripped = False
