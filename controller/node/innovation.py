@@ -129,6 +129,8 @@ class InnovationGate:
         # the gates' constant terms, computed once as the formulas compute them (same
         # operations, same order: the same bits)
         t = period_s
+        self._frac = limits.model_error_fraction
+        self._dist = limits.disturbance_rad_s2
         noise = 4.0 * limits.rate_noise_rad_s
         self._rate_lsb2 = 2 * limits.rate_lsb_rad_s
         self._noise2 = 2 * noise
@@ -240,7 +242,10 @@ class InnovationGate:
             if rr > 1.0 or ra > 1.0:
                 return (f"axis {i}: rate innovation {r_inn:.3g} rad/s (gate {r_gate:.3g}), "
                         f"angle innovation {a_inn:.3g} rad (gate {a_gate:.3g})", i)
-            worst_r, worst_a = max(worst_r, rr), max(worst_a, ra)
+            if rr > worst_r:
+                worst_r = rr
+            if ra > worst_a:
+                worst_a = ra
         margins = self.margins
         if worst_r > margins["rate_innovation"]:
             margins["rate_innovation"] = worst_r
@@ -255,8 +260,8 @@ class InnovationGate:
         cycles after the reference of cycle k_ref, with the accelerations `accel` (cycle j
         -> a_T of the command of cycle j)."""
         t = self.period_s
-        frac = self.limits.model_error_fraction
-        dist = self.limits.disturbance_rad_s2[i]
+        frac = self._frac
+        dist = self._dist[i]
         if n == 1:  # the one interval [t_k_ref, t_(k_ref + 1)]: the loop below, once
             a1, a2 = accel[k_ref][i], accel[k_ref - 1][i]
             lo, hi = (a1, a2) if a1 <= a2 else (a2, a1)
