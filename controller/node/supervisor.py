@@ -51,7 +51,6 @@ _TRAVEL_BIT = int(ControllerFault.TRAVEL_LIMIT)
 _FROZEN_BIT = int(ControllerFault.FEEDBACK_FROZEN)
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
-_NO_RUN = [0, 0, 0]  # the stuck-encoder run counters of live axes (compared, never changed)
 
 
 def wrap_rad(x: float) -> float:
@@ -77,6 +76,7 @@ class Supervisor:
         self._same: tuple[Vec3, Vec3] | None = None
         self._same_run = [0, 0, 0]
         self._pushed_run = [0, 0, 0]  # cycles of the run with |T| above the threshold
+        self._runs = False  # a run counter may be non-zero (both lists are zero if False)
         self._setpoint: list[float] | None = None  # the ramped effective setpoint
         self._hold: Vec3 | None = None  # controlled stop: hold these angles
         self._stop_cycles = 1
@@ -131,7 +131,14 @@ class Supervisor:
         if skip[0] or skip[1] or skip[2]:
             angle, rate = self._skipped(angle, rate, skip)
         limit = self.cfg.travel_limit_rad
-        travel = max(abs(angle[0]) / limit[0], abs(angle[1]) / limit[1], abs(angle[2]) / limit[2])
+        # max() of the three written out (the first of equal ones, as max keeps)
+        travel = abs(angle[0]) / limit[0]
+        t1 = abs(angle[1]) / limit[1]
+        if t1 > travel:
+            travel = t1
+        t2 = abs(angle[2]) / limit[2]
+        if t2 > travel:
+            travel = t2
         margins = self.margins
         if travel > margins["travel"]:
             margins["travel"] = travel
@@ -212,10 +219,12 @@ class Supervisor:
         ):
             # no axis repeats its sample: every run restarts, and a run of 0 trips nothing
             # (0 cycles moved no LSB; frozen_cycles >= 2)
-            if self._same_run != _NO_RUN or self._pushed_run != _NO_RUN:
+            if self._runs:
                 self._same_run = [0, 0, 0]
                 self._pushed_run = [0, 0, 0]
+                self._runs = False
             return False
+        self._runs = True  # a run may have started: restart the counters when none repeats
         cfg = self.cfg
         tripped = False
         for i in range(3):
