@@ -58,11 +58,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from controller.laws import _model_generated as gen
-from controller.laws.model import GimbalParams, Vec3, solve3
+from controller.laws.model import ZERO3, GimbalParams, Vec3, solve3
 
 MAX_GATE_CYCLES = 8
 """The gate judges a sample at most this many cycles after the reference; beyond, the plain
-step bounds of :mod:`controller.node.supervisor` alone (the torque history is kept this long)."""
+step bounds of :mod:`controller.node.supervisor` alone. The torque history holds the last
+MAX_GATE_CYCLES + 1 cycles seen, which is what sets this reach: a sample n cycles after the
+reference needs the commands of the n + 1 cycles from the one before the reference on."""
 
 REMASS_RAD = 0.01
 """M(q) is recomputed when an angle has moved this far since it was last computed, rad: over
@@ -87,6 +89,9 @@ class GateVerdict:
 
 _PASS = GateVerdict(False)
 _NO_SKIP = (False, False, False)
+_NAN = float("nan")
+_NO_SAMPLE = ((_NAN, _NAN, _NAN), (_NAN, _NAN, _NAN))
+"""The previous sample of the frozen check before any (NaN: no axis repeats it)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -123,9 +128,9 @@ class InnovationGate:
         self._torque: dict[int, Vec3] = {}  # cycle j -> the command of cycle j, N m
         # per axis its last accepted measured sample (k, angle, rate), None before one
         self._ref: list[tuple[int, float, float] | None] = [None, None, None]
-        self._frozen_prev: tuple[Vec3, Vec3] | None = None
-        self._frozen_v = [0.0, 0.0, 0.0]  # the unexplained rate of each frozen run, rad/s
-        self._frozen_x = [0.0, 0.0, 0.0]  # and its displacement, rad
+        self._frozen_prev: tuple[Vec3, Vec3] = _NO_SAMPLE
+        self._frozen_v = list(ZERO3)  # the unexplained rate of each frozen run, rad/s
+        self._frozen_x = list(ZERO3)  # and its displacement, rad
         # the gates' constant terms, computed once as the formulas compute them (same
         # operations, same order: the same bits)
         t = period_s
@@ -136,16 +141,15 @@ class InnovationGate:
         self._noise2 = 2 * noise
         self._angle_lsb2 = 2 * limits.angle_lsb_rad
         self._lsb_noise = limits.rate_lsb_rad_s + noise
-        # per n, the angle weights T^2 (n - j + 1/2) of j = 1..n
-        self._weights = {n: tuple(t * t * (n - j + 0.5) for j in range(1, n + 1))
-                         for n in range(1, MAX_GATE_CYCLES + 1)}
+        self._t2 = t * t
+        self._w_one = t * t * 0.5  # the angle weight T^2 (n - j + 1/2) of n = j = 1
 
     def reset(self) -> None:
         """Forget the reference, the torque history and the frozen runs."""
         self._ref = [None, None, None]
         self._accel.clear()
         self._torque.clear()
-        self._frozen_prev = None  # the next sample restarts every frozen run
+        self._frozen_prev = _NO_SAMPLE  # the next sample restarts every frozen run
 
     # ------------------------------------------------------------------ the model
     def acceleration(self, angle: Vec3, rate: Vec3, torque_nm: Vec3) -> Vec3:
@@ -184,17 +188,12 @@ class InnovationGate:
         a_t = accel[k - 1] = self.acceleration(angle, rate, last_torque_nm)
         torque = self._torque
         torque[k - 1] = last_torque_nm
-        if len(accel) > MAX_GATE_CYCLES + 2:
-            # the history is kept from cycle k - 2 - MAX_GATE_CYCLES on (older cycles are
-            # never read): cycle by cycle that drops one, the oldest; after a gap, all
-            # that are older
-            oldest = k - 3 - MAX_GATE_CYCLES
-            if accel.pop(oldest, None) is not None:
-                torque.pop(oldest, None)
-            if len(accel) > MAX_GATE_CYCLES + 2:
-                for j in [j for j in accel if j < k - 2 - MAX_GATE_CYCLES]:
-                    del accel[j]
-                    torque.pop(j, None)
+        if len(accel) > MAX_GATE_CYCLES + 1:
+            # the last MAX_GATE_CYCLES + 1 cycles seen are kept (the gate's reach): the
+            # oldest goes, the first recorded (cycles are recorded in order)
+            oldest = next(iter(accel))
+            del accel[oldest]
+            del torque[oldest]
         frozen = self._frozen(angle, rate, a_t, skip)
         if carried[0] or carried[1] or carried[2]:
             skip = (skip[0] or carried[0], skip[1] or carried[1], skip[2] or carried[2])
@@ -218,24 +217,22 @@ class InnovationGate:
         """None if the sample is inside both gates (or cannot be judged), else why not and
         the axis."""
         accel = self._accel
+        # a prediction needs the commands of cycles k_ref - 1 to k - 1: k - 1's judge has
+        # just recorded, k - 2's every reference needs (n = 1: the one before it); a
+        # cycle number can be negative (a replay numbers a log's cycles before cycle 0
+        # below 0)
+        if k - 2 not in accel:
+            return None
         worst_r = worst_a = 0.0
-        known = None  # a reference cycle whose commands since are all known (a cycle
-        # number can be negative: a replay numbers a log's cycles before cycle 0 below 0)
         for i in (0, 1, 2):
             ref = self._ref[i]
             if skip[i] or ref is None:
                 continue
             k_ref, ref_angle, ref_rate = ref
             n = k - k_ref
-            if not 1 <= n <= MAX_GATE_CYCLES:
-                continue  # a gap longer than the history
-            if k_ref != known:
-                if n == 1:  # the commands of cycles k_ref - 1 and k_ref
-                    if k_ref not in accel or k_ref - 1 not in accel:
-                        continue
-                elif any(j not in accel for j in range(k_ref - 1, k)):
-                    continue  # a command not seen
-                known = k_ref
+            if n != 1 and (n < 2 or any(j not in accel for j in range(k_ref - 1, k - 2))):
+                continue  # a command not seen, or one older than the history (n >
+                # MAX_GATE_CYCLES); or a reference not before this sample
             r_inn, r_gate, a_inn, a_gate = self._innovation(i, n, k_ref, ref_angle, ref_rate,
                                                             angle[i], rate[i], accel)
             rr, ra = r_inn / r_gate, a_inn / a_gate
@@ -267,7 +264,7 @@ class InnovationGate:
             lo, hi = (a1, a2) if a1 <= a2 else (a2, a1)
             m1, m2 = abs(a1), abs(a2)
             u = dist + frac * (m2 if m2 > m1 else m1)
-            w = self._weights[1][0]
+            w = self._w_one
             r_lo = 0.0 + lo * t
             r_hi = 0.0 + hi * t
             r_unc = 0.0 + u * t
@@ -276,12 +273,12 @@ class InnovationGate:
             a_unc = 0.0 + u * w
         else:
             r_lo = r_hi = r_unc = a_lo = a_hi = a_unc = 0.0
-            weights = self._weights[n]
+            t2 = self._t2
             for j in range(1, n + 1):  # the interval [t_(k_ref + j - 1), t_(k_ref + j)]
                 a1, a2 = accel[k_ref + j - 1][i], accel[k_ref + j - 2][i]
                 lo, hi = (a1, a2) if a1 <= a2 else (a2, a1)
                 u = dist + frac * max(abs(a1), abs(a2))
-                w = weights[j - 1]  # T^2 (n - j + 1/2)
+                w = t2 * (n - j + 0.5)  # T^2 (n - j + 1/2)
                 r_lo += lo * t
                 r_hi += hi * t
                 r_unc += u * t
@@ -304,7 +301,7 @@ class InnovationGate:
         torque = self._torque
         without = {j: tuple(a[i] - m_ii * torque[j][axis] if i == axis else a[i]
                             for i in (0, 1, 2))
-                   for j, a in self._accel.items() if j in torque}
+                   for j, a in self._accel.items()}
         r_inn, r_gate, a_inn, a_gate = self._innovation(
             axis, k - k_ref, k_ref, ref_angle, ref_rate, angle[axis], rate[axis], without)
         return r_inn <= r_gate and a_inn <= a_gate
@@ -312,21 +309,22 @@ class InnovationGate:
     def _frozen(self, angle: Vec3, rate: Vec3, a_t: Vec3,
                 skip: tuple[bool, bool, bool]) -> bool:
         """The model-based frozen check of this sample (module docstring); True if it trips."""
-        prev = self._frozen_prev
+        prev_angle, prev_rate = self._frozen_prev
         self._frozen_prev = (angle, rate)
-        if prev is None or (
-            (prev[0][0] != angle[0] or prev[1][0] != rate[0])
-            and (prev[0][1] != angle[1] or prev[1][1] != rate[1])
-            and (prev[0][2] != angle[2] or prev[1][2] != rate[2])
-        ):  # no axis repeats its sample (nearly every cycle): every run restarts
+        # per axis: its sample repeats bit for bit, angle and rate (after a reset the NaN
+        # sample repeats nothing)
+        r0 = prev_angle[0] == angle[0] and prev_rate[0] == rate[0]
+        r1 = prev_angle[1] == angle[1] and prev_rate[1] == rate[1]
+        r2 = prev_angle[2] == angle[2] and prev_rate[2] == rate[2]
+        if not (r0 or r1 or r2):  # no axis repeats (nearly every cycle): every run restarts
             v, x = self._frozen_v, self._frozen_x
             v[0] = v[1] = v[2] = x[0] = x[1] = x[2] = 0.0
             return False
         lim = self.limits
         t = self.period_s
         tripped = False
-        for i in (0, 1, 2):
-            if skip[i] or prev is None or prev[0][i] != angle[i] or prev[1][i] != rate[i]:
+        for i, repeats in ((0, r0), (1, r1), (2, r2)):
+            if skip[i] or not repeats:
                 self._frozen_v[i] = self._frozen_x[i] = 0.0
                 continue
             excess = (1.0 - lim.model_error_fraction) * abs(a_t[i]) - lim.disturbance_rad_s2[i]
