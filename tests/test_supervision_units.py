@@ -5,6 +5,7 @@ paper's model. Fast (no bus): the test set `make mutation` runs each mutant agai
 from __future__ import annotations
 
 import math
+import random
 from dataclasses import replace
 
 import pytest
@@ -801,3 +802,111 @@ def test_a_reference_at_cycle_minus_one_with_an_unseen_command_after_it_is_not_g
     g.judge(-1, ZERO3, ZERO3, ZERO3)
     g.accepted(-1, ZERO3, ZERO3)
     assert not g.judge(2, ZERO3, _wild_rate(1, n=3), ZERO3).rejected
+
+
+# ------------------------------------------------------------------ stuck encoder, axis by axis
+
+
+_LIVE = (0.11, 0.22, 0.33)
+
+
+def _stuck_sample(axis: int, k: int, value: float, rate: float = 0.0) -> tuple[Vec3, Vec3]:
+    """`axis` at angle `value` and rate `rate`, the others at rest moving by 1e-7 rad a
+    cycle (inside every step bound: they never repeat)."""
+    angle = tuple(value if i == axis else _LIVE[i] + 1e-7 * k for i in range(3))
+    return angle, tuple(rate if i == axis else 0.0 for i in range(3))
+
+
+def _pushing(axis: int) -> Vec3:
+    return tuple(200.0 if i == axis else 0.0 for i in range(3))
+
+
+def _stuck_cfg() -> SupervisionConfig:
+    return cfg(frozen_cycles=4, frozen_torque_nm=(100.0, 100.0, 100.0))
+
+
+@pytest.mark.parametrize("axis", [0, 1, 2])
+def test_one_axis_stuck_while_the_others_move_trips_on_its_own_run(axis):
+    """Only `axis` repeats, pushed past frozen_torque_nm: FEEDBACK_FROZEN on exactly its
+    frozen_cycles-th repeat, with that axis named; the others move every cycle."""
+    c = _stuck_cfg()
+    s = Supervisor(c, T)
+    verdicts = [s.check_feedback(k, *_stuck_sample(axis, k, 0.05), _pushing(axis), active=True)
+                for k in range(c.frozen_cycles + 2)]
+    frozen = [bool(v.latch & F.FEEDBACK_FROZEN) for v in verdicts]
+    assert frozen == [False] * c.frozen_cycles + [True, True]
+    assert not any(v.rejected for v in verdicts)
+    assert verdicts[c.frozen_cycles].axis == axis
+    assert verdicts[c.frozen_cycles].latch == F.FEEDBACK_FROZEN
+
+
+@pytest.mark.parametrize("axis", [0, 1, 2])
+def test_one_axis_stuck_with_a_rate_trips_on_its_third_repeat(axis):
+    """Only `axis` repeats its sample with a rate that says it moved 6 angle LSB in 3
+    cycles (more than 4 from the third repeat on; no torque): FEEDBACK_FROZEN from the
+    third repeat, not before."""
+    c = _stuck_cfg()
+    rate = 2 * c.angle_lsb_rad / T
+    s = Supervisor(c, T)
+    angle0, rate0 = _stuck_sample(axis, 0, 0.05, rate)
+    s.check_feedback(0, angle0, rate0, ZERO3, active=True)
+    frozen = []
+    for k in range(1, 6):
+        # the reference moves on by rate T a cycle, the stuck one stays
+        angle, r = _stuck_sample(axis, k, 0.05, rate)
+        v = s.check_feedback(k, angle, r, ZERO3, active=True)
+        frozen.append(bool(v.latch & F.FEEDBACK_FROZEN))
+        if frozen[-1]:
+            assert v.axis == axis
+    assert frozen == [False, False, True, True, True]
+
+
+@pytest.mark.parametrize("axis", [0, 1, 2])
+@pytest.mark.parametrize("what", ["angle", "rate"])
+def test_a_repeat_of_the_angle_or_the_rate_alone_is_no_stuck_run(axis, what):
+    """`axis` repeats its angle but not its rate, or its rate but not its angle, pushed
+    past frozen_torque_nm for 3 x frozen_cycles cycles: never FEEDBACK_FROZEN."""
+    c = _stuck_cfg()
+    s = Supervisor(c, T)
+    for k in range(3 * c.frozen_cycles):
+        if what == "angle":
+            sample = _stuck_sample(axis, k, 0.05, 1e-6 * (k % 2))
+        else:
+            sample = _stuck_sample(axis, k, 0.05 + 1e-7 * k, 1e-4)
+        v = s.check_feedback(k, *sample, _pushing(axis), active=True)
+        assert not v.latch & F.FEEDBACK_FROZEN, (axis, what, k)
+
+
+@pytest.mark.parametrize("axis", [0, 1, 2])
+def test_a_cycle_where_every_axis_moves_restarts_the_stuck_run(axis):
+    """`axis` stuck and pushed for one repeat fewer than frozen_cycles, then one sample
+    where every axis moves, then stuck again: the trip comes frozen_cycles repeats after
+    the restart, none before."""
+    c = _stuck_cfg()
+    s = Supervisor(c, T)
+    m = c.frozen_cycles
+    frozen = []
+    for k in range(2 * m + 1):
+        value = 0.05 if k < m else 0.05 + 1e-7
+        v = s.check_feedback(k, *_stuck_sample(axis, k, value), _pushing(axis), active=True)
+        frozen.append(bool(v.latch & F.FEEDBACK_FROZEN))
+    assert frozen == [False] * (2 * m) + [True]
+
+
+def test_the_step_is_the_wrapped_difference_bit_for_bit():
+    """The angle step of the plausibility check (its wrap written out) is
+    |wrap_rad(angle - angle_ref) - rate_ref T| bit for bit: the margin of one accepted
+    sample is that over the bound, on angles all around the circle."""
+    c = cfg()
+    rng = random.Random(5)
+    for _ in range(300):
+        s = Supervisor(c, T)
+        ref_angle = rng.uniform(-3.2, 3.2)
+        ref_rate = rng.uniform(-1.0, 1.0)
+        angle = ref_angle + ref_rate * T + rng.uniform(-2e-6, 2e-6)
+        angle += rng.choice([0.0, 2 * math.pi, -2 * math.pi])
+        s.check_feedback(0, (0.0, ref_angle, 0.0), (0.0, ref_rate, 0.0), ZERO3, active=True)
+        v = s.check_feedback(1, (0.0, angle, 0.0), (0.0, ref_rate, 0.0), ZERO3, active=True)
+        assert not v.rejected
+        step = abs(wrap_rad(angle - ref_angle) - ref_rate * T)
+        assert s.margins["angle_step"] == step / s._step_bounds(1)[1][0], (ref_angle, angle)

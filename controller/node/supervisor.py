@@ -51,6 +51,8 @@ _TRAVEL_BIT = int(ControllerFault.TRAVEL_LIMIT)
 _FROZEN_BIT = int(ControllerFault.FEEDBACK_FROZEN)
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
+_NO_RUN = [0, 0, 0]  # the stuck-encoder run counters after a cycle no axis repeats (never
+# changed in place: a cycle that counts builds new lists)
 
 
 def wrap_rad(x: float) -> float:
@@ -74,9 +76,10 @@ class Supervisor:
         self._ref: tuple[int, Vec3, Vec3] | None = None  # last accepted (k, angle, rate)
         self.tripped_axis: int | None = None  # the axis of the last frozen trip
         self._same: tuple[Vec3, Vec3] | None = None
-        self._same_run = [0, 0, 0]
-        self._pushed_run = [0, 0, 0]  # cycles of the run with |T| above the threshold
-        self._runs = False  # a run counter may be non-zero (both lists are zero if False)
+        # per axis the cycles its sample has repeated, and those of them with |T| above
+        # the threshold
+        self._same_run = list(_NO_RUN)
+        self._pushed_run = list(_NO_RUN)
         self._setpoint: list[float] | None = None  # the ramped effective setpoint
         self._hold: Vec3 | None = None  # controlled stop: hold these angles
         self._stop_cycles = 1
@@ -143,7 +146,8 @@ class Supervisor:
         if travel > margins["travel"]:
             margins["travel"] = travel
         latch = _TRAVEL_BIT if travel > 1.0 else 0
-        if self._frozen(angle, rate, torque_nm, active):
+        self._frozen(angle, rate, torque_nm, active)
+        if self.tripped_axis is not None:
             latch |= _FROZEN_BIT
         if self._ref is not None:
             k_ref, ref_angle, ref_rate = self._ref
@@ -197,7 +201,7 @@ class Supervisor:
         r = tuple(0.0 if skip[i] else rate[i] for i in range(3))
         return a, r
 
-    def _frozen(self, angle: Vec3, rate: Vec3, torque_nm: Vec3, active: bool) -> bool:
+    def _frozen(self, angle: Vec3, rate: Vec3, torque_nm: Vec3, active: bool) -> None:
         """A stuck encoder: samples bit-identical (angle and rate) for n cycles while (a)
         their own rate says the angle moved by more than 4 angle LSBs, |rate| n T > 4 LSB
         (n >= 3), or (b) the last frozen_cycles torques commanded during the run all
@@ -205,43 +209,34 @@ class Supervisor:
         accelerate; a loop that winds up against a stuck reading gets there).
         A live axis held still (rate 0, angle within an LSB, a disturbance balanced)
         trips neither; the UDE's estimator check covers a stuck encoder at rest.
-        True if it trips now."""
+        A trip now sets tripped_axis (the last axis that trips)."""
         same = self._same
         self._same = (angle, rate)
-        if not (
-            active
-            and same is not None
-            and (
-                (same[0][0] == angle[0] and same[1][0] == rate[0])
-                or (same[0][1] == angle[1] and same[1][1] == rate[1])
-                or (same[0][2] == angle[2] and same[1][2] == rate[2])
-            )
-        ):
-            # no axis repeats its sample: every run restarts, and a run of 0 trips nothing
-            # (0 cycles moved no LSB; frozen_cycles >= 2)
-            if self._runs:
-                self._same_run = [0, 0, 0]
-                self._pushed_run = [0, 0, 0]
-                self._runs = False
-            return False
-        self._runs = True  # a run may have started: restart the counters when none repeats
+        if not active or same is None:
+            self._same_run = self._pushed_run = _NO_RUN  # every run restarts
+            return
+        same_angle, same_rate = same
+        r0 = same_angle[0] == angle[0] and same_rate[0] == rate[0]
+        r1 = same_angle[1] == angle[1] and same_rate[1] == rate[1]
+        r2 = same_angle[2] == angle[2] and same_rate[2] == rate[2]
+        if not (r0 or r1 or r2):
+            # no axis repeats its sample (nearly every cycle): every run restarts, and a
+            # run of 0 trips nothing (0 cycles moved no LSB; frozen_cycles >= 2)
+            self._same_run = self._pushed_run = _NO_RUN
+            return
         cfg = self.cfg
-        tripped = False
-        for i in range(3):
-            if same[0][i] == angle[i] and same[1][i] == rate[i]:
-                self._same_run[i] += 1
-                pushing = abs(torque_nm[i]) > cfg.frozen_torque_nm[i]
-                self._pushed_run[i] = self._pushed_run[i] + 1 if pushing else 0
-            else:
-                self._same_run[i] = 0
-                self._pushed_run[i] = 0
-            n = self._same_run[i]
+        runs, pushed_runs = self._same_run, self._pushed_run
+        new_runs, new_pushed = [0, 0, 0], [0, 0, 0]
+        for i, repeats in ((0, r0), (1, r1), (2, r2)):
+            if not repeats:
+                continue  # its runs restart (0)
+            n = new_runs[i] = runs[i] + 1
+            if abs(torque_nm[i]) > cfg.frozen_torque_nm[i]:
+                new_pushed[i] = pushed_runs[i] + 1
             moved = abs(rate[i]) * n * self.period_s > 4 * cfg.angle_lsb_rad
-            pushed = self._pushed_run[i] >= cfg.frozen_cycles
-            if (n >= 3 and moved) or pushed:
-                tripped = True
+            if (n >= 3 and moved) or new_pushed[i] >= cfg.frozen_cycles:
                 self.tripped_axis = i
-        return tripped
+        self._same_run, self._pushed_run = new_runs, new_pushed
 
     def check_estimator(self, d_hat: Vec3) -> ControllerFault:
         """ESTIMATOR_UNHEALTHY when |d_hat| exceeds what actuator and disturbance explain
