@@ -58,11 +58,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from controller.laws import _model_generated as gen
-from controller.laws.model import GimbalParams, Vec3, solve3
+from controller.laws.model import ZERO3, GimbalParams, Vec3, solve3
 
 MAX_GATE_CYCLES = 8
 """The gate judges a sample at most this many cycles after the reference; beyond, the plain
-step bounds of :mod:`controller.node.supervisor` alone (the torque history is kept this long)."""
+step bounds of :mod:`controller.node.supervisor` alone. The torque history holds the last
+MAX_GATE_CYCLES + 1 cycles seen, which is what sets this reach: a sample n cycles after the
+reference needs the commands of the n + 1 cycles from the one before the reference on."""
 
 REMASS_RAD = 0.01
 """M(q) is recomputed when an angle has moved this far since it was last computed, rad: over
@@ -87,6 +89,9 @@ class GateVerdict:
 
 _PASS = GateVerdict(False)
 _NO_SKIP = (False, False, False)
+_NAN = float("nan")
+_NO_SAMPLE = ((_NAN, _NAN, _NAN), (_NAN, _NAN, _NAN))
+"""The previous sample of the frozen check before any (NaN: no axis repeats it)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -123,16 +128,28 @@ class InnovationGate:
         self._torque: dict[int, Vec3] = {}  # cycle j -> the command of cycle j, N m
         # per axis its last accepted measured sample (k, angle, rate), None before one
         self._ref: list[tuple[int, float, float] | None] = [None, None, None]
-        self._frozen_prev: tuple[Vec3, Vec3] | None = None
-        self._frozen_v = [0.0, 0.0, 0.0]  # the unexplained rate of each frozen run, rad/s
-        self._frozen_x = [0.0, 0.0, 0.0]  # and its displacement, rad
+        self._frozen_prev: tuple[Vec3, Vec3] = _NO_SAMPLE
+        self._frozen_v = list(ZERO3)  # the unexplained rate of each frozen run, rad/s
+        self._frozen_x = list(ZERO3)  # and its displacement, rad
+        # the gates' constant terms, computed once as the formulas compute them (same
+        # operations, same order: the same bits)
+        t = period_s
+        self._frac = limits.model_error_fraction
+        self._dist = limits.disturbance_rad_s2
+        noise = 4.0 * limits.rate_noise_rad_s
+        self._rate_lsb2 = 2 * limits.rate_lsb_rad_s
+        self._noise2 = 2 * noise
+        self._angle_lsb2 = 2 * limits.angle_lsb_rad
+        self._lsb_noise = limits.rate_lsb_rad_s + noise
+        self._t2 = t * t
+        self._w_one = t * t * 0.5  # the angle weight T^2 (n - j + 1/2) of n = j = 1
 
     def reset(self) -> None:
         """Forget the reference, the torque history and the frozen runs."""
         self._ref = [None, None, None]
         self._accel.clear()
         self._torque.clear()
-        self._frozen_prev = None  # the next sample restarts every frozen run
+        self._frozen_prev = _NO_SAMPLE  # the next sample restarts every frozen run
 
     # ------------------------------------------------------------------ the model
     def acceleration(self, angle: Vec3, rate: Vec3, torque_nm: Vec3) -> Vec3:
@@ -168,15 +185,17 @@ class InnovationGate:
         axis' stand-in at rest); carried: the axes whose value is carried forward from their
         last slot (a staggered profile: not a measurement, not judged)."""
         accel = self._accel
-        accel[k - 1] = self.acceleration(angle, rate, last_torque_nm)
+        a_t = accel[k - 1] = self.acceleration(angle, rate, last_torque_nm)
         torque = self._torque
         torque[k - 1] = last_torque_nm
-        if len(accel) > MAX_GATE_CYCLES + 2:
-            for j in [j for j in accel if j < k - 2 - MAX_GATE_CYCLES]:
-                del accel[j]
-                torque.pop(j, None)
-        frozen = self._frozen(angle, rate, accel[k - 1], skip)
-        if carried is not _NO_SKIP:
+        if len(accel) > MAX_GATE_CYCLES + 1:
+            # the last MAX_GATE_CYCLES + 1 cycles seen are kept (the gate's reach): the
+            # oldest goes, the first recorded (cycles are recorded in order)
+            oldest = next(iter(accel))
+            del accel[oldest]
+            del torque[oldest]
+        frozen = self._frozen(angle, rate, a_t, skip)
+        if carried[0] or carried[1] or carried[2]:
             skip = (skip[0] or carried[0], skip[1] or carried[1], skip[2] or carried[2])
         verdict = self._gate(k, angle, rate, skip)
         if verdict is not None:
@@ -198,28 +217,32 @@ class InnovationGate:
         """None if the sample is inside both gates (or cannot be judged), else why not and
         the axis."""
         accel = self._accel
+        # a prediction needs the commands of cycles k_ref - 1 to k - 1: k - 1's judge has
+        # just recorded, k - 2's every reference needs (n = 1: the one before it); a
+        # cycle number can be negative (a replay numbers a log's cycles before cycle 0
+        # below 0)
+        if k - 2 not in accel:
+            return None
         worst_r = worst_a = 0.0
-        known = None  # a reference cycle whose commands since are all known (a cycle
-        # number can be negative: a replay numbers a log's cycles before cycle 0 below 0)
         for i in (0, 1, 2):
             ref = self._ref[i]
             if skip[i] or ref is None:
                 continue
             k_ref, ref_angle, ref_rate = ref
             n = k - k_ref
-            if not 1 <= n <= MAX_GATE_CYCLES:
-                continue  # a gap longer than the history
-            if k_ref != known:
-                if any(j not in accel for j in range(k_ref - 1, k)):
-                    continue  # a command not seen
-                known = k_ref
+            if n != 1 and (n < 2 or any(j not in accel for j in range(k_ref - 1, k - 2))):
+                continue  # a command not seen, or one older than the history (n >
+                # MAX_GATE_CYCLES); or a reference not before this sample
             r_inn, r_gate, a_inn, a_gate = self._innovation(i, n, k_ref, ref_angle, ref_rate,
                                                             angle[i], rate[i], accel)
             rr, ra = r_inn / r_gate, a_inn / a_gate
             if rr > 1.0 or ra > 1.0:
                 return (f"axis {i}: rate innovation {r_inn:.3g} rad/s (gate {r_gate:.3g}), "
                         f"angle innovation {a_inn:.3g} rad (gate {a_gate:.3g})", i)
-            worst_r, worst_a = max(worst_r, rr), max(worst_a, ra)
+            if rr > worst_r:
+                worst_r = rr
+            if ra > worst_a:
+                worst_a = ra
         margins = self.margins
         if worst_r > margins["rate_innovation"]:
             margins["rate_innovation"] = worst_r
@@ -233,28 +256,41 @@ class InnovationGate:
         """(rate innovation, rate gate, angle innovation, angle gate) of axis i's sample n
         cycles after the reference of cycle k_ref, with the accelerations `accel` (cycle j
         -> a_T of the command of cycle j)."""
-        lim = self.limits
         t = self.period_s
-        frac = lim.model_error_fraction
-        r_lo = r_hi = r_unc = a_lo = a_hi = a_unc = 0.0
-        for j in range(1, n + 1):  # the interval [t_(k_ref + j - 1), t_(k_ref + j)]
-            a1, a2 = accel[k_ref + j - 1][i], accel[k_ref + j - 2][i]
+        frac = self._frac
+        dist = self._dist[i]
+        if n == 1:  # the one interval [t_k_ref, t_(k_ref + 1)]: the loop below, once
+            a1, a2 = accel[k_ref][i], accel[k_ref - 1][i]
             lo, hi = (a1, a2) if a1 <= a2 else (a2, a1)
-            u = lim.disturbance_rad_s2[i] + frac * max(abs(a1), abs(a2))
-            w = t * t * (n - j + 0.5)
-            r_lo += lo * t
-            r_hi += hi * t
-            r_unc += u * t
-            a_lo += lo * w
-            a_hi += hi * w
-            a_unc += u * w
-        noise = 4.0 * lim.rate_noise_rad_s
+            m1, m2 = abs(a1), abs(a2)
+            u = dist + frac * (m2 if m2 > m1 else m1)
+            w = self._w_one
+            r_lo = 0.0 + lo * t
+            r_hi = 0.0 + hi * t
+            r_unc = 0.0 + u * t
+            a_lo = 0.0 + lo * w
+            a_hi = 0.0 + hi * w
+            a_unc = 0.0 + u * w
+        else:
+            r_lo = r_hi = r_unc = a_lo = a_hi = a_unc = 0.0
+            t2 = self._t2
+            for j in range(1, n + 1):  # the interval [t_(k_ref + j - 1), t_(k_ref + j)]
+                a1, a2 = accel[k_ref + j - 1][i], accel[k_ref + j - 2][i]
+                lo, hi = (a1, a2) if a1 <= a2 else (a2, a1)
+                u = dist + frac * max(abs(a1), abs(a2))
+                w = t2 * (n - j + 0.5)  # T^2 (n - j + 1/2)
+                r_lo += lo * t
+                r_hi += hi * t
+                r_unc += u * t
+                a_lo += lo * w
+                a_hi += hi * w
+                a_unc += u * w
         dr = rate - ref_rate
         r_inn = r_lo - dr if dr < r_lo else (dr - r_hi if dr > r_hi else 0.0)
-        r_gate = r_unc + 2 * lim.rate_lsb_rad_s + 2 * noise
+        r_gate = r_unc + self._rate_lsb2 + self._noise2
         da = (angle - ref_angle + _PI) % _TWO_PI - _PI - ref_rate * n * t
         a_inn = a_lo - da if da < a_lo else (da - a_hi if da > a_hi else 0.0)
-        a_gate = a_unc + 2 * lim.angle_lsb_rad + (lim.rate_lsb_rad_s + noise) * n * t
+        a_gate = a_unc + self._angle_lsb2 + self._lsb_noise * n * t
         return r_inn, r_gate, a_inn, a_gate
 
     def _unpowered(self, k: int, angle: Vec3, rate: Vec3, axis: int) -> bool:
@@ -265,7 +301,7 @@ class InnovationGate:
         torque = self._torque
         without = {j: tuple(a[i] - m_ii * torque[j][axis] if i == axis else a[i]
                             for i in (0, 1, 2))
-                   for j, a in self._accel.items() if j in torque}
+                   for j, a in self._accel.items()}
         r_inn, r_gate, a_inn, a_gate = self._innovation(
             axis, k - k_ref, k_ref, ref_angle, ref_rate, angle[axis], rate[axis], without)
         return r_inn <= r_gate and a_inn <= a_gate
@@ -273,13 +309,22 @@ class InnovationGate:
     def _frozen(self, angle: Vec3, rate: Vec3, a_t: Vec3,
                 skip: tuple[bool, bool, bool]) -> bool:
         """The model-based frozen check of this sample (module docstring); True if it trips."""
-        prev = self._frozen_prev
+        prev_angle, prev_rate = self._frozen_prev
         self._frozen_prev = (angle, rate)
+        # per axis: its sample repeats bit for bit, angle and rate (after a reset the NaN
+        # sample repeats nothing)
+        r0 = prev_angle[0] == angle[0] and prev_rate[0] == rate[0]
+        r1 = prev_angle[1] == angle[1] and prev_rate[1] == rate[1]
+        r2 = prev_angle[2] == angle[2] and prev_rate[2] == rate[2]
+        if not (r0 or r1 or r2):  # no axis repeats (nearly every cycle): every run restarts
+            v, x = self._frozen_v, self._frozen_x
+            v[0] = v[1] = v[2] = x[0] = x[1] = x[2] = 0.0
+            return False
         lim = self.limits
         t = self.period_s
         tripped = False
-        for i in (0, 1, 2):
-            if skip[i] or prev is None or prev[0][i] != angle[i] or prev[1][i] != rate[i]:
+        for i, repeats in ((0, r0), (1, r1), (2, r2)):
+            if skip[i] or not repeats:
                 self._frozen_v[i] = self._frozen_x[i] = 0.0
                 continue
             excess = (1.0 - lim.model_error_fraction) * abs(a_t[i]) - lim.disturbance_rad_s2[i]
