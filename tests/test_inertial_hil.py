@@ -252,3 +252,23 @@ def test_case_imu_lost_in_indirect_mode_is_the_relative_hold(rocking):
     slew_step_nm = max(rocking.control.torque_limit_nm) * 20.0 / 2.0 * rocking.sample_period_s
     # the hold begins ~1011 (the timeout); its transfer lasts >= 2/k2 = 100 cycles
     assert _torque_steps(torques)[1005:1110].max() <= slew_step_nm + 1e-6
+
+
+@pytest.mark.parametrize(("case_imu", "cycles", "bound_nm"),
+                         [(None, 10, 1000.0), ("adis16495", 50, 9000.0)])
+def test_indirect_start_on_a_rocking_case_has_no_torque_spike(rocking, case_imu, cycles,
+                                                              bound_nm):
+    """An arm at t = 0 on the rocking case, indirect source: the node's case rate filter
+    has one sample then, no acceleration of the case (3.4 rad/s^2 on the rocking), and the
+    law waits for it to settle (holding the torque applied, zero from rest) instead of
+    closing on a prediction off by the sample's age times that acceleration, which the
+    UDE's estimate turned into 8 kN.m (ideal) and 19 kN.m (ADIS16495, seed 4) within the
+    first 4 ms. Now the ideal case IMU's first 10 ms stay below 1 kN.m, the ADIS16495's first
+    50 ms below 9 kN.m (its noise alone: 10.6 kN.m peaks over t >= 2 s)."""
+    sc = _variant(rocking, seconds=0.05, source="indirect")
+    sc = dataclasses.replace(sc, sensors=dataclasses.replace(
+        sc.sensors, case_imu=case_imu, case_imu_seed=4))
+    run = run_hil(sc, Design.UDE2)
+    torque = np.abs(run.trace.torque_nm)
+    assert run.final_state is LifecycleState.ACTIVE
+    assert torque[:cycles].max() < bound_nm

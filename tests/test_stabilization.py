@@ -4,10 +4,12 @@ gyro frame and the fallback with its hysteresis."""
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
 from controller.enums import Design, StabSource, WireProfile
-from controller.laws import inertial
+from controller.laws import case_estimate, inertial
 from controller.laws.common import Measurement
 from controller.laws.design import InertialSpec
 from controller.laws.gyro_delays import GYRO_GROUP_DELAY_SAMPLES
@@ -115,11 +117,83 @@ def test_case_sample_time_of_validity_is_the_cross_checks(monkeypatch, case_imu,
         return real_step(params, state, m, period_s)
 
     monkeypatch.setattr(inertial, "step", step)
-    k = 10
-    stab.on_platform_rates(_gyro(k), k)
-    stab.on_case_rates(CaseRates(k, (0.0, 0.0, 0.0), True, False, False, False), k)
-    stab.step(Design.UDE2, STILL, k, None)
+    k = 10  # the engagement's sample is in the node's filter; the law books the next one
+    for j in (k, k + 2):
+        stab.on_platform_rates(_gyro(j), j)
+        stab.on_case_rates(CaseRates(j, (0.0, 0.0, 0.0), True, False, False, False), j)
+        stab.step(Design.UDE2, STILL, j, None)
     h = 2 * T
     fig = CheckFigures.of("tactical_fog", case_imu, T, 2, stated_s)
     assert ages == [pytest.approx(0.5 * h + GYRO_GROUP_DELAY_SAMPLES[case_imu] * h + stated_s)]
     assert ages[0] == pytest.approx(0.5 * h + fig.case_delay_cycles * T + fig.case_residual_s)
+
+
+def _case_accel_tool():
+    import importlib.util
+    from pathlib import Path
+    path = Path(__file__).resolve().parents[1] / "tools" / "case_accel.py"
+    spec = importlib.util.spec_from_file_location("case_accel", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.mark.parametrize(("rocking", "noisy", "bound"), [
+    (False, True, 0.09),   # the ADIS16495's noise: the quotient's 0.41-0.42 rad/s^2 RMS
+    (True, False, 0.02),   # the 1 Hz rocking's lag: the quotient's 0.061 rad/s^2 RMS
+])
+def test_hand_over_case_acceleration_is_the_rate_filters(rocking, noisy, bound):
+    """The case acceleration the mode hand-over maps the UDE's estimate with (ude_frames)
+    is the node's case rate filter's at the current cycle, not the difference quotient of
+    the last two samples: on the ADIS16495's per-sample noise (5.9e-4 rad/s) and on the
+    +-5 deg, 1 Hz rocking (3.4 rad/s^2) its RMS error per axis against the true
+    acceleration is a fraction of the quotient's (tools/case_accel.py prints both)."""
+    r = _case_accel_tool().run("adis16495", 2.0, 1, rocking, noisy)
+    assert max(r["filter"]) < bound
+    assert max(r["filter"]) < 0.3 * min(r["quotient"])
+
+
+def test_engagement_takes_the_nodes_case_filter_with_its_samples():
+    """An engagement on a moving case (here 0.1 s of a 0.5 rad/s, 1 Hz case rate on x)
+    starts the law's case estimate from the node's filter: settled, its acceleration the
+    case's (not one sample and zero derivatives, from which the prediction starts over)."""
+    stab = _stab(source="indirect")
+    om = 2.0 * 3.141592653589793
+    h = 2 * T
+    for k in range(2, 102, 2):
+        t1 = k * T
+        w = 0.5 * (math.cos(om * (t1 - h)) - math.cos(om * t1)) / (om * h)
+        stab.on_case_rates(CaseRates(k, (w * h, 0.0, 0.0), True, False, False, False), k)
+    stab.engage(Design.UDE2, STILL, None)
+    assert stab.step(Design.UDE2, STILL, 101, None) is not None
+    case = stab.law_state.case
+    assert case.samples == case_estimate.SETTLED_SAMPLES
+    truth = 0.5 * om * math.cos(om * _case_time(case))
+    assert case.pred_rate_dot_rad_s2[0] == pytest.approx(truth, abs=0.02)
+    assert stab.case_accel_rad_s2[0] == pytest.approx(0.5 * om * math.cos(om * 0.1), abs=0.02)
+
+
+def _case_time(case):
+    """The absolute time of the law's newest case sample (the law's time 0: cycle 101)."""
+    return case.t_s + 101 * T
+
+
+def test_an_engagement_before_the_case_filter_settles_holds_the_torque_then_engages():
+    """Indirect, the case IMU's first sample only: the law waits (the torque applied held,
+    zero from rest; no law state advanced) until the filter has SETTLED_SAMPLES samples,
+    then engages bumplessly from that torque."""
+    stab = _stab(source="indirect")
+    stab.on_case_rates(CaseRates(2, (1e-3, 0.0, 0.0), True, False, False, False), 2)
+    stab.engage(Design.UDE2, STILL, None)
+    out = stab.step(Design.UDE2, STILL, 2, None)
+    assert out == ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (False, False, False))
+    assert stab.law_state.t_s == 0.0
+    for k in (4, 6):
+        stab.on_case_rates(CaseRates(k, (1e-3, 0.0, 0.0), True, False, False, False), k)
+        assert stab.step(Design.UDE2, STILL, k, None)[0] == (0.0, 0.0, 0.0)
+    stab.on_case_rates(CaseRates(8, (1e-3, 0.0, 0.0), True, False, False, False), 8)
+    torque, _, _ = stab.step(Design.UDE2, STILL, 8, None)
+    assert torque == (0.0, 0.0, 0.0)  # bumpless: the first demand is the torque held
+    assert stab.law_state.t_s == pytest.approx(T)
+    assert stab.law_state.case.samples == case_estimate.SETTLED_SAMPLES
+    assert stab.source is StabSource.INDIRECT

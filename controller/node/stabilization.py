@@ -151,11 +151,13 @@ class Stabilization:
         # the profile carries the platform gyro and the case IMU's delta angles
         self.capable = laws is not None and gyro_every > 0 and case_every > 0
         self._case_interval_s = max(1, case_every) * config.period_s
+        self._case_filter: case_estimate.RateFilter | None = None
         if self.capable:  # the latency prediction's rate filter, in every design's law
             filt = case_rate_filter(None if sensors is None else sensors.case_imu,
                                     self._case_interval_s, config.wire_profile,
                                     next(iter(laws.values())).gains.k1_per_s2)
             self.laws = laws = {d: replace(p, case_filter=filt) for d, p in laws.items()}
+            self._case_filter = filt
         # its time of validity: the middle of its interval less this (the preset's group
         # delay when `sensors` names it, and the stated latency beyond it)
         self._case_delay_s = case_imu_delay_s(
@@ -174,7 +176,15 @@ class Stabilization:
         self._gyro_good = 0
         self._gyro_opening = False  # engaged before the gyro's first interval (_opening)
         self._case_rate: Vec3 | None = None
-        self._case_accel: Vec3 = ZERO3  # the difference quotient of the last two samples
+        # the case rate filter's estimate from the node's first case-IMU sample on, in every
+        # mode (absolute times): the hand-over's case rate and acceleration, and the law's
+        # case estimate at engagement (_seed_case)
+        self._case_est = case_estimate.CaseEstimate()
+        self._seed_case = False
+        self._waited = False  # an engagement waits for the case estimate to settle
+        self._hold_torque: Vec3 = ZERO3
+        self._engage_rel = None
+        self._now_k = 0
         self._case_valid_s = 0.0
         self._case_k = -1
         self._case_new = False
@@ -203,6 +213,7 @@ class Stabilization:
         if not (math.isfinite(d[0]) and math.isfinite(d[1]) and math.isfinite(d[2])):
             return False
         self._gyro, self._gyro_k = d, k
+        self._now_k = k
         return True
 
     def on_case_rates(self, sample: CaseRates | CaseRatesFd, k: int) -> None:
@@ -217,14 +228,14 @@ class Stabilization:
         h = self._case_interval_s
         w = (d[0] / h, d[1] / h, d[2] / h)
         valid_s = sample.cycle * self._period_s - 0.5 * h - self._case_delay_s
-        prev = self._case_rate
-        if prev is not None and valid_s > self._case_valid_s:  # the case's acceleration
-            dt = valid_s - self._case_valid_s
-            self._case_accel = ((w[0] - prev[0]) / dt, (w[1] - prev[1]) / dt,
-                                (w[2] - prev[2]) / dt)
+        est = self._case_est
+        if est.samples and k - self._case_k > CASE_IMU_TIMEOUT_CYCLES:
+            est = case_estimate.CaseEstimate()  # after a gap the motion is unknown: start over
+        self._case_est = case_estimate.book(est, w, valid_s, ZERO3, False, h, self._case_filter)
         self._case_rate = w
         self._case_valid_s = valid_s
         self._case_k = k
+        self._now_k = k
         self._case_new = True
 
     def _latch(self, bit: FaultBits2) -> None:
@@ -269,19 +280,46 @@ class Stabilization:
         `relative_state` the relative UDE's state (its estimate carries over)."""
         params = self._engaged(design, meas.angle_rad)
         rel = relative_state if isinstance(relative_state, ude.UdeState) else None
+        self._engage_rel = rel
         self.set_pointing(pointing)
         # the reference frame is the platform's attitude now: the case's is its inverse
         case0 = kin.conjugate(kin.gimbal_rotation(meas.angle_rad))
+        w_case, wd_case = self._case_motion()
         self.law_state = inertial.initial_state(
             params, meas.angle_rad, case0, last_torque_nm=last_torque_nm,
-            relative_ude=rel, qd_rad_s=meas.rate_rad_s, w_case_rad_s=self._case_rate or ZERO3,
-            wd_case_rad_s2=self._case_accel, gyro_bias_rad_s=self.gyro_bias_rad_s(),
+            relative_ude=rel, qd_rad_s=meas.rate_rad_s, w_case_rad_s=w_case,
+            wd_case_rad_s2=wd_case, gyro_bias_rad_s=self.gyro_bias_rad_s(),
             period_s=self._period_s)
+        self._seed_case = self._case_est.samples > 0
         self._gyro_missing = 0
         self._gyro_good = RETURN_CYCLES
         self._gyro_opening = self._last_gyro is None
         self._case_new = self._case_rate is not None
         self.health.reset()
+
+    def _case_motion(self) -> tuple[Vec3, Vec3]:
+        """The case's rate and acceleration now (the newest cycle seen) from the node's
+        case rate filter (zeros before its first sample): what the hand-over between the
+        modes maps the UDE's estimate with, the same estimate the law's prediction makes."""
+        est = self._case_est
+        if not est.samples or self.health.case_distrusted:
+            return ZERO3, ZERO3
+        _, w, wd = case_estimate.predict(est, self._now_k * self._period_s)
+        return w, wd
+
+    @property
+    def case_accel_rad_s2(self) -> Vec3:
+        """The case's acceleration the hand-over uses (rad/s^2, case axes)."""
+        return self._case_motion()[1]
+
+    def _seeded(self, case: case_estimate.CaseEstimate, k: int) -> case_estimate.CaseEstimate:
+        """The law's case estimate at its first sample (cycle k, law time 0): the node's
+        filter, with its samples, derivatives and covariance, in the law's time and
+        anchored on the case attitude of the engagement (`case`), so an engagement does not
+        start the prediction over from one sample while the case moves."""
+        est = self._case_est
+        shifted = replace(est, t_s=est.t_s - k * self._period_s)
+        return case_estimate.anchored(shifted, case.attitude, case.t_s)
 
     def _engaged(self, design: Design, angle_rad: Vec3) -> InertialParams:
         """The law of `design` for this engagement: Earth's rate (if configured) resolved
@@ -309,9 +347,10 @@ class Stabilization:
         obs = params.observer
         if st is None or obs is None or not isinstance(relative_law.params, ude.UdeParams):
             return relative_law.initial_state()
+        w_case, wd_case = self._case_motion()
         return ude_frames.to_joint(obs, st.ude, relative_law.params, meas.angle_rad,
-                                   meas.rate_rad_s, self._case_rate or ZERO3,
-                                   self._case_accel, params.onset_cos, self._period_s)
+                                   meas.rate_rad_s, w_case, wd_case, params.onset_cos,
+                                   self._period_s)
 
     # ----------------------------------------------------------------- the cycle
     def step(self, design: Design, meas: Measurement, k: int,
@@ -338,11 +377,27 @@ class Stabilization:
         if state is None:
             self.engage(design, meas, None)
             state = self.law_state
+        if dth is None and state.t_s == 0.0 and self._case_filter is not None:
+            if self._case_est.samples < case_estimate.SETTLED_SAMPLES:
+                if not self._waited:  # the torque to hold: the last applied (0 from rest)
+                    self._waited = True
+                    self._hold_torque = state.bumpless_torque_nm or ZERO3
+                return self._hold_torque, ZERO3, (False, False, False)
+            if self._waited:  # settled: engage now, bumpless from the torque held
+                self._waited = False
+                self.engage(design, meas, self._hold_torque, self._engage_rel)
+                state = self.law_state
         params = self._params.get(design) or self._engaged(design, meas.angle_rad)
+        new = self._case_new
+        if self._seed_case:  # the node's samples up to now are in the seeded estimate
+            self._seed_case = False
+            if case is not None:
+                new = False
+                state = replace(state, case=self._seeded(state.case, k))
         age = k * self._period_s - self._case_valid_s if case is not None else 0.0
         m = inertial.InertialMeasurement(
             meas.angle_rad, meas.rate_rad_s, self.pointing, dth, case, age,
-            self._case_new and case is not None, bounds, self._case_interval_s)
+            new and case is not None, bounds, self._case_interval_s)
         self._case_new = False
         self.law_state, out = inertial.step(params, state, m, self._period_s)
         source = _SOURCES[out.source]
