@@ -217,7 +217,8 @@ def _run(args: argparse.Namespace, stop) -> int:
             recorder=writer,
             on_cycle=CycleHooks(notifier, collector, stats_every),
             should_stop=stop.requested,
-            inertial=InertialSetup.from_spec(cfg.design.model, cfg.design.control),
+            inertial=InertialSetup.from_spec(cfg.design.model, cfg.design.control,
+                                              cfg.sensors),
             fd=fd,
         )
         if args.arm:
