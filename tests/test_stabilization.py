@@ -197,3 +197,22 @@ def test_an_engagement_before_the_case_filter_settles_holds_the_torque_then_enga
     assert stab.law_state.t_s == pytest.approx(T)
     assert stab.law_state.case.samples == case_estimate.SETTLED_SAMPLES
     assert stab.source is StabSource.INDIRECT
+
+
+def test_the_gyros_first_frame_ends_the_wait_with_a_fresh_engagement():
+    """Direct source, engaged before the gyro's first interval and on one case sample: the
+    wait holds zero torque; the gyro's first good frame engages the law there (its state
+    stepped once from that cycle, bumpless from the torque held, the source DIRECT)
+    without waiting for the case filter."""
+    stab = _stab(source="direct")
+    stab.on_case_rates(CaseRates(2, (1e-3, 0.0, 0.0), True, False, False, False), 2)
+    stab.engage(Design.UDE2, STILL, None)
+    assert stab.step(Design.UDE2, STILL, 2, None)[0] == (0.0, 0.0, 0.0)
+    assert stab.law_state.t_s == 0.0
+    stab.on_platform_rates(_gyro(3), 3)
+    torque, _, _ = stab.step(Design.UDE2, STILL, 3, None)
+    assert torque == (0.0, 0.0, 0.0)  # bumpless from the torque held (the gyro reads its bias)
+    assert stab.law_state.t_s == pytest.approx(T)
+    stab.on_platform_rates(_gyro(4), 4)
+    assert max(abs(x) for x in stab.step(Design.UDE2, STILL, 4, None)[0]) > 0.0
+    assert stab.source is StabSource.DIRECT

@@ -377,13 +377,13 @@ class Stabilization:
         if state is None:
             self.engage(design, meas, None)
             state = self.law_state
-        if dth is None and state.t_s == 0.0 and self._case_filter is not None:
-            if self._case_est.samples < case_estimate.SETTLED_SAMPLES:
+        if state.t_s == 0.0 and self._case_filter is not None:  # not yet stepped
+            if dth is None and self._case_est.samples < case_estimate.SETTLED_SAMPLES:
                 if not self._waited:  # the torque to hold: the last applied (0 from rest)
                     self._waited = True
                     self._hold_torque = state.bumpless_torque_nm or ZERO3
                 return self._hold_torque, ZERO3, (False, False, False)
-            if self._waited:  # settled: engage now, bumpless from the torque held
+            if self._waited:  # settled, or the gyro came: engage now, from the torque held
                 self._waited = False
                 self.engage(design, meas, self._hold_torque, self._engage_rel)
                 state = self.law_state
