@@ -12,12 +12,16 @@ INERTIAL holds the platform's attitude in space.  Sources (StabSource) in INERTI
   middle of the interval less its preset's group delay and the latency stated beyond it:
   controller.laws.gyro_delays.case_imu_delay_s) and the encoders, with the law's
   latency prediction (its case rate filter from the case IMU's preset and the wire's LSB:
-  case_rate_filter).  The fallback when the gyro is lost: a missing or unusable gyro frame
-  is replaced by the last good one for at most max_hold_cycles cycles (GYRO_HELD), then the
-  law runs indirect (GYRO_LOST latched in FaultBits2, FALLBACK warned, counted); it returns
-  to DIRECT after RETURN_CYCLES good gyro frames in a row (hysteresis: a flickering gyro
-  does not toggle the source).  Each switch is bumpless inside the law (the torque applied
-  is its first demand, the UDE's estimate re-based).
+  case_rate_filter; the node runs it from its first case-IMU sample on, in every mode,
+  and an engagement takes it over: `_seeded`; without the gyro an engagement waits,
+  holding the torque applied last, until it has SETTLED_SAMPLES samples, since the
+  prediction without the case's acceleration steps, and the UDE turns steps of the
+  platform rate into torque).  The fallback when the gyro is lost: a missing or unusable
+  gyro frame is replaced by the last good one for at most max_hold_cycles cycles
+  (GYRO_HELD), then the law runs indirect (GYRO_LOST latched in FaultBits2, FALLBACK
+  warned, counted); it returns to DIRECT after RETURN_CYCLES good gyro frames in a row
+  (hysteresis: a flickering gyro does not toggle the source).  Each switch is bumpless
+  inside the law (the torque applied is its first demand, the UDE's estimate re-based).
 * On the fd profile the same frames come MAC'd (PLATFORM_RATES_FD, CASE_RATES_FD: the same
   fields, the case IMU's over 1 ms), verified by the fd link before they reach here.  A gyro
   that has not answered since the node started (its first frame opens its interval and
@@ -37,8 +41,8 @@ its row.
 The case IMU at its range or stuck (the cross-check) is distrusted the same way: CASE_IMU_LOST
 latched, its samples unused until CLEAR_FAULTS (the direct loop goes on without it; the
 indirect one, the gyro gone too, becomes the relative hold).
-The checks need the sensors' data-sheet figures (`sensors`: the bench scenario's
-[sensors]); without them only loss, flags and the frame's range are checked.
+The checks need the sensors' data-sheet figures (`sensors`: the bench scenario's or the
+deployment's [sensors]); without them only loss, flags and the frame's range are checked.
 
 The reference frame (RefFrame SPACE_AT_ENGAGE) is the platform's own attitude at
 engagement: the pointing (POINTING_SETPOINT's Z-Y-X angles, zeros by default) is held in it,
