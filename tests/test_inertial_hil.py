@@ -272,3 +272,29 @@ def test_indirect_start_on_a_rocking_case_has_no_torque_spike(rocking, case_imu,
     torque = np.abs(run.trace.torque_nm)
     assert run.final_state is LifecycleState.ACTIVE
     assert torque[:cycles].max() < bound_nm
+
+
+@pytest.mark.parametrize(("case_imu", "bound_nm"), [(None, 2000.0), ("adis16495", 4000.0)])
+def test_switch_to_indirect_inertial_under_rocking_takes_the_running_case_filter(
+        rocking, case_imu, bound_nm):
+    """relative -> inertial at 0.5 s on the indirect source, under rocking: the law's case
+    estimate is the node's filter of the half second before (not a restart from one
+    sample), and the UDE's estimate is mapped with the filter's case rate and acceleration
+    at the switch's cycle, so the torque moves by less than 2 kN.m a cycle over the 100
+    cycles after it with the ideal case IMU, 4 kN.m with the ADIS16495 (whose noise alone
+    moves it by up to 3.2 kN.m a cycle in steady state). A restart from one sample and the
+    mapping with the newest sample and the difference quotient moved it by 7.2 and
+    19.6 kN.m."""
+    sc = _variant(rocking, seconds=0.7, source="indirect", mode="relative")
+    sc = dataclasses.replace(sc, sensors=dataclasses.replace(
+        sc.sensors, case_imu=case_imu, case_imu_seed=2))
+    on = 500
+    run = run_hil(sc, Design.UDE2, operator_commands={
+        on: (OperatorCommandKind.SELECT_MODE, int(StabilizationMode.INERTIAL))})
+    assert run.final_state is LifecycleState.ACTIVE and run.fault_bits == 0
+    torques, status2 = _decoded(run)
+    steps = _torque_steps(torques)
+    assert steps[on] < 1.0  # bumpless: the first demand is the torque applied last
+    assert steps[on:on + 100].max() < bound_nm
+    assert (on + 1, StabilizationMode.INERTIAL, StabSource.INDIRECT) in \
+        [(k, s.mode, s.source) for k, s in status2]

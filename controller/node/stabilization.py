@@ -70,7 +70,7 @@ from controller.laws import kinematics as kin
 from controller.laws.common import Measurement
 from controller.laws.design import InertialSpec
 from controller.laws.gyro_bias import BiasAverage
-from controller.laws.gyro_delays import case_imu_delay_s
+from controller.laws.gyro_delays import GYRO_GROUP_DELAY_SAMPLES, case_imu_delay_s
 from controller.laws.gyro_figures import GYRO_FIGURES
 from controller.laws.inertial import InertialParams, InertialState, Source
 from controller.laws.model import ZERO3, Vec3
@@ -184,6 +184,10 @@ class Stabilization:
         # mode (absolute times): the hand-over's case rate and acceleration, and the law's
         # case estimate at engagement (_seed_case)
         self._case_est = case_estimate.CaseEstimate()
+        # the platform gyro's delta over a cycle is valid this long before the cycle's end
+        # (half the cycle, and its preset's group delay: controller.laws.gyro_delays)
+        gyro = None if sensors is None else sensors.platform_gyro
+        self._gyro_age_s = (0.5 + GYRO_GROUP_DELAY_SAMPLES[gyro or "ideal"]) * config.period_s
         self._seed_case = False
         self._waited = False  # an engagement waits for the case estimate to settle
         self._hold_torque: Vec3 = ZERO3
@@ -302,13 +306,19 @@ class Stabilization:
         self.health.reset()
 
     def _case_motion(self) -> tuple[Vec3, Vec3]:
-        """The case's rate and acceleration now (the newest cycle seen) from the node's
-        case rate filter (zeros before its first sample): what the hand-over between the
-        modes maps the UDE's estimate with, the same estimate the law's prediction makes."""
+        """The case's rate and acceleration from the node's case rate filter (zeros before
+        its first sample) with which a hand-over between the modes maps the UDE's estimate
+        (ude_frames), at the time of validity of the platform rate the inertial law closes
+        on: the gyro's delta of the newest cycle seen (DIRECT), or that cycle itself (the
+        indirect prediction's instant)."""
         est = self._case_est
         if not est.samples or self.health.case_distrusted:
             return ZERO3, ZERO3
-        _, w, wd = case_estimate.predict(est, self._now_k * self._period_s)
+        t = self._now_k * self._period_s
+        if self._use_gyro and not self.health.gyro_distrusted \
+                and self.source is not StabSource.INDIRECT:
+            t -= self._gyro_age_s
+        _, w, wd = case_estimate.predict(est, t)
         return w, wd
 
     @property
