@@ -105,7 +105,9 @@ def test_check_loads_the_fd_keys_and_reads_the_reset_counter(tmp_path, capsys):
 
 
 def test_bench_keys_are_refused_off_the_bench(tmp_path, capsys):
-    config = _fd_config(tmp_path)
+    config = _fd_config(tmp_path)  # a real bus names its inertial sensors (docs/vehicle.md)
+    config.write_text(config.read_text() + '[sensors]\ncase_imu = "adis16495"\n'
+                      'platform_gyro = "tactical_fog"\n')
     code = controller_main(["check", "--config", str(config), "--offline",
                             "-i", "socketcan", "-c", "can0"])
     out = capsys.readouterr().out

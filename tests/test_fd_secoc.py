@@ -256,8 +256,9 @@ def test_the_fd_table_is_optional_and_loads_the_keys_and_the_reset_counter(tmp_p
     bad = dict(_fd_table(tmp_path), imu_key_kcv_hex="12345")
     with pytest.raises(ConfigError, match=r"fd\.imu_key_kcv_hex must be 6 hex"):
         config_from_dict(dict(data, fd=bad))
-    off_bench = dict(data, fd=_fd_table(tmp_path),
-                     bus=dict(data["bus"], interface="socketcan", channel="can0"))
+    off_bench = dict(data, fd=_fd_table(tmp_path),  # a real bus names its inertial sensors
+                     bus=dict(data["bus"], interface="socketcan", channel="can0"),
+                     sensors={"case_imu": "adis16495", "platform_gyro": "tactical_fog"})
     with pytest.raises(KeyFileError, match="ctrl.key: this is the committed bench key"):
         fd_link(config_from_dict(off_bench), 0.001)
 

@@ -170,7 +170,7 @@ def test_engagement_takes_the_nodes_case_filter_with_its_samples():
     assert case.samples == case_estimate.SETTLED_SAMPLES
     truth = 0.5 * om * math.cos(om * _case_time(case))
     assert case.pred_rate_dot_rad_s2[0] == pytest.approx(truth, abs=0.02)
-    assert stab.case_accel_rad_s2[0] == pytest.approx(0.5 * om * math.cos(om * 0.1), abs=0.02)
+    assert stab._case_motion()[1][0] == pytest.approx(0.5 * om * math.cos(om * 0.1), abs=0.02)
 
 
 def _case_time(case):

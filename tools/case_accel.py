@@ -53,7 +53,7 @@ def run(case_imu: str, seconds: float, seed: int, rocking: bool, noisy: bool) ->
                          SensorsSpec(case_imu=case_imu))
     h = stab._case_interval_s
     delay = stab._case_delay_s
-    sigma = stab.laws[next(iter(stab.laws))].case_filter.noise_rad_s if noisy else 0.0
+    sigma = stab._track.filter.noise_rad_s if noisy else 0.0
     rng = np.random.default_rng(seed)
     om = 2.0 * math.pi * ROCK_FREQ_HZ
     amp = ROCK_RATE_RAD_S if rocking else 0.0
@@ -67,7 +67,7 @@ def run(case_imu: str, seconds: float, seed: int, rocking: bool, noisy: bool) ->
         w = tuple(amp * (math.cos(om * t0 + ph) - math.cos(om * t1 + ph)) / (om * h)
                   + sigma * rng.standard_normal() for ph in PHASES_RAD)
         stab.on_case_rates(CaseRates(k, tuple(x * h for x in w), True, False, False, False), k)
-        filt = stab.case_accel_rad_s2
+        filt = stab._case_motion()[1]
         quot = (0.0, 0.0, 0.0) if prev is None else tuple((a - b) / h for a, b in
                                                           zip(w, prev, strict=True))
         prev = w

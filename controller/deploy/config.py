@@ -54,7 +54,7 @@ from controller.spec.scenario import (
     nominal_from_table,
     profile_of,
 )
-from controller.spec.vehicle import GYRO_PRESETS, SensorsSpec, sensors_from_table
+from controller.spec.vehicle import SensorsSpec, require_presets, sensors_from_table
 from controller.tables import (
     Table,
     check_choice,
@@ -529,31 +529,10 @@ def config_from_dict(data: dict[str, Any]) -> DeploymentConfig:
                           f'{bus.profile.profile_name!r})')
     check_mode_profile("design.control.stabilization", design.control.stabilization,
                        "bus.wire_profile", bus.profile.profile_name)
-    check_sensors_stated(bus, data.get("sensors"))
+    if bus.profile is not WireProfile.RELATIVE and bus.interface != "virtual":
+        require_presets(data.get("sensors"), bus.profile.profile_name, bus.interface)
     kwargs["loop"] = dataclasses.replace(kwargs["loop"], wire_profile=bus.profile)
     return DeploymentConfig(**kwargs)
-
-
-SENSOR_KEYS = {"case_imu": "case IMU", "platform_gyro": "platform gyro"}
-"""The [sensors] keys a real bus on an inertial profile must state, and what they name."""
-
-
-def check_sensors_stated(bus: BusConfig, sensors: Any) -> None:
-    """A profile that carries the inertial sensors (inertial, fd) on a real bus needs
-    [sensors] case_imu and platform_gyro (`sensors`: the raw table, None if absent): the
-    presets are what the indirect prediction's rate filter weighs the case IMU's noise by
-    and what the cross-check's gates are made of; a key left out would make either sensor
-    an ideal one. ("ideal" stated is the integrator's call.)"""
-    if bus.profile is WireProfile.RELATIVE or bus.interface == "virtual":
-        return
-    for key in SENSOR_KEYS:
-        if not isinstance(sensors, Mapping) or key not in sensors:
-            raise ConfigError(
-                f'sensors.{key}: bus.wire_profile "{bus.profile.profile_name}" on '
-                f'{bus.interface} needs [sensors] {key}, the installed '
-                f'{SENSOR_KEYS[key]}\'s preset ({", ".join(GYRO_PRESETS)}): the inertial '
-                f'modes and the cross-check weigh its noise')
-
 
 
 def resolve_config_path(name_or_path: str | Path) -> Path:

@@ -12,11 +12,9 @@ INERTIAL holds the platform's attitude in space.  Sources (StabSource) in INERTI
   middle of the interval less its preset's group delay and the latency stated beyond it:
   controller.laws.gyro_delays.case_imu_delay_s) and the encoders, with the law's
   latency prediction (its case rate filter from the case IMU's preset and the wire's LSB:
-  case_rate_filter; the node runs it from its first case-IMU sample on, in every mode,
-  and an engagement takes it over: `_seeded`; without the gyro an engagement waits,
-  holding the torque applied last, until it has SETTLED_SAMPLES samples, since the
-  prediction without the case's acceleration steps, and the UDE turns steps of the
-  platform rate into torque).  The fallback when the gyro is lost: a missing or unusable
+  case_rate_filter; the node runs it from its first case-IMU sample on and an engagement
+  takes it over, or without the gyro waits for it to settle: controller.node.case_track).
+  The fallback when the gyro is lost: a missing or unusable
   gyro frame is replaced by the last good one for at most max_hold_cycles cycles
   (GYRO_HELD), then the law runs indirect (GYRO_LOST latched in FaultBits2, FALLBACK
   warned, counted); it returns to DIRECT after RETURN_CYCLES good gyro frames in a row
@@ -70,10 +68,11 @@ from controller.laws import kinematics as kin
 from controller.laws.common import Measurement
 from controller.laws.design import InertialSpec
 from controller.laws.gyro_bias import BiasAverage
-from controller.laws.gyro_delays import GYRO_GROUP_DELAY_SAMPLES, case_imu_delay_s
+from controller.laws.gyro_delays import case_imu_delay_s
 from controller.laws.gyro_figures import GYRO_FIGURES
 from controller.laws.inertial import InertialParams, InertialState, Source
 from controller.laws.model import ZERO3, Vec3
+from controller.node.case_track import CaseTrack
 from controller.node.cross_check import CheckFigures
 from controller.node.loop_config import LoopConfig
 from controller.node.sensor_health import SensorHealth
@@ -155,13 +154,12 @@ class Stabilization:
         # the profile carries the platform gyro and the case IMU's delta angles
         self.capable = laws is not None and gyro_every > 0 and case_every > 0
         self._case_interval_s = max(1, case_every) * config.period_s
-        self._case_filter: case_estimate.RateFilter | None = None
+        filt = None
         if self.capable:  # the latency prediction's rate filter, in every design's law
             filt = case_rate_filter(None if sensors is None else sensors.case_imu,
                                     self._case_interval_s, config.wire_profile,
                                     next(iter(laws.values())).gains.k1_per_s2)
             self.laws = laws = {d: replace(p, case_filter=filt) for d, p in laws.items()}
-            self._case_filter = filt
         # its time of validity: the middle of its interval less this (the preset's group
         # delay when `sensors` names it, and the stated latency beyond it)
         self._case_delay_s = case_imu_delay_s(
@@ -180,19 +178,7 @@ class Stabilization:
         self._gyro_good = 0
         self._gyro_opening = False  # engaged before the gyro's first interval (_opening)
         self._case_rate: Vec3 | None = None
-        # the case rate filter's estimate from the node's first case-IMU sample on, in every
-        # mode (absolute times): the hand-over's case rate and acceleration, and the law's
-        # case estimate at engagement (_seed_case)
-        self._case_est = case_estimate.CaseEstimate()
-        # the platform gyro's delta over a cycle is valid this long before the cycle's end
-        # (half the cycle, and its preset's group delay: controller.laws.gyro_delays)
-        gyro = None if sensors is None else sensors.platform_gyro
-        self._gyro_age_s = (0.5 + GYRO_GROUP_DELAY_SAMPLES[gyro or "ideal"]) * config.period_s
-        self._seed_case = False
-        self._waited = False  # an engagement waits for the case estimate to settle
-        self._hold_torque: Vec3 = ZERO3
-        self._engage_rel = None
-        self._now_k = 0
+        self._track = CaseTrack(filt, config.period_s, CASE_IMU_TIMEOUT_CYCLES, sensors)
         self._case_valid_s = 0.0
         self._case_k = -1
         self._case_new = False
@@ -221,7 +207,6 @@ class Stabilization:
         if not (math.isfinite(d[0]) and math.isfinite(d[1]) and math.isfinite(d[2])):
             return False
         self._gyro, self._gyro_k = d, k
-        self._now_k = k
         return True
 
     def on_case_rates(self, sample: CaseRates | CaseRatesFd, k: int) -> None:
@@ -236,14 +221,10 @@ class Stabilization:
         h = self._case_interval_s
         w = (d[0] / h, d[1] / h, d[2] / h)
         valid_s = sample.cycle * self._period_s - 0.5 * h - self._case_delay_s
-        est = self._case_est
-        if est.samples and k - self._case_k > CASE_IMU_TIMEOUT_CYCLES:
-            est = case_estimate.CaseEstimate()  # after a gap the motion is unknown: start over
-        self._case_est = case_estimate.book(est, w, valid_s, ZERO3, False, h, self._case_filter)
+        self._track.book(w, valid_s, h, k)
         self._case_rate = w
         self._case_valid_s = valid_s
         self._case_k = k
-        self._now_k = k
         self._case_new = True
 
     def _latch(self, bit: FaultBits2) -> None:
@@ -288,17 +269,15 @@ class Stabilization:
         `relative_state` the relative UDE's state (its estimate carries over)."""
         params = self._engaged(design, meas.angle_rad)
         rel = relative_state if isinstance(relative_state, ude.UdeState) else None
-        self._engage_rel = rel
         self.set_pointing(pointing)
         # the reference frame is the platform's attitude now: the case's is its inverse
         case0 = kin.conjugate(kin.gimbal_rotation(meas.angle_rad))
-        w_case, wd_case = self._case_motion()
+        w, wd = self._case_motion()
         self.law_state = inertial.initial_state(
-            params, meas.angle_rad, case0, last_torque_nm=last_torque_nm,
-            relative_ude=rel, qd_rad_s=meas.rate_rad_s, w_case_rad_s=w_case,
-            wd_case_rad_s2=wd_case, gyro_bias_rad_s=self.gyro_bias_rad_s(),
-            period_s=self._period_s)
-        self._seed_case = self._case_est.samples > 0
+            params, meas.angle_rad, case0, last_torque_nm=last_torque_nm, relative_ude=rel,
+            qd_rad_s=meas.rate_rad_s, w_case_rad_s=w, wd_case_rad_s2=wd,
+            gyro_bias_rad_s=self.gyro_bias_rad_s(), period_s=self._period_s)
+        self._track.engaged(last_torque_nm, rel)
         self._gyro_missing = 0
         self._gyro_good = RETURN_CYCLES
         self._gyro_opening = self._last_gyro is None
@@ -306,34 +285,10 @@ class Stabilization:
         self.health.reset()
 
     def _case_motion(self) -> tuple[Vec3, Vec3]:
-        """The case's rate and acceleration from the node's case rate filter (zeros before
-        its first sample) with which a hand-over between the modes maps the UDE's estimate
-        (ude_frames), at the time of validity of the platform rate the inertial law closes
-        on: the gyro's delta of the newest cycle seen (DIRECT), or that cycle itself (the
-        indirect prediction's instant)."""
-        est = self._case_est
-        if not est.samples or self.health.case_distrusted:
-            return ZERO3, ZERO3
-        t = self._now_k * self._period_s
-        if self._use_gyro and not self.health.gyro_distrusted \
-                and self.source is not StabSource.INDIRECT:
-            t -= self._gyro_age_s
-        _, w, wd = case_estimate.predict(est, t)
-        return w, wd
-
-    @property
-    def case_accel_rad_s2(self) -> Vec3:
-        """The case's acceleration the hand-over uses (rad/s^2, case axes)."""
-        return self._case_motion()[1]
-
-    def _seeded(self, case: case_estimate.CaseEstimate, k: int) -> case_estimate.CaseEstimate:
-        """The law's case estimate at its first sample (cycle k, law time 0): the node's
-        filter, with its samples, derivatives and covariance, in the law's time and
-        anchored on the case attitude of the engagement (`case`), so an engagement does not
-        start the prediction over from one sample while the case moves."""
-        est = self._case_est
-        shifted = replace(est, t_s=est.t_s - k * self._period_s)
-        return case_estimate.anchored(shifted, case.attitude, case.t_s)
+        """The hand-over's case motion now (CaseTrack.motion: at the gyro's time, DIRECT)."""
+        direct = self._use_gyro and self.source is not StabSource.INDIRECT
+        return self._track.motion(max(self._gyro_k, self._case_k), direct and not
+                                  self.health.gyro_distrusted, self.health.case_distrusted)
 
     def _engaged(self, design: Design, angle_rad: Vec3) -> InertialParams:
         """The law of `design` for this engagement: Earth's rate (if configured) resolved
@@ -361,9 +316,8 @@ class Stabilization:
         obs = params.observer
         if st is None or obs is None or not isinstance(relative_law.params, ude.UdeParams):
             return relative_law.initial_state()
-        w_case, wd_case = self._case_motion()
         return ude_frames.to_joint(obs, st.ude, relative_law.params, meas.angle_rad,
-                                   meas.rate_rad_s, w_case, wd_case, params.onset_cos,
+                                   meas.rate_rad_s, *self._case_motion(), params.onset_cos,
                                    self._period_s)
 
     # ----------------------------------------------------------------- the cycle
@@ -391,27 +345,20 @@ class Stabilization:
         if state is None:
             self.engage(design, meas, None)
             state = self.law_state
-        if state.t_s == 0.0 and self._case_filter is not None:  # not yet stepped
-            if dth is None and self._case_est.samples < case_estimate.SETTLED_SAMPLES:
-                if not self._waited:  # the torque to hold: the last applied (0 from rest)
-                    self._waited = True
-                    self._hold_torque = state.bumpless_torque_nm or ZERO3
-                return self._hold_torque, ZERO3, (False, False, False)
-            if self._waited:  # settled, or the gyro came: engage now, from the torque held
-                self._waited = False
-                self.engage(design, meas, self._hold_torque, self._engage_rel)
+        if state.t_s == 0.0:  # the law's first step: wait, or seed (CaseTrack)
+            if (held := self._track.hold(dth is None)) is not None:
+                return held, ZERO3, (False, False, False)
+            if self._track.resume is not None:  # engage now, from the torque held
+                self.engage(design, meas, *self._track.resume)
                 state = self.law_state
+            if self._track.seed and case is not None:  # it holds every sample so far
+                self._case_new = self._track.seed = False
+                state = replace(state, case=self._track.seeded(state.case, k))
         params = self._params.get(design) or self._engaged(design, meas.angle_rad)
-        new = self._case_new
-        if self._seed_case:  # the node's samples up to now are in the seeded estimate
-            self._seed_case = False
-            if case is not None:
-                new = False
-                state = replace(state, case=self._seeded(state.case, k))
         age = k * self._period_s - self._case_valid_s if case is not None else 0.0
         m = inertial.InertialMeasurement(
             meas.angle_rad, meas.rate_rad_s, self.pointing, dth, case, age,
-            new and case is not None, bounds, self._case_interval_s)
+            self._case_new and case is not None, bounds, self._case_interval_s)
         self._case_new = False
         self.law_state, out = inertial.step(params, state, m, self._period_s)
         source = _SOURCES[out.source]

@@ -289,3 +289,22 @@ def _construct(table, cls, **kwargs):
         return cls(**kwargs)
     except ConfigError as err:
         raise ConfigError(f"{table.path or 'scenario'}: {err}") from err
+
+
+PRESET_KEYS = {"case_imu": "case IMU", "platform_gyro": "platform gyro"}
+"""The [sensors] keys a deployment on a real bus with an inertial profile must state."""
+
+
+def require_presets(sensors, profile: str, interface: str) -> None:
+    """A deployment whose profile carries the inertial sensors (inertial, fd) on a real bus
+    (`profile` on `interface`) states [sensors] case_imu and platform_gyro (`sensors`: the
+    raw table, None if absent): the presets are what the indirect prediction's rate filter
+    weighs the case IMU's noise by and what the cross-check's gates are made of, and a key
+    left out would make that sensor an ideal one ("ideal" stated is the integrator's
+    call). One ConfigError line naming the first key missing."""
+    for key, what in PRESET_KEYS.items():
+        if not isinstance(sensors, dict) or key not in sensors:
+            raise ConfigError(
+                f'sensors.{key}: bus.wire_profile "{profile}" on {interface} needs [sensors] '
+                f"{key}, the installed {what}'s preset ({', '.join(GYRO_PRESETS)}): the "
+                f"inertial modes and the cross-check weigh its noise")
