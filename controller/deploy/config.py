@@ -54,6 +54,7 @@ from controller.spec.scenario import (
     nominal_from_table,
     profile_of,
 )
+from controller.spec.vehicle import SensorsSpec, require_presets, sensors_from_table
 from controller.tables import (
     Table,
     check_choice,
@@ -387,6 +388,8 @@ class DeploymentConfig:
     supervision: SupervisionSettings
     security: SecurityConfig
     fd: FdConfig | None = field(default=None, metadata={"optional": True})
+    sensors: SensorsSpec | None = field(default=None,
+                                        metadata={"optional": True, "parse": sensors_from_table})
 
 
 def supervision_config(cfg: DeploymentConfig):
@@ -526,6 +529,8 @@ def config_from_dict(data: dict[str, Any]) -> DeploymentConfig:
                           f'{bus.profile.profile_name!r})')
     check_mode_profile("design.control.stabilization", design.control.stabilization,
                        "bus.wire_profile", bus.profile.profile_name)
+    if bus.profile is not WireProfile.RELATIVE and bus.interface != "virtual":
+        require_presets(data.get("sensors"), bus.profile.profile_name, bus.interface)
     kwargs["loop"] = dataclasses.replace(kwargs["loop"], wire_profile=bus.profile)
     return DeploymentConfig(**kwargs)
 

@@ -12,12 +12,14 @@ INERTIAL holds the platform's attitude in space.  Sources (StabSource) in INERTI
   middle of the interval less its preset's group delay and the latency stated beyond it:
   controller.laws.gyro_delays.case_imu_delay_s) and the encoders, with the law's
   latency prediction (its case rate filter from the case IMU's preset and the wire's LSB:
-  case_rate_filter).  The fallback when the gyro is lost: a missing or unusable gyro frame
-  is replaced by the last good one for at most max_hold_cycles cycles (GYRO_HELD), then the
-  law runs indirect (GYRO_LOST latched in FaultBits2, FALLBACK warned, counted); it returns
-  to DIRECT after RETURN_CYCLES good gyro frames in a row (hysteresis: a flickering gyro
-  does not toggle the source).  Each switch is bumpless inside the law (the torque applied
-  is its first demand, the UDE's estimate re-based).
+  case_rate_filter; the node runs it from its first case-IMU sample on and an engagement
+  takes it over, or without the gyro waits for it to settle: controller.node.case_track).
+  The fallback when the gyro is lost: a missing or unusable
+  gyro frame is replaced by the last good one for at most max_hold_cycles cycles
+  (GYRO_HELD), then the law runs indirect (GYRO_LOST latched in FaultBits2, FALLBACK
+  warned, counted); it returns to DIRECT after RETURN_CYCLES good gyro frames in a row
+  (hysteresis: a flickering gyro does not toggle the source).  Each switch is bumpless
+  inside the law (the torque applied is its first demand, the UDE's estimate re-based).
 * On the fd profile the same frames come MAC'd (PLATFORM_RATES_FD, CASE_RATES_FD: the same
   fields, the case IMU's over 1 ms), verified by the fd link before they reach here.  A gyro
   that has not answered since the node started (its first frame opens its interval and
@@ -37,8 +39,8 @@ its row.
 The case IMU at its range or stuck (the cross-check) is distrusted the same way: CASE_IMU_LOST
 latched, its samples unused until CLEAR_FAULTS (the direct loop goes on without it; the
 indirect one, the gyro gone too, becomes the relative hold).
-The checks need the sensors' data-sheet figures (`sensors`: the bench scenario's
-[sensors]); without them only loss, flags and the frame's range are checked.
+The checks need the sensors' data-sheet figures (`sensors`: the bench scenario's or the
+deployment's [sensors]); without them only loss, flags and the frame's range are checked.
 
 The reference frame (RefFrame SPACE_AT_ENGAGE) is the platform's own attitude at
 engagement: the pointing (POINTING_SETPOINT's Z-Y-X angles, zeros by default) is held in it,
@@ -70,6 +72,7 @@ from controller.laws.gyro_delays import case_imu_delay_s
 from controller.laws.gyro_figures import GYRO_FIGURES
 from controller.laws.inertial import InertialParams, InertialState, Source
 from controller.laws.model import ZERO3, Vec3
+from controller.node.case_track import CaseTrack
 from controller.node.cross_check import CheckFigures
 from controller.node.loop_config import LoopConfig
 from controller.node.sensor_health import SensorHealth
@@ -151,6 +154,7 @@ class Stabilization:
         # the profile carries the platform gyro and the case IMU's delta angles
         self.capable = laws is not None and gyro_every > 0 and case_every > 0
         self._case_interval_s = max(1, case_every) * config.period_s
+        filt = None
         if self.capable:  # the latency prediction's rate filter, in every design's law
             filt = case_rate_filter(None if sensors is None else sensors.case_imu,
                                     self._case_interval_s, config.wire_profile,
@@ -174,7 +178,7 @@ class Stabilization:
         self._gyro_good = 0
         self._gyro_opening = False  # engaged before the gyro's first interval (_opening)
         self._case_rate: Vec3 | None = None
-        self._case_accel: Vec3 = ZERO3  # the difference quotient of the last two samples
+        self._track = CaseTrack(filt, config.period_s, CASE_IMU_TIMEOUT_CYCLES, sensors)
         self._case_valid_s = 0.0
         self._case_k = -1
         self._case_new = False
@@ -217,11 +221,7 @@ class Stabilization:
         h = self._case_interval_s
         w = (d[0] / h, d[1] / h, d[2] / h)
         valid_s = sample.cycle * self._period_s - 0.5 * h - self._case_delay_s
-        prev = self._case_rate
-        if prev is not None and valid_s > self._case_valid_s:  # the case's acceleration
-            dt = valid_s - self._case_valid_s
-            self._case_accel = ((w[0] - prev[0]) / dt, (w[1] - prev[1]) / dt,
-                                (w[2] - prev[2]) / dt)
+        self._track.book(w, valid_s, h, k)
         self._case_rate = w
         self._case_valid_s = valid_s
         self._case_k = k
@@ -272,16 +272,23 @@ class Stabilization:
         self.set_pointing(pointing)
         # the reference frame is the platform's attitude now: the case's is its inverse
         case0 = kin.conjugate(kin.gimbal_rotation(meas.angle_rad))
+        w, wd = self._case_motion()
         self.law_state = inertial.initial_state(
-            params, meas.angle_rad, case0, last_torque_nm=last_torque_nm,
-            relative_ude=rel, qd_rad_s=meas.rate_rad_s, w_case_rad_s=self._case_rate or ZERO3,
-            wd_case_rad_s2=self._case_accel, gyro_bias_rad_s=self.gyro_bias_rad_s(),
-            period_s=self._period_s)
+            params, meas.angle_rad, case0, last_torque_nm=last_torque_nm, relative_ude=rel,
+            qd_rad_s=meas.rate_rad_s, w_case_rad_s=w, wd_case_rad_s2=wd,
+            gyro_bias_rad_s=self.gyro_bias_rad_s(), period_s=self._period_s)
+        self._track.engaged(last_torque_nm, rel)
         self._gyro_missing = 0
         self._gyro_good = RETURN_CYCLES
         self._gyro_opening = self._last_gyro is None
         self._case_new = self._case_rate is not None
         self.health.reset()
+
+    def _case_motion(self) -> tuple[Vec3, Vec3]:
+        """The hand-over's case motion now (CaseTrack.motion: at the gyro's time, DIRECT)."""
+        direct = self._use_gyro and self.source is not StabSource.INDIRECT
+        return self._track.motion(max(self._gyro_k, self._case_k), direct and not
+                                  self.health.gyro_distrusted, self.health.case_distrusted)
 
     def _engaged(self, design: Design, angle_rad: Vec3) -> InertialParams:
         """The law of `design` for this engagement: Earth's rate (if configured) resolved
@@ -310,8 +317,8 @@ class Stabilization:
         if st is None or obs is None or not isinstance(relative_law.params, ude.UdeParams):
             return relative_law.initial_state()
         return ude_frames.to_joint(obs, st.ude, relative_law.params, meas.angle_rad,
-                                   meas.rate_rad_s, self._case_rate or ZERO3,
-                                   self._case_accel, params.onset_cos, self._period_s)
+                                   meas.rate_rad_s, *self._case_motion(), params.onset_cos,
+                                   self._period_s)
 
     # ----------------------------------------------------------------- the cycle
     def step(self, design: Design, meas: Measurement, k: int,
@@ -338,6 +345,15 @@ class Stabilization:
         if state is None:
             self.engage(design, meas, None)
             state = self.law_state
+        if state.t_s == 0.0:  # the law's first step: wait, or seed (CaseTrack)
+            if (held := self._track.hold(dth is None)) is not None:
+                return held, ZERO3, (False, False, False)
+            if self._track.resume is not None:  # engage now, from the torque held
+                self.engage(design, meas, *self._track.resume)
+                state = self.law_state
+            if self._track.seed and case is not None:  # it holds every sample so far
+                self._case_new = self._track.seed = False
+                state = replace(state, case=self._track.seeded(state.case, k))
         params = self._params.get(design) or self._engaged(design, meas.angle_rad)
         age = k * self._period_s - self._case_valid_s if case is not None else 0.0
         m = inertial.InertialMeasurement(
