@@ -216,3 +216,28 @@ def test_the_gyros_first_frame_ends_the_wait_with_a_fresh_engagement():
     stab.on_platform_rates(_gyro(4), 4)
     assert max(abs(x) for x in stab.step(Design.UDE2, STILL, 4, None)[0]) > 0.0
     assert stab.source is StabSource.DIRECT
+
+
+def test_the_wait_holds_the_torque_inside_this_cycles_bounds():
+    """The wait's held torque obeys the cycle's bounds as the law's demand does (the
+    travel limit's full braking, the drives' stops, the slew and soft-start windows:
+    controller.node.control): here 40 N.m held from the relative law and the x axis's
+    bounds +-5 N.m (braking towards -5) give -5 N.m, saturated on x only, and the law
+    engages from the torque applied, not the one held before."""
+    stab = _stab(source="indirect")
+    stab.on_case_rates(CaseRates(2, (1e-3, 0.0, 0.0), True, False, False, False), 2)
+    stab.engage(Design.UDE2, STILL, (40.0, 3.0, -2.0))
+    bounds = ((-5.0, -50.0, -50.0), (-5.0, 50.0, 50.0))
+    torque, d_hat, sat = stab.step(Design.UDE2, STILL, 2, bounds)
+    assert torque == (-5.0, 3.0, -2.0)
+    assert d_hat == (0.0, 0.0, 0.0)
+    assert sat == (True, False, False)
+    assert stab.law_state.t_s == 0.0
+    for k in (4, 6):
+        stab.on_case_rates(CaseRates(k, (1e-3, 0.0, 0.0), True, False, False, False), k)
+        assert stab.step(Design.UDE2, STILL, k, bounds)[0] == (-5.0, 3.0, -2.0)
+    stab.on_case_rates(CaseRates(8, (1e-3, 0.0, 0.0), True, False, False, False), 8)
+    wide = ((-50.0,) * 3, (50.0,) * 3)
+    torque, _, _ = stab.step(Design.UDE2, STILL, 8, wide)
+    assert stab.law_state.t_s == pytest.approx(T)
+    assert torque[0] == pytest.approx(-5.0, abs=1.0)  # from the torque applied, not 40 N.m

@@ -12,7 +12,8 @@ own from its first sample on, in every mode (absolute times, the attitude not in
   sample;
 * an engagement before it has case_estimate.SETTLED_SAMPLES samples, without the platform
   gyro, waits (`hold`): the torque applied last is held (zero from rest) and the law
-  engages from it once the filter has settled or the gyro has come. Without the case's
+  engages from it once the filter has settled or the gyro has come (the hold kept inside
+  each cycle's torque bounds by the node: `applied`). Without the case's
   acceleration the prediction over a sample's age (1-4 ms) misses up to 3.4 rad/s^2 on a
   rocking case times that age, and steps as the samples and its first derivatives arrive;
   the UDE (observer gain 2 / tau = 400 /s) turns each step of the platform rate into a
@@ -80,6 +81,12 @@ class CaseTrack:
             self.resume = self._wait
             return self._wait[0]
         return None
+
+    def applied(self, torque_nm: Vec3) -> None:
+        """The torque the wait applied this cycle (its hold inside the cycle's bounds): what
+        it holds next and what the law engages from when it ends."""
+        self._wait = (torque_nm, self._wait[1])
+        self.resume = self._wait
 
     def seeded(self, case: CaseEstimate, k: int) -> CaseEstimate:
         """The estimate in the law's time (0 at cycle k), anchored on `case`, the law's

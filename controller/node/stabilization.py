@@ -65,7 +65,7 @@ from dataclasses import dataclass, replace
 from controller.enums import Design, RefFrame, StabilizationMode, StabSource, WireProfile
 from controller.laws import case_estimate, inertial, ude, ude_frames
 from controller.laws import kinematics as kin
-from controller.laws.common import Measurement
+from controller.laws.common import Measurement, saturate
 from controller.laws.design import InertialSpec
 from controller.laws.gyro_bias import BiasAverage
 from controller.laws.gyro_delays import case_imu_delay_s
@@ -347,7 +347,10 @@ class Stabilization:
             state = self.law_state
         if state.t_s == 0.0:  # the law's first step: wait, or seed (CaseTrack)
             if (held := self._track.hold(dth is None)) is not None:
-                return held, ZERO3, (False, False, False)
+                # inside this cycle's bounds (travel braking, stops, slew) as a demand is
+                torque, sat = saturate(held, self.laws[design].torque_limit_nm, bounds)
+                self._track.applied(torque)
+                return torque, ZERO3, sat
             if self._track.resume is not None:  # engage now, from the torque held
                 self.engage(design, meas, *self._track.resume)
                 state = self.law_state
