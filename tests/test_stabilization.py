@@ -241,3 +241,26 @@ def test_the_wait_holds_the_torque_inside_this_cycles_bounds():
     torque, _, _ = stab.step(Design.UDE2, STILL, 8, wide)
     assert stab.law_state.t_s == pytest.approx(T)
     assert torque[0] == pytest.approx(-5.0, abs=1.0)  # from the torque applied, not 40 N.m
+
+
+def test_a_case_sample_is_stale_by_its_own_cycle_not_its_arrival():
+    """CASE_IMU_TIMEOUT_CYCLES bounds the age of the sample, the cycle it answers (the
+    rebuilt k' <= k of its SyncCounter), not the cycle it arrived in: a case IMU whose
+    counter is frozen at cycle 2 while its frames keep coming does not keep the indirect
+    arm's wait holding the torque (its samples never advance, the filter never settles),
+    and a sample 20 cycles late is not extrapolated over 20 ms: with no gyro both end in
+    the relative hold (None, CASE_IMU_LOST latched) once the sample is 11 cycles old."""
+    stab = _stab(source="indirect")
+    stab.engage(Design.UDE2, STILL, (4.0, 0.0, 0.0))
+    outs = {}
+    for k in range(2, 16):
+        stab.on_case_rates(CaseRates(2, (1e-3, 0.0, 0.0), True, False, False, False), k)
+        outs[k] = stab.step(Design.UDE2, STILL, k, None)
+        if outs[k] is None:
+            break
+    assert outs[12] == ((4.0, 0.0, 0.0), (0.0, 0.0, 0.0), (False, False, False))
+    assert outs[13] is None
+    assert stab.fault_bits2 & FaultBits2.CASE_IMU_LOST
+    late = _stab(source="indirect")
+    late.on_case_rates(CaseRates(80, (1e-3, 0.0, 0.0), True, False, False, False), 100)
+    assert late.step(Design.UDE2, STILL, 100, None) is None

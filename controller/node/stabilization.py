@@ -101,7 +101,8 @@ REST_RATE_RAD_S = 2.0e-3
 
 CASE_IMU_TIMEOUT_CYCLES = 10
 """A case-IMU sample older than this many cycles (5 of its 2 ms samples) is not used: past
-it the latency prediction extrapolates a 1 Hz rocking by more than the indirect budget."""
+it the latency prediction extrapolates a 1 Hz rocking by more than the indirect budget.
+Its age is counted from the cycle it answers (its SyncCounter's k), not its arrival."""
 
 CASE_MOTION_RATE_RAD_S = 1.0
 """The stated case motion of the rate filter (controller.laws.case_estimate.CaseMotion): a
@@ -336,7 +337,9 @@ class Stabilization:
                           (self._case_cycle, self._case_delta) if self._case_new else None)
         dth = self._gyro_of(k)
         case = None if self.health.case_distrusted else self._case_rate
-        if case is not None and k - self._case_k > CASE_IMU_TIMEOUT_CYCLES:
+        # stale by the cycle the sample answers (<= the one it arrived in): a late or
+        # frozen-counter sample is not extrapolated, nor waited on
+        if case is not None and k - self._case_cycle > CASE_IMU_TIMEOUT_CYCLES:
             case = None
         if dth is None and case is None:
             self._latch(FaultBits2.CASE_IMU_LOST)
