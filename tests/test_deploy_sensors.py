@@ -66,3 +66,13 @@ def test_relative_profile_and_the_virtual_bus_need_no_sensors():
     _, data = load_raw("emulator")
     data["bus"]["wire_profile"] = "inertial"
     assert config_from_dict(data).sensors is None
+
+
+@pytest.mark.parametrize("key", ["case_imu_seed", "platform_gyro_seed"])
+def test_the_emulators_noise_seeds_are_no_deployment_keys(key):
+    """A deployment's [sensors] names the installed units; the seeds of the bench
+    scenario's [sensors] draw the emulator's noise and mean nothing on a vehicle: one
+    unknown-key error naming the key, not a value taken silently."""
+    table = {"case_imu": "adis16495", "platform_gyro": "tactical_fog", key: 3}
+    with pytest.raises(ConfigError, match=rf"^unknown key sensors\.{key} "):
+        config_from_dict(_vehicle("inertial", table))

@@ -54,7 +54,7 @@ from controller.spec.scenario import (
     nominal_from_table,
     profile_of,
 )
-from controller.spec.vehicle import SensorsSpec, require_presets, sensors_from_table
+from controller.spec.vehicle import SensorsSpec, installed_sensors_from_table, require_presets
 from controller.tables import (
     Table,
     check_choice,
@@ -389,7 +389,8 @@ class DeploymentConfig:
     security: SecurityConfig
     fd: FdConfig | None = field(default=None, metadata={"optional": True})
     sensors: SensorsSpec | None = field(default=None,
-                                        metadata={"optional": True, "parse": sensors_from_table})
+                                        metadata={"optional": True,
+                                                  "parse": installed_sensors_from_table})
 
 
 def supervision_config(cfg: DeploymentConfig):

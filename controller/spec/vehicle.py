@@ -282,6 +282,16 @@ def sensors_from_table(sen) -> SensorsSpec:
     )
 
 
+def installed_sensors_from_table(sen) -> SensorsSpec:
+    """A deployment's [sensors], closed here: the installed units' presets only (the seeds
+    draw the bench emulator's noise and are unknown keys on a deployment)."""
+    return _construct(
+        sen, SensorsSpec,
+        case_imu=sen.choice("case_imu", GYRO_PRESETS, default=None),
+        platform_gyro=sen.choice("platform_gyro", GYRO_PRESETS, default="ideal"),
+    )
+
+
 def _construct(table, cls, **kwargs):
     """cls(**kwargs) from `table` (closed first); its validation errors name the table."""
     table.close()
