@@ -13,7 +13,7 @@ own from its first sample on, in every mode (absolute times, the attitude not in
 * an engagement before it has case_estimate.SETTLED_SAMPLES samples, without the platform
   gyro, waits (`hold`): the torque applied last is held (zero from rest) and the law
   engages from it once the filter has settled or the gyro has come (the hold kept inside
-  each cycle's torque bounds by the node: `applied`). Without the case's
+  each cycle's torque bounds). Without the case's
   acceleration the prediction over a sample's age (1-4 ms) misses up to 3.4 rad/s^2 on a
   rocking case times that age, and steps as the samples and its first derivatives arrive;
   the UDE (observer gain 2 / tau = 400 /s) turns each step of the platform rate into a
@@ -26,6 +26,7 @@ from dataclasses import replace
 
 from controller.laws import case_estimate
 from controller.laws.case_estimate import CaseEstimate, RateFilter
+from controller.laws.common import saturate
 from controller.laws.gyro_delays import GYRO_GROUP_DELAY_SAMPLES
 from controller.laws.model import ZERO3, Vec3
 
@@ -73,20 +74,19 @@ class CaseTrack:
         self._wait = (last_torque_nm or ZERO3, relative_ude)
         self.resume = None
 
-    def hold(self, no_gyro: bool) -> Vec3 | None:
-        """At the law's first step: the torque to hold while the estimate settles (no
-        gyro), else None; after a hold `resume` is what to engage from when it ends."""
+    def hold(self, no_gyro: bool, limit_nm: Vec3,
+             bounds: tuple[Vec3, Vec3] | None) -> tuple[Vec3, tuple[bool, bool, bool]] | None:
+        """At the law's first step: (torque, saturated) to hold while the estimate settles
+        (no gyro), else None. The torque held is the one applied last, inside this cycle's
+        limit and bounds (travel braking, stops, slew) as a law's demand is, and is what it
+        holds next; after a hold `resume` is what to engage from when it ends."""
         if no_gyro and self.filter is not None \
                 and self.est.samples < case_estimate.SETTLED_SAMPLES:
+            torque, sat = saturate(self._wait[0], limit_nm, bounds)
+            self._wait = (torque, self._wait[1])
             self.resume = self._wait
-            return self._wait[0]
+            return torque, sat
         return None
-
-    def applied(self, torque_nm: Vec3) -> None:
-        """The torque the wait applied this cycle (its hold inside the cycle's bounds): what
-        it holds next and what the law engages from when it ends."""
-        self._wait = (torque_nm, self._wait[1])
-        self.resume = self._wait
 
     def seeded(self, case: CaseEstimate, k: int) -> CaseEstimate:
         """The estimate in the law's time (0 at cycle k), anchored on `case`, the law's

@@ -65,7 +65,7 @@ from dataclasses import dataclass, replace
 from controller.enums import Design, RefFrame, StabilizationMode, StabSource, WireProfile
 from controller.laws import case_estimate, inertial, ude, ude_frames
 from controller.laws import kinematics as kin
-from controller.laws.common import Measurement, saturate
+from controller.laws.common import Measurement
 from controller.laws.design import InertialSpec
 from controller.laws.gyro_bias import BiasAverage
 from controller.laws.gyro_delays import case_imu_delay_s
@@ -223,9 +223,7 @@ class Stabilization:
         w = (d[0] / h, d[1] / h, d[2] / h)
         valid_s = sample.cycle * self._period_s - 0.5 * h - self._case_delay_s
         self._track.book(w, valid_s, h, k)
-        self._case_rate = w
-        self._case_valid_s = valid_s
-        self._case_k = k
+        self._case_rate, self._case_valid_s, self._case_k = w, valid_s, k
         self._case_new = True
 
     def _latch(self, bit: FaultBits2) -> None:
@@ -337,8 +335,7 @@ class Stabilization:
                           (self._case_cycle, self._case_delta) if self._case_new else None)
         dth = self._gyro_of(k)
         case = None if self.health.case_distrusted else self._case_rate
-        # stale by the cycle the sample answers (<= the one it arrived in): a late or
-        # frozen-counter sample is not extrapolated, nor waited on
+        # stale by the cycle it answers: a late or frozen-counter sample is not waited on
         if case is not None and k - self._case_cycle > CASE_IMU_TIMEOUT_CYCLES:
             case = None
         if dth is None and case is None:
@@ -349,11 +346,9 @@ class Stabilization:
             self.engage(design, meas, None)
             state = self.law_state
         if state.t_s == 0.0:  # the law's first step: wait, or seed (CaseTrack)
-            if (held := self._track.hold(dth is None)) is not None:
-                # inside this cycle's bounds (travel braking, stops, slew) as a demand is
-                torque, sat = saturate(held, self.laws[design].torque_limit_nm, bounds)
-                self._track.applied(torque)
-                return torque, ZERO3, sat
+            held = self._track.hold(dth is None, self.laws[design].torque_limit_nm, bounds)
+            if held is not None:  # inside this cycle's bounds, as a demand is
+                return held[0], ZERO3, held[1]
             if self._track.resume is not None:  # engage now, from the torque held
                 self.engage(design, meas, *self._track.resume)
                 state = self.law_state
