@@ -58,7 +58,17 @@ class FaultBus(can.BusABC):
             except can.CanError:
                 self.injector.release_errors += 1
 
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        """python-can's recv; a poll (timeout 0: the lockstep node's every read) without its
+        clock and logging layer around _recv_internal, where no receive filter is set (a
+        frame it returns would pass: BusABC's recv returns the same frame, or None)."""
+        if timeout is not None and timeout <= 0.0 and self._filters is None:
+            return self._recv_internal(0.0)[0]
+        return super().recv(timeout)
+
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        if timeout is not None and timeout <= 0.0:
+            return self._poll()
         end = None if timeout is None else time.monotonic() + timeout
         while True:
             self.release()
@@ -78,6 +88,25 @@ class FaultBus(can.BusABC):
                 return self._rx.popleft(), False
             if end is not None and time.monotonic() >= end:
                 return None, False
+
+    def _poll(self) -> tuple[can.Message | None, bool]:
+        """_recv_internal(0): the loop above without its clock (its deadline is now: a
+        frame the faults take leaves nothing to return this time)."""
+        self.release()
+        rx = self._rx
+        if rx:
+            return rx.popleft(), False
+        msg = self.inner.recv(timeout=0.0)
+        if msg is None:
+            return None, False
+        if not self.rx_faults or (msg.arbitration_id in self.own_ids and not msg.is_extended_id):
+            return msg, False
+        injector = self.injector
+        injector.observe(msg)
+        rx.extend(injector.process(msg, RX, can_fail=False))
+        if rx:
+            return rx.popleft(), False
+        return None, False
 
     def detach(self) -> can.BusABC:
         """Stop using this wrapper without closing the inner bus (returned)."""

@@ -103,7 +103,13 @@ class FaultInjector:
             if f.layer in layers and (kinds is None or f.kind in kinds)
         ]
         self._state = {i: _State() for i, _ in self._faults}
+        # each fault with its active window on the 1 ns grid (FaultSpec.active, the bounds
+        # rounded once: process() tests them for every frame)
+        self._windows = [(i, f, *f.window_ns()) for i, f in self._faults]
+        # the faults due() releases frames of without a frame passing (reorder, babble)
+        self._releasing = [(i, f) for i, f in self._faults if f.kind in ("reorder", "babble")]
         self._history_len, self._history_every = _history_lengths(self._faults)
+        self._keeps_history = bool(self._history_len) or self._history_every > 0
         self._history: dict[int, deque[can.Message]] = {}
         self._delayed: list[tuple[int, int, Hashable, can.Message]] = []
         self._order = itertools.count()
@@ -161,11 +167,14 @@ class FaultInjector:
     def process(self, msg: can.Message, route: Hashable, can_fail: bool) -> list[can.Message]:
         """The frames to pass on now in place of `msg` (0, 1 or more). can_fail: this is a
         send (a send_error fault raises can.CanOperationError from here)."""
-        self._record(msg)
+        if self._keeps_history:
+            self._record(msg)
         t = self.now_s()
+        t_ns = round(t * 1e9)
         frames = [msg]
-        for index, f in self._faults:
-            if not f.active(t) or not frames:
+        for index, f, start_ns, end_ns in self._windows:
+            # f.active(t), the bounds rounded once
+            if not (start_ns <= t_ns and (end_ns is None or t_ns < end_ns)) or not frames:
                 continue
             out: list[can.Message] = []
             for m in frames:
@@ -181,13 +190,15 @@ class FaultInjector:
     def due(self) -> list[tuple[Hashable | None, can.Message]]:
         """Frames released now: delayed ones whose time has come, a reorder's held frame
         once its fault is over, a babbling node's frames (route None: onto the bus)."""
+        out: list[tuple[Hashable | None, can.Message]] = []
+        if not self._delayed and not self._releasing:
+            return out  # nothing delayed, no fault that releases frames of its own
         t = self.now_s()
         t_ns = round(t * 1e9)
-        out: list[tuple[Hashable | None, can.Message]] = []
         while self._delayed and self._delayed[0][0] <= t_ns:
             _, _, route, msg = heapq.heappop(self._delayed)
             out.append((route, msg))
-        for index, f in self._faults:
+        for index, f in self._releasing:
             st = self._state[index]
             if f.kind == "reorder" and st.held and not f.active(t):
                 out.extend(st.held.items())

@@ -213,6 +213,13 @@ class FaultSpec:
             math.isinf(self.duration_s) or t_ns < round(self.end_s * 1e9)
         )
 
+    def window_ns(self) -> tuple[int, int | None]:
+        """(start, end) of :meth:`active` on its 1 ns grid (end None: the fault never ends):
+        active(t) is start <= round(t * 1e9) < end, for a caller that tests many instants
+        (an injector: every frame) and rounds the bounds once."""
+        return (round(self.start_s * 1e9),
+                None if math.isinf(self.duration_s) else round(self.end_s * 1e9))
+
     def label(self) -> str:
         """One line: kind, target, window and the parameters given."""
         params = [

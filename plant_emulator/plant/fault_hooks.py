@@ -17,6 +17,8 @@ from plant_emulator.faults.spec import NODE, SENSOR, FaultPlan
 
 _NO_AXES: frozenset[Axis] = frozenset()
 NO_NODE_FAULTS = (_NO_AXES, _NO_AXES, _NO_AXES, _NO_AXES, _NO_AXES)
+_AT_KINDS = ("drive_disable", "encoder_fail", "brake_fail", "power_loss", "encoder_frozen")
+"""The node fault kinds NodeFaults.at reports the axes of, in its tuple's order."""
 
 
 class SensorFaults:
@@ -71,19 +73,30 @@ class NodeFaults:
         self.samples = {i: 0 for i, _ in self.faults}
         self.gyro = SensorFaults(plan, "platform_gyro")
         self.case_imu = SensorFaults(plan, "case_imu")
+        # the active windows on their 1 ns grid (FaultSpec.window_ns), rounded once: of
+        # each node fault (its count), and of each fault that at() reports an axis of (its
+        # place in at()'s tuple: plan.node_faults_at's faults of that kind)
+        self._windows = tuple((i, *f.window_ns()) for i, f in self.faults)
+        self._axes = tuple((slot, f.axis, *f.window_ns()) for f in plan.faults
+                           for slot, kind in enumerate(_AT_KINDS)
+                           if f.kind == kind and f.axis is not None)
 
     def at(self, t_s: float) -> tuple[frozenset[Axis], ...]:
         """(axes whose enable input is off, whose encoder has failed, whose brake does not
         engage, whose power stage applies no torque, whose load encoder's output is frozen
         inside the drive) at the sample instant t_s (node clock), each acting fault
-        counted."""
-        for index, f in self.faults:
-            if f.active(t_s):
-                self.samples[index] += 1
-        plan = self.plan
-        return tuple(plan.node_faults_at(t_s, kind)
-                     for kind in ("drive_disable", "encoder_fail", "brake_fail", "power_loss",
-                                  "encoder_frozen"))
+        counted: plan.node_faults_at(t_s, kind) of each kind, its windows rounded once."""
+        t_ns = round(t_s * 1e9)
+        samples = self.samples
+        for index, start_ns, end_ns in self._windows:
+            if start_ns <= t_ns and (end_ns is None or t_ns < end_ns):
+                samples[index] += 1
+        active = [(slot, axis) for slot, axis, start_ns, end_ns in self._axes
+                  if start_ns <= t_ns and (end_ns is None or t_ns < end_ns)]
+        if not active:
+            return NO_NODE_FAULTS
+        return tuple(frozenset(axis for s, axis in active if s == slot)
+                     for slot in range(len(_AT_KINDS)))
 
     def counts(self, frame_counts: dict[str, int]) -> dict[str, int]:
         """`frame_counts` (the injector's, per "index:kind:target") with the node faults'

@@ -1,0 +1,113 @@
+"""The emulator side's per-frame short cuts do what the plain code does: the fault windows
+rounded once (FaultSpec.window_ns) against FaultSpec.active, NodeFaults.at against the
+plan's node_faults_at, a FaultBus poll against python-can's recv around the same bus."""
+
+from __future__ import annotations
+
+import math
+import random
+
+import can
+import pytest
+
+from controller.enums import Axis
+from controller.wire.codec import Encoder
+from controller.wire.samples import AxisFeedback, Sync, TorqueCommand
+from plant_emulator.bench.inproc_bus import InProcessBus
+from plant_emulator.faults import fault_from_dict
+from plant_emulator.faults.bus import FaultBus
+from plant_emulator.faults.injector import FaultInjector
+from plant_emulator.faults.spec import FaultPlan, FaultSpec
+from plant_emulator.plant.fault_hooks import _AT_KINDS, NodeFaults
+
+PERIOD_S = 0.001
+
+
+def test_window_ns_is_active_on_its_grid():
+    rng = random.Random(7)
+    for _ in range(300):
+        start = rng.choice([0.0, rng.uniform(0.0, 5.0), round(rng.uniform(0, 5), 3)])
+        duration = rng.choice([math.inf, rng.uniform(1e-4, 2.0), 0.2, 0.001])
+        f = FaultSpec("drop", start, duration)
+        lo, hi = f.window_ns()
+        for t in [start, start + duration, start - 1e-9, start + 1e-9,
+                  *(k * PERIOD_S for k in range(int(start * 1000) - 2, int(start * 1000) + 3)),
+                  rng.uniform(0.0, 8.0)]:
+            if not math.isfinite(t):
+                continue
+            t_ns = round(t * 1e9)
+            assert f.active(t) == (lo <= t_ns and (hi is None or t_ns < hi)), (start, duration, t)
+
+
+def _node_plan() -> FaultPlan:
+    faults = (
+        {"kind": "drive_disable", "target": "psi", "start_s": 0.0105, "duration_s": 0.02},
+        {"kind": "encoder_fail", "target": "phi", "start_s": 0.012, "duration_s": 0.005},
+        {"kind": "encoder_frozen", "target": "theta", "start_s": 0.015, "duration_s": 0.01},
+        {"kind": "drive_disable", "target": "theta", "start_s": 0.018, "duration_s": 0.004},
+        {"kind": "drop", "target": "AXIS_FB_PHI", "start_s": 0.0, "duration_s": 1.0},
+    )
+    forever = FaultSpec("power_loss", 0.02, math.inf, target="phi", axis=Axis.PHI)
+    return FaultPlan(3, (*(fault_from_dict(f) for f in faults), forever))
+
+
+def test_node_faults_at_is_the_plans_node_faults_at():
+    plan = _node_plan()
+    fast = NodeFaults(plan)
+    counted = {i: 0 for i, _ in fast.faults}
+    seen = set()
+    for k in range(40):
+        t = k * PERIOD_S
+        got = fast.at(t)
+        assert got == tuple(plan.node_faults_at(t, kind) for kind in _AT_KINDS), k
+        seen.update(i for i, axes in enumerate(got) if axes)
+        for i, f in fast.faults:
+            counted[i] += f.active(t)
+    assert fast.samples == counted
+    assert seen == {0, 1, 3, 4}  # every kind the plan sets (no brake_fail, slot 2)
+
+
+def _frames() -> list[can.Message]:
+    enc = Encoder()
+    out = []
+    for k in range(60):
+        t = k * PERIOD_S
+        out.append(enc.encode_frame(Sync(counter=k % 256), t))
+        for axis in Axis:
+            out.append(enc.encode_frame(
+                AxisFeedback(axis, 0.01 * k, -0.02, k, True, True, False), t))
+        out.append(enc.encode_frame(TorqueCommand(k, (1.0, -2.0, 3.0)), t))
+    return out
+
+
+@pytest.mark.parametrize("fault", [
+    {"kind": "drop", "target": "AXIS_FB_PSI", "start_s": 0.01, "duration_s": 0.02, "rate": 0.5},
+    {"kind": "delay", "target": "AXIS_FB_PHI", "start_s": 0.005, "duration_s": 0.03,
+     "delay_s": 0.0025},
+    {"kind": "duplicate", "target": "TORQUE_CMD", "start_s": 0.0, "duration_s": 0.05},
+    {"kind": "reorder", "target": "*", "start_s": 0.02, "duration_s": 0.01},
+    {"kind": "stale", "target": "AXIS_FB_THETA", "start_s": 0.01, "duration_s": 0.02},
+])
+def test_a_fault_bus_poll_reads_what_python_cans_recv_reads(fault):
+    """Two FaultBus on two channels fed the same frames: one read by its poll (recv with
+    timeout 0), the other by BusABC.recv itself; the same frames in the same order, the
+    same counts."""
+    plan = FaultPlan(11, (fault_from_dict(fault),))
+    reads = []
+    for name, recv in (("poll", FaultBus.recv), ("abc", can.BusABC.recv)):
+        channel = f"hotpath-{name}-{fault['kind']}"
+        sender, inner = InProcessBus(channel), InProcessBus(channel)
+        bus = FaultBus(inner, FaultInjector(plan, PERIOD_S), frozenset())
+        got = []
+        try:
+            for msg in _frames():
+                sender.send(msg)
+                while (m := recv(bus, timeout=0.0)) is not None:
+                    got.append((m.arbitration_id, bytes(m.data), m.timestamp))
+            got.append(("counts", bus.injector.counts()))
+        finally:
+            sender.shutdown()
+            bus.shutdown()
+        reads.append(got)
+    assert reads[0] == reads[1]
+    assert len(reads[0]) > 100
