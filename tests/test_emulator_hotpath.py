@@ -1,18 +1,21 @@
 """The emulator side's per-frame short cuts do what the plain code does: the fault windows
 rounded once (FaultSpec.window_ns) against FaultSpec.active, NodeFaults.at against the
-plan's node_faults_at, a FaultBus poll against python-can's recv around the same bus."""
+plan's node_faults_at, a FaultBus poll against python-can's recv around the same bus, and
+an inertial score fed its window alone against one fed every instant."""
 
 from __future__ import annotations
 
 import math
 import random
+from dataclasses import replace
 
 import can
 import pytest
 
-from controller.enums import Axis
+from controller.enums import Axis, Design
 from controller.wire.codec import Encoder
 from controller.wire.samples import AxisFeedback, Sync, TorqueCommand
+from plant_emulator.bench.harness import run_hil
 from plant_emulator.bench.inproc_bus import InProcessBus
 from plant_emulator.faults import fault_from_dict
 from plant_emulator.faults.bus import FaultBus
@@ -111,3 +114,13 @@ def test_a_fault_bus_poll_reads_what_python_cans_recv_reads(fault):
         reads.append(got)
     assert reads[0] == reads[1]
     assert len(reads[0]) > 100
+
+
+def test_an_inertial_score_fed_its_window_alone_scores_what_every_instant_gives(paper, tmp_path):
+    """With a truth file the emulator hands the truth of every instant (the file's rows);
+    without, the score gets its first sample and its window only: the same figures."""
+    sc = replace(paper, duration_s=0.6)
+    alone = run_hil(sc, Design.UDE, inertial_from_s=0.3).inertial
+    every = run_hil(sc, Design.UDE, inertial_from_s=0.3, truth_path=tmp_path / "t.csv").inertial
+    assert alone is not None and alone.samples == 301
+    assert alone == every
