@@ -1,10 +1,12 @@
-"""The emulator side's per-frame short cuts do what the plain code does: the fault windows
-rounded once (FaultSpec.window_ns) against FaultSpec.active, NodeFaults.at against the
-plan's node_faults_at, a FaultBus poll against python-can's recv around the same bus, and
-an inertial score fed its window alone against one fed every instant."""
+"""The emulator side's per-frame and per-sample short cuts do what the plain code does: the
+fault windows rounded once (FaultSpec.window_ns) against FaultSpec.active, NodeFaults.at
+against the plan's node_faults_at, a FaultBus poll against python-can's recv around the
+same bus, AXIS_FB samples built through their slots against the dataclass's constructor,
+and an inertial score fed its window alone against one fed every instant."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import random
 from dataclasses import replace
@@ -21,6 +23,7 @@ from plant_emulator.faults import fault_from_dict
 from plant_emulator.faults.bus import FaultBus
 from plant_emulator.faults.injector import FaultInjector
 from plant_emulator.faults.spec import FaultPlan, FaultSpec
+from plant_emulator.plant.answer import axis_feedback, slot_setters
 from plant_emulator.plant.fault_hooks import _AT_KINDS, NodeFaults
 
 PERIOD_S = 0.001
@@ -114,6 +117,43 @@ def test_a_fault_bus_poll_reads_what_python_cans_recv_reads(fault):
         reads.append(got)
     assert reads[0] == reads[1]
     assert len(reads[0]) > 100
+
+
+def test_axis_feedback_is_the_dataclass_built_through_its_slots():
+    rng = random.Random(5)
+    for _ in range(50):
+        values = (rng.choice(list(Axis)), rng.uniform(-4, 4), rng.choice([-0.0, 0.0, 1e-9]),
+                  rng.randrange(1 << 24), rng.random() < 0.5, rng.random() < 0.5,
+                  rng.random() < 0.5)
+        fast, plain = axis_feedback(*values), AxisFeedback(*values)
+        assert type(fast) is AxisFeedback
+        assert fast == plain and repr(fast) == repr(plain) and hash(fast) == hash(plain)
+        assert [math.copysign(1.0, x) for x in (fast.rate_rad_s, plain.rate_rad_s)] == \
+            [math.copysign(1.0, plain.rate_rad_s)] * 2
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        fast.cycle = 3  # type: ignore[misc]
+
+
+def test_slot_setters_refuse_what_a_constructor_does_more_for():
+    @dataclasses.dataclass(frozen=True, slots=True)
+    class Checked:
+        x: float
+
+        def __post_init__(self) -> None:
+            pass
+
+    @dataclasses.dataclass(frozen=True, slots=True)
+    class Defaulted:
+        x: float = 0.0
+
+    @dataclasses.dataclass(frozen=True)
+    class NoSlots:
+        x: float
+
+    for cls in (Checked, Defaulted, NoSlots):
+        with pytest.raises(TypeError):
+            slot_setters(cls)
+    assert len(slot_setters(AxisFeedback)) == len(dataclasses.fields(AxisFeedback))
 
 
 def test_an_inertial_score_fed_its_window_alone_scores_what_every_instant_gives(paper, tmp_path):

@@ -32,6 +32,7 @@ from plant_emulator.bench.metrics import Rows, StreamingMetrics
 from plant_emulator.bench.reference import Trace
 
 _NAN3 = (math.nan, math.nan, math.nan)
+_NAN_ROW = array("d", _NAN3)  # a cycle's new row of a column (array += array: a copy)
 
 
 CHUNK_CYCLES = 4096
@@ -108,7 +109,7 @@ class TraceBuilder:
             self._k = k
             self._ks.append(k)
             for values in self._all:
-                values.extend(_NAN3)
+                values += _NAN_ROW
             self._row += 3
             if held is not None:
                 n = self._row

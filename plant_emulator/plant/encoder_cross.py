@@ -72,7 +72,8 @@ def motor_reading_rad(angle_rad: float, torque_nm: float, spec: DriveSafetySpec)
 
 def motor_channel_rad(angle_rad: float, wound_rad: float, lsb_rad: float) -> float:
     """:func:`motor_reading_rad` from the wind-up (:func:`windup_rad`) and the LSB
-    (spec.motor_lsb_rad) computed already (the drive bank's every sample)."""
+    (spec.motor_lsb_rad) computed already (LoadEncoders.check, the drive bank's every
+    sample, writes it out)."""
     return lsb_rad * round((angle_rad + wound_rad) / lsb_rad)
 
 
@@ -102,7 +103,10 @@ def judge(beyond_since_s: float | None, last_load_rad: float | None, still_motor
     tolerance; time_ns: encoder_cross_time_s on a 1 ns grid), as the drive bank runs it at
     every sample without a record built: (beyond_since_s, still_motor_rad) of the next
     state (its load_rad is load_rad), the verdict, |difference| (rad)."""
-    diff = abs(difference_rad(load_rad, motor_rad))
+    d = math.fmod(load_rad - motor_rad + math.pi, TWO_PI)  # difference_rad, written out
+    if d < 0.0:
+        d += TWO_PI
+    diff = abs(d - math.pi)
     changed = last_load_rad is None or load_rad != last_load_rad
     unwound = motor_rad - wound_rad
     still = unwound if changed else still_motor_rad
@@ -139,6 +143,7 @@ class LoadEncoders:
         if self.spec is not None:  # the spec's figures the comparison reads every sample
             self._tol_rad = self.spec.encoder_cross_tolerance_rad
             self._lsb_rad = self.spec.motor_lsb_rad
+            self._stiffness_nm_rad = self.spec.lock_stiffness_nm_rad
             self._time_ns = round(self.spec.encoder_cross_time_s * 1e9)
 
     def freeze(self, angles_rad, frozen: frozenset[Axis]) -> None:
@@ -159,8 +164,9 @@ class LoadEncoders:
         load = frozen.get(axis) if frozen else None
         if load is None:
             load = wrap_angle_rad(angle_rad)
-        wound = windup_rad(torque_nm, self.spec)
-        motor = motor_channel_rad(angle_rad, wound, self._lsb_rad)
+        wound = torque_nm / self._stiffness_nm_rad  # windup_rad, written out
+        lsb = self._lsb_rad
+        motor = lsb * round((angle_rad + wound) / lsb)  # motor_channel_rad
         since, last_load, still = self.cross[axis]
         since, still, verdict, diff = judge(since, last_load, still, self._tol_rad,
                                             self._time_ns, t_s, load, motor, wound)
