@@ -423,3 +423,46 @@ def test_split_moving_period_leaves_pythons_raise_to_the_step_by_step_path(compi
 
 def astuple(state) -> tuple:
     return state.angle_rad, state.rate_rad_s
+
+
+def test_a_loop_over_rows_reads_them_by_index_and_keeps_unpackings_width():
+    """_RowsByIndex: sinusoid_sums compiled loops over its rows' index (no row views); a
+    row of another width raises ValueError, as unpacking it in Python does."""
+    import ast
+    import inspect
+    import textwrap
+
+    import numpy as np
+
+    tree = jit._RowsByIndex().visit(ast.parse(textwrap.dedent(inspect.getsource(
+        motion.sinusoid_sums))))
+    text = ast.unparse(ast.fix_missing_locations(tree))
+    assert "for _terms_index in range(terms.shape[0]):" in text
+    assert "w = terms[_terms_index, 0]" in text and "aww = terms[_terms_index, 4]" in text
+    fast = jit.compiled("sinusoid_sums")
+    with pytest.raises(ValueError):
+        fast(np.zeros((2, 4)), 1.0, 0.0, 0.0)
+    with pytest.raises(ValueError):
+        motion.sinusoid_sums(((0.0,) * 4,) * 2, 1.0, 0.0, 0.0)
+    assert fast(np.zeros((0, 5)), 1.0, 0.25, 0.5) == (0.25, 0.5, 0.0)
+
+
+def test_a_compiled_functions_name_follows_its_callees_sources():
+    """numba's cache knows a function's own bytecode, not its callees': the compiled name
+    carries a hash of both, so a callee's change is a new cache entry of its caller."""
+    def callee_a(x):
+        return x + 1.0
+
+    def callee_b(x):
+        return x + 2.0
+
+    def caller(x):
+        return callee(x) * 2.0  # noqa: F821 (compiled with a callee of that name)
+
+    a = jit._compile(callee_a, None)
+    b = jit._compile(callee_b, None)
+    with_a = jit._compile(caller, None, {"callee": a})
+    with_b = jit._compile(caller, None, {"callee": b})
+    assert with_a.__name__.startswith("caller__") and with_a.__name__ != with_b.__name__
+    assert with_a.__name__ == jit._compile(caller, None, {"callee": a}).__name__
+    assert (with_a(1.0), with_b(1.0)) == (4.0, 6.0)

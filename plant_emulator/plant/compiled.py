@@ -17,8 +17,9 @@ call them compiled likewise, and EulerMotion.state its three angles and the Eule
 kinematics as one compiled call (``motion.euler_signals_state``).
 
 A compiled function is the same function, not a copy: its own source (inspect), parsed,
-with each ``a ** b`` made a call of the C library's pow, then compiled by numba without
-fast-math.  The same floats, because
+with each ``a ** b`` made a call of the C library's pow and each loop over a 2-d array's
+rows made a loop over their index (the same values read in place, without a view of each
+row), then compiled by numba without fast-math.  The same floats, because
 
 * the model's mass matrix holds int 0 at its structural zeros: numba keeps them int64
   as Python keeps them int, and converts them exactly where they meet a float, as Python
@@ -51,6 +52,7 @@ from __future__ import annotations
 
 import ast
 import functools
+import hashlib
 import inspect
 import math
 import os
@@ -70,6 +72,7 @@ ENV_VAR = "GIMBAL_HIL_JIT"
 CHECK_STATES = 32
 """States on which a compiled function's bits are compared with the pure one's first."""
 _POW_NAME = "_libm_pow"
+_SOURCE_HASH = "gimbal_source_hash"  # a compiled function's hash of its sources (_compile)
 
 _enabled = False
 
@@ -107,25 +110,62 @@ class _PowToCall(ast.NodeTransformer):
         return node
 
 
+class _RowsByIndex(ast.NodeTransformer):
+    """``for a, b, c in rows:`` over a 2-d array -> ``for i in range(rows.shape[0]):`` with
+    ``a = rows[i, 0]``, ``b = rows[i, 1]``, ... first in the body (the same floats, read
+    in place: numba's loop over the rows builds a view of each row, reference-counted,
+    which took more than half of a 24-term sum's time); a row of another width raises
+    ValueError, as unpacking it would. The compiled functions' only such loop is
+    motion.sinusoid_sums's over an AngleSignal's _rows."""
+
+    def visit_For(self, node: ast.For) -> ast.AST:
+        self.generic_visit(node)
+        names = node.target.elts if isinstance(node.target, ast.Tuple) else None
+        if (names is None or not all(isinstance(n, ast.Name) for n in names)
+                or not isinstance(node.iter, ast.Name) or node.orelse):
+            return node
+        rows, i = node.iter.id, f"_{node.iter.id}_index"
+        width = len(names)
+        prologue = ast.parse(
+            f"if {rows}.shape[1] != {width}:\n"
+            f"    raise ValueError('rows of {width} values expected')\n").body
+        reads = [ast.parse(f"{n.id} = {rows}[{i}, {j}]").body[0] for j, n in enumerate(names)]
+        loop = ast.For(target=ast.Name(i, ast.Store()),
+                       iter=ast.parse(f"range({rows}.shape[0])", mode="eval").body,
+                       body=reads + node.body, orelse=[])
+        return [*(ast.copy_location(p, node) for p in prologue), ast.copy_location(loop, node)]
+
+
 def _compile(fn: Callable, signature, callees: dict[str, Callable] | None = None) -> Callable:
     """`fn` (a generated function of this package: only math, its arguments and the
     compiled `callees` by their names in its source) compiled from its own source with
-    `**` as the C library's pow; signature None: typed at its first call (a callee)."""
+    `**` as the C library's pow and each loop over a 2-d array's rows by index
+    (_RowsByIndex); signature None: typed at its first call (a callee)."""
     import numba
     from numba import types
 
     tree = ast.parse(textwrap.dedent(inspect.getsource(fn)))
-    tree = ast.fix_missing_locations(_PowToCall().visit(tree))
+    tree = ast.fix_missing_locations(_RowsByIndex().visit(_PowToCall().visit(tree)))
     ast.increment_lineno(tree, fn.__code__.co_firstlineno - 1)
+    # numba's cache is keyed by the function's own file, name and bytecode, not by its
+    # callees': the name carries a hash of what it is compiled from (its transformed
+    # source and its callees', recursively), so that a cache never hands out machine code
+    # of older callees (or of an older transformation)
+    digest = hashlib.sha256(ast.dump(tree).encode())
+    for name, callee in sorted((callees or {}).items()):
+        digest.update(f"{name}={getattr(callee, _SOURCE_HASH, repr(callee))};".encode())
+    source_hash = digest.hexdigest()[:16]
+    tree.body[0].name = named = f"{fn.__name__}__{source_hash}"
     f64 = types.float64
     namespace = {"math": math, "__name__": fn.__module__,
                  _POW_NAME: types.ExternalFunction("powf64", f64(f64, f64)), **(callees or {})}
     # the generated file's name: numba's cache sits beside it and follows its stamp
     filename = sys.modules[fn.__module__].__file__
     exec(compile(tree, filename, "exec"), namespace)  # noqa: S102 (our own source)
-    if signature is None:
-        return numba.njit(cache=True)(namespace[fn.__name__])
-    return numba.njit(signature, cache=True)(namespace[fn.__name__])
+    jit = numba.njit(cache=True) if signature is None else numba.njit(signature, cache=True)
+    dispatcher = jit(namespace[named])
+    setattr(dispatcher, _SOURCE_HASH, source_hash)
+    return dispatcher
 
 
 @functools.cache
