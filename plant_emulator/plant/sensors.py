@@ -266,6 +266,8 @@ class Gyro:
         "_bias_now",
         "_bank_step",
         "_bank_elapsed",
+        "_factors_step",
+        "_factors",
         "_order",
         "_delayed",
         "_ideal",
@@ -303,6 +305,8 @@ class Gyro:
             min(tc for tc, _ in self._bank) * _BANK_STEP_PER_TC if self._bank else math.inf
         )
         self._bank_elapsed = 0.0
+        self._factors_step = math.nan  # the step the bank's factors are of (_update_bank)
+        self._factors: list[tuple[float, float]] = []
         self._noise: list[float] = []
         self._ni = 0
         self._coef = self._coefficients(spec.sample_period_s)
@@ -340,14 +344,17 @@ class Gyro:
         self._bank_elapsed = 0.0
         bank = self._bank
         drawn = self._rng.standard_normal(3 * len(bank)).tolist()
+        if step != self._factors_step:  # the steps repeat: each process's two factors,
+            self._factors_step = step  # computed once per step length (the same floats)
+            self._factors = [(math.exp(-step / tc), sigma * math.sqrt(-math.expm1(
+                -2.0 * step / tc))) for tc, sigma in bank]
+        factors = self._factors
         i = 0
         for j in range(3):
             gm = self._gm[j]
-            for k, (tc, sigma) in enumerate(bank):
-                gm[k] = (
-                    math.exp(-step / tc) * gm[k]
-                    + sigma * math.sqrt(-math.expm1(-2.0 * step / tc)) * drawn[i]
-                )
+            for k, (decay, gain) in enumerate(factors):
+                # exp(-step / tc) * gm + sigma * sqrt(-expm1(-2 step / tc)) * drawn
+                gm[k] = decay * gm[k] + gain * drawn[i]
                 i += 1
         self._bias_now = [self._bias[j] + sum(self._gm[j]) for j in range(3)]
 
