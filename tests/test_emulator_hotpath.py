@@ -2,7 +2,8 @@
 fault windows rounded once (FaultSpec.window_ns) against FaultSpec.active, NodeFaults.at
 against the plan's node_faults_at, a FaultBus poll against python-can's recv around the
 same bus, AXIS_FB samples built through their slots against the dataclass's constructor,
-and an inertial score fed its window alone against one fed every instant."""
+and an inertial score fed its window alone against one fed every instant, the gyro bias
+bank's factors computed once per step against the Gauss-Markov step written out."""
 
 from __future__ import annotations
 
@@ -164,3 +165,27 @@ def test_an_inertial_score_fed_its_window_alone_scores_what_every_instant_gives(
     every = run_hil(sc, Design.UDE, inertial_from_s=0.3, truth_path=tmp_path / "t.csv").inertial
     assert alone is not None and alone.samples == 301
     assert alone == every
+
+
+def test_the_gyro_bias_bank_update_is_the_gauss_markov_step_written_out():
+    """Gyro._update_bank with its factors computed once per step length gives each
+    process exp(-step / tc) * gm + sigma * sqrt(-expm1(-2 step / tc)) * n, bit for bit,
+    steps repeated and changed."""
+    import copy
+
+    from plant_emulator.plant.sensors import Gyro, preset
+
+    g = Gyro(preset("industrial_mems", 0.005), 3)
+    bank = g.spec.bias_bank
+    assert bank
+    for step in (0.01, 0.01, 0.013, 0.01, 0.0050000001):
+        rng = copy.deepcopy(g._rng)
+        before = [list(gm) for gm in g._gm]
+        g._bank_elapsed = step
+        g._update_bank()
+        drawn = rng.standard_normal(3 * len(bank)).tolist()
+        want = [[math.exp(-step / tc) * before[j][k]
+                 + sigma * math.sqrt(-math.expm1(-2.0 * step / tc)) * drawn[j * len(bank) + k]
+                 for k, (tc, sigma) in enumerate(bank)] for j in range(3)]
+        assert g._gm == want
+        assert g._bias_now == [g._bias[j] + sum(want[j]) for j in range(3)]
