@@ -3,7 +3,9 @@ fault windows rounded once (FaultSpec.window_ns) against FaultSpec.active, NodeF
 against the plan's node_faults_at, a FaultBus poll against python-can's recv around the
 same bus, AXIS_FB samples built through their slots against the dataclass's constructor,
 and an inertial score fed its window alone against one fed every instant, the gyro bias
-bank's factors computed once per step against the Gauss-Markov step written out."""
+bank's factors computed once per step against the Gauss-Markov step written out, the drive
+stops' three torques in one call against each axis', and the in-process bus's memoised
+routes against a receiver's new filters."""
 
 from __future__ import annotations
 
@@ -189,3 +191,51 @@ def test_the_gyro_bias_bank_update_is_the_gauss_markov_step_written_out():
                  for k, (tc, sigma) in enumerate(bank)] for j in range(3)]
         assert g._gm == want
         assert g._bias_now == [g._bias[j] + sum(want[j]) for j in range(3)]
+
+
+def test_drive_stops_torques_are_each_axis_torque():
+    """DriveStops.torques, the three axes in one call, against torque() per axis: every
+    drive running, one stopping (its hold), one without power, brakes applying torque."""
+    from pathlib import Path
+
+    from controller.enums import SafeState, StopSource
+    from controller.spec.drive_safety import load_drive_safety
+    from plant_emulator.plant.drive_stops import DriveStops
+    from plant_emulator.plant.stop_function import select
+
+    root = Path(__file__).resolve().parents[1]
+    spec, _ = load_drive_safety(root / "configs" / "drive-safety-s210-bfk458-16.toml")
+    stops = DriveStops(spec, (5000.0, 4000.0, 3000.0), (6e4, 6e4, 6e4), PERIOD_S)
+    asked = (1200.5, -3.25, 0.0)
+
+    def each():
+        return tuple(stops.torque(i, asked[i]) for i in range(3))
+
+    assert stops.torques(*asked) == each() == asked
+    stops.brake_nm = [10.0, -20.0, 0.5]
+    assert stops.torques(*asked) == each()
+    stops.states[Axis.PSI] = select(stops.states[Axis.PSI], SafeState.SS1,
+                                    StopSource.REQUEST, 0.1, 777.0)
+    assert stops.torques(*asked) == each() and each()[1] == 777.0 - 20.0
+    stops.power_lost = frozenset({Axis.THETA})
+    assert stops.torques(*asked) == each() and each()[2] == 0.5
+
+
+def test_a_senders_routes_follow_a_receivers_new_filters():
+    """InProcessBus memoises per frame ID which filtered peers take a sender's frames;
+    set_filters on a receiver rewires: its new filters decide from the next frame on."""
+    channel = "hotpath-routes"
+    sender, reader = InProcessBus(channel), InProcessBus(
+        channel, can_filters=[{"can_id": 0x10, "can_mask": 0x7FF, "extended": False}])
+    try:
+        for ident in (0x10, 0x11, 0x10):
+            sender.send(can.Message(arbitration_id=ident, is_extended_id=False, data=b"\x01"))
+        assert [reader.recv(0.0).arbitration_id for _ in range(2)] == [0x10, 0x10]
+        assert reader.recv(0.0) is None
+        reader.set_filters([{"can_id": 0x11, "can_mask": 0x7FF, "extended": False}])
+        for ident in (0x10, 0x11):
+            sender.send(can.Message(arbitration_id=ident, is_extended_id=False, data=b"\x02"))
+        assert reader.recv(0.0).arbitration_id == 0x11 and reader.recv(0.0) is None
+    finally:
+        sender.shutdown()
+        reader.shutdown()

@@ -24,7 +24,8 @@ over never enters the queue (so a bus that only sends, with a filter that passes
 costs nothing per frame), and ``set_filters`` drops what queued up that the new filters
 reject, so a reader sees what filtering at ``recv`` would give it.  Whom a bus's ``send``
 delivers to is wired when a bus of the channel opens, closes or changes its filters, not
-looked up per frame; a filtered receiver's verdict is memoised per frame ID.
+looked up per frame; a filtered receiver's verdict, and the filtered receivers a sender's
+frames of an ID go to, are memoised per frame ID.
 Order is global per channel: frames arrive in the order they were sent.
 """
 
@@ -78,6 +79,8 @@ class InProcessBus(can.BusABC):
         self._takers: tuple[InProcessBus, ...] = ()
         self._filtered: tuple[InProcessBus, ...] = ()
         self._passes: dict[tuple[int, bool], bool] = {}
+        # per frame key, the filtered peers its frames go to (rewired: forgotten)
+        self._routes: dict[tuple[int, bool], tuple[InProcessBus, ...]] = {}
         with _channels_lock:
             self._peers = _channels.setdefault(channel, [])
             self._peers.append(self)
@@ -96,14 +99,20 @@ class InProcessBus(can.BusABC):
         if not self._filtered:
             return
         key = (msg.arbitration_id, msg.is_extended_id)  # all that filters read of a frame
-        for bus in self._filtered:
-            passes = bus._passes.get(key)
-            if passes is None:
-                passes = bus._passes[key] = bus._matches_filters(msg)
-            if passes:
-                bus._queue.append(msg)
-                if bus._waiters:
-                    bus._notify()
+        route = self._routes.get(key)
+        if route is None:  # the filtered peers that take frames of this key
+            route = self._routes[key] = tuple(b for b in self._filtered if b._takes(key, msg))
+        for bus in route:
+            bus._queue.append(msg)
+            if bus._waiters:
+                bus._notify()
+
+    def _takes(self, key: tuple[int, bool], msg: can.Message) -> bool:
+        """Whether this bus's filters pass frames of `key` (msg one of them), memoised."""
+        passes = self._passes.get(key)
+        if passes is None:
+            passes = self._passes[key] = self._matches_filters(msg)
+        return passes
 
     def _notify(self) -> None:
         """Wake a recv() waiting on this bus (another thread's)."""
@@ -200,3 +209,4 @@ def _rewire(peers: list[InProcessBus]) -> None:
         receivers = [b for b in peers if b is not sender or sender.receive_own_messages]
         sender._takers = tuple(b for b in receivers if b._filters is None)
         sender._filtered = tuple(b for b in receivers if b._filters is not None)
+        sender._routes = {}

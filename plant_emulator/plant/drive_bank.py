@@ -177,10 +177,10 @@ class DriveBank:
         t0, t1, t2 = target
         stops = self.stops
         if stops is not None:
-            return (
-                stops.torque(0, _clamp(t0, l0) if d0.state is _ENABLED else 0.0),
-                stops.torque(1, _clamp(t1, l1) if d1.state is _ENABLED else 0.0),
-                stops.torque(2, _clamp(t2, l2) if d2.state is _ENABLED else 0.0),
+            return stops.torques(
+                _clamp(t0, l0) if d0.state is _ENABLED else 0.0,
+                _clamp(t1, l1) if d1.state is _ENABLED else 0.0,
+                _clamp(t2, l2) if d2.state is _ENABLED else 0.0,
             )
         return (
             _clamp(t0, l0) if d0.state is _ENABLED else 0.0,

@@ -44,6 +44,7 @@ from plant_emulator.plant.stop_function import (
 )
 
 AXES = tuple(Axis)
+_PHI, _PSI, _THETA = AXES
 _RUN = SafeState.RUN
 _STO_FAULTS = DriveFault.ENCODER | DriveFault.OVER_SPEED
 _SS1_FAULTS = (
@@ -164,6 +165,17 @@ class DriveStops:
         if st.safe is not _RUN:  # stopping(st)
             return (motor if motor is not None else st.hold_nm) + self.brake_nm[i]
         return commanded_nm + self.brake_nm[i]
+
+    def torques(self, c0: float, c1: float, c2: float) -> tuple[float, float, float]:
+        """(torque(0, c0), torque(1, c1), torque(2, c2)): the three axes in one call (the
+        drive bank's every limited torque, twice a cycle)."""
+        brake = self.brake_nm
+        if not self.power_lost:
+            states = self.states
+            if (states[_PHI].safe is _RUN and states[_PSI].safe is _RUN
+                    and states[_THETA].safe is _RUN):  # every drive runs: torque() each
+                return c0 + brake[0], c1 + brake[1], c2 + brake[2]
+        return self.torque(0, c0), self.torque(1, c1), self.torque(2, c2)
 
     def clear(self, t_s: float) -> None:
         """The enable sequence: every drive back to RUN, its brake releasing."""
