@@ -237,7 +237,7 @@ def run_hil(
     emu.sample_sink = trace.add
     emu.truth_sink = _fan_out([s for s in (truth_writer, score) if s is not None])
     if truth_writer is None and score is not None:  # the score reads its window alone
-        emu.truth_from_s = score.window_start_s
+        emu.frames.truth_from_s = score.window_start_s
     on_cycle = _on_cycle(operator, realtime, progress)
     if realtime:
         setup_gc(freeze=True, collect_every_cycles=REALTIME_GC_EVERY_CYCLES)

@@ -103,10 +103,9 @@ class FaultInjector:
             if f.layer in layers and (kinds is None or f.kind in kinds)
         ]
         self._state = {i: _State() for i, _ in self._faults}
-        # each fault with its active window on the 1 ns grid (FaultSpec.active, the bounds
-        # rounded once: process() tests them for every frame)
+        # the active windows on the 1 ns grid, rounded once (process() tests every frame);
+        # the faults due() releases frames of without a frame passing
         self._windows = [(i, f, *f.window_ns()) for i, f in self._faults]
-        # the faults due() releases frames of without a frame passing (reorder, babble)
         self._releasing = [(i, f) for i, f in self._faults if f.kind in ("reorder", "babble")]
         self._history_len, self._history_every = _history_lengths(self._faults)
         self._keeps_history = bool(self._history_len) or self._history_every > 0
@@ -204,7 +203,7 @@ class FaultInjector:
                 out.extend(st.held.items())
                 st.held.clear()
             elif f.kind == "babble" and t_ns >= round(f.start_s * 1e9):
-                out.extend((None, m) for m in self._babble(index, f, st, t))
+                out.extend((None, m) for m in _babble(self.plan.seed, index, f, st, t))
         return out
 
     def counts(self) -> dict[str, int]:
@@ -340,28 +339,6 @@ class FaultInjector:
             error_code=ENOBUFS,
         )
 
-    def _babble(self, index: int, f: FaultSpec, st: _State, t: float) -> list[can.Message]:
-        rate = f.rate_hz or DEFAULT_BABBLE_HZ
-        # frames at start_s + j / rate for the j with that time in the window; those due
-        # by t (a late call, e.g. in lockstep at the next cycle, sends what is due)
-        total = math.ceil(f.duration_s * rate - 1e-9)
-        due = min(total, int((t - f.start_s) * rate + 1e-9) + 1)
-        if due <= st.babbled:
-            return []
-        ident = f.frame_id if f.frame_id is not None else 0
-        dlc = f.dlc if f.dlc is not None else 8
-        out = []
-        for seq in range(st.babbled, min(due, st.babbled + BABBLE_BURST_MAX)):
-            data = fr.random_bytes(self.plan.seed, index, ident, seq, dlc)
-            out.append(
-                can.Message(
-                    timestamp=t, arbitration_id=ident, is_extended_id=False, dlc=dlc, data=data
-                )
-            )
-        st.babbled = max(st.babbled, due)
-        st.hits += len(out)
-        return out
-
     # node faults as a proxy can show them: the drive's frames rewritten, its torque cut
     def _frozen(self, index, f, st, msg, t, route, can_fail):
         """encoder_frozen as a proxy realizes it: the angle before the fault, rate 0, on the
@@ -382,3 +359,27 @@ class FaultInjector:
     def _encoder_fail(self, index, f, st, msg, t, route, can_fail):
         st.hits += 1
         return [encoder_failed(msg, f.axis, self._rewrite)]
+
+
+def _babble(seed: int, index: int, f: FaultSpec, st: _State, t: float) -> list[can.Message]:
+    """A babbling node's frames due by t (the fault `index` of a plan of `seed`)."""
+    rate = f.rate_hz or DEFAULT_BABBLE_HZ
+    # frames at start_s + j / rate for the j with that time in the window; those due
+    # by t (a late call, e.g. in lockstep at the next cycle, sends what is due)
+    total = math.ceil(f.duration_s * rate - 1e-9)
+    due = min(total, int((t - f.start_s) * rate + 1e-9) + 1)
+    if due <= st.babbled:
+        return []
+    ident = f.frame_id if f.frame_id is not None else 0
+    dlc = f.dlc if f.dlc is not None else 8
+    out = []
+    for seq in range(st.babbled, min(due, st.babbled + BABBLE_BURST_MAX)):
+        data = fr.random_bytes(seed, index, ident, seq, dlc)
+        out.append(
+            can.Message(
+                timestamp=t, arbitration_id=ident, is_extended_id=False, dlc=dlc, data=data
+            )
+        )
+    st.babbled = max(st.babbled, due)
+    st.hits += len(out)
+    return out

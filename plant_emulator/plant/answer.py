@@ -6,6 +6,7 @@ reader that has all three feedback frames has everything of the cycle."""
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 
 import numpy as np
@@ -137,6 +138,11 @@ class CycleFrames:
         self.reported: dict[Axis, tuple] = {}
         # what VEHICLE_RATES carries at t_s (the node sets its case IMU; default the truth)
         self.vehicle_rates: Callable[[float], Vec3] | None = None
+        # a truth sink that scores a window and reads nothing before it but its first
+        # sample (bench.inertial_metrics.InertialScore): handed the first answer's truth,
+        # then those at t_k >= truth_from_s (the instants before are never computed)
+        self.truth_from_s = -math.inf
+        self._truth_started = False
 
     def answer(
         self, k: int, state: PlantState, applied_nm: Vec3, exo: Exogenous, fb_cycle: int,
@@ -145,11 +151,17 @@ class CycleFrames:
         """The frames of cycle k at t_k: IDENTITY, DRIVE_STATUS, IMU and truth at their
         rates (status also on a change), on the inertial profile PLATFORM_RATES and
         CASE_RATES (from the truth at t_k), the AXIS_FB due (answering `fb_cycle`) last.
-        truth_sink: handed the truth at t_k (the --truth file, the inertial score)."""
+        truth_sink: handed the truth at t_k (the --truth file, the inertial score): at the
+        first answer, then from truth_from_s on."""
         t = k * self.config.period_s
         self.applied_nm = applied_nm
         send = self._send
         truth = None
+        if truth_sink is not None:
+            if not self._truth_started:
+                self._truth_started = True
+            elif t < self.truth_from_s:
+                truth_sink = None
         if truth_sink is not None or self.inertial is not None:
             truth = truth_at(exo, t, state.angle_rad)
             if truth_sink is not None:

@@ -34,7 +34,6 @@ in .emulator_config. This module is the node: its clock and its cycle.
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable
 
@@ -91,10 +90,7 @@ class EmulatorNode:
     sample_sink: set it to a callable to be handed every sample the node's decoder accepts
     in handle(), in the order received (a bench's trace: bus_trace.TraceBuilder.add).
     truth_sink: a callable handed the TruthSample of every SYNC's t_k (--truth, inertial
-    scoring); None (default) costs nothing. truth_from_s: the sink is handed the first
-    answer's truth and then those at t_k >= truth_from_s only (a sink that scores a window
-    and reads nothing before it but its first sample: bench.inertial_metrics.InertialScore;
-    the instants before are never computed).
+    scoring); None (default) costs nothing.
     drive_bank, integrator, frames: the drives, the plant's integration, the frames sent
     (see the module docstring); case_imu / platform_gyro: the scenario's [sensors]
     (VEHICLE_RATES; a platform-rate frame's inertial.platform_gyro_sample on SYNC).
@@ -142,8 +138,6 @@ class EmulatorNode:
         self.frames.inertial = InertialFrames.of(scenario.sensors, exo, self.frames.schedule,
                                                  config.period_s, lambda: self._node_faults)
         self.truth_sink: Callable[[TruthSample], None] | None = None
-        self.truth_from_s = -math.inf
-        self._truth_started = False  # the sink has had its first sample
         self.state = PlantState(scenario.initial_angle_rad, scenario.initial_rate_rad_s)
         self.applied_nm: Vec3 = ZERO3  # torque acting now
         self.encoder = Encoder()
@@ -325,14 +319,8 @@ class EmulatorNode:
         """The drives' checks at t_k, then the frames of cycle k (see CycleFrames.answer),
         the feedback answering the SYNC seen last (free running: the last seen)."""
         self._sample_drives(self.now_s())
-        sink = self.truth_sink
-        if sink is not None:
-            if not self._truth_started:
-                self._truth_started = True
-            elif k * self.config.period_s < self.truth_from_s:  # answer()'s t_k
-                sink = None
         self.frames.answer(k, self.state, self.applied_nm, self.integrator.exo,
-                           self.decoder.cycle, sink)
+                           self.decoder.cycle, self.truth_sink)
 
     def _sample_drives(self, t_s: float) -> None:
         """The drives' checks at the sample instant: enable inputs and encoders (the node
