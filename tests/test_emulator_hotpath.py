@@ -1,7 +1,8 @@
 """The emulator side's per-frame and per-sample short cuts do what the plain code does: the
 fault windows rounded once (FaultSpec.window_ns) against FaultSpec.active, NodeFaults.at
 against the plan's node_faults_at, a FaultBus poll against python-can's recv around the
-same bus, AXIS_FB samples built through their slots against the dataclass's constructor,
+same bus, AXIS_FB samples (and the node's measurement and torque command) built through
+their slots (controller.records) against the dataclasses' constructors,
 and an inertial score fed its window alone against one fed every instant, the gyro bias
 bank's factors computed once per step against the Gauss-Markov step written out, the drive
 stops' three torques in one call against each axis', and the in-process bus's memoised
@@ -18,6 +19,8 @@ import can
 import pytest
 
 from controller.enums import Axis, Design
+from controller.laws.common import Measurement
+from controller.records import builder, slot_setters
 from controller.wire.codec import Encoder
 from controller.wire.samples import AxisFeedback, Sync, TorqueCommand
 from plant_emulator.bench.harness import run_hil
@@ -26,7 +29,7 @@ from plant_emulator.faults import fault_from_dict
 from plant_emulator.faults.bus import FaultBus
 from plant_emulator.faults.injector import FaultInjector
 from plant_emulator.faults.spec import FaultPlan, FaultSpec
-from plant_emulator.plant.answer import axis_feedback, slot_setters
+from plant_emulator.plant.answer import axis_feedback
 from plant_emulator.plant.fault_hooks import _AT_KINDS, NodeFaults
 
 PERIOD_S = 0.001
@@ -146,17 +149,42 @@ def test_slot_setters_refuse_what_a_constructor_does_more_for():
             pass
 
     @dataclasses.dataclass(frozen=True, slots=True)
-    class Defaulted:
-        x: float = 0.0
+    class Factory:
+        x: list = dataclasses.field(default_factory=list)
+
+    @dataclasses.dataclass(frozen=True, slots=True)
+    class Derived:
+        x: float
+        y: float = dataclasses.field(init=False, default=0.0)
 
     @dataclasses.dataclass(frozen=True)
     class NoSlots:
         x: float
 
-    for cls in (Checked, Defaulted, NoSlots):
+    for cls in (Checked, Factory, Derived, NoSlots, int):
         with pytest.raises(TypeError):
-            slot_setters(cls)
+            builder(cls)
     assert len(slot_setters(AxisFeedback)) == len(dataclasses.fields(AxisFeedback))
+
+
+def test_a_builder_takes_the_constructors_arguments_and_defaults():
+    """controller.records.builder: the measurement and the torque command of every cycle,
+    positional and by keyword, defaults left out or given: the objects the constructors
+    build (the defaults the dataclass's own objects)."""
+    v = (0.5, -0.0, 1e-300)
+    calls = [((v, v), {}), ((v, v, v, v), {}), ((v, v, v, v, (v, v)), {}),
+             ((v,), {"rate_rad_s": v, "setpoint_rad": v})]
+    build = builder(Measurement)
+    for args, kwargs in calls:
+        fast, plain = build(*args, **kwargs), Measurement(*args, **kwargs)
+        assert type(fast) is Measurement and fast == plain and repr(fast) == repr(plain)
+    command = builder(TorqueCommand)
+    assert command(7, v) == TorqueCommand(7, v)
+    assert command(7, v).stop_request is TorqueCommand(7, v).stop_request
+    assert command(7, v, (True, False, True), True) == TorqueCommand(7, v, (True, False, True),
+                                                                    True)
+    with pytest.raises(TypeError):
+        build()  # a field without a default is required, as by the constructor
 
 
 def test_an_inertial_score_fed_its_window_alone_scores_what_every_instant_gives(paper, tmp_path):

@@ -21,6 +21,7 @@ from controller.node.intrusion import SentLedger
 from controller.node.lifecycle import Lifecycle
 from controller.node.loop_config import LoopConfig
 from controller.node.stats import CycleStats
+from controller.records import builder
 from controller.wire.bus_log import received_copy
 from controller.wire.codec import Encoder
 from controller.wire.profiles import profile_view
@@ -36,6 +37,8 @@ from controller.wire.samples import (
     fault_summary,
 )
 from controller.wire.specs import COUNTER_GROUPS, CTRL_STATUS2, every_cycles, frame_ids_sent_by
+
+_torque_command = builder(TorqueCommand)  # TorqueCommand(...) in half the time, every cycle
 
 # Frames this node transmits (DBC sender CTRL).  A frame received with one of these IDs is
 # an echo of ours (udp_multicast, SocketCAN with receive_own_messages) when the ledger of
@@ -129,7 +132,7 @@ class Outputs:
         elif stops.any:
             self.send(TorqueCommand(k, torque_nm, *stops.frame()))
         else:
-            self.send(TorqueCommand(k, torque_nm))
+            self.send(_torque_command(k, torque_nm))
 
     def zero_torque(self, k: int) -> None:
         """TORQUE_CMD(k) of zero torque, whatever the cycle computed (an escaped error, the

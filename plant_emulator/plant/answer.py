@@ -5,7 +5,6 @@ reader that has all three feedback frames has everything of the cycle."""
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Callable
 
@@ -13,6 +12,7 @@ import numpy as np
 
 from controller.enums import Axis, DriveState
 from controller.laws.model import Vec3
+from controller.records import builder
 from controller.wire.profiles import profile_view
 from controller.wire.samples import (
     AxisFeedback,
@@ -47,40 +47,8 @@ NOISE_BLOCK_CYCLES = 256
 _NO_NOISE = (0.0, 0.0, 0.0)  # rad/s: rate noise off (still added: -0.0 reads as 0.0)
 
 
-def slot_setters(cls: type) -> tuple[Callable[[object, object], None], ...]:
-    """The set of each field's slot, in field order, of a frozen dataclass with slots whose
-    fields are all its __init__'s, without defaults, and that has no __post_init__: what
-    building one field by field through them (object.__new__ first) leaves is what
-    cls(*fields) leaves, without the generated __init__'s object.__setattr__ by name."""
-    fields = dataclasses.fields(cls)
-    names = tuple(f.name for f in fields)
-    if (hasattr(cls, "__post_init__") or tuple(getattr(cls, "__slots__", ())) != names
-            or any(not f.init or f.default is not dataclasses.MISSING
-                   or f.default_factory is not dataclasses.MISSING for f in fields)):
-        raise TypeError(f"{cls.__name__}: not a slots dataclass of required fields only")
-    return tuple(getattr(cls, name).__set__ for name in names)
-
-
-_FB_SET = slot_setters(AxisFeedback)
-if len(_FB_SET) != 7:  # axis_feedback sets seven fields
-    raise TypeError("AxisFeedback's fields changed: axis_feedback sets seven")
-
-
-def axis_feedback(axis, angle_rad, rate_rad_s, cycle, encoder_valid, drive_enabled,
-                  drive_fault, _new=object.__new__, _cls=AxisFeedback, _s0=_FB_SET[0],
-                  _s1=_FB_SET[1], _s2=_FB_SET[2], _s3=_FB_SET[3], _s4=_FB_SET[4],
-                  _s5=_FB_SET[5], _s6=_FB_SET[6]):
-    """AxisFeedback(axis, angle_rad, ...), built in half the time (slot_setters: the
-    three samples of every answer)."""
-    s = _new(_cls)
-    _s0(s, axis)
-    _s1(s, angle_rad)
-    _s2(s, rate_rad_s)
-    _s3(s, cycle)
-    _s4(s, encoder_valid)
-    _s5(s, drive_enabled)
-    _s6(s, drive_fault)
-    return s
+axis_feedback = builder(AxisFeedback)
+"""AxisFeedback(...) in half the time (controller.records): the three of every answer."""
 
 
 class CycleFrames:
