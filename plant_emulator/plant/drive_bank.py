@@ -214,8 +214,8 @@ class DriveBank:
         stops = self.stops
         if stops is None:
             return d.state, d.faults
-        st = stops.states[axis]  # the stop function's part
-        return d.state, d.faults, st.safe, st.brake, int(st.faults2)
+        st = stops.states[axis]  # the stop function's part (faults2 compared as its int)
+        return d.state, d.faults, st.safe, st.brake, st.faults2
 
     def safety(self, axis: Axis, t_s: float = 0.0) -> DriveSafety:
         """The DRIVE_SAFETY of `axis` at t_s: the stop functions' state where the scenario
