@@ -146,7 +146,8 @@ class Outputs:
         """CTRL_STATUS, CTRL_COUNTERS and UDE_TELEMETRY of cycle k, each at its rate."""
         life = self._life
         periodic = k % self.status_every == 0
-        reported = (life.state, int(life.faults), int(life.faults2), life.design)
+        # the flags as they are (an IntFlag compares as its int): no int() built a cycle
+        reported = (life.state, life.faults, life.faults2, life.design)
         if periodic or reported != self._reported:
             # periodic, and at once on a change of state, faults or design
             self._reported = reported
@@ -170,12 +171,14 @@ class Outputs:
         FaultBits2 bit, a stop request: absent in a fault-free relative run), then at the
         status rate; both at once on a change."""
         life, stab, fd = self._life, self.stabilization, self.fd
+        stops = life.stops
+        if (not self._status2 and self._reported2 is None and not stops.any
+                and not life.faults2 and not stab.fault_bits2
+                and (fd is None or not fd.faults2)):
+            return  # nothing to say yet (every cycle of a fault-free relative run)
         bits2 = int(life.faults2) | int(stab.fault_bits2)
         if fd is not None:
             bits2 |= int(fd.faults2)
-        stops = life.stops
-        if not self._status2 and self._reported2 is None and not bits2 and not stops.any:
-            return  # nothing to say yet (every cycle of a fault-free relative run)
         key = (stab.mode, stab.source, bits2, stops.mask(), stops.last[1])
         if k % self.status_every != self._status2_slot and key == self._reported2:
             return
