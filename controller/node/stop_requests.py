@@ -66,14 +66,18 @@ def strongest(names: list[str]) -> Reaction:
 
 class StopRequests:
     """axes: per axis, a stop asked (SS1 or STO); sto: per axis, STO asked; immediate: STO
-    asked of some axis; bits: `axes` as a tuple (the stopped axes); sent: per axis, a frame
-    has carried its request (what its drive can have followed)."""
+    asked of some axis; bits: `axes` as a tuple (the stopped axes); any: a stop asked of
+    some axis; sent: per axis, a frame has carried its request (what its drive can have
+    followed)."""
 
     def __init__(self) -> None:
         self.axes = [False, False, False]
         self.sto = [False, False, False]
         self.immediate = False
         self.bits: tuple[bool, bool, bool] = NO_STOP  # the stopped axes, prebuilt
+        # a stop asked of some axis (bits is not NO_STOP): a field, not a property (read
+        # several times a cycle)
+        self.any = False
         self.sent = [False, False, False]
         self.last: tuple[tuple[bool, bool, bool], bool] = (NO_STOP, False)  # the last frame's
         self._sto_frames = 0  # frames asking STO since the last STO request
@@ -81,6 +85,7 @@ class StopRequests:
     def stop(self, axis: Axis, *, immediate: bool = False) -> None:
         self.axes[axis] = True
         self.bits = (self.axes[0], self.axes[1], self.axes[2])
+        self.any = True
         if immediate and not self.sto[axis]:
             self.sto[axis] = True
             self.immediate = True
@@ -93,10 +98,6 @@ class StopRequests:
     @property
     def all_stopped(self) -> bool:
         return all(self.axes)
-
-    @property
-    def any(self) -> bool:
-        return self.bits is not NO_STOP
 
     def frame(self) -> tuple[tuple[bool, bool, bool], bool]:
         """The next TORQUE_CMD's (StopReq bits, StopImmediate) (module docstring); one call
@@ -126,6 +127,7 @@ class StopRequests:
         self.sto = [False, False, False]
         self.immediate = False
         self.bits = NO_STOP
+        self.any = False
         self.sent = [False, False, False]
         self.last = (NO_STOP, False)
         self._sto_frames = 0
