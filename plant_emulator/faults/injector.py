@@ -103,7 +103,12 @@ class FaultInjector:
             if f.layer in layers and (kinds is None or f.kind in kinds)
         ]
         self._state = {i: _State() for i, _ in self._faults}
+        # the active windows on the 1 ns grid, rounded once (process() tests every frame);
+        # the faults due() releases frames of without a frame passing
+        self._windows = [(i, f, *f.window_ns()) for i, f in self._faults]
+        self._releasing = [(i, f) for i, f in self._faults if f.kind in ("reorder", "babble")]
         self._history_len, self._history_every = _history_lengths(self._faults)
+        self._keeps_history = bool(self._history_len) or self._history_every > 0
         self._history: dict[int, deque[can.Message]] = {}
         self._delayed: list[tuple[int, int, Hashable, can.Message]] = []
         self._order = itertools.count()
@@ -161,11 +166,14 @@ class FaultInjector:
     def process(self, msg: can.Message, route: Hashable, can_fail: bool) -> list[can.Message]:
         """The frames to pass on now in place of `msg` (0, 1 or more). can_fail: this is a
         send (a send_error fault raises can.CanOperationError from here)."""
-        self._record(msg)
+        if self._keeps_history:
+            self._record(msg)
         t = self.now_s()
+        t_ns = round(t * 1e9)
         frames = [msg]
-        for index, f in self._faults:
-            if not f.active(t) or not frames:
+        for index, f, start_ns, end_ns in self._windows:
+            # f.active(t), the bounds rounded once
+            if not (start_ns <= t_ns and (end_ns is None or t_ns < end_ns)) or not frames:
                 continue
             out: list[can.Message] = []
             for m in frames:
@@ -181,19 +189,21 @@ class FaultInjector:
     def due(self) -> list[tuple[Hashable | None, can.Message]]:
         """Frames released now: delayed ones whose time has come, a reorder's held frame
         once its fault is over, a babbling node's frames (route None: onto the bus)."""
+        out: list[tuple[Hashable | None, can.Message]] = []
+        if not self._delayed and not self._releasing:
+            return out  # nothing delayed, no fault that releases frames of its own
         t = self.now_s()
         t_ns = round(t * 1e9)
-        out: list[tuple[Hashable | None, can.Message]] = []
         while self._delayed and self._delayed[0][0] <= t_ns:
             _, _, route, msg = heapq.heappop(self._delayed)
             out.append((route, msg))
-        for index, f in self._faults:
+        for index, f in self._releasing:
             st = self._state[index]
             if f.kind == "reorder" and st.held and not f.active(t):
                 out.extend(st.held.items())
                 st.held.clear()
             elif f.kind == "babble" and t_ns >= round(f.start_s * 1e9):
-                out.extend((None, m) for m in self._babble(index, f, st, t))
+                out.extend((None, m) for m in _babble(self.plan.seed, index, f, st, t))
         return out
 
     def counts(self) -> dict[str, int]:
@@ -329,28 +339,6 @@ class FaultInjector:
             error_code=ENOBUFS,
         )
 
-    def _babble(self, index: int, f: FaultSpec, st: _State, t: float) -> list[can.Message]:
-        rate = f.rate_hz or DEFAULT_BABBLE_HZ
-        # frames at start_s + j / rate for the j with that time in the window; those due
-        # by t (a late call, e.g. in lockstep at the next cycle, sends what is due)
-        total = math.ceil(f.duration_s * rate - 1e-9)
-        due = min(total, int((t - f.start_s) * rate + 1e-9) + 1)
-        if due <= st.babbled:
-            return []
-        ident = f.frame_id if f.frame_id is not None else 0
-        dlc = f.dlc if f.dlc is not None else 8
-        out = []
-        for seq in range(st.babbled, min(due, st.babbled + BABBLE_BURST_MAX)):
-            data = fr.random_bytes(self.plan.seed, index, ident, seq, dlc)
-            out.append(
-                can.Message(
-                    timestamp=t, arbitration_id=ident, is_extended_id=False, dlc=dlc, data=data
-                )
-            )
-        st.babbled = max(st.babbled, due)
-        st.hits += len(out)
-        return out
-
     # node faults as a proxy can show them: the drive's frames rewritten, its torque cut
     def _frozen(self, index, f, st, msg, t, route, can_fail):
         """encoder_frozen as a proxy realizes it: the angle before the fault, rate 0, on the
@@ -371,3 +359,27 @@ class FaultInjector:
     def _encoder_fail(self, index, f, st, msg, t, route, can_fail):
         st.hits += 1
         return [encoder_failed(msg, f.axis, self._rewrite)]
+
+
+def _babble(seed: int, index: int, f: FaultSpec, st: _State, t: float) -> list[can.Message]:
+    """A babbling node's frames due by t (the fault `index` of a plan of `seed`)."""
+    rate = f.rate_hz or DEFAULT_BABBLE_HZ
+    # frames at start_s + j / rate for the j with that time in the window; those due
+    # by t (a late call, e.g. in lockstep at the next cycle, sends what is due)
+    total = math.ceil(f.duration_s * rate - 1e-9)
+    due = min(total, int((t - f.start_s) * rate + 1e-9) + 1)
+    if due <= st.babbled:
+        return []
+    ident = f.frame_id if f.frame_id is not None else 0
+    dlc = f.dlc if f.dlc is not None else 8
+    out = []
+    for seq in range(st.babbled, min(due, st.babbled + BABBLE_BURST_MAX)):
+        data = fr.random_bytes(seed, index, ident, seq, dlc)
+        out.append(
+            can.Message(
+                timestamp=t, arbitration_id=ident, is_extended_id=False, dlc=dlc, data=data
+            )
+        )
+    st.babbled = max(st.babbled, due)
+    st.hits += len(out)
+    return out

@@ -5,12 +5,14 @@ reader that has all three feedback frames has everything of the cycle."""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import numpy as np
 
 from controller.enums import Axis, DriveState
 from controller.laws.model import Vec3
+from controller.records import builder
 from controller.wire.profiles import profile_view
 from controller.wire.samples import (
     AxisFeedback,
@@ -43,6 +45,10 @@ _FAULT = DriveState.FAULT
 NOISE_BLOCK_CYCLES = 256
 """How many answers' rate noise CycleFrames draws at once."""
 _NO_NOISE = (0.0, 0.0, 0.0)  # rad/s: rate noise off (still added: -0.0 reads as 0.0)
+
+
+axis_feedback = builder(AxisFeedback)
+"""AxisFeedback(...) in half the time (controller.records): the three of every answer."""
 
 
 class CycleFrames:
@@ -100,6 +106,11 @@ class CycleFrames:
         self.reported: dict[Axis, tuple] = {}
         # what VEHICLE_RATES carries at t_s (the node sets its case IMU; default the truth)
         self.vehicle_rates: Callable[[float], Vec3] | None = None
+        # a truth sink that scores a window and reads nothing before it but its first
+        # sample (bench.inertial_metrics.InertialScore): handed the first answer's truth,
+        # then those at t_k >= truth_from_s (the instants before are never computed)
+        self.truth_from_s = -math.inf
+        self._truth_started = False
 
     def answer(
         self, k: int, state: PlantState, applied_nm: Vec3, exo: Exogenous, fb_cycle: int,
@@ -108,11 +119,17 @@ class CycleFrames:
         """The frames of cycle k at t_k: IDENTITY, DRIVE_STATUS, IMU and truth at their
         rates (status also on a change), on the inertial profile PLATFORM_RATES and
         CASE_RATES (from the truth at t_k), the AXIS_FB due (answering `fb_cycle`) last.
-        truth_sink: handed the truth at t_k (the --truth file, the inertial score)."""
+        truth_sink: handed the truth at t_k (the --truth file, the inertial score): at the
+        first answer, then from truth_from_s on."""
         t = k * self.config.period_s
         self.applied_nm = applied_nm
         send = self._send
         truth = None
+        if truth_sink is not None:
+            if not self._truth_started:
+                self._truth_started = True
+            elif t < self.truth_from_s:
+                truth_sink = None
         if truth_sink is not None or self.inertial is not None:
             truth = truth_at(exo, t, state.angle_rad)
             if truth_sink is not None:
@@ -176,7 +193,7 @@ class CycleFrames:
         for axis, d in drives[cycle % len(drives)]:
             ok = encoder_ok[axis]
             drive_state = d.state
-            sample = AxisFeedback(  # by position: keywords cost a third more per frame
+            sample = axis_feedback(  # AxisFeedback(...), by position
                 axis,
                 wrap_angle_rad(angles[axis]) if ok else 0.0,  # angle_rad
                 rates[axis] + noise[axis] if ok else 0.0,  # rate_rad_s

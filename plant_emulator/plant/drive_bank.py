@@ -177,10 +177,10 @@ class DriveBank:
         t0, t1, t2 = target
         stops = self.stops
         if stops is not None:
-            return (
-                stops.torque(0, _clamp(t0, l0) if d0.state is _ENABLED else 0.0),
-                stops.torque(1, _clamp(t1, l1) if d1.state is _ENABLED else 0.0),
-                stops.torque(2, _clamp(t2, l2) if d2.state is _ENABLED else 0.0),
+            return stops.torques(
+                _clamp(t0, l0) if d0.state is _ENABLED else 0.0,
+                _clamp(t1, l1) if d1.state is _ENABLED else 0.0,
+                _clamp(t2, l2) if d2.state is _ENABLED else 0.0,
             )
         return (
             _clamp(t0, l0) if d0.state is _ENABLED else 0.0,
@@ -214,8 +214,8 @@ class DriveBank:
         stops = self.stops
         if stops is None:
             return d.state, d.faults
-        st = stops.states[axis]  # the stop function's part
-        return d.state, d.faults, st.safe, st.brake, int(st.faults2)
+        st = stops.states[axis]  # the stop function's part (faults2 compared as its int)
+        return d.state, d.faults, st.safe, st.brake, st.faults2
 
     def safety(self, axis: Axis, t_s: float = 0.0) -> DriveSafety:
         """The DRIVE_SAFETY of `axis` at t_s: the stop functions' state where the scenario
