@@ -69,8 +69,8 @@ wheelhouse: $(STAMP)
 	packaging/make-wheelhouse.sh wheelhouse $(PY)
 
 # mutation testing of the safety files (tools/mutation.py, [tool.mutmut] in pyproject.toml):
-# not part of `make test`; 24 min for its 1019 mutants on 2 busy cores, stopped at
-# MUTATION_BUDGET_S; prints the
+# not part of `make test`; 2-5 min for its 1218 mutants on 2 cores (24 min at load ~14),
+# stopped at MUTATION_BUDGET_S; prints the
 # kill ratio (target >= 95 %) and every survivor not in tests/data/equivalent_mutants.txt
 MUTATION_BUDGET_S ?= 3600
 mutation: $(STAMP)

@@ -9,8 +9,8 @@ supervisor's per-axis reference and a few bus-level runs). mutmut forks each mut
 the process that collected the tests and runs only the tests that cover the mutated
 function, fastest first, stopping at the first failure.
 
-Budget: --budget-s of wall time (default 3600 s: the whole run of 1019 mutants took 24 min on 2
-cores shared with other work, load ~14); beyond it the run stops and the report says so.
+Budget: --budget-s of wall time (default 3600 s: the whole run of 1218 mutants takes 2-5 min on
+2 cores, and took 24 min for 1019 at load ~14); beyond it the run stops and the report says so.
 
 The report: killed, survived, timeouts, the kill ratio killed / (mutants - equivalent),
 and every survivor that tests/data/equivalent_mutants.txt does not list (one line per
