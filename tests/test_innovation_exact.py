@@ -10,7 +10,7 @@ import math
 import random
 
 import pytest
-from test_supervision_units import PAPER, T
+from test_supervision_units import PAPER, T, quiet_run, repeats_to_trip
 from test_supervision_units import cfg as _cfg
 from test_supervision_units import gate as _gate
 
@@ -204,10 +204,7 @@ def test_a_sample_not_after_its_reference_is_not_judged():
 def test_the_reach_is_max_gate_cycles_after_any_run(n):
     """After 30 accepted cycles, a reference at 29 and n - 1 cycles judged since: the wild
     sample n cycles after it is rejected up to MAX_GATE_CYCLES, passes beyond."""
-    g = _gate()
-    for k in range(30):
-        g.judge(k, ZERO3, ZERO3, ZERO3)
-        g.accepted(k, ZERO3, ZERO3)
+    g = quiet_run(_gate(), 30)
     far = (0.0, 1.0, 0.0)
     for k in range(30, 29 + n):
         g.judge(k, far, ZERO3, ZERO3)
@@ -235,13 +232,7 @@ def _trip_n(axis: int, angle: Vec3, torque: Vec3) -> int:
     a_t = _gate().acceleration(angle, ZERO3, torque)[axis]
     excess = (1 - c.model_error_fraction) * abs(a_t) - c.disturbance_rad_s2[axis]
     assert excess > 0
-    v = x = 0.0
-    n = 0
-    while not (x > 2 * c.angle_lsb_rad or v > 2 * c.rate_lsb_rad_s):
-        n += 1
-        v += excess * T
-        x += v * T
-    return n
+    return repeats_to_trip(excess, c)
 
 
 def _sample(axis: int, k: int, frozen_angle: float, frozen_rate: float = 0.0):

@@ -33,6 +33,14 @@ def gate(**changes) -> InnovationGate:
     return InnovationGate(gate_limits(cfg(**changes)), PAPER.nominal, T)
 
 
+def quiet_run(g: InnovationGate, cycles: int) -> InnovationGate:
+    """`cycles` accepted cycles at rest (0 .. cycles - 1), each judged first."""
+    for k in range(cycles):
+        g.judge(k, ZERO3, ZERO3, ZERO3)
+        g.accepted(k, ZERO3, ZERO3)
+    return g
+
+
 # --------------------------------------------------------------------------- the model
 
 
@@ -507,10 +515,7 @@ def test_a_reference_without_its_command_is_not_gated():
 def test_the_gate_still_judges_after_a_long_run_and_a_held_stretch():
     """20 accepted cycles (the history pruned as it goes), then 7 rejected: the 8th sample
     after the reference is still judged (the commands it needs are kept)."""
-    g = gate()
-    for k in range(20):
-        g.judge(k, ZERO3, ZERO3, ZERO3)
-        g.accepted(k, ZERO3, ZERO3)
+    g = quiet_run(gate(), 20)
     far = (0.0, 1.0, 0.0)
     for k in range(20, 20 + MAX_GATE_CYCLES):
         assert g.judge(k, far, ZERO3, ZERO3).rejected, k
@@ -692,18 +697,25 @@ def test_the_gate_sums_over_several_cycles_under_torque():
                        torque).rejected
 
 
+def repeats_to_trip(excess_rad_s2: float, c=None) -> int:
+    """The repeats after which the frozen check trips for an acceleration `excess_rad_s2`
+    beyond what the allowances balance (the innovation module's double integral)."""
+    c = c or cfg()
+    v = x = 0.0
+    n = 0
+    while not (x > 2 * c.angle_lsb_rad or v > 2 * c.rate_lsb_rad_s):
+        n += 1
+        v += excess_rad_s2 * T
+        x += v * T
+    return n
+
+
 def test_frozen_trips_exactly_where_the_rate_would_have_changed_by_2_lsb():
     c = cfg()
     torque = 1.01 * _edge_nm()
     a_t = gate().acceleration(ZERO3, ZERO3, (0.0, torque, 0.0))[1]
     excess = (1 - c.model_error_fraction) * a_t - c.disturbance_rad_s2[1]
-    v = x = 0.0
-    n = 0
-    while not (x > 2 * c.angle_lsb_rad or v > 2 * c.rate_lsb_rad_s):
-        n += 1
-        v += excess * T
-        x += v * T
-    assert _frozen_n(torque) == n
+    assert _frozen_n(torque) == repeats_to_trip(excess, c)
 
 
 def test_a_frozen_axis_after_a_live_one_and_at_a_nonzero_angle():
