@@ -5,8 +5,11 @@ across executors, through the command line as a user runs it."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
+import os
+import signal
 import subprocess
 import sys
 import time
@@ -41,14 +44,16 @@ def _rows(out: Path) -> list[dict]:
              for k, v in r.items() if k not in NOT_RESULTS} for r in table.to_pylist()]
 
 
-@pytest.fixture
-def dask_cluster(tmp_path):
+@contextlib.contextmanager
+def _cluster(tmp_path: Path, scheduler_env: dict[str, str] | None = None):
     """A scheduler and a worker process of two single-threaded workers, started as a user
-    would (the `dask` command), stopped after the test."""
+    would (the `dask` command; `scheduler_env`: the scheduler's Dask settings), stopped
+    after; yields the scheduler's address."""
     info = tmp_path / "scheduler.json"
     procs = [subprocess.Popen([str(BIN / "dask"), "scheduler", "--host", "127.0.0.1",
                                "--port", "0", "--no-dashboard", "--scheduler-file", str(info)],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                              env={**os.environ, **(scheduler_env or {})})]
     try:
         deadline = time.monotonic() + 60
         while not info.exists() and time.monotonic() < deadline:
@@ -68,6 +73,12 @@ def dask_cluster(tmp_path):
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait()
+
+
+@pytest.fixture
+def dask_cluster(tmp_path):
+    with _cluster(tmp_path) as address:
+        yield address
 
 
 def test_smoke_rows_are_identical_on_every_executor(tmp_path, dask_cluster):
@@ -90,3 +101,53 @@ def test_smoke_rows_are_identical_on_every_executor(tmp_path, dask_cluster):
     assert "pass rate" in local.stdout and "Clopper-Pearson" in local.stdout
     assert (tmp_path / "local" / "worst").is_dir()
     assert "NOT REPRODUCED" not in local.stdout
+
+
+def _dies_on_run(run_id: int, calls: str):
+    """A Dask worker plugin: on every worker (the restarted ones too) the campaign's run
+    `run_id` kills its worker process, after noting the try in `calls`."""
+    from distributed import WorkerPlugin
+
+    class DiesOnRun(WorkerPlugin):
+        idempotent = True
+
+        def setup(self, worker) -> None:
+            from plant_emulator.bench.campaign import runner
+
+            real = runner.execute
+
+            def dies(c, i, **kw):
+                if i == run_id:
+                    with open(calls, "a") as fh:
+                        fh.write(f"{i}\n")
+                    os.kill(os.getpid(), signal.SIGKILL)
+                return real(c, i, **kw)
+
+            runner.execute = dies
+
+    return DiesOnRun()
+
+
+def test_a_run_that_kills_its_dask_worker_is_a_killed_row_after_allowed_failures(tmp_path):
+    """On a Dask cluster the scheduler's allowed-failures (its own setting, 1 here) ends the
+    retries of a run that kills its worker: KilledWorker, a "killed" row; the other runs
+    are rows of their own, on the restarted workers."""
+    from distributed import Client
+
+    from plant_emulator.bench.campaign.drive import run_campaign
+    from plant_emulator.bench.campaign.spec import draw, load_campaign
+
+    campaign = load_campaign(SMOKE)
+    calls = tmp_path / "calls"
+    env = {"DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "1"}
+    with _cluster(tmp_path, env) as address:
+        with Client(address, timeout=60) as client:
+            client.wait_for_workers(2, timeout=60)
+            client.register_plugin(_dies_on_run(1, str(calls)), name="dies-on-run-1")
+        run_campaign(campaign, tmp_path / "out", scheduler=address, limit=3)
+    rows = {r["run_id"]: r for r in read_results(tmp_path / "out").to_pylist()}
+    assert sorted(rows) == [0, 1, 2]
+    assert rows[1]["status"] == "killed" and "KilledWorker" in rows[1]["error"], rows[1]
+    assert calls.read_text().split() == ["1", "1"]  # the first try and one retry
+    assert rows[0]["status"] in ("pass", "fail") and rows[2]["status"] in ("pass", "fail")
+    assert rows[1]["design"] == draw(campaign, 1)["design"]

@@ -65,6 +65,9 @@ expected to free first (handout.Slots). Without a spare every hand-over is a
 round trip through the client (measured: longer gaps between a worker's runs); with it,
 the spare's run is chosen a row earlier (part of the order's gain given up)."""
 WORK_STEALING = False
+STALL_CHECK_S = 5.0
+"""After this long without a row, the executor looks for runs placed on a worker that is
+gone (DaskExecutor.rows' unpin), s of wall clock."""
 CONNECT_TIMEOUT_S = 30.0
 """How long a --scheduler connection and its first worker may take to come, s."""
 
@@ -200,34 +203,70 @@ class DaskExecutor:
         done = as_completed()
         run_of: dict[str, tuple[int, str | None]] = {}
 
-        def submit() -> None:
-            run_id = order.next()
-            addr = slots.place(run_id, order.expected_s(run_id), time.perf_counter())
-            # a loose restriction: if that worker is gone, any other takes the run
+        def submit(run_id: int | None = None, tries: int = 0) -> None:
+            if run_id is None:
+                run_id = order.next()
+                addr = slots.place(run_id, order.expected_s(run_id), time.perf_counter())
+            else:  # again, anywhere: the worker it was placed on is gone
+                addr = None
+            key = f"{prefix}{run_id}" + (f"-again-{tries}" if tries else "")
             f = self.client.submit(run_task, run_id, campaign=self.campaign,
-                                   environment=self.environment, key=f"{prefix}{run_id}",
+                                   environment=self.environment, key=key,
                                    pure=False, workers=None if addr is None else [addr],
-                                   allow_other_workers=True)
+                                   allow_other_workers=addr is not None)
             run_of[f.key] = (run_id, addr)
             self._futures.append(f)
             done.add(f)
 
+        def unpin(stalled: dict[int, int]) -> None:
+            """A loose restriction does not save a run whose worker died: the scheduler
+            leaves it "no-worker" for ever (valid_workers ignores loose restrictions once
+            a worker joins), and so a finished run whose row was lost with its worker.
+            Such runs are cancelled and submitted again, unrestricted."""
+            alive = set(self.client.nthreads())
+            for f in list(self._futures):
+                run_id, addr = run_of.get(f.key, (None, None))
+                if run_id is None or addr is None or addr in alive or f.status == "error":
+                    continue  # (an erred run is a row already: KilledWorker, an exception)
+                run_of.pop(f.key)
+                self._futures.remove(f)
+                f.cancel()
+                stalled[run_id] = stalled.get(run_id, 0) + 1
+                submit(run_id, stalled[run_id])
+            slots.update(self.client.nthreads())
+
         for _ in range(min(len(order), self.workers + SPARE_TASKS)):
             submit()
+        stalled: dict[int, int] = {}
+        idle_since = time.monotonic()
         while not done.is_empty():
             if should_stop():
                 return
             batch = done.next_batch(block=False)
             if not batch:
                 _wait_ready(done, POLL_S)
+                if time.monotonic() - idle_since > STALL_CHECK_S:
+                    unpin(stalled)  # wall clock: it never changes what a run computes
+                    idle_since = time.monotonic()
                 continue
+            idle_since = time.monotonic()
             for f in batch:
+                if f.key not in run_of:
+                    continue  # cancelled by unpin and submitted again
                 run_id, addr = run_of.pop(f.key)
-                slots.finished(addr, run_id, time.perf_counter())
                 if f.status == "finished":
-                    row = f.result()
+                    try:
+                        row = f.result(timeout=STALL_CHECK_S)
+                    except TimeoutError:  # its row lost with its worker: unpin
+                        run_of[f.key] = (run_id, addr)
+                        unpin(stalled)
+                        if f.key in run_of:  # its worker is there: a slow fetch, again
+                            done.add(f)
+                        continue
+                    slots.finished(addr, run_id, time.perf_counter())
                     order.done(row)
                 else:
+                    slots.finished(addr, run_id, time.perf_counter())
                     exc = f.exception()
                     if isinstance(exc, environment.EnvironmentMismatch):
                         raise ConfigError(f"run {run_id}: {exc}")
