@@ -31,7 +31,6 @@ from controller.wire.fd_freshness import FreshnessError, FreshnessReceiver
 from controller.wire.fd_keys import FdKeys
 from controller.wire.frame_mac import (
     CYCLE_NUMBER_BITS,
-    MAX_CYCLE_NUMBER,
     FailureWindow,
     FrameMac,
 )
@@ -195,29 +194,15 @@ class FdLink:
         return self._verifiers[fid]
 
     def _verifier(self, mac: FrameMac) -> Callable[[bytes, int], bool]:
-        """``verify(data, cycle)`` of ``mac``'s ID: the receiver's
-        :meth:`~controller.wire.fd_freshness.FreshnessReceiver.verify_cycle` written out
-        with its verdict counted (one call less for each of the five MAC'd frames a cycle;
-        tests/test_fd_verifier.py holds the two equal: verdict, counts, the last FV kept)."""
-        receiver, counts, reject = self.receiver, self.counts, self._reject
-        mac_verify, fid = mac.verify, mac.frame_id
+        verify_cycle, counts, reject = self.receiver.verify_cycle, self.counts, self._reject
 
         def verify(data, cycle: int) -> bool:
-            r = receiver.reset_counter
-            if r is None or not 0 <= cycle <= MAX_CYCLE_NUMBER:
-                reject("freshness")
-                return False
-            fv = (r << CYCLE_NUMBER_BITS) | cycle
-            if not mac_verify(data, fv):
-                reject("mac")
-                return False
-            last = receiver.guard.last
-            if fv <= last.get(fid, -1):
-                reject("replay")
-                return False
-            last[fid] = fv
-            counts["frames_verified"] += 1
-            return True
+            why = verify_cycle(mac, data, cycle)
+            if why is None:
+                counts["frames_verified"] += 1
+                return True
+            reject(why)
+            return False
 
         return verify
 
