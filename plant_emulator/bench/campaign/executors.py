@@ -223,17 +223,17 @@ class DaskExecutor:
             leaves it "no-worker" for ever (valid_workers ignores loose restrictions once
             a worker joins), and so a finished run whose row was lost with its worker.
             Such runs are cancelled and submitted again, unrestricted."""
-            alive = set(self.client.nthreads())
+            threads = self.client.nthreads()
             for f in list(self._futures):
                 run_id, addr = run_of.get(f.key, (None, None))
-                if run_id is None or addr is None or addr in alive or f.status == "error":
+                if run_id is None or addr is None or addr in threads or f.status == "error":
                     continue  # (an erred run is a row already: KilledWorker, an exception)
                 run_of.pop(f.key)
                 self._futures.remove(f)
                 f.cancel()
                 stalled[run_id] = stalled.get(run_id, 0) + 1
                 submit(run_id, stalled[run_id])
-            slots.update(self.client.nthreads())
+            slots.update(threads)
 
         for _ in range(min(len(order), self.workers + SPARE_TASKS)):
             submit()
