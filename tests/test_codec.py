@@ -144,8 +144,8 @@ GOLDEN = [
     (ControllerStatus2(StabilizationMode.INERTIAL, StabSource.INDIRECT,
         FaultBits2.GYRO_LOST | FaultBits2.BRAKE_FAULT,
         WarningBits2.FALLBACK | WarningBits2.INPUT_LATE, RefFrame.HEADING_FOLLOW, 1, 0b101,
-        True), 7,
-     "CTRL_STATUS2", "65 97 01 08 a0 12 0d 00"),
+        True, True), 7,
+     "CTRL_STATUS2", "85 97 01 08 a0 12 1d 00"),
     (ControllerCounters2(8, (3, 0xFFFF, 0)), 8,
      "CTRL_COUNTERS2", "43 88 03 00 ff ff 00 00"),
     (FreshnessSync(0xABCDEF, (1 << 40) - 1, 0x12345678), 9,
@@ -223,7 +223,8 @@ INDEPENDENT = {
     "POINTING_SETPOINT": ({"RefFrame": 1, "PointYaw": -3.2767, "PointPitch": 1.63835,
         "PointRoll": 0.001}, 6, None),
     "CTRL_STATUS2": ({"StabMode": 1, "StabSource": 2, "FaultBits2": 2049, "WarningBits2": 160,
-        "RefFrame": 2, "WireProfile": 1, "StopRequest": 5, "StopImmediate": 1}, 7, None),
+        "RefFrame": 2, "WireProfile": 1, "StopRequest": 5, "StopImmediate": 1,
+        "EngageWait": 1}, 7, None),
     "CTRL_COUNTERS2": ({"CounterGroup": 8, "Count0": 3, "Count1": 65535, "Count2": 0}, 8, None),
     "FRESHNESS_SYNC": ({"ResetCounter": 11259375, "CycleNumber": 1099511627775,
         "Mac": 305419896}, 9, None),
@@ -629,7 +630,7 @@ def test_counters_wrap_modulo_field_width():
     Identity("CTRL", 3, 3, 0),  # no profile 3
     TorqueCommand(0, (0.0, 0.0, 0.0), (False, False), False),  # type: ignore[arg-type]
     ControllerStatus2(StabilizationMode.RELATIVE, StabSource.NONE, 0, 0, RefFrame.SPACE_AT_ENGAGE,
-                      0, 8, False),  # StopRequest is 3 bits
+                      0, 8, False, False),  # StopRequest is 3 bits
     ControllerCounters2(5, (0, 0, 0)),  # groups 6..8
     DriveSafety(Axis.PHI, 5, BrakeState.RELEASED, StopSource.NONE, 0, 0.0),
          # type: ignore[arg-type]

@@ -234,7 +234,8 @@ def random_sample(rng: random.Random) -> Any:
         return ControllerStatus2(integer(rng, 0, 1, StabilizationMode),
                                  integer(rng, 0, 3, StabSource), integer(rng, 0, 0xFFFF),
                                  integer(rng, 0, 0xFF), integer(rng, 0, 2, RefFrame),
-                                 integer(rng, 0, 2), integer(rng, 0, 7), flag(rng))
+                                 integer(rng, 0, 2), integer(rng, 0, 7), flag(rng),
+                                 flag(rng))
     if kind == 21:
         return ControllerCounters2(integer(rng, 6, 8), (wrap(rng, 16), wrap(rng, 16), 0))
     if kind == 22:
@@ -305,7 +306,7 @@ def usual_samples() -> list[Any]:
                          BrakeState.RELEASED, StopSource.NONE, 4.0, 0, 5) for a in Axis),
         PointingSetpoint(RefFrame.SPACE_AT_ENGAGE, 0.5, -0.25, 0.125),
         ControllerStatus2(StabilizationMode.RELATIVE, StabSource.ENCODERS, 0, 0,
-                          RefFrame.SPACE_AT_ENGAGE, 0, 0, False),
+                          RefFrame.SPACE_AT_ENGAGE, 0, 0, False, False),
         ControllerCounters2(8, (1, 2, 3)),
         *(DriveSafety(a, SafeState.RUN, BrakeState.NOT_FITTED, StopSource.NONE, 0, 2.55)
           for a in Axis),
@@ -403,7 +404,7 @@ def valid_frames(rng: random.Random, enc: Encoder, k: int,
         PointingSetpoint(rng.choice(list(RefFrame)), rng.uniform(-3, 3), 0.5, -0.5),
         ControllerStatus2(rng.choice(list(StabilizationMode)), rng.choice(list(StabSource)),
                           rng.randrange(1 << 12), rng.randrange(256), RefFrame.SPACE_AT_ENGAGE,
-                          int(profile), rng.randrange(8), False),
+                          int(profile), rng.randrange(8), False, rng.random() < 0.5),
         ControllerCounters2(rng.choice([6, 7, 8]), (rng.randrange(1 << 16), 0, 1)),
         DriveSafety(rng.choice(list(Axis)), rng.choice(list(SafeState)),
                     rng.choice(list(BrakeState)), rng.choice(list(StopSource)),

@@ -491,7 +491,7 @@ V3_PROTECTED_SAMPLES = [
                      BrakeState.RELEASED, StopSource.NONE, 200.0, 0, 0xCAFEF00D) for a in Axis),
     PointingSetpoint(RefFrame.EARTH_AT_ENGAGE, -3.2767, 1.63835, 0.001),
     ControllerStatus2(StabilizationMode.INERTIAL, StabSource.INDIRECT, 0x0801, 0xA0,
-                      RefFrame.HEADING_FOLLOW, 1, 0b101, True),
+                      RefFrame.HEADING_FOLLOW, 1, 0b101, True, True),
     ControllerCounters2(8, (3, 0xFFFF, 0)),
     FreshnessSync(0xABCDEF, (1 << 40) - 1, 0x12345678),
     *(DriveSafety(a, SafeState.SS1, BrakeState.APPLIED, StopSource.REQUEST, 1, 0.37)

@@ -184,7 +184,7 @@ class Outputs:
             return
         self._reported2 = key
         self.send(ControllerStatus2(stab.mode, stab.source, bits2, int(stab.warning_bits2),
-                                    stab.ref_frame, int(self._profile), key[3], key[4]))
+                                    stab.ref_frame, int(self._profile), key[3], key[4], False))
         stab.warning_bits2 = _NO_WARNINGS2
 
     def status_frame(self, cycle_count: int) -> None:

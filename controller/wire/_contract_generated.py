@@ -4,9 +4,9 @@ by tools/regen_wire_contract.py (do not edit); see controller.wire.contract."""
 # ruff: noqa: E501
 
 WIRE_HASHES = {  # per wire profile, as its IDENTITY frames carry it
-    'relative': 0xd4e53304,
-    'inertial': 0x9f624408,
-    'fd': 0x86d939d3,
+    'relative': 0x369fb3e6,
+    'inertial': 0x50ddf07f,
+    'fd': 0xb3708047,
 }
 WIRE_HASH = WIRE_HASHES['relative']  # the default profile's
 
@@ -399,6 +399,7 @@ WIRE_CONTRACT = {
                 'WireProfile': {'start': 44, 'length': 4, 'byte_order': 'little_endian', 'is_signed': False, 'scale': 1, 'offset': 0, 'minimum': 0, 'maximum': 2, 'choices': {0: 'relative', 1: 'inertial', 2: 'fd'}, 'receivers': ['DRV_PHI', 'DRV_PSI', 'DRV_THETA', 'EMU', 'IMU', 'OPER', 'PGYRO']},
                 'StopRequest': {'start': 48, 'length': 3, 'byte_order': 'little_endian', 'is_signed': False, 'scale': 1, 'offset': 0, 'minimum': 0, 'maximum': 7, 'choices': {}, 'receivers': ['DRV_PHI', 'DRV_PSI', 'DRV_THETA', 'EMU', 'IMU', 'OPER', 'PGYRO']},
                 'StopImmediate': {'start': 51, 'length': 1, 'byte_order': 'little_endian', 'is_signed': False, 'scale': 1, 'offset': 0, 'minimum': 0, 'maximum': 1, 'choices': {}, 'receivers': ['DRV_PHI', 'DRV_PSI', 'DRV_THETA', 'EMU', 'IMU', 'OPER', 'PGYRO']},
+                'EngageWait': {'start': 52, 'length': 1, 'byte_order': 'little_endian', 'is_signed': False, 'scale': 1, 'offset': 0, 'minimum': 0, 'maximum': 1, 'choices': {}, 'receivers': ['DRV_PHI', 'DRV_PSI', 'DRV_THETA', 'EMU', 'IMU', 'OPER', 'PGYRO']},
             },
         },
         'CTRL_COUNTERS2': {

@@ -244,6 +244,7 @@ BINDINGS: tuple[Binding, ...] = (
         Bind("WireProfile", "int", "wire_profile"),
         Bind("StopRequest", "int", "stop_request"),
         Bind("StopImmediate", "bool", "stop_immediate"),
+        Bind("EngageWait", "bool", "engage_wait"),
     ), {None: CTRL_STATUS2}),
     Binding(ControllerCounters2, (
         Bind("CounterGroup", "int", "group"),

@@ -283,8 +283,9 @@ class ControllerStatus:
 class ControllerStatus2:
     """CTRL_STATUS2: stabilization mode and source, :class:`FaultBits2` and
     :class:`WarningBits2` masks, the pointing frame, the wire profile number, the stop
-    requests in force (``stop_request``: bit 0 phi, 1 psi, 2 theta, TORQUE_CMD's bits 12..14)
-    and StopImmediate."""
+    requests in force (``stop_request``: bit 0 phi, 1 psi, 2 theta, TORQUE_CMD's bits 12..14),
+    StopImmediate, and ``engage_wait``: an inertial engagement holds the torque while it
+    waits for the case rate filter (controller.node.case_track; the source is INDIRECT)."""
 
     mode: StabilizationMode
     source: StabSource
@@ -294,6 +295,7 @@ class ControllerStatus2:
     wire_profile: int
     stop_request: int
     stop_immediate: bool
+    engage_wait: bool
 
 
 @dataclass(frozen=True, slots=True)
