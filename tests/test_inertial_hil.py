@@ -24,6 +24,7 @@ from controller.enums import (
     StabSource,
     WireProfile,
 )
+from controller.laws import case_estimate
 from controller.laws import kinematics as kin
 from controller.spec.scenario import load_scenario
 from controller.wire.codec import Decoder
@@ -298,3 +299,82 @@ def test_switch_to_indirect_inertial_under_rocking_takes_the_running_case_filter
     assert steps[on:on + 100].max() < bound_nm
     assert (on + 1, StabilizationMode.INERTIAL, StabSource.INDIRECT) in \
         [(k, s.mode, s.source) for k, s in status2]
+
+
+def _waits(status2, since=0):
+    """The cycles [first, end) over which CTRL_STATUS2 said EngageWait, from cycle `since`
+    on: from the first frame with the bit to the first one after it without (each change is
+    sent at once)."""
+    first = next((k for k, s in status2 if k >= since and s.engage_wait), None)
+    assert first is not None, f"no CTRL_STATUS2 from cycle {since} on set EngageWait"
+    end = next((k for k, s in status2 if k > first and not s.engage_wait), None)
+    assert end is not None, f"EngageWait never cleared after cycle {first}"
+    return first, end
+
+
+def test_engage_wait_is_on_ctrl_status2_while_an_indirect_arm_holds_the_torque(rocking):
+    """An arm at t = 0 on the rocking case, indirect source (the set-up of
+    test_indirect_start_on_a_rocking_case_has_no_torque_spike): while the law waits for the
+    case rate filter to settle it holds zero torque, and every CTRL_STATUS2 of those cycles
+    says so (EngageWait 1, StabSource INDIRECT, the source it waits on, not NONE); the first
+    one after says EngageWait 0 and the law's torque moves from there, and no later frame
+    sets the bit."""
+    run = run_hil(_variant(rocking, seconds=0.3, source="indirect"), Design.UDE2)
+    assert run.final_state is LifecycleState.ACTIVE and run.fault_bits == 0
+    torques, status2 = _decoded(run)
+    first, end = _waits(status2)
+    # the wait lasts until SETTLED_SAMPLES case-IMU samples (2 ms apart) have come
+    assert 1 <= first < end <= first + 2 * case_estimate.SETTLED_SAMPLES
+    during = [s for k, s in status2 if first <= k < end]
+    assert during and all(s.engage_wait and s.source is StabSource.INDIRECT
+                          and s.mode is StabilizationMode.INERTIAL for s in during)
+    assert np.all(torques[first:end] == 0.0)  # from rest: zero held
+    assert np.abs(torques[end:end + 20]).max() > 0.0  # the law runs
+    after = [s for k, s in status2 if k >= end]
+    assert len(after) >= 3 and not any(s.engage_wait for s in after)
+    assert all(s.source is StabSource.INDIRECT for s in after)
+
+
+@pytest.mark.parametrize("variant", [{"source": "direct"}, {"mode": "relative"}],
+                         ids=["arm-with-the-gyro", "relative-mode"])
+def test_engage_wait_stays_clear_when_no_engagement_waits(rocking, variant):
+    """The arm with the platform gyro answering engages at once on it (DIRECT from its first
+    ACTIVE cycle); the relative mode never engages the inertial law: no CTRL_STATUS2 sets
+    EngageWait."""
+    run = run_hil(_variant(rocking, seconds=0.3, **variant), Design.UDE2)
+    assert run.final_state is LifecycleState.ACTIVE and run.fault_bits == 0
+    _, status2 = _decoded(run)
+    assert len(status2) >= 4 and not any(s.engage_wait for _, s in status2)
+    if "source" in variant:
+        assert all(s.source is StabSource.DIRECT for _, s in status2[1:])
+    else:
+        assert all(s.mode is StabilizationMode.RELATIVE for _, s in status2)
+
+
+def test_engage_wait_on_the_return_from_the_relative_hold_holds_the_last_torque(rocking):
+    """Indirect source, CASE_RATES dropped over [0.5, 0.6) s: the relative hold (ENCODERS,
+    CASE_IMU_LOST); the operator's SELECT_MODE inertial at cycle 600 as the case IMU comes
+    back finds the node's filter restarted (the gap is past its timeout), so the engagement
+    waits, holding the torque the relative hold applied last (kilo-newton-metres on the
+    rocking case): CTRL_STATUS2 says EngageWait with StabSource INDIRECT (not the relative
+    hold's ENCODERS), then clears as the law engages bumplessly from that torque."""
+    plan = plan_from_table({"fault": [{"kind": "drop", "target": "CASE_RATES",
+                                       "start_s": 0.5, "duration_s": 0.1}]})
+    on = 600
+    run = run_hil(_variant(rocking, gyro="ideal", source="indirect", seconds=0.8),
+                  Design.UDE2, faults=plan, operator_commands={
+                      on: (OperatorCommandKind.SELECT_MODE, int(StabilizationMode.INERTIAL))})
+    assert run.final_state is LifecycleState.ACTIVE and run.fault_bits == 0
+    torques, status2 = _decoded(run)
+    assert any(s.source is StabSource.ENCODERS for k, s in status2 if 500 < k <= on)
+    first, end = _waits(status2, since=on)
+    assert first == on + 1  # the command acts in the cycle after it is sent
+    assert end <= first + 2 * case_estimate.SETTLED_SAMPLES
+    during = [s for k, s in status2 if first <= k < end]
+    assert all(s.engage_wait and s.source is StabSource.INDIRECT
+               and s.mode is StabilizationMode.INERTIAL for s in during)
+    held = torques[on]
+    assert np.abs(held).max() > 1000.0
+    assert np.all(torques[first:end] == held)
+    assert _torque_steps(torques)[end - 1] < 1.0  # bumpless: the first demand is the held one
+    assert not any(s.engage_wait for k, s in status2 if k >= end)

@@ -6,8 +6,9 @@ recorder.  CTRL_STATUS goes out every `status_every` cycles and at once on a cha
 state, faults or design; CTRL_COUNTERS cycles through the counter groups at the same rate;
 UDE_TELEMETRY at its own rate while a UDE design runs.  On the profiles with an inertial
 mode (not the relative one, whose bench bytes stay v2's), CTRL_STATUS2 says the
-stabilization's mode, source, second fault word and warnings: every 100 ms in its slot and at
-once on a change of mode, source or faults.
+stabilization's mode, source, second fault word and warnings, and whether an engagement
+waits (EngageWait): every 100 ms in its slot and at once on a change of mode, source, faults
+or the wait.
 """
 
 from __future__ import annotations
@@ -169,7 +170,8 @@ class Outputs:
         stop requests in force.  The inertial and fd profiles send it at its slot of the
         status rate; the relative profile from the first cycle it has something to say (a
         FaultBits2 bit, a stop request: absent in a fault-free relative run), then at the
-        status rate; both at once on a change."""
+        status rate; both at once on a change (an engagement's wait beginning or ending
+        among them: EngageWait, Stabilization.reported_source)."""
         life, stab, fd = self._life, self.stabilization, self.fd
         stops = life.stops
         if (not self._status2 and self._reported2 is None and not stops.any
@@ -179,12 +181,13 @@ class Outputs:
         bits2 = int(life.faults2) | int(stab.fault_bits2)
         if fd is not None:
             bits2 |= int(fd.faults2)
-        key = (stab.mode, stab.source, bits2, stops.mask(), stops.last[1])
+        source, waiting = stab.reported_source(k)  # an engagement's wait: INDIRECT, EngageWait
+        key = (stab.mode, source, bits2, stops.mask(), stops.last[1], waiting)
         if k % self.status_every != self._status2_slot and key == self._reported2:
             return
         self._reported2 = key
-        self.send(ControllerStatus2(stab.mode, stab.source, bits2, int(stab.warning_bits2),
-                                    stab.ref_frame, int(self._profile), key[3], key[4], False))
+        self.send(ControllerStatus2(stab.mode, source, bits2, int(stab.warning_bits2),
+                                    stab.ref_frame, int(self._profile), key[3], key[4], waiting))
         stab.warning_bits2 = _NO_WARNINGS2
 
     def status_frame(self, cycle_count: int) -> None:

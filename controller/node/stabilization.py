@@ -145,6 +145,7 @@ class Stabilization:
         self.law_state: InertialState | None = None
         self.fault_bits2 = _NONE
         self.warning_bits2 = _NO_WARNING  # since the last CTRL_STATUS2
+        self.wait_k = -1  # the last cycle whose torque an engagement's wait held (CaseTrack)
         self.pointing = kin.IDENTITY
         self._pointing_sample: PointingSetpoint | None = None
         self._counts = counts
@@ -348,6 +349,7 @@ class Stabilization:
         if state.t_s == 0.0:  # the law's first step: wait, or seed (CaseTrack)
             held = self._track.hold(dth is None, self.laws[design].torque_limit_nm, bounds)
             if held is not None:  # inside this cycle's bounds, as a demand is
+                self.wait_k = k
                 return held[0], ZERO3, held[1]
             if self._track.resume is not None:  # engage now, from the torque held
                 self.engage(design, meas, *self._track.resume)
@@ -410,6 +412,16 @@ class Stabilization:
         """Out of ACTIVE (or back to relative): the law restarts at the next engagement."""
         self.law_state = None
         self.source = StabSource.NONE if not self.inertial else self.source
+
+    def reported_source(self, k: int) -> tuple[StabSource, bool]:
+        """CTRL_STATUS2's (StabSource, EngageWait) of cycle k.  While an engagement's wait
+        held the torque of cycle k (CaseTrack.hold: no gyro this cycle, the case rate filter
+        short of its settled samples) the source is INDIRECT: what it waits on and would run
+        on now, not NONE (not ACTIVE) or ENCODERS (the relative law), neither of which holds
+        that torque; `source` itself keeps the law's last (its hysteresis and warnings)."""
+        if self.wait_k == k:
+            return StabSource.INDIRECT, True
+        return self.source, False
 
     def status_key(self) -> tuple:
         """What a change of sends CTRL_STATUS2 at once."""
