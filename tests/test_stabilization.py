@@ -181,28 +181,27 @@ def _case_time(case):
 def test_an_engagement_before_the_case_filter_settles_holds_the_torque_then_engages():
     """Indirect, the case IMU's first sample only: the law waits (the torque applied held,
     zero from rest; no law state advanced) until the filter has SETTLED_SAMPLES samples,
-    then engages bumplessly from that torque.  CTRL_STATUS2 of each cycle of the wait says
-    EngageWait with the source it waits on (INDIRECT), and not once the law runs."""
+    then engages bumplessly from that torque.  wait_k names each cycle the wait held
+    (CTRL_STATUS2 EngageWait), and no cycle once the law runs."""
     stab = _stab(source="indirect")
-    assert stab.reported_source(0) == (StabSource.NONE, False)
+    assert stab.wait_k == -1
     stab.on_case_rates(CaseRates(2, (1e-3, 0.0, 0.0), True, False, False, False), 2)
     stab.engage(Design.UDE2, STILL, None)
     out = stab.step(Design.UDE2, STILL, 2, None)
     assert out == ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (False, False, False))
     assert stab.law_state.t_s == 0.0
-    assert stab.reported_source(2) == (StabSource.INDIRECT, True)
-    assert stab.reported_source(3) == (StabSource.NONE, False)  # cycle 3 held nothing
+    assert stab.wait_k == 2
     for k in (4, 6):
         stab.on_case_rates(CaseRates(k, (1e-3, 0.0, 0.0), True, False, False, False), k)
         assert stab.step(Design.UDE2, STILL, k, None)[0] == (0.0, 0.0, 0.0)
-        assert stab.reported_source(k) == (StabSource.INDIRECT, True)
+        assert stab.wait_k == k
     stab.on_case_rates(CaseRates(8, (1e-3, 0.0, 0.0), True, False, False, False), 8)
     torque, _, _ = stab.step(Design.UDE2, STILL, 8, None)
     assert torque == (0.0, 0.0, 0.0)  # bumpless: the first demand is the torque held
     assert stab.law_state.t_s == pytest.approx(T)
     assert stab.law_state.case.samples == case_estimate.SETTLED_SAMPLES
     assert stab.source is StabSource.INDIRECT
-    assert stab.reported_source(8) == (StabSource.INDIRECT, False)
+    assert stab.wait_k == 6  # cycle 8 held nothing: the law ran
 
 
 def test_the_gyros_first_frame_ends_the_wait_with_a_fresh_engagement():
@@ -215,12 +214,12 @@ def test_the_gyros_first_frame_ends_the_wait_with_a_fresh_engagement():
     stab.engage(Design.UDE2, STILL, None)
     assert stab.step(Design.UDE2, STILL, 2, None)[0] == (0.0, 0.0, 0.0)
     assert stab.law_state.t_s == 0.0
-    assert stab.reported_source(2) == (StabSource.INDIRECT, True)  # no gyro yet
+    assert stab.wait_k == 2  # no gyro yet
     stab.on_platform_rates(_gyro(3), 3)
     torque, _, _ = stab.step(Design.UDE2, STILL, 3, None)
     assert torque == (0.0, 0.0, 0.0)  # bumpless from the torque held (the gyro reads its bias)
     assert stab.law_state.t_s == pytest.approx(T)
-    assert stab.reported_source(3) == (StabSource.DIRECT, False)
+    assert stab.wait_k == 2  # cycle 3 held nothing: the law ran on the gyro
     stab.on_platform_rates(_gyro(4), 4)
     assert max(abs(x) for x in stab.step(Design.UDE2, STILL, 4, None)[0]) > 0.0
     assert stab.source is StabSource.DIRECT

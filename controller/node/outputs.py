@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import can
 
-from controller.enums import Design, WireProfile
+from controller.enums import Design, StabSource, WireProfile
 from controller.laws.model import ZERO3, Vec3
 from controller.node.fd_link import FdLink
 from controller.node.intrusion import SentLedger
@@ -171,7 +171,12 @@ class Outputs:
         status rate; the relative profile from the first cycle it has something to say (a
         FaultBits2 bit, a stop request: absent in a fault-free relative run), then at the
         status rate; both at once on a change (an engagement's wait beginning or ending
-        among them: EngageWait, Stabilization.reported_source)."""
+        among them).  In a cycle whose torque an engagement's wait held (stab.wait_k:
+        CaseTrack.hold, no gyro this cycle and the case rate filter short of its settled
+        samples) it says EngageWait and StabSource INDIRECT: what the wait is for and what
+        the law would run on if it engaged now, not NONE (not ACTIVE) or the relative
+        hold's ENCODERS; stab.source itself keeps the law's last (its return hysteresis,
+        the FALLBACK warning and the hand-over read it)."""
         life, stab, fd = self._life, self.stabilization, self.fd
         stops = life.stops
         if (not self._status2 and self._reported2 is None and not stops.any
@@ -181,7 +186,8 @@ class Outputs:
         bits2 = int(life.faults2) | int(stab.fault_bits2)
         if fd is not None:
             bits2 |= int(fd.faults2)
-        source, waiting = stab.reported_source(k)  # an engagement's wait: INDIRECT, EngageWait
+        waiting = stab.wait_k == k
+        source = StabSource.INDIRECT if waiting else stab.source
         key = (stab.mode, source, bits2, stops.mask(), stops.last[1], waiting)
         if k % self.status_every != self._status2_slot and key == self._reported2:
             return

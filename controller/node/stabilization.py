@@ -413,20 +413,6 @@ class Stabilization:
         self.law_state = None
         self.source = StabSource.NONE if not self.inertial else self.source
 
-    def reported_source(self, k: int) -> tuple[StabSource, bool]:
-        """CTRL_STATUS2's (StabSource, EngageWait) of cycle k.  While an engagement's wait
-        held the torque of cycle k (CaseTrack.hold: no gyro this cycle, the case rate filter
-        short of its settled samples) the source is INDIRECT: what it waits on and would run
-        on now, not NONE (not ACTIVE) or ENCODERS (the relative law), neither of which holds
-        that torque; `source` itself keeps the law's last (its hysteresis and warnings)."""
-        if self.wait_k == k:
-            return StabSource.INDIRECT, True
-        return self.source, False
-
-    def status_key(self) -> tuple:
-        """What a change of sends CTRL_STATUS2 at once."""
-        return (self.mode, self.source, int(self.fault_bits2))
-
     def switch_design(self, old: Design, new: Design) -> None:
         """A design switch in the inertial mode: the attitude estimate and the reference
         stay; the UDE's estimate changes order (ude.handover_state), the torque applied last
