@@ -6,15 +6,16 @@ recorder.  CTRL_STATUS goes out every `status_every` cycles and at once on a cha
 state, faults or design; CTRL_COUNTERS cycles through the counter groups at the same rate;
 UDE_TELEMETRY at its own rate while a UDE design runs.  On the profiles with an inertial
 mode (not the relative one, whose bench bytes stay v2's), CTRL_STATUS2 says the
-stabilization's mode, source, second fault word and warnings: every 100 ms in its slot and at
-once on a change of mode, source or faults.
+stabilization's mode, source, second fault word and warnings, and whether an engagement
+waits (EngageWait): every 100 ms in its slot and at once on a change of mode, source, faults
+or the wait.
 """
 
 from __future__ import annotations
 
 import can
 
-from controller.enums import Design, WireProfile
+from controller.enums import Design, StabSource, WireProfile
 from controller.laws.model import ZERO3, Vec3
 from controller.node.fd_link import FdLink
 from controller.node.intrusion import SentLedger
@@ -169,7 +170,13 @@ class Outputs:
         stop requests in force.  The inertial and fd profiles send it at its slot of the
         status rate; the relative profile from the first cycle it has something to say (a
         FaultBits2 bit, a stop request: absent in a fault-free relative run), then at the
-        status rate; both at once on a change."""
+        status rate; both at once on a change (an engagement's wait beginning or ending
+        among them).  In a cycle whose torque an engagement's wait held (stab.wait_k:
+        CaseTrack.hold, no gyro this cycle and the case rate filter short of its settled
+        samples) it says EngageWait and StabSource INDIRECT: what the wait is for and what
+        the law would run on if it engaged now, not NONE (not ACTIVE) or the relative
+        hold's ENCODERS; stab.source itself keeps the law's last (its return hysteresis,
+        the FALLBACK warning and the hand-over read it)."""
         life, stab, fd = self._life, self.stabilization, self.fd
         stops = life.stops
         if (not self._status2 and self._reported2 is None and not stops.any
@@ -179,12 +186,14 @@ class Outputs:
         bits2 = int(life.faults2) | int(stab.fault_bits2)
         if fd is not None:
             bits2 |= int(fd.faults2)
-        key = (stab.mode, stab.source, bits2, stops.mask(), stops.last[1])
+        waiting = stab.wait_k == k
+        source = StabSource.INDIRECT if waiting else stab.source
+        key = (stab.mode, source, bits2, stops.mask(), stops.last[1], waiting)
         if k % self.status_every != self._status2_slot and key == self._reported2:
             return
         self._reported2 = key
-        self.send(ControllerStatus2(stab.mode, stab.source, bits2, int(stab.warning_bits2),
-                                    stab.ref_frame, int(self._profile), key[3], key[4]))
+        self.send(ControllerStatus2(stab.mode, source, bits2, int(stab.warning_bits2),
+                                    stab.ref_frame, int(self._profile), key[3], key[4], waiting))
         stab.warning_bits2 = _NO_WARNINGS2
 
     def status_frame(self, cycle_count: int) -> None:
