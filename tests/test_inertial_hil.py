@@ -101,9 +101,17 @@ def test_shipped_rocking_scenario_is_the_headline_run(rocking):
 
 
 def test_relative_mode_on_the_inertial_profile_follows_the_case(rocking):
+    """The relative law on the inertial profile: the platform turns with the case, and
+    CTRL_STATUS2 says so while ACTIVE (StabSource ENCODERS, not NONE: NONE is "not
+    ACTIVE"), without a FALLBACK warning: nothing fell back."""
     run = run_hil(_variant(rocking, mode="relative"), Design.UDE2, inertial_from_s=WINDOW_S)
     assert run.final_state is LifecycleState.ACTIVE
     assert run.inertial.peak_deg > 5.0  # the platform turns with the case
+    _, status2 = _decoded(run)
+    active = [s for k, s in status2 if k >= 1]
+    assert active and all(s.mode is StabilizationMode.RELATIVE
+                          and s.source is StabSource.ENCODERS for s in active)
+    assert not any(s.warning_bits2 & WarningBits2.FALLBACK for _, s in status2)
 
 
 @pytest.mark.parametrize(("design", "source", "gyro", "bound_deg"), [
@@ -299,6 +307,9 @@ def test_switch_to_indirect_inertial_under_rocking_takes_the_running_case_filter
     assert steps[on:on + 100].max() < bound_nm
     assert (on + 1, StabilizationMode.INERTIAL, StabSource.INDIRECT) in \
         [(k, s.mode, s.source) for k, s in status2]
+    assert all(s.source is StabSource.ENCODERS for k, s in status2 if 1 <= k <= on)
+    # the operator chose the indirect source: ENCODERS -> INDIRECT is no fallback
+    assert not any(s.warning_bits2 & WarningBits2.FALLBACK for _, s in status2)
 
 
 def _waits(status2, since=0):

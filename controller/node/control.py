@@ -135,6 +135,8 @@ class Control:
                     return self._law(meas, k)
                 torque, d_hat, saturated = out
             else:
+                if stab.source is not StabSource.ENCODERS:  # the relative law (or a stop's)
+                    stab.source = StabSource.ENCODERS  # runs on the encoders: say so
                 self.law_state, out = law.step(self.law_state, meas, self._period_s)
                 torque, d_hat, saturated = out.torque_nm, out.d_hat_rad_s2, out.saturated
         except Exception:  # noqa: BLE001 - a law error must become a fault, not a crash

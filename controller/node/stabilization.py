@@ -365,9 +365,8 @@ class Stabilization:
         self._case_new = False
         self.law_state, out = inertial.step(params, state, m, self._period_s)
         source = _SOURCES[out.source]
-        if source is not self.source and self.source is not StabSource.NONE:
-            self.warning_bits2 |= WarningBits2.FALLBACK if source is StabSource.INDIRECT \
-                else _NO_WARNING
+        if source is StabSource.INDIRECT and self.source is StabSource.DIRECT:
+            self.warning_bits2 |= WarningBits2.FALLBACK  # the gyro lost or distrusted
         self.source = source
         return out.torque_nm, out.d_hat_rad_s2, out.saturated
 
