@@ -277,6 +277,39 @@ def test_a_run_that_kills_its_process_is_a_killed_row_after_its_retries(tmp_path
     assert rows[1]["design"] == draw(campaign, 1)["design"]
 
 
+def test_a_run_that_raises_is_an_error_row_and_resume_runs_it_again(tmp_path, monkeypatch):
+    """A run whose own code raises (here run 1's plant step, a RuntimeError) is a row with
+    status "error" naming the exception and where it came from, with its drawn parameters;
+    the other runs go on. --resume keeps the verdicts and runs the error row again: with
+    the cause gone it gets a verdict of its own, the same as a fresh campaign's."""
+    from plant_emulator.bench.campaign import runner
+
+    campaign = load_campaign(tiny(tmp_path, runs=3))
+    real = runner._run
+
+    def raises_on_run_1(c, setup, *args):
+        if setup.run_id == 1:
+            raise RuntimeError("plant step diverged")
+        return real(c, setup, *args)
+
+    monkeypatch.setattr(runner, "_run", raises_on_run_1)  # inherited by the forks
+    run_campaign(campaign, tmp_path / "out", executor="processes", jobs=2)
+    rows = {r["run_id"]: r for r in read_results(tmp_path / "out").to_pylist()}
+    assert sorted(rows) == [0, 1, 2]
+    assert rows[1]["status"] == "error", rows[1]
+    assert rows[1]["error"].startswith("RuntimeError: plant step diverged (test_campaign.py:")
+    assert rows[1]["design"] == draw(campaign, 1)["design"]
+    assert rows[0]["status"] in ("pass", "fail") and rows[2]["status"] in ("pass", "fail")
+    monkeypatch.setattr(runner, "_run", real)
+    run_campaign(campaign, tmp_path / "out", executor="processes", jobs=2, resume=True)
+    again = {r["run_id"]: r for r in read_results(tmp_path / "out").to_pylist()}
+    assert sorted(again) == [0, 1, 2] and again[1]["status"] in ("pass", "fail")
+    assert _plain([again[0], again[2]]) == _plain([rows[0], rows[2]])
+    run_campaign(campaign, tmp_path / "fresh", executor="processes", jobs=2)
+    fresh = {r["run_id"]: r for r in read_results(tmp_path / "fresh").to_pylist()}
+    assert _plain([again[1]]) == _plain([fresh[1]])
+
+
 def test_faults_onset_moves_the_schedule_and_the_safe_stop_deadline():
     data = smoke_data()
     data["parameters"]["faults"]["weights"] = [0.0, 1.0]

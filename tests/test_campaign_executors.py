@@ -151,3 +151,50 @@ def test_a_run_that_kills_its_dask_worker_is_a_killed_row_after_allowed_failures
     assert calls.read_text().split() == ["1", "1"]  # the first try and one retry
     assert rows[0]["status"] in ("pass", "fail") and rows[2]["status"] in ("pass", "fail")
     assert rows[1]["design"] == draw(campaign, 1)["design"]
+
+
+def _raises_on_run(run_id: int):
+    """A Dask worker plugin: run `run_id` raises an exception that the run's own handling
+    (runner.execute: the plant's and the controller's errors) does not catch, so that its
+    task errs on the worker."""
+    from distributed import WorkerPlugin
+
+    class RaisesOnRun(WorkerPlugin):
+        idempotent = True
+
+        def setup(self, worker) -> None:
+            from plant_emulator.bench.campaign import runner
+
+            real = runner.execute
+
+            def raises(c, i, **kw):
+                if i == run_id:
+                    raise KeyError(f"no such gain for run {i}")
+                return real(c, i, **kw)
+
+            runner.execute = raises
+
+    return RaisesOnRun()
+
+
+def test_a_run_whose_task_errs_on_dask_is_an_error_row_and_the_others_go_on(tmp_path):
+    """A task that raises on its Dask worker (not a death: the worker lives on) is an
+    "error" row naming the exception; the campaign does not wait on it, and
+    the other runs are rows of their own."""
+    from distributed import Client
+
+    from plant_emulator.bench.campaign.drive import run_campaign
+    from plant_emulator.bench.campaign.spec import draw, load_campaign
+
+    campaign = load_campaign(SMOKE)
+    with _cluster(tmp_path) as address:
+        with Client(address, timeout=60) as client:
+            client.wait_for_workers(2, timeout=60)
+            client.register_plugin(_raises_on_run(1), name="raises-on-run-1")
+        run_campaign(campaign, tmp_path / "out", scheduler=address, limit=3)
+    rows = {r["run_id"]: r for r in read_results(tmp_path / "out").to_pylist()}
+    assert sorted(rows) == [0, 1, 2]
+    assert rows[1]["status"] == "error", rows[1]
+    assert rows[1]["error"] == "KeyError: 'no such gain for run 1'", rows[1]
+    assert rows[1]["design"] == draw(campaign, 1)["design"]
+    assert rows[0]["status"] in ("pass", "fail") and rows[2]["status"] in ("pass", "fail")
