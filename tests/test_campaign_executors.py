@@ -103,12 +103,12 @@ def test_smoke_rows_are_identical_on_every_executor(tmp_path, dask_cluster):
     assert "NOT REPRODUCED" not in local.stdout
 
 
-def _dies_on_run(run_id: int, calls: str):
+def _on_run(run_id: int, act):
     """A Dask worker plugin: on every worker (the restarted ones too) the campaign's run
-    `run_id` kills its worker process, after noting the try in `calls`."""
+    `run_id` calls `act(run_id)` before it runs (which may not return)."""
     from distributed import WorkerPlugin
 
-    class DiesOnRun(WorkerPlugin):
+    class OnRun(WorkerPlugin):
         idempotent = True
 
         def setup(self, worker) -> None:
@@ -116,16 +116,24 @@ def _dies_on_run(run_id: int, calls: str):
 
             real = runner.execute
 
-            def dies(c, i, **kw):
+            def wrapped(c, i, **kw):
                 if i == run_id:
-                    with open(calls, "a") as fh:
-                        fh.write(f"{i}\n")
-                    os.kill(os.getpid(), signal.SIGKILL)
+                    act(i)
                 return real(c, i, **kw)
 
-            runner.execute = dies
+            runner.execute = wrapped
 
-    return DiesOnRun()
+    return OnRun()
+
+
+def _dies_on_run(run_id: int, calls: str):
+    """Run `run_id` kills its worker process, after noting the try in `calls`."""
+    def dies(i: int) -> None:
+        with open(calls, "a") as fh:
+            fh.write(f"{i}\n")
+        os.kill(os.getpid(), signal.SIGKILL)
+
+    return _on_run(run_id, dies)
 
 
 def test_a_run_that_kills_its_dask_worker_is_a_killed_row_after_allowed_failures(tmp_path):
@@ -154,27 +162,13 @@ def test_a_run_that_kills_its_dask_worker_is_a_killed_row_after_allowed_failures
 
 
 def _raises_on_run(run_id: int):
-    """A Dask worker plugin: run `run_id` raises an exception that the run's own handling
-    (runner.execute: the plant's and the controller's errors) does not catch, so that its
-    task errs on the worker."""
-    from distributed import WorkerPlugin
+    """Run `run_id` raises an exception that the run's own handling (runner.execute: the
+    plant's and the controller's errors) does not catch, so that its task errs on the
+    worker."""
+    def raises(i: int) -> None:
+        raise KeyError(f"no such gain for run {i}")
 
-    class RaisesOnRun(WorkerPlugin):
-        idempotent = True
-
-        def setup(self, worker) -> None:
-            from plant_emulator.bench.campaign import runner
-
-            real = runner.execute
-
-            def raises(c, i, **kw):
-                if i == run_id:
-                    raise KeyError(f"no such gain for run {i}")
-                return real(c, i, **kw)
-
-            runner.execute = raises
-
-    return RaisesOnRun()
+    return _on_run(run_id, raises)
 
 
 def test_a_run_whose_task_errs_on_dask_is_an_error_row_and_the_others_go_on(tmp_path):
