@@ -91,6 +91,7 @@ from controller.errors import ConfigError
 from controller.laws import kinematics as kin
 from controller.laws.kinematics import IDENTITY, Quat
 from controller.laws.model import ZERO3, Vec3
+from controller.records import builder
 
 SETTLED_SAMPLES = 4
 """From this many samples on, the rate's derivatives come from samples after the first (the
@@ -283,6 +284,11 @@ class CaseEstimate:
     pred_cov_n: tuple = ()
 
 
+_estimate = builder(CaseEstimate)
+"""CaseEstimate(...) built through its slots (controller.records): the same object in half
+the time, for :func:`book`, which the node runs on every case-IMU sample in every mode."""
+
+
 def predicted_increment(est: CaseEstimate, h: float) -> Vec3:
     """The case's rotation over the h seconds after est.t_s, rad: the integral h w +
     h^2 wd / 2 + h^3 wdd / 6 of the extrapolated rate."""
@@ -337,16 +343,20 @@ def _filtered(est: CaseEstimate, filt: RateFilter, w: Vec3, dt: float
     cov = (m00 - k0 * m00, m01 - k0 * m01, m02 - k0 * m02, m11 - k1 * m01, m12 - k1 * m02,
            m22 - k2 * m02)
     k1, k2 = k1 / t, k2 / (t * t)
-    x0, x1, x2 = est.pred_rate_rad_s, est.pred_rate_dot_rad_s2, est.pred_rate_ddot_rad_s3
+    # the three axes' state as scalars (no tuple built and indexed between the steps)
+    x00, x01, x02 = est.pred_rate_rad_s
+    x10, x11, x12 = est.pred_rate_dot_rad_s2
+    x20, x21, x22 = est.pred_rate_ddot_rad_s3
+    w0, w1, w2 = w
     h2 = 0.5 * dt * dt
-    p0 = (x0[0] + dt * x1[0] + h2 * x2[0], x0[1] + dt * x1[1] + h2 * x2[1],
-          x0[2] + dt * x1[2] + h2 * x2[2])
-    nu = (w[0] - p0[0], w[1] - p0[1], w[2] - p0[2])
+    p00 = x00 + dt * x10 + h2 * x20  # the prediction to the sample's time
+    p01 = x01 + dt * x11 + h2 * x21
+    p02 = x02 + dt * x12 + h2 * x22
+    nu0, nu1, nu2 = w0 - p00, w1 - p01, w2 - p02  # the innovation
     return (
-        (p0[0] + k0 * nu[0], p0[1] + k0 * nu[1], p0[2] + k0 * nu[2]),
-        (x1[0] + dt * x2[0] + k1 * nu[0], x1[1] + dt * x2[1] + k1 * nu[1],
-         x1[2] + dt * x2[2] + k1 * nu[2]),
-        (x2[0] + k2 * nu[0], x2[1] + k2 * nu[1], x2[2] + k2 * nu[2]),
+        (p00 + k0 * nu0, p01 + k0 * nu1, p02 + k0 * nu2),
+        (x10 + dt * x20 + k1 * nu0, x11 + dt * x21 + k1 * nu1, x12 + dt * x22 + k1 * nu2),
+        (x20 + k2 * nu0, x21 + k2 * nu1, x22 + k2 * nu2),
         cov,
     )
 
@@ -366,20 +376,22 @@ def book(
         if integrate:
             h = t_valid_s - est.t_s
             q0 = kin.multiply(q0, kin.from_rotation_vector((w[0] * h, w[1] * h, w[2] * h)))
-        return CaseEstimate(q0, t_valid_s, 1, w, pred_rate_rad_s=w)
+        return _estimate(q0, t_valid_s, 1, w, pred_rate_rad_s=w)
     dt = t_valid_s - est.t_s
     if dt <= 0.0:  # not newer than the booked one: ignore
         return est
     w0 = est.rate_rad_s
-    sec = ((w[0] - w0[0]) / dt, (w[1] - w0[1]) / dt, (w[2] - w0[2]) / dt)  # wd mid-interval
+    s0, s1, s2 = sec = ((w[0] - w0[0]) / dt, (w[1] - w0[1]) / dt,
+                        (w[2] - w0[2]) / dt)  # wd mid-interval
+    half = 0.5 * dt
     if n >= 2:
         sp = est.secant_rad_s2
         span = 0.5 * (dt + est.dt_s)
-        wdd = ((sec[0] - sp[0]) / span, (sec[1] - sp[1]) / span, (sec[2] - sp[2]) / span)
+        a0, a1, a2 = wdd = ((s0 - sp[0]) / span, (s1 - sp[1]) / span, (s2 - sp[2]) / span)
     else:
         wdd = ZERO3
-    half = 0.5 * dt
-    wd = (sec[0] + half * wdd[0], sec[1] + half * wdd[1], sec[2] + half * wdd[2])  # at t_valid
+        a0 = a1 = a2 = 0.0
+    wd = (s0 + half * a0, s1 + half * a1, s2 + half * a2)  # at t_valid
     q_case = est.attitude
     if integrate:  # Earth's rate in the current attitude, removed
         e = kin.rotate_inverse(q_case, earth_rate_ref_rad_s)
@@ -410,8 +422,8 @@ def book(
         pw, pwd, pwdd, cov = w, ZERO3, ZERO3, filt.prior_n
     else:
         pw, pwd, pwdd, cov = _filtered(est, filt, w, dt)
-    return CaseEstimate(q_case, t_valid_s, min(n + 1, SETTLED_SAMPLES), w, wd, wdd, sec, dt,
-                        pw, pwd, pwdd, cov)
+    return _estimate(q_case, t_valid_s, min(n + 1, SETTLED_SAMPLES), w, wd, wdd, sec, dt,
+                     pw, pwd, pwdd, cov)
 
 
 def anchored(est: CaseEstimate, q_case_now: Quat, t_s: float) -> CaseEstimate:
