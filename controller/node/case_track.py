@@ -30,6 +30,8 @@ from controller.laws.common import saturate
 from controller.laws.gyro_delays import GYRO_GROUP_DELAY_SAMPLES
 from controller.laws.model import ZERO3, Vec3
 
+_book = case_estimate.book  # bound once: every case-IMU sample, in every mode
+
 
 class CaseTrack:
     """filt: the case rate filter (None: no inertial mode); period_s: the node's cycle;
@@ -56,7 +58,7 @@ class CaseTrack:
         est = self.est
         if est.samples and k - self._k > self._timeout:
             est = CaseEstimate()
-        self.est = case_estimate.book(est, w, valid_s, ZERO3, False, interval_s, self.filter)
+        self.est = _book(est, w, valid_s, ZERO3, False, interval_s, self.filter)
         self._k = k
 
     def motion(self, k: int, at_gyro: bool, distrusted: bool = False) -> tuple[Vec3, Vec3]:

@@ -109,6 +109,7 @@ CASE_MOTION_RATE_RAD_S = 1.0
 case rate up to 1 rad/s (57 deg/s) per axis, at frequencies up to the outer loop's natural
 frequency sqrt(k1)."""
 
+_isfinite = math.isfinite  # bound once: the rate frames' handlers run on every frame
 _NONE = FaultBits2(0)
 _NO_WARNING = WarningBits2(0)
 _SOURCES = {Source.DIRECT: StabSource.DIRECT, Source.INDIRECT: StabSource.INDIRECT}
@@ -206,7 +207,7 @@ class Stabilization:
         if sample.cycle != k or not sample.valid or sample.bit_fail or sample.saturated \
                 or sample.restart or self.health.gyro_distrusted:
             return False
-        if not (math.isfinite(d[0]) and math.isfinite(d[1]) and math.isfinite(d[2])):
+        if not (_isfinite(d[0]) and _isfinite(d[1]) and _isfinite(d[2])):
             return False
         self._gyro, self._gyro_k = d, k
         return True
@@ -214,14 +215,14 @@ class Stabilization:
     def on_case_rates(self, sample: CaseRates | CaseRatesFd, k: int) -> None:
         """A decoded CASE_RATES: the mean rate over its interval, valid at its middle less
         the stated latency (absolute time of the node's cycles)."""
-        d = sample.delta_angle_rad
+        x, y, z = d = sample.delta_angle_rad
         usable = sample.valid and not sample.saturated and not sample.bit_fail and (
-            math.isfinite(d[0]) and math.isfinite(d[1]) and math.isfinite(d[2]))
+            _isfinite(x) and _isfinite(y) and _isfinite(z))
         if not self.health.case_frame(d, usable, sample.restart):
             return
         self._case_delta, self._case_cycle = d, sample.cycle
         h = self._case_interval_s
-        w = (d[0] / h, d[1] / h, d[2] / h)
+        w = (x / h, y / h, z / h)
         valid_s = sample.cycle * self._period_s - 0.5 * h - self._case_delay_s
         self._track.book(w, valid_s, h, k)
         self._case_rate, self._case_valid_s, self._case_k = w, valid_s, k
