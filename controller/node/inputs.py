@@ -77,6 +77,10 @@ _SYNCS = tuple(Sync(counter=c) for c in range(256))  # SYNC(k mod 256): immutabl
 _PROTECTED_IDS = frozenset(fid for fid, spec in message_specs_by_id().items() if spec.protected)
 _FEEDBACK_IDS = frozenset(fid for fid, spec in message_specs_by_id().items()
                           if spec.name.startswith(("AXIS_FB", "AXIS_FD")))
+# what a MAC'd frame's authenticating decoder answers that is not taken as it is
+# (Inputs.handle, _authenticated): REFUSED / VERIFIED, None, a Rejection, a stand-in's
+# AxisFeedbackFd
+_NOT_TAKEN_AS_IS = frozenset({REFUSED.__class__, type(None), Rejection, AxisFeedbackFd})
 
 
 class CycleInputs:
@@ -298,23 +302,13 @@ class Inputs:
             # decoder's authenticating function
             decode, verify = macd
             sample = decode(self._decoder, msg, verify)
-            if sample is REFUSED:
-                _mac_rejected(self, msg, fid, inputs)
-                return
-            if sample is VERIFIED:  # its E2E or range failed: the decoder says why
-                sample = self._decode_sample(msg)
-            elif sample is None:  # verify not called: the generic way
-                sample = _verified_generic(self, msg, verify)
-                if sample is REFUSED:
-                    _mac_rejected(self, msg, fid, inputs)
-                    return
             kind = sample.__class__
-            if kind is Rejection:  # an authenticated frame's E2E, or a frame check
-                _rejected(self, msg, sample, inputs, k)
-                return
-            if kind is AxisFeedbackFd:  # (a stand-in decoder's: the node's has the view)
-                sample = classical_feedback(sample)
-                kind = AxisFeedback
+            if kind in _NOT_TAKEN_AS_IS:  # one test for the rare answers (a decoded view or
+                # sample of a verified frame is taken as it is)
+                sample = _authenticated(self, msg, fid, sample, verify, inputs, k)
+                if sample is None:
+                    return  # rejected, and counted
+                kind = sample.__class__
         else:
             sample = self._decode_sample(msg)
             kind = sample.__class__
@@ -435,6 +429,29 @@ def _verified_generic(node: Inputs, msg: can.Message, verify):
         return REFUSED
     sample = node._decode_sample(msg)
     return sample if cycle is not None or sample.__class__ is Rejection else REFUSED
+
+
+def _authenticated(node: Inputs, msg: can.Message, fid: int, answer, verify,
+                   inputs: CycleInputs, k: int):
+    """The sample of a MAC'd frame whose authenticating decoder did not answer with it:
+    REFUSED (its MAC or freshness failed), VERIFIED (then its E2E or a range check failed:
+    the decoder says why), None (``verify`` not called: the generic way), a Rejection, or a
+    stand-in decoder's AxisFeedbackFd (the node's has the view).  None once the frame has
+    been rejected and counted."""
+    if answer is VERIFIED:
+        answer = node._decode_sample(msg)
+    elif answer is None:
+        answer = _verified_generic(node, msg, verify)
+    if answer is REFUSED:
+        _mac_rejected(node, msg, fid, inputs)
+        return None
+    kind = answer.__class__
+    if kind is Rejection:  # an authenticated frame's E2E, or a frame check
+        _rejected(node, msg, answer, inputs, k)
+        return None
+    if kind is AxisFeedbackFd:
+        return classical_feedback(answer)
+    return answer
 
 
 def _sample_of(decode: Callable[[can.Message], Decoded | Rejection], msg: can.Message):
