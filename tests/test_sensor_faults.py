@@ -128,6 +128,29 @@ def test_case_imu_lost_in_the_indirect_mode_is_the_relative_hold(rocking):
     assert all(s.source is StabSource.ENCODERS for kk, s in status2 if kk >= k)
 
 
+@pytest.mark.parametrize(("fault", "bit"), [
+    ({"kind": "sensor_lost", "target": "platform_gyro"}, FaultBits2.GYRO_LOST),
+    ({"kind": "sensor_saturated", "target": "platform_gyro", "component": 1},
+     FaultBits2.GYRO_SATURATED),
+], ids=["lost", "saturated"])
+def test_a_gyro_failed_from_the_engagement_on_is_a_fallback_warned(rocking, fault, bit):
+    """The gyro lost (never answering: the engagement's wait for its first frame runs out
+    after max_hold_cycles) or distrusted (saturated from its first frame) from the arm at
+    t = 0 on: the direct loop runs indirect, the bit latched, and, as the reaction table
+    says of each gyro row, FALLBACK warned: once, in a CTRL_STATUS2 within its period of the
+    bit (the loss latches during the engagement's wait for the case filter, and the law runs
+    indirect from the wait's end)."""
+    run = _run(rocking, dict(fault, start_s=0.0), seconds=0.3)
+    assert run.final_state is LifecycleState.ACTIVE and run.fault_bits == 0
+    status2 = status2_samples(run.frames, WireProfile.INERTIAL)
+    k = _first(status2, bit)
+    assert k is not None and k <= 1 + 3  # the arm's cycle and max_hold_cycles (3)
+    assert all(s.source is StabSource.INDIRECT and s.fault_bits2 & bit
+               for kk, s in status2 if kk >= k)
+    warned = [kk for kk, s in status2 if s.warning_bits2 & WarningBits2.FALLBACK]
+    assert len(warned) == 1 and k <= warned[0] < k + 100, (k, warned)
+
+
 def test_no_sensor_check_trips_on_a_healthy_run_of_each_gyro(rocking):
     """The tactical FOG and the ADIS16495-class MEMS, 2.5 s of rocking: no sensor bit."""
     for gyro in ("tactical_fog", "adis16495"):

@@ -180,6 +180,7 @@ class Stabilization:
         self._gyro_missing = 0
         self._gyro_good = 0
         self._gyro_opening = False  # engaged before the gyro's first interval (_opening)
+        self._fallen = False  # the direct loop runs indirect: the gyro lost or distrusted
         self._case_rate: Vec3 | None = None
         self._track = CaseTrack(filt, config.period_s, CASE_IMU_TIMEOUT_CYCLES, sensors)
         self._case_valid_s = 0.0
@@ -279,7 +280,7 @@ class Stabilization:
             qd_rad_s=meas.rate_rad_s, w_case_rad_s=w, wd_case_rad_s2=wd,
             gyro_bias_rad_s=self.gyro_bias_rad_s(), period_s=self._period_s)
         self._track.engaged(last_torque_nm, rel)
-        self._gyro_missing = 0
+        self._gyro_missing, self._fallen = 0, False
         self._gyro_good = RETURN_CYCLES
         self._gyro_opening = self._last_gyro is None
         self._case_new = self._case_rate is not None
@@ -366,9 +367,11 @@ class Stabilization:
         self._case_new = False
         self.law_state, out = inertial.step(params, state, m, self._period_s)
         source = _SOURCES[out.source]
-        if source is StabSource.INDIRECT and self.source is StabSource.DIRECT:
-            self.warning_bits2 |= WarningBits2.FALLBACK  # the gyro lost or distrusted
-        self.source = source
+        fallen = source is StabSource.INDIRECT and self._use_gyro and (
+            self.health.gyro_distrusted or not self._gyro_opening)  # not its first frame's wait
+        if fallen and not self._fallen:  # the gyro lost or distrusted (DIRECT, an engagement)
+            self.warning_bits2 |= WarningBits2.FALLBACK
+        self.source, self._fallen = source, fallen
         return out.torque_nm, out.d_hat_rad_s2, out.saturated
 
     def _gyro_of(self, k: int) -> Vec3 | None:
