@@ -277,30 +277,41 @@ def test_a_run_that_kills_its_process_is_a_killed_row_after_its_retries(tmp_path
     assert rows[1]["design"] == draw(campaign, 1)["design"]
 
 
+def _run_1_raises(tmp_path, monkeypatch, exc: Exception, campaign) -> dict[int, dict]:
+    """The campaign on forked processes with run 1's plant step raising `exc` (each try
+    noted in tmp_path / "calls"): its rows by run id."""
+    from plant_emulator.bench.campaign import runner
+
+    real = runner._run
+    calls = tmp_path / "calls"
+
+    def raises_on_run_1(c, setup, *args):
+        if setup.run_id == 1:
+            with calls.open("a") as fh:
+                fh.write("1\n")
+            raise exc
+        return real(c, setup, *args)
+
+    monkeypatch.setattr(runner, "_run", raises_on_run_1)  # inherited by the forks
+    run_campaign(campaign, tmp_path / "out", executor="processes", jobs=2)
+    monkeypatch.setattr(runner, "_run", real)
+    rows = {r["run_id"]: r for r in read_results(tmp_path / "out").to_pylist()}
+    assert sorted(rows) == [0, 1, 2]
+    assert rows[1]["status"] == "error", rows[1]
+    assert calls.read_text().split() == ["1"]  # not tried again: an error is no death
+    assert rows[1]["design"] == draw(campaign, 1)["design"]
+    assert rows[0]["status"] in ("pass", "fail") and rows[2]["status"] in ("pass", "fail")
+    return rows
+
+
 def test_a_run_that_raises_is_an_error_row_and_resume_runs_it_again(tmp_path, monkeypatch):
     """A run whose own code raises (here run 1's plant step, a RuntimeError) is a row with
     status "error" naming the exception and where it came from, with its drawn parameters;
     the other runs go on. --resume keeps the verdicts and runs the error row again: with
     the cause gone it gets a verdict of its own, the same as a fresh campaign's."""
-    from plant_emulator.bench.campaign import runner
-
     campaign = load_campaign(tiny(tmp_path, runs=3))
-    real = runner._run
-
-    def raises_on_run_1(c, setup, *args):
-        if setup.run_id == 1:
-            raise RuntimeError("plant step diverged")
-        return real(c, setup, *args)
-
-    monkeypatch.setattr(runner, "_run", raises_on_run_1)  # inherited by the forks
-    run_campaign(campaign, tmp_path / "out", executor="processes", jobs=2)
-    rows = {r["run_id"]: r for r in read_results(tmp_path / "out").to_pylist()}
-    assert sorted(rows) == [0, 1, 2]
-    assert rows[1]["status"] == "error", rows[1]
+    rows = _run_1_raises(tmp_path, monkeypatch, RuntimeError("plant step diverged"), campaign)
     assert rows[1]["error"].startswith("RuntimeError: plant step diverged (test_campaign.py:")
-    assert rows[1]["design"] == draw(campaign, 1)["design"]
-    assert rows[0]["status"] in ("pass", "fail") and rows[2]["status"] in ("pass", "fail")
-    monkeypatch.setattr(runner, "_run", real)
     run_campaign(campaign, tmp_path / "out", executor="processes", jobs=2, resume=True)
     again = {r["run_id"]: r for r in read_results(tmp_path / "out").to_pylist()}
     assert sorted(again) == [0, 1, 2] and again[1]["status"] in ("pass", "fail")
@@ -308,6 +319,18 @@ def test_a_run_that_raises_is_an_error_row_and_resume_runs_it_again(tmp_path, mo
     run_campaign(campaign, tmp_path / "fresh", executor="processes", jobs=2)
     fresh = {r["run_id"]: r for r in read_results(tmp_path / "fresh").to_pylist()}
     assert _plain([again[1]]) == _plain([fresh[1]])
+
+
+def test_a_run_whose_exception_escapes_execute_is_an_error_row_on_processes(tmp_path,
+                                                                            monkeypatch):
+    """An exception that the run's own handling does not catch (runner.execute catches the
+    plant's and the controller's; a KeyError is neither) is on forked processes what it is
+    on Dask (tests/test_campaign_executors.py: a task that errs): one "error" row naming
+    it, not tried again. The child lives to hand it back, so it is no death (a "killed" row
+    after allowed_failures retries, as for a signal or the OOM killer)."""
+    campaign = load_campaign(tiny(tmp_path, runs=3, allowed_failures=1))
+    rows = _run_1_raises(tmp_path, monkeypatch, KeyError("no such gain for run 1"), campaign)
+    assert rows[1]["error"] == "KeyError: 'no such gain for run 1'", rows[1]
 
 
 def test_faults_onset_moves_the_schedule_and_the_safe_stop_deadline():

@@ -15,7 +15,8 @@
   is refused (ConfigError naming it and the difference).
 * ``processes``: plain forked processes, one per run, at most `jobs` at a time; a child
   that dies before it hands back its row (a signal, the OOM killer) is retried up to
-  allowed_failures times, then its row is "killed".
+  allowed_failures times, then its row is "killed"; an exception the run raises beyond
+  runner.execute's own handling is an "error" row, as a Dask task's that errs.
 
 Every worker warms up once, in its start-up and never in a timed run (:func:`warm_up`: the
 harness imported, numba imported and the plant's compiled step loaded from its cache, the
@@ -140,9 +141,15 @@ class ProcessExecutor:
 
 
 def _child(conn, campaign: Campaign, run_id: int) -> None:
-    """A run's process: the parent owns Ctrl-C (SIGINT ignored here)."""
+    """A run's process: the parent owns Ctrl-C (SIGINT ignored here).  An exception that
+    execute() does not turn into a row itself is an "error" row, as a Dask task's that
+    errs (DaskExecutor.rows), not a death to retry."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    conn.send(execute(campaign, run_id))
+    try:
+        row = execute(campaign, run_id)
+    except Exception as exc:  # noqa: BLE001 - handed back as its row, as on Dask
+        row = failed_row(campaign, run_id, "error", f"{type(exc).__name__}: {exc}")
+    conn.send(row)
     conn.close()
 
 
