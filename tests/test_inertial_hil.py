@@ -389,3 +389,29 @@ def test_engage_wait_on_the_return_from_the_relative_hold_holds_the_last_torque(
     assert np.all(torques[first:end] == held)
     assert _torque_steps(torques)[end - 1] < 1.0  # bumpless: the first demand is the held one
     assert not any(s.engage_wait for k, s in status2 if k >= end)
+
+
+def test_a_controlled_stop_in_the_inertial_mode_hands_over_to_the_relative_law_bumplessly(
+        rocking):
+    """A DISARM at 0.5 s in the inertial mode (direct, ideal gyro) on the rocking case: the
+    controlled stop runs the relative law (holding the gimbal angles of that instant) and
+    reports it (StabSource ENCODERS). The hand-over is the operator's switch to relative
+    (test_mode_switches_are_bumpless): the relative law takes over the inertial one's
+    estimate, and the torque moves by at most the transfer slew (the limit over 0.1 s:
+    600 N m a cycle) while the stop's ramp takes it down to zero, then READY. The
+    relative law's state from the arm, the case's motion unmapped, stepped it by 40 kN.m
+    in the stop's first cycle."""
+    sc = _variant(rocking, seconds=1.2, gyro="ideal")
+    on = 500
+    run = run_hil(sc, Design.UDE2,
+                  operator_commands={on: (OperatorCommandKind.DISARM, 0)})
+    assert run.final_state is LifecycleState.READY and run.fault_bits == 0
+    torques, status2 = _decoded(run)
+    steps = _torque_steps(torques)
+    limit = max(sc.control.torque_limit_nm)
+    slew_step_nm = limit * 20.0 / 2.0 * sc.sample_period_s
+    assert np.abs(torques[on]).max() > slew_step_nm  # a torque to hand over
+    assert steps[on:on + 100].max() <= slew_step_nm + 1e-6
+    assert np.all(torques[-50:] == 0.0)  # the stop ends at zero torque: READY
+    stop = [s for k, s in status2 if on < k and s.mode is StabilizationMode.INERTIAL]
+    assert stop and stop[0].source is StabSource.ENCODERS

@@ -15,8 +15,9 @@ relative law holds the gimbal angles of that instant.
 
 A mode switch in ACTIVE is bumpless.  To inertial: the inertial law's first demand is the
 torque applied last (it solves for the offset, which decays over 2/k2 = 0.1 s) and the
-UDE's estimate is carried from joint to platform axes.  To relative (the operator's, or the
-relative hold): the relative law has no such offset, and its outer loop sees the case's
+UDE's estimate is carried from joint to platform axes.  To relative (the operator's, the
+relative hold, or a controlled stop, which runs the relative law): the relative law has no
+such offset, and its outer loop sees the case's
 motion as gimbal rates to stop, so under rocking it would step the torque by tens of kN m
 in one cycle; for the transfer time 2/k2, and then until the relative law's demand comes
 inside it, the torque moves from the last one by at most transfer_slew_nm_s (the torque
@@ -102,6 +103,8 @@ class Control:
             return ZERO3, ZERO3
         supervisor = self._supervisor
         stopping = life.stop_until_k is not None
+        if stopping and stab.law_state is not None:  # a stop in the inertial mode: the
+            self._to_relative_law(meas)  # relative law takes over, as on a switch to it
         setpoint, limited = supervisor.setpoint(life.setpoint_rad, stopping)
         if limited:
             life.warnings |= ControllerWarning.SETPOINT_LIMITED
@@ -249,16 +252,22 @@ class Control:
                 hi[i] = max(min(hi[i], bounds[1][i]), bounds[0][i])
         return (lo[0], lo[1], lo[2]), (hi[0], hi[1], hi[2])
 
-    def _relative_hold(self, meas: Measurement) -> None:
-        """Both inertial sensors lost in ACTIVE: the relative law holds the angles now."""
+    def _to_relative_law(self, meas: Measurement) -> None:
+        """The inertial law hands over to the relative one in ACTIVE (the relative hold, a
+        controlled stop): its state from the inertial one's, the torque's transfer window."""
         stab = self.stabilization
         self.law_state = stab.relative_state(self._life.design, self.laws[self._life.design],
                                              meas)
-        self._life.setpoint_rad = meas.angle_rad
         self._begin_transfer()
-        stab.mode = StabilizationMode.RELATIVE
         stab.disengage()
         stab.source = StabSource.ENCODERS
+
+    def _relative_hold(self, meas: Measurement) -> None:
+        """Both inertial sensors lost in ACTIVE: the relative law holds the angles now."""
+        stab = self.stabilization
+        self._to_relative_law(meas)
+        self._life.setpoint_rad = meas.angle_rad
+        stab.mode = StabilizationMode.RELATIVE
         stab.warning_bits2 |= WarningBits2.FALLBACK
 
     def on_clear(self) -> None:
