@@ -415,3 +415,29 @@ def test_a_controlled_stop_in_the_inertial_mode_hands_over_to_the_relative_law_b
     assert np.all(torques[-50:] == 0.0)  # the stop ends at zero torque: READY
     stop = [s for k, s in status2 if on < k and s.mode is StabilizationMode.INERTIAL]
     assert stop and stop[0].source is StabSource.ENCODERS
+
+
+def test_a_switch_back_to_inertial_never_holds_a_gyro_sample_from_before(rocking):
+    """Direct, then relative at 0.3 s; the platform gyro falls silent at 0.4 s, in the
+    relative mode; inertial again at 0.7 s. The last gyro sample the direct loop took is
+    0.3 s old and the platform has turned with the case since: it is no sample to hold
+    (the hold is for at most max_hold_cycles, 3, of a sample that old), so the engagement
+    runs on the case IMU at once (GYRO_LOST, FALLBACK), never DIRECT on a stale delta with
+    GYRO_HELD."""
+    plan = plan_from_table({"fault": [{"kind": "drop", "target": "PLATFORM_RATES",
+                                       "start_s": 0.4, "duration_s": 10.0}]})
+    off, on = 300, 700
+    run = run_hil(_variant(rocking, seconds=0.8, gyro="ideal"), Design.UDE2, faults=plan,
+                  operator_commands={
+                      off: (OperatorCommandKind.SELECT_MODE, int(StabilizationMode.RELATIVE)),
+                      on: (OperatorCommandKind.SELECT_MODE, int(StabilizationMode.INERTIAL))})
+    assert run.final_state is LifecycleState.ACTIVE and run.fault_bits == 0
+    _, status2 = _decoded(run)
+    before = [s for k, s in status2 if k <= off]
+    assert before and all(s.source is StabSource.DIRECT for s in before[1:])
+    after = [s for k, s in status2 if k > on]
+    assert after and after[0].mode is StabilizationMode.INERTIAL
+    assert all(s.source is StabSource.INDIRECT for s in after), after[:3]
+    assert not any(s.warning_bits2 & WarningBits2.GYRO_HELD for s in after)
+    assert all(s.fault_bits2 & FaultBits2.GYRO_LOST for s in after)
+    assert any(s.warning_bits2 & WarningBits2.FALLBACK for s in after)

@@ -388,10 +388,10 @@ class Stabilization:
             return dth
         self._gyro_good = 0
         self._gyro_missing += 1
-        if self._gyro_missing <= self._max_hold and self._last_gyro is not None \
-                and self.source is not StabSource.INDIRECT:
-            self.warning_bits2 |= WarningBits2.GYRO_HELD
-            return self._last_gyro
+        if self._gyro_missing <= self._max_hold and k - self._gyro_k <= self._max_hold \
+                and self._gyro is not None and self.source is not StabSource.INDIRECT:
+            self.warning_bits2 |= WarningBits2.GYRO_HELD  # the newest usable delta, at most
+            return self._gyro  # max_hold cycles old (not one from before a relative spell)
         if not self.fault_bits2 & FaultBits2.GYRO_LOST:
             self._counts["fallbacks"] = self._counts.get("fallbacks", 0) + 1
         self._latch(FaultBits2.GYRO_LOST)
