@@ -441,3 +441,21 @@ def test_a_switch_back_to_inertial_never_holds_a_gyro_sample_from_before(rocking
     assert not any(s.warning_bits2 & WarningBits2.GYRO_HELD for s in after)
     assert all(s.fault_bits2 & FaultBits2.GYRO_LOST for s in after)
     assert any(s.warning_bits2 & WarningBits2.FALLBACK for s in after)
+
+
+def test_a_ctrl_status2_the_bus_refused_is_sent_again_with_its_warnings(rocking):
+    """The gyro falls silent at 0.2 s and every CTRL_STATUS2 send raises (ENOBUFS) over
+    [0.2, 0.22) s: the fallback's frame (GYRO_LOST, INDIRECT, FALLBACK and GYRO_HELD warned)
+    goes out in the first cycle the bus takes it, not at the next 100 ms slot, and its
+    warnings are not lost with the refused frames."""
+    plan = plan_from_table({"fault": [
+        {"kind": "drop", "target": "PLATFORM_RATES", "start_s": 0.2, "duration_s": 10.0},
+        {"kind": "send_error", "target": "CTRL_STATUS2", "start_s": 0.2, "duration_s": 0.02}]})
+    run = run_hil(_variant(rocking, seconds=0.4, gyro="ideal"), Design.UDE2, faults=plan)
+    assert run.final_state is LifecycleState.ACTIVE and run.controller.send_errors >= 2
+    _, status2 = _decoded(run)
+    k, first = next((k, s) for k, s in status2 if k > 200)
+    assert k == 220, k  # the first cycle past the refused sends
+    assert first.source is StabSource.INDIRECT and first.fault_bits2 & FaultBits2.GYRO_LOST
+    assert first.warning_bits2 & WarningBits2.FALLBACK
+    assert first.warning_bits2 & WarningBits2.GYRO_HELD

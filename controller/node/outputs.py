@@ -92,27 +92,28 @@ class Outputs:
             if self._status2 else 0
         self._reported2: tuple | None = None
 
-    def send(self, sample) -> None:
-        """Encode, record in the ledger, send (and log) one sample, stamped now_s().  On
-        the fd profile the MAC'd frames get their MAC first (none without a persisted reset
-        counter: then they are not sent)."""
+    def send(self, sample) -> bool:
+        """Encode, record in the ledger, send (and log) one sample, stamped now_s(); True
+        if the bus took it.  On the fd profile the MAC'd frames get their MAC first (none
+        without a persisted reset counter: then they are not sent)."""
         msg = self.encoder.encode_frame(sample, self.clock.now_s())
         if self.fd is not None and not self.fd.sign(msg, sample):
             # no persisted reset counter: FRESHNESS stays latched (a CLEAR_FAULTS cannot
             # arm a node that may not send its commands)
             self._life.fault(ControllerFault.COMMS)
-            return
+            return False
         self.ledger.record(msg.arbitration_id, msg.data)
         try:
             self.bus.send(msg)
         except can.CanError:
             self._stats.send_errors += 1
             self._counts["send_errors"] += 1
-            return
+            return False
         self._stats.frames_sent += 1
         if self.recorder is not None:
             msg.is_rx = False  # the bus has its own copy; in a log this frame is ours (Tx)
             self.recorder(msg)
+        return True
 
     def record_rx(self, msg: can.Message) -> None:
         """Record a received frame stamped with this node's clock (the cycle's virtual
@@ -191,10 +192,13 @@ class Outputs:
         key = (stab.mode, source, bits2, stops.mask(), stops.last[1], waiting)
         if k % self.status_every != self._status2_slot and key == self._reported2:
             return
-        self._reported2 = key
-        self.send(ControllerStatus2(stab.mode, source, bits2, int(stab.warning_bits2),
-                                    stab.ref_frame, int(self._profile), key[3], key[4], waiting))
-        stab.warning_bits2 = _NO_WARNINGS2
+        if self.send(ControllerStatus2(stab.mode, source, bits2, int(stab.warning_bits2),
+                                       stab.ref_frame, int(self._profile), key[3], key[4],
+                                       waiting)):
+            # reported only once the bus took it: a lost frame (a send error) is sent
+            # again next cycle, its warnings kept for it
+            self._reported2 = key
+            stab.warning_bits2 = _NO_WARNINGS2
 
     def status_frame(self, cycle_count: int) -> None:
         """One CTRL_STATUS of the lifecycle as it stands."""
