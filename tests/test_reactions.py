@@ -666,6 +666,29 @@ def test_reaction_send_error_transient(paper):
     assert all(r.state is State.ACTIVE and r.faults == F(0) for r in b.rows)
 
 
+def test_a_ctrl_status_the_bus_refused_is_sent_again_next_cycle(paper):
+    """All AXIS_FB lost from k0 (FEEDBACK_TIMEOUT at k0 + HOLD) while every CTRL_STATUS send
+    raises (ENOBUFS) until k0 + HOLD + 3: the FAULT frame goes out at k0 + HOLD + 3, the
+    first cycle the bus takes it (not at the next 100 ms frame), and the warnings of the
+    refused frames (SAMPLE_HELD, from k0) go out with it."""
+    status_id = frame_id("CTRL_STATUS")
+    until = K_FAULT + HOLD + 3
+    drop = drop_feedback(K_FAULT, K_FAULT + 20)
+
+    def tx(bench, k, msg):
+        if msg.arbitration_id == status_id and K_FAULT <= k < until:
+            raise can.CanOperationError("No buffer space available (test)", error_code=105)
+        return [msg]
+
+    b = Bench(paper, rx=drop, tx=tx)
+    b.run(K_FAULT + 50)
+    assert b.first_fault(K_FAULT) == K_FAULT + HOLD
+    first = next((s for s in b.statuses() if s.cycle_count >= K_FAULT), None)
+    assert first is not None and first.cycle_count == until and first.state is State.FAULT
+    assert first.fault_bits & F.FEEDBACK_TIMEOUT
+    assert W(first.warning_bits) & W.SAMPLE_HELD
+
+
 def test_reaction_send_error_persistent(paper):
     """TORQUE_CMD sends fail from k0 on: as commands lost (the drives' watchdog, time
     command_timeout_s / T; the controller's DRIVE_FAULT one cycle later)."""

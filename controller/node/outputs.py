@@ -150,10 +150,11 @@ class Outputs:
         periodic = k % self.status_every == 0
         # the flags as they are (an IntFlag compares as its int): no int() built a cycle
         reported = (life.state, life.faults, life.faults2, life.design)
-        if periodic or reported != self._reported:
-            # periodic, and at once on a change of state, faults or design
+        if (periodic or reported != self._reported) and self.status_frame(k):
+            # periodic, and at once on a change of state, faults or design; reported only
+            # once the bus took it (a refused frame is sent again next cycle, its warnings
+            # kept for it)
             self._reported = reported
-            self.status_frame(k)
             life.warnings = _NO_WARNINGS
         if periodic:
             group = (k // self.status_every) % len(COUNTER_GROUPS)
@@ -200,10 +201,10 @@ class Outputs:
             self._reported2 = key
             stab.warning_bits2 = _NO_WARNINGS2
 
-    def status_frame(self, cycle_count: int) -> None:
-        """One CTRL_STATUS of the lifecycle as it stands."""
+    def status_frame(self, cycle_count: int) -> bool:
+        """One CTRL_STATUS of the lifecycle as it stands; True if the bus took it."""
         life = self._life
-        self.send(
+        return self.send(
             ControllerStatus(
                 state=life.state,
                 design=life.design,
