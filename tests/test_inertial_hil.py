@@ -26,6 +26,7 @@ from controller.enums import (
 )
 from controller.laws import case_estimate
 from controller.laws import kinematics as kin
+from controller.node.supervision_config import SupervisionConfig
 from controller.spec.scenario import load_scenario
 from controller.wire.codec import Decoder
 from controller.wire.samples import ControllerStatus2, FaultBits2, TorqueCommand, WarningBits2
@@ -459,3 +460,26 @@ def test_a_ctrl_status2_the_bus_refused_is_sent_again_with_its_warnings(rocking)
     assert first.source is StabSource.INDIRECT and first.fault_bits2 & FaultBits2.GYRO_LOST
     assert first.warning_bits2 & WarningBits2.FALLBACK
     assert first.warning_bits2 & WarningBits2.GYRO_HELD
+
+
+def test_a_rearm_after_a_stop_in_the_inertial_mode_has_no_transfer_window_left_open(rocking):
+    """The stop's hand-over opens the transfer window (0.1 s); a stop that ends inside it (a
+    controlled stop of 50 ms here, or one whose demand the window still held at its end)
+    must not leave it open for the next ARM. The re-arm at 0.6 s, in READY at rest after
+    the stop, is an arm from rest: with the bench preset (no soft start, no slew limit) its
+    first demand is the inertial law's, not held to 600 N m a cycle around zero by the
+    window of the stop before it (which also kept TORQUE_SATURATED from being reported)."""
+    sc = _variant(rocking, seconds=0.7, gyro="ideal")
+    supervision = dataclasses.replace(
+        SupervisionConfig.bench(sc.control.torque_limit_nm, sc.nominal), controlled_stop_s=0.05)
+    off, on = 500, 600
+    run = run_hil(sc, Design.UDE2, supervision=supervision, operator_commands={
+        off: (OperatorCommandKind.DISARM, 0), on: (OperatorCommandKind.ARM, int(Design.UDE2))})
+    assert run.final_state is LifecycleState.ACTIVE and run.fault_bits == 0
+    torques, status2 = _decoded(run)
+    slew_step_nm = max(sc.control.torque_limit_nm) * 20.0 / 2.0 * sc.sample_period_s
+    assert np.all(torques[off + 51:on + 1] == 0.0)  # the stop ended: READY, no torque
+    assert [s.mode for k, s in status2 if k > on] == [StabilizationMode.INERTIAL] * len(
+        [k for k, _ in status2 if k > on])
+    # the first demand of the re-arm (acting in cycle on + 1) is the law's own
+    assert np.abs(torques[on + 1]).max() > 2 * slew_step_nm, torques[on + 1:on + 4]

@@ -206,6 +206,8 @@ class Control:
         """ARM: the law from rest, the supervisor's soft start from the measured angles
         (the inertial law from rest too, its reference the case's attitude now)."""
         self.law_state = self.laws[design].initial_state()
+        # from rest: no transfer window of a hand-over before (a stop's may outlast it)
+        self._transfer, self._transfer_left = False, 0
         self._supervisor.on_arm(meas.angle_rad if meas else ZERO3, self._outputs.last_torque_nm)
         stab = self.stabilization
         if stab.inertial and meas is not None:
