@@ -483,3 +483,25 @@ def test_a_rearm_after_a_stop_in_the_inertial_mode_has_no_transfer_window_left_o
         [k for k, _ in status2 if k > on])
     # the first demand of the re-arm (acting in cycle on + 1) is the law's own
     assert np.abs(torques[on + 1]).max() > 2 * slew_step_nm, torques[on + 1:on + 4]
+
+def test_a_select_mode_relative_during_an_inertial_stop_keeps_the_stop_as_it_runs(rocking):
+    """A DISARM at 0.5 s in the inertial mode, then the operator's SELECT_MODE relative at
+    0.52 s, while the stop runs the relative law it handed over to: the relative law is
+    already running, so the switch changes nothing of the stop (same torques, cycle for
+    cycle, as the stop without it; the UDE's estimate carried on). Mapped again from the
+    inertial law (disengaged since the stop began), the relative law restarted from rest:
+    its estimate reset to zero mid-stop and a second transfer window."""
+    sc = _variant(rocking, seconds=1.1, gyro="ideal")
+    off, switch = 500, 520
+    plain = run_hil(sc, Design.UDE2, operator_commands={off: (OperatorCommandKind.DISARM, 0)})
+    run = run_hil(sc, Design.UDE2, operator_commands={
+        off: (OperatorCommandKind.DISARM, 0),
+        switch: (OperatorCommandKind.SELECT_MODE, int(StabilizationMode.RELATIVE))})
+    for r in (plain, run):
+        assert r.final_state is LifecycleState.READY and r.fault_bits == 0
+    torques_plain, _ = _decoded(plain)
+    torques, status2 = _decoded(run)
+    assert np.abs(torques[switch]).max() > 1000.0  # a stop under way, kN.m applied
+    diff = np.abs(torques - torques_plain).max(axis=1)
+    assert diff.max() == 0.0, (int(np.argmax(diff)), diff.max())
+    assert any(s.mode is StabilizationMode.RELATIVE for k, s in status2 if k > switch)

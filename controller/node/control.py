@@ -229,10 +229,11 @@ class Control:
                             life.pointing)
             stab.mode = mode
             return True
-        if active:
+        if active and stab.law_state is not None:  # the inertial law runs: it hands over
             self.law_state = stab.relative_state(life.design, self.laws[life.design], meas)
-            life.setpoint_rad = meas.angle_rad
             self._begin_transfer()
+        if active:  # (a controlled stop already runs the relative law: it goes on as it is)
+            life.setpoint_rad = meas.angle_rad
         stab.mode = mode
         stab.disengage()
         stab.source = StabSource.ENCODERS if active else StabSource.NONE
