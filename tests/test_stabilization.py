@@ -45,19 +45,42 @@ def test_gyro_bias_is_averaged_at_rest_and_restarted_on_motion():
     stab = _stab(window_s=0.5)
     for k in range(300):
         stab.on_platform_rates(_gyro(k), k)
-        stab.at_rest(STILL)
+        stab.at_rest(STILL, k)
     assert stab.gyro_bias_rad_s() == (0.0, 0.0, 0.0)  # the window is not full yet
     stab.on_platform_rates(_gyro(300), 300)
-    stab.at_rest(MOVING)  # the vehicle moved: the average starts over
+    stab.at_rest(MOVING, 300)  # the vehicle moved: the average starts over
     for k in range(301, 800):
         stab.on_platform_rates(_gyro(k), k)
-        stab.at_rest(STILL)
+        stab.at_rest(STILL, k)
     assert stab.gyro_bias_rad_s() == (0.0, 0.0, 0.0)  # 499 cycles since the restart
     for k in range(800, 802):
         stab.on_platform_rates(_gyro(k), k)
-        stab.at_rest(STILL)
+        stab.at_rest(STILL, k)
     assert stab.gyro_bias_rad_s() == pytest.approx(BIAS_RAD_S, rel=1e-9)
 
+
+
+def test_the_bias_average_takes_each_gyro_sample_once():
+    """READY at rest: cycles without a usable gyro frame (the gyro silent, its frames
+    refused or distrusted) add nothing to the bias average. The last sample taken is not
+    averaged again every cycle: here one sample 1 mrad/s off (noise) before a 0.6 s
+    silence would have filled the window by itself and set the bias 0.8 mrad/s off (40
+    times the bias itself)."""
+    stab = _stab(window_s=0.5)
+    for k in range(100):
+        stab.on_platform_rates(_gyro(k), k)
+        stab.at_rest(STILL, k)
+    stab.on_platform_rates(_gyro(100, rate=(1e-3, 0.0, 0.0)), 100)
+    stab.at_rest(STILL, 100)
+    for k in range(101, 700):  # the gyro silent
+        stab.at_rest(STILL, k)
+    assert stab.gyro_bias_rad_s() == (0.0, 0.0, 0.0)  # 101 samples: the window is not full
+    for k in range(700, 1100):
+        stab.on_platform_rates(_gyro(k), k)
+        stab.at_rest(STILL, k)
+    n = 500  # the samples averaged (101 + 399: the window full, the estimate frozen)
+    expected = (BIAS_RAD_S[0] + 1e-3 / n, BIAS_RAD_S[1], BIAS_RAD_S[2])
+    assert stab.gyro_bias_rad_s() == pytest.approx(expected, rel=1e-6)
 
 def test_missing_gyro_is_held_then_falls_back_and_returns_after_the_hysteresis():
     stab = _stab()

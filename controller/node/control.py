@@ -99,7 +99,7 @@ class Control:
                 stab.disengage()
                 stab.source = StabSource.NONE
             if meas is not None:
-                stab.at_rest(meas)
+                stab.at_rest(meas, k)
             return ZERO3, ZERO3
         supervisor = self._supervisor
         stopping = life.stop_until_k is not None

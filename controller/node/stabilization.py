@@ -241,9 +241,9 @@ class Stabilization:
         self.health.clear()
 
     # ----------------------------------------------------------------- READY
-    def at_rest(self, meas: Measurement | None) -> None:
-        """READY: average the gyro's bias while the vehicle is at rest (else start over)."""
-        gyro = self._gyro
+    def at_rest(self, meas: Measurement | None, k: int) -> None:
+        """READY: average the gyro's bias at rest (else start over), cycle k's sample once."""
+        gyro = self._gyro if self._gyro_k == k else None  # none this cycle: nothing to add
         if gyro is None or meas is None:
             return
         w = self._case_rate or ZERO3
