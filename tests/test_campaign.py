@@ -277,6 +277,32 @@ def test_a_run_that_kills_its_process_is_a_killed_row_after_its_retries(tmp_path
     assert rows[1]["design"] == draw(campaign, 1)["design"]
 
 
+
+def test_a_run_whose_process_dies_while_it_hands_back_its_row_is_tried_again(tmp_path,
+                                                                          monkeypatch):
+    """A child killed part-way through sending its row (a row longer than the pipe's
+    atomic write, its long error message, say, and the OOM killer in between) leaves the
+    parent a message cut short: recv raises OSError ("got end of file during message"),
+    not EOFError. That is a death like any other (tried again), never the campaign's end."""
+    import struct
+
+    campaign = load_campaign(tiny(tmp_path, runs=3, allowed_failures=1))
+    real = executors._child
+    calls = tmp_path / "calls"
+
+    def cut_short_on_run_1(conn, c, run_id):
+        if run_id == 1 and not calls.exists():
+            calls.write_text("1\n")
+            os.write(conn.fileno(), struct.pack("!i", 5000) + b"\x80\x04")  # 2 of 5000 bytes
+            os.kill(os.getpid(), signal.SIGKILL)
+        real(conn, c, run_id)
+
+    monkeypatch.setattr(executors, "_child", cut_short_on_run_1)
+    run_campaign(campaign, tmp_path / "out", executor="processes", jobs=2)
+    rows = {r["run_id"]: r for r in read_results(tmp_path / "out").to_pylist()}
+    assert sorted(rows) == [0, 1, 2]
+    assert all(r["status"] in ("pass", "fail") for r in rows.values()), rows[1]  # 1: retried
+
 def _run_1_raises(tmp_path, monkeypatch, exc: Exception, campaign) -> dict[int, dict]:
     """The campaign on forked processes with run 1's plant step raising `exc` (each try
     noted in tmp_path / "calls"): its rows by run id."""

@@ -113,7 +113,7 @@ class ProcessExecutor:
                 if conn.poll():
                     try:
                         row = conn.recv()
-                    except EOFError:
+                    except (EOFError, OSError):  # closed, or a row its death cut short
                         row = None
                 if row is None and proc.is_alive():
                     continue
