@@ -505,3 +505,26 @@ def test_a_select_mode_relative_during_an_inertial_stop_keeps_the_stop_as_it_run
     diff = np.abs(torques - torques_plain).max(axis=1)
     assert diff.max() == 0.0, (int(np.argmax(diff)), diff.max())
     assert any(s.mode is StabilizationMode.RELATIVE for k, s in status2 if k > switch)
+
+
+def test_an_arm_waits_for_the_holding_brakes_to_release_after_a_fault(rocking):
+    """A fault's hold (phi's feedback lost at 0.5 s) ends in FAULT: the drives run SS1 and
+    apply their holding brakes (DRIVE_SAFETY BrakeState APPLIED). CLEAR_FAULTS at 1.3 s
+    enables them again and the brakes take brake_release_s (220 ms) to open: an ARM at 1.4 s
+    would drive the axes against closed brakes (an encoder frozen under torque and a drive
+    that does not apply it: FAULT again within 50 ms), so it is refused (READY, no fault:
+    "a holding brake is applied"); an ARM at 1.6 s, the brakes released, arms."""
+    plan = plan_from_table({"fault": [{"kind": "drop", "target": "AXIS_FB_PHI",
+                                       "start_s": 0.5, "duration_s": 0.05}]})
+    sc = _variant(rocking, seconds=1.8, gyro="ideal")
+    clear, early, late = 1300, 1400, 1600
+    assert sc.drive_safety.brake_release_s == pytest.approx(0.22)
+    arm = (OperatorCommandKind.ARM, int(Design.UDE2))
+    early_only = run_hil(sc, Design.UDE2, faults=plan, cycles=late, operator_commands={
+        clear: (OperatorCommandKind.CLEAR_FAULTS, 0), early: arm})
+    assert early_only.final_state is LifecycleState.READY and early_only.fault_bits == 0
+    run = run_hil(sc, Design.UDE2, faults=plan, operator_commands={
+        clear: (OperatorCommandKind.CLEAR_FAULTS, 0), early: arm, late: arm})
+    assert run.final_state is LifecycleState.ACTIVE and run.fault_bits == 0
+    torques, _ = _decoded(run)
+    assert np.all(torques[clear:late + 1] == 0.0) and np.abs(torques[late + 1]).max() > 0.0

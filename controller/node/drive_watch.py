@@ -40,7 +40,8 @@ class DriveWatch:
 
     def on_drive_safety(self, sample: DriveSafety) -> None:
         """A drive's DRIVE_SAFETY: SS1_TIMEOUT is SAFE_STOP_FAILED, a brake fault
-        BRAKE_FAULT (each on that axis)."""
+        BRAKE_FAULT (each on that axis); a brake applied blocks arming (Lifecycle)."""
+        self._life.brake_applied[sample.axis] = sample.brake_state is BrakeState.APPLIED
         bits = FaultBits2(0)
         if sample.fault_bits2 & DriveFault2.SS1_TIMEOUT:
             bits |= FaultBits2.SAFE_STOP_FAILED

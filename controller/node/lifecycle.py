@@ -62,6 +62,7 @@ _ARM_BLOCKERS = (
     "a node has another protocol version or wire hash",
     "the feedback fails a plausibility check",
     "an encoder is frozen",
+    "a holding brake is applied",
 )
 _NO_FAULTS = ControllerFault(0)
 _NO_FAULTS2 = FaultBits2(0)
@@ -128,6 +129,9 @@ class Lifecycle:
         self.pending_events: list[OperatorEvent] = []
         self._requested_arm: OperatorEvent | None = None  # the bench's ARM, until it can
         self.drive_ok: dict[Axis, bool] = dict.fromkeys(Axis, False)
+        # per axis: its drive's last DRIVE_SAFETY says its holding brake is applied (it
+        # opens over brake_release_s after the drive is enabled: no torque against it)
+        self.brake_applied = [False, False, False]
         self.identities: dict[str, tuple[int, int, int]] = {}
         # (version, profile, wire hash) every node must announce: our wire profile's
         self.identity = identity if identity is not None else identity_key()
@@ -271,6 +275,8 @@ class Lifecycle:
             return _ARM_BLOCKERS[4]
         if feedback.frozen_axes:
             return _ARM_BLOCKERS[5]
+        if self.brake_applied[0] or self.brake_applied[1] or self.brake_applied[2]:
+            return _ARM_BLOCKERS[6]
         return None
 
     def apply_operator(self, meas: Measurement | None) -> None:
