@@ -26,6 +26,7 @@ from controller.enums import (
 )
 from controller.laws import case_estimate
 from controller.laws import kinematics as kin
+from controller.node.supervision_config import SupervisionConfig
 from controller.spec.scenario import load_scenario
 from controller.wire.codec import Decoder
 from controller.wire.samples import ControllerStatus2, FaultBits2, TorqueCommand, WarningBits2
@@ -459,3 +460,71 @@ def test_a_ctrl_status2_the_bus_refused_is_sent_again_with_its_warnings(rocking)
     assert first.source is StabSource.INDIRECT and first.fault_bits2 & FaultBits2.GYRO_LOST
     assert first.warning_bits2 & WarningBits2.FALLBACK
     assert first.warning_bits2 & WarningBits2.GYRO_HELD
+
+
+def test_a_rearm_after_a_stop_in_the_inertial_mode_has_no_transfer_window_left_open(rocking):
+    """The stop's hand-over opens the transfer window (0.1 s); a stop that ends inside it (a
+    controlled stop of 50 ms here, or one whose demand the window still held at its end)
+    must not leave it open for the next ARM. The re-arm at 0.6 s, in READY at rest after
+    the stop, is an arm from rest: with the bench preset (no soft start, no slew limit) its
+    first demand is the inertial law's, not held to 600 N m a cycle around zero by the
+    window of the stop before it (which also kept TORQUE_SATURATED from being reported)."""
+    sc = _variant(rocking, seconds=0.7, gyro="ideal")
+    supervision = dataclasses.replace(
+        SupervisionConfig.bench(sc.control.torque_limit_nm, sc.nominal), controlled_stop_s=0.05)
+    off, on = 500, 600
+    run = run_hil(sc, Design.UDE2, supervision=supervision, operator_commands={
+        off: (OperatorCommandKind.DISARM, 0), on: (OperatorCommandKind.ARM, int(Design.UDE2))})
+    assert run.final_state is LifecycleState.ACTIVE and run.fault_bits == 0
+    torques, status2 = _decoded(run)
+    slew_step_nm = max(sc.control.torque_limit_nm) * 20.0 / 2.0 * sc.sample_period_s
+    assert np.all(torques[off + 51:on + 1] == 0.0)  # the stop ended: READY, no torque
+    assert [s.mode for k, s in status2 if k > on] == [StabilizationMode.INERTIAL] * len(
+        [k for k, _ in status2 if k > on])
+    # the first demand of the re-arm (acting in cycle on + 1) is the law's own
+    assert np.abs(torques[on + 1]).max() > 2 * slew_step_nm, torques[on + 1:on + 4]
+
+def test_a_select_mode_relative_during_an_inertial_stop_keeps_the_stop_as_it_runs(rocking):
+    """A DISARM at 0.5 s in the inertial mode, then the operator's SELECT_MODE relative at
+    0.52 s, while the stop runs the relative law it handed over to: the relative law is
+    already running, so the switch changes nothing of the stop (same torques, cycle for
+    cycle, as the stop without it; the UDE's estimate carried on). Mapped again from the
+    inertial law (disengaged since the stop began), the relative law restarted from rest:
+    its estimate reset to zero mid-stop and a second transfer window."""
+    sc = _variant(rocking, seconds=1.1, gyro="ideal")
+    off, switch = 500, 520
+    plain = run_hil(sc, Design.UDE2, operator_commands={off: (OperatorCommandKind.DISARM, 0)})
+    run = run_hil(sc, Design.UDE2, operator_commands={
+        off: (OperatorCommandKind.DISARM, 0),
+        switch: (OperatorCommandKind.SELECT_MODE, int(StabilizationMode.RELATIVE))})
+    for r in (plain, run):
+        assert r.final_state is LifecycleState.READY and r.fault_bits == 0
+    torques_plain, _ = _decoded(plain)
+    torques, status2 = _decoded(run)
+    assert np.abs(torques[switch]).max() > 1000.0  # a stop under way, kN.m applied
+    diff = np.abs(torques - torques_plain).max(axis=1)
+    assert diff.max() == 0.0, (int(np.argmax(diff)), diff.max())
+    assert any(s.mode is StabilizationMode.RELATIVE for k, s in status2 if k > switch)
+
+
+def test_an_arm_waits_for_the_holding_brakes_to_release_after_a_fault(rocking):
+    """A fault's hold (phi's feedback lost at 0.5 s) ends in FAULT: the drives run SS1 and
+    apply their holding brakes (DRIVE_SAFETY BrakeState APPLIED). CLEAR_FAULTS at 1.3 s
+    enables them again and the brakes take brake_release_s (220 ms) to open: an ARM at 1.4 s
+    would drive the axes against closed brakes (an encoder frozen under torque and a drive
+    that does not apply it: FAULT again within 50 ms), so it is refused (READY, no fault:
+    "a holding brake is applied"); an ARM at 1.6 s, the brakes released, arms."""
+    plan = plan_from_table({"fault": [{"kind": "drop", "target": "AXIS_FB_PHI",
+                                       "start_s": 0.5, "duration_s": 0.05}]})
+    sc = _variant(rocking, seconds=1.8, gyro="ideal")
+    clear, early, late = 1300, 1400, 1600
+    assert sc.drive_safety.brake_release_s == pytest.approx(0.22)
+    arm = (OperatorCommandKind.ARM, int(Design.UDE2))
+    early_only = run_hil(sc, Design.UDE2, faults=plan, cycles=late, operator_commands={
+        clear: (OperatorCommandKind.CLEAR_FAULTS, 0), early: arm})
+    assert early_only.final_state is LifecycleState.READY and early_only.fault_bits == 0
+    run = run_hil(sc, Design.UDE2, faults=plan, operator_commands={
+        clear: (OperatorCommandKind.CLEAR_FAULTS, 0), early: arm, late: arm})
+    assert run.final_state is LifecycleState.ACTIVE and run.fault_bits == 0
+    torques, _ = _decoded(run)
+    assert np.all(torques[clear:late + 1] == 0.0) and np.abs(torques[late + 1]).max() > 0.0

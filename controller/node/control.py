@@ -99,7 +99,7 @@ class Control:
                 stab.disengage()
                 stab.source = StabSource.NONE
             if meas is not None:
-                stab.at_rest(meas)
+                stab.at_rest(meas, k)
             return ZERO3, ZERO3
         supervisor = self._supervisor
         stopping = life.stop_until_k is not None
@@ -206,6 +206,8 @@ class Control:
         """ARM: the law from rest, the supervisor's soft start from the measured angles
         (the inertial law from rest too, its reference the case's attitude now)."""
         self.law_state = self.laws[design].initial_state()
+        # from rest: no transfer window of a hand-over before (a stop's may outlast it)
+        self._transfer, self._transfer_left = False, 0
         self._supervisor.on_arm(meas.angle_rad if meas else ZERO3, self._outputs.last_torque_nm)
         stab = self.stabilization
         if stab.inertial and meas is not None:
@@ -227,10 +229,11 @@ class Control:
                             life.pointing)
             stab.mode = mode
             return True
-        if active:
+        if active and stab.law_state is not None:  # the inertial law runs: it hands over
             self.law_state = stab.relative_state(life.design, self.laws[life.design], meas)
-            life.setpoint_rad = meas.angle_rad
             self._begin_transfer()
+        if active:  # (a controlled stop already runs the relative law: it goes on as it is)
+            life.setpoint_rad = meas.angle_rad
         stab.mode = mode
         stab.disengage()
         stab.source = StabSource.ENCODERS if active else StabSource.NONE
