@@ -528,3 +528,22 @@ def test_an_arm_waits_for_the_holding_brakes_to_release_after_a_fault(rocking):
     assert run.final_state is LifecycleState.ACTIVE and run.fault_bits == 0
     torques, _ = _decoded(run)
     assert np.all(torques[clear:late + 1] == 0.0) and np.abs(torques[late + 1]).max() > 0.0
+
+
+def test_a_gyro_that_fell_silent_in_the_relative_mode_is_lost_at_the_engagement(rocking):
+    """Armed in the relative mode, the gyro answering, then silent from 0.1 s; inertial at
+    0.4 s. The gyro has delivered its deltas since the node started, so this is no first-
+    frame wait (that is for a gyro not yet answering at all): the engagement's first
+    cycle runs on the case IMU with GYRO_LOST latched and FALLBACK warned."""
+    plan = plan_from_table({"fault": [{"kind": "drop", "target": "PLATFORM_RATES",
+                                       "start_s": 0.1, "duration_s": 10.0}]})
+    on = 400
+    run = run_hil(_variant(rocking, seconds=0.5, gyro="ideal", mode="relative"), Design.UDE2,
+                  faults=plan, operator_commands={
+                      on: (OperatorCommandKind.SELECT_MODE, int(StabilizationMode.INERTIAL))})
+    assert run.final_state is LifecycleState.ACTIVE and run.fault_bits == 0
+    _, status2 = _decoded(run)
+    k, first = next((k, s) for k, s in status2 if k > on)
+    assert k == on + 1 and first.mode is StabilizationMode.INERTIAL
+    assert first.source is StabSource.INDIRECT and first.fault_bits2 & FaultBits2.GYRO_LOST
+    assert first.warning_bits2 & WarningBits2.FALLBACK

@@ -176,7 +176,6 @@ class Stabilization:
         self._case_cycle = -1
         self._gyro: Vec3 | None = None  # this cycle's gyro delta
         self._gyro_k = -1
-        self._last_gyro: Vec3 | None = None
         self._gyro_missing = 0
         self._gyro_good = 0
         self._gyro_opening = False  # engaged before the gyro's first interval (_opening)
@@ -282,7 +281,7 @@ class Stabilization:
         self._track.engaged(last_torque_nm, rel)
         self._gyro_missing, self._fallen = 0, False
         self._gyro_good = RETURN_CYCLES
-        self._gyro_opening = self._last_gyro is None
+        self._gyro_opening = self._gyro is None  # no usable delta since the node started
         self._case_new = self._case_rate is not None
         self.health.reset()
 
@@ -382,7 +381,6 @@ class Stabilization:
             dth = self._gyro
             self._gyro_missing = 0
             self._gyro_good += 1
-            self._last_gyro = dth
             if self.source is StabSource.INDIRECT and self._gyro_good < RETURN_CYCLES:
                 return None  # back to DIRECT only after RETURN_CYCLES good frames
             return dth
