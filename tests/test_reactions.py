@@ -689,6 +689,27 @@ def test_a_ctrl_status_the_bus_refused_is_sent_again_next_cycle(paper):
     assert W(first.warning_bits) & W.SAMPLE_HELD
 
 
+def test_a_periodic_ctrl_status_the_bus_refused_is_sent_again_next_cycle(paper):
+    """Every AXIS_FB of k0 - 5 lost (held: SAMPLE_HELD, no fault) and the periodic
+    CTRL_STATUS of k0 (k0 mod 100 = 0, no change of state) refused once (ENOBUFS): it goes
+    out at k0 + 1 with its warning and cycle count, not 100 cycles later at the next
+    periodic frame (the heartbeat the drives resync CycleCount from)."""
+    status_id = frame_id("CTRL_STATUS")
+    assert K_FAULT % every_cycles("CTRL_STATUS", T) == 0
+
+    def tx(bench, k, msg):
+        if msg.arbitration_id == status_id and k == K_FAULT:
+            raise can.CanOperationError("No buffer space available (test)", error_code=105)
+        return [msg]
+
+    b = Bench(paper, rx=drop_feedback(K_FAULT - 5, K_FAULT - 4), tx=tx)
+    b.run(K_FAULT + 150)
+    assert b.node.stats.send_errors == 1 and b.first_fault() is None
+    first = next(s for s in b.statuses() if s.cycle_count > K_FAULT - 5)
+    assert first.cycle_count == K_FAULT + 1, first.cycle_count
+    assert first.state is State.ACTIVE and W(first.warning_bits) & W.SAMPLE_HELD
+
+
 def test_reaction_send_error_persistent(paper):
     """TORQUE_CMD sends fail from k0 on: as commands lost (the drives' watchdog, time
     command_timeout_s / T; the controller's DRIVE_FAULT one cycle later)."""

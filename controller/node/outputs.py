@@ -150,12 +150,15 @@ class Outputs:
         periodic = k % self.status_every == 0
         # the flags as they are (an IntFlag compares as its int): no int() built a cycle
         reported = (life.state, life.faults, life.faults2, life.design)
-        if (periodic or reported != self._reported) and self.status_frame(k):
+        if periodic or reported != self._reported:
             # periodic, and at once on a change of state, faults or design; reported only
-            # once the bus took it (a refused frame is sent again next cycle, its warnings
-            # kept for it)
-            self._reported = reported
-            life.warnings = _NO_WARNINGS
+            # once the bus took it: a refused frame, periodic or not, is sent again next
+            # cycle, its warnings kept for it
+            if self.status_frame(k):
+                self._reported = reported
+                life.warnings = _NO_WARNINGS
+            else:
+                self._reported = None
         if periodic:
             group = (k // self.status_every) % len(COUNTER_GROUPS)
             names = COUNTER_GROUPS[group]
