@@ -547,3 +547,15 @@ def test_a_gyro_that_fell_silent_in_the_relative_mode_is_lost_at_the_engagement(
     assert k == on + 1 and first.mode is StabilizationMode.INERTIAL
     assert first.source is StabSource.INDIRECT and first.fault_bits2 & FaultBits2.GYRO_LOST
     assert first.warning_bits2 & WarningBits2.FALLBACK
+
+
+def test_a_ctrl_status2_refused_in_its_slot_is_sent_again_next_cycle(rocking):
+    """A fault-free run whose CTRL_STATUS2 of cycle 311 (its slot: k mod 100 = 11, nothing
+    changed) the bus refuses (ENOBUFS): it goes out at 312, not 100 cycles later."""
+    plan = plan_from_table({"fault": [
+        {"kind": "send_error", "target": "CTRL_STATUS2", "start_s": 0.3105, "duration_s": 0.001}]})
+    run = run_hil(_variant(rocking, seconds=0.45, gyro="ideal"), Design.UDE2, faults=plan)
+    assert run.final_state is LifecycleState.ACTIVE and run.controller.send_errors == 1
+    _, status2 = _decoded(run)
+    ks = [k for k, _ in status2 if 200 < k < 450]
+    assert ks == [211, 312, 411], ks

@@ -48,6 +48,7 @@ OWN_IDS = frame_ids_sent_by("CTRL")
 _NO_WARNINGS = ControllerWarning(0)  # prebuilt: an IntFlag built per cycle costs ~0.4 us
 _UDE_DESIGNS = (Design.UDE, Design.UDE2)  # designs that send UDE_TELEMETRY
 _NO_WARNINGS2 = WarningBits2(0)
+_REFUSED = ("refused",)  # CTRL_STATUS2 reported: no key equals it (a frame the bus refused)
 
 
 class Outputs:
@@ -199,10 +200,12 @@ class Outputs:
         if self.send(ControllerStatus2(stab.mode, source, bits2, int(stab.warning_bits2),
                                        stab.ref_frame, int(self._profile), key[3], key[4],
                                        waiting)):
-            # reported only once the bus took it: a lost frame (a send error) is sent
-            # again next cycle, its warnings kept for it
+            # reported only once the bus took it: a lost frame (a send error), in its
+            # slot or not, is sent again next cycle, its warnings kept for it
             self._reported2 = key
             stab.warning_bits2 = _NO_WARNINGS2
+        elif self._reported2 is not None:
+            self._reported2 = _REFUSED  # a refused slot frame too: sent again next cycle
 
     def status_frame(self, cycle_count: int) -> bool:
         """One CTRL_STATUS of the lifecycle as it stands; True if the bus took it."""
