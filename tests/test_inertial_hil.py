@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from controller.enums import (
+    Axis,
     Design,
     LifecycleState,
     OperatorCommandKind,
@@ -507,18 +508,13 @@ def test_a_select_mode_relative_during_an_inertial_stop_keeps_the_stop_as_it_run
     assert any(s.mode is StabilizationMode.RELATIVE for k, s in status2 if k > switch)
 
 
-def test_an_arm_waits_for_the_holding_brakes_to_release_after_a_fault(rocking):
-    """A fault's hold (phi's feedback lost at 0.5 s) ends in FAULT: the drives run SS1 and
-    apply their holding brakes (DRIVE_SAFETY BrakeState APPLIED). CLEAR_FAULTS at 1.3 s
-    enables them again and the brakes take brake_release_s (220 ms) to open: an ARM at 1.4 s
-    would drive the axes against closed brakes (an encoder frozen under torque and a drive
-    that does not apply it: FAULT again within 50 ms), so it is refused (READY, no fault:
-    "a holding brake is applied"); an ARM at 1.6 s, the brakes released, arms."""
+def _early_and_late_arms(sc, more_faults):
+    """phi's feedback lost at 0.5 s (more_faults beside it), CLEAR_FAULTS at 1.3 s: an ARM
+    at 1.4 s alone is refused (READY, no fault), with another at 1.6 s the loop arms.
+    (clear, late, the run with both arms)."""
     plan = plan_from_table({"fault": [{"kind": "drop", "target": "AXIS_FB_PHI",
-                                       "start_s": 0.5, "duration_s": 0.05}]})
-    sc = _variant(rocking, seconds=1.8, gyro="ideal")
+                                       "start_s": 0.5, "duration_s": 0.05}, *more_faults]})
     clear, early, late = 1300, 1400, 1600
-    assert sc.drive_safety.brake_release_s == pytest.approx(0.22)
     arm = (OperatorCommandKind.ARM, int(Design.UDE2))
     early_only = run_hil(sc, Design.UDE2, faults=plan, cycles=late, operator_commands={
         clear: (OperatorCommandKind.CLEAR_FAULTS, 0), early: arm})
@@ -526,8 +522,32 @@ def test_an_arm_waits_for_the_holding_brakes_to_release_after_a_fault(rocking):
     run = run_hil(sc, Design.UDE2, faults=plan, operator_commands={
         clear: (OperatorCommandKind.CLEAR_FAULTS, 0), early: arm, late: arm})
     assert run.final_state is LifecycleState.ACTIVE and run.fault_bits == 0
+    return clear, late, run
+
+
+def test_an_arm_waits_for_the_holding_brakes_to_release_after_a_fault(rocking):
+    """A fault's hold (phi's feedback lost at 0.5 s) ends in FAULT: the drives run SS1 and
+    apply their holding brakes (DRIVE_SAFETY BrakeState APPLIED). CLEAR_FAULTS at 1.3 s
+    enables them again and the brakes take brake_release_s (220 ms) to open: an ARM at 1.4 s
+    would drive the axes against closed brakes (an encoder frozen under torque and a drive
+    that does not apply it: FAULT again within 50 ms), so it is refused (READY, no fault:
+    "a holding brake is applied"); an ARM at 1.6 s, the brakes released, arms."""
+    sc = _variant(rocking, seconds=1.8, gyro="ideal")
+    assert sc.drive_safety.brake_release_s == pytest.approx(0.22)
+    clear, late, run = _early_and_late_arms(sc, [])
     torques, _ = _decoded(run)
     assert np.all(torques[clear:late + 1] == 0.0) and np.abs(torques[late + 1]).max() > 0.0
+
+
+def test_an_arm_waits_for_the_holding_brakes_when_their_reports_are_lost(rocking):
+    """As the test above, but every DRIVE_SAFETY from 0.5 s to 1.45 s is lost (the frames
+    that say the brakes applied, then releasing): a brake state last heard before the drives
+    stopped is no proof the brakes are open, so the ARM at 1.4 s is refused (READY, no
+    fault; it armed on the tree before, and drove up to 60 kN.m against the brakes into
+    FAULT 0x50), the one at 1.6 s (the brakes reported released) arms."""
+    lost = [{"kind": "drop", "target": f"DRIVE_SAFETY_{a.name}", "start_s": 0.5,
+             "duration_s": 0.95} for a in Axis]
+    _early_and_late_arms(_variant(rocking, seconds=1.8, gyro="ideal"), lost)
 
 
 def test_a_gyro_that_fell_silent_in_the_relative_mode_is_lost_at_the_engagement(rocking):

@@ -21,6 +21,7 @@ from controller.wire.samples import (
 
 CAN_ERR_BUSOFF = 0x040  # linux/can/error.h: the error classes of an error frame's ID
 CAN_ERR_RESTARTED = 0x100
+_OPEN = (BrakeState.RELEASED, BrakeState.NOT_FITTED)  # a brake no torque acts against
 STOP_ACK_CYCLES = 3
 """Cycles a drive may take to follow a stop request: the request goes out in TORQUE_CMD(k),
 the drive latches it on reception and its AXIS_FB(k+1) says DriveEnabled 0; two cycles
@@ -40,8 +41,8 @@ class DriveWatch:
 
     def on_drive_safety(self, sample: DriveSafety) -> None:
         """A drive's DRIVE_SAFETY: SS1_TIMEOUT is SAFE_STOP_FAILED, a brake fault
-        BRAKE_FAULT (each on that axis); a brake applied blocks arming (Lifecycle)."""
-        self._life.brake_applied[sample.axis] = sample.brake_state is BrakeState.APPLIED
+        BRAKE_FAULT (each on that axis); a brake applied or faulted blocks arming (Lifecycle)."""
+        self._life.brake_applied[sample.axis] = sample.brake_state not in _OPEN
         bits = FaultBits2(0)
         if sample.fault_bits2 & DriveFault2.SS1_TIMEOUT:
             bits |= FaultBits2.SAFE_STOP_FAILED

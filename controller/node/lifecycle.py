@@ -63,6 +63,7 @@ _ARM_BLOCKERS = (
     "the feedback fails a plausibility check",
     "an encoder is frozen",
     "a holding brake is applied",
+    "a holding brake is not reported since its drive was last disabled",
 )
 _NO_FAULTS = ControllerFault(0)
 _NO_FAULTS2 = FaultBits2(0)
@@ -129,9 +130,12 @@ class Lifecycle:
         self.pending_events: list[OperatorEvent] = []
         self._requested_arm: OperatorEvent | None = None  # the bench's ARM, until it can
         self.drive_ok: dict[Axis, bool] = dict.fromkeys(Axis, False)
-        # per axis: its drive's last DRIVE_SAFETY says its holding brake is applied (it
-        # opens over brake_release_s after the drive is enabled: no torque against it)
-        self.brake_applied = [False, False, False]
+        # per axis: its drive's last DRIVE_SAFETY says its holding brake is applied or
+        # faulted (True: it opens over brake_release_s after the drive is enabled, no
+        # torque against it), released or not fitted (False), or none has come since the
+        # start or since the drive was last disabled (None: a state heard before is no
+        # proof the brake is open, and a lost report must not read as one)
+        self.brake_applied: list[bool | None] = [None, None, None]
         self.identities: dict[str, tuple[int, int, int]] = {}
         # (version, profile, wire hash) every node must announce: our wire profile's
         self.identity = identity if identity is not None else identity_key()
@@ -219,7 +223,9 @@ class Lifecycle:
         DRIVE_FAULT (the estimator stops with the law: torque off, no wind-up). A drive in
         FAULT latches DRIVE_FAULT in READY too: its latch clears when the controller leaves
         FAULT (after an authenticated CLEAR_FAULTS), so the fault must be the loop's too.
-        A merely disabled drive (enable input off) in READY only blocks arming."""
+        A merely disabled drive (enable input off) in READY only blocks arming. Its
+        brake's state is unknown until its next DRIVE_SAFETY (a disabled drive brakes)."""
+        self.brake_applied[axis] = None
         if self.stops.axes[axis]:
             self.drive_ok[axis] = False
             return  # a drive we asked to stop: it follows no command, as asked
@@ -275,8 +281,11 @@ class Lifecycle:
             return _ARM_BLOCKERS[4]
         if feedback.frozen_axes:
             return _ARM_BLOCKERS[5]
-        if self.brake_applied[0] or self.brake_applied[1] or self.brake_applied[2]:
+        brakes = self.brake_applied
+        if brakes[0] or brakes[1] or brakes[2]:
             return _ARM_BLOCKERS[6]
+        if None in brakes:
+            return _ARM_BLOCKERS[7]
         return None
 
     def apply_operator(self, meas: Measurement | None) -> None:
