@@ -710,6 +710,31 @@ def test_a_periodic_ctrl_status_the_bus_refused_is_sent_again_next_cycle(paper):
     assert first.state is State.ACTIVE and W(first.warning_bits) & W.SAMPLE_HELD
 
 
+def test_a_ctrl_status_sent_after_16_refusals_is_not_a_repeat_to_its_receivers(paper):
+    """All AXIS_FB lost from k0 (FEEDBACK_TIMEOUT at k0 + HOLD) while the bus refuses every
+    CTRL_STATUS for 15 cycles from then: the FAULT frame, tried every cycle, goes out at
+    k0 + HOLD + 15. A refused frame never reached a receiver, so it spends no alive counter:
+    the frame that goes out is the next after the periodic one of k0 for a bus monitor (a
+    counter 16 steps on is a repeat, and the frame the retries were for would be dropped)."""
+    status_id = frame_id("CTRL_STATUS")
+    start, until = K_FAULT + HOLD, K_FAULT + HOLD + 15
+
+    def tx(bench, k, msg):
+        if msg.arbitration_id == status_id and start <= k < until:
+            raise can.CanOperationError("No buffer space available (test)", error_code=105)
+        return [msg]
+
+    b = Bench(paper, rx=drop_feedback(K_FAULT, K_FAULT + 20), tx=tx)
+    b.run(K_FAULT + 50)
+    assert b.node.stats.send_errors == until - start
+    seen = [s.cycle_count for s in b.statuses() if s.cycle_count >= K_FAULT]
+    assert seen[:2] == [K_FAULT, until], seen
+    sent = [m for m in b.rec.frames if m.arbitration_id == status_id and not m.is_rx]
+    counters = [m.data[1] & 0x0F for m in sent]
+    steps = {(y - x) % 16 for x, y in zip(counters[:-1], counters[1:], strict=True)}
+    assert steps == {1}, counters
+
+
 def test_reaction_send_error_persistent(paper):
     """TORQUE_CMD sends fail from k0 on: as commands lost (the drives' watchdog, time
     command_timeout_s / T; the controller's DRIVE_FAULT one cycle later)."""

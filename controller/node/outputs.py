@@ -107,6 +107,7 @@ class Outputs:
         try:
             self.bus.send(msg)
         except can.CanError:
+            self.encoder.take_back(msg)  # never on the wire: its alive counter not spent
             self._stats.send_errors += 1
             self._counts["send_errors"] += 1
             return False

@@ -197,7 +197,8 @@ class Encoder:
     """Builds frames with deterministic per-message E2E alive counters.
 
     Each protected message's counter starts at 0 and advances by 1 (mod 16) per frame
-    successfully built; TORQUE_CMD uses the cycle counter mod 16 instead.
+    successfully built and not taken back (:meth:`take_back`: the bus refused it);
+    TORQUE_CMD uses the cycle counter mod 16 instead.
     """
 
     def __init__(self) -> None:
@@ -234,6 +235,15 @@ class Encoder:
         encoded = _frame(name, fields, sample, counter, timestamp_s)
         self._counters[name] = (counter + 1) % e2e.COUNTER_MODULUS
         return encoded
+
+    def take_back(self, msg: can.Message) -> None:
+        """``msg``, built last for its message, was not sent (the bus refused it): its
+        alive counter goes to the next frame instead. A receiver never saw it, so the next
+        is one step on for it, not a gap, and not a repeat after 16 refused frames."""
+        spec = message_specs_by_id().get(msg.arbitration_id)
+        counter = None if spec is None else self._counters.get(spec.name)
+        if counter is not None:
+            self._counters[spec.name] = (counter - 1) % e2e.COUNTER_MODULUS
 
     def reset_counters(self) -> None:
         """Restart every alive counter at 0."""
