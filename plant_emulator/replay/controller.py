@@ -380,6 +380,9 @@ class _Pass:
                 # the recorded controller was ACTIVE: it had seen the drives' identities
                 for axis_node in DRIVE_NODES.values():
                     node.identities[IDENTITY[axis_node]] = identity_key()
+                # ... and no holding brake applied nor unreported (a segment may start
+                # before the drives' next DRIVE_SAFETY)
+                node.lifecycle.brake_applied[:] = [False, False, False]
                 if options.arm is None:
                     notes.append(
                         f"the recorded controller is ACTIVE at cycle {arm_at} without "
