@@ -48,6 +48,7 @@ OWN_IDS = frame_ids_sent_by("CTRL")
 _NO_WARNINGS = ControllerWarning(0)  # prebuilt: an IntFlag built per cycle costs ~0.4 us
 _UDE_DESIGNS = (Design.UDE, Design.UDE2)  # designs that send UDE_TELEMETRY
 _NO_WARNINGS2 = WarningBits2(0)
+_REFUSED = ("refused",)  # CTRL_STATUS2 reported: no key equals it (a frame the bus refused)
 
 
 class Outputs:
@@ -106,6 +107,7 @@ class Outputs:
         try:
             self.bus.send(msg)
         except can.CanError:
+            self.encoder.take_back(msg)  # never on the wire: its alive counter not spent
             self._stats.send_errors += 1
             self._counts["send_errors"] += 1
             return False
@@ -150,12 +152,15 @@ class Outputs:
         periodic = k % self.status_every == 0
         # the flags as they are (an IntFlag compares as its int): no int() built a cycle
         reported = (life.state, life.faults, life.faults2, life.design)
-        if (periodic or reported != self._reported) and self.status_frame(k):
+        if periodic or reported != self._reported:
             # periodic, and at once on a change of state, faults or design; reported only
-            # once the bus took it (a refused frame is sent again next cycle, its warnings
-            # kept for it)
-            self._reported = reported
-            life.warnings = _NO_WARNINGS
+            # once the bus took it: a refused frame, periodic or not, is sent again next
+            # cycle, its warnings kept for it
+            if self.status_frame(k):
+                self._reported = reported
+                life.warnings = _NO_WARNINGS
+            else:
+                self._reported = None
         if periodic:
             group = (k // self.status_every) % len(COUNTER_GROUPS)
             names = COUNTER_GROUPS[group]
@@ -196,10 +201,12 @@ class Outputs:
         if self.send(ControllerStatus2(stab.mode, source, bits2, int(stab.warning_bits2),
                                        stab.ref_frame, int(self._profile), key[3], key[4],
                                        waiting)):
-            # reported only once the bus took it: a lost frame (a send error) is sent
-            # again next cycle, its warnings kept for it
+            # reported only once the bus took it: a lost frame (a send error), in its
+            # slot or not, is sent again next cycle, its warnings kept for it
             self._reported2 = key
             stab.warning_bits2 = _NO_WARNINGS2
+        elif self._reported2 is not None:
+            self._reported2 = _REFUSED  # a refused slot frame too: sent again next cycle
 
     def status_frame(self, cycle_count: int) -> bool:
         """One CTRL_STATUS of the lifecycle as it stands; True if the bus took it."""
