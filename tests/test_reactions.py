@@ -41,6 +41,7 @@ from test_safety_found import (
 from controller.enums import Axis, Design, DriveState, WireProfile
 from controller.laws.design import make_law
 from controller.laws.model import ZERO3
+from controller.node.intrusion import Verdict
 from controller.node.loop_config import LoopConfig
 from controller.node.operator import OperatorSender
 from controller.node.supervision_config import SupervisionConfig
@@ -733,6 +734,35 @@ def test_a_ctrl_status_sent_after_16_refusals_is_not_a_repeat_to_its_receivers(p
     counters = [m.data[1] & 0x0F for m in sent]
     steps = {(y - x) % 16 for x, y in zip(counters[:-1], counters[1:], strict=True)}
     assert steps == {1}, counters
+
+
+def test_a_frame_the_bus_refused_is_no_echo_of_ours(paper):
+    """The periodic CTRL_STATUS of k0 refused once (ENOBUFS): it never reached the wire, so
+    the sent-frame ledger must not hold it. Were it kept, a copy of those bytes would be
+    judged our echo (OWN_ECHO), not a foreign sender; and since a refused frame spends no
+    alive counter, a frame with no cycle in it (CTRL_STATUS2, IDENTITY) sent again next
+    cycle has the same bytes: one foreign copy of it would pass as our echo. The frame sent
+    again at k0 + 1 is in the ledger (its echo is ours)."""
+    status_id = frame_id("CTRL_STATUS")
+    refused, verdicts = [], []
+
+    def tx(bench, k, msg):
+        if msg.arbitration_id == status_id and k == K_FAULT:
+            refused.append(bytes(msg.data))
+            raise can.CanOperationError("No buffer space available (test)", error_code=105)
+        return [msg]
+
+    def judge(bench):
+        ledger = bench.node.outputs.ledger
+        verdicts.append(ledger.observe(status_id, refused[0]))
+        sent = [m for m in bench.rec.frames if m.arbitration_id == status_id and not m.is_rx]
+        verdicts.append(ledger.observe(status_id, bytes(sent[-1].data)))
+
+    b = Bench(paper, tx=tx)
+    b.schedule(K_FAULT + 1, judge)
+    b.run(K_FAULT + 3)
+    assert b.node.stats.send_errors == 1 and len(refused) == 1
+    assert verdicts == [Verdict.FOREIGN, Verdict.OWN_ECHO], verdicts
 
 
 def test_reaction_send_error_persistent(paper):

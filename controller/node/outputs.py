@@ -94,23 +94,25 @@ class Outputs:
         self._reported2: tuple | None = None
 
     def send(self, sample) -> bool:
-        """Encode, record in the ledger, send (and log) one sample, stamped now_s(); True
-        if the bus took it.  On the fd profile the MAC'd frames get their MAC first (none
-        without a persisted reset counter: then they are not sent)."""
+        """Encode, send, record in the ledger (once the bus took it) and log one sample,
+        stamped now_s(); True if the bus took it.  On the fd profile the MAC'd frames get
+        their MAC first (none without a persisted reset counter: then they are not sent)."""
         msg = self.encoder.encode_frame(sample, self.clock.now_s())
         if self.fd is not None and not self.fd.sign(msg, sample):
             # no persisted reset counter: FRESHNESS stays latched (a CLEAR_FAULTS cannot
             # arm a node that may not send its commands)
             self._life.fault(ControllerFault.COMMS)
             return False
-        self.ledger.record(msg.arbitration_id, msg.data)
         try:
             self.bus.send(msg)
         except can.CanError:
-            self.encoder.take_back(msg)  # never on the wire: its alive counter not spent
+            # never on the wire: its alive counter not spent, and no echo of it can come
+            # (a copy of it, or of the same bytes sent again next cycle, is foreign)
+            self.encoder.take_back(msg)
             self._stats.send_errors += 1
             self._counts["send_errors"] += 1
             return False
+        self.ledger.record(msg.arbitration_id, msg.data)
         self._stats.frames_sent += 1
         if self.recorder is not None:
             msg.is_rx = False  # the bus has its own copy; in a log this frame is ours (Tx)
