@@ -1,8 +1,8 @@
 """The node's writing side: every frame it sends, TORQUE_CMD and the status frames.
 
-Each frame is encoded (alive counter, E2E), recorded in the ledger of what this node sent
-(foreign-sender detection: :mod:`controller.node.intrusion`), sent, and handed to the
-recorder.  CTRL_STATUS goes out every `status_every` cycles and at once on a change of
+Each frame is encoded (alive counter, E2E), sent, recorded in the ledger of what this node
+sent once the bus took it (foreign-sender detection: :mod:`controller.node.intrusion`), and
+handed to the recorder.  CTRL_STATUS goes out every `status_every` cycles and at once on a change of
 state, faults or design; CTRL_COUNTERS cycles through the counter groups at the same rate;
 UDE_TELEMETRY at its own rate while a UDE design runs.  On the profiles with an inertial
 mode (not the relative one, whose bench bytes stay v2's), CTRL_STATUS2 says the
