@@ -725,3 +725,17 @@ def test_fault_timeouts_are_validated(bad):
     finally:
         a.shutdown()
         b.shutdown()
+
+
+def test_a_drive_status_the_bus_refused_is_sent_again_with_a_fresh_counter():
+    """The psi drive loses its enable input at 0.1 s while every DRIVE_STATUS_PSI send
+    raises (ENOBUFS) for 25 ms: the DISABLED report goes out in the first cycle the bus
+    takes it, not at the next 100 ms report, and its alive counter is the one after the
+    last frame on the wire (25 refused tries spend none: no COUNTER_REPEATED)."""
+    run = _run((KIND_CASES["drive_disable"],
+                "send_error,target=DRIVE_STATUS_PSI,start_s=0.1,duration_s=0.025"))
+    assert run.emulator.send_errors >= 20
+    states = [s.state for s in received(run, DriveStatus, (0.1, 0.127)) if s.axis is Axis.PSI]
+    assert states and states[0] is DriveState.DISABLED, states
+    assert not any("DRIVE_STATUS" in name for name in run.controller.rejected), \
+        run.controller.rejected

@@ -146,9 +146,10 @@ class CycleFrames:
         for axis, _ in bank.drive_list:
             # periodic, and at once on a change of state or faults (like a CANopen EMCY)
             key = bank.report_key(axis)
-            if periodic or reported.get(axis) != key:
-                reported[axis] = key
-                self._status(axis, applied_nm, t)
+            if (periodic or reported.get(axis) != key) and self._status(axis, applied_nm, t):
+                reported[axis] = key  # once the bus took it: a refused one goes again
+            elif periodic:
+                reported.pop(axis, None)  # a refused periodic report goes again too
         fd = self.fd
         if (self.vehicle_rates_frame or fd is not None) and k % self.imu_every == 0:
             rates = self.vehicle_rates
@@ -236,9 +237,9 @@ class CycleFrames:
         reported, bank = self.reported, self.bank
         for axis, _ in bank.drive_list:
             key = bank.report_key(axis)
-            if reported.get(axis) != key:
-                reported[axis] = key
-                sent = self._status(axis, applied_nm, t_s) or sent
+            if reported.get(axis) != key and self._status(axis, applied_nm, t_s):
+                reported[axis] = key  # once the bus took it: a refused one goes again
+                sent = True
         return sent
 
     def report_all(self, t_s: float, applied_nm: Vec3) -> None:

@@ -330,8 +330,7 @@ class EmulatorNode:
         self.drive_bank.sample(self.state, *faults)
 
     def _send(self, sample, t_s: float) -> bool:
-        """Encode and send one sample stamped t_s (and record it); False if it could not
-        be encoded or sent (counted)."""
+        """Encode, send and record one sample stamped t_s; False if it was not (counted)."""
         try:
             msg = self.encoder.encode_frame(sample, t_s)  # the frame, no Encoded built
         except CodecError:
@@ -342,6 +341,7 @@ class EmulatorNode:
         try:
             self.bus.send(msg)
         except can.CanError:
+            self.encoder.take_back(msg)  # never on the wire: its alive counter not spent
             self.stats.send_errors += 1
             return False
         self.stats.frames_sent += 1
