@@ -146,10 +146,8 @@ class CycleFrames:
         for axis, _ in bank.drive_list:
             # periodic, and at once on a change of state or faults (like a CANopen EMCY)
             key = bank.report_key(axis)
-            if (periodic or reported.get(axis) != key) and self._status(axis, applied_nm, t):
-                reported[axis] = key  # once the bus took it: a refused one goes again
-            elif periodic:
-                reported.pop(axis, None)  # a refused periodic report goes again too
+            if periodic or reported.get(axis) != key:
+                self._report(axis, key, applied_nm, t)
         fd = self.fd
         if (self.vehicle_rates_frame or fd is not None) and k % self.imu_every == 0:
             rates = self.vehicle_rates
@@ -237,16 +235,23 @@ class CycleFrames:
         reported, bank = self.reported, self.bank
         for axis, _ in bank.drive_list:
             key = bank.report_key(axis)
-            if reported.get(axis) != key and self._status(axis, applied_nm, t_s):
-                reported[axis] = key  # once the bus took it: a refused one goes again
-                sent = True
+            if reported.get(axis) != key:
+                sent = self._report(axis, key, applied_nm, t_s) or sent
         return sent
 
     def report_all(self, t_s: float, applied_nm: Vec3) -> None:
         """DRIVE_STATUS of every drive now, changed or not."""
         for axis in AXES:
-            self.reported[axis] = self.bank.report_key(axis)
-            self._status(axis, applied_nm, t_s)
+            self._report(axis, self.bank.report_key(axis), applied_nm, t_s)
+
+    def _report(self, axis: Axis, key: tuple, applied_nm: Vec3, t_s: float) -> bool:
+        """The drive's status frames, its report `key` remembered once the bus took them
+        (a refused report, periodic or on a change, goes again at the next answer)."""
+        if self._status(axis, applied_nm, t_s):
+            self.reported[axis] = key
+            return True
+        self.reported.pop(axis, None)
+        return False
 
     def _status(self, axis: Axis, applied_nm: Vec3, t_s: float) -> bool:
         """DRIVE_STATUS and DRIVE_SAFETY of one drive; True if the status was sent."""
