@@ -2,10 +2,11 @@
 
 Each frame is encoded (alive counter, E2E), sent, recorded in the ledger of what this node
 sent once the bus took it (foreign-sender detection: :mod:`controller.node.intrusion`), and
-handed to the recorder.  CTRL_STATUS goes out every `status_every` cycles and at once on a change of
-state, faults or design; CTRL_COUNTERS cycles through the counter groups at the same rate;
-UDE_TELEMETRY at its own rate while a UDE design runs.  On the profiles with an inertial
-mode (not the relative one, whose bench bytes stay v2's), CTRL_STATUS2 says the
+handed to the recorder (a frame the bus refused gives its alive counter back).  CTRL_STATUS
+goes out every `status_every` cycles and at once on a change of state, faults or design (a
+refused one again the next cycle); CTRL_COUNTERS cycles through the counter groups at the
+same rate; UDE_TELEMETRY at its own rate while a UDE design runs.  On the profiles with an
+inertial mode (not the relative one, whose bench bytes stay v2's), CTRL_STATUS2 says the
 stabilization's mode, source, second fault word and warnings, and whether an engagement
 waits (EngageWait): every 100 ms in its slot and at once on a change of mode, source, faults
 or the wait.
