@@ -225,8 +225,8 @@ def test_the_direct_loop_is_judged_by_its_own_limits(paper, limits):
 
 def test_monitor_for_takes_the_gyro_presets_delay(paper, limits):
     """The deployed node's monitor: the relative limits of Design-4, and the direct ones
-    at the named platform gyro's group delay (the tactical preset's one sample: Ms is
-    above 2 at no latency, limit 0; no preset named: the ideal's, 0.55 ms)."""
+    at the named platform gyro's group delay (the tactical preset's one sample: the law's
+    rate predicted over it, 0.65 / 0.25 ms; no preset named: the ideal's, 0.55 ms)."""
     from controller.node.fallback import monitor_for
     from controller.spec.vehicle import SensorsSpec
 
@@ -235,7 +235,8 @@ def test_monitor_for_takes_the_gyro_presets_delay(paper, limits):
     assert 0.5e-3 < m.direct_limits.fall_back_latency_s < 0.6e-3
     tactical = SensorsSpec(platform_gyro="tactical_fog")
     m = monitor_for(paper.nominal, paper.control, tactical, PERIOD_S)
-    assert m.direct_limits.fall_back_latency_s == 0.0 == m.direct_limits.come_back_latency_s
+    assert 0.6e-3 < m.direct_limits.fall_back_latency_s < 0.7e-3
+    assert 0.2e-3 < m.direct_limits.come_back_latency_s < 0.3e-3
     # a profile without the platform gyro: no direct source, no direct limits computed
     m = monitor_for(paper.nominal, paper.control, tactical, PERIOD_S, direct=False)
     assert m.direct_limits is None and m.limits == limits

@@ -49,7 +49,11 @@ MARGIN = 1.5  # the sketch's figure times this (see the module docstring)
 WINDOW_S = 2.0
 # the sketch's figures, deg (tools/inertial_sketch.py; the "Reference")
 SKETCH_DIRECT_IDEAL_DEG = 0.0014
-SKETCH_DIRECT_TACTICAL_DEG = 0.0026  # the upper end of 0.0019-0.0026 over the seeds
+# the sketch (0.0019-0.0026 with the tactical gyro) closes on the delayed rate;
+# Design-4 at the tactical gyro's one sample closes on its rate predicted, which costs the
+# loop's own error 0.00142 -> 0.00217 deg: its closed loop over seeds 1-5 reaches 0.0045
+# (tools/inertial_budget.py)
+SKETCH_DIRECT_TACTICAL_PREDICTED_DEG = 0.0045
 SKETCH_DESIGN3_TACTICAL_DEG = 0.075  # the upper end of 0.040-0.075
 SKETCH_INDIRECT_200HZ_DEG = 0.0034  # with prediction, at 200 Hz (the bus gives 500 Hz)
 SKETCH_FL_DIRECT_IDEAL_DEG = 1.340  # tools/inertial_sketch.py --duration-s 4 (FL direct)
@@ -126,7 +130,7 @@ def test_relative_mode_on_the_inertial_profile_follows_the_case(rocking):
 
 @pytest.mark.parametrize(("design", "source", "gyro", "bound_deg"), [
     (Design.UDE2, "direct", "ideal", MARGIN * SKETCH_DIRECT_IDEAL_DEG),
-    (Design.UDE2, "direct", "tactical_fog", MARGIN * SKETCH_DIRECT_TACTICAL_DEG),
+    (Design.UDE2, "direct", "tactical_fog", MARGIN * SKETCH_DIRECT_TACTICAL_PREDICTED_DEG),
     (Design.UDE, "direct", "tactical_fog", MARGIN * SKETCH_DESIGN3_TACTICAL_DEG),
     (Design.UDE2, "indirect", "ideal", MARGIN * SKETCH_INDIRECT_200HZ_DEG),
 ], ids=["design4-direct-ideal", "design4-direct-tactical", "design3-direct-tactical",
@@ -195,7 +199,7 @@ def test_mode_switches_are_bumpless(rocking, tmp_path):
     assert excursion < math.degrees(0.55 * 0.1)
     settled = rows[on + 800, 8:12]
     assert max(angle_deg(settled, r) for r in rows[on + 800:off, 8:12]) < \
-        MARGIN * SKETCH_DIRECT_TACTICAL_DEG
+        MARGIN * SKETCH_DIRECT_TACTICAL_PREDICTED_DEG
     # back in relative mode the platform follows the case again, the gimbal angles held
     # where the switch took them (the console's pointing frames, of the inertial mode's
     # kind, are not taken as zero angles)

@@ -5,6 +5,7 @@ python-control, the jitter margin against a time-varying delay, the issue's figu
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -29,8 +30,8 @@ from plant_emulator.plant.sensors import Gyro, GyroSpec
 
 DELAY_S = 0.0002
 TS = 0.001
-MODES = [None, 0.0, 1.0]
-MODE_IDS = ["relative", "direct0", "direct1"]
+MODES = [None, 0.0, 1.0, "predicted1"]  # predicted1: one sample, the law's rate predicted
+MODE_IDS = ["relative", "direct0", "direct1", "direct1-predicted"]
 
 
 def _law(paper, design, gyro):
@@ -68,11 +69,13 @@ def test_direct_measurement_is_the_emulators_gyro(delay_samples):
         previous = integral
 
 
+@pytest.mark.parametrize("predict", [None, 1.0, 1.5], ids=["measured", "pred1", "pred1.5"])
 @pytest.mark.parametrize("design", list(Design), ids=lambda d: d.name)
-def test_inertial_realization_is_the_inertial_step(paper, design):
+def test_inertial_realization_is_the_inertial_step(paper, design, predict):
     """The direct law's linear realization against controller.laws.inertial.step driven by
-    gyro increments of a small motion (at q = 0, rigid case), torque by torque."""
-    params = _law(paper, design, 0.0)
+    gyro increments of a small motion (at q = 0, rigid case), torque by torque; with the
+    rate predicted over a gyro delay too (its increments and the estimate's filter)."""
+    params = replace(_law(paper, design, 0.0), gyro_delay_samples=predict)
     lin = law_realization(params, ZERO3, TS)
     state = inertial.initial_state(params, ZERO3)
     rng = np.random.default_rng(3)
@@ -106,9 +109,12 @@ def test_ms_mt_and_the_lower_gain_margin_against_python_control(paper, design, g
     opened state space) and reads their peaks from its own frequency response; its
     stability_margins gives the lower gain margin and where."""
     control = pytest.importorskip("control")
-    loop = sampled_loop(
-        _law(paper, design, gyro), paper.plant, ZERO3, TS, DELAY_S, gyro_delay_samples=gyro
-    )
+    law = _law(paper, design, 1.0 if gyro == "predicted1" else gyro)
+    if gyro == "predicted1":
+        if design is Design.PD:
+            pytest.skip("PD has no observer: it never predicts")
+        law, gyro = replace(law, gyro_delay_samples=1.0), 1.0
+    loop = sampled_loop(law, paper.plant, ZERO3, TS, DELAY_S, gyro_delay_samples=gyro)
     a_i, b_i, c_i = _opened(loop, 0)
     ell = control.ss(a_i, b_i[:, None], -c_i[None, :], 0.0, TS)
     one = control.ss([], [], [], 1.0, TS)
@@ -218,7 +224,10 @@ def test_modes_report_orders_the_designs(paper):
             assert f["jitter_margin_ms"] < f["delay_margin_ms"]
     d4 = [m["designs"]["ude2"] for m in modes.values()]
     assert d4[0]["ms"] < d4[1]["ms"] < d4[2]["ms"]
-    assert d4[2]["ms"] > 2.0  # the direct Design-4 at one sample of gyro delay
+    # the direct Design-4 at one sample of gyro delay: its rate predicted, below Ms 2
+    assert d4[2]["rate_predicted"] and d4[2]["ms"] < 2.0
+    assert not any(m["designs"]["ude"]["rate_predicted"] for m in modes.values())
+    assert not d4[0]["rate_predicted"] and not d4[1]["rate_predicted"]
 
 
 def test_cli_plot_writes_one_figure_per_mode(tmp_path, capsys):

@@ -100,7 +100,7 @@ def test_gyro_stuck(rocking):
     the encoders and the case IMU say it turned beyond the gate (2 windows in a row)."""
     run = _run(rocking, {"kind": "sensor_stuck", "target": "platform_gyro", "start_s": 1.0})
     k = _fell_back(run, FaultBits2.GYRO_STUCK, K_FAULT + WINDOW_CYCLES, K_FAULT + 60)
-    assert k == K_FAULT + 24  # as measured
+    assert k == K_FAULT + 38  # as measured
 
 
 def test_gyro_noisy(rocking):
@@ -237,7 +237,7 @@ def test_cross_check_catches_an_encoder_frozen_at_rate_zero(rocking, tmp_path):
     # the frozen reading is the last before the fault's first frame: psi at K_TURN - 1
     error_deg = math.degrees(abs(psi[k] - psi[K_TURN - 1]))
     assert error_deg < 0.5
-    assert error_deg == pytest.approx(0.00579, abs=1e-5)  # as measured
+    assert error_deg == pytest.approx(0.00582, abs=1e-5)  # as measured
 
 
 def _case_imu(scenario, case_imu: str, seed: int | None = None, gyro: str | None = None):

@@ -47,6 +47,7 @@ from controller.laws import inertial  # noqa: E402
 from controller.laws import kinematics as kin  # noqa: E402
 from controller.laws.common import Measurement  # noqa: E402
 from controller.laws.design import make_law  # noqa: E402
+from controller.laws.gyro_prediction import configured  # noqa: E402
 from controller.laws.model import joint_acceleration  # noqa: E402
 from controller.spec.scenario import Scenario, load_scenario  # noqa: E402
 from controller.spec.vehicle import GYRO_PRESETS  # noqa: E402
@@ -166,16 +167,19 @@ def run(
     qd = kin.joint_rates(q, (-r0[0], -r0[1], -r0[2]), math.cos(kin.PSI_TRAVEL_LIMIT_RAD))
     hold = kin.platform_attitude(case0, q)  # the attitude held (reference frame = case at t0's)
 
+    if gyro_latency is None:
+        gyro_latency = 1 if gyro is None else 0
     relative = mode == "relative"
     if relative:
         law = make_law(design, scenario.nominal, scenario.control)
         lstate = law.initial_state()
-    else:
-        params = inertial.make_params(design, scenario.nominal, scenario.control, reference)
+    else:  # the law's rate prediction for the gyro's whole delay, as a node configured
+        # with it would run (its preset's group delay and the transport latency here)
+        delay = gyro_latency + (0.0 if gyro is None else gyro.delay_samples)
+        params = configured(
+            inertial.make_params(design, scenario.nominal, scenario.control, reference),
+            scenario.nominal, period, delay)
         lstate = inertial.initial_state(params, q, case0)
-
-    if gyro_latency is None:
-        gyro_latency = 1 if gyro is None else 0
     sensor = None if gyro is None else Gyro(gyro.with_period(period), gyro_seed)
     wire = _platform_rates_wire()
     gyro_cum_true = [0.0, 0.0, 0.0]

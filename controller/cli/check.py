@@ -242,6 +242,7 @@ def _robustness(rep: Report, cfg) -> None:
     gyro preset's group delay (controller.laws.gyro_delays), phi axis."""
     from controller.laws import inertial
     from controller.laws.gyro_delays import GYRO_GROUP_DELAY_SAMPLES
+    from controller.laws.gyro_prediction import configured
     from controller.laws.linear import sampled_loop, spectral_radius
     from controller.laws.margins import axis_margins, jitter_margin_s
     from controller.laws.model import ZERO3
@@ -257,19 +258,21 @@ def _robustness(rep: Report, cfg) -> None:
              "update; Kao & Lincoln 2004, sampled-data form)")
     print(f"    peak sensitivity Ms {max(m.ms for m in per_axis):.2f}, complementary Mt "
           f"{max(m.mt for m in per_axis):.2f} (worst axis)")
-    params = inertial.make_params(design, cfg.design.model, cfg.design.control)
     by_delay: dict[float, list[str]] = {}
     for name, delay in GYRO_GROUP_DELAY_SAMPLES.items():
         by_delay.setdefault(delay, []).append(name)
     for delay, names in sorted(by_delay.items()):
+        params = configured(inertial.make_params(design, cfg.design.model, cfg.design.control),
+                            cfg.design.model, period, delay)  # as the node configures it
         loop = sampled_loop(params, cfg.design.model, ZERO3, period, 0.0, gyro_delay_samples=delay)
         m = axis_margins(loop, 0)  # phi: at q = 0 the axes agree (`gimbal-hil margins`)
         head = f"    inertial direct, gyro {delay:g} sample ({', '.join(names)}), phi:"
         if not m.stable:
             print(f"{head} UNSTABLE")
             continue
+        predicted = ", rate predicted" if params.gyro_delay_samples is not None else ""
         print(f"{head} Ms {m.ms:.2f}, phase {m.phase_margin_deg:.1f} deg, delay "
-              f"{m.delay_margin_s * 1e3:.2f} ms")
+              f"{m.delay_margin_s * 1e3:.2f} ms{predicted}")
 
 
 def _realtime(rep: Report, cfg) -> None:

@@ -99,6 +99,10 @@ Near gimbal lock (psi -> +/-90 deg) the damped inverse (kinematics.damped_secant
 `lock_onset_rad`, default the 85 deg travel limit) bounds every joint demand to
 1/cos(onset) times its platform-axis image; the torque saturates as everywhere.
 
+Gyro latency: a law with `gyro_delay_samples` set closes the direct source on the gyro's
+rate predicted over its latency (controller.laws.rate_prediction: the derivation, the
+weights, the estimate's filter; controller.laws.gyro_prediction: which laws predict).
+
 Per-cycle cost: plain floats, no numpy except in FL (the nominal model's matrices).
 """
 
@@ -106,7 +110,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from enum import IntEnum
 
 from controller.enums import Design
 from controller.errors import ConfigError
@@ -114,180 +117,29 @@ from controller.laws import _model_generated as gen
 from controller.laws import case_blend, case_estimate, ude, ude_frames
 from controller.laws import kinematics as kin
 from controller.laws.case_estimate import CaseEstimate
-from controller.laws.common import check_limits, check_nonzero, saturate
-from controller.laws.design import ControlSpec, InertialSpec, go_diagonal, ude_filter_order
-from controller.laws.gains import OuterLoopGains, gains_from_spec
+from controller.laws.common import saturate
+from controller.laws.inertial_params import (
+    EARTH_RATE_RAD_S,
+    InertialParams,
+    ReferenceParams,
+    Source,
+    earth_rate_local_level,
+    make_laws,
+    make_params,
+    pointing_from_angles,
+    pointing_from_euler,
+    reference_from_spec,
+)
 from controller.laws.kinematics import IDENTITY, Quat
 from controller.laws.model import ZERO3, GimbalParams, Vec3, solve3
+from controller.laws.rate_prediction import prediction_weights
 
-# Earth's rotation rate (WGS-84, NIMA TR8350.2 Sec. 3.2.4), rad/s.
-EARTH_RATE_RAD_S = 7.292115e-5
-
-
-class Source(IntEnum):
-    """Where the platform's inertial rate comes from."""
-
-    DIRECT = 0  # the platform gyro
-    INDIRECT = 1  # the case IMU through the gimbal kinematics (encoders)
-
-
-def earth_rate_local_level(latitude_rad: float) -> Vec3:
-    """Earth's rate in local-level axes (x north, y east, z down), rad/s."""
-    if not (math.isfinite(latitude_rad) and abs(latitude_rad) <= 0.5 * math.pi):
-        raise ConfigError(f"latitude must be finite and in [-90, 90] deg, got {latitude_rad!r}")
-    return (
-        EARTH_RATE_RAD_S * math.cos(latitude_rad),
-        0.0,
-        -EARTH_RATE_RAD_S * math.sin(latitude_rad),
-    )
-
-
-def pointing_from_angles(angles_rad: Vec3) -> Quat:
-    """The pointing attitude qx(a) * qz(b) * qy(c) for three commanded angles, rad: the
-    gimbal's own order, so the angles equal the gimbal angles when the case is at the
-    reference frame's axes."""
-    return kin.gimbal_rotation(angles_rad)
-
-
-@dataclass(frozen=True, slots=True)
-class ReferenceParams:
-    """The attitude reference and the kinematic guards.
-
-    earth_rate_ref_rad_s: Earth's rate in reference axes, rad/s (earth_rate_local_level;
-    zeros: no latitude configured, the reference is inertial).
-    follow_hold_rad: |psi| up to which the reference holds in space, rad; None: always
-    hold. follow_time_constant_s: the washout's time constant beyond it, s.
-    lock_onset_rad: |psi| from which J's inverse is damped, rad (the travel limit).
-    transfer_time_constant_s: decay of the bumpless-transfer offset, s; None: 2 / k2.
-    """
-
-    earth_rate_ref_rad_s: Vec3 = ZERO3
-    follow_hold_rad: float | None = None
-    follow_time_constant_s: float = 10.0
-    lock_onset_rad: float = kin.PSI_TRAVEL_LIMIT_RAD
-    transfer_time_constant_s: float | None = None
-
-    def __post_init__(self) -> None:
-        w = tuple(float(v) for v in self.earth_rate_ref_rad_s)
-        if len(w) != 3 or not all(math.isfinite(v) for v in w):
-            raise ConfigError(f"earth_rate_ref_rad_s must be three finite values, got {w!r}")
-        object.__setattr__(self, "earth_rate_ref_rad_s", w)
-        hold = self.follow_hold_rad
-        if hold is not None and not (math.isfinite(hold) and 0.0 < hold < self.lock_onset_rad):
-            raise ConfigError(
-                f"follow_hold_rad must be in (0, lock_onset_rad = {self.lock_onset_rad}), "
-                f"got {hold!r}"
-            )
-        if not (math.isfinite(self.follow_time_constant_s) and self.follow_time_constant_s > 0):
-            raise ConfigError(
-                f"follow_time_constant_s must be > 0, got {self.follow_time_constant_s!r}"
-            )
-        if not (math.isfinite(self.lock_onset_rad) and 0.0 < self.lock_onset_rad < 0.5 * math.pi):
-            raise ConfigError(f"lock_onset_rad must be in (0, pi/2), got {self.lock_onset_rad!r}")
-        tt = self.transfer_time_constant_s
-        if tt is not None and not (math.isfinite(tt) and tt > 0.0):
-            raise ConfigError(f"transfer_time_constant_s must be > 0, got {tt!r}")
-
-
-@dataclass(frozen=True, slots=True)
-class InertialParams:
-    """One inertial law. design: PD, FL, UDE or UDE2. b_per_kgm2: the g_o diagonal,
-    1/(kg m^2). gains: the outer loop. torque_limit_nm: per joint, N m. nominal: the
-    controller's model (FL). tau_s, filter_order: the UDE filter (UDE designs).
-    observer: the UDE's parameters, derived (None for PD and FL). blend_per_s: the direct
-    source's complementary-filter gain K (rad/s, 2 pi times [control.inertial]
-    case_blend_hz; 0: the gyro's integral alone). case_filter: the case IMU's rate filter
-    the latency prediction takes the case rate and its derivatives from
-    (controller.laws.case_estimate.RateFilter, built by the node from the case IMU's
-    preset and the wire; None: the quadratic through the last three samples)."""
-
-    design: Design
-    b_per_kgm2: Vec3
-    gains: OuterLoopGains
-    torque_limit_nm: Vec3
-    nominal: GimbalParams
-    tau_s: float
-    filter_order: int
-    reference: ReferenceParams = field(default_factory=ReferenceParams)
-    blend_per_s: float = 0.0
-    case_filter: case_estimate.RateFilter | None = None
-    observer: ude.UdeParams | None = field(init=False, repr=False, compare=False)
-    onset_cos: float = field(init=False, repr=False, compare=False)
-    transfer_tau_s: float = field(init=False, repr=False, compare=False)
-    has_earth_rate: bool = field(init=False, repr=False, compare=False)
-
-    def __post_init__(self) -> None:
-        object.__setattr__(
-            self, "torque_limit_nm", check_limits("torque_limit_nm", self.torque_limit_nm)
-        )
-        object.__setattr__(self, "b_per_kgm2", check_nonzero("b_per_kgm2", self.b_per_kgm2))
-        observer = None
-        if self.design in (Design.UDE, Design.UDE2):  # the relative UDE's observer
-            observer = ude.UdeParams(
-                self.b_per_kgm2,
-                self.tau_s,
-                self.gains,
-                self.torque_limit_nm,
-                filter_order=self.filter_order,
-            )
-        object.__setattr__(self, "observer", observer)
-        object.__setattr__(
-            self, "onset_cos", kin.check_onset_cos(math.cos(self.reference.lock_onset_rad))
-        )
-        tt = self.reference.transfer_time_constant_s
-        tau_tr = 2.0 / self.gains.k2_per_s if tt is None else tt
-        object.__setattr__(self, "transfer_tau_s", tau_tr)
-        object.__setattr__(
-            self, "has_earth_rate", any(v != 0.0 for v in self.reference.earth_rate_ref_rad_s)
-        )
-
-
-def pointing_from_euler(yaw_rad: float, pitch_rad: float, roll_rad: float) -> Quat:
-    """The pointing attitude of POINTING_SETPOINT: Z-Y-X Euler angles in the reference frame,
-    qz(yaw) * qy(pitch) * qx(roll) (zeros: the reference frame's own axes)."""
-    return kin.multiply(kin.multiply(kin.about_z(yaw_rad), kin.about_y(pitch_rad)),
-                        kin.about_x(roll_rad))
-
-
-def reference_from_spec(spec: InertialSpec) -> ReferenceParams:
-    """The attitude reference of [control.inertial]: Earth's rate of its latitude (none
-    without one), its follow mode."""
-    lat = spec.latitude_deg
-    return ReferenceParams(
-        earth_rate_ref_rad_s=ZERO3 if lat is None else earth_rate_local_level(math.radians(lat)),
-        follow_hold_rad=None if spec.follow_hold_deg is None else math.radians(
-            spec.follow_hold_deg),
-        follow_time_constant_s=spec.follow_time_constant_s,
-    )
-
-
-def make_laws(nominal: GimbalParams, control: ControlSpec) -> dict[Design, InertialParams]:
-    """The inertial law of every design, from the spec and its [control.inertial]."""
-    reference = reference_from_spec(control.inertial)
-    return {d: make_params(d, nominal, control, reference) for d in Design}
-
-
-def make_params(
-    design: Design,
-    nominal: GimbalParams,
-    control: ControlSpec,
-    reference: ReferenceParams | None = None,
-) -> InertialParams:
-    """The inertial law of `design` from the same nominal model and spec as the relative
-    laws (gains from ts and zeta, g_o, the UDE filter of the design)."""
-    order = ude_filter_order(design, control) if design in (Design.UDE, Design.UDE2) else 1
-    return InertialParams(
-        design=design,
-        b_per_kgm2=go_diagonal(nominal, control),
-        gains=gains_from_spec(control.settling_time_s, control.damping_ratio),
-        torque_limit_nm=control.torque_limit_nm,
-        nominal=nominal,
-        tau_s=control.ude_tau_s,
-        filter_order=order,
-        reference=ReferenceParams() if reference is None else reference,
-        blend_per_s=2.0 * math.pi * control.inertial.case_blend_hz,
-    )
-
+__all__ = [
+    "EARTH_RATE_RAD_S", "InertialMeasurement", "InertialOutput", "InertialParams",
+    "InertialState", "ReferenceParams", "Source", "earth_rate_local_level", "initial_state",
+    "make_laws", "make_params", "pointing_from_angles", "pointing_from_euler",
+    "prediction_weights", "reference_from_spec", "step",
+]
 
 @dataclass(frozen=True, slots=True)
 class InertialMeasurement:
@@ -333,7 +185,9 @@ class InertialState:
     heading_offset_rad: the follow mode's eta. transfer_rad_s2: the bumpless offset.
     torque_nm: the last applied torque. bumpless_torque_nm: if set, the torque the next
     sample must start from (consumed there). ude: the observer's state (platform axes).
-    error_rad: the last attitude error e (telemetry).
+    error_rad: the last attitude error e (telemetry). torque_increments_rad_s: the
+    platform-rate increments T B(q) T_applied of the last samples, newest first (the gyro
+    latency's prediction; as many as params.predict_weights).
     """
 
     t_s: float = 0.0
@@ -349,6 +203,8 @@ class InertialState:
     bumpless_torque_nm: Vec3 | None = None
     ude: ude.UdeState = field(default_factory=ude.UdeState)
     error_rad: Vec3 = ZERO3
+    torque_increments_rad_s: tuple[Vec3, ...] = ()
+    d_hat_slow_rad_s2: tuple[Vec3, Vec3] = (ZERO3, ZERO3)
 
 
 @dataclass(frozen=True, slots=True)
@@ -423,6 +279,13 @@ def step(
         )
         attitude = kin.normalize(kin.multiply(state.attitude, kin.from_rotation_vector(phi)))
         w_p = (i0 / period_s, i1 / period_s, i2 / period_s)
+        if params.predict_weights:  # the rate predicted to t_k ("Gyro latency")
+            c0 = c1 = c2 = 0.0
+            for w, r in zip(params.predict_weights, state.torque_increments_rad_s, strict=False):
+                c0 += w * r[0]
+                c1 += w * r[1]
+                c2 += w * r[2]
+            w_p = (w_p[0] + c0, w_p[1] + c1, w_p[2] + c2)
         gyro_dtheta = dth
         if blend > 0.0:  # the complementary filter with the case IMU (case_blend)
             attitude, case_est = case_blend.blend(
@@ -498,14 +361,24 @@ def step(
         tr = (tr[0] + delta[0], tr[1] + delta[1], tr[2] + delta[2])
         demand = bumpless
     torque, sat = saturate(demand, params.torque_limit_nm, meas.torque_bounds_nm)
+    increments = state.torque_increments_rad_s
+    d_slow = state.d_hat_slow_rad_s2
     if obs is not None:
         u0, u1, u2 = b0 * torque[0], b1 * torque[1], b2 * torque[2]  # B(q) T = J diag(b) T
-        accel = (
-            cth * cps * u0 - sth * u1 + d_hat[0],
-            -sps * u0 + u2 + d_hat[1],
-            sth * cps * u0 + cth * u1 + d_hat[2],
-        )
+        bt0, bt1, bt2 = cth * cps * u0 - sth * u1, -sps * u0 + u2, sth * cps * u0 + cth * u1
+        accel = (bt0 + d_hat[0], bt1 + d_hat[1], bt2 + d_hat[2])
         ude_next = ude.advance(obs, u_state, z, nu, d_hat, accel, period_s)
+        n_inc = len(params.predict_weights)
+        if n_inc:
+            (x0, x1, x2), (y0, y1, y2) = d_slow = state.d_hat_slow_rad_s2
+            # F(s) = (1 + 2 tp s) / (1 + tp s)^2 = 2 X - Y: no lag to first order
+            increments = ((period_s * (bt0 + 2.0 * x0 - y0), period_s * (bt1 + 2.0 * x1 - y1),
+                           period_s * (bt2 + 2.0 * x2 - y2)), *increments[:n_inc - 1])
+            al = period_s / params.prediction_tau_s
+            al = al if al < 1.0 else 1.0
+            d_slow = ((x0 + al * (d_hat[0] - x0), x1 + al * (d_hat[1] - x1),
+                       x2 + al * (d_hat[2] - x2)),
+                      (y0 + al * (x0 - y0), y1 + al * (x1 - y1), y2 + al * (x2 - y2)))
     else:
         ude_next = state.ude
     decay = 1.0 - period_s / params.transfer_tau_s
@@ -525,6 +398,8 @@ def step(
         None,
         ude_next,
         err,
+        increments,
+        d_slow,
     )
     return new_state, InertialOutput(torque, sat, d_hat, err, source)
 
@@ -578,7 +453,9 @@ def initial_state(
     last_torque_nm: the torque the previous law applied last (None: a cold start): the
     first sample then starts from it (bumpless). relative_ude: the relative UDE's state,
     mapped into platform axes with the case motion and joint rates given
-    (ude_frames.to_platform). Biases from gyro_bias.BiasAverage while READY."""
+    (ude_frames.to_platform). Biases from gyro_bias.BiasAverage while READY. The gyro
+    latency's torque increments start from last_torque_nm held over their span (none from a
+    cold start)."""
     obs = params.observer
     if obs is None:
         u = ude.UdeState()
@@ -588,7 +465,14 @@ def initial_state(
         u = ude_frames.to_platform(
             obs, relative_ude, q_rad, qd_rad_s, w_case_rad_s, wd_case_rad_s2, period_s
         )
+    increments: tuple[Vec3, ...] = ()
+    if params.predict_weights and last_torque_nm is not None:
+        # the torque taken over, as if applied over the prediction's span
+        inc = _platform_accel(params, q_rad, last_torque_nm, ZERO3)
+        increments = ((period_s * inc[0], period_s * inc[1], period_s * inc[2]),) * len(
+            params.predict_weights)
     return InertialState(
+        torque_increments_rad_s=increments,
         attitude=kin.platform_attitude(case_attitude, q_rad),
         case=CaseEstimate(attitude=case_attitude),
         gyro_bias_rad_s=gyro_bias_rad_s,

@@ -26,6 +26,9 @@ back through J(q0)^-1, so in joint coordinates the law reads
 
 i.e. the angle D + mu samples late and the rate a backward difference of it, half a sample
 later still. FL's friction term D_n qd keeps reading the encoders (`LinearLaw.d_encoder`).
+The UDE designs close on that rate predicted to t_k by their own torque's effect over the
+latency the law is configured for (InertialParams.gyro_delay_samples, `_with_prediction`),
+which may differ from the loop's true gyro_delay_samples.
 
 Axis order (phi, psi, theta) everywhere; torque positive about the positive joint axis.
 Used by the linear theory (plant_emulator.bench.theory) and the margins
@@ -98,7 +101,7 @@ class LinearLaw:
     e_k = [x_k, xd_k] the encoders (d_encoder: FL's friction term in the inertial mode,
     zeros otherwise); T_k in N m; d_hat_k in rad/s^2 (zero rows for PD and FL). Arrays of
     shapes (n, n), (n, 6), (3, n), (3, 6), (3, n), (3, 6), (3, 6); n = 0 (PD, FL),
-    3 (UDE order 1) or 6 (order 2).
+    3 (UDE order 1) or 6 (order 2), plus 6 + 3 M with the rate prediction over M increments.
     """
 
     a: np.ndarray
@@ -134,16 +137,68 @@ def _inertial_realization(
     """The inertial law linearized (still case, q0 inside the lock onset), in joint
     coordinates with y the gyro's image of the joint motion (module docstring): PD
     T = diag(1/b) (-k1 x - k2 xd); FL T = M_n(q0) (-k1 x - k2 xd) + D_n xd_encoder; UDE the
-    relative UDE's observer (its platform-axis estimate is J(q0) times the joint one)."""
+    relative UDE's observer (its platform-axis estimate is J(q0) times the joint one) on
+    the rate predicted over the gyro's latency (`_with_prediction`)."""
     g = params.gains
     if params.observer is not None:
-        return law_realization(params.observer, q0_rad, period_s)
+        base = law_realization(params.observer, q0_rad, period_s)
+        return _with_prediction(base, params, period_s)
     if params.design is Design.FL:
         m_n = mass_matrix(params.nominal, q0_rad)
         d_enc = np.hstack((np.zeros((3, 3)), np.diag(params.nominal.friction_nms_rad)))
         return _static_law(np.hstack((-g.k1_per_s2 * m_n, -g.k2_per_s * m_n)), d_enc)
     inv_b = np.diag([1.0 / v for v in params.b_per_kgm2])
     return _static_law(np.hstack((-g.k1_per_s2 * inv_b, -g.k2_per_s * inv_b)))
+
+
+def _with_prediction(
+    base: LinearLaw, params: inertial.InertialParams, period_s: float
+) -> LinearLaw:
+    """`base` (the UDE on y = [x, xd]) closed on the rate predicted over the gyro's latency
+    (controller.laws.inertial, "Gyro latency"): xd_hat = xd + sum_i w_i r_{k-i} with the
+    increments r_j = Ts (diag(b) T_j + f_j) (J(q0)^-1 of the platform-axis Ts (B(q0) T_j +
+    f_j)) and f = 2 X - Y the estimate through (1 + 2 tp s) / (1 + tp s)^2, X and Y two
+    first-order stages of a = Ts / tp (tp = prediction_tau_s), kept as states
+    [xi, X, Y, r_{k-1}, ..., r_{k-M}], M = len(weights); the angle is read as measured."""
+    weights = params.predict_weights
+    m = len(weights)
+    if not m:
+        return base
+    nb = base.order
+    i_r = nb + 6
+    n = i_r + 3 * m
+    eye = np.eye(3)
+    # y_hat = y_x s + y (s = the new state), only the rate rows move
+    y_x = np.zeros((6, n))
+    for i, w in enumerate(weights):
+        y_x[3:6, i_r + 3 * i : i_r + 3 * i + 3] = w * eye
+    c = np.zeros((3, n))
+    c[:, :nb] = base.c
+    c += base.d @ y_x
+    d = base.d
+    c_est = np.zeros((3, n))
+    c_est[:, :nb] = base.c_est
+    c_est += base.d_est @ y_x
+    a = np.zeros((n, n))
+    b = np.zeros((n, 6))
+    a[:nb, :nb] = base.a
+    a[:nb] += base.b @ y_x
+    b[:nb] = base.b
+    alpha = min(1.0, period_s / params.prediction_tau_s)
+    ix, iy = nb, nb + 3  # X_{k+1} = (1 - a) X_k + a d_hat_k, Y_{k+1} = (1 - a) Y_k + a X_k
+    a[ix:iy] = alpha * c_est
+    a[ix:iy, ix:iy] += (1.0 - alpha) * eye
+    b[ix:iy] = alpha * base.d_est
+    a[iy:i_r, iy:i_r] = (1.0 - alpha) * eye
+    a[iy:i_r, ix:iy] = alpha * eye
+    gain = period_s * np.diag(np.asarray(params.b_per_kgm2, dtype=float))
+    a[i_r : i_r + 3] = gain @ c  # r_k = Ts (diag(b) T_k + 2 X_k - Y_k), T_k = c s + d y
+    a[i_r : i_r + 3, ix:iy] += 2.0 * period_s * eye
+    a[i_r : i_r + 3, iy:i_r] -= period_s * eye
+    b[i_r : i_r + 3] = gain @ d
+    for i in range(1, m):  # r_{k-i-1} <- r_{k-i}
+        a[i_r + 3 * i : i_r + 3 * i + 3, i_r + 3 * (i - 1) : i_r + 3 * i] = eye
+    return LinearLaw(a, b, c, d, c_est, base.d_est, base.d_encoder)
 
 
 def law_realization(params: LawParams, q0_rad: Vec3, period_s: float) -> LinearLaw:

@@ -114,19 +114,22 @@ def monitor_for(nominal: GimbalParams, control, sensors, period_s: float, *,
     whose loops close on the encoders) and, with `direct` (a wire profile that carries the
     platform gyro), of its direct inertial law with the gyro's group delay
     (controller.laws.gyro_delays; the ideal's when no preset is named, as the node's case
-    track takes it). control: the validated ControlSpec; sensors: a SensorsSpec or None.
+    track takes it), the law's rate prediction configured for that delay as the node's is.
+    control: the validated ControlSpec; sensors: a SensorsSpec or None.
     Half a second to a second of numpy per set here (several on a loaded machine): once,
     before the loop."""
     from controller.laws import inertial
     from controller.laws.design import make_params
     from controller.laws.gyro_delays import platform_gyro_delay_samples
+    from controller.laws.gyro_prediction import configured
 
     relative = fallback_limits(make_params(Design.UDE2, nominal, control), nominal, period_s)
     if not direct:
         return FallbackMonitor(relative)
     delay = platform_gyro_delay_samples(sensors)
-    limits = fallback_limits(inertial.make_params(Design.UDE2, nominal, control), nominal,
-                             period_s, gyro_delay_samples=delay)
+    fast = configured(inertial.make_params(Design.UDE2, nominal, control), nominal, period_s,
+                      delay)
+    limits = fallback_limits(fast, nominal, period_s, gyro_delay_samples=delay)
     return FallbackMonitor(relative, direct_limits=limits)
 
 

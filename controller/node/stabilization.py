@@ -68,8 +68,9 @@ from controller.laws import kinematics as kin
 from controller.laws.common import Measurement
 from controller.laws.design import InertialSpec
 from controller.laws.gyro_bias import BiasAverage
-from controller.laws.gyro_delays import case_imu_delay_s
+from controller.laws.gyro_delays import case_imu_delay_s, platform_gyro_delay_samples
 from controller.laws.gyro_figures import GYRO_FIGURES
+from controller.laws.gyro_prediction import configured
 from controller.laws.inertial import InertialParams, InertialState, Source
 from controller.laws.model import ZERO3, Vec3
 from controller.node.case_track import CaseTrack
@@ -158,11 +159,13 @@ class Stabilization:
         self.capable = laws is not None and gyro_every > 0 and case_every > 0
         self._case_interval_s = max(1, case_every) * config.period_s
         filt = None
-        if self.capable:  # the latency prediction's rate filter, in every design's law
+        if self.capable:  # the case rate filter and the gyro's delay, in every design's law
             filt = case_rate_filter(None if sensors is None else sensors.case_imu,
                                     self._case_interval_s, config.wire_profile,
                                     next(iter(laws.values())).gains.k1_per_s2)
-            self.laws = laws = {d: replace(p, case_filter=filt) for d, p in laws.items()}
+            delay = platform_gyro_delay_samples(sensors)
+            self.laws = laws = {d: configured(replace(p, case_filter=filt), p.nominal,
+                                              config.period_s, delay) for d, p in laws.items()}
         # its time of validity: the middle of its interval less this (the preset's group
         # delay when `sensors` names it, and the stated latency beyond it)
         self._case_delay_s = case_imu_delay_s(

@@ -23,6 +23,7 @@ from controller.errors import ConfigError
 from controller.laws import inertial
 from controller.laws.design import make_params
 from controller.laws.gyro_delays import GYRO_GROUP_DELAY_SAMPLES
+from controller.laws.gyro_prediction import configured
 from controller.laws.linear import sampled_loop, spectral_radius
 from controller.laws.margins import (
     AxisMargins,
@@ -252,10 +253,12 @@ def stabilization_modes() -> list[tuple[str, float | None, tuple[str, ...]]]:
 
 
 def law_of(scenario: Scenario, design: Design, gyro_delay_samples: float | None):
-    """The law whose loop the mode closes: the relative law, or the inertial one."""
+    """The law whose loop the mode closes: the relative law, or the inertial one with its
+    rate prediction for the gyro's delay (as the node configures it from the preset)."""
     if gyro_delay_samples is None:
         return make_params(design, scenario.nominal, scenario.control)
-    return inertial.make_params(design, scenario.nominal, scenario.control)
+    return configured(inertial.make_params(design, scenario.nominal, scenario.control),
+                      scenario.nominal, scenario.sample_period_s, gyro_delay_samples)
 
 
 def _worst_of_axes(per_axis: tuple[AxisMargins, ...], jitter_s: float) -> dict[str, Any]:
@@ -287,9 +290,11 @@ def loop_figures(
     actuation_delay_s: float,
     gyro_delay_samples: float | None,
 ) -> dict[str, Any]:
-    """Every margin of one design in one mode at q = 0 (JSON-ready, worst over the axes)."""
+    """Every margin of one design in one mode at q = 0 (JSON-ready, worst over the axes);
+    `rate_predicted`: the law closes on the gyro's rate predicted over its latency."""
+    law = law_of(scenario, design, gyro_delay_samples)
     loop = sampled_loop(
-        law_of(scenario, design, gyro_delay_samples),
+        law,
         scenario.plant,
         ZERO3,
         scenario.sample_period_s,
@@ -298,7 +303,9 @@ def loop_figures(
     )
     per_axis = tuple(axis_margins(loop, axis) for axis in range(3))
     stable = all(m.stable for m in per_axis)
-    return _worst_of_axes(per_axis, jitter_margin_s(loop) if stable else 0.0)
+    figures = _worst_of_axes(per_axis, jitter_margin_s(loop) if stable else 0.0)
+    figures["rate_predicted"] = getattr(law, "gyro_delay_samples", None) is not None
+    return figures
 
 
 def modes_report(
@@ -386,6 +393,11 @@ def format_modes(report: dict[str, Any], actuation_delay_s: float) -> str:
         if m["presets"]
     )
     lines.append(f"gyro presets: {presets}")
+    predicted = [f"{label} {key}" for label, mode in report["modes"].items()
+                 for key, f in mode["designs"].items() if f.get("rate_predicted")]
+    if predicted:
+        lines.append("rate predicted over the gyro's latency (above Ms 2 without it): "
+                     + ", ".join(predicted))
     lines.append(
         "JM: jitter margin, any extra delay in [0, JM] per torque update (sampled-data small "
         "gain, Kao & Lincoln 2004 / Cervin et al. 2004); KL: the continuous-time Kao-Lincoln "

@@ -1,0 +1,122 @@
+"""The direct source's rate prediction over the platform gyro's latency
+(controller.laws.inertial, "Gyro latency") and the rule that decides where it runs
+(controller.laws.gyro_prediction): exact on the torque's own effect through the emulator's
+gyro, the loop it buys (python-control cross-checks it: tests/test_margins_modes.py), and the
+loops that keep the measured rate."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from controller.enums import Design
+from controller.errors import ConfigError
+from controller.laws import gyro_prediction, inertial
+from controller.laws.margins import ms_worst
+from controller.laws.model import ZERO3
+from plant_emulator.plant.sensors import Gyro, GyroSpec
+
+TS = 0.001
+
+
+@pytest.mark.parametrize("delay", [0.0, 0.4, 1.0, 1.5, 2.0, 3.7])
+def test_the_weights_span_the_measured_rates_whole_age(delay):
+    """The prediction covers D + mu of group delay and the half sample of a delta's mean."""
+    weights = inertial.prediction_weights(delay)
+    assert sum(weights) == pytest.approx(delay + 0.5, abs=1e-12)
+    assert all(w > 0.0 for w in weights)
+    assert len(weights) == int(math.floor(delay)) + (2 if delay % 1.0 else 1)
+
+
+@pytest.mark.parametrize("delay", [0.0, 1.0, 1.3, 2.6])
+def test_the_prediction_is_exact_for_the_torques_own_effect(delay):
+    """A rate driven by held accelerations alone (piecewise linear in time), seen through
+    the emulator's gyro with a group delay: the delta's mean rate plus the weighted
+    increments is the rate at the sample instant, to rounding."""
+    gyro = Gyro(GyroSpec(name="delayed", sample_period_s=TS, delay_samples=delay), seed=1)
+    weights = inertial.prediction_weights(delay)
+    rng = np.random.default_rng(4)
+    accel = rng.normal(scale=3.0, size=(80, 3))  # held over [t_k, t_k+1)
+    rate = np.zeros(3)
+    increments: list[np.ndarray] = []  # T a_j, newest first
+    checked = 0
+    for k in range(len(accel)):
+        # the true rotation over [t_k, t_k+1]; then the state at t_k+1
+        turned = rate * TS + 0.5 * accel[k] * TS * TS
+        rate = rate + accel[k] * TS
+        increments.insert(0, accel[k] * TS)
+        delta = gyro.sample((k + 1) * TS, tuple(turned)).delta_angle_rad
+        if k < len(weights) + 3:
+            continue
+        predicted = np.asarray(delta) / TS + sum(
+            w * r for w, r in zip(weights, increments, strict=False))
+        np.testing.assert_allclose(predicted, rate, atol=1e-9)
+        checked += 1
+    assert checked > 60
+
+
+def _params(paper, design, delay=None):
+    return replace(inertial.make_params(design, paper.nominal, paper.control),
+                   gyro_delay_samples=delay)
+
+
+def test_it_brings_design4_under_ms_2_at_the_presets_delay(paper):
+    """At one sample of gyro delay Design-4 closed on the measured rate is above Ms 2;
+    on the predicted one, below 1.7 (the fallback's come-back level) on the true plant
+    and the nominal model; the rule configures it so, and configures no prediction for
+    the loops already below Ms 2."""
+    for plant in (paper.plant, paper.nominal):
+        bare = ms_worst(_params(paper, Design.UDE2), plant, ZERO3, TS, 0.0,
+                        gyro_delay_samples=1.0)
+        predicted = ms_worst(_params(paper, Design.UDE2, 1.0), plant, ZERO3, TS, 0.0,
+                             gyro_delay_samples=1.0)
+        assert bare > gyro_prediction.MS_PREDICT
+        assert predicted < 1.7
+    run = gyro_prediction.configured(_params(paper, Design.UDE2), paper.nominal, TS, 1.0)
+    assert run.gyro_delay_samples == 1.0 and run.predict_weights == (1.0, 0.5)
+    for design, delay in ((Design.UDE2, 0.0), (Design.UDE, 1.0), (Design.UDE, 0.0)):
+        law = gyro_prediction.configured(_params(paper, design, 1.0), paper.nominal, TS, delay)
+        assert law.gyro_delay_samples is None and law.predict_weights == ()
+        assert ms_worst(_params(paper, design), paper.nominal, ZERO3, TS, 0.0,
+                        gyro_delay_samples=delay) <= gyro_prediction.MS_PREDICT
+    for design in (Design.PD, Design.FL):  # no observer: nothing to predict with
+        law = gyro_prediction.configured(_params(paper, design), paper.nominal, TS, 1.0)
+        assert law.predict_weights == ()
+
+
+def test_a_delay_stated_a_sample_off_costs_margin_not_stability(paper):
+    """The preset's delay stated a sample too long (the gyro answers earlier): still below
+    Ms 2 on the true plant. A sample too short: stable, Ms below 2.3, where the loop on the
+    measured rate at that delay is above 5."""
+    for law_delay, true_delay in ((1.0, 0.0), (2.0, 1.0)):
+        ms = ms_worst(_params(paper, Design.UDE2, law_delay), paper.plant, ZERO3, TS, 0.0,
+                      gyro_delay_samples=true_delay)
+        assert ms < 2.0, (law_delay, true_delay, ms)
+    short = ms_worst(_params(paper, Design.UDE2, 1.0), paper.plant, ZERO3, TS, 0.0,
+                     gyro_delay_samples=2.0)
+    bare = ms_worst(_params(paper, Design.UDE2), paper.plant, ZERO3, TS, 0.0,
+                    gyro_delay_samples=2.0)
+    assert short < 2.3 and bare > 5.0, (short, bare)
+
+
+def test_a_takeover_seeds_the_increments_with_the_torque_it_takes_over(paper):
+    """initial_state with a last torque: the increments hold T B(q) T_last over the span,
+    so the first predicted rate already counts the torque being applied."""
+    params = _params(paper, Design.UDE2, 1.0)
+    torque = (1000.0, -2000.0, 500.0)
+    st = inertial.initial_state(params, ZERO3, last_torque_nm=torque, period_s=TS)
+    b = params.b_per_kgm2
+    expected = tuple(TS * b[i] * torque[i] for i in (0, 1, 2))  # J = I at q = 0, up to axes
+    assert len(st.torque_increments_rad_s) == 2
+    for inc in st.torque_increments_rad_s:
+        assert sorted(abs(v) for v in inc) == pytest.approx(sorted(abs(v) for v in expected))
+    assert inertial.initial_state(params, ZERO3).torque_increments_rad_s == ()
+
+
+@pytest.mark.parametrize("bad", [-0.5, math.nan, 11.0])
+def test_a_bad_delay_is_refused(paper, bad):
+    with pytest.raises(ConfigError, match="gyro_delay_samples"):
+        _params(paper, Design.UDE2, bad)
