@@ -8,6 +8,7 @@ emulator's loop in a thread, as a second process would run it)."""
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import threading
 import uuid
@@ -213,3 +214,60 @@ def test_frames_of_the_run_in_progress_are_refused_by_restarted_drives(tmp_path,
     assert counts["commands_verified"] == 0 and restarted.stats.commands_applied == 0
     nxt = run_hil(sc, Design.UDE, cycles=300, fd=bench)  # a restarted controller: R = 2
     assert nxt.final_state.name == "ACTIVE" and store.read() == 2
+
+
+def test_run_and_check_refuse_keys_of_their_own_without_their_reset_counter_file(
+        tmp_path, capsys):
+    """Keys that are not the bench's and no reset counter file: `run` stops before the
+    bus opens with one line and exit 2, `check` fails its fd line; with the file made
+    (holding 0) `check` reports the next start's counter."""
+    from controller.wire.secoc import key_check_value
+
+    text = _fd_config(tmp_path).read_text()
+    for n, node in enumerate(FD_SENDERS):
+        key = bytes(range(16 * n + 1, 16 * n + 17))  # none the bench's
+        (tmp_path / f"{node.lower()}.key").write_text(key.hex() + "\n")
+        text = text.replace(f'{node.lower()}_key_kcv_hex = "{BENCH_NODE_KEY_KCVS[node]}"',
+                            f'{node.lower()}_key_kcv_hex = "{key_check_value(key)}"')
+    config = tmp_path / "own.toml"
+    config.write_text(text)
+    capsys.readouterr()
+    code = controller_main(["run", "--config", str(config), "-i", "virtual", "-c",
+                            f"fd-own-{uuid.uuid4().hex}", "--lockstep", "--duration", "0.01"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2
+    errors = [line for line in err if " INFO " not in line]  # the log's start lines aside
+    assert len(errors) == 1 and "ctrl.fd: no reset counter file" in errors[0], err
+    assert not any("event=bus" in line for line in err)  # before the bus opens
+    assert not (tmp_path / "ctrl.fd").exists()
+    controller_main(["check", "--config", str(config)])
+    out = capsys.readouterr().out
+    assert "no reset counter file" in out and "FAIL" in out
+    (tmp_path / "ctrl.fd").write_text("0\n")
+    controller_main(["check", "--config", str(config)])
+    assert "reset counter 0 in" in capsys.readouterr().out
+
+
+def test_check_probes_the_drives_of_the_fd_profile(tmp_path, capsys):
+    """`check` on an fd configuration against the emulator program on the same profile:
+    the drives' fd frames seen in the READY protocol (its SYNC and zero torque MAC'd on a
+    reset counter of its own, persisted), never armed."""
+    config = _fd_config(tmp_path)
+    channel = f"fd-check-{uuid.uuid4().hex}"
+    args = emulator_cli.build_parser().parse_args(
+        ["-i", "virtual", "-c", channel, "--config", str(config), "--fd-store",
+         str(tmp_path / "drives.fd"), "--idle-timeout", "3"])
+    codes: list[int] = []
+    emu = threading.Thread(target=lambda: codes.append(emulator_cli._run(args, StopRequest())))
+    emu.start()
+    try:
+        rc = controller_main(["check", "--config", str(config), "-c", channel])
+    finally:
+        emu.join(timeout=30)
+    out = capsys.readouterr().out
+    assert rc == 0, out
+    assert re.search(r"drives:\s+OK", out), out
+    for name in ("AXIS_FD_PHI", "AXIS_FD_PSI", "AXIS_FD_THETA"):
+        assert re.search(rf"{name} after [0-9.]+ ms", out), out
+    assert "the probe ran on reset counter 1" in out
+    assert ResetCounterFile(tmp_path / "ctrl.fd").read() == 1

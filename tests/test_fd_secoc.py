@@ -306,6 +306,34 @@ def test_the_fd_table_is_optional_and_loads_the_keys_and_the_reset_counter(tmp_p
         fd_link(config_from_dict(off_bench), 0.001)
 
 
+def test_keys_of_their_own_need_the_reset_counter_file_that_was_made_with_them(tmp_path):
+    """With keys that are not the bench's, a missing reset counter file is a start-up error:
+    a controller whose file was lost would run on 1 again under the same keys, and the
+    frames of its earlier runs recorded on the bus would verify. A file holding 0 (made
+    with the keys) starts at 1; the bench keys still start from a missing file."""
+    from controller.deploy.config import config_from_dict, fd_link, load_raw
+    from controller.wire.fd_freshness import FreshnessError
+    from controller.wire.secoc import key_check_value
+
+    _, data = load_raw("emulator")
+    table = {"reset_counter_file": str(tmp_path / "fd.reset")}
+    for n, node in enumerate(FD_SENDERS):
+        key = bytes(range(16 * n, 16 * n + 16))  # six distinct keys, none the bench's
+        path = tmp_path / f"{node.lower()}.key"
+        path.write_text(key.hex() + "\n")
+        path.chmod(0o600)
+        table[f"{node.lower()}_key_file"] = str(path)
+        table[f"{node.lower()}_key_kcv_hex"] = key_check_value(key)
+    cfg = config_from_dict(dict(data, bus=dict(data["bus"], wire_profile="fd"), fd=table))
+    link = fd_link(cfg, 0.001)
+    assert not link.keys.any_bench
+    with pytest.raises(FreshnessError, match=r"fd\.reset: no reset counter file"):
+        link.store.advance()
+    assert not (tmp_path / "fd.reset").exists()  # nothing written: no MAC'd frame can go out
+    (tmp_path / "fd.reset").write_text("0\n")
+    assert link.store.advance() == 1 and ResetCounterFile(tmp_path / "fd.reset").read() == 1
+
+
 def test_the_operator_key_must_not_be_a_fd_senders_key(tmp_path):
     """The operator console holding K_CTRL (one key file for both) could sign
     TORQUE_CMD_FD: refused at load, naming the file and the node."""

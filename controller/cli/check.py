@@ -305,12 +305,13 @@ def _bus_and_drives(rep: Report, cfg) -> None:
         bus.shutdown()
 
 
-def drive_frames() -> dict[str, dict[int, str]]:
-    """Every drive node of the default wire profile and the IDs (with names) it sends."""
-    from controller.wire.profiles import profile_view
+def drive_frames(profile=None) -> dict[str, dict[int, str]]:
+    """Every drive node of `profile` (None: the default wire profile) and the IDs (with
+    names) it sends."""
+    from controller.wire.profiles import DEFAULT_PROFILE, profile_view
 
     out: dict[str, dict[int, str]] = {}
-    for m in profile_view().messages:
+    for m in profile_view(DEFAULT_PROFILE if profile is None else profile).messages:
         for sender in m.senders:
             if sender.startswith("DRV_"):
                 out.setdefault(sender, {})[m.frame_id] = m.name
@@ -320,11 +321,21 @@ def drive_frames() -> dict[str, dict[int, str]]:
 def _drives(rep: Report, cfg, bus) -> None:
     import can
 
-    from controller.enums import LifecycleState
+    from controller.deploy.config import fd_link
+    from controller.enums import LifecycleState, WireProfile
+    from controller.errors import ConfigError
     from controller.node.clock import RealtimeClock
     from controller.node.runtime import ControllerNode
 
-    wanted = drive_frames()
+    fd = None
+    if cfg.bus.profile is WireProfile.FD:  # the probe signs its frames: a counter of its own
+        try:
+            fd = fd_link(cfg, cfg.loop.period_s)
+            fd.store.read()
+        except ConfigError as err:
+            rep.line("drives", "FAIL", f"not probed: {err}")
+            return
+    wanted = drive_frames(cfg.bus.profile)
     ids = {i for frames in wanted.values() for i in frames}
     first_seen: dict[int, float] = {}
     t0 = time.monotonic()
@@ -343,7 +354,7 @@ def _drives(rep: Report, cfg, bus) -> None:
     node = None
 
     node = ControllerNode(bus, make_laws(cfg), cfg.design.design, cfg.loop, RealtimeClock(),
-                          recorder=Seen(), should_stop=done)
+                          recorder=Seen(), should_stop=done, **({"fd": fd} if fd else {}))
     try:
         node.run(int(timeout / cfg.loop.period_s) + 1)  # READY protocol: never armed
     finally:
@@ -362,6 +373,9 @@ def _drives(rep: Report, cfg, bus) -> None:
     print(f"    READY protocol: {s.cycles} cycles, state {node.state.name}, "
           f"{s.frames_received} frames received, rejected {dict(s.rejected) or 0}, "
           f"input misses {s.input_misses}")
+    if fd is not None:  # its frames were MAC'd on a reset counter of their own, persisted
+        print(f"    fd: the probe ran on reset counter {fd.reset_counter} (persisted: the "
+              "next start runs above it)")
     if missing:
         rep.line("drives", "FAIL",
                  f"not seen within {timeout} s (watchdogs.drive_seen_timeout_s): "

@@ -140,13 +140,14 @@ def _open_bus(cfg, notifier):
 
 def _fd_link(cfg, period_s: float):
     """The fd profile's link from [fd] (its six keys loaded and checked, the reset counter
-    file named; the counter is advanced when the node starts), or None on a classical bus."""
+    file read; the counter is advanced when the node starts), or None on a classical bus."""
     from controller.deploy.config import fd_link
     from controller.enums import WireProfile
 
     if cfg.bus.profile is not WireProfile.FD:
         return None
     link = fd_link(cfg, period_s)
+    link.store.read()  # a missing (keys of their own) or bad counter file: exit 2 here
     log.info(kv("fd_keys", kcvs=",".join(f"{n}:{k}" for n, k in link.keys.kcvs().items()),
                 bench=link.keys.any_bench, reset_counter_file=cfg.fd.reset_counter_file))
     return link

@@ -50,15 +50,25 @@ class FreshnessError(ConfigError):
 
 class ResetCounterFile:
     """The controller's persisted reset counter, one decimal line in ``path`` (a
-    configuration key: ``[fd] reset_counter_file``).  A missing file is 0 (a new key)."""
+    configuration key: ``[fd] reset_counter_file``).  A missing file is 0 (a new key), or,
+    with ``required``, a FreshnessError: a controller with keys of its own (not the bench's)
+    whose file was lost would start again at 1 under the same keys, and every frame of its
+    earlier runs recorded on the bus would verify again.  The file is made when the keys
+    are (a file holding 0), and kept with them."""
 
-    def __init__(self, path: str | os.PathLike[str]) -> None:
+    def __init__(self, path: str | os.PathLike[str], *, required: bool = False) -> None:
         self.path = Path(path)
+        self.required = required
 
     def read(self) -> int:
         try:
             text = self.path.read_text(encoding="ascii")
         except FileNotFoundError:
+            if self.required:
+                raise FreshnessError(
+                    f"{self.path}: no reset counter file: with keys of their own the fd "
+                    "profile's counter must be kept, or the frames of earlier runs verify "
+                    "again (new keys: create it holding 0)") from None
             return 0
         except (OSError, UnicodeDecodeError) as err:
             raise FreshnessError(f"{self.path}: cannot read the reset counter ({err})") from None
