@@ -297,8 +297,8 @@ class Lifecycle:
         """Act on the queued operator events, in order, with this cycle's measurement."""
         if not self.pending_events and self._requested_arm is None:
             return  # nothing asked (nearly every cycle)
-        if self.state is INIT:
-            return  # nothing to act on before the first good feedback: keep them queued
+        # in INIT (no good feedback yet) the events act as in READY, and an ARM lapses: a
+        # console's ARM never waits to act until feedback comes, perhaps minutes later
         for ev in self.pending_events:
             armed = False
             if ev.command is OperatorCommandKind.CLEAR_FAULTS:
@@ -331,7 +331,7 @@ class Lifecycle:
             self._take_setpoint(ev, meas if armed else None)
         self.pending_events.clear()
         ev = self._requested_arm
-        if ev is not None and self.state is not READY:
+        if ev is not None and self.state is not READY and self.state is not INIT:
             self._requested_arm = None  # in FAULT (or already ACTIVE) a requested arm lapses
         elif ev is not None and self.arm_blocker() is None:
             self._requested_arm = None
