@@ -19,6 +19,8 @@ identities); the other parts of the node latch faults and raise warnings through
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 from typing import Protocol
 
 from controller.enums import (
@@ -100,6 +102,9 @@ class _Laws(Protocol):
     def stabilization(self): ...  # controller.node.stabilization.Stabilization
 
 
+INIT_ARM_WAIT_CYCLES = 10
+"""How many cycles a console's ARM given in INIT waits for the first good feedback."""
+
 class Lifecycle:
     """The state machine of one node (see the module docstring).
 
@@ -134,6 +139,7 @@ class Lifecycle:
         self.operator_designs = 0  # the console's SELECT_DESIGNs (controller.node.fallback)
         self.pending_events: list[OperatorEvent] = []
         self._requested_arm: OperatorEvent | None = None  # the bench's ARM, until it can
+        self._init_arm: tuple[OperatorEvent, int] | None = None  # a console's, in INIT
         self.drive_ok: dict[Axis, bool] = dict.fromkeys(Axis, False)
         # per axis: its drive's last DRIVE_SAFETY says its holding brake is applied or
         # faulted (True: it opens over brake_release_s after the drive is enabled, no
@@ -264,9 +270,11 @@ class Lifecycle:
 
     # ----------------------------------------------------------------- operator commands
     def request(self, event: OperatorEvent) -> None:
-        """Queue an operator event without a frame (see ControllerNode.request)."""
+        """Queue an operator event without a frame (see ControllerNode.request). A requested
+        ARM arms at the setpoints in force: it covers no setpoint frame (its gimbal angles
+        would be refused, and warned, in the inertial mode)."""
         if event.command is OperatorCommandKind.ARM:
-            self._requested_arm = event
+            self._requested_arm = replace(event, covers_setpoint=False)
         else:
             self.pending_events.append(event)
 
@@ -295,10 +303,9 @@ class Lifecycle:
 
     def apply_operator(self, meas: Measurement | None) -> None:
         """Act on the queued operator events, in order, with this cycle's measurement."""
-        if not self.pending_events and self._requested_arm is None:
+        if not self.pending_events and self._requested_arm is None and self._init_arm is None:
             return  # nothing asked (nearly every cycle)
-        # in INIT (no good feedback yet) the events act as in READY, and an ARM lapses: a
-        # console's ARM never waits to act until feedback comes, perhaps minutes later
+        self._take_init_arm()
         for ev in self.pending_events:
             armed = False
             if ev.command is OperatorCommandKind.CLEAR_FAULTS:
@@ -337,6 +344,26 @@ class Lifecycle:
             self._requested_arm = None
             self._take_setpoint(ev, meas)
             self._arm(meas)
+
+    def _take_init_arm(self) -> None:
+        """In INIT (no good feedback yet) the events act as in READY, but a console's ARM
+        waits for the first good feedback for INIT_ARM_WAIT_CYCLES at most (a console
+        arming at start-up, before the drives' first frames), then lapses: it never arms
+        the platform whenever the feedback comes, perhaps minutes later. Out of INIT the
+        waiting ARM is this cycle's first event (and lapses behind a blocker, as any)."""
+        waiting = self._init_arm
+        if self.state is INIT:
+            for ev in self.pending_events:
+                if ev.command is OperatorCommandKind.ARM:
+                    waiting = (ev, self.k)
+            self.pending_events = [ev for ev in self.pending_events
+                                   if ev.command is not OperatorCommandKind.ARM]
+            if waiting is not None and self.k - waiting[1] >= INIT_ARM_WAIT_CYCLES:
+                waiting = None
+            self._init_arm = waiting
+        elif waiting is not None:
+            self._init_arm = None
+            self.pending_events.insert(0, waiting[0])
 
     def _take_setpoint(self, ev: OperatorEvent, meas: Measurement | None) -> None:
         """The setpoint a verified event covers, if of the kind the mode in force takes
