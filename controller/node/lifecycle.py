@@ -20,7 +20,6 @@ identities); the other parts of the node latch faults and raise warnings through
 from __future__ import annotations
 
 from dataclasses import replace
-
 from typing import Protocol
 
 from controller.enums import (
