@@ -466,8 +466,7 @@ def fd_link(cfg: DeploymentConfig, period_s: float):
     """The controller's side of the fd profile (controller.node.fd_link.FdLink): the six
     keys of [fd] loaded and checked as the operator key is (start-up errors naming the file
     and the node, never the key), and the reset counter file (required unless the keys are
-    the bench's). The counter itself is incremented and persisted when the node starts,
-    before its first MAC'd frame."""
+    the bench's), which the node's start increments before its first MAC'd frame."""
     from controller.node.fd_link import FdLink
     from controller.wire.fd_freshness import ResetCounterFile
 
@@ -478,9 +477,8 @@ def fd_link(cfg: DeploymentConfig, period_s: float):
         raise ConfigError(f"{cfg.security.key_file}: the operator key is [fd]'s {shared} key "
                           "(the operator console could sign that node's frames): every "
                           "sender needs a key of its own")
-    # keys of its own: the counter file must exist (made with the keys; ResetCounterFile)
-    store = ResetCounterFile(cfg.fd.reset_counter_file, required=not keys.any_bench)
-    return FdLink(keys, store, period_s)
+    return FdLink(keys, ResetCounterFile(cfg.fd.reset_counter_file,
+                                         required=not keys.any_bench), period_s)
 
 
 def fd_keys(cfg: DeploymentConfig, interface: str | None = None):

@@ -304,7 +304,8 @@ class Lifecycle:
         """Act on the queued operator events, in order, with this cycle's measurement."""
         if not self.pending_events and self._requested_arm is None and self._init_arm is None:
             return  # nothing asked (nearly every cycle)
-        self._take_init_arm()
+        self.pending_events, self._init_arm = _init_arm(
+            self.state is INIT, self.k, self.pending_events, self._init_arm)
         for ev in self.pending_events:
             armed = False
             if ev.command is OperatorCommandKind.CLEAR_FAULTS:
@@ -343,26 +344,6 @@ class Lifecycle:
             self._requested_arm = None
             self._take_setpoint(ev, meas)
             self._arm(meas)
-
-    def _take_init_arm(self) -> None:
-        """In INIT (no good feedback yet) the events act as in READY, but a console's ARM
-        waits for the first good feedback for INIT_ARM_WAIT_CYCLES at most (a console
-        arming at start-up, before the drives' first frames), then lapses: it never arms
-        the platform whenever the feedback comes, perhaps minutes later. Out of INIT the
-        waiting ARM is this cycle's first event (and lapses behind a blocker, as any)."""
-        waiting = self._init_arm
-        if self.state is INIT:
-            for ev in self.pending_events:
-                if ev.command is OperatorCommandKind.ARM:
-                    waiting = (ev, self.k)
-            self.pending_events = [ev for ev in self.pending_events
-                                   if ev.command is not OperatorCommandKind.ARM]
-            if waiting is not None and self.k - waiting[1] >= INIT_ARM_WAIT_CYCLES:
-                waiting = None
-            self._init_arm = waiting
-        elif waiting is not None:
-            self._init_arm = None
-            self.pending_events.insert(0, waiting[0])
 
     def _take_setpoint(self, ev: OperatorEvent, meas: Measurement | None) -> None:
         """The setpoint a verified event covers, if of the kind the mode in force takes
@@ -420,3 +401,21 @@ class Lifecycle:
             return
         control.handover(self.design, design, bumpless=self.state is ACTIVE and meas is not None)
         self.design = design
+
+
+def _init_arm(in_init: bool, k: int, events: list[OperatorEvent],
+              waiting: tuple[OperatorEvent, int] | None):
+    """(this cycle's events, the console's ARM still waiting). In INIT (no good feedback
+    yet) the events act as in READY, but a console's ARM waits for the first good feedback
+    for INIT_ARM_WAIT_CYCLES at most (a console arming at start-up, before the drives'
+    first frames), then lapses: it never arms the platform whenever the feedback comes,
+    perhaps minutes later. Out of INIT the waiting ARM is this cycle's first event (and
+    lapses behind a blocker, as any)."""
+    if not in_init:
+        return ([waiting[0], *events] if waiting is not None else events), None
+    for ev in events:
+        if ev.command is OperatorCommandKind.ARM:
+            waiting = (ev, k)
+    if waiting is not None and k - waiting[1] >= INIT_ARM_WAIT_CYCLES:
+        waiting = None
+    return [ev for ev in events if ev.command is not OperatorCommandKind.ARM], waiting
