@@ -14,9 +14,11 @@ import pytest
 
 from controller.enums import Design
 from controller.errors import ConfigError
-from controller.laws import gyro_prediction, inertial
+from controller.laws import gyro_prediction, inertial, ude, ude_frames
+from controller.laws.common import Measurement
 from controller.laws.margins import ms_worst
 from controller.laws.model import ZERO3
+from controller.wire.samples import PlatformRates
 from plant_emulator.plant.sensors import Gyro, GyroSpec
 
 TS = 0.001
@@ -120,3 +122,132 @@ def test_a_takeover_seeds_the_increments_with_the_torque_it_takes_over(paper):
 def test_a_bad_delay_is_refused(paper, bad):
     with pytest.raises(ConfigError, match="gyro_delay_samples"):
         _params(paper, Design.UDE2, bad)
+
+
+class _Platform:
+    """Three platform axes at q = 0 on a still case, driven by the law's own model of the
+    torque (J diag(b) T) and a slowly varying disturbance (rad/s^2), seen through the
+    emulator's gyro one sample late: the loop the prediction is exact for."""
+
+    def __init__(self, params):
+        self.params = params
+        self.gyro = Gyro(GyroSpec(name="delayed", sample_period_s=TS, delay_samples=1.0), seed=1)
+        self.rate = np.zeros(3)
+        self.k = 0
+
+    def disturbance(self) -> np.ndarray:
+        t = self.k * TS
+        return np.array([3.0 + 2.0 * math.sin(2.0 * math.pi * t), -2.0 + t, 1.5])
+
+    def apply(self, torque) -> tuple[float, float, float]:
+        """Hold `torque` over one period; the gyro's delta of it (delivered next cycle)."""
+        accel = np.asarray(inertial._platform_accel(self.params, ZERO3, torque, ZERO3))
+        accel = accel + self.disturbance()
+        turned = self.rate * TS + 0.5 * accel * TS * TS
+        self.rate = self.rate + accel * TS
+        self.k += 1
+        return self.gyro.sample(self.k * TS, tuple(turned)).delta_angle_rad
+
+
+def _predicted_error(params, state, delta, rate) -> float:
+    """|the rate the law closes on next - the true rate at that instant|, rad/s."""
+    predicted = np.asarray(delta) / TS + sum(
+        w * np.asarray(r) for w, r in zip(params.predict_weights,
+                                          state.torque_increments_rad_s, strict=False))
+    return float(np.abs(predicted - rate).max())
+
+
+def _closed(params, samples, takeover=None):
+    """The direct law around _Platform for `samples`; takeover(k, state) may replace the
+    state before sample k (a hand-over). Torques and prediction errors per sample."""
+    plant = _Platform(params)
+    state = inertial.initial_state(params, ZERO3, period_s=TS)
+    delta = ZERO3
+    torques, errors = [], []
+    for k in range(samples):
+        if takeover is not None:
+            state = takeover(k, state)
+        errors.append(_predicted_error(params, state, delta, plant.rate))
+        meas = inertial.InertialMeasurement(ZERO3, ZERO3, gyro_delta_rad=delta)
+        state, out = inertial.step(params, state, meas, TS)
+        torques.append(out.torque_nm)
+        delta = plant.apply(out.torque_nm)
+    return np.asarray(torques), np.asarray(errors)
+
+
+def test_an_engagement_predicts_from_its_first_sample(paper):
+    """Engaged from the relative UDE at a hold against a disturbance (the node's
+    initial_state: the last torque, the estimate mapped in), the first predicted rate is
+    as good as the running law's: the prediction's memory holds the torque AND the
+    estimate over its span (a torque-only seed leaves the rate short by the estimate's
+    share, 1.5 Ts d_hat, and the filter's states at zero: the rate 2.2 mrad/s off and the
+    torque 3.2 kN m off the running law's here)."""
+    params = gyro_prediction.configured(_params(paper, Design.UDE2), paper.nominal, TS, 1.0)
+    relative = ude.UdeParams(params.b_per_kgm2, params.tau_s, params.gains,
+                             params.torque_limit_nm, filter_order=2)
+    k_on = 700
+
+    def engage(k, state):
+        if k != k_on:
+            return state
+        rel = ude_frames.to_joint(params.observer, state.ude, relative, ZERO3, ZERO3, ZERO3,
+                                  ZERO3, params.onset_cos, TS)
+        fresh = inertial.initial_state(params, ZERO3, last_torque_nm=state.torque_nm,
+                                       relative_ude=rel, period_s=TS)
+        return replace(fresh, attitude=state.attitude, t_s=state.t_s, source=state.source)
+
+    torques, errors = _closed(params, 1000)
+    engaged, engaged_errors = _closed(params, 1000, engage)
+    running = errors[k_on - 100:k_on].max()
+    assert engaged_errors[k_on:k_on + 20].max() < 2.0 * running, (engaged_errors[k_on:k_on + 5],
+                                                                 running)
+    assert np.abs(engaged[k_on:] - torques[k_on:]).max() < 100.0  # N m, of 1.7e4
+
+
+def test_a_switch_back_to_design4_predicts_from_its_first_sample(paper):
+    """The latency fallback (or the operator) runs Design-3, which does not predict, and
+    then Design-4 again (Stabilization.switch_design): Design-4's first predicted rate is
+    as good as the running law's, its torque continuous (increments and filter states
+    left from before the spell gave the rate 4.3 mrad/s off and a 4.4 kN m step of the
+    torque in one sample here, against 34 N m a sample while running)."""
+    stab = _stab_tactical(paper)
+    d4, d3 = stab.laws[Design.UDE2], stab.laws[Design.UDE]
+    assert d4.predict_weights and not d3.predict_weights
+    plant = _Platform(d4)
+    still = Measurement(ZERO3, ZERO3, ZERO3, ZERO3)
+    design, delta = Design.UDE2, ZERO3
+    torques, errors = [], []
+    for k in range(1000):
+        new = Design.UDE if 400 <= k < 700 else Design.UDE2
+        if new is not design:
+            stab.switch_design(design, new)
+            design = new
+        stab.on_platform_rates(PlatformRates(k, delta, True, False, False, False), k)
+        if design is Design.UDE2 and stab.law_state is not None:
+            errors.append(_predicted_error(d4, stab.law_state, delta, plant.rate))
+        else:
+            errors.append(math.nan)
+        torque, _, _ = stab.step(design, still, k, None)
+        torques.append(torque)
+        delta = plant.apply(torque)
+    torques, errors = np.asarray(torques), np.asarray(errors)
+    running = np.nanmax(errors[300:400])
+    assert np.nanmax(errors[700:720]) < 2.0 * running, (errors[700:705], running)
+    steps = np.abs(np.diff(torques, axis=0)).max(axis=1)
+    assert steps[700:720].max() < 5.0 * steps[300:399].max(), (steps[698:705],
+                                                               steps[300:399].max())
+
+
+def _stab_tactical(paper):
+    """The node's stabilization shell with the tactical gyro (one sample: Design-4
+    predicts), direct source, the inertial wire profile."""
+    from controller.enums import WireProfile
+    from controller.laws.design import InertialSpec
+    from controller.node.loop_config import LoopConfig
+    from controller.node.stabilization import Stabilization
+    from controller.spec.vehicle import SensorsSpec
+
+    laws = inertial.make_laws(paper.nominal, paper.control)
+    return Stabilization(laws, InertialSpec(source="direct"), "inertial",
+                         LoopConfig(wire_profile=WireProfile.INERTIAL), {"fault_latches": 0},
+                         SensorsSpec(platform_gyro="tactical_fog"))

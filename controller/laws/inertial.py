@@ -136,8 +136,8 @@ from controller.laws.rate_prediction import prediction_weights
 
 __all__ = [
     "EARTH_RATE_RAD_S", "InertialMeasurement", "InertialOutput", "InertialParams",
-    "InertialState", "ReferenceParams", "Source", "earth_rate_local_level", "initial_state",
-    "make_laws", "make_params", "pointing_from_angles", "pointing_from_euler",
+    "InertialState", "ReferenceParams", "Source", "earth_rate_local_level", "handed_over",
+    "initial_state", "make_laws", "make_params", "pointing_from_angles", "pointing_from_euler",
     "prediction_weights", "reference_from_spec", "step",
 ]
 
@@ -432,6 +432,41 @@ def _platform_accel(params: InertialParams, q: Vec3, target_nm: Vec3, demand_nm:
     return (j00 * a[0] + j01 * a[1], j10 * a[0] + a[2], j20 * a[0] + j21 * a[1])
 
 
+def _prediction_seed(params: InertialParams, q: Vec3, torque_nm: Vec3, d_hat_rad_s2: Vec3,
+                     period_s: float) -> tuple[tuple[Vec3, ...], tuple[Vec3, Vec3]]:
+    """The rate prediction's memory of a law that takes over (increments, the estimate's
+    filter states) as if `torque_nm` and the platform-axis estimate `d_hat_rad_s2` had
+    been held over its span: the filter at rest on the estimate (2 X - Y = d_hat), each
+    increment Ts (B(q) T + d_hat). ((), zeros) for a law that does not predict."""
+    n = len(params.predict_weights)
+    if not n:
+        return (), (ZERO3, ZERO3)
+    bt = _platform_accel(params, q, torque_nm, ZERO3)
+    d = (float(d_hat_rad_s2[0]), float(d_hat_rad_s2[1]), float(d_hat_rad_s2[2]))
+    inc = (period_s * (bt[0] + d[0]), period_s * (bt[1] + d[1]), period_s * (bt[2] + d[2]))
+    return (inc,) * n, (d, d)
+
+
+def handed_over(params: InertialParams, old: InertialParams, state: InertialState,
+                q_rad: Vec3, period_s: float) -> InertialState:
+    """`state` (the last of law `old`) for law `params` taking over at gimbal angles
+    `q_rad` (a design switch): the UDE's state in the new law's order with its estimate
+    (ude.handover_state), the torque applied last (or still pending) the first demand
+    (bumpless) and, where the new law predicts the gyro's rate over other weights than the
+    old one kept (a law that does not predict leaves its increments and filter where they
+    stood when it took over), the prediction's memory starting from that torque and the
+    estimate held (`_prediction_seed`)."""
+    obs = params.observer
+    u = ude.UdeState() if obs is None else ude.handover_state(obs, state.ude, period_s)
+    torque = state.torque_nm if state.bumpless_torque_nm is None else state.bumpless_torque_nm
+    state = _replace(state, ude=u, bumpless_torque_nm=torque)
+    if params.predict_weights == old.predict_weights:
+        return state
+    increments, d_slow = _prediction_seed(params, q_rad, torque, state.ude.d_hat_rad_s2,
+                                          period_s)
+    return _replace(state, torque_increments_rad_s=increments, d_hat_slow_rad_s2=d_slow)
+
+
 def initial_state(
     params: InertialParams,
     q_rad: Vec3,
@@ -454,8 +489,8 @@ def initial_state(
     first sample then starts from it (bumpless). relative_ude: the relative UDE's state,
     mapped into platform axes with the case motion and joint rates given
     (ude_frames.to_platform). Biases from gyro_bias.BiasAverage while READY. The gyro
-    latency's torque increments start from last_torque_nm held over their span (none from a
-    cold start)."""
+    latency's memory starts from last_torque_nm and the mapped estimate held over its span
+    (`_prediction_seed`; none from a cold start)."""
     obs = params.observer
     if obs is None:
         u = ude.UdeState()
@@ -466,13 +501,13 @@ def initial_state(
             obs, relative_ude, q_rad, qd_rad_s, w_case_rad_s, wd_case_rad_s2, period_s
         )
     increments: tuple[Vec3, ...] = ()
-    if params.predict_weights and last_torque_nm is not None:
-        # the torque taken over, as if applied over the prediction's span
-        inc = _platform_accel(params, q_rad, last_torque_nm, ZERO3)
-        increments = ((period_s * inc[0], period_s * inc[1], period_s * inc[2]),) * len(
-            params.predict_weights)
+    d_slow: tuple[Vec3, Vec3] = (ZERO3, ZERO3)
+    if last_torque_nm is not None:
+        increments, d_slow = _prediction_seed(params, q_rad, last_torque_nm, u.d_hat_rad_s2,
+                                              period_s)
     return InertialState(
         torque_increments_rad_s=increments,
+        d_hat_slow_rad_s2=d_slow,
         attitude=kin.platform_attitude(case_attitude, q_rad),
         case=CaseEstimate(attitude=case_attitude),
         gyro_bias_rad_s=gyro_bias_rad_s,

@@ -22,8 +22,9 @@ F(s) = (1 + 2 tp s) / (1 + tp s)^2, tp = `prediction_tau_s` (PREDICTION_TAU_FACT
 the UDE's tau): unit gain and no lag to first order below 1 / tp, so the slow disturbance
 (the rocking's, the paper's) is predicted, and falling as 1 / s above it, where the
 estimate's loop crosses over. The increments are kept in every state and source
-(`torque_increments_rad_s`), seeded from the torque a law takes over from, so that a
-switch to the direct source predicts from its first sample. The prediction trades some
+(`torque_increments_rad_s`) and, where a law takes over (an engagement, a design
+switch to a law that predicts), seeded from the torque and the estimate it takes over, so
+that it predicts from its first sample. The prediction trades some
 disturbance rejection for margin, so the node sets it only for a design whose direct loop
 at its gyro's delay is above the latency fallback's Ms without it
 (controller.laws.gyro_prediction); `controller.laws.linear` models it for the margins.

@@ -272,6 +272,7 @@ class Stabilization:
         the case's attitude now; `last_torque_nm` the torque applied last (None: from rest);
         `relative_state` the relative UDE's state (its estimate carries over)."""
         params = self._engaged(design, meas.angle_rad)
+        self._angle_rad: Vec3 = meas.angle_rad  # the last sample's (switch_design's J)
         rel = relative_state if isinstance(relative_state, ude.UdeState) else None
         self.set_pointing(pointing)
         # the reference frame is the platform's attitude now: the case's is its inverse
@@ -362,6 +363,7 @@ class Stabilization:
                 self._case_new = self._track.seed = False
                 state = replace(state, case=self._track.seeded(state.case, k))
         params = self._params.get(design) or self._engaged(design, meas.angle_rad)
+        self._angle_rad = meas.angle_rad
         age = k * self._period_s - self._case_valid_s if case is not None else 0.0
         m = inertial.InertialMeasurement(
             meas.angle_rad, meas.rate_rad_s, self.pointing, dth, case, age,
@@ -419,18 +421,16 @@ class Stabilization:
 
     def switch_design(self, old: Design, new: Design) -> None:
         """A design switch in the inertial mode: the attitude estimate and the reference
-        stay; the UDE's estimate changes order (ude.handover_state), the torque applied last
-        is the new law's first demand."""
+        stay; the UDE's estimate changes order, the torque applied last is the new law's
+        first demand, the gyro rate's prediction starts from it (inertial.handed_over)."""
         st = self.law_state
         if st is None:
             return
         params = self.laws[new]
         if old in self._params:  # the same reference as the engagement's
             params = replace(params, reference=self._params[old].reference)
-        self._params[new] = params
-        obs = params.observer
-        u = ude.UdeState() if obs is None else ude.handover_state(obs, st.ude, self._period_s)
-        self.law_state = replace(st, ude=u, bumpless_torque_nm=st.torque_nm)
+        old_law, self._params[new] = self._params.get(old) or self.laws[old], params
+        self.law_state = inertial.handed_over(params, old_law, st, self._angle_rad, self._period_s)
 
 
 @dataclass(frozen=True)
