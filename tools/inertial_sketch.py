@@ -119,8 +119,10 @@ def run(
     sensors.GyroSpec at the control period, seeded by gyro_seed; None: the ideal,
     quantized sensor of the module docstring). gyro_latency: samples of transport delay
     on top of the sensor (None: 1 for the ideal sensor, 0 with a model, whose own group
-    delay is then the latency, as on the bus). trace(t, q_platform_true, q, state, out)
-    is called every cycle if given."""
+    delay is then the latency, as on the bus). prediction: the latency's prediction, of
+    the case rate (indirect) or of the gyro's rate as the node configures it
+    (direct, controller.laws.gyro_prediction); False: the rate as measured.
+    trace(t, q_platform_true, q, state, out) is called every cycle if given."""
     period = scenario.sample_period_s
     n = int(round((duration_s or scenario.duration_s) / period))
     plant = scenario.plant
@@ -176,9 +178,9 @@ def run(
     else:  # the law's rate prediction for the gyro's whole delay, as a node configured
         # with it would run (its preset's group delay and the transport latency here)
         delay = gyro_latency + (0.0 if gyro is None else gyro.delay_samples)
-        params = configured(
-            inertial.make_params(design, scenario.nominal, scenario.control, reference),
-            scenario.nominal, period, delay)
+        params = inertial.make_params(design, scenario.nominal, scenario.control, reference)
+        if prediction:
+            params = configured(params, scenario.nominal, period, delay)
         lstate = inertial.initial_state(params, q, case0)
     sensor = None if gyro is None else Gyro(gyro.with_period(period), gyro_seed)
     wire = _platform_rates_wire()
@@ -272,7 +274,7 @@ def run(
             break
     return Result(
         design=design.name,
-        mode=mode + ("" if prediction or mode != "indirect" else " (no prediction)"),
+        mode=mode + ("" if prediction or mode == "relative" else " (no prediction)"),
         peak_error_deg=peak,
         rms_error_deg=math.sqrt(sq / count) if count else math.nan,
         peak_torque_nm=peak_torque,
@@ -283,6 +285,7 @@ def run(
 
 CASES = (
     (Design.UDE2, "direct", {}),
+    (Design.UDE2, "direct", {"prediction": False}),
     (Design.UDE, "direct", {}),
     (Design.UDE2, "indirect", {}),
     (Design.UDE2, "indirect", {"prediction": False}),
