@@ -157,9 +157,10 @@ def _predicted_error(params, state, delta, rate) -> float:
     return float(np.abs(predicted - rate).max())
 
 
-def _closed(params, samples, takeover=None):
+def _closed(params, samples, takeover=None, bounds=None):
     """The direct law around _Platform for `samples`; takeover(k, state) may replace the
-    state before sample k (a hand-over). Torques and prediction errors per sample."""
+    state before sample k (a hand-over), bounds(k) give sample k's torque bounds (None:
+    the limits). Torques and prediction errors per sample."""
     plant = _Platform(params)
     state = inertial.initial_state(params, ZERO3, period_s=TS)
     delta = ZERO3
@@ -168,7 +169,8 @@ def _closed(params, samples, takeover=None):
         if takeover is not None:
             state = takeover(k, state)
         errors.append(_predicted_error(params, state, delta, plant.rate))
-        meas = inertial.InertialMeasurement(ZERO3, ZERO3, gyro_delta_rad=delta)
+        meas = inertial.InertialMeasurement(ZERO3, ZERO3, gyro_delta_rad=delta,
+                                            torque_bounds_nm=bounds and bounds(k))
         state, out = inertial.step(params, state, meas, TS)
         torques.append(out.torque_nm)
         delta = plant.apply(out.torque_nm)
@@ -202,6 +204,22 @@ def test_an_engagement_predicts_from_its_first_sample(paper):
     assert engaged_errors[k_on:k_on + 20].max() < 2.0 * running, (engaged_errors[k_on:k_on + 5],
                                                                  running)
     assert np.abs(engaged[k_on:] - torques[k_on:]).max() < 100.0  # N m, of 1.7e4
+
+
+@pytest.mark.parametrize("bounds", [((-4e3,) * 3, (4e3,) * 3),
+                                    ((0.0, -4e3, -4e3), (0.0, 4e3, 4e3))],
+                         ids=["saturated", "phi-stopped"])
+def test_the_prediction_counts_the_torque_applied_not_the_demand(paper, bounds):
+    """Over 100 samples the torque is held inside bounds (the supervisor's slew window, a
+    stopped drive's zero) well below what the law demands: the increments take the torque
+    applied, so the predicted rate stays as good as in the free run (0.045 mrad/s; the
+    demand's would put it 1.5 Ts b (demand - applied) off: 1.7 and 7.4 mrad/s here)."""
+    params = gyro_prediction.configured(_params(paper, Design.UDE2), paper.nominal, TS, 1.0)
+    _, free = _closed(params, 900)
+    torques, errors = _closed(params, 900, bounds=lambda k: bounds if 600 <= k < 700 else None)
+    assert np.abs(torques[300:600]).max() > 1.5e4  # the free run's demand, N m
+    assert np.abs(torques[600:700]).max() <= 4e3  # held inside the bounds
+    assert errors[601:720].max() < 2.0 * free[601:720].max(), (errors[601:606], free[601:606])
 
 
 def test_a_switch_back_to_design4_predicts_from_its_first_sample(paper):
