@@ -33,6 +33,7 @@ from controller.spec.scenario import load_scenario
 from controller.wire.codec import Decoder
 from controller.wire.samples import (
     ControllerFault,
+    ControllerStatus,
     ControllerStatus2,
     FaultBits2,
     PointingSetpoint,
@@ -207,6 +208,33 @@ def test_mode_switches_are_bumpless(rocking, tmp_path):
     held = rows[off + 1, 1:4]
     assert np.degrees(np.abs(held)).max() > 1.0
     assert np.degrees(np.abs(rows[off + 500:, 1:4] - held)).max() < 0.5
+
+
+def test_a_design3_spell_in_the_inertial_mode_hands_design4_its_prediction(rocking):
+    """The operator's SELECT_DESIGN Design-3 at 1.5 s and Design-4 again a quarter period
+    of the rocking later, on the direct source with the tactical gyro (Design-4 predicts
+    the gyro's rate, Design-3 does not): Design-4's torque takes over without a step
+    larger than its own steady ones (the prediction's memory left from before the spell
+    gave a 3.0 kN m step here against 0.79 kN m a cycle while running)."""
+    on3, on4 = 1500, 1750
+    sc = dataclasses.replace(rocking, duration_s=2.0)
+    run = run_hil(sc, Design.UDE2, operator_commands={
+        on3: (OperatorCommandKind.SELECT_DESIGN, int(Design.UDE)),
+        on4: (OperatorCommandKind.SELECT_DESIGN, int(Design.UDE2))})
+    assert run.final_state is LifecycleState.ACTIVE and run.fault_bits == 0
+    dec = Decoder(profile=WireProfile.INERTIAL)
+    designs = []  # CTRL_STATUS's design, with its cycle
+    for msg in run.frames:
+        sample = dec.decode_sample(msg)
+        if type(sample) is ControllerStatus and not msg.is_rx:
+            designs.append((dec.cycle, sample.design))
+    assert {d for k, d in designs if on3 + 5 < k <= on4} == {Design.UDE}
+    assert {d for k, d in designs if k > on4 + 5} == {Design.UDE2}
+    torques, status2 = _decoded(run)
+    assert all(s.source is StabSource.DIRECT for k, s in status2 if k > 100)
+    steps = _torque_steps(torques)
+    running = steps[1000:on3].max()
+    assert steps[on4:on4 + 50].max() < 1.5 * running, (steps[on4:on4 + 50].max(), running)
 
 
 def test_lost_platform_gyro_falls_back_to_indirect_visibly(rocking):
