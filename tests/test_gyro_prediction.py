@@ -77,15 +77,15 @@ def test_it_brings_design4_under_ms_2_at_the_presets_delay(paper):
                              gyro_delay_samples=1.0)
         assert bare > gyro_prediction.MS_PREDICT
         assert predicted < 1.7
-    run = gyro_prediction.configured(_params(paper, Design.UDE2), paper.nominal, TS, 1.0)
+    run = gyro_prediction.configured(_params(paper, Design.UDE2), TS, 1.0)
     assert run.gyro_delay_samples == 1.0 and run.predict_weights == (1.0, 0.5)
     for design, delay in ((Design.UDE2, 0.0), (Design.UDE, 1.0), (Design.UDE, 0.0)):
-        law = gyro_prediction.configured(_params(paper, design, 1.0), paper.nominal, TS, delay)
+        law = gyro_prediction.configured(_params(paper, design, 1.0), TS, delay)
         assert law.gyro_delay_samples is None and law.predict_weights == ()
         assert ms_worst(_params(paper, design), paper.nominal, ZERO3, TS, 0.0,
                         gyro_delay_samples=delay) <= gyro_prediction.MS_PREDICT
     for design in (Design.PD, Design.FL):  # no observer: nothing to predict with
-        law = gyro_prediction.configured(_params(paper, design), paper.nominal, TS, 1.0)
+        law = gyro_prediction.configured(_params(paper, design), TS, 1.0)
         assert law.predict_weights == ()
 
 
@@ -184,7 +184,7 @@ def test_an_engagement_predicts_from_its_first_sample(paper):
     estimate over its span (a torque-only seed leaves the rate short by the estimate's
     share, 1.5 Ts d_hat, and the filter's states at zero: the rate 2.2 mrad/s off and the
     torque 3.2 kN m off the running law's here)."""
-    params = gyro_prediction.configured(_params(paper, Design.UDE2), paper.nominal, TS, 1.0)
+    params = gyro_prediction.configured(_params(paper, Design.UDE2), TS, 1.0)
     relative = ude.UdeParams(params.b_per_kgm2, params.tau_s, params.gains,
                              params.torque_limit_nm, filter_order=2)
     k_on = 700
@@ -214,7 +214,7 @@ def test_the_prediction_counts_the_torque_applied_not_the_demand(paper, bounds):
     stopped drive's zero) well below what the law demands: the increments take the torque
     applied, so the predicted rate stays as good as in the free run (0.045 mrad/s; the
     demand's would put it 1.5 Ts b (demand - applied) off: 1.7 and 7.4 mrad/s here)."""
-    params = gyro_prediction.configured(_params(paper, Design.UDE2), paper.nominal, TS, 1.0)
+    params = gyro_prediction.configured(_params(paper, Design.UDE2), TS, 1.0)
     _, free = _closed(params, 900)
     torques, errors = _closed(params, 900, bounds=lambda k: bounds if 600 <= k < 700 else None)
     assert np.abs(torques[300:600]).max() > 1.5e4  # the free run's demand, N m

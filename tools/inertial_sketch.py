@@ -180,7 +180,7 @@ def run(
         delay = gyro_latency + (0.0 if gyro is None else gyro.delay_samples)
         params = inertial.make_params(design, scenario.nominal, scenario.control, reference)
         if prediction:
-            params = configured(params, scenario.nominal, period, delay)
+            params = configured(params, period, delay)
         lstate = inertial.initial_state(params, q, case0)
     sensor = None if gyro is None else Gyro(gyro.with_period(period), gyro_seed)
     wire = _platform_rates_wire()

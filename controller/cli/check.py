@@ -263,7 +263,7 @@ def _robustness(rep: Report, cfg) -> None:
         by_delay.setdefault(delay, []).append(name)
     for delay, names in sorted(by_delay.items()):
         params = configured(inertial.make_params(design, cfg.design.model, cfg.design.control),
-                            cfg.design.model, period, delay)  # as the node configures it
+                            period, delay)  # as the node configures it
         loop = sampled_loop(params, cfg.design.model, ZERO3, period, 0.0, gyro_delay_samples=delay)
         m = axis_margins(loop, 0)  # phi: at q = 0 the axes agree (`gimbal-hil margins`)
         head = f"    inertial direct, gyro {delay:g} sample ({', '.join(names)}), phi:"
@@ -331,7 +331,6 @@ def _drives(rep: Report, cfg, bus) -> None:
     if cfg.bus.profile is WireProfile.FD:  # the probe signs its frames: a counter of its own
         try:
             fd = fd_link(cfg, cfg.loop.period_s)
-            fd.store.read()
         except ConfigError as err:
             rep.line("drives", "FAIL", f"not probed: {err}")
             return

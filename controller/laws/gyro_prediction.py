@@ -17,27 +17,28 @@ from functools import lru_cache
 
 from controller.laws.inertial import InertialParams
 from controller.laws.margins import ms_worst
-from controller.laws.model import ZERO3, GimbalParams
+from controller.laws.model import ZERO3
 
 MS_PREDICT = 2.0
 """The peak sensitivity above which a design's direct loop predicts the gyro's rate."""
 
 
 @lru_cache(maxsize=64)
-def _needs(params: InertialParams, nominal: GimbalParams, period_s: float,
-           delay_samples: float) -> bool:
-    bare = replace(params, gyro_delay_samples=None, case_filter=None)
-    return ms_worst(bare, nominal, ZERO3, period_s, 0.0,
+def _needs(bare: InertialParams, period_s: float, delay_samples: float) -> bool:
+    """`bare` (a law without the prediction) is above MS_PREDICT at that delay on its own
+    nominal model."""
+    return ms_worst(bare, bare.nominal, ZERO3, period_s, 0.0,
                     gyro_delay_samples=delay_samples) > MS_PREDICT
 
 
-def configured(params: InertialParams, nominal: GimbalParams, period_s: float,
+def configured(params: InertialParams, period_s: float,
                delay_samples: float) -> InertialParams:
     """`params` as the node runs it with a platform gyro of `delay_samples` group delay:
-    with the rate prediction for that delay if its loop needs it (module docstring), else
-    without. Designs without an observer (PD, FL) never predict."""
+    with the rate prediction for that delay if its loop (on the law's own nominal model)
+    needs it (module docstring), else without. Designs without an observer (PD, FL) never
+    predict."""
     if params.observer is None:
         return replace(params, gyro_delay_samples=None)
-    key = replace(params, gyro_delay_samples=None, case_filter=None)
-    needs = _needs(key, nominal, float(period_s), float(delay_samples))
+    bare = replace(params, gyro_delay_samples=None, case_filter=None)  # the cache's key
+    needs = _needs(bare, float(period_s), float(delay_samples))
     return replace(params, gyro_delay_samples=float(delay_samples) if needs else None)

@@ -186,8 +186,10 @@ class InertialState:
     torque_nm: the last applied torque. bumpless_torque_nm: if set, the torque the next
     sample must start from (consumed there). ude: the observer's state (platform axes).
     error_rad: the last attitude error e (telemetry). torque_increments_rad_s: the
-    platform-rate increments T B(q) T_applied of the last samples, newest first (the gyro
-    latency's prediction; as many as params.predict_weights).
+    platform-rate increments T (B(q) T_applied + f) of the last samples, newest first, and
+    d_hat_slow_rad_s2: the two stages (X, Y) of the estimate's filter, f = 2 X - Y (the gyro
+    latency's prediction, controller.laws.rate_prediction; as many increments as
+    params.predict_weights).
     """
 
     t_s: float = 0.0

@@ -127,8 +127,7 @@ def monitor_for(nominal: GimbalParams, control, sensors, period_s: float, *,
     if not direct:
         return FallbackMonitor(relative)
     delay = platform_gyro_delay_samples(sensors)
-    fast = configured(inertial.make_params(Design.UDE2, nominal, control), nominal, period_s,
-                      delay)
+    fast = configured(inertial.make_params(Design.UDE2, nominal, control), period_s, delay)
     limits = fallback_limits(fast, nominal, period_s, gyro_delay_samples=delay)
     return FallbackMonitor(relative, direct_limits=limits)
 

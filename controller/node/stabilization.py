@@ -164,8 +164,8 @@ class Stabilization:
                                     self._case_interval_s, config.wire_profile,
                                     next(iter(laws.values())).gains.k1_per_s2)
             delay = platform_gyro_delay_samples(sensors)
-            self.laws = laws = {d: configured(replace(p, case_filter=filt), p.nominal,
-                                              config.period_s, delay) for d, p in laws.items()}
+            self.laws = laws = {d: configured(replace(p, case_filter=filt), config.period_s,
+                                              delay) for d, p in laws.items()}
         # its time of validity: the middle of its interval less this (the preset's group
         # delay when `sensors` names it, and the stated latency beyond it)
         self._case_delay_s = case_imu_delay_s(

@@ -258,7 +258,7 @@ def law_of(scenario: Scenario, design: Design, gyro_delay_samples: float | None)
     if gyro_delay_samples is None:
         return make_params(design, scenario.nominal, scenario.control)
     return configured(inertial.make_params(design, scenario.nominal, scenario.control),
-                      scenario.nominal, scenario.sample_period_s, gyro_delay_samples)
+                      scenario.sample_period_s, gyro_delay_samples)
 
 
 def _worst_of_axes(per_axis: tuple[AxisMargins, ...], jitter_s: float) -> dict[str, Any]:
