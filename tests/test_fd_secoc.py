@@ -311,7 +311,7 @@ def test_keys_of_their_own_need_the_reset_counter_file_that_was_made_with_them(t
     a controller whose file was lost would run on 1 again under the same keys, and the
     frames of its earlier runs recorded on the bus would verify. A file holding 0 (made
     with the keys) starts at 1; the bench keys still start from a missing file."""
-    from controller.deploy.config import config_from_dict, fd_link, load_raw
+    from controller.deploy.config import config_from_dict, fd_keys, fd_link, load_raw
     from controller.wire.fd_freshness import FreshnessError
     from controller.wire.secoc import key_check_value
 
@@ -325,12 +325,12 @@ def test_keys_of_their_own_need_the_reset_counter_file_that_was_made_with_them(t
         table[f"{node.lower()}_key_file"] = str(path)
         table[f"{node.lower()}_key_kcv_hex"] = key_check_value(key)
     cfg = config_from_dict(dict(data, bus=dict(data["bus"], wire_profile="fd"), fd=table))
-    link = fd_link(cfg, 0.001)
-    assert not link.keys.any_bench
+    assert not fd_keys(cfg).any_bench
     with pytest.raises(FreshnessError, match=r"fd\.reset: no reset counter file"):
-        link.store.advance()
+        fd_link(cfg, 0.001)  # the link is refused: no node can start on it
     assert not (tmp_path / "fd.reset").exists()  # nothing written: no MAC'd frame can go out
     (tmp_path / "fd.reset").write_text("0\n")
+    link = fd_link(cfg, 0.001)
     assert link.store.advance() == 1 and ResetCounterFile(tmp_path / "fd.reset").read() == 1
 
 

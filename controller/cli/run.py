@@ -147,7 +147,6 @@ def _fd_link(cfg, period_s: float):
     if cfg.bus.profile is not WireProfile.FD:
         return None
     link = fd_link(cfg, period_s)
-    link.store.read()  # a missing (keys of their own) or bad counter file: exit 2 here
     log.info(kv("fd_keys", kcvs=",".join(f"{n}:{k}" for n, k in link.keys.kcvs().items()),
                 bench=link.keys.any_bench, reset_counter_file=cfg.fd.reset_counter_file))
     return link

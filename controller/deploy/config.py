@@ -463,10 +463,9 @@ def operator_key(cfg: DeploymentConfig):
 
 
 def fd_link(cfg: DeploymentConfig, period_s: float):
-    """The controller's side of the fd profile (controller.node.fd_link.FdLink): the six
-    keys of [fd] loaded and checked as the operator key is (start-up errors naming the file
-    and the node, never the key), and the reset counter file (required unless the keys are
-    the bench's), which the node's start increments before its first MAC'd frame."""
+    """The controller's side of the fd profile (controller.node.fd_link.FdLink): [fd]'s six
+    keys checked as the operator key is (errors name the file and node, never the key), and
+    its reset counter file read (required unless the keys are the bench's)."""
     from controller.node.fd_link import FdLink
     from controller.wire.fd_freshness import ResetCounterFile
 
@@ -477,8 +476,9 @@ def fd_link(cfg: DeploymentConfig, period_s: float):
         raise ConfigError(f"{cfg.security.key_file}: the operator key is [fd]'s {shared} key "
                           "(the operator console could sign that node's frames): every "
                           "sender needs a key of its own")
-    return FdLink(keys, ResetCounterFile(cfg.fd.reset_counter_file,
-                                         required=not keys.any_bench), period_s)
+    store = ResetCounterFile(cfg.fd.reset_counter_file, required=not keys.any_bench)
+    store.read()  # missing (keys of their own) or bad: a start-up error before any bus
+    return FdLink(keys, store, period_s)
 
 
 def fd_keys(cfg: DeploymentConfig, interface: str | None = None):
