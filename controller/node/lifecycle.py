@@ -104,6 +104,7 @@ class _Laws(Protocol):
 INIT_ARM_WAIT_CYCLES = 10
 """How many cycles a console's ARM given in INIT waits for the first good feedback."""
 
+
 class Lifecycle:
     """The state machine of one node (see the module docstring).
 

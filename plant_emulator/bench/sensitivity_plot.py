@@ -19,7 +19,6 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from controller.enums import Design  # noqa: E402
-from controller.errors import ConfigError  # noqa: E402
 from controller.laws.linear import sampled_loop  # noqa: E402
 from controller.laws.margins import loop_transfer  # noqa: E402
 from controller.laws.model import ZERO3  # noqa: E402
@@ -37,12 +36,9 @@ def _file_name(label: str) -> str:
 def plot_sensitivities(
     scenario: Scenario, actuation_delay_s: float, designs: tuple[Design, ...], out_dir: str
 ) -> list[Path]:
-    """One PNG per mode in `out_dir` (created): |S| (top) and |T| (bottom) in dB."""
+    """One PNG per mode in `out_dir` (an existing directory: the CLI's output_dir): |S|
+    (top) and |T| (bottom) in dB."""
     out = Path(out_dir)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise ConfigError(f"--plot {out_dir}: cannot create the directory ({err})") from None
     period = scenario.sample_period_s
     w = np.geomspace(2.0 * math.pi * 0.1, math.pi / period, _POINTS)
     paths = []

@@ -11,7 +11,9 @@ matplotlib: the bench extra).
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
+from controller.cli.options import output_dir
 from controller.errors import ConfigError
 from controller.laws.design import DESIGN_NAMES
 from controller.numbers import DELAY_S, MAX_ENVELOPE_POINTS, Number, count
@@ -87,6 +89,7 @@ def _do_margins(args) -> int:
                 f"--plot needs matplotlib (the bench extra: pip install 'gimbal-hil[bench]'): "
                 f"{err}"
             ) from None
+        output_dir(Path(args.plot), "--plot")  # before the work that fills it
     scenario = load_scenario(args.scenario)
     designs = tuple(DESIGN_NAMES[n] for n in (args.design or DESIGN_NAMES))
     report = margins_report(
