@@ -499,6 +499,7 @@ def test_run_under_a_fake_systemd(notify_socket, monkeypatch, capsys):
         emu_bus.shutdown()
         done.set()
         reader.join(timeout=5)
+    got += _drain(sock)  # a loaded reader may stop with datagrams still queued
     # the wall clock on a loaded machine may miss enough deadlines to fault: then exit 5
     assert rc in (EXIT_OK, EXIT_FAULT), rc
     assert got[0].startswith("READY=1") and got[-1].startswith("STOPPING=1"), got
