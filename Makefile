@@ -17,8 +17,13 @@ venv: $(STAMP)
 demo: $(STAMP)
 	$(VENV)/bin/gimbal-hil compare --out out/demo
 
+# the suite on TEST_WORKERS processes (pytest-xdist), then the tests marked `wallclock`
+# alone: their verdict needs this host to meet the loop's 1 ms deadlines, which a second
+# busy worker on a 2-core machine can take from them
+TEST_WORKERS ?= 2
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist worksteal -m "not wallclock"
+	$(PY) -m pytest -q -m wallclock
 
 # the SocketCAN tier: boots a small qemu VM with a CAN-enabled kernel and vcan0 (the host
 # kernel has no CAN); slow (software emulation), not part of `make test` (.ci/run runs

@@ -796,6 +796,7 @@ def _tool(root):
     return module
 
 
+@pytest.mark.wallclock
 def test_attacker_serve_answers_sync_with_a_forged_command_on_its_bus():
     """Own-process mode: the frames are queued before serve() starts, so no timing matters;
     the forged commands carry the CRC of their cycle's implicit freshness."""

@@ -42,6 +42,10 @@ from controller.wire.specs import MESSAGE_NAMES, frame_id
 from plant_emulator.bench.harness import RunResult, run_hil
 from plant_emulator.plant.emulator import EmulatorConfig
 
+# the verdict needs this host to meet the 1 ms loop's wall-clock deadlines: `make test`
+# runs these alone, after the rest of the suite ran on every core
+pytestmark = pytest.mark.wallclock
+
 CYCLES = 500  # 0.5 s at 1 kHz
 CONTROLLER_KILLED_AT = 200  # SYNC seen by the watcher
 

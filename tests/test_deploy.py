@@ -217,6 +217,7 @@ def test_every_physical_float_key_has_a_unit_suffix():
 # ----------------------------------------------------------------------------- check
 
 
+@pytest.mark.wallclock
 def test_check_on_the_emulator_config_sees_every_drive(capsys):
     """check against an emulator on a virtual bus: exit 0, every drive's frames seen in
     the READY protocol, never armed."""
@@ -244,6 +245,7 @@ def test_check_on_the_emulator_config_sees_every_drive(capsys):
     assert emu.stats.commands_applied > 0 and emu.applied_nm == (0.0, 0.0, 0.0)
 
 
+@pytest.mark.wallclock
 def test_check_fails_naming_the_drives_when_nobody_answers(capsys):
     rc = controller_main(["check", "--config", "emulator", "-c", f"nobody-{os.getpid()}",
                           "--set", "watchdogs.drive_seen_timeout_s=0.2"])
@@ -253,6 +255,7 @@ def test_check_fails_naming_the_drives_when_nobody_answers(capsys):
     assert "check: FAIL (drives)" in out and "AXIS_FB_PHI NOT seen" in out
 
 
+@pytest.mark.wallclock
 def test_check_on_the_vehicle_config(capsys, tmp_path):
     import secrets
 
@@ -466,6 +469,7 @@ def test_the_watchdog_is_fed_by_cycles_that_run_also_in_fault(notify_socket):
     assert got.count("WATCHDOG=1") == 3 and any(g.startswith("STATUS=FAULT") for g in got)
 
 
+@pytest.mark.wallclock
 def test_run_under_a_fake_systemd(notify_socket, monkeypatch, capsys):
     """READY before the first cycle, WATCHDOG while cycles run, STOPPING at the end."""
     path, sock = notify_socket
@@ -614,6 +618,7 @@ def test_soak_tool_prints_rss_and_blocks_per_cycle():
     assert res.stdout.splitlines()[-1].startswith("end: RSS")
 
 
+@pytest.mark.wallclock
 def test_rt_check_reports_the_loop_figures_without_torque(capsys, tmp_path):
     channel = f"test-rtcheck-{os.getpid()}"
     listener = can.Bus(interface="virtual", channel=channel)

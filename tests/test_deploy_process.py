@@ -20,6 +20,10 @@ from controller.wire.samples import ControllerStatus, TorqueCommand
 from controller.wire.specs import CTRL_STATUS, TORQUE_CMD, frame_id
 from plant_emulator.log_io import read_log
 
+# the verdict needs this host to meet the 1 ms loop's wall-clock deadlines: `make test`
+# runs these alone, after the rest of the suite ran on every core
+pytestmark = pytest.mark.wallclock
+
 SCRIPT = """
 emulator --idle-timeout 30 > emu.json 2> emu.err &
 E=$!

@@ -109,6 +109,7 @@ PR_SET_MDWE = 65  # prctl(2), Linux >= 6.3
 PR_MDWE_REFUSE_EXEC_GAIN = 1
 
 
+@pytest.mark.wallclock
 def test_the_controller_runs_under_memory_deny_write_execute():
     """MemoryDenyWriteExecute=yes: CPython, numpy, cryptography and the check's child
     processes must live without writable-and-executable memory. The kernel's own MDWE
@@ -154,6 +155,7 @@ def test_exit_codes_are_distinct_and_in_the_help(capsys):
     assert _settings()["RestartPreventExitStatus"] == [str(EXIT_CONFIG)]
 
 
+@pytest.mark.wallclock
 def test_a_run_that_ends_in_fault_exits_5(capsys):
     """Lockstep against the emulator, whose drives fall silent after cycle 40: the loop
     holds max_hold_cycles, then FEEDBACK_TIMEOUT; the run's end in FAULT is exit 5, not 0."""
@@ -292,6 +294,7 @@ def _run_without_bus(timeout_s: float, **kw) -> subprocess.CompletedProcess:
         capture_output=True, text=True, timeout=60, **kw)
 
 
+@pytest.mark.wallclock
 def test_run_waits_for_an_absent_interface_then_exits_4():
     res = _run_without_bus(0.5)
     assert res.returncode == EXIT_BUS, res.stderr
@@ -314,6 +317,7 @@ def test_levels_map_to_syslog_priorities():
     assert priority_of(logging.CRITICAL) == 2 and priority_of(logging.INFO + 5) == SD_INFO
 
 
+@pytest.mark.wallclock
 def test_under_the_journal_every_line_carries_its_priority(tmp_path):
     """stderr is the stream $JOURNAL_STREAM names: <6> info, <4> the bus waits, <3> the
     one-line error; a stderr that is not that stream gets plain lines."""
@@ -376,6 +380,7 @@ def service_user():
         subprocess.run(["userdel", name], capture_output=True, timeout=30)
 
 
+@pytest.mark.wallclock
 def test_documented_key_setup_as_the_service_user(service_user, tmp_path):
     """docs/vehicle.md's steps (install -d -m 0750 -o root -g USER; the key 0600 owned by
     USER): `check` passes as that user; the key root-owned 0600 is one line naming the

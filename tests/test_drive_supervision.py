@@ -166,6 +166,7 @@ class FakeClock:
         return self.t
 
 
+@pytest.mark.wallclock
 def test_serve_in_real_time_removes_torque_on_the_watchdog_not_the_idle_timeout(paper):
     """Own-process loop with a node clock (real time): the controller stops after cycle
     4; serve() wakes up for the command watchdog and removes torque command_timeout_s

@@ -248,6 +248,7 @@ def test_run_and_check_refuse_keys_of_their_own_without_their_reset_counter_file
     assert "reset counter 0 in" in capsys.readouterr().out
 
 
+@pytest.mark.wallclock
 def test_check_probes_the_drives_of_the_fd_profile(tmp_path, capsys):
     """`check` on an fd configuration against the emulator program on the same profile:
     the drives' fd frames seen in the READY protocol (its SYNC and zero torque MAC'd on a

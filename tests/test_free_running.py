@@ -4,6 +4,7 @@ import threading
 from dataclasses import replace
 
 import can
+import pytest
 from bench_nodes import no_operator_supervision
 
 from controller.enums import Design, LifecycleState, OperatorCommandKind
@@ -15,6 +16,10 @@ from controller.node.operator import OperatorEvent
 from controller.node.runtime import ControllerNode
 from controller.wire.samples import ControllerFault
 from plant_emulator.plant.emulator import EmulatorConfig, EmulatorNode
+
+# the verdict needs this host to meet the 1 ms loop's wall-clock deadlines: `make test`
+# runs these alone, after the rest of the suite ran on every core
+pytestmark = pytest.mark.wallclock
 
 
 def test_free_running_drives_regulate_then_fault_when_they_stop(paper):

@@ -198,6 +198,7 @@ def test_drive_watchdog_removes_torque_when_commands_stop(paper):
     assert node.state is LifecycleState.FAULT
 
 
+@pytest.mark.wallclock
 def test_lost_controller_emulator_removes_torque(paper):
     node, emu, rec, buses = _pair(paper)
     try:
@@ -400,6 +401,7 @@ def _cycles_in_full(frames) -> list[bool]:
     return out
 
 
+@pytest.mark.wallclock
 def test_realtime_run_equals_lockstep_up_to_its_first_miss(paper):
     """Same scenario against the wall clock and in lockstep: up to the first cycle that
     missed its deadline or an input, the torque frames are byte-identical (the plant's time
@@ -467,6 +469,7 @@ def test_look_ahead_integration_gives_the_same_frames(paper, drop_after):
         assert eager_stats.missing_commands > 0 and eager_stats.watchdog_trips == 3
 
 
+@pytest.mark.wallclock
 @pytest.mark.parametrize("busy_poll", [False, True])
 def test_serve_times_out_on_sync_only(paper, busy_poll):
     """Another node keeps talking, the controller is gone: the emulator still removes
@@ -574,6 +577,7 @@ def test_transient_receive_errors_are_counted_and_lose_nothing(paper):
     assert flaky == clean
 
 
+@pytest.mark.wallclock
 def test_emulator_serve_survives_receive_errors(paper):
     """The emulator's own-process loop: a bus that only raises is no SYNC, so the idle
     timeout runs out and torque is removed (a lost bus ends like a lost controller)."""

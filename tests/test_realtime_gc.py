@@ -9,9 +9,15 @@ import gc
 import threading
 from dataclasses import replace
 
+import pytest
+
 from controller.enums import Design
 from controller.spec.scenario import load_scenario
 from plant_emulator.bench.harness import REALTIME_GC_EVERY_CYCLES, run_hil
+
+# the verdict needs this host to meet the 1 ms loop's wall-clock deadlines: `make test`
+# runs these alone, after the rest of the suite ran on every core
+pytestmark = pytest.mark.wallclock
 
 
 def test_realtime_run_collects_only_the_youngest_generation_in_its_slack():

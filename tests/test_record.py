@@ -118,6 +118,7 @@ def _wait_for_frames(path: Path, proc: subprocess.Popen, min_bytes: int, timeout
     pytest.fail(f"no log data in {path} after {timeout_s} s")
 
 
+@pytest.mark.wallclock
 def test_sigterm_leaves_a_complete_readable_log(tmp_path):
     path = tmp_path / "rt.asc"
     proc = subprocess.Popen(

@@ -367,6 +367,7 @@ def test_exogenous_from_a_log_without_inputs(tmp_path):
 # ----------------------------------------------------------------------- live replay
 
 
+@pytest.mark.wallclock
 def test_live_replay_filtered_by_sender(capsys):
     channel = "test-live-replay"
     rx = can.Bus(interface="virtual", channel=channel)
@@ -401,6 +402,7 @@ def test_live_replay_filtered_by_sender(capsys):
     assert f"sent {len(got)} of" in out
 
 
+@pytest.mark.wallclock
 def test_live_replay_keeps_the_recorded_timing(tmp_path):
     from plant_emulator.replay import play_live
 
