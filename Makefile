@@ -46,6 +46,7 @@ bench: $(STAMP)
 	$(PY) tools/bench.py $(foreach rev,$(BENCH_BASE),--base $(rev)) --profile --out out/bench/bench.json
 	$(PY) tools/bench_campaign.py
 	$(PY) tools/inertial_targets.py --out out/bench/inertial.json
+	$(PY) tools/inertial_budget.py
 
 # a campaign's figures against issue 18's targets: one 10 s relative UDE run's real-time
 # factor on one core beside a bare solve_ivp of the same closed loop (wall ratio), the
@@ -55,9 +56,11 @@ bench-campaign: $(STAMP)
 	$(PY) tools/bench_campaign.py
 
 # the inertial stabilization's figures against issue 16's targets (scenarios/rocking.toml
-# over the bus, seeds 1-5): tools/inertial_targets.py, also run by `make bench`
+# over the bus, seeds 1-5) and where they come from (the loop's own error, the gyro's
+# walk): tools/inertial_targets.py and tools/inertial_budget.py, also run by `make bench`
 bench-inertial: $(STAMP)
 	$(PY) tools/inertial_targets.py --out out/bench/inertial.json
+	$(PY) tools/inertial_budget.py
 
 bench-quick: $(STAMP)
 	$(PY) tools/bench.py --quick $(foreach rev,$(BENCH_BASE),--base $(rev)) --out out/bench/quick.json

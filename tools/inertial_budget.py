@@ -20,7 +20,7 @@ holds still in space to about 1e-5 rad/s, where 500 ppm of scale factor is 5e-9 
 Printed, per preset:
 * per seed: the closed-loop sketch with that gyro model and seed (tools/inertial_sketch.py,
   which equals the bus run of tools/inertial_targets.py for the same seed to the printed
-  digits), the prediction e0 - s, and the sensor integral |s| alone;
+  digits), the prediction e0 - s, and the sensor integral |s| alone (peak and RMS);
 * the spectrum of the noise-driven part of the platform's error (the noisy run's error
   minus the ideal run's, averaged over the seeds and the three axes) against the data
   sheet's integrated angle random walk, 2 N^2 / (2 pi f)^2 one-sided plus the bias
@@ -32,7 +32,11 @@ Printed, per preset:
 * the distribution, over `--sets` sets of five seeds (seeds 1 .. 5 sets, the sensor model
   alone with e0), of the figure the targets score (the maximum over five seeds of the peak
   over t >= 2 s, and of the RMS): median, 10th and 90th percentile, and the fraction of sets
-  that meets each target.
+  that meets each target; and the same for |s| alone, the error of a loop with no error
+  of its own (e0 = 0): the least any controller whose attitude is the gyro's integral
+  scores with this sensor; and the walk of the angle random walk alone on the seeds given
+  (the bias-instability bank's value at the start of the hold is an unlearned bias: the
+  vehicle rocks from t = 0).
 Exit status 0; 2 with one line on stderr for a bad scenario.
 """
 
@@ -149,14 +153,15 @@ def budget(scenario: Scenario, gyro: str, seeds: list[int], sets: int,
     peak_t, rms_t = TARGETS_DEG.get(gyro, (None, None))
     print(f"\n{gyro}: ARW {spec.arw_deg_rt_h} deg/rt-h, bias instability "
           f"{spec.bias_instability_deg_h} deg/h")
-    print(f"  {'seed':>4} {'closed loop':>22} {'e0 - s (prediction)':>22} {'|s| alone':>10}")
+    print(f"  {'seed':>4} {'closed loop':>22} {'e0 - s (prediction)':>22} {'|s| alone':>22}")
     residuals = []
     for seed in seeds:
         e = _error_path(scenario, spec, seed)
         s = sensor_integral_rad(spec, seed, cycles)
         (pk, rm), (ppk, prm) = scored(e, period), scored(e0 - s, period)
+        spk, srm = scored(s, period)
         print(f"  {seed:4d} peak {pk:.5f} rms {rm:.5f}  peak {ppk:.5f} rms {prm:.5f}"
-              f" {scored(s, period)[0]:10.5f}", flush=True)
+              f"  peak {spk:.5f} rms {srm:.5f}", flush=True)
         residuals.append(e - e0)
     ratios = band_ratios(residuals, spec, period)
     print("  the noise-driven error's spectrum / the integrated ARW (+ bias instability), "
@@ -166,8 +171,9 @@ def budget(scenario: Scenario, gyro: str, seeds: list[int], sets: int,
     figures = np.array([scored(e0 - sensor_integral_rad(spec, seed, cycles), period)
                         for seed in range(1, sets * SET_SIZE + 1)])
     worst = figures.reshape(sets, SET_SIZE, 2).max(axis=1)
-    walk = np.array([scored(sensor_integral_rad(spec, seed, cycles), period)[0]
-                     for seed in range(1, sets * SET_SIZE + 1)]).reshape(sets, SET_SIZE).max(1)
+    walk = np.array([scored(sensor_integral_rad(spec, seed, cycles), period)
+                     for seed in range(1, sets * SET_SIZE + 1)])
+    walk = walk.reshape(sets, SET_SIZE, 2).max(axis=1)
     print(f"  over {sets} sets of {SET_SIZE} seeds (the sensor model alone, with e0):")
     for col, name, target in ((0, "peak", peak_t), (1, "RMS", rms_t)):
         v = worst[:, col]
@@ -176,8 +182,23 @@ def budget(scenario: Scenario, gyro: str, seeds: list[int], sets: int,
         if target is not None:
             line += f"; <= {target:g} in {_verdict(float(np.mean(v <= target)))}"
         print(line)
-    print(f"   the sensor's walk |s| alone, max-of-{SET_SIZE} peak: median "
-          f"{np.median(walk):.5f}, p90 {np.percentile(walk, 90):.5f} deg", flush=True)
+    # |s| alone is the platform's error under a loop with no error of its own (e0 = 0):
+    # the least any controller whose attitude is this gyro's integral can score
+    for col, name, target in ((0, "peak", peak_t), (1, "RMS", rms_t)):
+        v = walk[:, col]
+        line = (f"   the sensor's walk |s| alone (e0 = 0), max-of-{SET_SIZE} {name:4}: median "
+                f"{np.median(v):.5f}, p90 {np.percentile(v, 90):.5f} deg")
+        if target is not None:
+            line += f"; <= {target:g} in {_verdict(float(np.mean(v <= target)))}"
+        print(line, flush=True)
+    # the bank's value at the start of the hold is an unlearned bias (the vehicle rocks
+    # from t = 0): the walk of the angle random walk alone, as a bias learned at rest would
+    # leave it (to about the Allan floor), on the seeds above
+    arw = replace(spec, bias_instability_deg_h=0.0, turn_on_bias_deg_h=0.0)
+    only = np.array([scored(sensor_integral_rad(arw, seed, cycles), period) for seed in seeds])
+    print(f"   the angle random walk alone (no bias instability), seeds "
+          f"{','.join(map(str, seeds))}: peak {only[:, 0].max():.5f}, "
+          f"rms {only[:, 1].max():.5f} deg", flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:
