@@ -23,12 +23,15 @@ MS_PREDICT = 2.0
 """The peak sensitivity above which a design's direct loop predicts the gyro's rate."""
 
 
-@lru_cache(maxsize=64)
-def _needs(bare: InertialParams, period_s: float, delay_samples: float) -> bool:
+def needs_prediction(bare: InertialParams, period_s: float, delay_samples: float) -> bool:
     """`bare` (a law without the prediction) is above MS_PREDICT at that delay on its own
-    nominal model."""
+    nominal model (uncached: `configured` asks it through `_needs`)."""
     return ms_worst(bare, bare.nominal, ZERO3, period_s, 0.0,
                     gyro_delay_samples=delay_samples) > MS_PREDICT
+
+
+# a call, not a decorator: mutation testing (make mutation) leaves decorated functions out
+_needs = lru_cache(maxsize=64)(needs_prediction)
 
 
 def configured(params: InertialParams, period_s: float,
