@@ -14,7 +14,7 @@ import pytest
 
 from controller.enums import Design
 from controller.errors import ConfigError
-from controller.laws import gyro_prediction, inertial, ude, ude_frames
+from controller.laws import case_estimate, gyro_prediction, inertial, ude, ude_frames
 from controller.laws.common import Measurement
 from controller.laws.margins import ms_worst
 from controller.laws.model import ZERO3
@@ -87,6 +87,52 @@ def test_it_brings_design4_under_ms_2_at_the_presets_delay(paper):
     for design in (Design.PD, Design.FL):  # no observer: nothing to predict with
         law = gyro_prediction.configured(_params(paper, design), TS, 1.0)
         assert law.predict_weights == ()
+
+
+def test_the_rule_predicts_strictly_above_its_ms_on_the_laws_own_model(paper, monkeypatch):
+    """The rule's boundary: a law whose bare loop at the gyro's delay has exactly the limit
+    Ms (on its own nominal model, at q = 0, no actuation delay) does not predict; one ulp
+    below the limit, it does. So the rule reads that very Ms, to the last bit."""
+    bare = _params(paper, Design.UDE2)
+    ms = ms_worst(bare, paper.nominal, ZERO3, TS, 0.0, gyro_delay_samples=1.0)
+    assert ms > gyro_prediction.MS_PREDICT  # the preset's case: it predicts
+    monkeypatch.setattr(gyro_prediction, "MS_PREDICT", ms)
+    assert gyro_prediction.needs_prediction(bare, TS, 1.0) is False
+    monkeypatch.setattr(gyro_prediction, "MS_PREDICT", math.nextafter(ms, 0.0))
+    assert gyro_prediction.needs_prediction(bare, TS, 1.0) is True
+
+
+def test_a_law_without_an_observer_drops_a_stated_delay(paper):
+    """PD and FL given a gyro delay come back without it (no prediction, and none stated:
+    `check` reports a law with a delay as predicting)."""
+    for design in (Design.PD, Design.FL):
+        law = gyro_prediction.configured(_params(paper, design, 1.0), TS, 1.0)
+        assert law.gyro_delay_samples is None and law.predict_weights == ()
+        assert law == _params(paper, design)
+
+
+def test_configuring_a_configured_law_gives_the_same_law(paper):
+    """The rule judges the law without its prediction whatever it is given with: Design-4
+    already predicting at one sample is configured to predict again (its own predicted
+    loop is below Ms 2, which must not switch the prediction off)."""
+    once = gyro_prediction.configured(_params(paper, Design.UDE2), TS, 1.0)
+    assert once.gyro_delay_samples == 1.0
+    assert gyro_prediction.configured(once, TS, 1.0) == once
+
+
+def test_the_rules_cache_key_is_the_law_without_prediction_and_case_filter(paper):
+    """The node configures each law with its case rate filter (which the direct loop's
+    margins, on a still case, do not read) and may configure a configured law again: one
+    Ms computation serves them all."""
+    base = _params(paper, Design.UDE2)
+    filt = case_estimate.RateFilter(0.005, 1e-4, case_estimate.CaseMotion(0.5, 10.0))
+    gyro_prediction._needs.cache_clear()
+    plain = gyro_prediction.configured(base, TS, 1.0)
+    filtered = gyro_prediction.configured(replace(base, case_filter=filt), TS, 1.0)
+    stated = gyro_prediction.configured(replace(base, gyro_delay_samples=3.0), TS, 1.0)
+    info = gyro_prediction._needs.cache_info()
+    assert (info.misses, info.hits) == (1, 2)
+    assert filtered == replace(plain, case_filter=filt) and stated == plain
 
 
 def test_a_delay_stated_a_sample_off_costs_margin_not_stability(paper):
