@@ -120,18 +120,31 @@ def test_configuring_a_configured_law_gives_the_same_law(paper):
     assert gyro_prediction.configured(once, TS, 1.0) == once
 
 
-def test_the_rules_cache_key_is_the_law_without_prediction_and_case_filter(paper):
+def test_the_rule_computes_one_ms_per_law_without_prediction_or_case_filter(paper, monkeypatch):
     """The node configures each law with its case rate filter (which the direct loop's
     margins, on a still case, do not read) and may configure a configured law again: one
-    Ms computation serves them all."""
+    Ms computation serves them all, the bare law's own at q = 0 with no actuation delay
+    (ms_worst, counted here, answers a fixed Ms above the limit)."""
+    calls = []
+
+    def ms_counted(*args, **kwargs):
+        calls.append((args, kwargs))
+        return 3.0
+
     base = _params(paper, Design.UDE2)
     filt = case_estimate.RateFilter(0.005, 1e-4, case_estimate.CaseMotion(0.5, 10.0))
+    monkeypatch.setattr(gyro_prediction, "ms_worst", ms_counted)
     gyro_prediction._needs.cache_clear()
-    plain = gyro_prediction.configured(base, TS, 1.0)
-    filtered = gyro_prediction.configured(replace(base, case_filter=filt), TS, 1.0)
-    stated = gyro_prediction.configured(replace(base, gyro_delay_samples=3.0), TS, 1.0)
-    info = gyro_prediction._needs.cache_info()
+    try:
+        plain = gyro_prediction.configured(base, TS, 1.0)
+        filtered = gyro_prediction.configured(replace(base, case_filter=filt), TS, 1.0)
+        stated = gyro_prediction.configured(replace(base, gyro_delay_samples=3.0), TS, 1.0)
+        info = gyro_prediction._needs.cache_info()
+    finally:
+        gyro_prediction._needs.cache_clear()  # no answer of the stand-in outlives the test
+    assert calls == [((base, paper.nominal, ZERO3, TS, 0.0), {"gyro_delay_samples": 1.0})]
     assert (info.misses, info.hits) == (1, 2)
+    assert plain.gyro_delay_samples == 1.0
     assert filtered == replace(plain, case_filter=filt) and stated == plain
 
 
