@@ -68,8 +68,9 @@ wheel-check: $(STAMP)
 wheelhouse: $(STAMP)
 	packaging/make-wheelhouse.sh wheelhouse $(PY)
 
-# mutation testing of the safety files (tools/mutation.py, [tool.mutmut] in pyproject.toml):
-# not part of `make test`; 2-5 min for its 1218 mutants on 2 cores (24 min at load ~14),
+# mutation testing of the safety files and the gyro's rate prediction (tools/mutation.py,
+# [tool.mutmut] in pyproject.toml): not part of `make test`; 5-6 min for its 1353 mutants on
+# 2 cores at load ~4 (24 min for 1019 at load ~14),
 # stopped at MUTATION_BUDGET_S; prints the
 # kill ratio (target >= 95 %) and every survivor not in tests/data/equivalent_mutants.txt
 MUTATION_BUDGET_S ?= 3600

@@ -5,12 +5,14 @@
 
 The files and the tests each mutant runs against are [tool.mutmut] of pyproject.toml (the
 supervision's pure helpers and their call-by-call tests, the mutant tests of issue 17, the
-supervisor's per-axis reference and a few bus-level runs). mutmut forks each mutant from
+supervisor's per-axis reference and a few bus-level runs; the gyro latency's rate
+prediction and tests/test_gyro_prediction.py). mutmut forks each mutant from
 the process that collected the tests and runs only the tests that cover the mutated
 function, fastest first, stopping at the first failure.
 
-Budget: --budget-s of wall time (default 3600 s: the whole run of 1218 mutants takes 2-5 min on
-2 cores, and took 24 min for 1019 at load ~14); beyond it the run stops and the report says so.
+Budget: --budget-s of wall time (default 3600 s: the whole run of 1353 mutants takes 5-6 min on
+2 cores shared at load ~4, and took 24 min for 1019 at load ~14); beyond it the run stops and
+the report says so.
 
 The report: killed, survived, timeouts, the kill ratio killed / (mutants - equivalent),
 and every survivor that tests/data/equivalent_mutants.txt does not list (one line per
