@@ -46,15 +46,6 @@ def test_a_perfect_loop_misses_the_adis16495_peak_target_on_seeds_1_to_5():
     assert walk[:, 0].max() > peak_target  # seed 3: 0.02077
 
 
-def _walk_variance_rad2(spec, t_s: float) -> float:
-    """The model's variance of the integrated rate error per axis at t_s, rad^2: the ARW's
-    N^2 t plus each bias-instability process's integral, a stationary Gauss-Markov process
-    of (Tc, sigma): 2 sigma^2 Tc^2 (t/Tc - 1 + exp(-t/Tc))."""
-    n = math.radians(spec.arw_deg_rt_h) / 60.0
-    return n * n * t_s + sum(2.0 * s * s * tc * tc * (t_s / tc - 1.0 + math.exp(-t_s / tc))
-                             for tc, s in spec.bias_bank)
-
-
 @pytest.mark.parametrize("gyro", ["tactical_fog", "adis16495"])
 def test_the_walk_is_the_data_sheets_random_walk_and_bias_instability(gyro):
     """Over 40 seeds, the walk's per-axis spread at 10 s is the model's (the bank's value at
@@ -64,8 +55,10 @@ def test_the_walk_is_the_data_sheets_random_walk_and_bias_instability(gyro):
     t_s = (CYCLES - 1) * PERIOD_S
     ends = np.array([budget.sensor_integral_rad(spec, seed, CYCLES)[-1]
                      for seed in range(1, 41)]).ravel()
-    ratio = float(np.sqrt(np.mean(ends * ends) / _walk_variance_rad2(spec, t_s)))
+    ratio = float(np.sqrt(np.mean(ends * ends) / budget.walk_variance_rad2(spec, t_s)))
     assert 0.85 < ratio < 1.15, ratio
     arw_only = (math.radians(spec.arw_deg_rt_h) / 60.0) ** 2 * t_s
-    bank_share = 1.0 - arw_only / _walk_variance_rad2(spec, t_s)
+    bank_share = 1.0 - arw_only / budget.walk_variance_rad2(spec, t_s)
     assert 0.5 < bank_share < 0.65, bank_share  # tactical 55 %, ADIS16495 58 %
+    spread = math.sqrt(sum(s * s for _, s in spec.bias_bank))
+    assert 2.8 < spread / math.radians(spec.bias_instability_deg_h / 3600.0) < 3.2  # 3x the floor

@@ -101,6 +101,16 @@ def sensor_integral_rad(spec: GyroSpec, seed: int, cycles: int) -> np.ndarray:
     return np.vstack([np.zeros((1, 3)), np.cumsum(out, axis=0)[:-1]])
 
 
+def walk_variance_rad2(spec: GyroSpec, t_s: float) -> float:
+    """The model's variance of s per axis at t_s, rad^2 (no quantization, scale factor or
+    misalignment: zero input): the ARW's N^2 t plus each bias-instability process's
+    integral, a stationary Gauss-Markov process (Tc, sigma): 2 sigma^2 Tc^2 (t/Tc - 1 +
+    exp(-t/Tc))."""
+    n = math.radians(spec.arw_deg_rt_h) / 60.0
+    return n * n * t_s + sum(2.0 * s * s * tc * tc * (t_s / tc - 1.0 + math.exp(-t_s / tc))
+                             for tc, s in spec.bias_bank)
+
+
 def scored(e_rad: np.ndarray, period_s: float) -> tuple[float, float]:
     """(peak, RMS) in deg of |e| over t >= WINDOW_START_S."""
     start = int(round(WINDOW_START_S / period_s))
@@ -151,8 +161,13 @@ def budget(scenario: Scenario, gyro: str, seeds: list[int], sets: int,
     spec = preset(gyro, period)
     cycles = e0.shape[0]
     peak_t, rms_t = TARGETS_DEG.get(gyro, (None, None))
+    t_s = (cycles - 1) * period
+    arw_var = (math.radians(spec.arw_deg_rt_h) / 60.0) ** 2 * t_s
+    spread = math.degrees(math.sqrt(sum(s * s for _, s in spec.bias_bank))) * 3600.0
     print(f"\n{gyro}: ARW {spec.arw_deg_rt_h} deg/rt-h, bias instability "
-          f"{spec.bias_instability_deg_h} deg/h")
+          f"{spec.bias_instability_deg_h} deg/h (its processes' stationary spread {spread:.2f}"
+          f" deg/h per axis: {100 * (1 - arw_var / walk_variance_rad2(spec, t_s)):.0f} % of"
+          f" the walk's variance at {t_s:.0f} s)")
     print(f"  {'seed':>4} {'closed loop':>22} {'e0 - s (prediction)':>22} {'|s| alone':>22}")
     residuals = []
     for seed in seeds:
