@@ -155,6 +155,17 @@ def _verdict(fraction: float) -> str:
     return f"{100 * fraction:.0f} % of the sets"
 
 
+def _distribution(v: np.ndarray, label: str, target: float | None, p10: bool = True) -> str:
+    """One line: `label`, the median (the 10th percentile), the 90th of `v`, deg, and the
+    share of `v` that meets `target`."""
+    line = (f"{label}: median {np.median(v):.5f}, "
+            + (f"p10 {np.percentile(v, 10):.5f}, " if p10 else "")
+            + f"p90 {np.percentile(v, 90):.5f} deg")
+    if target is not None:
+        line += f"; <= {target:g} in {_verdict(float(np.mean(v <= target)))}"
+    return line
+
+
 def budget(scenario: Scenario, gyro: str, seeds: list[int], sets: int,
            e0: np.ndarray) -> None:
     period = scenario.sample_period_s
@@ -190,22 +201,14 @@ def budget(scenario: Scenario, gyro: str, seeds: list[int], sets: int,
                      for seed in range(1, sets * SET_SIZE + 1)])
     walk = walk.reshape(sets, SET_SIZE, 2).max(axis=1)
     print(f"  over {sets} sets of {SET_SIZE} seeds (the sensor model alone, with e0):")
-    for col, name, target in ((0, "peak", peak_t), (1, "RMS", rms_t)):
-        v = worst[:, col]
-        line = (f"   max-of-{SET_SIZE} {name:4}: median {np.median(v):.5f}, "
-                f"p10 {np.percentile(v, 10):.5f}, p90 {np.percentile(v, 90):.5f} deg")
-        if target is not None:
-            line += f"; <= {target:g} in {_verdict(float(np.mean(v <= target)))}"
-        print(line)
+    targets = ((0, "peak", peak_t), (1, "RMS", rms_t))
+    for col, name, target in targets:
+        print(_distribution(worst[:, col], f"   max-of-{SET_SIZE} {name:4}", target))
     # |s| alone is the platform's error under a loop with no error of its own (e0 = 0):
     # the least any controller whose attitude is this gyro's integral can score
-    for col, name, target in ((0, "peak", peak_t), (1, "RMS", rms_t)):
-        v = walk[:, col]
-        line = (f"   the sensor's walk |s| alone (e0 = 0), max-of-{SET_SIZE} {name:4}: median "
-                f"{np.median(v):.5f}, p90 {np.percentile(v, 90):.5f} deg")
-        if target is not None:
-            line += f"; <= {target:g} in {_verdict(float(np.mean(v <= target)))}"
-        print(line, flush=True)
+    for col, name, target in targets:
+        print(_distribution(walk[:, col], f"   the sensor's walk |s| alone (e0 = 0), "
+                            f"max-of-{SET_SIZE} {name:4}", target, p10=False), flush=True)
     # the bank's value at the start of the hold is an unlearned bias (the vehicle rocks
     # from t = 0): the walk of the angle random walk alone, as a bias learned at rest would
     # leave it (to about the Allan floor), on the seeds above
