@@ -264,6 +264,7 @@ def _header_commands() -> list[str]:
     return commands
 
 
+@pytest.mark.wallclock  # the header's check is a pair of processes on the wall clock
 def test_the_emulator_config_header_says_what_passes():
     """Its header's commands run as written: check --offline on its own; with the emulator
     as a second process (udp_multicast in a private network namespace), check sees the

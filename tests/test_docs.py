@@ -287,7 +287,12 @@ def _run(command: str, cwd: Path) -> tuple[int, str]:
     return r.returncode, r.stdout
 
 
-@pytest.mark.parametrize("block", [b for b in SHELL_BLOCKS if b.info in (RUN, RUN_NETNS)],
+# a `console netns` block is a pair of processes (the emulator started, `sleep 1`, then the
+# controller; `check` waits 2 s for the drives): its verdict needs the host to start them in
+# time on the wall clock, so `make test` runs it with the other `wallclock` tests, alone
+@pytest.mark.parametrize("block", [pytest.param(b, marks=pytest.mark.wallclock)
+                                   if b.info == RUN_NETNS else b
+                                   for b in SHELL_BLOCKS if b.info in (RUN, RUN_NETNS)],
                          ids=lambda b: b.id)
 def test_console_block_runs_as_shown(block, workdirs):
     if block.info == RUN_NETNS and not netns_available():

@@ -655,6 +655,7 @@ def test_gimbal_hil_run_rejects_a_bad_fault(capsys):
     assert "missing key --fault drop.duration_s" in capsys.readouterr().err
 
 
+@pytest.mark.wallclock  # the sender thread's 40 SYNCs must pass in the proxy's 1.0 s of wall time
 def test_gimbal_hil_proxy_between_two_channels(capsys):
     """`gimbal-hil proxy` on two virtual channels: SYNCs sent on A come out on B, but for
     the 5 its drop fault takes; its JSON line says so."""

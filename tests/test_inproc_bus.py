@@ -84,6 +84,7 @@ def test_a_closed_bus_gets_nothing_and_cannot_be_used(channel):
         InProcessBus(channel, preserve_timestamps=False)
 
 
+@pytest.mark.wallclock  # a thread's frame within 4 s of wall time, a 0.05 s wait measured
 def test_blocking_receive_wakes_on_a_frame_from_another_thread(channel):
     tx, rx = InProcessBus(channel), InProcessBus(channel)
     try:
