@@ -62,3 +62,15 @@ def test_the_walk_is_the_data_sheets_random_walk_and_bias_instability(gyro):
     assert 0.5 < bank_share < 0.65, bank_share  # tactical 55 %, ADIS16495 58 %
     spread = math.sqrt(sum(s * s for _, s in spec.bias_bank))
     assert 2.8 < spread / math.radians(spec.bias_instability_deg_h / 3600.0) < 3.2  # 3x the floor
+
+
+def test_a_rest_of_n_over_b_squared_learns_the_bias_to_the_allan_floor():
+    """docs/vehicle-motion.md's rest before the hold: the rate averaged at rest over T has a
+    white-noise error N / sqrt(T), the floor B at T = (N/B)^2 (52 s on the tactical preset),
+    where the model's Allan deviation is that part and its floor in quadrature."""
+    spec = preset("tactical_fog", PERIOD_S)
+    n = math.radians(spec.arw_deg_rt_h) / 60.0
+    b = math.radians(spec.bias_instability_deg_h / 3600.0)
+    rest_s = (n / b) ** 2
+    assert round(rest_s) == 52
+    assert spec.allan_deviation_rad_s(rest_s) / b == pytest.approx(math.sqrt(2.0), rel=0.03)
