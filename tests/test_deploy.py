@@ -474,7 +474,10 @@ def test_run_under_a_fake_systemd(notify_socket, monkeypatch, capsys):
     """READY before the first cycle, WATCHDOG while cycles run, STOPPING at the end."""
     path, sock = notify_socket
     monkeypatch.setenv("NOTIFY_SOCKET", path)
-    monkeypatch.setenv("WATCHDOG_USEC", "20000")
+    # a ping every 0.1 s: with READY, STOPPING and a few STATUS lines at most 10 datagrams
+    # in a 0.4 s run, which the socket's queue (net.unix.max_dgram_qlen 10: 11 datagrams)
+    # holds even if the reader below never runs before the end: none is dropped
+    monkeypatch.setenv("WATCHDOG_USEC", "200000")
     channel = f"test-notify-{os.getpid()}"
     scenario = load_scenario("paper")
     emu_bus = can.Bus(interface="virtual", channel=channel)
@@ -496,13 +499,14 @@ def test_run_under_a_fake_systemd(notify_socket, monkeypatch, capsys):
     reader = threading.Thread(target=systemd, daemon=True)
     reader.start()
     try:
-        rc = controller_main(["run", "--config", "emulator", "-c", channel, "--duration", "0.3"])
+        rc = controller_main(["run", "--config", "emulator", "-c", channel, "--duration", "0.4"])
     finally:
         restore_gc()
         thread.join(timeout=5)
         emu_bus.shutdown()
         done.set()
         reader.join(timeout=5)
+    assert not reader.is_alive()
     got += _drain(sock)  # a loaded reader may stop with datagrams still queued
     # the wall clock on a loaded machine may miss enough deadlines to fault: then exit 5
     assert rc in (EXIT_OK, EXIT_FAULT), rc
