@@ -24,6 +24,15 @@ from plant_emulator.plant.sensors import Gyro, GyroSpec
 TS = 0.001
 
 
+@pytest.fixture(autouse=True)
+def _rule_asked_afresh():
+    """Every test asks the Ms rule itself: under `make mutation` the process that forks the
+    mutants has run these tests once already, and the rule's cache would answer a mutant
+    with the original's verdicts."""
+    gyro_prediction._needs.cache_clear()
+    yield
+
+
 @pytest.mark.parametrize("delay", [0.0, 0.4, 1.0, 1.5, 2.0, 3.7])
 def test_the_weights_span_the_measured_rates_whole_age(delay):
     """The prediction covers D + mu of group delay and the half sample of a delta's mean."""
