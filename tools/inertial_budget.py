@@ -210,8 +210,9 @@ def budget(scenario: Scenario, gyro: str, seeds: list[int], sets: int,
         print(_distribution(walk[:, col], f"   the sensor's walk |s| alone (e0 = 0), "
                             f"max-of-{SET_SIZE} {name:4}", target, p10=False), flush=True)
     # the bank's value at the start of the hold is an unlearned bias (the vehicle rocks
-    # from t = 0): the walk of the angle random walk alone, as a bias learned at rest would
-    # leave it (to about the Allan floor), on the seeds above
+    # from t = 0): the walk of the angle random walk alone, on the seeds above, a lower
+    # bound for a bias learned at rest (to about the Allan floor B, which still leaves B and
+    # the processes' drift over the hold)
     arw = replace(spec, bias_instability_deg_h=0.0, turn_on_bias_deg_h=0.0)
     only = np.array([scored(sensor_integral_rad(arw, seed, cycles), period) for seed in seeds])
     print(f"   the angle random walk alone (no bias instability), seeds "
