@@ -796,10 +796,10 @@ def _tool(root):
     return module
 
 
-@pytest.mark.wallclock
 def test_attacker_serve_answers_sync_with_a_forged_command_on_its_bus():
-    """Own-process mode: the frames are queued before serve() starts, so no timing matters;
-    the forged commands carry the CRC of their cycle's implicit freshness."""
+    """Own-process mode: the frames are queued before serve() starts, and serve() runs on a
+    clock that moves 1 s per reading for 6.5 s, so it reads exactly six times and no timing
+    matters; the forged commands carry the CRC of their cycle's implicit freshness."""
     ch = f"test-attacks-serve-{os.getpid()}-{next(_channels)}"
     victim = can.Bus(interface="virtual", channel=ch)
     attacker_bus = can.Bus(interface="virtual", channel=ch)
@@ -808,7 +808,7 @@ def test_attacker_serve_answers_sync_with_a_forged_command_on_its_bus():
         sync = frame_id("SYNC")
         for k in range(6):
             victim.send(can.Message(arbitration_id=sync, data=[k], is_extended_id=False))
-        attacker.serve(0.3)
+        attacker.serve(6.5, now_s=count().__next__)
         got = []
         while (msg := victim.recv(timeout=0.0)) is not None:
             got.append(msg)
