@@ -306,7 +306,7 @@ def test_a_switch_back_to_design4_predicts_from_its_first_sample(paper):
     for k in range(1000):
         new = Design.UDE if 400 <= k < 700 else Design.UDE2
         if new is not design:
-            stab.switch_design(design, new)
+            stab.switch_design(design, new, still.angle_rad)
             design = new
         stab.on_platform_rates(PlatformRates(k, delta, True, False, False, False), k)
         if design is Design.UDE2 and stab.law_state is not None:

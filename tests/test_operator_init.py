@@ -21,7 +21,7 @@ def _lifecycle_in_init():
     armed = []
     control = SimpleNamespace(laws=dict.fromkeys(Design), stabilization=stab,
                               on_arm=lambda design, meas: armed.append(design),
-                              handover=lambda old, new, bumpless: None)
+                              handover=lambda old, new, meas, bumpless: None)
     life = Lifecycle(Design.UDE2, None, None, None, 10, CycleStats(), {})
     life.attach(None, control)
     assert life.state is LifecycleState.INIT

@@ -277,11 +277,13 @@ class Control:
         """CLEAR_FAULTS: the inertial fault word too."""
         self.stabilization.clear()
 
-    def handover(self, old: Design, new: Design, *, bumpless: bool) -> None:
+    def handover(self, old: Design, new: Design, *, meas: Measurement | None,
+                 bumpless: bool) -> None:
         """The law's state for a design switch: the new law's state from the old one where
-        it means the same thing (bumpless: ACTIVE with a measurement), else a fresh one."""
+        it means the same thing (bumpless: ACTIVE with this cycle's measurement `meas`),
+        else a fresh one."""
         if self.stabilization.inertial and bumpless:
-            self.stabilization.switch_design(old, new)
+            self.stabilization.switch_design(old, new, meas.angle_rad)
         if bumpless:
             self.law_state = handover_state(
                 self.laws[old], self.law_state, self.laws[new], self._period_s

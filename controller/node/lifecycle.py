@@ -91,7 +91,8 @@ class _Laws(Protocol):
 
     def on_arm(self, design: Design, meas: Measurement | None) -> None: ...
 
-    def handover(self, old: Design, new: Design, *, bumpless: bool) -> None: ...
+    def handover(self, old: Design, new: Design, *, meas: Measurement | None,
+                 bumpless: bool) -> None: ...
 
     def switch_mode(self, mode: StabilizationMode, meas: Measurement | None) -> bool: ...
 
@@ -400,7 +401,8 @@ class Lifecycle:
         control = self._control
         if design not in control.laws or design is self.design:
             return
-        control.handover(self.design, design, bumpless=self.state is ACTIVE and meas is not None)
+        control.handover(self.design, design, meas=meas,
+                         bumpless=self.state is ACTIVE and meas is not None)
         self.design = design
 
 

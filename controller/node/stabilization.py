@@ -272,7 +272,6 @@ class Stabilization:
         the case's attitude now; `last_torque_nm` the torque applied last (None: from rest);
         `relative_state` the relative UDE's state (its estimate carries over)."""
         params = self._engaged(design, meas.angle_rad)
-        self._angle_rad: Vec3 = meas.angle_rad  # the last sample's (switch_design's J)
         rel = relative_state if isinstance(relative_state, ude.UdeState) else None
         self.set_pointing(pointing)
         # the reference frame is the platform's attitude now: the case's is its inverse
@@ -363,7 +362,6 @@ class Stabilization:
                 self._case_new = self._track.seed = False
                 state = replace(state, case=self._track.seeded(state.case, k))
         params = self._params.get(design) or self._engaged(design, meas.angle_rad)
-        self._angle_rad = meas.angle_rad
         age = k * self._period_s - self._case_valid_s if case is not None else 0.0
         m = inertial.InertialMeasurement(
             meas.angle_rad, meas.rate_rad_s, self.pointing, dth, case, age,
@@ -419,10 +417,11 @@ class Stabilization:
         self.law_state = None
         self.source = StabSource.NONE if not self.inertial else self.source
 
-    def switch_design(self, old: Design, new: Design) -> None:
-        """A design switch in the inertial mode: the attitude estimate and the reference
-        stay; the UDE's estimate changes order, the torque applied last is the new law's
-        first demand, the gyro rate's prediction starts from it (inertial.handed_over)."""
+    def switch_design(self, old: Design, new: Design, angle_rad: Vec3) -> None:
+        """A design switch in the inertial mode at gimbal angles `angle_rad` (the switching
+        cycle's measurement): the attitude estimate and the reference stay; the UDE's
+        estimate changes order, the torque applied last is the new law's first demand, the
+        gyro rate's prediction starts from it (inertial.handed_over)."""
         st = self.law_state
         if st is None:
             return
@@ -430,7 +429,7 @@ class Stabilization:
         if old in self._params:  # the same reference as the engagement's
             params = replace(params, reference=self._params[old].reference)
         old_law, self._params[new] = self._params.get(old) or self.laws[old], params
-        self.law_state = inertial.handed_over(params, old_law, st, self._angle_rad, self._period_s)
+        self.law_state = inertial.handed_over(params, old_law, st, angle_rad, self._period_s)
 
 
 @dataclass(frozen=True)
