@@ -136,3 +136,32 @@ def test_max_rss_measures_a_command_in_its_own_process():
     del ballast
     with pytest.raises(RuntimeError, match="failed"):
         c.max_rss([sys.executable, "-c", "raise SystemExit(3)"])
+
+
+def test_worker_runs_node_variants_side_by_side():
+    """tools/fd_campaign.py's node variants, interleaved in one process (task_nodes): each
+    on its own bus, each the loop it is alone (the frames it takes per cycle: task_node's),
+    and a variant's context entered around its blocks only."""
+    spec = importlib.util.spec_from_file_location("bench_worker",
+                                                  ROOT / "tools" / "bench_worker.py")
+    worker = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(worker)
+    entered: list[str] = []
+
+    class Around:
+        def __enter__(self):
+            entered.append("fd")
+
+        def __exit__(self, *exc):
+            return False
+
+    variants = {"relative": ("relative", ""), "fd": ("fd", ""),
+                "bare": ("fd", "PLATFORM_RATES_FD,CASE_RATES_FD")}
+    res = worker.task_nodes("ude", "300", variants, block=50, around={"fd": Around})
+    assert {r["state"] for r in res.values()} == {"ACTIVE"}
+    assert res["fd"]["mac_failures"] == res["bare"]["mac_failures"] == 0
+    assert res["fd"]["frames_per_cycle"] - res["bare"]["frames_per_cycle"] == pytest.approx(
+        2.0, abs=0.01)
+    alone = worker.task_node("ude", "300", "inproc", "1", "relative")
+    assert res["relative"]["frames_per_cycle"] == alone["frames_per_cycle"]
+    assert entered == ["fd"] * 6  # 300 cycles in blocks of 50

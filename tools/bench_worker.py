@@ -241,6 +241,109 @@ def _operator_kwargs() -> dict[str, Any]:
     return {"operator": OperatorGate(bench_key())}
 
 
+class _NodeBench:
+    """One controller node fed a recorded lockstep run's inputs by a peer whose own time is
+    taken out (:func:`task_node`): built once, then driven a cycle at a time
+    (:meth:`cycle`), so that several can run interleaved (:func:`task_nodes`)."""
+
+    def __init__(self, design: str, cycles: str, interface: str, profile: str = "relative",
+                 without: str = "", rep: int = 0) -> None:
+        # rep: a number that sets this bench's in-process bus channel apart from any other
+        # alive at the same time
+        import can
+
+        from controller.enums import Design
+        from controller.laws.design import make_law
+        from plant_emulator.bench.harness import run_hil
+        from plant_emulator.replay.peer import ReplayPeer
+
+        LockstepClock = _module("node.clock").LockstepClock
+        SYNC = _from("SYNC", "wire.specs", "wire.codec")
+        frame_id = _from("frame_id", "wire.specs", "wire.codec")
+        ControllerNode = _module("node.runtime").ControllerNode
+
+        n = self.n = int(cycles)
+        self.profile = profile
+        sc = _scenario(0.001, n * 0.001)
+        loop, emu = _configs(sc)
+        fd_kwargs: dict[str, Any] = {}
+        if profile != "relative":  # the configuration carries the profile (inertial: the
+            # classical profile with the platform gyro and case IMU frames; fd: MAC'd), the
+            # link agrees with it; the law is the relative one on every profile: only the
+            # wire differs
+            from controller.enums import WireProfile
+
+            wire = WireProfile[profile.upper()]
+            sc = replace(sc, wire_profile=wire)
+            loop = replace(loop, wire_profile=wire)
+            emu = replace(emu, wire_profile=wire)
+        if profile == "fd":
+            from plant_emulator.bench.fd_bench import FdBench
+
+            fd_kwargs = {"fd": FdBench()}
+        run = run_hil(sc, _design(design), loop=loop, emulator=emu, **fd_kwargs)
+        sync_id = frame_id(SYNC)
+        withheld = {frame_id(name) for name in without.split(",") if name}
+        inputs: dict[int, list] = {}
+        k = -1
+        for m in run.frames:
+            if m.arbitration_id == sync_id and not m.is_rx:
+                k += 1
+            elif m.is_rx and k >= 0 and m.arbitration_id not in withheld:
+                inputs.setdefault(k, []).append(m)
+        laws = {d: make_law(d, sc.nominal, sc.control) for d in Design}
+        channel = f"bench-node-{design}-{profile}-{rep}"
+        self.buses = (can.Bus(interface=interface, channel=channel, preserve_timestamps=True),
+                      can.Bus(interface=interface, channel=channel, preserve_timestamps=True))
+        peer = ReplayPeer(self.buses[1], {c: list(v) for c, v in inputs.items()},
+                          list(range(n)))
+        self.peer_ns = peer_ns = [0, 0]
+        clock_ns, cpu_clock = time.perf_counter_ns, time.thread_time_ns
+
+        def timed_poll() -> bool:
+            c0, t0 = cpu_clock(), clock_ns()
+            sent = peer.poll()
+            t1, c1 = clock_ns(), cpu_clock()
+            peer_ns[0] += t1 - t0
+            peer_ns[1] += c1 - c0
+            return sent
+
+        self.clock = LockstepClock()
+        self.period_s = loop.period_s
+        node_fd = {} if profile != "fd" else {"fd": FdBench().link(loop.period_s)}
+        self.node = ControllerNode(self.buses[0], laws, _design(design), loop, self.clock,
+                                   peer_poll=timed_poll, **_operator_kwargs(), **node_fd)
+        self.wall_ns: list[int] = []
+        self.cpu_ns: list[int] = []
+
+    def cycle(self, k: int) -> None:
+        """Cycle k of the node, timed (from cycle 20 on) less the peer's time."""
+        clock_ns, cpu_clock, peer_ns = time.perf_counter_ns, time.thread_time_ns, self.peer_ns
+        self.clock.sleep_until(k * self.period_s)
+        peer_ns[0] = peer_ns[1] = 0
+        c0, t0 = cpu_clock(), clock_ns()
+        self.node.run_cycle(k)
+        t1, c1 = clock_ns(), cpu_clock()
+        if k >= 20:
+            self.wall_ns.append(t1 - t0 - peer_ns[0])
+            self.cpu_ns.append(c1 - c0 - peer_ns[1])
+
+    def shutdown(self) -> None:
+        for bus in self.buses:
+            bus.shutdown()
+
+    def result(self) -> dict[str, Any]:
+        node = self.node
+        res = _percentiles_us(self.wall_ns, self.cpu_ns)
+        res["state"] = node.state.name
+        # the frames the node took (accepted, every kind) per cycle: the fd profile's five
+        # MAC'd frames a cycle against the classical profiles' AXIS_FB and rates at theirs
+        res["frames_per_cycle"] = node.stats.frames_received / self.n
+        if self.profile == "fd":
+            res["mac_failures"] = node.fd.counts["mac_failures"]
+        return res
+
+
 def task_node(design: str, cycles: str, interface: str, reps: str = "1",
               profile: str = "relative", without: str = "") -> dict[str, Any]:
     """The controller's whole node cycle (SYNC out, decode 3 feedback frames and the IMU,
@@ -250,93 +353,51 @@ def task_node(design: str, cycles: str, interface: str, reps: str = "1",
     test starts with the recorded run's reset counter, so the recorded MACs verify).
     ``without``: message names (comma-separated) whose recorded frames the peer withholds
     (what those frames cost the node: tools/fd_campaign.py)."""
-    import can
-
-    from controller.enums import Design
-    from controller.laws.design import make_law
-    from plant_emulator.bench.harness import run_hil
-    from plant_emulator.replay.peer import ReplayPeer
-
-    LockstepClock = _module("node.clock").LockstepClock
-    SYNC = _from("SYNC", "wire.specs", "wire.codec")
-    frame_id = _from("frame_id", "wire.specs", "wire.codec")
-    ControllerNode = _module("node.runtime").ControllerNode
-
-    n = int(cycles)
-    sc = _scenario(0.001, n * 0.001)
-    loop, emu = _configs(sc)
-    fd_kwargs: dict[str, Any] = {}
-    if profile != "relative":  # the configuration carries the profile (inertial: the
-        # classical profile with the platform gyro and case IMU frames; fd: MAC'd), the link
-        # agrees with it; the law is the relative one on every profile: only the wire differs
-        from controller.enums import WireProfile
-
-        wire = WireProfile[profile.upper()]
-        sc = replace(sc, wire_profile=wire)
-        loop = replace(loop, wire_profile=wire)
-        emu = replace(emu, wire_profile=wire)
-    if profile == "fd":
-        from plant_emulator.bench.fd_bench import FdBench
-
-        fd_kwargs = {"fd": FdBench()}
-    run = run_hil(sc, _design(design), loop=loop, emulator=emu, **fd_kwargs)
-    sync_id = frame_id(SYNC)
-    withheld = {frame_id(name) for name in without.split(",") if name}
-    inputs: dict[int, list] = {}
-    k = -1
-    for m in run.frames:
-        if m.arbitration_id == sync_id and not m.is_rx:
-            k += 1
-        elif m.is_rx and k >= 0 and m.arbitration_id not in withheld:
-            inputs.setdefault(k, []).append(m)
-    laws = {d: make_law(d, sc.nominal, sc.control) for d in Design}
-    clock_ns, cpu_clock = time.perf_counter_ns, time.thread_time_ns
     wall_ns: list[int] = []
     cpu_ns: list[int] = []
-    state = None
+    bench = None
     for rep in range(int(reps)):
-        channel = f"bench-node-{design}-{rep}"
-        ctrl_bus = can.Bus(interface=interface, channel=channel, preserve_timestamps=True)
-        peer_bus = can.Bus(interface=interface, channel=channel, preserve_timestamps=True)
-        peer = ReplayPeer(peer_bus, {c: list(v) for c, v in inputs.items()}, list(range(n)))
-        peer_ns = [0, 0]
-
-        def timed_poll(peer=peer, peer_ns=peer_ns) -> bool:
-            c0, t0 = cpu_clock(), clock_ns()
-            sent = peer.poll()
-            t1, c1 = clock_ns(), cpu_clock()
-            peer_ns[0] += t1 - t0
-            peer_ns[1] += c1 - c0
-            return sent
-
-        clock = LockstepClock()
-        node_fd = {} if profile != "fd" else {"fd": FdBench().link(loop.period_s)}
-        node = ControllerNode(ctrl_bus, laws, _design(design), loop, clock, peer_poll=timed_poll,
-                              **_operator_kwargs(), **node_fd)
+        bench = _NodeBench(design, cycles, interface, profile, without, rep)
+        bench.wall_ns, bench.cpu_ns = wall_ns, cpu_ns  # one sample over every pass
         gc.collect()
         gc.freeze()
         try:
-            for k in range(n):
-                clock.sleep_until(k * loop.period_s)
-                peer_ns[0] = peer_ns[1] = 0
-                c0, t0 = cpu_clock(), clock_ns()
-                node.run_cycle(k)
-                t1, c1 = clock_ns(), cpu_clock()
-                if k >= 20:
-                    wall_ns.append(t1 - t0 - peer_ns[0])
-                    cpu_ns.append(c1 - c0 - peer_ns[1])
+            for k in range(bench.n):
+                bench.cycle(k)
         finally:
-            ctrl_bus.shutdown()
-            peer_bus.shutdown()
-        state = node.state.name
-    res = _percentiles_us(wall_ns, cpu_ns)
-    res["state"] = state
-    # the frames the node took (accepted, every kind) per cycle: the fd profile's five
-    # MAC'd frames a cycle against the classical profiles' AXIS_FB and rates at their rates
-    res["frames_per_cycle"] = node.stats.frames_received / n
-    if profile == "fd":
-        res["mac_failures"] = node.fd.counts["mac_failures"]
-    return res
+            bench.shutdown()
+    return bench.result()
+
+
+def task_nodes(design: str, cycles: str, variants: dict[str, tuple[str, str]],
+               block: int = 100, around: dict[str, Any] | None = None
+               ) -> dict[str, dict[str, Any]]:
+    """:func:`task_node` of several variants (label: (profile, withheld frames)) run
+    interleaved in one process: each node runs ``block`` cycles in turn, the order rotating
+    from block to block, so that a machine whose speed changes over the run moves every
+    variant's figures alike (side by side, not one after the other). ``around``: per label,
+    a context manager factory entered around each of that variant's blocks."""
+    import contextlib
+
+    around = around or {}
+    benches = {label: _NodeBench(design, cycles, "inproc", profile, without, rep=i)
+               for i, (label, (profile, without)) in enumerate(variants.items())}
+    labels = list(benches)
+    n = benches[labels[0]].n
+    gc.collect()
+    gc.freeze()
+    try:
+        for b, first in enumerate(range(0, n, block)):
+            r = b % len(labels)
+            for label in labels[r:] + labels[:r]:
+                bench = benches[label]
+                with around.get(label, contextlib.nullcontext)():
+                    for k in range(first, min(n, first + block)):
+                        bench.cycle(k)
+    finally:
+        for bench in benches.values():
+            bench.shutdown()
+    return {label: bench.result() for label, bench in benches.items()}
 
 
 def task_mac(number: str) -> dict[str, Any]:

@@ -3,21 +3,23 @@
     .venv/bin/python tools/fd_campaign.py [--cycles-bench N] [--rounds R]
 
 The campaign is plant_emulator.bench.fd_campaign (tests/test_fd_attacks.py asserts its
-figures).  The cost, of the fd and the classical (relative) profile run alternately in one
-process: the node cycle p50, the figure the issue's 1.3x target is judged on (the
-controller node's own cycle -- read, supervise, control, write, MAC sign and verify -- fed
-a recorded run's frames by a peer whose own time is taken out: tools/bench_worker.py's
-node task, CPU time); the node's compute p50 (law, command, MAC); the whole lockstep
-cycle's wall time (both nodes, the bus, the trace); the fd node's cycle with its MACs made
-no-ops (what its frames cost without them); the fd node's cycle with its rate frames
-withheld (what the platform gyro and case IMU frames cost); the frames the node takes per
-cycle; and the MAC's own cost per cycle (1 sign + 5 verifies) timed alone, beside one MAC's
-cost amid the node's cycles (each call timed, in both).
+figures).  The cost beside the classical profiles: the node cycle p50 (the controller
+node's own cycle -- read, supervise, control, write, MAC sign and verify -- fed a recorded
+run's frames by a peer whose own time is taken out, CPU time: tools/bench_worker.py's node
+task) of the relative, the inertial and the fd profile, and of the fd one with its MACs made
+no-ops (what its frames cost without them) and with its rate frames withheld (what the
+platform gyro and case IMU frames cost), all run side by side in one process, interleaved
+in blocks of cycles (bench_worker.task_nodes), each round's ratios paired; the frames the
+node takes per cycle; the node's compute p50 (law, command, MAC) and the whole lockstep
+cycle's wall time (both nodes, the bus, the trace), of runs that alternate; and the MAC's
+own cost per cycle (1 sign + 5 verifies) timed alone, beside one MAC's cost amid the node's
+cycles (each call timed, in both).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import statistics
 import sys
@@ -69,28 +71,41 @@ def campaign(sc) -> None:
           f"{ctrl['frames_verified']} + {emu['commands_verified']}")
 
 
+RATE_FRAMES = "PLATFORM_RATES_FD,CASE_RATES_FD"
+"""The fd profile's rate frames, each cycle's two MAC'd frames beside the three AXIS_FD."""
+
+
+NODE_VARIANTS = {
+    "relative": ("relative", ""),
+    "inertial": ("inertial", ""),
+    "fd": ("fd", ""),
+    "fd without MACs": ("fd", ""),  # every MAC sign and verify a no-op: macs_off
+    "fd without rate frames": ("fd", RATE_FRAMES),
+}
+"""The node-cycle variants run side by side (bench_worker.task_nodes): the classical
+profiles, the fd one, and the fd one with a part of its cost taken out."""
+
+
 def cost(sc, cycles: int, rounds: int) -> None:
-    """The fd profile's cost beside the classical (relative) one, run alternately in this
-    process so that both see the same machine; the load average is printed beside."""
+    """The fd profile's cost beside the classical ones. The node cycles of every variant
+    run interleaved in blocks of 100 cycles in one process (bench_worker.task_nodes), so
+    that all see the same machine at the same time; each round's ratios are paired. The
+    whole lockstep runs (compute, wall) alternate; the load average is printed beside."""
     import bench_worker  # tools/: the node-cycle task of tools/bench.py (cwd: the repo)
 
     profiles = ("relative", "inertial", "fd")
-    node: dict[str, list[float]] = {p: [] for p in profiles}
+    node: dict[str, list[float]] = {v: [] for v in NODE_VARIANTS}
+    taken: dict[str, list[float]] = {v: [] for v in NODE_VARIANTS}
     compute: dict[str, list[float]] = {p: [] for p in profiles}
     wall: dict[str, list[float]] = {p: [] for p in profiles}
-    taken: dict[str, list[float]] = {p: [] for p in profiles}
-    no_mac: list[float] = []
-    no_rates: list[float] = []
     for _ in range(rounds):
-        no_mac.append(node_without_macs_us(cycles))
-        r = bench_worker.task_node("ude", str(cycles), "inproc", "1", "fd", RATE_FRAMES)
-        assert r["state"] == "ACTIVE", r
-        no_rates.append(r["p50_us"])
+        res = bench_worker.task_nodes("ude", str(cycles), NODE_VARIANTS,
+                                      around={"fd without MACs": macs_off})
+        for label, r in res.items():
+            assert r["state"] == "ACTIVE", (label, r)
+            node[label].append(r["p50_us"])
+            taken[label].append(r["frames_per_cycle"])
         for profile in profiles:
-            r = bench_worker.task_node("ude", str(cycles), "inproc", "1", profile)
-            assert r["state"] == "ACTIVE", r
-            node[profile].append(r["p50_us"])
-            taken[profile].append(r["frames_per_cycle"])
             run_sc = replace(sc, wire_profile=profile_of(profile))
             t0 = time.perf_counter()
             run = run_hil(run_sc, Design.UDE, cycles=cycles)
@@ -100,30 +115,41 @@ def cost(sc, cycles: int, rounds: int) -> None:
     med = {name: {k: statistics.median(v) for k, v in d.items()}
            for name, d in (("node", node), ("compute", compute), ("wall", wall))}
 
-    def pair(name: str, fmt: str, base: str = "relative") -> str:
-        a, b = med[name][base], med[name]["fd"]
-        return f"classical {base} {a:{fmt}} us, fd {b:{fmt}} us ({b / a:.2f}x)"
+    def pair(name: str, fmt: str, base: str = "relative", of: str = "fd") -> str:
+        a, b = med[name][base], med[name][of]
+        return f"classical {base} {a:{fmt}} us, {of} {b:{fmt}} us ({b / a:.2f}x)"
+
+    def paired(base: str, of: str = "fd") -> str:
+        """``of``'s node cycle over the base's in each round (side by side), median and
+        range over the rounds."""
+        r = sorted(f / b for f, b in zip(node[of], node[base], strict=True))
+        return f"per round {statistics.median(r):.2f}x (range {r[0]:.2f}-{r[-1]:.2f})"
 
     ratio = med["node"]["fd"] / med["node"]["relative"]
-    print(f"node cycle p50 -- the 1.3x target's figure: the controller node's own cycle (read, "
-          f"supervise, control, write, MAC sign and verify; the feeding peer's time taken out; "
-          f"CPU), median of {rounds} alternating runs of {cycles} cycles, load {load:.1f}: "
-          f"{pair('node', '.1f')}: {'met' if ratio <= 1.3 else 'MISSED'} (target <= 1.3x)")
+    print(f"node cycle p50, the controller node's own cycle (read, supervise, control, write, "
+          f"MAC sign and verify; the feeding peer's time taken out; CPU), every variant side "
+          f"by side in blocks of 100 cycles, median of {rounds} rounds of {cycles} cycles, "
+          f"load {load:.1f}:")
+    print(f"  beside the relative profile (the default; no platform gyro or case IMU "
+          f"frames): {pair('node', '.1f')}, {paired('relative')}: "
+          f"{'within' if ratio <= 1.3 else 'above'} 1.3x")
     # the fd profile carries the platform gyro and case IMU frames the relative profile has
     # not: beside the classical profile that carries them too, the same law on both (its
     # AXIS_FB and CASE_RATES every 2 ms, the fd profile's AXIS_FD and CASE_RATES_FD every
     # 1 ms: the frames per cycle below)
-    print(f"node cycle p50 beside the classical profile with the gyro and case IMU frames: "
-          f"{pair('node', '.1f', 'inertial')}")
-    bare = statistics.median(no_mac)
-    print(f"node cycle p50 of the fd profile with every MAC sign and verify a no-op (what its "
-          f"frames cost without their MACs; same rounds): {bare:.1f} us "
-          f"({bare / med['node']['relative']:.2f}x relative, "
-          f"{bare / med['node']['inertial']:.2f}x inertial)")
-    bare = statistics.median(no_rates)
-    print(f"node cycle p50 of the fd profile with its platform gyro and case IMU frames "
-          f"withheld (what those two MAC'd frames a cycle cost; same rounds): {bare:.1f} us "
-          f"({bare / med['node']['relative']:.2f}x relative)")
+    ratio = med["node"]["fd"] / med["node"]["inertial"]
+    print(f"  beside the inertial profile (the classical one with the same sensors' frames): "
+          f"{pair('node', '.1f', 'inertial')}, {paired('inertial')}: "
+          f"{'within' if ratio <= 1.3 else 'above'} 1.3x")
+    for label, what in (("fd without MACs", "every MAC sign and verify a no-op (what its "
+                         "frames cost without their MACs)"),
+                        ("fd without rate frames", "its platform gyro and case IMU frames "
+                         "withheld (what those two MAC'd frames a cycle cost)")):
+        bare = med["node"][label]
+        print(f"  the fd profile with {what}: {bare:.1f} us "
+              f"({bare / med['node']['relative']:.2f}x relative, "
+              f"{bare / med['node']['inertial']:.2f}x inertial; {paired('relative', label)} "
+              f"relative)")
     print("frames the node takes per cycle (accepted, every kind): " + ", ".join(
         f"{p} {statistics.median(taken[p]):.2f}" for p in profiles))
     print(f"node compute p50 (law + command + MAC): {pair('compute', '.1f')}")
@@ -149,25 +175,17 @@ def cost(sc, cycles: int, rounds: int) -> None:
           f"two MACs the cycle's other work runs); 6 a cycle amid it: {6 * in_cycle:.1f} us")
 
 
-RATE_FRAMES = "PLATFORM_RATES_FD,CASE_RATES_FD"
-"""The fd profile's rate frames, each cycle's two MAC'd frames beside the three AXIS_FD."""
-
-
-def node_without_macs_us(cycles: int) -> float:
-    """The fd node task's cycle p50 (us) with FrameMac.sign and verify made no-ops (the
-    recorded frames' MACs taken as they are): the cost of the fd profile's frames and
-    schedule without the MAC itself."""
-    import bench_worker
-
+@contextlib.contextmanager
+def macs_off():
+    """FrameMac.sign and verify made no-ops (the recorded frames' MACs taken as they are):
+    the fd profile's frames and schedule without the MAC itself."""
     plain = FrameMac.sign, FrameMac.verify
     FrameMac.sign = lambda self, data, fv: data
     FrameMac.verify = lambda self, data, fv: True
     try:
-        r = bench_worker.task_node("ude", str(cycles), "inproc", "1", "fd")
+        yield
     finally:
         FrameMac.sign, FrameMac.verify = plain
-    assert r["state"] == "ACTIVE", r
-    return r["p50_us"]
 
 
 def mac_per_call_us(cycles: int, sign: FrameMac, frames, data: bytes,

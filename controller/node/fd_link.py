@@ -143,9 +143,10 @@ class FdLink:
         """The fd link's CTRL_STATUS2 fault bits: FRESHNESS, and MAC_FAILURE while the
         lifecycle holds it (latched there, so that the operator's CLEAR_FAULTS clears it
         and the next session's window trips it again)."""
-        life = self._life
-        return self._faults2 | (life.faults2 & FaultBits2.MAC_FAILURE if life is not None
-                                else FaultBits2(0))
+        life, own = self._life, self._faults2
+        if life is None or not life.faults2:  # every cycle of a run without a fault:
+            return own  # no Flag arithmetic (two Python-level enum calls a cycle less)
+        return own | (life.faults2 & FaultBits2.MAC_FAILURE)
 
     @property
     def can_sign(self) -> bool:
