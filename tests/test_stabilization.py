@@ -8,7 +8,7 @@ import math
 
 import pytest
 
-from controller.enums import Design, StabSource, WireProfile
+from controller.enums import Design, RefFrame, StabSource, WireProfile
 from controller.laws import case_estimate, inertial
 from controller.laws.common import Measurement
 from controller.laws.design import InertialSpec
@@ -294,3 +294,21 @@ def test_a_case_sample_is_stale_by_its_own_cycle_not_its_arrival():
     late = _stab(source="indirect")
     late.on_case_rates(CaseRates(80, (1e-3, 0.0, 0.0), True, False, False, False), 100)
     assert late.step(Design.UDE2, STILL, 100, None) is None
+
+
+@pytest.mark.parametrize(("follow_hold_deg", "latitude_deg", "frame"), [
+    (None, None, RefFrame.SPACE_AT_ENGAGE), (None, 48.1, RefFrame.EARTH_AT_ENGAGE),
+    (30.0, None, RefFrame.HEADING_FOLLOW), (30.0, 48.1, RefFrame.HEADING_FOLLOW)])
+def test_the_reference_frame_is_the_configurations(follow_hold_deg, latitude_deg, frame):
+    """CTRL_STATUS2.RefFrame (stab.ref_frame) states what the reference is defined against,
+    from the configuration: the follow mode configured is HEADING_FOLLOW (the heading
+    follows the case beyond the hold band, with or without a latitude), else
+    EARTH_AT_ENGAGE with a latitude, SPACE_AT_ENGAGE without; it does not change with psi
+    inside or beyond the band."""
+    sc = load_scenario("paper")
+    laws = inertial.make_laws(sc.nominal, sc.control)
+    spec = InertialSpec(follow_hold_deg=follow_hold_deg, latitude_deg=latitude_deg)
+    stab = Stabilization(laws, spec, "inertial", LoopConfig(wire_profile=WireProfile.INERTIAL),
+                         {"fault_latches": 0})
+    assert stab.ref_frame is frame
+    assert spec.ref_frame is frame

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controller.enums import Design
+from controller.enums import Design, RefFrame
 from controller.errors import ConfigError
 from controller.laws import fl, pd, ude
 from controller.laws.common import LawOutput, Measurement
@@ -70,6 +70,19 @@ class InertialSpec:
         """Whether the hold is ground-fixed (local level, the Earth's rate removed: a
         latitude configured) rather than inertial."""
         return self.latitude_deg is not None
+
+    @property
+    def ref_frame(self) -> RefFrame:
+        """What the reference is defined against (CTRL_STATUS2.RefFrame, and the one frame
+        a POINTING_SETPOINT is taken in): HEADING_FOLLOW with the follow mode configured
+        (its heading follows the case beyond the hold band; pitch and roll held, in the
+        local-level frame with a latitude, else in space), else EARTH_AT_ENGAGE with a
+        latitude, SPACE_AT_ENGAGE without.  The configuration's, not whether the heading
+        is following now: the frame a setpoint means stays the same while psi crosses the
+        band, and a console cannot see the band."""
+        if self.follow_hold_deg is not None:
+            return RefFrame.HEADING_FOLLOW
+        return RefFrame.EARTH_AT_ENGAGE if self.ground_fixed else RefFrame.SPACE_AT_ENGAGE
 
 
 @dataclass(frozen=True, slots=True)

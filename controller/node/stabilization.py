@@ -44,8 +44,12 @@ deployment's [sensors]); without them only loss, flags and the frame's range are
 
 The reference frame is the platform's own attitude at engagement, in inertial space
 (CTRL_STATUS2 RefFrame SPACE_AT_ENGAGE) or, with a latitude configured, in the local-level
-frame that turns with the Earth (EARTH_AT_ENGAGE: the hold is ground-fixed); the
-configuration decides it, and POINTING_SETPOINT's RefFrame is not acted on.  The pointing
+frame that turns with the Earth (EARTH_AT_ENGAGE: the hold is ground-fixed); with the
+follow mode configured ([control.inertial] follow_hold_deg) its heading follows the case
+beyond the hold band (HEADING_FOLLOW, with a latitude or without: pitch and roll are held
+as that says).  The configuration decides it (InertialSpec.ref_frame), never whether the
+heading is following at the moment: RefFrame states what the reference is defined
+against, so it does not toggle as psi crosses the band.  The pointing
 (POINTING_SETPOINT's Z-Y-X angles, zeros by default) is held in it, so pointing zeros
 holds the attitude the platform had when the loop engaged (an arm in inertial mode, a
 switch to it), and a switch is bumpless in attitude as in torque.  With a
@@ -66,7 +70,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
-from controller.enums import Design, RefFrame, StabilizationMode, StabSource, WireProfile
+from controller.enums import Design, StabilizationMode, StabSource, WireProfile
 from controller.laws import case_estimate, inertial, ude, ude_frames
 from controller.laws import kinematics as kin
 from controller.laws.common import Measurement
@@ -141,8 +145,7 @@ class Stabilization:
         self.spec = spec
         self.mode = StabilizationMode.INERTIAL if mode == "inertial" else StabilizationMode.RELATIVE
         self.source = StabSource.NONE
-        self.ref_frame = RefFrame.EARTH_AT_ENGAGE if spec.ground_fixed else \
-            RefFrame.SPACE_AT_ENGAGE
+        self.ref_frame = spec.ref_frame  # the configuration's (InertialSpec.ref_frame)
         self.law_state: InertialState | None = None
         self.fault_bits2 = _NONE
         self.warning_bits2 = _NO_WARNING  # since the last CTRL_STATUS2
