@@ -32,7 +32,7 @@ from pathlib import Path
 import can
 
 from controller.deploy.rt_setup import SlackCollector, restore_gc, setup_gc
-from controller.enums import Design, LifecycleState, OperatorCommandKind, WireProfile
+from controller.enums import Design, LifecycleState, WireProfile
 from controller.errors import ConfigError
 from controller.laws.design import make_law
 from controller.node.clock import LockstepClock, RealtimeClock
@@ -50,7 +50,7 @@ from plant_emulator.bench.bus_trace import StreamingTrace, TraceBuilder
 from plant_emulator.bench.fd_bench import FdBench
 from plant_emulator.bench.inertial_metrics import InertialMetrics, InertialScore
 from plant_emulator.bench.inproc_bus import InProcessBus
-from plant_emulator.bench.operator import HOLD_AT_ENGAGE, BenchOperator, bench_key
+from plant_emulator.bench.operator import BenchOperator, Command, bench_key, hold_at_engage
 from plant_emulator.bench.reference import Trace
 from plant_emulator.bench.truth_file import TruthWriter
 from plant_emulator.faults import FaultPlan
@@ -179,9 +179,9 @@ def run_hil(
     inertial_from_s: float | None = None,
     truth_path: Path | None = None,
     fd: FdBench | None = None,
-    operator_commands: Mapping[int, tuple[OperatorCommandKind, int]] | None = None,
+    operator_commands: Mapping[int, Command] | None = None,
     count_frames: bool = True,
-    pointing: PointingSetpoint = HOLD_AT_ENGAGE,
+    pointing: PointingSetpoint | None = None,
     arm: bool = True,
 ) -> RunResult:
     """Run `design` against the emulated plant for `cycles` (default: the scenario's);
@@ -198,10 +198,12 @@ def run_hil(
     whose [bus] wire_profile is fd (default: a new FdBench, the bench keys); the profile is
     the configuration's alone, an fd given to a classical one is refused (ConfigError).
     operator_commands: authenticated operator commands sent at the end of given cycles
-    (cycle -> (command, its Design field): a SELECT_MODE's field is the mode's number).
+    (cycle -> (command, its Design field): a SELECT_MODE's field is the mode's number; a
+    third element, a POINTING_SETPOINT the console sends from then on).
     pointing: the console's POINTING_SETPOINT on the inertial profile (default: hold the
-    attitude at engagement). arm False: the console sends no ARM before the first cycle
-    (the node stays READY until an ARM of operator_commands).
+    attitude at engagement, in the frame the scenario's controller holds). arm False: the
+    console sends no ARM before the first cycle (the node stays READY until an ARM of
+    operator_commands).
     count_frames False: a streaming run without a log file gives the node no recorder at
     all (frames_logged 0): no received frame is copied and restamped only to be counted
     (a campaign run: 3.5 copies a cycle)."""
@@ -243,6 +245,8 @@ def run_hil(
         raise
     ctrl_side = fault_run.controller_bus(ctrl_bus, faults, loop.period_s, clock)
     peer_poll = fault_run.emulator_poll(emu, clock, faults)
+    if pointing is None:  # the console asks for the frame the controller holds
+        pointing = hold_at_engage(scenario.control.inertial.ref_frame)
     operator = BenchOperator(op_bus, design, loop.period_s, profile=loop.wire_profile,
                              pointing=pointing, commands=operator_commands)
     trace = stream if stream is not None else TraceBuilder()  # fed in bus order

@@ -33,16 +33,25 @@ def bench_key() -> OperatorKey:
     return OperatorKey.from_bytes(secoc.parse_key_text(text, "bench.key"), source="bench.key")
 
 
-HOLD_AT_ENGAGE = PointingSetpoint(RefFrame.SPACE_AT_ENGAGE, 0.0, 0.0, 0.0)
-"""The inertial profile's pointing: the platform's attitude at engagement, held in space."""
+def hold_at_engage(frame: RefFrame) -> PointingSetpoint:
+    """The inertial profile's pointing: the platform's attitude at engagement (zeros), in
+    `frame`, the one the controller holds (its configuration's, InertialSpec.ref_frame: it
+    refuses a pointing in any other)."""
+    return PointingSetpoint(frame, 0.0, 0.0, 0.0)
+
+
+Command = tuple[OperatorCommandKind, int] | tuple[OperatorCommandKind, int, PointingSetpoint]
+"""A scheduled command: (command, its Design field), or with a pointing that the console
+sends with it and from then on."""
 
 
 class BenchOperator:
     """Arms ``design`` at ``setpoint_rad`` with its first frames, then sends a HEARTBEAT
     every ``every_cycles`` cycles (the controller's operator timeout watches them).  On the
     inertial profile its setpoint frame is POINTING_SETPOINT (``pointing``, default: hold
-    the attitude at engagement).  ``commands``: further authenticated commands at the end
-    of given cycles (a mode or design switch in a run)."""
+    the attitude at engagement in space; a run of a configuration that holds another frame
+    passes ``hold_at_engage`` of it).  ``commands``: further authenticated commands at the
+    end of given cycles (a mode or design switch in a run, a new pointing: Command)."""
 
     def __init__(
         self,
@@ -53,11 +62,13 @@ class BenchOperator:
         setpoint_rad: Vec3 = ZERO3,
         key: OperatorKey | None = None,
         profile: WireProfile = WireProfile.RELATIVE,
-        pointing: PointingSetpoint = HOLD_AT_ENGAGE,
-        commands: Mapping[int, tuple[OperatorCommandKind, int]] | None = None,
+        pointing: PointingSetpoint | None = None,
+        commands: Mapping[int, Command] | None = None,
     ) -> None:
         self.commands = dict(commands or {})
         self.bus = bus
+        if pointing is None:
+            pointing = hold_at_engage(RefFrame.SPACE_AT_ENGAGE)
         self.pointing = pointing if profile is WireProfile.INERTIAL else None
         self.design = design
         self.setpoint_rad = setpoint_rad
@@ -80,9 +91,12 @@ class BenchOperator:
 
     def on_cycle(self, k: int, node=None) -> None:  # noqa: ARG002 - ControllerNode.on_cycle
         """The heartbeat, sent at the end of every every_cycles-th cycle; a scheduled
-        command (``commands``: cycle -> (command, Design field)) at the end of its cycle."""
+        command (``commands``: cycle -> Command) at the end of its cycle (its pointing, if
+        it carries one on the inertial profile, the console's from then on)."""
         scheduled = self.commands.get(k)
         if scheduled is not None:
+            if len(scheduled) == 3 and self.pointing is not None:
+                self.pointing = scheduled[2]
             self.send(scheduled[0], (k + 1) * self.period_s, design=scheduled[1])
         if k % self.every_cycles == self.every_cycles - 1:
             while self.bus.recv(timeout=0.0) is not None:
