@@ -35,6 +35,7 @@ from controller.wire.samples import (
     ControllerFault,
     ControllerStatus,
     ControllerStatus2,
+    ControllerWarning,
     FaultBits2,
     PointingSetpoint,
     TorqueCommand,
@@ -709,6 +710,56 @@ def test_an_arm_at_a_pointing_off_the_engagement_attitude_turns_there_without_a_
     assert abs(first[Axis.PSI]) > 40_000.0, first
     psi = np.asarray(run.trace.angle_rad)[:, Axis.PSI]
     assert abs(psi[-1] - yaw) < math.radians(0.01), math.degrees(psi[-1])
+
+
+def _samples(run, kind, received: bool):
+    """The decoded samples of `kind` the controller read (`received`) or sent, with the
+    cycle of each."""
+    dec = Decoder(profile=WireProfile.INERTIAL)
+    out = []
+    for msg in run.frames:
+        s = dec.decode_sample(msg)
+        if type(s) is kind and msg.is_rx is received:
+            out.append((dec.cycle, s))
+    return out
+
+
+@pytest.mark.parametrize("asked", [RefFrame.EARTH_AT_ENGAGE, RefFrame.HEADING_FOLLOW])
+def test_a_pointing_in_another_frame_than_the_held_one_is_refused(still_rocking, asked):
+    """The controller holds SPACE_AT_ENGAGE (no latitude, no follow mode), a still case. The
+    console arms holding the attitude at engagement in that frame, then at 0.3 s asks for
+    5 deg of yaw in another frame: an attitude the controller would hold in the wrong
+    frame. Refused: every command that covers it is counted in the operator rejections
+    (OPERATOR_AUTH:WRONG_FRAME, auth_rejected, AUTH_REJECTED warned in CTRL_STATUS), the
+    previous pointing is kept (psi stays at the engagement's) and the loop stays ACTIVE with
+    no fault (the console is alive). The same 5 deg asked in the held frame turns the
+    platform there (the control)."""
+    sc = dataclasses.replace(still_rocking(10.0, 3.0), duration_s=1.5)
+    assert sc.control.inertial.ref_frame is RefFrame.SPACE_AT_ENGAGE
+    yaw, k_ask = math.radians(5.0), 299
+
+    def run(frame):
+        ask = (OperatorCommandKind.HEARTBEAT, int(Design.UDE2),
+               PointingSetpoint(frame, yaw, 0.0, 0.0))
+        return run_hil(sc, Design.UDE2, operator_commands={k_ask: ask})
+
+    held = run(RefFrame.SPACE_AT_ENGAGE)
+    assert held.final_state is LifecycleState.ACTIVE and held.fault_bits == 0
+    assert "OPERATOR_AUTH:WRONG_FRAME" not in held.controller.rejected
+    psi = np.asarray(held.trace.angle_rad)[:, Axis.PSI]
+    assert abs(psi[-1] - yaw) < math.radians(0.01), math.degrees(psi[-1])
+
+    refused = run(asked)
+    assert refused.final_state is LifecycleState.ACTIVE and refused.fault_bits == 0
+    assert {s.ref_frame for _, s in _decoded(refused)[1]} == {RefFrame.SPACE_AT_ENGAGE}
+    psi = np.asarray(refused.trace.angle_rad)[:, Axis.PSI]
+    assert np.abs(psi).max() < math.radians(0.01), math.degrees(np.abs(psi).max())
+    wrong = [k for k, s in _samples(refused, PointingSetpoint, True) if s.ref_frame is asked]
+    assert len(wrong) >= 10 and min(wrong) == k_ask + 1  # the ask and the heartbeats after
+    assert refused.controller.rejected.get("OPERATOR_AUTH:WRONG_FRAME") == len(wrong)
+    warned = [k for k, s in _samples(refused, ControllerStatus, False)
+              if s.warning_bits & ControllerWarning.AUTH_REJECTED]
+    assert warned and min(warned) > k_ask
 
 
 @pytest.mark.parametrize("removed", [True, False])

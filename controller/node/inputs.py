@@ -341,8 +341,17 @@ class Inputs:
         self._operator.on_setpoint(bytes(msg.data), sample)
 
     def _on_auth(self, msg: can.Message, sample: OperatorAuth, inputs: CycleInputs) -> None:
-        """An authenticated operator command: an event of this cycle, or a rejection."""
+        """An authenticated operator command: an event of this cycle, or a rejection. A
+        verified command whose POINTING_SETPOINT asks for another reference frame than the
+        one the node holds (stabilization.ref_frame, the configuration's) is refused whole
+        (WRONG_FRAME): the MAC binds the command to that setpoint, and the node cannot hold
+        the attitude in the frame asked (an EARTH_AT_ENGAGE one held in space drifts by the
+        Earth's rate, a HEADING_FOLLOW one held fixed does not follow). The previous
+        pointing stays; the console's liveness is refreshed (it is authentic)."""
         verdict = self._operator.on_auth(bytes(msg.data), sample, self.clock.now_s())
+        if (not isinstance(verdict, AuthReject) and verdict.pointing is not None
+                and verdict.pointing.ref_frame != self.stabilization.ref_frame):
+            verdict = AuthReject.WRONG_FRAME
         if isinstance(verdict, AuthReject):
             self._counts["auth_rejected"] += 1
             self._life.warnings |= ControllerWarning.AUTH_REJECTED

@@ -49,7 +49,9 @@ follow mode configured ([control.inertial] follow_hold_deg) its heading follows 
 beyond the hold band (HEADING_FOLLOW, with a latitude or without: pitch and roll are held
 as that says).  The configuration decides it (InertialSpec.ref_frame), never whether the
 heading is following at the moment: RefFrame states what the reference is defined
-against, so it does not toggle as psi crosses the band.  The pointing
+against, so it does not toggle as psi crosses the band.  A POINTING_SETPOINT asking for
+another frame is refused with the command it covers (controller.node.inputs: WRONG_FRAME,
+counted with the operator rejections), the previous pointing kept.  The pointing
 (POINTING_SETPOINT's Z-Y-X angles, zeros by default) is held in it, so pointing zeros
 holds the attitude the platform had when the loop engaged (an arm in inertial mode, a
 switch to it), and a switch is bumpless in attitude as in torque.  With a
