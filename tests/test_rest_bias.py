@@ -34,7 +34,7 @@ def _at_rest(latitude_deg: float | None, configured: bool, samples: int = 1000,
     earth_platform = kin.rotate_inverse(g, earth)  # the case level, north-aligned: NED
     gyro = tuple((GYRO_BIAS[i] + earth_platform[i]) * PERIOD_S for i in range(3))
     case_rate = tuple(CASE_BIAS[i] + earth[i] for i in range(3))
-    rest = RestBias(1.0, PERIOD_S, 2 * PERIOD_S, earth if configured else ZERO)
+    rest = RestBias(1.0, PERIOD_S, 2 * PERIOD_S, earth if configured else ZERO, case_imu=case)
     for _ in range(samples):
         rest.add(gyro, ANGLES_RAD, case_rate if case else None)
     return rest
@@ -90,16 +90,47 @@ def test_the_case_imus_bias_is_learned_less_the_earths_rate_configured(configure
     b_c plus the Earth's rate without it; motion starts every average over."""
     earth = inertial.earth_rate_local_level(math.radians(48.1))
     zero = (0.0, 0.0, 0.0)
-    rest = RestBias(1.0, PERIOD_S, 2 * PERIOD_S, earth if configured else zero)
+    rest = RestBias(1.0, PERIOD_S, 2 * PERIOD_S, earth if configured else zero, case_imu=True)
     case_rate = tuple(CASE_BIAS[i] + earth[i] for i in range(3))
     case_delta = tuple(x * 2 * PERIOD_S for x in case_rate)
     still = Measurement(ANGLES_RAD, zero)
     gyro = tuple(x * PERIOD_S for x in GYRO_BIAS)
     for k in range(1000):
-        rest.cycle(still, gyro, case_rate, case_rate, case_delta if k % 2 else None)
+        rest.cycle(still, gyro, case_rate, case_delta if k % 2 else None)
     expected = CASE_BIAS if configured else case_rate
     assert rest.case.ready and _close(rest.case_bias_rad_s(), expected, 1e-15)
     assert rest.law.ready
     moving = Measurement(ANGLES_RAD, (0.0, 0.01, 0.0))
-    rest.cycle(moving, gyro, case_rate, case_rate, None)
+    rest.cycle(moving, gyro, case_rate, None)
     assert rest.case.elapsed_s == rest.law.elapsed_s == rest.check.elapsed_s == 0.0
+
+
+def test_a_case_imu_not_trusted_proves_no_rest_and_the_averages_start_over():
+    """READY, the gimbal braked: the encoders read still while the vehicle turns at
+    0.05 rad/s and the gyro senses it. The case IMU configured but not trusted (stuck at
+    zero and distrusted, none yet, or stale: its trusted rate is None): nothing enters the
+    averages, and what they held starts over (its samples before the distrust may be of
+    the same turn), so the turn is never learned as the gyro's bias. Trusted, its rate
+    shows the turn: not at rest either. Without a case IMU configured the encoders alone
+    decide, as before: the same cycles are at rest and the turn is learned (the encoders
+    cannot see it; that configuration has no better witness)."""
+    zero = (0.0, 0.0, 0.0)
+    still = Measurement(ANGLES_RAD, zero)
+    turn = (0.05, -0.02, 0.01)  # rad/s, the vehicle's, the platform's with it
+    gyro = tuple(x * PERIOD_S for x in turn)
+    rest = RestBias(1.0, PERIOD_S, 2 * PERIOD_S, zero, case_imu=True)
+    for _ in range(999):
+        rest.cycle(still, tuple(x * PERIOD_S for x in GYRO_BIAS), zero, zero)
+    assert rest.law.elapsed_s > 0.9 and rest.case.elapsed_s > 0.0  # a rest so far
+    for _ in range(2000):
+        rest.cycle(still, gyro, None, None)  # not trusted
+    assert rest.law.elapsed_s == rest.check.elapsed_s == rest.case.elapsed_s == 0.0
+    assert rest.law_bias_rad_s() == rest.case_bias_rad_s() == zero
+    for _ in range(2000):
+        rest.cycle(still, gyro, turn, None)  # trusted: the case IMU sees the turn
+    assert rest.law.elapsed_s == 0.0 and rest.law_bias_rad_s() == zero
+    encoders_only = RestBias(1.0, PERIOD_S, 2 * PERIOD_S, zero, case_imu=False)
+    for _ in range(1000):
+        encoders_only.cycle(still, gyro, None, None)
+    assert encoders_only.law.ready and _close(encoders_only.law_bias_rad_s(), turn, 1e-12)
+    assert encoders_only.check.elapsed_s == 0.0  # no case IMU: the check learns nothing

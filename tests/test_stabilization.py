@@ -41,19 +41,33 @@ STILL = Measurement((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0
 MOVING = Measurement((0.0, 0.0, 0.0), (0.05, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
 
 
+def _still_case(stab, k):
+    """The case IMU's frame of a still case in the cycles it comes (every 2 ms)."""
+    if k % 2 == 0:
+        stab.on_case_rates(CaseRates(k, (0.0, 0.0, 0.0), True, False, False, False), k)
+
+
 def test_gyro_bias_is_averaged_at_rest_and_restarted_on_motion():
     stab = _stab(window_s=0.5)
-    for k in range(300):
+    for k in range(600):  # no case-IMU frame: rest is not proven, nothing is learned
+        stab.on_platform_rates(_gyro(k), k)
+        stab.at_rest(STILL, k)
+    assert stab.gyro_bias_rad_s() == (0.0, 0.0, 0.0)
+    for k in range(600, 900):
+        _still_case(stab, k)
         stab.on_platform_rates(_gyro(k), k)
         stab.at_rest(STILL, k)
     assert stab.gyro_bias_rad_s() == (0.0, 0.0, 0.0)  # the window is not full yet
-    stab.on_platform_rates(_gyro(300), 300)
-    stab.at_rest(MOVING, 300)  # the vehicle moved: the average starts over
-    for k in range(301, 800):
+    _still_case(stab, 900)
+    stab.on_platform_rates(_gyro(900), 900)
+    stab.at_rest(MOVING, 900)  # the vehicle moved: the average starts over
+    for k in range(901, 1400):
+        _still_case(stab, k)
         stab.on_platform_rates(_gyro(k), k)
         stab.at_rest(STILL, k)
     assert stab.gyro_bias_rad_s() == (0.0, 0.0, 0.0)  # 499 cycles since the restart
-    for k in range(800, 802):
+    for k in range(1400, 1402):
+        _still_case(stab, k)
         stab.on_platform_rates(_gyro(k), k)
         stab.at_rest(STILL, k)
     assert stab.gyro_bias_rad_s() == pytest.approx(BIAS_RAD_S, rel=1e-9)
@@ -68,14 +82,17 @@ def test_the_bias_average_takes_each_gyro_sample_once():
     times the bias itself)."""
     stab = _stab(window_s=0.5)
     for k in range(100):
+        _still_case(stab, k)
         stab.on_platform_rates(_gyro(k), k)
         stab.at_rest(STILL, k)
     stab.on_platform_rates(_gyro(100, rate=(1e-3, 0.0, 0.0)), 100)
     stab.at_rest(STILL, 100)
     for k in range(101, 700):  # the gyro silent
+        _still_case(stab, k)
         stab.at_rest(STILL, k)
     assert stab.gyro_bias_rad_s() == (0.0, 0.0, 0.0)  # 101 samples: the window is not full
     for k in range(700, 1100):
+        _still_case(stab, k)
         stab.on_platform_rates(_gyro(k), k)
         stab.at_rest(STILL, k)
     n = 500  # the samples averaged (101 + 399: the window's ten blocks; the 501st fills the next)

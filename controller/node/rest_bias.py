@@ -19,6 +19,17 @@ Three averages over the same window:
 * the case IMU's: its delta angles less the Earth rate of a configured latitude (the case
   taken level and north-aligned), which the inertial law removes from the case IMU's rates
   (the indirect source, and the direct one's complementary filter).
+
+At rest means every encoder rate and, with a case IMU configured, its trusted rate below
+REST_RATE_RAD_S.  The encoders alone cannot say it: with the gimbal braked (READY) the
+platform turns with the vehicle and the encoders read still while the gyro senses the
+turn.  So while a configured case IMU's rate is not trusted (none yet, older than its
+timeout, or distrusted: stuck at zero, say, or at its range) nothing enters the averages
+and they start over: a stuck case IMU is found only after the cross-check's windows, and
+its samples before that may be of a moving vehicle, so what the averages held is not
+proven at rest either (held still instead, a window could hand the law a turn as bias).
+Without any case IMU configured (a profile that carries no CASE_RATES) the test is the
+encoders' alone.
 """
 
 from __future__ import annotations
@@ -29,7 +40,7 @@ from controller.laws.gyro_bias import BiasAverage
 from controller.laws.model import ZERO3, Vec3
 
 REST_RATE_RAD_S = 2.0e-3
-"""At rest for the bias average: every encoder rate and the case IMU's rate below this
+"""At rest for the bias average: every encoder rate and the case IMU's trusted rate below this
 (0.11 deg/s): above the case-IMU presets' per-sample noise (ADIS16495: 0.09 deg/rt-h over
 2 ms, 5.8e-4 rad/s), far below any motion of a vehicle under way."""
 
@@ -45,27 +56,35 @@ def less_bias(delta_rad: Vec3, bias_rad_s: Vec3, period_s: float) -> Vec3:
 class RestBias:
     """The law's, the cross-check's and the case IMU's averages (the module docstring)."""
 
-    __slots__ = ("law", "check", "case", "period_s", "case_interval_s", "earth_rad_s")
+    __slots__ = ("law", "check", "case", "period_s", "case_interval_s", "earth_rad_s",
+                 "case_imu")
 
     def __init__(self, window_s: float, period_s: float, case_interval_s: float,
-                 earth_rad_s: Vec3) -> None:
+                 earth_rad_s: Vec3, *, case_imu: bool) -> None:
+        """case_imu: a case IMU is configured (its trusted rate is part of the rest test)."""
         self.law = BiasAverage(window_s)
         self.check = BiasAverage(window_s)
         self.case = BiasAverage(window_s)
         # the control period, the case IMU's interval, the Earth's rate in the reference frame
         self.period_s, self.case_interval_s, self.earth_rad_s = period_s, case_interval_s, \
             earth_rad_s
+        self.case_imu = case_imu
 
-    def cycle(self, meas: Measurement, gyro_rad: Vec3 | None, case_rate_rad_s: Vec3 | None,
+    def cycle(self, meas: Measurement, gyro_rad: Vec3 | None,
               trusted_case_rate_rad_s: Vec3 | None, case_rad: Vec3 | None) -> None:
         """One READY cycle: `meas` the encoders; this cycle's gyro delta (None: none); the
-        case IMU's latest rate (None: none yet) and the same if trusted (None: not); its
-        delta if it came this cycle (None: none). At rest (every encoder rate and the case
-        rate below REST_RATE_RAD_S) the samples enter the averages; else they start over."""
+        case IMU's latest rate if trusted (None: none, stale or distrusted); its delta if
+        it came this cycle (None: none). At rest (the module docstring) the samples enter
+        the averages; else, or with a configured case IMU not trusted, they start over."""
         new_case = case_rad is not None and trusted_case_rate_rad_s is not None
         if gyro_rad is None and not new_case:
             return
-        w = case_rate_rad_s or ZERO3
+        w = trusted_case_rate_rad_s
+        if w is None:
+            if self.case_imu:  # rest not proven (the module docstring)
+                self.restart()
+                return
+            w = ZERO3  # no case IMU: the encoders alone
         if max(abs(x) for x in (*meas.rate_rad_s, *w)) >= REST_RATE_RAD_S:
             self.restart()  # not at rest
             return

@@ -59,8 +59,10 @@ latitude configured, Earth's rate is resolved in that frame taking the case as l
 north-aligned at engagement (an assumption: the bench has no heading reference).  The
 platform gyro's bias is averaged while READY with the vehicle at rest
 (controller.node.rest_bias, [control.inertial] gyro_bias_window_s; the Earth rate of a
-configured latitude removed, never learned as bias) and removed from engagement on; the
-cross-check takes off the gyro its bias relative to the case IMU, learned with it.
+configured latitude removed, never learned as bias; at rest by the encoders and the case
+IMU's trusted rate: a case IMU not trusted proves no rest, the averages start over) and
+removed from engagement on; the cross-check takes off the gyro its bias relative to the
+case IMU, learned with it.
 Mode switches come from the configuration (the mode a run starts in) and from the
 authenticated operator's SELECT_MODE;
 relative <-> inertial is bumpless (the last applied torque is the inertial law's first
@@ -195,7 +197,7 @@ class Stabilization:
         ref = inertial.reference_from_spec(spec)
         self._earth = ref.earth_rate_ref_rad_s
         self._rest = RestBias(spec.gyro_bias_window_s, config.period_s, self._case_interval_s,
-                              self._earth)
+                              self._earth, case_imu=case_every > 0)
 
     @property
     def inertial(self) -> bool:
@@ -254,7 +256,6 @@ class Stabilization:
         if meas is not None:  # a case-IMU rate older than its timeout is none
             fresh = k - self._case_k <= CASE_IMU_TIMEOUT_CYCLES
             self._rest.cycle(meas, self._gyro if self._gyro_k == k else None,
-                             self._case_rate if fresh else None,
                              self.case_rate_rad_s if fresh else None,
                              self._case_delta if self._case_k == k else None)
 
