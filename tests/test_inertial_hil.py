@@ -35,7 +35,6 @@ from controller.wire.samples import (
     ControllerFault,
     ControllerStatus,
     ControllerStatus2,
-    ControllerWarning,
     FaultBits2,
     PointingSetpoint,
     TorqueCommand,
@@ -725,41 +724,48 @@ def _samples(run, kind, received: bool):
 
 
 @pytest.mark.parametrize("asked", [RefFrame.EARTH_AT_ENGAGE, RefFrame.HEADING_FOLLOW])
-def test_a_pointing_in_another_frame_than_the_held_one_is_refused(still_rocking, asked):
+def test_a_pointing_in_another_frame_than_the_held_one_is_not_taken(still_rocking, asked):
     """The controller holds SPACE_AT_ENGAGE (no latitude, no follow mode), a still case. The
     console arms holding the attitude at engagement in that frame, then at 0.3 s asks for
     5 deg of yaw in another frame: an attitude the controller would hold in the wrong
-    frame. Refused: every command that covers it is counted in the operator rejections
-    (OPERATOR_AUTH:WRONG_FRAME, auth_rejected, AUTH_REJECTED warned in CTRL_STATUS), the
-    previous pointing is kept (psi stays at the engagement's) and the loop stays ACTIVE with
-    no fault (the console is alive). The same 5 deg asked in the held frame turns the
-    platform there (the control)."""
+    frame. Not taken: the previous pointing is kept (psi stays at the engagement's), every
+    command that covers it is counted (POINTING_SETPOINT:WRONG_FRAME) and warned in
+    CTRL_STATUS2 (SETPOINT_KIND_REJECTED), the loop stays ACTIVE with no fault. The
+    commands themselves act: a DISARM that covers the same pointing at 0.7 s stops the
+    loop (READY at the end), for a stop must never wait on a setpoint's frame. The same
+    5 deg asked in the held frame turns the platform there (the control)."""
     sc = dataclasses.replace(still_rocking(10.0, 3.0), duration_s=1.5)
     assert sc.control.inertial.ref_frame is RefFrame.SPACE_AT_ENGAGE
-    yaw, k_ask = math.radians(5.0), 299
+    yaw, k_ask, k_disarm = math.radians(5.0), 299, 699
 
-    def run(frame):
-        ask = (OperatorCommandKind.HEARTBEAT, int(Design.UDE2),
-               PointingSetpoint(frame, yaw, 0.0, 0.0))
-        return run_hil(sc, Design.UDE2, operator_commands={k_ask: ask})
+    def run(frame, disarm: bool = False):
+        pointing = PointingSetpoint(frame, yaw, 0.0, 0.0)
+        commands = {k_ask: (OperatorCommandKind.HEARTBEAT, int(Design.UDE2), pointing)}
+        if disarm:
+            commands[k_disarm] = (OperatorCommandKind.DISARM, int(Design.UDE2))
+        return run_hil(sc, Design.UDE2, operator_commands=commands)
 
     held = run(RefFrame.SPACE_AT_ENGAGE)
     assert held.final_state is LifecycleState.ACTIVE and held.fault_bits == 0
-    assert "OPERATOR_AUTH:WRONG_FRAME" not in held.controller.rejected
+    assert "POINTING_SETPOINT:WRONG_FRAME" not in held.controller.rejected
     psi = np.asarray(held.trace.angle_rad)[:, Axis.PSI]
     assert abs(psi[-1] - yaw) < math.radians(0.01), math.degrees(psi[-1])
 
     refused = run(asked)
     assert refused.final_state is LifecycleState.ACTIVE and refused.fault_bits == 0
-    assert {s.ref_frame for _, s in _decoded(refused)[1]} == {RefFrame.SPACE_AT_ENGAGE}
+    status2 = _decoded(refused)[1]
+    assert {s.ref_frame for _, s in status2} == {RefFrame.SPACE_AT_ENGAGE}
     psi = np.asarray(refused.trace.angle_rad)[:, Axis.PSI]
     assert np.abs(psi).max() < math.radians(0.01), math.degrees(np.abs(psi).max())
     wrong = [k for k, s in _samples(refused, PointingSetpoint, True) if s.ref_frame is asked]
     assert len(wrong) >= 10 and min(wrong) == k_ask + 1  # the ask and the heartbeats after
-    assert refused.controller.rejected.get("OPERATOR_AUTH:WRONG_FRAME") == len(wrong)
-    warned = [k for k, s in _samples(refused, ControllerStatus, False)
-              if s.warning_bits & ControllerWarning.AUTH_REJECTED]
+    assert refused.controller.rejected.get("POINTING_SETPOINT:WRONG_FRAME") == len(wrong)
+    assert not [key for key in refused.controller.rejected if key.startswith("OPERATOR_AUTH")]
+    warned = [k for k, s in status2 if s.warning_bits2 & WarningBits2.SETPOINT_KIND_REJECTED]
     assert warned and min(warned) > k_ask
+
+    stopped = run(asked, disarm=True)
+    assert stopped.final_state is LifecycleState.READY and stopped.fault_bits == 0
 
 
 @pytest.mark.parametrize("removed", [True, False])

@@ -70,3 +70,38 @@ def test_a_switch_to_inertial_engages_with_the_consoles_latest_pointing():
                                              (0.01, 0.02, 0.03), 9))
     life.apply_operator(None)
     assert engaged == [latest], engaged
+
+
+def test_a_pointing_in_a_frame_not_held_is_never_taken_nor_kept():
+    """A verified event whose pointing asks for another frame than the one held
+    (pointing_held False, controller.node.inputs): in relative mode it is not kept as the
+    console's latest (a later switch to inertial must not engage with it) and an ARM under
+    it holds the angles it arms at; in inertial mode it does not move the pointing, nor
+    does a SELECT_MODE that covers it; each is warned."""
+    life, stab = _active_relative((0.01, 0.02, 0.03))
+    life.state = LifecycleState.READY
+    life.pointing = ZEROS
+    wrong = PointingSetpoint(1, 0.3, 0.0, 0.0)
+    life._control.on_arm = lambda design, meas: None
+    life.arm_blocker = lambda: None  # (its feedback stood in for: it can arm)
+    meas = Measurement((0.04, -0.05, 0.06), ZERO3, ZERO3, (0.04, -0.05, 0.06), None)
+    life.pending_events.append(OperatorEvent(Cmd.ARM, Design.UDE2, ZERO3, 7, wrong,
+                                             pointing_held=False))
+    life.apply_operator(meas)
+    assert life.state is LifecycleState.ACTIVE
+    assert life.pointing is ZEROS and life.setpoint_rad == (0.04, -0.05, 0.06)
+    assert stab.warning_bits2 & WarningBits2.SETPOINT_KIND_REJECTED
+
+    stab.mode, stab.warning_bits2 = StabilizationMode.INERTIAL, WarningBits2(0)
+    life._control.switch_mode = lambda mode, meas: True
+    for event in (OperatorEvent(Cmd.HEARTBEAT, Design.UDE2, ZERO3, 8, wrong,
+                                pointing_held=False),
+                  OperatorEvent(Cmd.SELECT_MODE, int(StabilizationMode.INERTIAL), ZERO3, 9,
+                                wrong, pointing_held=False)):
+        life.pending_events.append(event)
+        life.apply_operator(None)
+        assert life.pointing is ZEROS, event
+        assert stab.warning_bits2 & WarningBits2.SETPOINT_KIND_REJECTED
+    life.pending_events.append(OperatorEvent(Cmd.HEARTBEAT, Design.UDE2, ZERO3, 10, wrong))
+    life.apply_operator(None)
+    assert life.pointing is wrong  # the control: held, it is taken

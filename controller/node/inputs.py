@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from functools import partial
 
 import can
@@ -343,15 +344,16 @@ class Inputs:
     def _on_auth(self, msg: can.Message, sample: OperatorAuth, inputs: CycleInputs) -> None:
         """An authenticated operator command: an event of this cycle, or a rejection. A
         verified command whose POINTING_SETPOINT asks for another reference frame than the
-        one the node holds (stabilization.ref_frame, the configuration's) is refused whole
-        (WRONG_FRAME): the MAC binds the command to that setpoint, and the node cannot hold
-        the attitude in the frame asked (an EARTH_AT_ENGAGE one held in space drifts by the
-        Earth's rate, a HEADING_FOLLOW one held fixed does not follow). The previous
-        pointing stays; the console's liveness is refreshed (it is authentic)."""
+        one the node holds (stabilization.ref_frame, the configuration's) still acts -- a
+        DISARM is never refused for its pointing -- but that pointing is never taken
+        (``pointing_held`` False: controller.node.lifecycle warns SETPOINT_KIND_REJECTED
+        and keeps the previous pointing); counted here (POINTING_SETPOINT:WRONG_FRAME)."""
         verdict = self._operator.on_auth(bytes(msg.data), sample, self.clock.now_s())
         if (not isinstance(verdict, AuthReject) and verdict.pointing is not None
-                and verdict.pointing.ref_frame != self.stabilization.ref_frame):
-            verdict = AuthReject.WRONG_FRAME
+                and verdict.pointing.ref_frame is not self.stabilization.ref_frame):
+            key = "POINTING_SETPOINT:WRONG_FRAME"
+            self._stats.rejected[key] = self._stats.rejected.get(key, 0) + 1
+            verdict = replace(verdict, pointing_held=False)
         if isinstance(verdict, AuthReject):
             self._counts["auth_rejected"] += 1
             self._life.warnings |= ControllerWarning.AUTH_REJECTED

@@ -330,7 +330,7 @@ class Lifecycle:
                 if ev.covers_setpoint:  # the console's own choice (the fallback's is not)
                     self.operator_designs += 1
             elif ev.command is OperatorCommandKind.SELECT_MODE:
-                if ev.pointing is not None:
+                if ev.pointing is not None and ev.pointing_held:
                     self.pointing = ev.pointing  # the pointing the switch holds
                 self._switch_mode(ev.mode_number, meas)
             elif ev.command is OperatorCommandKind.ARM:
@@ -358,17 +358,19 @@ class Lifecycle:
         (no gimbal angles were asked for; `meas`: given only for an ARM that armed, so an
         ARM in ACTIVE, refused or repeated, leaves the angles held as they are). A refused
         pointing is still the console's latest: a switch to `inertial` under gimbal angles
-        (the fd profile) engages with it, not with an earlier session's. An event
+        (the fd profile) engages with it, not with an earlier session's; one in a frame
+        not held (``pointing_held`` False) is never taken nor kept, in any mode. An event
         that covers no setpoint frame (the latency fallback's design switch) leaves the
         setpoints as they are."""
         if not ev.covers_setpoint:
             return
         stab = self._control.stabilization
         inertial = stab.mode is StabilizationMode.INERTIAL
-        if (ev.pointing is not None) is not inertial:
+        wrong = ev.pointing is not None and not ev.pointing_held  # in a frame not held
+        if wrong or (ev.pointing is not None) is not inertial:
             stab.warning_bits2 |= WarningBits2.SETPOINT_KIND_REJECTED
-            if ev.pointing is not None:  # (relative) not acted on; the console's latest
-                self.pointing = ev.pointing  # for the next engagement
+            if ev.pointing is not None and not inertial:  # not acted on; the console's
+                self.pointing = self.pointing if wrong else ev.pointing  # latest, if held
                 if ev.command is OperatorCommandKind.ARM and meas is not None:
                     self.setpoint_rad = meas.angle_rad
         elif inertial:

@@ -38,7 +38,9 @@ class OperatorEvent:
     `pointing`: the POINTING_SETPOINT it covers (inertial profile), else None.  For
     SELECT_MODE the Design field carries the StabilizationMode: `mode_number`.
     covers_setpoint False: an event of the node's own (the latency fallback's design
-    switch, controller.node.fallback) that covers no setpoint frame: the setpoints stay."""
+    switch, controller.node.fallback) that covers no setpoint frame: the setpoints stay.
+    pointing_held False: `pointing` asks for another reference frame than the one the node
+    holds (controller.node.inputs): never taken (controller.node.lifecycle)."""
 
     command: OperatorCommandKind
     design: Design | int
@@ -46,6 +48,7 @@ class OperatorEvent:
     freshness: int
     pointing: PointingSetpoint | None = None
     covers_setpoint: bool = True
+    pointing_held: bool = True
 
     @property
     def mode_number(self) -> int:

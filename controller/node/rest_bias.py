@@ -21,15 +21,15 @@ Three averages over the same window:
   (the indirect source, and the direct one's complementary filter).
 
 At rest means every encoder rate and, with a case IMU configured, its trusted rate below
-REST_RATE_RAD_S.  The encoders alone cannot say it: with the gimbal braked (READY) the
-platform turns with the vehicle and the encoders read still while the gyro senses the
-turn.  So while a configured case IMU's rate is not trusted (none yet, older than its
-timeout, or distrusted: stuck at zero, say, or at its range) nothing enters the averages
-and they start over: a stuck case IMU is found only after the cross-check's windows, and
-its samples before that may be of a moving vehicle, so what the averages held is not
-proven at rest either (held still instead, a window could hand the law a turn as bias).
-Without any case IMU configured (a profile that carries no CASE_RATES) the test is the
-encoders' alone.
+REST_RATE_RAD_S.  The encoders alone cannot say it: a gimbal braked, or dragged along by
+its friction and cables, turns the platform with the vehicle, and the encoders read still
+while the gyro senses the turn.  So while a configured case IMU's rate is not trusted
+(none yet, older than its timeout, or distrusted: stuck at zero, say, or at its range)
+nothing enters the averages and they start over: a stuck case IMU is found only after the
+cross-check's windows, and its samples before that may be of a moving vehicle, so what the
+averages held is not proven at rest either (held still instead, a window could hand the
+law a turn as bias).  Without any case IMU configured (a profile that carries no
+CASE_RATES) the test is the encoders' alone.
 """
 
 from __future__ import annotations

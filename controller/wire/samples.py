@@ -402,7 +402,7 @@ class PointingSetpoint:
     """POINTING_SETPOINT: the platform's Z-Y-X Euler attitude (rad: yaw +/-3.2767, pitch and
     roll +/-1.63835) in ``ref_frame``; acted on only when a verified :class:`OperatorAuth`
     covers it and ``ref_frame`` is the one the controller holds (CTRL_STATUS2's RefFrame:
-    another is refused, controller.node.inputs)."""
+    one in another is not taken, controller.node.lifecycle)."""
 
     ref_frame: RefFrame
     yaw_rad: float

@@ -150,10 +150,6 @@ class AuthReject(Enum):
     NO_SETPOINT = "no_setpoint"  # no OPERATOR_SETPOINT received yet: nothing to verify
     MALFORMED = "malformed"  # a field out of its range (undefined command, >24-bit low, ...)
     NOT_PERSISTED = "not_persisted"  # verified, but its freshness could not be persisted
-    # verified, but its POINTING_SETPOINT asks for another RefFrame than the one the
-    # controller holds (its configuration's): held in the wrong frame it would mean another
-    # attitude (controller.node.inputs)
-    WRONG_FRAME = "wrong_frame"
 
 
 # --------------------------------------------------------------------------- the key
