@@ -8,7 +8,7 @@ import math
 
 import pytest
 
-from controller.enums import Design, StabSource, WireProfile
+from controller.enums import Design, RefFrame, StabSource, WireProfile
 from controller.laws import case_estimate, inertial
 from controller.laws.common import Measurement
 from controller.laws.design import InertialSpec
@@ -41,19 +41,33 @@ STILL = Measurement((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0
 MOVING = Measurement((0.0, 0.0, 0.0), (0.05, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
 
 
+def _still_case(stab, k):
+    """The case IMU's frame of a still case in the cycles it comes (every 2 ms)."""
+    if k % 2 == 0:
+        stab.on_case_rates(CaseRates(k, (0.0, 0.0, 0.0), True, False, False, False), k)
+
+
 def test_gyro_bias_is_averaged_at_rest_and_restarted_on_motion():
     stab = _stab(window_s=0.5)
-    for k in range(300):
+    for k in range(600):  # no case-IMU frame: rest is not proven, nothing is learned
+        stab.on_platform_rates(_gyro(k), k)
+        stab.at_rest(STILL, k)
+    assert stab.gyro_bias_rad_s() == (0.0, 0.0, 0.0)
+    for k in range(600, 900):
+        _still_case(stab, k)
         stab.on_platform_rates(_gyro(k), k)
         stab.at_rest(STILL, k)
     assert stab.gyro_bias_rad_s() == (0.0, 0.0, 0.0)  # the window is not full yet
-    stab.on_platform_rates(_gyro(300), 300)
-    stab.at_rest(MOVING, 300)  # the vehicle moved: the average starts over
-    for k in range(301, 800):
+    _still_case(stab, 900)
+    stab.on_platform_rates(_gyro(900), 900)
+    stab.at_rest(MOVING, 900)  # the vehicle moved: the average starts over
+    for k in range(901, 1400):
+        _still_case(stab, k)
         stab.on_platform_rates(_gyro(k), k)
         stab.at_rest(STILL, k)
     assert stab.gyro_bias_rad_s() == (0.0, 0.0, 0.0)  # 499 cycles since the restart
-    for k in range(800, 802):
+    for k in range(1400, 1402):
+        _still_case(stab, k)
         stab.on_platform_rates(_gyro(k), k)
         stab.at_rest(STILL, k)
     assert stab.gyro_bias_rad_s() == pytest.approx(BIAS_RAD_S, rel=1e-9)
@@ -68,14 +82,17 @@ def test_the_bias_average_takes_each_gyro_sample_once():
     times the bias itself)."""
     stab = _stab(window_s=0.5)
     for k in range(100):
+        _still_case(stab, k)
         stab.on_platform_rates(_gyro(k), k)
         stab.at_rest(STILL, k)
     stab.on_platform_rates(_gyro(100, rate=(1e-3, 0.0, 0.0)), 100)
     stab.at_rest(STILL, 100)
     for k in range(101, 700):  # the gyro silent
+        _still_case(stab, k)
         stab.at_rest(STILL, k)
     assert stab.gyro_bias_rad_s() == (0.0, 0.0, 0.0)  # 101 samples: the window is not full
     for k in range(700, 1100):
+        _still_case(stab, k)
         stab.on_platform_rates(_gyro(k), k)
         stab.at_rest(STILL, k)
     n = 500  # the samples averaged (101 + 399: the window's ten blocks; the 501st fills the next)
@@ -294,3 +311,21 @@ def test_a_case_sample_is_stale_by_its_own_cycle_not_its_arrival():
     late = _stab(source="indirect")
     late.on_case_rates(CaseRates(80, (1e-3, 0.0, 0.0), True, False, False, False), 100)
     assert late.step(Design.UDE2, STILL, 100, None) is None
+
+
+@pytest.mark.parametrize(("follow_hold_deg", "latitude_deg", "frame"), [
+    (None, None, RefFrame.SPACE_AT_ENGAGE), (None, 48.1, RefFrame.EARTH_AT_ENGAGE),
+    (30.0, None, RefFrame.HEADING_FOLLOW), (30.0, 48.1, RefFrame.HEADING_FOLLOW)])
+def test_the_reference_frame_is_the_configurations(follow_hold_deg, latitude_deg, frame):
+    """CTRL_STATUS2.RefFrame (stab.ref_frame) states what the reference is defined against,
+    from the configuration: the follow mode configured is HEADING_FOLLOW (the heading
+    follows the case beyond the hold band, with or without a latitude), else
+    EARTH_AT_ENGAGE with a latitude, SPACE_AT_ENGAGE without; it does not change with psi
+    inside or beyond the band."""
+    sc = load_scenario("paper")
+    laws = inertial.make_laws(sc.nominal, sc.control)
+    spec = InertialSpec(follow_hold_deg=follow_hold_deg, latitude_deg=latitude_deg)
+    stab = Stabilization(laws, spec, "inertial", LoopConfig(wire_profile=WireProfile.INERTIAL),
+                         {"fault_latches": 0})
+    assert stab.ref_frame is frame
+    assert spec.ref_frame is frame

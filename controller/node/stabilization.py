@@ -44,8 +44,14 @@ deployment's [sensors]); without them only loss, flags and the frame's range are
 
 The reference frame is the platform's own attitude at engagement, in inertial space
 (CTRL_STATUS2 RefFrame SPACE_AT_ENGAGE) or, with a latitude configured, in the local-level
-frame that turns with the Earth (EARTH_AT_ENGAGE: the hold is ground-fixed); the
-configuration decides it, and POINTING_SETPOINT's RefFrame is not acted on.  The pointing
+frame that turns with the Earth (EARTH_AT_ENGAGE: the hold is ground-fixed); with the
+follow mode configured ([control.inertial] follow_hold_deg) its heading follows the case
+beyond the hold band (HEADING_FOLLOW, with a latitude or without: pitch and roll are held
+as that says).  The configuration decides it (InertialSpec.ref_frame), never whether the
+heading is following at the moment: RefFrame states what the reference is defined
+against, so it does not toggle as psi crosses the band.  A POINTING_SETPOINT asking for
+another frame is never taken (controller.node.lifecycle: SETPOINT_KIND_REJECTED, the
+previous pointing kept), while the command it came with acts.  The pointing
 (POINTING_SETPOINT's Z-Y-X angles, zeros by default) is held in it, so pointing zeros
 holds the attitude the platform had when the loop engaged (an arm in inertial mode, a
 switch to it), and a switch is bumpless in attitude as in torque.  With a
@@ -53,8 +59,10 @@ latitude configured, Earth's rate is resolved in that frame taking the case as l
 north-aligned at engagement (an assumption: the bench has no heading reference).  The
 platform gyro's bias is averaged while READY with the vehicle at rest
 (controller.node.rest_bias, [control.inertial] gyro_bias_window_s; the Earth rate of a
-configured latitude removed, never learned as bias) and removed from engagement on; the
-cross-check takes off the gyro its bias relative to the case IMU, learned with it.
+configured latitude removed, never learned as bias; at rest by the encoders and the case
+IMU's trusted rate: a case IMU not trusted proves no rest, the averages start over) and
+removed from engagement on; the cross-check takes off the gyro its bias relative to the
+case IMU, learned with it.
 Mode switches come from the configuration (the mode a run starts in) and from the
 authenticated operator's SELECT_MODE;
 relative <-> inertial is bumpless (the last applied torque is the inertial law's first
@@ -66,7 +74,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
-from controller.enums import Design, RefFrame, StabilizationMode, StabSource, WireProfile
+from controller.enums import Design, StabilizationMode, StabSource, WireProfile
 from controller.laws import case_estimate, inertial, ude, ude_frames
 from controller.laws import kinematics as kin
 from controller.laws.common import Measurement
@@ -141,8 +149,7 @@ class Stabilization:
         self.spec = spec
         self.mode = StabilizationMode.INERTIAL if mode == "inertial" else StabilizationMode.RELATIVE
         self.source = StabSource.NONE
-        self.ref_frame = RefFrame.EARTH_AT_ENGAGE if spec.ground_fixed else \
-            RefFrame.SPACE_AT_ENGAGE
+        self.ref_frame = spec.ref_frame  # the configuration's (InertialSpec.ref_frame)
         self.law_state: InertialState | None = None
         self.fault_bits2 = _NONE
         self.warning_bits2 = _NO_WARNING  # since the last CTRL_STATUS2
@@ -190,7 +197,7 @@ class Stabilization:
         ref = inertial.reference_from_spec(spec)
         self._earth = ref.earth_rate_ref_rad_s
         self._rest = RestBias(spec.gyro_bias_window_s, config.period_s, self._case_interval_s,
-                              self._earth)
+                              self._earth, case_imu=case_every > 0)
 
     @property
     def inertial(self) -> bool:
@@ -249,7 +256,6 @@ class Stabilization:
         if meas is not None:  # a case-IMU rate older than its timeout is none
             fresh = k - self._case_k <= CASE_IMU_TIMEOUT_CYCLES
             self._rest.cycle(meas, self._gyro if self._gyro_k == k else None,
-                             self._case_rate if fresh else None,
                              self.case_rate_rad_s if fresh else None,
                              self._case_delta if self._case_k == k else None)
 
