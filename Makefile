@@ -47,6 +47,7 @@ bench: $(STAMP)
 	$(PY) tools/bench_campaign.py
 	$(PY) tools/inertial_targets.py --out out/bench/inertial.json
 	$(PY) tools/inertial_budget.py
+	$(PY) tools/inertial_sketch.py --prediction-scan 1.5,2,3,4,6
 
 # a campaign's figures against issue 18's targets: one 10 s relative UDE run's real-time
 # factor on one core beside a bare solve_ivp of the same closed loop (wall ratio), the
@@ -57,10 +58,12 @@ bench-campaign: $(STAMP)
 
 # the inertial stabilization's figures against issue 16's targets (scenarios/rocking.toml
 # over the bus, seeds 1-5) and where they come from (the loop's own error, the gyro's
-# walk): tools/inertial_targets.py and tools/inertial_budget.py, also run by `make bench`
+# walk, the rate prediction's filter): tools/inertial_targets.py, tools/inertial_budget.py
+# and tools/inertial_sketch.py --prediction-scan, also run by `make bench`
 bench-inertial: $(STAMP)
 	$(PY) tools/inertial_targets.py --out out/bench/inertial.json
 	$(PY) tools/inertial_budget.py
+	$(PY) tools/inertial_sketch.py --prediction-scan 1.5,2,3,4,6
 
 bench-quick: $(STAMP)
 	$(PY) tools/bench.py --quick $(foreach rev,$(BENCH_BASE),--base $(rev)) --out out/bench/quick.json

@@ -18,6 +18,8 @@ from controller.laws import _model_generated as gen
 from controller.laws import case_blend, case_estimate, inertial, ude, ude_frames
 from controller.laws import kinematics as kin
 from controller.laws.gyro_bias import BIAS_BLOCKS, BiasAverage, drift_budget_rad
+from controller.laws.rate_prediction import PREDICTION_TAU_FACTOR
+from controller.node.loop_config import LoopConfig
 from controller.spec.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -400,6 +402,23 @@ def test_design4_direct_holds_the_platform_in_space(paper):
     assert r.finite
     assert r.peak_error_deg <= 0.0025
     assert r.peak_torque_nm <= 0.25 * paper.control.torque_limit_nm[0]
+
+
+@pytest.mark.slow
+def test_the_prediction_filter_is_the_fastest_that_stays_on_design4_to_the_deadline(paper):
+    """The rate prediction's filter (PREDICTION_TAU_FACTOR UDE time constants) is the
+    fastest of the scan's (tools/inertial_sketch.py --prediction-scan, docs/vehicle-
+    motion.md) whose latency fallback (Ms 2 of Design-4's direct loop, the gyro one sample
+    late) lies beyond the loop's input deadline: with the next faster one the node would
+    fall back while it waits for its feedback. The trade it makes: the faster filter's
+    loop has the smaller error over the rocking, and both keep Ms below 2 undelayed."""
+    deadline_s = LoopConfig(period_s=paper.sample_period_s).input_deadline_s
+    chosen, faster = (sketch.prediction_choice(paper, factor, duration_s=4.0)
+                      for factor in (PREDICTION_TAU_FACTOR, 3.0))
+    assert chosen.fall_back_s > deadline_s > faster.fall_back_s, (chosen, faster)
+    assert faster.peak_error_deg < chosen.peak_error_deg
+    assert faster.rms_error_deg < chosen.rms_error_deg
+    assert chosen.ms < faster.ms < 2.0
 
 
 @pytest.mark.slow

@@ -1,6 +1,7 @@
 """The inertial laws closed around the true plant, without the bus: a validation sketch.
 
     python tools/inertial_sketch.py [--scenario scenarios/paper.toml] [--duration-s 10]
+    python tools/inertial_sketch.py --prediction-scan 2,3,4,6
 
 The plant is the scenario's true plant (nominal + its uncertainty fractions) integrated by
 RK4 at the control period (torque held, the case motion and the disturbance evaluated at
@@ -25,7 +26,10 @@ and quantized as on the bus:
 The platform starts at rest in space, at zero gimbal angles, holding that attitude. The
 figure is the platform's inertial error, the angle of q_ref^-1 q_platform_true, peak and RMS
 over t >= 2 s. No Earth rotation in the truth, none configured in the law.
-Exit status 0; 2 with one line on stderr for a bad scenario file.
+`--prediction-scan F1,F2,...` prints instead, for Design-4 direct on that gyro one sample
+late, each filter of the rate prediction (in UDE time constants) with its Ms, its latency
+fallback limits (controller.node.fallback) and the loop's own error.
+Exit status 0; 2 with one line on stderr for a bad scenario file or scan.
 """
 
 from __future__ import annotations
@@ -33,7 +37,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -48,7 +52,8 @@ from controller.laws import kinematics as kin  # noqa: E402
 from controller.laws.common import Measurement  # noqa: E402
 from controller.laws.design import make_law  # noqa: E402
 from controller.laws.gyro_prediction import configured  # noqa: E402
-from controller.laws.model import joint_acceleration  # noqa: E402
+from controller.laws.margins import ms_worst  # noqa: E402
+from controller.laws.model import ZERO3, joint_acceleration  # noqa: E402
 from controller.spec.scenario import Scenario, load_scenario  # noqa: E402
 from controller.spec.vehicle import GYRO_PRESETS  # noqa: E402
 from controller.wire.specs import PLATFORM_RATES, load_database  # noqa: E402
@@ -106,6 +111,7 @@ def run(
     gyro_seed: int = 1,
     case_rate_hz: float = 200.0,
     prediction: bool = True,
+    prediction_tau_factor: float | None = None,
     pointing_ramp: tuple[float, float] | None = None,
     reference: inertial.ReferenceParams | None = None,
     gyro_lost_s: float | None = None,
@@ -122,6 +128,8 @@ def run(
     delay is then the latency, as on the bus). prediction: the latency's prediction, of
     the case rate (indirect) or of the gyro's rate as the node configures it
     (direct, controller.laws.gyro_prediction); False: the rate as measured.
+    prediction_tau_factor: the prediction's filter time constant in UDE time constants
+    (None: the law's, controller.laws.rate_prediction.PREDICTION_TAU_FACTOR).
     trace(t, q_platform_true, q, state, out) is called every cycle if given."""
     period = scenario.sample_period_s
     n = int(round((duration_s or scenario.duration_s) / period))
@@ -179,6 +187,8 @@ def run(
         # with it would run (its preset's group delay and the transport latency here)
         delay = gyro_latency + (0.0 if gyro is None else gyro.delay_samples)
         params = inertial.make_params(design, scenario.nominal, scenario.control, reference)
+        if prediction_tau_factor is not None:
+            params = replace(params, prediction_tau_s=prediction_tau_factor * params.tau_s)
         if prediction:
             params = configured(params, period, delay)
         lstate = inertial.initial_state(params, q, case0)
@@ -295,6 +305,37 @@ CASES = (
 )
 
 
+@dataclass
+class PredictionChoice:
+    """Design-4 direct with its gyro one sample late, the rate predicted with a filter of
+    `factor` UDE time constants: the peak sensitivity (nominal model, q = 0), the latency
+    fallback's limits (controller.node.fallback) and the loop's own error (ideal gyro)."""
+
+    factor: float
+    ms: float
+    fall_back_s: float
+    come_back_s: float
+    peak_error_deg: float
+    rms_error_deg: float
+
+
+def prediction_choice(scenario: Scenario, factor: float, duration_s: float | None = None
+                      ) -> PredictionChoice:
+    """The margins and the error of one prediction filter (see PredictionChoice)."""
+    from controller.node.fallback import fallback_limits  # the node's shell: this tool only
+
+    period = scenario.sample_period_s
+    params = inertial.make_params(Design.UDE2, scenario.nominal, scenario.control, None)
+    params = replace(params, prediction_tau_s=factor * params.tau_s, gyro_delay_samples=1.0)
+    limits = fallback_limits(params, params.nominal, period, gyro_delay_samples=1.0)
+    r = run(scenario, Design.UDE2, "direct", duration_s=duration_s,
+            prediction_tau_factor=factor)
+    return PredictionChoice(
+        factor, ms_worst(params, params.nominal, ZERO3, period, 0.0, gyro_delay_samples=1.0),
+        limits.fall_back_latency_s, limits.come_back_latency_s, r.peak_error_deg,
+        r.rms_error_deg)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", default=str(ROOT / "scenarios" / "paper.toml"))
@@ -302,12 +343,32 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--gyro", choices=GYRO_PRESETS, default=None,
                     help="the platform gyro's error model (a preset of the emulator's)")
     ap.add_argument("--seed", type=int, default=1, help="the gyro model's seed")
+    ap.add_argument("--prediction-scan", metavar="FACTORS", default=None,
+                    help="instead of the table: Design-4 direct, gyro one sample late, for "
+                         "each prediction filter (comma-separated, in UDE time constants) "
+                         "its Ms, its latency fallback limits and its own error")
     args = ap.parse_args(argv)
     try:
         scenario = load_scenario(args.scenario)
     except (GimbalError, OSError) as err:
         print(f"inertial_sketch: {err}", file=sys.stderr)
         return 2
+    if args.prediction_scan is not None:
+        try:
+            factors = [float(f) for f in args.prediction_scan.split(",")]
+            if not all(math.isfinite(f) and f > 0.0 for f in factors):
+                raise ValueError
+        except ValueError:
+            print(f"inertial_sketch: --prediction-scan needs positive numbers, got "
+                  f"{args.prediction_scan!r}", file=sys.stderr)
+            return 2
+        print(f"{'filter':8} {'Ms':>6} {'fall back ms':>13} {'come back ms':>13} "
+              f"{'peak deg':>10} {'RMS deg':>10}")
+        for factor in factors:
+            c = prediction_choice(scenario, factor, args.duration_s)
+            print(f"{c.factor:4.2f} tau {c.ms:6.3f} {c.fall_back_s * 1e3:13.3f} "
+                  f"{c.come_back_s * 1e3:13.3f} {c.peak_error_deg:10.5f} {c.rms_error_deg:10.5f}")
+        return 0
     print(f"{'design':7} {'mode':26} {'peak deg':>10} {'RMS deg':>10} {'peak torque N.m':>16}")
     gyro = None if args.gyro is None else preset(args.gyro, scenario.sample_period_s)
     for design, mode, kw in CASES:

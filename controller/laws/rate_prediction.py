@@ -35,7 +35,11 @@ from __future__ import annotations
 import math
 
 PREDICTION_TAU_FACTOR = 4.0
-"""The time constant of the estimate in the rate prediction, in UDE filter time constants."""
+"""The time constant of the estimate in the rate prediction, in UDE filter time constants:
+the fastest (of 1.5, 2, 3, 4, 6) at which Design-4's direct loop with the presets' sample
+of gyro delay still reaches the latency fallback's Ms 2 only beyond the loop's 0.6 ms input
+deadline (0.648 ms; 2 would cut the loop's own error by a quarter but fall back from
+0.38 ms: `tools/inertial_sketch.py --prediction-scan`, docs/vehicle-motion.md)."""
 MAX_GYRO_DELAY_SAMPLES = 10.0
 """The largest platform-gyro group delay (control samples) the rate prediction takes."""
 
