@@ -44,7 +44,7 @@ from controller.node.lifecycle import ACTIVE, INIT, Lifecycle
 from controller.node.loop_config import LoopConfig
 from controller.node.outputs import Outputs
 from controller.node.stats import CycleStats
-from controller.node.stop_requests import TORQUE_VARIANT
+from controller.node.stop_requests import AXES, TORQUE_VARIANT
 from controller.node.supervisor import Supervisor
 from controller.records import builder
 from controller.wire.samples import AxisFeedback, ControllerFault, ControllerWarning, VehicleRates
@@ -89,7 +89,7 @@ def completed(feedback: dict[Axis, AxisFeedback], k: int,
         else:
             latest[axis] = (None, sample)
     full = dict(feedback)
-    for axis in Axis:
+    for axis in AXES:  # (a tuple: iterating the enum class costs a generator a cycle)
         if axis in full or schedule.feedback[axis].due(k):
             continue
         pair = latest.get(axis)
