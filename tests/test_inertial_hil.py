@@ -768,6 +768,34 @@ def test_a_pointing_in_another_frame_than_the_held_one_is_not_taken(still_rockin
     assert stopped.final_state is LifecycleState.READY and stopped.fault_bits == 0
 
 
+def test_a_rearm_under_a_pointing_in_another_frame_holds_the_attitude_of_the_instant(
+        still_rocking):
+    """The controller holds SPACE_AT_ENGAGE on a still case. The console's session turns the
+    platform 5 deg in yaw (its pointing, in the held frame, at 0.2 s), DISARMs at 0.8 s
+    (a 50 ms controlled stop: READY), then ARMs again at 1.2 s with pointing zeros in
+    another frame. That pointing is not taken, but neither may the re-engagement take the
+    earlier session's 5 deg: it would slew the platform another 5 deg that no one asked for
+    on an ARM. The re-armed loop holds the attitude of the instant (psi stays within
+    0.05 deg of where the ARM found it; the earlier session's pointing turned it to
+    9.98 deg)."""
+    sc = dataclasses.replace(still_rocking(10.0, 3.0), duration_s=2.0)
+    supervision = dataclasses.replace(
+        SupervisionConfig.bench(sc.control.torque_limit_nm, sc.nominal), controlled_stop_s=0.05)
+    ask, off, on = 199, 799, 1199
+    run = run_hil(sc, Design.UDE2, supervision=supervision, operator_commands={
+        ask: (OperatorCommandKind.HEARTBEAT, int(Design.UDE2),
+              PointingSetpoint(RefFrame.SPACE_AT_ENGAGE, math.radians(5.0), 0.0, 0.0)),
+        off: (OperatorCommandKind.DISARM, int(Design.UDE2)),
+        on: (OperatorCommandKind.ARM, int(Design.UDE2),
+             PointingSetpoint(RefFrame.EARTH_AT_ENGAGE, 0.0, 0.0, 0.0))})
+    assert run.final_state is LifecycleState.ACTIVE and run.fault_bits == 0
+    assert run.controller.rejected.get("POINTING_SETPOINT:WRONG_FRAME", 0) >= 1
+    psi = np.degrees(np.asarray(run.trace.angle_rad)[:, Axis.PSI])
+    assert abs(psi[off - 10] - 5.0) < 0.05, psi[off - 10]  # the session's pointing, taken
+    drift = np.abs(psi[on + 1:] - psi[on]).max()
+    assert drift < 0.05, (psi[on], drift)
+
+
 @pytest.mark.parametrize("removed", [True, False])
 def test_the_earths_rate_removed_holds_the_platform_fixed_to_the_ground(still_rocking,
                                                                         tmp_path, removed):

@@ -330,8 +330,10 @@ class Lifecycle:
                 if ev.covers_setpoint:  # the console's own choice (the fallback's is not)
                     self.operator_designs += 1
             elif ev.command is OperatorCommandKind.SELECT_MODE:
-                if ev.pointing is not None and ev.pointing_held:
-                    self.pointing = ev.pointing  # the pointing the switch holds
+                if ev.pointing is not None and (
+                        ev.pointing_held
+                        or self._control.stabilization.mode is not StabilizationMode.INERTIAL):
+                    self.pointing = self._held(ev)  # the pointing the switch holds
                 self._switch_mode(ev.mode_number, meas)
             elif ev.command is OperatorCommandKind.ARM:
                 if self.state is READY and self.arm_blocker() is None:
@@ -358,8 +360,11 @@ class Lifecycle:
         (no gimbal angles were asked for; `meas`: given only for an ARM that armed, so an
         ARM in ACTIVE, refused or repeated, leaves the angles held as they are). A refused
         pointing is still the console's latest: a switch to `inertial` under gimbal angles
-        (the fd profile) engages with it, not with an earlier session's; one in a frame
-        not held (``pointing_held`` False) is never taken nor kept, in any mode. An event
+        (the fd profile) engages with it, not with an earlier session's. One in a frame
+        not held (``pointing_held`` False) is never taken: in `inertial` the pointing in
+        force stays, but an engagement under it (an ARM that arms, a switch to `inertial`,
+        the next one after it in `relative`) holds the attitude of the instant (zeros), never
+        an earlier session's pointing, which would slew the platform unasked. An event
         that covers no setpoint frame (the latency fallback's design switch) leaves the
         setpoints as they are."""
         if not ev.covers_setpoint:
@@ -370,13 +375,23 @@ class Lifecycle:
         if wrong or (ev.pointing is not None) is not inertial:
             stab.warning_bits2 |= WarningBits2.SETPOINT_KIND_REJECTED
             if ev.pointing is not None and not inertial:  # not acted on; the console's
-                self.pointing = self.pointing if wrong else ev.pointing  # latest, if held
+                self.pointing = self._held(ev)  # latest (if not held: zeros)
                 if ev.command is OperatorCommandKind.ARM and meas is not None:
                     self.setpoint_rad = meas.angle_rad
+            elif wrong and ev.command is OperatorCommandKind.ARM and meas is not None:
+                self.pointing = self._held(ev)  # engaged now: the attitude of the instant
         elif inertial:
             self.pointing = ev.pointing
         else:
             self.setpoint_rad = ev.setpoint_rad
+
+    def _held(self, ev: OperatorEvent) -> PointingSetpoint:
+        """The pointing `ev` leaves in force for an engagement: its own if in the frame held,
+        else zeros in that frame (the attitude at the engagement)."""
+        assert ev.pointing is not None
+        if ev.pointing_held:
+            return ev.pointing
+        return PointingSetpoint(self._control.stabilization.ref_frame, 0.0, 0.0, 0.0)
 
     def _arm(self, meas: Measurement | None) -> None:
         """READY -> ACTIVE from the current measured state (soft start, setpoint ramp)."""

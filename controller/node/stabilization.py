@@ -51,7 +51,8 @@ as that says).  The configuration decides it (InertialSpec.ref_frame), never whe
 heading is following at the moment: RefFrame states what the reference is defined
 against, so it does not toggle as psi crosses the band.  A POINTING_SETPOINT asking for
 another frame is never taken (controller.node.lifecycle: SETPOINT_KIND_REJECTED, the
-previous pointing kept), while the command it came with acts.  The pointing
+pointing in force kept, an engagement under it at the attitude of the instant), while the
+command it came with acts.  The pointing
 (POINTING_SETPOINT's Z-Y-X angles, zeros by default) is held in it, so pointing zeros
 holds the attitude the platform had when the loop engaged (an arm in inertial mode, a
 switch to it), and a switch is bumpless in attitude as in torque.  With a
