@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from controller.enums import Design
+from controller.enums import Design, RefFrame
 from controller.errors import ConfigError
 from controller.laws import inertial
 from controller.laws.design import make_params
@@ -283,7 +283,8 @@ def test_the_fallbacks_switch_leaves_the_setpoints_and_warnings_alone(limits):
     from controller.wire.samples import PointingSetpoint, WarningBits2
 
     for mode in (StabilizationMode.INERTIAL, StabilizationMode.RELATIVE):
-        stab = SimpleNamespace(mode=mode, warning_bits2=WarningBits2(0))
+        stab = SimpleNamespace(mode=mode, warning_bits2=WarningBits2(0),
+                               ref_frame=RefFrame.SPACE_AT_ENGAGE)
         switched: list[Design] = []
         control = SimpleNamespace(laws=dict.fromkeys(Design), stabilization=stab,
                                   handover=lambda old, new, out=switched, **kw: out.append(new))

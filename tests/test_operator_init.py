@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from types import SimpleNamespace
 
-from controller.enums import Design, LifecycleState, StabilizationMode
+from controller.enums import Design, LifecycleState, RefFrame, StabilizationMode
 from controller.enums import OperatorCommandKind as Cmd
 from controller.laws.model import ZERO3
 from controller.node.lifecycle import INIT_ARM_WAIT_CYCLES, Lifecycle
@@ -17,7 +17,8 @@ from controller.wire.samples import WarningBits2
 
 
 def _lifecycle_in_init():
-    stab = SimpleNamespace(mode=StabilizationMode.RELATIVE, warning_bits2=WarningBits2(0))
+    stab = SimpleNamespace(mode=StabilizationMode.RELATIVE, warning_bits2=WarningBits2(0),
+                           ref_frame=RefFrame.SPACE_AT_ENGAGE)
     armed = []
     control = SimpleNamespace(laws=dict.fromkeys(Design), stabilization=stab,
                               on_arm=lambda design, meas: armed.append(design),

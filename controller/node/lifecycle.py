@@ -34,6 +34,7 @@ from controller.laws.design import Law
 from controller.laws.model import ZERO3, Vec3
 from controller.node.operator import OperatorEvent, OperatorGate
 from controller.node.reactions import ONE_AXIS, Reaction
+from controller.node.setpoints import held_pointing, setpoints_after
 from controller.node.stats import CycleStats
 from controller.node.stop_requests import StopRequests, fault_rows, strongest
 from controller.node.supervisor import Supervisor
@@ -333,7 +334,8 @@ class Lifecycle:
                 if ev.pointing is not None and (
                         ev.pointing_held
                         or self._control.stabilization.mode is not StabilizationMode.INERTIAL):
-                    self.pointing = self._held(ev)  # the pointing the switch holds
+                    self.pointing = held_pointing(  # the pointing the switch holds
+                        ev, self._control.stabilization.ref_frame)
                 self._switch_mode(ev.mode_number, meas)
             elif ev.command is OperatorCommandKind.ARM:
                 if self.state is READY and self.arm_blocker() is None:
@@ -350,48 +352,17 @@ class Lifecycle:
             self._arm(meas)
 
     def _take_setpoint(self, ev: OperatorEvent, meas: Measurement | None) -> None:
-        """The setpoint a verified event covers, if of the kind the mode in force takes
-        (after the event's own command): gimbal angles in `relative`, a pointing in
-        `inertial`. Another kind is ignored and warned (SETPOINT_KIND_REJECTED): a console
-        that goes on sending its pointing while the node holds the gimbal angles in the
-        relative hold (both inertial sensors lost), or after a switch to `relative`, would
-        otherwise retarget the relative law at zero angles (a pointing event carries no
-        gimbal angles). An ARM in `relative` under a pointing holds the angles it arms at
-        (no gimbal angles were asked for; `meas`: given only for an ARM that armed, so an
-        ARM in ACTIVE, refused or repeated, leaves the angles held as they are). A refused
-        pointing is still the console's latest: a switch to `inertial` under gimbal angles
-        (the fd profile) engages with it, not with an earlier session's. One in a frame
-        not held (``pointing_held`` False) is never taken: in `inertial` the pointing in
-        force stays, but an engagement under it (an ARM that arms, a switch to `inertial`,
-        the next one after it in `relative`) holds the attitude of the instant (zeros), never
-        an earlier session's pointing, which would slew the platform unasked. An event
-        that covers no setpoint frame (the latency fallback's design switch) leaves the
-        setpoints as they are."""
+        """The setpoints a verified event leaves in force (controller.node.setpoints: a
+        setpoint acts only in the mode of its kind and in the frame held). An event that
+        covers no setpoint frame (the latency fallback's design switch) leaves them."""
         if not ev.covers_setpoint:
             return
         stab = self._control.stabilization
-        inertial = stab.mode is StabilizationMode.INERTIAL
-        wrong = ev.pointing is not None and not ev.pointing_held  # in a frame not held
-        if wrong or (ev.pointing is not None) is not inertial:
+        self.pointing, self.setpoint_rad, warned = setpoints_after(
+            ev, stab.mode is StabilizationMode.INERTIAL, stab.ref_frame, self.pointing,
+            self.setpoint_rad, meas)
+        if warned:
             stab.warning_bits2 |= WarningBits2.SETPOINT_KIND_REJECTED
-            if ev.pointing is not None and not inertial:  # not acted on; the console's
-                self.pointing = self._held(ev)  # latest (if not held: zeros)
-                if ev.command is OperatorCommandKind.ARM and meas is not None:
-                    self.setpoint_rad = meas.angle_rad
-            elif wrong and ev.command is OperatorCommandKind.ARM and meas is not None:
-                self.pointing = self._held(ev)  # engaged now: the attitude of the instant
-        elif inertial:
-            self.pointing = ev.pointing
-        else:
-            self.setpoint_rad = ev.setpoint_rad
-
-    def _held(self, ev: OperatorEvent) -> PointingSetpoint:
-        """The pointing `ev` leaves in force for an engagement: its own if in the frame held,
-        else zeros in that frame (the attitude at the engagement)."""
-        assert ev.pointing is not None
-        if ev.pointing_held:
-            return ev.pointing
-        return PointingSetpoint(self._control.stabilization.ref_frame, 0.0, 0.0, 0.0)
 
     def _arm(self, meas: Measurement | None) -> None:
         """READY -> ACTIVE from the current measured state (soft start, setpoint ramp)."""
