@@ -11,7 +11,7 @@ from controller.laws import inertial
 from controller.laws import kinematics as kin
 from controller.laws.common import Measurement
 from controller.laws.gyro_bias import BIAS_BLOCKS
-from controller.node.rest_bias import RestBias, less_bias
+from controller.node.rest_bias import GYRO_REST_SAMPLES, REST_RATE_RAD_S, RestBias, less_bias
 
 PERIOD_S = 0.001
 ANGLES_RAD = (0.2, -0.4, 1.0)
@@ -34,7 +34,7 @@ def _at_rest(latitude_deg: float | None, configured: bool, samples: int = 1000,
     earth_platform = kin.rotate_inverse(g, earth)  # the case level, north-aligned: NED
     gyro = tuple((GYRO_BIAS[i] + earth_platform[i]) * PERIOD_S for i in range(3))
     case_rate = tuple(CASE_BIAS[i] + earth[i] for i in range(3))
-    rest = RestBias(1.0, PERIOD_S, 2 * PERIOD_S, earth if configured else ZERO, case_imu=case)
+    rest = RestBias(1.0, PERIOD_S, 2 * PERIOD_S, earth if configured else ZERO)
     for _ in range(samples):
         rest.add(gyro, ANGLES_RAD, case_rate if case else None)
     return rest
@@ -90,7 +90,7 @@ def test_the_case_imus_bias_is_learned_less_the_earths_rate_configured(configure
     b_c plus the Earth's rate without it; motion starts every average over."""
     earth = inertial.earth_rate_local_level(math.radians(48.1))
     zero = (0.0, 0.0, 0.0)
-    rest = RestBias(1.0, PERIOD_S, 2 * PERIOD_S, earth if configured else zero, case_imu=True)
+    rest = RestBias(1.0, PERIOD_S, 2 * PERIOD_S, earth if configured else zero)
     case_rate = tuple(CASE_BIAS[i] + earth[i] for i in range(3))
     case_delta = tuple(x * 2 * PERIOD_S for x in case_rate)
     still = Measurement(ANGLES_RAD, zero)
@@ -105,32 +105,72 @@ def test_the_case_imus_bias_is_learned_less_the_earths_rate_configured(configure
     assert rest.case.elapsed_s == rest.law.elapsed_s == rest.check.elapsed_s == 0.0
 
 
-def test_a_case_imu_not_trusted_proves_no_rest_and_the_averages_start_over():
+def test_the_gyro_witnesses_a_turn_the_encoders_and_a_stuck_case_imu_miss():
     """READY, the gimbal braked: the encoders read still while the vehicle turns at
-    0.05 rad/s and the gyro senses it. The case IMU configured but not trusted (stuck at
-    zero and distrusted, none yet, or stale: its trusted rate is None): nothing enters the
-    averages, and what they held starts over (its samples before the distrust may be of
-    the same turn), so the turn is never learned as the gyro's bias. Trusted, its rate
-    shows the turn: not at rest either. Without a case IMU configured the encoders alone
-    decide, as before: the same cycles are at rest and the turn is learned (the encoders
-    cannot see it; that configuration has no better witness)."""
+    (0.05, -0.02, 0.01) rad/s and the gyro, on the platform, senses it. Whatever the case
+    IMU says -- stuck at zero and trusted (nothing in READY finds it), not trusted, or
+    absent -- the gyro's own rate ends the rest within GYRO_REST_SAMPLES increments and the
+    turn is never learned as its bias; a rest before it starts over. A turn that only the
+    trusted case IMU sees (a gyro reading still: a free gimbal holding the platform, the
+    encoders' rates shown as zero here) ends it too."""
     zero = (0.0, 0.0, 0.0)
     still = Measurement(ANGLES_RAD, zero)
     turn = (0.05, -0.02, 0.01)  # rad/s, the vehicle's, the platform's with it
-    gyro = tuple(x * PERIOD_S for x in turn)
-    rest = RestBias(1.0, PERIOD_S, 2 * PERIOD_S, zero, case_imu=True)
-    for _ in range(999):
-        rest.cycle(still, tuple(x * PERIOD_S for x in GYRO_BIAS), zero, zero)
-    assert rest.law.elapsed_s > 0.9 and rest.case.elapsed_s > 0.0  # a rest so far
+    turning = tuple(x * PERIOD_S for x in turn)
+    resting = tuple(x * PERIOD_S for x in GYRO_BIAS)
+    for case_rate in (zero, None):  # stuck at zero and trusted; not trusted or absent
+        rest = RestBias(1.0, PERIOD_S, 2 * PERIOD_S, zero)
+        for _ in range(999):
+            rest.cycle(still, resting, zero, zero)
+        assert rest.law.elapsed_s > 0.9 and rest.case.elapsed_s > 0.0  # a rest so far
+        n = 0
+        while rest.law.elapsed_s > 0.0 and n < 2000:
+            rest.cycle(still, turning, case_rate, None)
+            n += 1
+        assert n <= GYRO_REST_SAMPLES, n  # the mean passes the threshold within that
+        assert rest.law.elapsed_s == rest.check.elapsed_s == rest.case.elapsed_s == 0.0
+        for _ in range(2000):
+            rest.cycle(still, turning, case_rate, None)
+        assert rest.law.elapsed_s == 0.0 and rest.law_bias_rad_s() == zero
+    rest = RestBias(1.0, PERIOD_S, 2 * PERIOD_S, zero)
     for _ in range(2000):
-        rest.cycle(still, gyro, None, None)  # not trusted
-    assert rest.law.elapsed_s == rest.check.elapsed_s == rest.case.elapsed_s == 0.0
-    assert rest.law_bias_rad_s() == rest.case_bias_rad_s() == zero
-    for _ in range(2000):
-        rest.cycle(still, gyro, turn, None)  # trusted: the case IMU sees the turn
+        rest.cycle(still, resting, turn, None)  # the trusted case IMU sees the turn
     assert rest.law.elapsed_s == 0.0 and rest.law_bias_rad_s() == zero
-    encoders_only = RestBias(1.0, PERIOD_S, 2 * PERIOD_S, zero, case_imu=False)
+
+
+def test_a_case_imu_not_trusted_is_no_witness_and_the_rest_goes_on():
+    """A case IMU that is not trusted (none yet, stale, distrusted and latched until
+    CLEAR_FAULTS) is simply not asked: with the encoders and the gyro still the averages
+    learn, and a window learned with it trusted is kept when it goes."""
+    zero = (0.0, 0.0, 0.0)
+    still = Measurement(ANGLES_RAD, zero)
+    resting = tuple(x * PERIOD_S for x in GYRO_BIAS)
+    rest = RestBias(1.0, PERIOD_S, 2 * PERIOD_S, zero)
     for _ in range(1000):
-        encoders_only.cycle(still, gyro, None, None)
-    assert encoders_only.law.ready and _close(encoders_only.law_bias_rad_s(), turn, 1e-12)
-    assert encoders_only.check.elapsed_s == 0.0  # no case IMU: the check learns nothing
+        rest.cycle(still, resting, zero, None)
+    assert rest.law.ready and _close(rest.law_bias_rad_s(), GYRO_BIAS, 1e-15)
+    for _ in range(1500):
+        rest.cycle(still, resting, None, None)
+    assert rest.law.ready and _close(rest.law_bias_rad_s(), GYRO_BIAS, 1e-15)
+
+
+def test_a_noisy_gyro_at_rest_is_at_rest():
+    """The industrial MEMS preset's angle random walk (the noisiest preset) on a gyro at
+    rest: its mean rate stays far below the threshold, the window fills."""
+    import random
+
+    from controller.laws.gyro_figures import GYRO_FIGURES
+
+    sigma = math.radians(GYRO_FIGURES["industrial_mems"].arw_deg_rt_h / 60.0) / math.sqrt(
+        PERIOD_S)  # rad/s of one sample
+    rng = random.Random(5)
+    zero = (0.0, 0.0, 0.0)
+    rest = RestBias(1.0, PERIOD_S, 2 * PERIOD_S, zero)
+    peak = 0.0
+    for _ in range(1000):
+        rest.cycle(Measurement(ANGLES_RAD, zero),
+                   tuple((GYRO_BIAS[i] + rng.gauss(0.0, sigma)) * PERIOD_S for i in range(3)),
+                   None, None)
+        peak = max(peak, *map(abs, rest.gyro_rate_rad_s))
+    assert rest.law.ready
+    assert peak < 0.5 * REST_RATE_RAD_S, peak

@@ -49,11 +49,7 @@ def _still_case(stab, k):
 
 def test_gyro_bias_is_averaged_at_rest_and_restarted_on_motion():
     stab = _stab(window_s=0.5)
-    for k in range(600):  # no case-IMU frame: rest is not proven, nothing is learned
-        stab.on_platform_rates(_gyro(k), k)
-        stab.at_rest(STILL, k)
-    assert stab.gyro_bias_rad_s() == (0.0, 0.0, 0.0)
-    for k in range(600, 900):
+    for k in range(600, 900):  # the case IMU's first frames come with the gyro's
         _still_case(stab, k)
         stab.on_platform_rates(_gyro(k), k)
         stab.at_rest(STILL, k)

@@ -20,16 +20,16 @@ Three averages over the same window:
   taken level and north-aligned), which the inertial law removes from the case IMU's rates
   (the indirect source, and the direct one's complementary filter).
 
-At rest means every encoder rate and, with a case IMU configured, its trusted rate below
-REST_RATE_RAD_S.  The encoders alone cannot say it: a gimbal braked, or dragged along by
-its friction and cables, turns the platform with the vehicle, and the encoders read still
-while the gyro senses the turn.  So while a configured case IMU's rate is not trusted
-(none yet, older than its timeout, or distrusted: stuck at zero, say, or at its range)
-nothing enters the averages and they start over: a stuck case IMU is found only after the
-cross-check's windows, and its samples before that may be of a moving vehicle, so what the
-averages held is not proven at rest either (held still instead, a window could hand the
-law a turn as bias).  Without any case IMU configured (a profile that carries no
-CASE_RATES) the test is the encoders' alone.
+At rest means three witnesses below REST_RATE_RAD_S: every encoder rate, the platform
+gyro's own rate (its mean over the last GYRO_REST_SAMPLES increments, raw), and the case
+IMU's rate when one is trusted.  The encoders alone cannot say it: a gimbal braked, or
+dragged along by its friction and cables, turns the platform with the vehicle and the
+encoders read still; the gyro, on the platform, senses that turn whatever the case IMU
+says (stuck at zero from power-up: nothing in READY would find it; distrusted: no longer
+asked), so no case-IMU fault lets a turn be learned as bias.  A case IMU that is not
+trusted (none yet, older than its timeout, or distrusted) is simply not a witness.  What
+the threshold lets through, the same for all three, is a vehicle turning slower than it
+(0.11 deg/s): arm after a genuine rest.
 """
 
 from __future__ import annotations
@@ -40,9 +40,15 @@ from controller.laws.gyro_bias import BiasAverage
 from controller.laws.model import ZERO3, Vec3
 
 REST_RATE_RAD_S = 2.0e-3
-"""At rest for the bias average: every encoder rate and the case IMU's trusted rate below this
-(0.11 deg/s): above the case-IMU presets' per-sample noise (ADIS16495: 0.09 deg/rt-h over
-2 ms, 5.8e-4 rad/s), far below any motion of a vehicle under way."""
+"""At rest for the bias average: every encoder rate, the platform gyro's mean rate and the
+trusted case IMU's rate below this (0.11 deg/s): above the case-IMU presets' per-sample
+noise (ADIS16495: 0.09 deg/rt-h over 2 ms, 5.8e-4 rad/s) and the gyro presets' turn-on bias
+and Earth rate by far, far below any motion of a vehicle under way."""
+GYRO_REST_SAMPLES = 20
+"""The gyro's rate in the rest test is its mean over this many increments (an exponential
+mean): one sample's noise on the industrial MEMS preset (0.15 deg/rt-h at 1 kHz, 1.4e-3
+rad/s) is 2.2e-4 rad/s in it, a ninth of REST_RATE_RAD_S, while a turn above it shows in
+20 ms."""
 
 
 def less_bias(delta_rad: Vec3, bias_rad_s: Vec3, period_s: float) -> Vec3:
@@ -57,35 +63,35 @@ class RestBias:
     """The law's, the cross-check's and the case IMU's averages (the module docstring)."""
 
     __slots__ = ("law", "check", "case", "period_s", "case_interval_s", "earth_rad_s",
-                 "case_imu")
+                 "gyro_rate_rad_s")
 
     def __init__(self, window_s: float, period_s: float, case_interval_s: float,
-                 earth_rad_s: Vec3, *, case_imu: bool) -> None:
-        """case_imu: a case IMU is configured (its trusted rate is part of the rest test)."""
+                 earth_rad_s: Vec3) -> None:
         self.law = BiasAverage(window_s)
         self.check = BiasAverage(window_s)
         self.case = BiasAverage(window_s)
         # the control period, the case IMU's interval, the Earth's rate in the reference frame
         self.period_s, self.case_interval_s, self.earth_rad_s = period_s, case_interval_s, \
             earth_rad_s
-        self.case_imu = case_imu
+        self.gyro_rate_rad_s: Vec3 = ZERO3  # the gyro's mean rate (GYRO_REST_SAMPLES)
 
     def cycle(self, meas: Measurement, gyro_rad: Vec3 | None,
               trusted_case_rate_rad_s: Vec3 | None, case_rad: Vec3 | None) -> None:
         """One READY cycle: `meas` the encoders; this cycle's gyro delta (None: none); the
         case IMU's latest rate if trusted (None: none, stale or distrusted); its delta if
         it came this cycle (None: none). At rest (the module docstring) the samples enter
-        the averages; else, or with a configured case IMU not trusted, they start over."""
+        the averages; else they start over."""
         new_case = case_rad is not None and trusted_case_rate_rad_s is not None
         if gyro_rad is None and not new_case:
             return
-        w = trusted_case_rate_rad_s
-        if w is None:
-            if self.case_imu:  # rest not proven (the module docstring)
-                self.restart()
-                return
-            w = ZERO3  # no case IMU: the encoders alone
-        if max(abs(x) for x in (*meas.rate_rad_s, *w)) >= REST_RATE_RAD_S:
+        m = self.gyro_rate_rad_s
+        if gyro_rad is not None:  # the mean from zero: one sample's noise never ends a rest
+            p, a = self.period_s, 1.0 / GYRO_REST_SAMPLES
+            m = self.gyro_rate_rad_s = (
+                m[0] + a * (gyro_rad[0] / p - m[0]), m[1] + a * (gyro_rad[1] / p - m[1]),
+                m[2] + a * (gyro_rad[2] / p - m[2]))
+        w = trusted_case_rate_rad_s or ZERO3  # a case IMU not trusted: no witness
+        if max(abs(x) for x in (*meas.rate_rad_s, *w, *m)) >= REST_RATE_RAD_S:
             self.restart()  # not at rest
             return
         if gyro_rad is not None:

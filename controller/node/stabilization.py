@@ -60,8 +60,8 @@ latitude configured, Earth's rate is resolved in that frame taking the case as l
 north-aligned at engagement (an assumption: the bench has no heading reference).  The
 platform gyro's bias is averaged while READY with the vehicle at rest
 (controller.node.rest_bias, [control.inertial] gyro_bias_window_s; the Earth rate of a
-configured latitude removed, never learned as bias; at rest by the encoders and the case
-IMU's trusted rate: a case IMU not trusted proves no rest, the averages start over) and
+configured latitude removed, never learned as bias; at rest by the encoders, the gyro's
+own mean rate and the case IMU's rate when trusted) and
 removed from engagement on; the cross-check takes off the gyro its bias relative to the
 case IMU, learned with it.
 Mode switches come from the configuration (the mode a run starts in) and from the
@@ -198,7 +198,7 @@ class Stabilization:
         ref = inertial.reference_from_spec(spec)
         self._earth = ref.earth_rate_ref_rad_s
         self._rest = RestBias(spec.gyro_bias_window_s, config.period_s, self._case_interval_s,
-                              self._earth, case_imu=case_every > 0)
+                              self._earth)
 
     @property
     def inertial(self) -> bool:
