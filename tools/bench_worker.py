@@ -373,11 +373,13 @@ def task_nodes(design: str, cycles: str, variants: dict[str, tuple[str, str]],
                block: int = 100, around: dict[str, Any] | None = None
                ) -> dict[str, dict[str, Any]]:
     """:func:`task_node` of several variants (label: (profile, withheld frames)) run
-    interleaved in one process: each node runs ``block`` cycles in turn, the order rotating
-    from block to block, so that a machine whose speed changes over the run moves every
-    variant's figures alike (side by side, not one after the other). ``around``: per label,
-    a context manager factory entered around each of that variant's blocks."""
+    interleaved in one process: each node runs ``block`` cycles in turn, in an order drawn
+    anew for every block (seeded: the same on every run), so that a machine whose speed
+    changes over the run moves every variant's figures alike (side by side, not one after
+    the other) and no variant always follows the same one. ``around``: per label, a
+    context manager factory entered around each of that variant's blocks."""
     import contextlib
+    import random
 
     around = around or {}
     benches = {label: _NodeBench(design, cycles, "inproc", profile, without, rep=i)
@@ -387,9 +389,10 @@ def task_nodes(design: str, cycles: str, variants: dict[str, tuple[str, str]],
     gc.collect()
     gc.freeze()
     try:
-        for b, first in enumerate(range(0, n, block)):
-            r = b % len(labels)
-            for label in labels[r:] + labels[:r]:
+        order = random.Random(len(labels))
+        for first in range(0, n, block):
+            order.shuffle(labels)
+            for label in labels:
                 bench = benches[label]
                 with around.get(label, contextlib.nullcontext)():
                     for k in range(first, min(n, first + block)):
