@@ -174,3 +174,29 @@ def test_a_noisy_gyro_at_rest_is_at_rest():
         peak = max(peak, *map(abs, rest.gyro_rate_rad_s))
     assert rest.law.ready
     assert peak < 0.5 * REST_RATE_RAD_S, peak
+
+
+def test_a_gyro_gone_is_no_witness_its_last_mean_blocks_nothing():
+    """READY: the vehicle turns at 0.05 rad/s, the gyro senses it, then its frames stop
+    (distrusted: saturated in a faster turn, latched until CLEAR_FAULTS; or silent) and the
+    vehicle comes to rest. The trusted case IMU and the encoders still witness the rest:
+    the case IMU's average learns its bias (the indirect fallback's, the law that runs
+    without the gyro). The gyro's mean frozen at the turn's rate would start it over on
+    every case frame for good. With the gyro back, its mean goes on from where it was: a
+    turn it still shows ends the rest at its first delta."""
+    zero = (0.0, 0.0, 0.0)
+    still = Measurement(ANGLES_RAD, zero)
+    turn = (0.05, -0.02, 0.01)
+    rest = RestBias(1.0, PERIOD_S, 2 * PERIOD_S, zero)
+    for _ in range(200):  # the turn, seen by the gyro and the case IMU
+        rest.cycle(still, tuple(x * PERIOD_S for x in turn), turn, None)
+    assert rest.law.elapsed_s == rest.case.elapsed_s == 0.0
+    assert max(map(abs, rest.gyro_rate_rad_s)) > REST_RATE_RAD_S
+    case_delta = tuple(x * 2 * PERIOD_S for x in CASE_BIAS)
+    for k in range(2000):  # at rest, the gyro gone; a case frame every 2 ms
+        rest.cycle(still, None, CASE_BIAS, case_delta if k % 2 == 0 else None)
+    assert rest.case.ready and _close(rest.case_bias_rad_s(), CASE_BIAS, 1e-15)
+    assert rest.law.elapsed_s == 0.0  # no gyro delta: nothing for the law's average
+    rest.cycle(still, tuple(x * PERIOD_S for x in turn), CASE_BIAS, None)  # back, turning
+    assert rest.case.elapsed_s == rest.law.elapsed_s == 0.0
+

@@ -325,3 +325,32 @@ def test_the_reference_frame_is_the_configurations(follow_hold_deg, latitude_deg
                          {"fault_latches": 0})
     assert stab.ref_frame is frame
     assert spec.ref_frame is frame
+
+
+def test_a_gyro_distrusted_in_a_ready_turn_leaves_the_case_imus_bias_learned():
+    """READY: the vehicle turns at 0.05 rad/s (gyro and case IMU see it), then faster: the
+    gyro saturates, distrusted and latched, its frames refused from then on. The vehicle
+    comes to rest: the encoders and the trusted case IMU witness it, so the case IMU's
+    bias is learned over the window and the engagement (indirect: the gyro distrusted)
+    carries it. The gyro's mean, frozen at the turn's rate, is no witness."""
+    stab = _stab(window_s=0.5)
+    case_bias = (3e-5, -2e-5, 1e-5)  # rad/s
+    turn = (0.05, 0.0, 0.0)
+    for k in range(100):
+        if k % 2 == 0:
+            stab.on_case_rates(CaseRates(k, tuple(x * 2 * T for x in turn), True, False,
+                                         False, False), k)
+        stab.on_platform_rates(_gyro(k, turn), k)
+        stab.at_rest(STILL, k)
+    stab.on_platform_rates(PlatformRates(100, (0.0016, 0.0, 0.0), True, True, False, False),
+                           100)  # saturated
+    assert stab.health.gyro_distrusted
+    for k in range(100, 800):
+        if k % 2 == 0:
+            stab.on_case_rates(CaseRates(k, tuple(x * 2 * T for x in case_bias), True,
+                                         False, False, False), k)
+        assert not stab.on_platform_rates(_gyro(k), k)  # refused: distrusted
+        stab.at_rest(STILL, k)
+    stab.engage(Design.UDE, STILL, None)
+    assert stab.law_state is not None
+    assert stab.law_state.case_bias_rad_s == pytest.approx(case_bias, rel=1e-9)

@@ -27,7 +27,10 @@ dragged along by its friction and cables, turns the platform with the vehicle an
 encoders read still; the gyro, on the platform, senses that turn whatever the case IMU
 says (stuck at zero from power-up: nothing in READY would find it; distrusted: no longer
 asked), so no case-IMU fault lets a turn be learned as bias.  A case IMU that is not
-trusted (none yet, older than its timeout, or distrusted) is simply not a witness.  What
+trusted (none yet, older than its timeout, or distrusted) is simply not a witness, nor is
+the gyro in a cycle without its delta (silent, refused, distrusted): its mean, kept for
+its next delta, is not of now, and frozen at a turn's rate it would stop the case IMU's
+average for good, the one the indirect fallback runs on without the gyro.  What
 the threshold lets through, the same for all three, is a vehicle turning slower than it
 (0.11 deg/s): arm after a genuine rest.
 """
@@ -80,13 +83,13 @@ class RestBias:
         """One READY cycle: `meas` the encoders; this cycle's gyro delta (None: none); the
         case IMU's latest rate if trusted (None: none, stale or distrusted); its delta if
         it came this cycle (None: none). At rest (the module docstring) the samples enter
-        the averages; else they start over."""
+        the averages; else they start over. The gyro's mean moves with its deltas only."""
         new_case = case_rad is not None and trusted_case_rate_rad_s is not None
         if gyro_rad is None and not new_case:
             return
-        m = self.gyro_rate_rad_s
+        m = ZERO3  # no gyro delta this cycle: no witness (its mean kept for its next one)
         if gyro_rad is not None:  # the mean from zero: one sample's noise never ends a rest
-            p, a = self.period_s, 1.0 / GYRO_REST_SAMPLES
+            m, p, a = self.gyro_rate_rad_s, self.period_s, 1.0 / GYRO_REST_SAMPLES
             m = self.gyro_rate_rad_s = (
                 m[0] + a * (gyro_rad[0] / p - m[0]), m[1] + a * (gyro_rad[1] / p - m[1]),
                 m[2] + a * (gyro_rad[2] / p - m[2]))
