@@ -200,3 +200,46 @@ def test_a_gyro_gone_is_no_witness_its_last_mean_blocks_nothing():
     rest.cycle(still, tuple(x * PERIOD_S for x in turn), CASE_BIAS, None)  # back, turning
     assert rest.case.elapsed_s == rest.law.elapsed_s == 0.0
 
+
+@pytest.mark.parametrize("ratio", [1.1, 2.0, 25.0])
+def test_a_turn_above_the_threshold_ends_the_rest_after_the_means_lag(ratio):
+    """From a rest, a turn at `ratio` times the threshold on one axis, the gimbal braked
+    (encoders still), no case IMU: the gyro's mean passes the threshold after
+    ceil(ln(1 - 1/ratio) / ln(1 - 1/GYRO_REST_SAMPLES)) increments (14 at twice it); the
+    ones before entered the averages, and the restart throws them away with the rest."""
+    zero = (0.0, 0.0, 0.0)
+    still = Measurement(ANGLES_RAD, zero)
+    rest = RestBias(1.0, PERIOD_S, 2 * PERIOD_S, zero)
+    for _ in range(500):
+        rest.cycle(still, zero, None, None)
+    lag = math.ceil(math.log(1.0 - 1.0 / ratio) / math.log(1.0 - 1.0 / GYRO_REST_SAMPLES))
+    delta = (ratio * REST_RATE_RAD_S * PERIOD_S, 0.0, 0.0)
+    for _ in range(lag - 1):
+        rest.cycle(still, delta, None, None)
+    assert rest.law.elapsed_s == pytest.approx((500 + lag - 1) * PERIOD_S)  # not seen yet
+    rest.cycle(still, delta, None, None)
+    assert rest.law.elapsed_s == rest.check.elapsed_s == rest.case.elapsed_s == 0.0
+    if ratio == 2.0:
+        assert lag == 14
+
+
+def test_a_turn_on_bias_of_half_the_threshold_still_learns_on_the_noisiest_preset():
+    """The gyro's mean is raw: its turn-on bias sits in it. Half the threshold (206 deg/h)
+    on every axis with the industrial MEMS preset's angle random walk: no rest ends, the
+    10 s window fills in its 10 s and the bias learned is the gyro's within its noise."""
+    import random
+
+    from controller.laws.gyro_figures import GYRO_FIGURES
+
+    sigma = math.radians(GYRO_FIGURES["industrial_mems"].arw_deg_rt_h / 60.0) / math.sqrt(
+        PERIOD_S)
+    bias = 0.5 * REST_RATE_RAD_S
+    rng = random.Random(3)
+    zero = (0.0, 0.0, 0.0)
+    rest = RestBias(10.0, PERIOD_S, 2 * PERIOD_S, zero)
+    for _ in range(10000):
+        rest.cycle(Measurement(ANGLES_RAD, zero),
+                   tuple((bias + rng.gauss(0.0, sigma)) * PERIOD_S for _ in range(3)),
+                   None, None)
+    assert rest.law.ready
+    assert _close(rest.law_bias_rad_s(), (bias,) * 3, 5 * sigma / math.sqrt(10000))

@@ -20,19 +20,21 @@ Three averages over the same window:
   taken level and north-aligned), which the inertial law removes from the case IMU's rates
   (the indirect source, and the direct one's complementary filter).
 
-At rest means three witnesses below REST_RATE_RAD_S: every encoder rate, the platform
-gyro's own rate (its mean over the last GYRO_REST_SAMPLES increments, raw), and the case
-IMU's rate when one is trusted.  The encoders alone cannot say it: a gimbal braked, or
-dragged along by its friction and cables, turns the platform with the vehicle and the
-encoders read still; the gyro, on the platform, senses that turn whatever the case IMU
-says (stuck at zero from power-up: nothing in READY would find it; distrusted: no longer
-asked), so no case-IMU fault lets a turn be learned as bias.  A case IMU that is not
-trusted (none yet, older than its timeout, or distrusted) is simply not a witness, nor is
-the gyro in a cycle without its delta (silent, refused, distrusted): its mean, kept for
-its next delta, is not of now, and frozen at a turn's rate it would stop the case IMU's
-average for good, the one the indirect fallback runs on without the gyro.  What
-the threshold lets through, the same for all three, is a vehicle turning slower than it
-(0.11 deg/s): arm after a genuine rest.
+At rest means three witnesses below REST_RATE_RAD_S: every encoder rate, the platform gyro's
+own rate when it gave this cycle's delta (an exponential mean of its raw increments,
+GYRO_REST_SAMPLES), and the case IMU's rate when one is trusted.  The encoders alone cannot
+say it: a gimbal braked, or dragged along by its friction and cables, turns the platform
+with the vehicle and the encoders read still; the gyro, on the platform, senses that turn
+whatever the case IMU says (stuck at zero from power-up: nothing in READY would find it;
+distrusted: no longer asked), so no case-IMU fault lets a turn be learned as bias.  A case
+IMU that is not trusted (none yet, older than its timeout, or distrusted) is simply not a
+witness, nor is the gyro in a cycle without its delta (silent, refused, distrusted): its
+mean, kept for its next delta, is not of now, and frozen at a turn's rate it would stop the
+case IMU's average for good, the one the indirect fallback runs on without the gyro.  The
+mean lags: a turn at r from rest passes the threshold T after
+ceil(ln(1 - T/r) / ln(1 - 1/GYRO_REST_SAMPLES)) increments, and the restart then throws
+away what entered the averages meanwhile.  What the threshold lets through, the same for
+all three, is a vehicle turning slower than it (0.11 deg/s): arm after a genuine rest.
 """
 
 from __future__ import annotations
@@ -48,10 +50,12 @@ trusted case IMU's rate below this (0.11 deg/s): above the case-IMU presets' per
 noise (ADIS16495: 0.09 deg/rt-h over 2 ms, 5.8e-4 rad/s) and the gyro presets' turn-on bias
 and Earth rate by far, far below any motion of a vehicle under way."""
 GYRO_REST_SAMPLES = 20
-"""The gyro's rate in the rest test is its mean over this many increments (an exponential
-mean): one sample's noise on the industrial MEMS preset (0.15 deg/rt-h at 1 kHz, 1.4e-3
-rad/s) is 2.2e-4 rad/s in it, a ninth of REST_RATE_RAD_S, while a turn above it shows in
-20 ms."""
+"""The gyro's rate in the rest test is an exponential mean of its increments with this time
+constant (increments; weight 1/GYRO_REST_SAMPLES for the newest): one sample's noise on the
+industrial MEMS preset (0.15 deg/rt-h at 1 kHz, 1.4e-3 rad/s) is 2.2e-4 rad/s in it, a ninth
+of REST_RATE_RAD_S; a turn at twice the threshold passes it in 14 increments, one just
+above it later (the module docstring). Raw: a turn-on bias takes the mean towards the
+threshold (half of it still learns on that preset's noise, tests/test_rest_bias.py)."""
 
 
 def less_bias(delta_rad: Vec3, bias_rad_s: Vec3, period_s: float) -> Vec3:
