@@ -243,3 +243,36 @@ def test_a_turn_on_bias_of_half_the_threshold_still_learns_on_the_noisiest_prese
                    None, None)
     assert rest.law.ready
     assert _close(rest.law_bias_rad_s(), (bias,) * 3, 5 * sigma / math.sqrt(10000))
+
+
+@pytest.mark.parametrize("preset", ["adis16495", "industrial_mems"])
+def test_a_noisy_case_imu_at_rest_is_at_rest(preset):
+    """A healthy case IMU at rest, its angle random walk over its 2 ms interval (ADIS16495:
+    5.8e-4 rad/s a sample, the threshold 3.4 sigma of it; the industrial MEMS preset 2.1
+    sigma): one sample's noise must not end a rest, or across its 1500 axis samples a
+    second the 10 s window (the configuration's example) never fills. Its rate's mean, as
+    the gyro's, stays far below the threshold: the window fills in its 10 s."""
+    import random
+
+    from controller.laws.gyro_figures import GYRO_FIGURES
+
+    interval_s = 2 * PERIOD_S
+    sigma = math.radians(GYRO_FIGURES[preset].arw_deg_rt_h / 60.0) / math.sqrt(interval_s)
+    rng = random.Random(7)
+    zero = (0.0, 0.0, 0.0)
+    still = Measurement(ANGLES_RAD, zero)
+    rest = RestBias(10.0, PERIOD_S, interval_s, zero)
+    gyro = tuple(x * PERIOD_S for x in GYRO_BIAS)
+    rate = zero
+    peak = 0.0
+    for k in range(10002):
+        case_delta = None
+        if k % 2 == 0:
+            rate = tuple(CASE_BIAS[i] + rng.gauss(0.0, sigma) for i in range(3))
+            case_delta = tuple(x * interval_s for x in rate)
+        rest.cycle(still, gyro, rate, case_delta)
+        peak = max(peak, *map(abs, rest.case_rate_rad_s))
+    assert peak < 0.6 * REST_RATE_RAD_S, peak
+    assert rest.law.ready and rest.case.ready
+    assert _close(rest.law_bias_rad_s(), GYRO_BIAS, 1e-15)
+    assert _close(rest.case_bias_rad_s(), CASE_BIAS, 5 * sigma / math.sqrt(5000))

@@ -22,7 +22,8 @@ Three averages over the same window:
 
 At rest means three witnesses below REST_RATE_RAD_S: every encoder rate, the platform gyro's
 own rate when it gave this cycle's delta (an exponential mean of its raw increments,
-GYRO_REST_SAMPLES), and the case IMU's rate when one is trusted.  The encoders alone cannot
+GYRO_REST_SAMPLES), and the case IMU's rate when one is trusted (a mean of the same time
+constant over the cycles it is trusted in, its latest rate held).  The encoders alone cannot
 say it: a gimbal braked, or dragged along by its friction and cables, turns the platform
 with the vehicle and the encoders read still; the gyro, on the platform, senses that turn
 whatever the case IMU says (stuck at zero from power-up: nothing in READY would find it;
@@ -46,16 +47,19 @@ from controller.laws.model import ZERO3, Vec3
 
 REST_RATE_RAD_S = 2.0e-3
 """At rest for the bias average: every encoder rate, the platform gyro's mean rate and the
-trusted case IMU's rate below this (0.11 deg/s): above the case-IMU presets' per-sample
-noise (ADIS16495: 0.09 deg/rt-h over 2 ms, 5.8e-4 rad/s) and the gyro presets' turn-on bias
-and Earth rate by far, far below any motion of a vehicle under way."""
+trusted case IMU's mean rate below this (0.11 deg/s), far below any motion of a vehicle
+under way.  Not far enough above one sample's noise to take samples as they come: the
+ADIS16495 case IMU's (0.09 deg/rt-h over 2 ms, 5.8e-4 rad/s) is 1/3.4 of it, so over 1500
+axis samples a second a 10 s rest would almost never pass; hence the means."""
 GYRO_REST_SAMPLES = 20
-"""The gyro's rate in the rest test is an exponential mean of its increments with this time
-constant (increments; weight 1/GYRO_REST_SAMPLES for the newest): one sample's noise on the
-industrial MEMS preset (0.15 deg/rt-h at 1 kHz, 1.4e-3 rad/s) is 2.2e-4 rad/s in it, a ninth
-of REST_RATE_RAD_S; a turn at twice the threshold passes it in 14 increments, one just
-above it later (the module docstring). Raw: a turn-on bias takes the mean towards the
-threshold (half of it still learns on that preset's noise, tests/test_rest_bias.py)."""
+"""The time constant of the rest test's means, in control cycles (weight 1/GYRO_REST_SAMPLES
+for the newest): the gyro's of its increments, the case IMU's of its latest trusted rate,
+held between its samples.  One sample's noise on the industrial MEMS preset (0.15 deg/rt-h:
+1.4e-3 rad/s a gyro increment at 1 kHz, 9.7e-4 a case sample over 2 ms) is about 2.2e-4
+rad/s in either mean, a ninth of REST_RATE_RAD_S (the ADIS16495's about 1.3e-4); a turn at
+twice the threshold passes it in 14 increments, one just above it later (the module
+docstring).  Raw: a turn-on bias takes the mean towards the threshold (half of it still
+learns on that preset's noise, tests/test_rest_bias.py)."""
 
 
 def less_bias(delta_rad: Vec3, bias_rad_s: Vec3, period_s: float) -> Vec3:
@@ -70,7 +74,7 @@ class RestBias:
     """The law's, the cross-check's and the case IMU's averages (the module docstring)."""
 
     __slots__ = ("law", "check", "case", "period_s", "case_interval_s", "earth_rad_s",
-                 "gyro_rate_rad_s")
+                 "gyro_rate_rad_s", "case_rate_rad_s")
 
     def __init__(self, window_s: float, period_s: float, case_interval_s: float,
                  earth_rad_s: Vec3) -> None:
@@ -81,23 +85,30 @@ class RestBias:
         self.period_s, self.case_interval_s, self.earth_rad_s = period_s, case_interval_s, \
             earth_rad_s
         self.gyro_rate_rad_s: Vec3 = ZERO3  # the gyro's mean rate (GYRO_REST_SAMPLES)
+        self.case_rate_rad_s: Vec3 = ZERO3  # the trusted case IMU's, over the cycles
 
     def cycle(self, meas: Measurement, gyro_rad: Vec3 | None,
               trusted_case_rate_rad_s: Vec3 | None, case_rad: Vec3 | None) -> None:
         """One READY cycle: `meas` the encoders; this cycle's gyro delta (None: none); the
         case IMU's latest rate if trusted (None: none, stale or distrusted); its delta if
         it came this cycle (None: none). At rest (the module docstring) the samples enter
-        the averages; else they start over. The gyro's mean moves with its deltas only."""
+        the averages; else they start over. The gyro's mean moves with its deltas only,
+        the case IMU's with the cycles it is trusted in."""
+        a = 1.0 / GYRO_REST_SAMPLES
+        w = ZERO3  # a case IMU not trusted: no witness (its mean kept)
+        if trusted_case_rate_rad_s is not None:  # its latest rate, held between its samples
+            c, r = self.case_rate_rad_s, trusted_case_rate_rad_s
+            w = self.case_rate_rad_s = (c[0] + a * (r[0] - c[0]), c[1] + a * (r[1] - c[1]),
+                                        c[2] + a * (r[2] - c[2]))
         new_case = case_rad is not None and trusted_case_rate_rad_s is not None
         if gyro_rad is None and not new_case:
             return
         m = ZERO3  # no gyro delta this cycle: no witness (its mean kept for its next one)
         if gyro_rad is not None:  # the mean from zero: one sample's noise never ends a rest
-            m, p, a = self.gyro_rate_rad_s, self.period_s, 1.0 / GYRO_REST_SAMPLES
+            m, p = self.gyro_rate_rad_s, self.period_s
             m = self.gyro_rate_rad_s = (
                 m[0] + a * (gyro_rad[0] / p - m[0]), m[1] + a * (gyro_rad[1] / p - m[1]),
                 m[2] + a * (gyro_rad[2] / p - m[2]))
-        w = trusted_case_rate_rad_s or ZERO3  # a case IMU not trusted: no witness
         if max(abs(x) for x in (*meas.rate_rad_s, *w, *m)) >= REST_RATE_RAD_S:
             self.restart()  # not at rest
             return
