@@ -174,3 +174,105 @@ def test_a_noisy_gyro_at_rest_is_at_rest():
         peak = max(peak, *map(abs, rest.gyro_rate_rad_s))
     assert rest.law.ready
     assert peak < 0.5 * REST_RATE_RAD_S, peak
+
+
+def test_a_gyro_gone_is_no_witness_its_last_mean_blocks_nothing():
+    """READY: the vehicle turns at 0.05 rad/s, the gyro senses it, then its frames stop
+    (distrusted: saturated in a faster turn, latched until CLEAR_FAULTS; or silent) and the
+    vehicle comes to rest. The trusted case IMU and the encoders still witness the rest:
+    the case IMU's average learns its bias (the indirect fallback's, the law that runs
+    without the gyro). The gyro's mean frozen at the turn's rate would start it over on
+    every case frame for good. With the gyro back, its mean goes on from where it was: a
+    turn it still shows ends the rest at its first delta."""
+    zero = (0.0, 0.0, 0.0)
+    still = Measurement(ANGLES_RAD, zero)
+    turn = (0.05, -0.02, 0.01)
+    rest = RestBias(1.0, PERIOD_S, 2 * PERIOD_S, zero)
+    for _ in range(200):  # the turn, seen by the gyro and the case IMU
+        rest.cycle(still, tuple(x * PERIOD_S for x in turn), turn, None)
+    assert rest.law.elapsed_s == rest.case.elapsed_s == 0.0
+    assert max(map(abs, rest.gyro_rate_rad_s)) > REST_RATE_RAD_S
+    case_delta = tuple(x * 2 * PERIOD_S for x in CASE_BIAS)
+    for k in range(2000):  # at rest, the gyro gone; a case frame every 2 ms
+        rest.cycle(still, None, CASE_BIAS, case_delta if k % 2 == 0 else None)
+    assert rest.case.ready and _close(rest.case_bias_rad_s(), CASE_BIAS, 1e-15)
+    assert rest.law.elapsed_s == 0.0  # no gyro delta: nothing for the law's average
+    rest.cycle(still, tuple(x * PERIOD_S for x in turn), CASE_BIAS, None)  # back, turning
+    assert rest.case.elapsed_s == rest.law.elapsed_s == 0.0
+
+
+@pytest.mark.parametrize("ratio", [1.1, 2.0, 25.0])
+def test_a_turn_above_the_threshold_ends_the_rest_after_the_means_lag(ratio):
+    """From a rest, a turn at `ratio` times the threshold on one axis, the gimbal braked
+    (encoders still), no case IMU: the gyro's mean passes the threshold after
+    ceil(ln(1 - 1/ratio) / ln(1 - 1/GYRO_REST_SAMPLES)) increments (14 at twice it); the
+    ones before entered the averages, and the restart throws them away with the rest."""
+    zero = (0.0, 0.0, 0.0)
+    still = Measurement(ANGLES_RAD, zero)
+    rest = RestBias(1.0, PERIOD_S, 2 * PERIOD_S, zero)
+    for _ in range(500):
+        rest.cycle(still, zero, None, None)
+    lag = math.ceil(math.log(1.0 - 1.0 / ratio) / math.log(1.0 - 1.0 / GYRO_REST_SAMPLES))
+    delta = (ratio * REST_RATE_RAD_S * PERIOD_S, 0.0, 0.0)
+    for _ in range(lag - 1):
+        rest.cycle(still, delta, None, None)
+    assert rest.law.elapsed_s == pytest.approx((500 + lag - 1) * PERIOD_S)  # not seen yet
+    rest.cycle(still, delta, None, None)
+    assert rest.law.elapsed_s == rest.check.elapsed_s == rest.case.elapsed_s == 0.0
+    if ratio == 2.0:
+        assert lag == 14
+
+
+def test_a_turn_on_bias_of_half_the_threshold_still_learns_on_the_noisiest_preset():
+    """The gyro's mean is raw: its turn-on bias sits in it. Half the threshold (206 deg/h)
+    on every axis with the industrial MEMS preset's angle random walk: no rest ends, the
+    10 s window fills in its 10 s and the bias learned is the gyro's within its noise."""
+    import random
+
+    from controller.laws.gyro_figures import GYRO_FIGURES
+
+    sigma = math.radians(GYRO_FIGURES["industrial_mems"].arw_deg_rt_h / 60.0) / math.sqrt(
+        PERIOD_S)
+    bias = 0.5 * REST_RATE_RAD_S
+    rng = random.Random(3)
+    zero = (0.0, 0.0, 0.0)
+    rest = RestBias(10.0, PERIOD_S, 2 * PERIOD_S, zero)
+    for _ in range(10000):
+        rest.cycle(Measurement(ANGLES_RAD, zero),
+                   tuple((bias + rng.gauss(0.0, sigma)) * PERIOD_S for _ in range(3)),
+                   None, None)
+    assert rest.law.ready
+    assert _close(rest.law_bias_rad_s(), (bias,) * 3, 5 * sigma / math.sqrt(10000))
+
+
+@pytest.mark.parametrize("preset", ["adis16495", "industrial_mems"])
+def test_a_noisy_case_imu_at_rest_is_at_rest(preset):
+    """A healthy case IMU at rest, its angle random walk over its 2 ms interval (ADIS16495:
+    5.8e-4 rad/s a sample, the threshold 3.4 sigma of it; the industrial MEMS preset 2.1
+    sigma): one sample's noise must not end a rest, or across its 1500 axis samples a
+    second the 10 s window (the configuration's example) never fills. Its rate's mean, as
+    the gyro's, stays far below the threshold: the window fills in its 10 s."""
+    import random
+
+    from controller.laws.gyro_figures import GYRO_FIGURES
+
+    interval_s = 2 * PERIOD_S
+    sigma = math.radians(GYRO_FIGURES[preset].arw_deg_rt_h / 60.0) / math.sqrt(interval_s)
+    rng = random.Random(7)
+    zero = (0.0, 0.0, 0.0)
+    still = Measurement(ANGLES_RAD, zero)
+    rest = RestBias(10.0, PERIOD_S, interval_s, zero)
+    gyro = tuple(x * PERIOD_S for x in GYRO_BIAS)
+    rate = zero
+    peak = 0.0
+    for k in range(10002):
+        case_delta = None
+        if k % 2 == 0:
+            rate = tuple(CASE_BIAS[i] + rng.gauss(0.0, sigma) for i in range(3))
+            case_delta = tuple(x * interval_s for x in rate)
+        rest.cycle(still, gyro, rate, case_delta)
+        peak = max(peak, *map(abs, rest.case_rate_rad_s))
+    assert peak < 0.6 * REST_RATE_RAD_S, peak
+    assert rest.law.ready and rest.case.ready
+    assert _close(rest.law_bias_rad_s(), GYRO_BIAS, 1e-15)
+    assert _close(rest.case_bias_rad_s(), CASE_BIAS, 5 * sigma / math.sqrt(5000))
