@@ -370,11 +370,11 @@ def task_node(design: str, cycles: str, interface: str, reps: str = "1",
 
 
 def task_nodes(design: str, cycles: str, variants: dict[str, tuple[str, str]],
-               block: int = 100, around: dict[str, Any] | None = None
+               block: int = 100, around: dict[str, Any] | None = None, seed: int = 0
                ) -> dict[str, dict[str, Any]]:
     """:func:`task_node` of several variants (label: (profile, withheld frames)) run
     interleaved in one process: each node runs ``block`` cycles in turn, in an order drawn
-    anew for every block (seeded: the same on every run), so that a machine whose speed
+    anew for every block (seeded by ``seed``: the same on every run), so that a machine whose speed
     changes over the run moves every variant's figures alike (side by side, not one after
     the other) and no variant always follows the same one. ``around``: per label, a
     context manager factory entered around each of that variant's blocks."""
@@ -389,7 +389,7 @@ def task_nodes(design: str, cycles: str, variants: dict[str, tuple[str, str]],
     gc.collect()
     gc.freeze()
     try:
-        order = random.Random(len(labels))
+        order = random.Random(seed)
         for first in range(0, n, block):
             order.shuffle(labels)
             for label in labels:

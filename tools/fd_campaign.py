@@ -98,9 +98,9 @@ def cost(sc, cycles: int, rounds: int) -> None:
     taken: dict[str, list[float]] = {v: [] for v in NODE_VARIANTS}
     compute: dict[str, list[float]] = {p: [] for p in profiles}
     wall: dict[str, list[float]] = {p: [] for p in profiles}
-    for _ in range(rounds):
+    for r in range(rounds):  # each round its own orders of the blocks
         res = bench_worker.task_nodes("ude", str(cycles), NODE_VARIANTS,
-                                      around={"fd without MACs": macs_off})
+                                      around={"fd without MACs": macs_off}, seed=r)
         for label, r in res.items():
             assert r["state"] == "ACTIVE", (label, r)
             node[label].append(r["p50_us"])

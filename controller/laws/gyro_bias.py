@@ -36,7 +36,10 @@ BIAS_BLOCKS = 10
 """The window's blocks: the estimate is the mean over the last BIAS_BLOCKS full blocks of
 window_s / BIAS_BLOCKS, so the window slides with the rest and ends at most a tenth of it
 before the engagement (a window frozen at the start of a long rest would hand the hold a
-bias as old as the rest: the bias wanders by its instability meanwhile)."""
+bias as old as the rest: the bias wanders by its instability meanwhile).  An engagement
+does not empty it (only motion does): a rest shorter than a window after a disarm hands the
+next engagement the blocks of the rests before, as old as the time since, rather than no
+bias at all."""
 
 
 @dataclass(frozen=True, slots=True)
