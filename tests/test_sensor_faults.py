@@ -586,3 +586,32 @@ def test_a_case_imu_bias_learned_at_rest_holds_the_indirect_source(still_rocking
                       inertial_from_s=0.0)
     assert at_once.final_state is LifecycleState.ACTIVE and at_once.fault_bits == 0
     assert at_once.inertial.peak_deg > 0.8 * turn_deg, at_once.inertial
+
+
+def test_clear_faults_trusts_a_sensor_again_while_the_loop_runs(rocking):
+    """The reaction table's "until CLEAR_FAULTS" while ACTIVE (a distrusted sensor stops
+    nothing, so the loop never reaches FAULT, where CLEAR_FAULTS acted alone): the gyro
+    saturated for 50 ms at 1 s latches GYRO_SATURATED and the loop runs indirect; the
+    operator's CLEAR_FAULTS at 1.5 s clears the bit and the gyro closes the loop again
+    (DIRECT within its return's 50 good frames), no fault, the hold within the fallback's
+    bound throughout. Without it the bit stays and the loop stays indirect."""
+    sc = dataclasses.replace(rocking, duration_s=2.5)
+    plan = plan_from_table({"fault": [{"kind": "sensor_saturated", "target": "platform_gyro",
+                                       "start_s": 1.0, "duration_s": 0.05, "component": 1}]})
+    k_clear = 1499
+    kept = run_hil(sc, Design.UDE2, faults=plan, inertial_from_s=0.5)
+    cleared = run_hil(sc, Design.UDE2, faults=plan, inertial_from_s=0.5,
+                      operator_commands={k_clear: (OperatorCommandKind.CLEAR_FAULTS, 0)})
+    for run in (kept, cleared):
+        assert run.final_state is LifecycleState.ACTIVE and run.fault_bits == 0
+        assert run.inertial.peak_deg < FALLBACK_BOUND_DEG
+        status2 = status2_samples(run.frames, WireProfile.INERTIAL)
+        assert _first(status2, FaultBits2.GYRO_SATURATED) == K_FAULT
+    late = [s for k, s in status2_samples(kept.frames, WireProfile.INERTIAL) if k > k_clear]
+    assert all(s.source is StabSource.INDIRECT and s.fault_bits2 for s in late)
+    late = [(k, s) for k, s in status2_samples(cleared.frames, WireProfile.INERTIAL)
+            if k > k_clear + 1]
+    assert all(s.fault_bits2 == 0 for _, s in late)
+    back = next(k for k, s in late if s.source is StabSource.DIRECT)
+    assert back <= k_clear + 200, back  # CTRL_STATUS2 every 100 ms: within two of them
+    assert all(s.source is StabSource.DIRECT for k, s in late if k >= back)

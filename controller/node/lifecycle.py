@@ -323,6 +323,8 @@ class Lifecycle:
                     self._control.on_clear()
                     self._feedback.restart_checks()
                     self.state = READY if self._feedback.last_good else INIT
+                else:  # a sensor distrusted while the loop ran on (no stop): trusted again,
+                    self._control.on_clear()  # its checks starting over
             elif ev.command is OperatorCommandKind.DISARM:
                 if self.state is ACTIVE:
                     self.begin_stop()

@@ -247,8 +247,12 @@ class Stabilization:
 
     def clear(self) -> None:
         """CLEAR_FAULTS: the second fault word too; the gyro trusted again (its checks
-        start over)."""
+        start over). A gyro distrusted until now had its frames refused, so it is not lost:
+        it is waited for as at an engagement (``_opening``), and the law returns to DIRECT
+        after RETURN_CYCLES good frames."""
         self.fault_bits2 = _NONE
+        if self.health.gyro_distrusted:
+            self._gyro_opening, self._gyro_missing = True, 0
         self.health.clear()
 
     # ----------------------------------------------------------------- READY
