@@ -241,56 +241,65 @@ def _operator_kwargs() -> dict[str, Any]:
     return {"operator": OperatorGate(bench_key())}
 
 
-class _NodeBench:
-    """One controller node fed a recorded lockstep run's inputs by a peer whose own time is
-    taken out (:func:`task_node`): built once, then driven a cycle at a time
-    (:meth:`cycle`), so that several can run interleaved (:func:`task_nodes`)."""
+def _recorded(design: str, cycles: str, profile: str = "relative",
+              without: str = "") -> tuple[Any, Any, dict[int, list]]:
+    """A lockstep run of ``profile`` recorded once: (its scenario, its loop configuration,
+    the frames the controller received, by cycle; ``without``'s messages left out)."""
+    from plant_emulator.bench.harness import run_hil
 
-    def __init__(self, design: str, cycles: str, interface: str, profile: str = "relative",
-                 without: str = "", rep: int = 0) -> None:
+    SYNC = _from("SYNC", "wire.specs", "wire.codec")
+    frame_id = _from("frame_id", "wire.specs", "wire.codec")
+    sc = _scenario(0.001, int(cycles) * 0.001)
+    loop, emu = _configs(sc)
+    fd_kwargs: dict[str, Any] = {}
+    if profile != "relative":  # the configuration carries the profile (inertial: the
+        # classical profile with the platform gyro and case IMU frames; fd: MAC'd), the
+        # link agrees with it; the law is the relative one on every profile: only the
+        # wire differs
+        from controller.enums import WireProfile
+
+        wire = WireProfile[profile.upper()]
+        sc = replace(sc, wire_profile=wire)
+        loop = replace(loop, wire_profile=wire)
+        emu = replace(emu, wire_profile=wire)
+    if profile == "fd":
+        from plant_emulator.bench.fd_bench import FdBench
+
+        fd_kwargs = {"fd": FdBench()}
+    run = run_hil(sc, _design(design), loop=loop, emulator=emu, **fd_kwargs)
+    sync_id = frame_id(SYNC)
+    withheld = {frame_id(name) for name in without.split(",") if name}
+    inputs: dict[int, list] = {}
+    k = -1
+    for m in run.frames:
+        if m.arbitration_id == sync_id and not m.is_rx:
+            k += 1
+        elif m.is_rx and k >= 0 and m.arbitration_id not in withheld:
+            inputs.setdefault(k, []).append(m)
+    return sc, loop, inputs
+
+
+class _NodeBench:
+    """One controller node fed a recorded lockstep run's inputs (:func:`_recorded`) by a
+    peer whose own time is taken out (:func:`task_node`): built once, then driven a cycle
+    at a time (:meth:`cycle`), so that several can run interleaved (:func:`task_nodes`)."""
+
+    def __init__(self, design: str, cycles: str, interface: str, profile: str,
+                 recorded: tuple[Any, Any, dict[int, list]], rep: int = 0) -> None:
         # rep: a number that sets this bench's in-process bus channel apart from any other
         # alive at the same time
         import can
 
         from controller.enums import Design
         from controller.laws.design import make_law
-        from plant_emulator.bench.harness import run_hil
         from plant_emulator.replay.peer import ReplayPeer
 
         LockstepClock = _module("node.clock").LockstepClock
-        SYNC = _from("SYNC", "wire.specs", "wire.codec")
-        frame_id = _from("frame_id", "wire.specs", "wire.codec")
         ControllerNode = _module("node.runtime").ControllerNode
 
         n = self.n = int(cycles)
         self.profile = profile
-        sc = _scenario(0.001, n * 0.001)
-        loop, emu = _configs(sc)
-        fd_kwargs: dict[str, Any] = {}
-        if profile != "relative":  # the configuration carries the profile (inertial: the
-            # classical profile with the platform gyro and case IMU frames; fd: MAC'd), the
-            # link agrees with it; the law is the relative one on every profile: only the
-            # wire differs
-            from controller.enums import WireProfile
-
-            wire = WireProfile[profile.upper()]
-            sc = replace(sc, wire_profile=wire)
-            loop = replace(loop, wire_profile=wire)
-            emu = replace(emu, wire_profile=wire)
-        if profile == "fd":
-            from plant_emulator.bench.fd_bench import FdBench
-
-            fd_kwargs = {"fd": FdBench()}
-        run = run_hil(sc, _design(design), loop=loop, emulator=emu, **fd_kwargs)
-        sync_id = frame_id(SYNC)
-        withheld = {frame_id(name) for name in without.split(",") if name}
-        inputs: dict[int, list] = {}
-        k = -1
-        for m in run.frames:
-            if m.arbitration_id == sync_id and not m.is_rx:
-                k += 1
-            elif m.is_rx and k >= 0 and m.arbitration_id not in withheld:
-                inputs.setdefault(k, []).append(m)
+        sc, loop, inputs = recorded
         laws = {d: make_law(d, sc.nominal, sc.control) for d in Design}
         channel = f"bench-node-{design}-{profile}-{rep}"
         self.buses = (can.Bus(interface=interface, channel=channel, preserve_timestamps=True),
@@ -310,7 +319,11 @@ class _NodeBench:
 
         self.clock = LockstepClock()
         self.period_s = loop.period_s
-        node_fd = {} if profile != "fd" else {"fd": FdBench().link(loop.period_s)}
+        node_fd = {}
+        if profile == "fd":
+            from plant_emulator.bench.fd_bench import FdBench
+
+            node_fd = {"fd": FdBench().link(loop.period_s)}
         self.node = ControllerNode(self.buses[0], laws, _design(design), loop, self.clock,
                                    peer_poll=timed_poll, **_operator_kwargs(), **node_fd)
         self.wall_ns: list[int] = []
@@ -356,8 +369,9 @@ def task_node(design: str, cycles: str, interface: str, reps: str = "1",
     wall_ns: list[int] = []
     cpu_ns: list[int] = []
     bench = None
+    recorded = _recorded(design, cycles, profile, without)  # once: every pass the same
     for rep in range(int(reps)):
-        bench = _NodeBench(design, cycles, interface, profile, without, rep)
+        bench = _NodeBench(design, cycles, interface, profile, recorded, rep)
         bench.wall_ns, bench.cpu_ns = wall_ns, cpu_ns  # one sample over every pass
         gc.collect()
         gc.freeze()
@@ -382,7 +396,8 @@ def task_nodes(design: str, cycles: str, variants: dict[str, tuple[str, str]],
     import random
 
     around = around or {}
-    benches = {label: _NodeBench(design, cycles, "inproc", profile, without, rep=i)
+    benches = {label: _NodeBench(design, cycles, "inproc", profile,
+                                 _recorded(design, cycles, profile, without), rep=i)
                for i, (label, (profile, without)) in enumerate(variants.items())}
     labels = list(benches)
     n = benches[labels[0]].n
