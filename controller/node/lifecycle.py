@@ -34,7 +34,7 @@ from controller.laws.design import Law
 from controller.laws.model import ZERO3, Vec3
 from controller.node.operator import OperatorEvent, OperatorGate
 from controller.node.reactions import ONE_AXIS, Reaction
-from controller.node.setpoints import held_pointing, setpoints_after
+from controller.node.setpoints import pointing_at_switch, setpoints_after
 from controller.node.stats import CycleStats
 from controller.node.stop_requests import StopRequests, fault_rows, strongest
 from controller.node.supervisor import Supervisor
@@ -333,11 +333,9 @@ class Lifecycle:
                 if ev.covers_setpoint:  # the console's own choice (the fallback's is not)
                     self.operator_designs += 1
             elif ev.command is OperatorCommandKind.SELECT_MODE:
-                if ev.pointing is not None and (
-                        ev.pointing_held
-                        or self._control.stabilization.mode is not StabilizationMode.INERTIAL):
-                    self.pointing = held_pointing(  # the pointing the switch holds
-                        ev, self._control.stabilization.ref_frame)
+                stab = self._control.stabilization
+                self.pointing = pointing_at_switch(
+                    ev, stab.mode is StabilizationMode.INERTIAL, stab.ref_frame, self.pointing)
                 self._switch_mode(ev.mode_number, meas)
             elif ev.command is OperatorCommandKind.ARM:
                 if self.state is READY and self.arm_blocker() is None:

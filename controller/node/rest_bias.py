@@ -62,6 +62,13 @@ docstring).  Raw: a turn-on bias takes the mean towards the threshold (half of i
 learns on that preset's noise, tests/test_rest_bias.py)."""
 
 
+def _toward(mean: Vec3, x: Vec3) -> Vec3:
+    """The rest test's exponential mean moved one step toward `x`."""
+    a = 1.0 / GYRO_REST_SAMPLES
+    return (mean[0] + a * (x[0] - mean[0]), mean[1] + a * (x[1] - mean[1]),
+            mean[2] + a * (x[2] - mean[2]))
+
+
 def less_bias(delta_rad: Vec3, bias_rad_s: Vec3, period_s: float) -> Vec3:
     """A gyro delta less `bias_rad_s` over `period_s` (the delta itself for a zero bias)."""
     if bias_rad_s == ZERO3:
@@ -94,21 +101,17 @@ class RestBias:
         it came this cycle (None: none). At rest (the module docstring) the samples enter
         the averages; else they start over. The gyro's mean moves with its deltas only,
         the case IMU's with the cycles it is trusted in."""
-        a = 1.0 / GYRO_REST_SAMPLES
         w = ZERO3  # a case IMU not trusted: no witness (its mean kept)
         if trusted_case_rate_rad_s is not None:  # its latest rate, held between its samples
-            c, r = self.case_rate_rad_s, trusted_case_rate_rad_s
-            w = self.case_rate_rad_s = (c[0] + a * (r[0] - c[0]), c[1] + a * (r[1] - c[1]),
-                                        c[2] + a * (r[2] - c[2]))
+            w = self.case_rate_rad_s = _toward(self.case_rate_rad_s, trusted_case_rate_rad_s)
         new_case = case_rad is not None and trusted_case_rate_rad_s is not None
         if gyro_rad is None and not new_case:
             return
         m = ZERO3  # no gyro delta this cycle: no witness (its mean kept for its next one)
         if gyro_rad is not None:  # the mean from zero: one sample's noise never ends a rest
-            m, p = self.gyro_rate_rad_s, self.period_s
-            m = self.gyro_rate_rad_s = (
-                m[0] + a * (gyro_rad[0] / p - m[0]), m[1] + a * (gyro_rad[1] / p - m[1]),
-                m[2] + a * (gyro_rad[2] / p - m[2]))
+            p = self.period_s
+            m = self.gyro_rate_rad_s = _toward(
+                self.gyro_rate_rad_s, (gyro_rad[0] / p, gyro_rad[1] / p, gyro_rad[2] / p))
         if max(abs(x) for x in (*meas.rate_rad_s, *w, *m)) >= REST_RATE_RAD_S:
             self.restart()  # not at rest
             return

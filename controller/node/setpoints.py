@@ -36,6 +36,16 @@ def held_pointing(ev: OperatorEvent, frame: RefFrame) -> PointingSetpoint:
     return PointingSetpoint(frame, 0.0, 0.0, 0.0)
 
 
+def pointing_at_switch(ev: OperatorEvent, inertial: bool, frame: RefFrame,
+                       pointing: PointingSetpoint | None) -> PointingSetpoint | None:
+    """The pointing a SELECT_MODE switch holds (`inertial`: the mode in force before it):
+    the one it covers if held; one in a frame not held leaves the pointing in force in
+    `inertial`, and outside it engages at the attitude of the instant."""
+    if ev.pointing is None or (not ev.pointing_held and inertial):
+        return pointing
+    return held_pointing(ev, frame)
+
+
 def setpoints_after(ev: OperatorEvent, inertial: bool, frame: RefFrame,
                     pointing: PointingSetpoint | None, setpoint_rad: Vec3,
                     meas: Measurement | None) -> tuple[PointingSetpoint | None, Vec3, bool]:
