@@ -35,6 +35,7 @@ from controller.wire.samples import (
     ControllerFault,
     ControllerStatus,
     ControllerStatus2,
+    ControllerWarning,
     FaultBits2,
     PointingSetpoint,
     TorqueCommand,
@@ -766,6 +767,65 @@ def test_a_pointing_in_another_frame_than_the_held_one_is_not_taken(still_rockin
 
     stopped = run(asked, disarm=True)
     assert stopped.final_state is LifecycleState.READY and stopped.fault_bits == 0
+
+
+def test_a_pointing_in_a_reserved_frame_loses_the_console_into_a_controlled_stop(
+        still_rocking, monkeypatch):
+    """A console (not the bench's: its encoder cannot write it) sends from 0.3 s on a
+    POINTING_SETPOINT whose RefFrame is 5, a value the DBC reserves, with a valid CRC and
+    its OPERATOR_AUTHs MAC'd over those bytes. The codec refuses the setpoint frame
+    (POINTING_SETPOINT:RANGE), so each command covers bytes the controller never took and
+    fails its MAC (OPERATOR_AUTH:BAD_MAC, AUTH_REJECTED warned): the console is lost after
+    the operator timeout (0.5 s after its last good heartbeat, OPERATOR_LOST) and the loop
+    ends in a controlled stop to READY, with no fault latched and the platform held
+    meanwhile (psi within 0.01 deg of the engagement's on a still case)."""
+    from controller.node import operator as console
+    from controller.wire import e2e
+    from controller.wire.specs import message_specs
+
+    spec = message_specs()["POINTING_SETPOINT"]
+    marked = math.radians(1.0)  # the pointing whose frame the console writes as 5
+    plain = console.OperatorSender.frames
+
+    def frames(self, command, design, setpoint_rad, timestamp_s=0.0, *, pointing=None):
+        if pointing is None or pointing.yaw_rad != marked:
+            return plain(self, command, design, setpoint_rad, timestamp_s, pointing=pointing)
+        encoder = self.encoder
+
+        class Reserved:
+            def encode(self, sample, t_s):
+                out = encoder.encode(sample, t_s)
+                data = bytearray(out.message.data)
+                data[1] = (data[1] & 0x0F) | (5 << 4)  # RefFrame: the high nibble of byte 1
+                data[0] = e2e.compute_crc(data, spec.data_ids)
+                out.message.data = data
+                return out
+
+        self.encoder = Reserved()
+        try:
+            return plain(self, command, design, setpoint_rad, timestamp_s, pointing=pointing)
+        finally:
+            self.encoder = encoder
+
+    monkeypatch.setattr(console.OperatorSender, "frames", frames)
+    sc = dataclasses.replace(still_rocking(10.0, 3.0), duration_s=1.5)
+    k_ask = 299
+    run = run_hil(sc, Design.UDE2, operator_commands={k_ask: (
+        OperatorCommandKind.HEARTBEAT, int(Design.UDE2),
+        PointingSetpoint(RefFrame.SPACE_AT_ENGAGE, marked, 0.0, 0.0))})
+    sent = [m for m in run.frames if m.is_rx  # received by the controller
+            and m.arbitration_id == spec.frame_id and m.data[1] >> 4 == 5]
+    assert len(sent) >= 10  # the ask and the heartbeats after it, until the end
+    assert run.controller.rejected.get("POINTING_SETPOINT:RANGE") == len(sent)
+    assert run.controller.rejected.get("OPERATOR_AUTH:BAD_MAC") == len(sent)
+    assert run.final_state is LifecycleState.READY and run.fault_bits == 0
+    status = _samples(run, ControllerStatus, False)
+    lost = [k for k, s in status if s.warning_bits & ControllerWarning.OPERATOR_LOST]
+    rejected = [k for k, s in status if s.warning_bits & ControllerWarning.AUTH_REJECTED]
+    assert lost and k_ask + 450 <= min(lost) <= k_ask + 650, lost
+    assert rejected and min(rejected) > k_ask
+    psi = np.asarray(run.trace.angle_rad)[:, Axis.PSI]
+    assert np.abs(psi).max() < math.radians(0.01), math.degrees(np.abs(psi).max())
 
 
 def test_a_rearm_under_a_pointing_in_another_frame_holds_the_attitude_of_the_instant(
