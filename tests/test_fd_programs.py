@@ -216,21 +216,33 @@ def test_frames_of_the_run_in_progress_are_refused_by_restarted_drives(tmp_path,
     assert nxt.final_state.name == "ACTIVE" and store.read() == 2
 
 
-def test_run_and_check_refuse_keys_of_their_own_without_their_reset_counter_file(
-        tmp_path, capsys):
-    """Keys that are not the bench's and no reset counter file: `run` stops before the
-    bus opens with one line and exit 2, `check` fails its fd line; with the file made
-    (holding 0) `check` reports the next start's counter."""
+def _own_keys_config(tmp_path, own: tuple[str, ...]):
+    """_fd_config's bench keys with those of the nodes ``own`` replaced by keys of their
+    own (none the bench's)."""
     from controller.wire.secoc import key_check_value
 
     text = _fd_config(tmp_path).read_text()
     for n, node in enumerate(FD_SENDERS):
-        key = bytes(range(16 * n + 1, 16 * n + 17))  # none the bench's
+        if node not in own:
+            continue
+        key = bytes(range(16 * n + 1, 16 * n + 17))
         (tmp_path / f"{node.lower()}.key").write_text(key.hex() + "\n")
         text = text.replace(f'{node.lower()}_key_kcv_hex = "{BENCH_NODE_KEY_KCVS[node]}"',
                             f'{node.lower()}_key_kcv_hex = "{key_check_value(key)}"')
     config = tmp_path / "own.toml"
     config.write_text(text)
+    return config
+
+
+@pytest.mark.parametrize("own", [FD_SENDERS, ("IMU",)], ids=["all six", "one sender"])
+def test_run_and_check_refuse_keys_of_their_own_without_their_reset_counter_file(
+        tmp_path, capsys, own):
+    """Keys that are not the bench's and no reset counter file: `run` stops before the
+    bus opens with one line and exit 2, `check` fails its fd line; with the file made
+    (holding 0) `check` reports the next start's counter. One key of its own among bench
+    keys is enough: every sender signs under the controller's reset counter, so a lost
+    file would let that sender's recorded frames verify again."""
+    config = _own_keys_config(tmp_path, own)
     capsys.readouterr()
     code = controller_main(["run", "--config", str(config), "-i", "virtual", "-c",
                             f"fd-own-{uuid.uuid4().hex}", "--lockstep", "--duration", "0.01"])
@@ -246,6 +258,29 @@ def test_run_and_check_refuse_keys_of_their_own_without_their_reset_counter_file
     (tmp_path / "ctrl.fd").write_text("0\n")
     controller_main(["check", "--config", str(config)])
     assert "reset counter 0 in" in capsys.readouterr().out
+
+
+def test_the_emulated_drives_refuse_to_start_without_their_store_under_a_key_of_its_own(
+        tmp_path, capsys):
+    """The drives' --fd-store is their persisted freshness: with a key of its own (here
+    K_IMU among bench keys) a missing store is one line and exit 2 before the bus is
+    used, as the controller's file is; with bench keys only it starts empty (0)."""
+    config = _own_keys_config(tmp_path, ("IMU",))
+    store = tmp_path / "drives.fd"
+
+    def start(cfg) -> int:
+        args = emulator_cli.build_parser().parse_args(
+            ["-i", "virtual", "-c", f"fd-store-{uuid.uuid4().hex}", "--config", str(cfg),
+             "--fd-store", str(store), "--idle-timeout", "0.05", "--max-cycles", "1"])
+        return emulator_cli._run(args, StopRequest())
+
+    capsys.readouterr()
+    assert start(config) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "drives.fd: no reset counter file" in err[0], err
+    assert not store.exists()
+    assert start(_fd_config(tmp_path)) == 0  # the bench keys: an empty store is 0
+    capsys.readouterr()
 
 
 @pytest.mark.wallclock

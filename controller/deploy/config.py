@@ -465,7 +465,8 @@ def operator_key(cfg: DeploymentConfig):
 def fd_link(cfg: DeploymentConfig, period_s: float):
     """The controller's side of the fd profile (controller.node.fd_link.FdLink): [fd]'s six
     keys checked as the operator key is (errors name the file and node, never the key), and
-    its reset counter file read (required unless the keys are the bench's)."""
+    its reset counter file read (required unless every key is a bench key: one key of its
+    own, any sender's, and a lost file would let that sender's recorded frames verify)."""
     from controller.node.fd_link import FdLink
     from controller.wire.fd_freshness import ResetCounterFile
 
@@ -476,7 +477,7 @@ def fd_link(cfg: DeploymentConfig, period_s: float):
         raise ConfigError(f"{cfg.security.key_file}: the operator key is [fd]'s {shared} key "
                           "(the operator console could sign that node's frames): every "
                           "sender needs a key of its own")
-    store = ResetCounterFile(cfg.fd.reset_counter_file, required=not keys.any_bench)
+    store = ResetCounterFile(cfg.fd.reset_counter_file, required=not keys.all_bench)
     store.read()  # missing (keys of their own) or bad: a start-up error before any bus
     return FdLink(keys, store, period_s)
 

@@ -74,6 +74,12 @@ class FdKeys:
     def any_bench(self) -> bool:
         return any(k.is_bench for k in self.keys.values())
 
+    @property
+    def all_bench(self) -> bool:
+        """Every key is a committed bench key: only then may a reset counter be lost (a
+        bench restarts at 1), for every sender signs under the controller's reset counter."""
+        return all(k.is_bench for k in self.keys.values())
+
     def kcvs(self) -> dict[str, str]:
         return {node: k.kcv_hex for node, k in self.keys.items()}
 

@@ -141,7 +141,9 @@ def _profile_and_fd(args: argparse.Namespace, scenario):
         raise ConfigError("--fd-store FILE is required on the fd profile (the drives' "
                           "persisted freshness)")
     keys = fd_keys(cfg, args.interface)  # bench keys only where the controller takes them
-    return profile, FdNodes(keys, ResetCounterFile(args.fd_store))
+    # required as the controller's is: with a key of its own, a lost store would let the
+    # frames of a controller run before it verify again at the restarted drives
+    return profile, FdNodes(keys, ResetCounterFile(args.fd_store, required=not keys.all_bench))
 
 
 def main(argv: list[str] | None = None) -> int:
