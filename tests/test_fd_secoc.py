@@ -14,7 +14,7 @@ import pytest
 from cryptography.hazmat.primitives import cmac
 from cryptography.hazmat.primitives.ciphers import algorithms
 
-from controller.enums import Design, LifecycleState, WireProfile
+from controller.enums import Axis, Design, LifecycleState, WireProfile
 from controller.wire.fd_freshness import (
     FreshnessError,
     FreshnessReceiver,
@@ -384,3 +384,55 @@ def test_delta_quantizer_sums_to_the_integral_within_half_an_lsb_and_clamps():
         assert np.all(np.abs(total - sent) <= 0.5 * lsb + 1e-12)
     out, saturated = q.step((5e-3, -5e-3, 0.0))
     assert saturated and out[0] == limit and out[1] == -limit
+
+
+def test_a_sync_step_beyond_one_lost_frame_leaves_the_senders_without_freshness():
+    """SYNC carries no MAC. A copy of an older SYNC, or a forged counter, steps a sender's k
+    by more than MAX_SYNC_STEP: followed, the drive would sign FVs the controller reaches
+    only later (frames to keep and play back then) and, once a FRESHNESS_SYNC set it
+    right, sign those FVs again over other content. Now such a step leaves the senders
+    without freshness: they sign nothing until the next verified FRESHNESS_SYNC, and no
+    sender ever signs one (ID, FV) twice, not even for a copy of this cycle's SYNC."""
+    import can
+
+    from controller.wire.fd_freshness import MAX_SYNC_STEP
+    from controller.wire.specs import AXIS_FD
+    from plant_emulator.plant.fd_nodes import FdNodes
+
+    keys = bench_fd_keys()
+    nodes = FdNodes(keys)
+    sync = message_specs()[FRESHNESS_SYNC]
+    ctrl = FrameMac(keys.of("CTRL"), sync.frame_id, sync.crc_length)
+    phi = message_specs()[AXIS_FD[Axis.PHI]]
+    check = FrameMac(keys.of_message(phi.name), phi.frame_id, phi.crc_length)
+
+    def freshness_sync(k: int) -> bool:
+        data = ctrl.sign(_frame(16), freshness_value(1, k))
+        return nodes.on_freshness_sync(bytes(data), 1, k, 0.0, None)
+
+    def signed_k() -> int | None:
+        """The k this cycle's AXIS_FD_PHI is signed under, or None: not sent."""
+        msg = can.Message(arbitration_id=phi.frame_id, data=bytes(16), is_fd=True)
+        if not nodes.sign(msg):
+            return None
+        (k,) = [k for k in range(90, 400) if check.verify(msg.data, freshness_value(1, k))]
+        return k
+
+    assert freshness_sync(100)
+    nodes.on_sync(100)  # the SYNC it announced: no step
+    assert signed_k() == 100
+    nodes.on_sync(101)
+    assert signed_k() == 101
+    nodes.on_sync(101)  # a copy of this cycle's SYNC: no step, and k 101 was signed
+    assert signed_k() is None
+    nodes.on_sync(101 + MAX_SYNC_STEP)  # one SYNC lost at the drive: still followed
+    assert signed_k() == 101 + MAX_SYNC_STEP
+    nodes.on_sync(102)  # a copy of an older SYNC: 255 cycles ahead if followed
+    assert nodes.receiver.lost and signed_k() is None
+    nodes.on_sync(104)  # the genuine next one: still no freshness
+    assert signed_k() is None
+    assert freshness_sync(104)  # the controller's next FRESHNESS_SYNC
+    assert not nodes.receiver.lost
+    nodes.on_sync(105)
+    assert signed_k() == 105
+    assert nodes.counts["not_signed"] == 3

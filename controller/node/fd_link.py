@@ -228,10 +228,10 @@ class FdLink:
 
     def _reject(self, why: str, fid: int | None = None) -> None:
         """``why``: verify_cycle's answer, or "duplicate": a second frame that verifies
-        under the FV of the one taken, with other content.  A sender signs each FV once,
-        so it is no replay but a frame the sender was made to sign early (a forged SYNC
-        moves a drive's cycle on: it then signs a later FV, to be played back when the
-        controller gets there) or a second sender with one key: DUPLICATE_FRAME, and for
+        under the FV of the one taken, with other content.  A sender signs each FV once
+        and follows SYNC only a cycle or two at a time (MAX_SYNC_STEP), so it is no replay
+        but a sender made to sign early all the same (a fault of its own) or a second
+        sender with one key: DUPLICATE_FRAME, and for
         AXIS_FD FEEDBACK_IMPLAUSIBLE (which of the two is current is unknown), as two
         frames of one counter are on the classical profile."""
         life = self._life

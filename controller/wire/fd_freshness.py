@@ -42,6 +42,15 @@ from controller.wire.freshness import rebuild_cycle
 
 RESET_COUNTER_HEADER = "# gimbal-hil fd profile reset counter (FV = ResetCounter << 40 | k)"
 
+MAX_SYNC_STEP = 2
+"""The most cycles one SYNC moves a receiver's k on (one SYNC lost at the receiver; CAN
+retransmits a frame until every node took it, so more is not a loss): SYNC carries no MAC,
+so a larger step (a copy of an older SYNC, a forged counter) is no cycle of the controller's.
+It leaves the receiver without freshness until the next verified FRESHNESS_SYNC: a sender
+that followed it would sign FVs the controller reaches only later (frames an attacker could
+keep and play back then) and, once resynchronised, sign those FVs again over other
+content."""
+
 
 class FreshnessError(ConfigError):
     """The reset counter could not be read or persisted, or is exhausted: no MAC'd frame
@@ -185,6 +194,8 @@ class FreshnessReceiver:
     cycle: int = 0
     guard: ReplayGuard = field(default_factory=ReplayGuard)
     restarted: bool = False
+    lost: bool = False  # a SYNC stepped k by more than MAX_SYNC_STEP: no freshness until
+    # the next verified FRESHNESS_SYNC (:meth:`on_sync`)
 
     def master(self, reset_counter: int) -> None:
         """The controller: its own (just persisted) reset counter."""
@@ -228,12 +239,25 @@ class FreshnessReceiver:
         self.guard.accept(frame_id, fv)
         self.highest_reset_counter = self.reset_counter = reset_counter
         self.cycle = cycle_number
+        self.lost = False
         return None
+
+    @property
+    def fresh(self) -> bool:
+        """Whether the receiver knows the controller's R and k (a verified FRESHNESS_SYNC,
+        and no SYNC since that stepped k beyond :data:`MAX_SYNC_STEP`)."""
+        return self.reset_counter is not None and not self.lost
 
     def on_sync(self, counter: int) -> None:
         """A SYNC with its 8-bit counter: the controller's cycle moves on to the next k with
-        those low bits (0 cycles for the SYNC a FRESHNESS_SYNC at start announced)."""
-        self.cycle += (counter - self.cycle) % 256
+        those low bits, by 1 (or :data:`MAX_SYNC_STEP`); 0 cycles for the SYNC a
+        FRESHNESS_SYNC announced, or a copy of the last one; any other step loses the
+        freshness (:attr:`lost`) until the next verified FRESHNESS_SYNC."""
+        step = (counter - self.cycle) % 256
+        if step > MAX_SYNC_STEP:
+            self.lost = True
+        elif not self.lost:
+            self.cycle += step
 
     def verify(self, mac: FrameMac, data: bytes, low: int, bits: int) -> str | None:
         """Judge a MAC'd frame (``mac``: the FrameMac of its ID and sender) that carries
@@ -243,7 +267,7 @@ class FreshnessReceiver:
         frame, but its FV not above the last accepted of its ID: a copy of one taken, a
         frame replayed).  The MAC is judged first: a forged copy of a frame already taken
         is a MAC failure, not a replay."""
-        if self.reset_counter is None:
+        if not self.fresh:
             return "freshness"
         return self.verify_cycle(mac, data,
                                  rebuild_cycle(self.cycle, low & ((1 << bits) - 1), bits))

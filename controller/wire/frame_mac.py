@@ -16,9 +16,12 @@ the operator path's (``cryptography``'s AES-CMAC): one MAC implementation.  A no
 The freshness value FV = ResetCounter << 40 | k: the controller's persisted reset counter (24
 bits, incremented and written to disk before the first MAC'd frame of every run:
 :mod:`controller.wire.fd_freshness`) and the cycle number k (40 bits: 2**40 ms is 34.8
-years, it never wraps).  So no (key, frame ID, FV) repeats: a frame recorded before a
-restart does not verify after it, and within a run a receiver accepts a frame only if its
-FV is above the last one it accepted for that ID (:class:`ReplayGuard`).
+years, it never wraps), and a sender never signs an FV at or below the last it signed for
+an ID, nor follows a SYNC that steps k by more than a lost frame's worth
+(:data:`~controller.wire.fd_freshness.MAX_SYNC_STEP`).  So no (key, frame ID, FV)
+repeats: a frame recorded before a restart does not verify after it, and within a run a
+receiver accepts a frame only if its FV is above the last one it accepted for that ID
+(:class:`ReplayGuard`).
 
 Why 32 bits (the issue allows 24..32, as AUTOSAR SecOC's profiles do).  An attacker who
 owns the bus can at most send one shortest MAC'd frame (12 bytes, unstuffed, 5 Mbit/s data

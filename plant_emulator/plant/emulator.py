@@ -336,8 +336,8 @@ class EmulatorNode:
         except CodecError:
             self.stats.encode_errors += 1
             return False
-        if self.fd is not None:
-            self.fd.sign(msg)
+        if self.fd is not None and not self.fd.sign(msg):
+            return False  # no freshness to sign under (counted by the fd nodes)
         try:
             self.bus.send(msg)
         except can.CanError:

@@ -8,7 +8,9 @@ counter, a valid CRC) takes no counter and latches no DOUBLE_COMMAND.
 
 * FRESHNESS_SYNC: verified with K_CTRL; taken only at or above the highest reset counter
   accepted before (:class:`controller.wire.fd_freshness.FreshnessReceiver`), so the
-  controller's frames of an earlier run never verify again; SYNC counters move its cycle on.
+  controller's frames of an earlier run never verify again; SYNC counters move its cycle on,
+  one cycle at a time (MAX_SYNC_STEP): a larger step leaves the nodes without freshness,
+  signing nothing, until the next one; no sender signs one (ID, FV) twice.
   One whose fresh FV fails its MAC counts toward the failure window below.
 * TORQUE_CMD_FD: verified with K_CTRL under FV = R << 40 | k; a frame that fails (MAC,
   replay, no freshness) is refused before it acts: never applied, counted.
@@ -52,7 +54,7 @@ _VERIFIED_KINDS = (TorqueCommandFd, FreshnessSync)  # the samples of what authen
 
 FD_EMULATOR_COUNTERS = ("mac_failures", "replay_rejected", "freshness_rejected",
                         "commands_verified", "freshness_syncs", "freshness_syncs_refused",
-                        "compromised_stops")
+                        "compromised_stops", "not_signed")
 
 
 class DeltaQuantizer:
@@ -107,6 +109,7 @@ class FdNodes:
         self._signers = {specs[n].frame_id: FrameMac(keys.of_message(n), specs[n].frame_id,
                                                      specs[n].crc_length)
                          for n in (*AXIS_FD.values(), PLATFORM_RATES_FD, CASE_RATES_FD)}
+        self._signed: dict[int, int] = {}  # per ID: the last FV signed (never signed again)
         pr, cr = specs[PLATFORM_RATES_FD].signals, specs[CASE_RATES_FD].signals
         self.gyro_quantizer = DeltaQuantizer(pr["DeltaAngleX"].scale, pr["DeltaAngleX"].maximum)
         self.imu_quantizer = DeltaQuantizer(cr["DeltaAngleP"].scale, cr["DeltaAngleP"].maximum)
@@ -217,16 +220,25 @@ class FdNodes:
         self.receiver.on_sync(counter)
 
     # ----------------------------------------------------------------- sending
-    def sign(self, msg) -> None:
+    def sign(self, msg) -> bool:
         """MAC an encoded AXIS_FD_* / PLATFORM_RATES_FD / CASE_RATES_FD in place (other
-        frames unchanged). Before a verified FRESHNESS_SYNC the MAC is of R = 0: the
-        controller refuses such frames (it never persisted R = 0)."""
-        signer = self._signers.get(msg.arbitration_id)
+        frames unchanged): True; False, it must not be sent: its freshness is lost (a SYNC
+        stepped k beyond MAX_SYNC_STEP, until the next FRESHNESS_SYNC) or its FV is not
+        above the last one this sender signed for the ID, so no (key, ID, FV) is ever
+        signed twice (counted: not_signed). Before a verified FRESHNESS_SYNC the MAC is of
+        R = 0: the controller refuses such frames (it never persisted R = 0)."""
+        fid = msg.arbitration_id
+        signer = self._signers.get(fid)
         if signer is None:
-            return
+            return True
         receiver = self.receiver  # its R (24 bits) and k (>= 0, 40 bits) were checked
-        msg.data = signer.sign(msg.data, ((receiver.reset_counter or 0) << CYCLE_NUMBER_BITS)
-                               | max(0, receiver.cycle))
+        fv = ((receiver.reset_counter or 0) << CYCLE_NUMBER_BITS) | max(0, receiver.cycle)
+        if receiver.lost or fv <= self._signed.get(fid, -1):
+            self.counts["not_signed"] += 1
+            return False
+        self._signed[fid] = fv
+        msg.data = signer.sign(msg.data, fv)
+        return True
 
     @staticmethod
     def axis_feedback(axis: Axis, angle_rad: float, rate_rad_s: float, cycle: int, ok: bool,
