@@ -92,12 +92,18 @@ def drives_off_time(b: Bench, k0: int) -> int:
 
 def assert_fault_reaction(b: Bench, k0: int, bits: ControllerFault, time_cycles: int) -> int:
     """FAULT with exactly `bits` latched at k0 + time - 1, torque 0 from there, CTRL_STATUS
-    saying so in that cycle; returns that cycle."""
+    saying so in that cycle, and in every TORQUE_CMD of FAULT from then on SS1 asked of
+    every axis (StopReq on all three: zero torque alone would leave a drive with stop
+    functions in RUN, its brake released and the platform unheld); returns that cycle."""
     k = k0 + time_cycles - 1
     assert b.first_fault(k0) == k, (b.first_fault(k0), k)
     assert all(b.row(j).state is State.ACTIVE for j in range(k0, k))
     r = b.row(k)
     assert r.state is State.FAULT and r.faults == bits and r.torque_nm == ZERO3
+    frames = {t.cycle: t for t in b.torque_frames()}
+    assert frames[k - 1].stop_request == (False, False, False)
+    held = [j for j in sorted(frames) if j >= k and b.row(j).state is State.FAULT]
+    assert held and all(frames[j].stop_request == (True, True, True) for j in held)
     assert safe_time(b, k0) == time_cycles
     status = b.first_status_with(bits, k0)
     assert status is not None and status.cycle_count == k and status.state is State.FAULT
