@@ -347,6 +347,56 @@ def test_a_cross_check_stop_on_the_moving_vehicle_ends_braked_to_the_case(rockin
     assert case_turn_deg > 1.0
 
 
+@pytest.mark.parametrize("start_ms", [1500, 1550, 1650, 1850, 2000])
+def test_a_stop_on_the_moving_vehicle_reaches_standstill_at_any_phase_of_the_rocking(
+        rocking, start_ms):
+    """psi's feedback lost at five instants over the 1 Hz rocking (those at which the
+    0.0015 rad/s window of a still case failed: with the case rocking, the SS1 speed PI
+    leaves the axes some 0.01 rad/s, so its brake was commanded only when the phase let
+    the rate through the window, and otherwise SS1_TIMEOUT, STO with the brakes closing
+    on axes still turning, SAFE_STOP_FAILED). Every drive's SS1 reaches its standstill and
+    its brake before p9652: no SS1_TIMEOUT on any DRIVE_SAFETY, no SAFE_STOP_FAILED, the
+    stop ends with every drive STO_BRAKED."""
+    from controller.enums import BrakeState, SafeState
+    from controller.wire.codec import Decoder
+    from controller.wire.samples import DriveFault2, DriveSafety
+
+    run = _run(rocking, {"kind": "drop", "target": "AXIS_FB_PSI", "start_s": start_ms * T},
+               seconds=(start_ms + 1000) * T)
+    assert run.final_state is LifecycleState.FAULT
+    assert ControllerFault(run.fault_bits) & ControllerFault.FEEDBACK_TIMEOUT
+    dec = Decoder(profile=WireProfile.INERTIAL)
+    timeouts, last = [], {}
+    for msg in run.frames:
+        sample = dec.decode_sample(msg)
+        if type(sample) is DriveSafety:
+            last[sample.axis] = sample
+            if sample.fault_bits2 & DriveFault2.SS1_TIMEOUT:
+                timeouts.append((dec.cycle, sample.axis))
+    assert timeouts == []
+    status2 = status2_samples(run.frames, WireProfile.INERTIAL)
+    assert _first(status2, FaultBits2.SAFE_STOP_FAILED) is None
+    assert set(last) == set(Axis)
+    assert all(s.safe_state is SafeState.STO_BRAKED and s.brake_state is BrakeState.APPLIED
+               for s in last.values()), last
+
+
+def test_a_standstill_window_within_the_speed_loops_error_on_the_rocking_case_is_refused(
+        tmp_path):
+    """The window of a still case (0.0015 rad/s) on rocking.toml's vehicle: one line,
+    naming the key and the floor (0.0256 rad/s)."""
+    from controller.errors import ConfigError
+    from controller.spec.scenario import SCENARIO_DIR
+
+    text = (SCENARIO_DIR / "rocking.toml").read_text()
+    old = "standstill_rate_rad_s = 0.03 "
+    assert old in text
+    path = tmp_path / "still-window.toml"
+    path.write_text(text.replace(old, "standstill_rate_rad_s = 0.0015 "))
+    with pytest.raises(ConfigError, match=r"standstill_rate_rad_s must exceed .*0\.0256"):
+        load_scenario(path)
+
+
 # --------------------------------------------------------------------------- the pure check
 
 

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import copy
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -168,6 +169,33 @@ class DriveSafetySpec:
     def ramp_s(self, rate_rad_s: float) -> float:
         """The SS1 ramp's length from |rate_rad_s| to standstill, s."""
         return abs(rate_rad_s) / self.ss1_decel_rad_s2
+
+    def hold_rate_error_rad_s(self, terms: Iterable[tuple[float, float]]) -> float:
+        """A bound of the rate an axis keeps, relative to the case, while the SS1 speed PI
+        holds it at zero on a case that rocks with angular accelerations a sin(omega t)
+        (``terms``: (a rad/s^2, omega rad/s) pairs; their sum bounds every case axis):
+        sum of a |s / (s^2 + w s + w^2 / 4)| at s = j omega, the closed loop of the PI
+        (gains M_ii w, M_ii w^2 / 4) from the base's acceleration to the rate.  The
+        standstill window must exceed it, or the brake is never commanded and SS1 ends in
+        SS1_TIMEOUT whenever the rocking's phase keeps the rate out of the window."""
+        w = self.speed_loop_bandwidth_rad_s
+        return sum(a * omega / math.hypot(w * w / 4.0 - omega * omega, w * omega)
+                   for a, omega in terms)
+
+
+def check_standstill(spec: DriveSafetySpec, terms: Iterable[tuple[float, float]],
+                     path: str = "drive_safety") -> None:
+    """The standstill window above the rate the SS1 speed PI leaves on the moving case
+    (:meth:`DriveSafetySpec.hold_rate_error_rad_s` of the vehicle's rocking ``terms``):
+    below it, stops on the moving vehicle end in SS1_TIMEOUT and SAFE_STOP_FAILED (STO with
+    the brakes closing on moving axes) as often as not. ConfigError naming the key."""
+    floor = spec.hold_rate_error_rad_s(terms)
+    if spec.standstill_rate_rad_s <= floor:
+        raise ConfigError(
+            f"{path}.standstill_rate_rad_s must exceed the rate the SS1 speed loop leaves on "
+            f"the rocking case ({floor:.3g} rad/s at speed_loop_bandwidth_rad_s "
+            f"{spec.speed_loop_bandwidth_rad_s:g}), got {spec.standstill_rate_rad_s!r}: SS1 "
+            f"could not reach standstill before ss1_delay_s")
 
 
 def drive_safety_from_table(table: Table) -> DriveSafetySpec:

@@ -46,6 +46,7 @@ from controller.resources import SCENARIO_PACKAGE, package_dir
 from controller.spec.drive_safety import (
     DriveSafetySpec,
     check_cross_tolerance,
+    check_standstill,
     drive_safety_from_table,
 )
 from controller.spec.vehicle import (
@@ -295,6 +296,7 @@ def scenario_from_dict(
                     if root.raw("drive_safety", default=None) is not None else None)
     if drive_safety is not None:
         check_cross_tolerance(drive_safety, max(control.torque_limit_nm))
+        check_standstill(drive_safety, vehicle.acceleration_terms())
     bus = root.table("bus", default={})
     profile = bus.choice("wire_profile", PROFILE_NAMES, default=WireProfile.RELATIVE.profile_name)
     bus.close()

@@ -179,6 +179,15 @@ class VehicleSpec:
                          for a, f in zip(r.amplitude_deg, r.frequency_hz, strict=True))
         return math.radians(total)
 
+    def acceleration_terms(self) -> tuple[tuple[float, float], ...]:
+        """The rocking's Euler-angle accelerations as (amplitude rad/s^2, omega rad/s)
+        pairs, (2 pi f)^2 A and 2 pi f per term (their sum bounds every case axis's, the
+        Euler rates' products aside); the turn at a constant rate adds none. The random and
+        recorded motions are not included."""
+        return tuple(((2.0 * math.pi * f) ** 2 * math.radians(a), 2.0 * math.pi * f)
+                     for r in self.rocking
+                     for a, f in zip(r.amplitude_deg, r.frequency_hz, strict=True) if a and f)
+
     @property
     def is_still(self) -> bool:
         """True when the case never turns relative to inertial space (w = wd = 0 always)."""
