@@ -318,6 +318,16 @@ def test_row_ss1_past_its_time_limit(braked):
     assert psi[-1][1].safe_state is SafeState.STO_BRAKED
     assert b.node.lifecycle.faults2 & FaultBits2.SAFE_STOP_FAILED
     assert b.node.lifecycle.stops.immediate
+    # every axis at once: the first frame asking STO asks it of all three, long before the
+    # others' hold would end, and phi's and theta's drives go to STO on it
+    frames = [t for t in b.torque_frames() if t.cycle >= K_FAULT]
+    first = next(t for t in frames if t.stop_immediate)
+    assert first.stop_request == (True, True, True), first
+    assert first.cycle < K_FAULT + STOP // 2, first.cycle  # the hold: STOP cycles
+    for axis in (Axis.PHI, Axis.THETA):
+        sto = [t for t, d in safety_frames(b, axis)
+               if d.safe_state in (SafeState.STO, SafeState.STO_BRAKED)]
+        assert sto and min(sto) < (first.cycle + 10) * T, (axis, sto[:1], first.cycle)
     fig = figures(b)
     coast = SPEC.ss1_delay_s + SPEC.brake_engage_s + 0.01
     bound = fig.disturbance_rad_s2 * 1.5 * coast ** 2 / 2  # the true plant's psi: +10 %
@@ -477,3 +487,43 @@ def test_each_campaign_run_gets_its_own_frame_rewrite():
     assert angle_out(first, 0.1) == pytest.approx(0.1, abs=1e-5)
     assert angle_out(second, -0.2) == pytest.approx(-0.2, abs=1e-5)
     assert angle_out(first, 0.3) == pytest.approx(0.1, abs=1e-5)  # frozen at its own
+
+
+def test_a_drive_that_still_follows_commands_after_its_stop_request_is_safe_stop_failed():
+    """The SAFE_STOP_FAILED row's first detection (controller.node.drive_watch): a drive
+    asked to stop (its StopReq in a frame sent) whose AXIS_FB still says enabled and not
+    faulted for more than STOP_ACK_CYCLES (3) cycles latches SAFE_STOP_FAILED on its axis,
+    once; a drive that leaves RUN within them (or one never asked) latches nothing."""
+    from controller.node.drive_watch import STOP_ACK_CYCLES, DriveWatch
+    from controller.wire.samples import AxisFeedback
+
+    class Life:  # the lifecycle's part the watch reads and calls
+        def __init__(self) -> None:
+            self.faults2 = FaultBits2(0)
+            self.calls: list[tuple[Axis, FaultBits2]] = []
+            self.stops = type("Stops", (), {"sent": [False, True, False]})()
+
+        def fault(self, bits, axis=None, bits2=None) -> None:
+            self.calls.append((axis, bits2 or FaultBits2(0)))
+            self.faults2 |= bits2
+
+    def feedback(enabled_psi: bool):
+        return tuple(AxisFeedback(a, 0.0, 0.0, 0, True, a is not Axis.PSI or enabled_psi,
+                                  False) for a in Axis)
+
+    life = Life()
+    watch = DriveWatch(life, bus=None)
+    for _ in range(STOP_ACK_CYCLES):
+        watch.on_feedback(feedback(True))
+    assert life.calls == []  # three cycles: a drive follows a request within them
+    watch.on_feedback(feedback(True))  # the fourth
+    assert life.calls == [(Axis.PSI, FaultBits2.SAFE_STOP_FAILED)]
+    for _ in range(5):
+        watch.on_feedback(feedback(True))
+    assert len(life.calls) == 1  # latched once
+
+    life = Life()
+    watch = DriveWatch(life, bus=None)
+    for enabled in (True, True, True, False, True, True, True):  # left RUN in time, then
+        watch.on_feedback(feedback(enabled))  # (a new count: three cycles again)
+    assert life.calls == []
