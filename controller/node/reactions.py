@@ -108,7 +108,8 @@ ROWS: tuple[Row, ...] = (
         Reaction.HOLD_ALL_SS1),
     Row("PROTOCOL_MISMATCH", "a node's IDENTITY with another version or wire hash", 1,
         Reaction.HOLD_ALL_SS1),
-    Row("CONFIG", "a configuration check failed at run time", 1, Reaction.HOLD_ALL_SS1),
+    Row("CONFIG", "reserved: no check latches it at run time (a configuration is checked "
+        "before the bus opens, a bad one refused there)", 1, Reaction.HOLD_ALL_SS1),
     Row(COMMS_ROW, "commands or feedback compromised: two different frames of one ID and "
         "counter in a cycle (DUPLICATE_FRAME); fd: MAC failures beyond the limit "
         "(MAC_FAILURE), the reset counter not persisted or no FRESHNESS_SYNC (FRESHNESS)", 1,

@@ -45,7 +45,7 @@ class ControllerFault(IntFlag):
     FOLLOWING_ERROR = 0x0200  # |setpoint - angle| beyond the following-error limit
     INTRUSION = 0x0400  # a frame with one of the controller's IDs it did not send
     PROTOCOL_MISMATCH = 0x0800  # a node's IDENTITY has another protocol version / wire hash
-    CONFIG = 0x1000  # a configuration check failed at run time
+    CONFIG = 0x1000  # reserved: no run-time check latches it (checked before the bus opens)
     # summaries of CTRL_STATUS2.FaultBits2 (:func:`fault_summary`), for a console that reads
     # only CTRL_STATUS
     SENSOR = 0x2000  # FaultBits2 & FAULT2_SENSOR
