@@ -15,6 +15,7 @@ from cryptography.hazmat.primitives import cmac
 from cryptography.hazmat.primitives.ciphers import algorithms
 
 from controller.enums import Axis, Design, LifecycleState, WireProfile
+from controller.node.supervision_config import SupervisionConfig
 from controller.wire.fd_freshness import (
     FreshnessError,
     FreshnessReceiver,
@@ -192,8 +193,12 @@ def test_the_mac_length_figures_of_the_docstring():
     assert round(rate) == 17986
     assert mean_time_to_forgery_s(24, rate) / 60 == pytest.approx(15.5, abs=0.05)
     assert mean_time_to_forgery_s(32, rate) / 3600 == pytest.approx(66.3, abs=0.05)
-    assert forgery_probability(32, 3 * 10_000) == pytest.approx(7.0e-6, rel=0.01)
-    assert forgery_probability(24, 3 * 10_000) == pytest.approx(1.8e-3, rel=0.01)
+    stop_s = SupervisionConfig.vehicle((60000.0,) * 3).controlled_stop_s  # the latch's tail
+    detected = 3 + rate * stop_s  # a flood: 3 guesses, then the controlled stop's frames
+    assert round(detected) == 8996
+    assert forgery_probability(32, detected) == pytest.approx(2.1e-6, rel=0.02)
+    assert forgery_probability(24, detected) == pytest.approx(5.4e-4, rel=0.01)
+    assert forgery_probability(32, 100 * detected) == pytest.approx(2.1e-4, rel=0.02)
     assert mean_time_to_forgery_s(32, 2.0) / (365.25 * 86400) == pytest.approx(68.1, abs=0.1)
     assert forgery_probability(32, 2.0 * 365.25 * 86400) == pytest.approx(0.0147, abs=2e-4)
 

@@ -32,15 +32,21 @@ first accepted forgery is 2**L / rate: 15.5 min at 24 bits, 4.1 h at 28, 66.3 h 
 failures within :data:`MAC_FAILURE_WINDOW_S` (1 s) latch MAC_FAILURE (the controller stops
 in a controlled stop, the drives take their compromised-command stop), and only the
 authenticated operator re-arms (the drives: only a restarted controller's verified
-FRESHNESS_SYNC, never an unauthenticated CTRL_STATUS).  Per arming session the attacker
-gets at most 3 guesses: over 10,000 sessions in a key's life, P(one forgery) <= 3e4 *
-2**-L = 1.8e-3 at 24 bits, 7.0e-6 at 32.  An attacker that stays under the window (2
-guesses per second, for ever) needs on
-average 2**L / 2 s: 97 days at 24 bits, 68 years at 32; over one year of service that is
-3.8 expected forgeries at 24 bits and P = 1.5 % at 32 -- each one is one 1 ms command, and
-every failure is counted on the bus (CTRL_COUNTERS2 MacFailures), so such a campaign is
-visible long before.  24 bits would need a key lifetime of days; 32 bits costs one byte
-(~8 us per frame at 5 Mbit/s; the frames stay 12 and 16 bytes).
+FRESHNESS_SYNC, never an unauthenticated CTRL_STATUS).  The latch does not end the
+guessing at once: the controlled stop runs on the feedback that still verifies, and drives
+without stop functions of their own on the commands that still verify, so for its 0.5 s
+(controlled_stop_s) every frame is still judged by its MAC.  A flood is therefore a
+detected attack (latched, counted) that gives the forger at most 3 + 17,986 x 0.5 = 8,996
+guesses, each of which acts for one cycle if it verifies (a command up to the torque
+limit at the drives, one sample at the controller, which its plausibility checks judge):
+P <= 2.1e-6 at 32 bits, 5.4e-4 at 24; a key under which such attacks recur is to be
+replaced (100 of them: P <= 2.1e-4 at 32 bits).  An attacker that stays under the window
+(2 guesses per second, for ever) is never latched and needs on average 2**L / 2 s: 97 days
+at 24 bits, 68 years at 32; over one year of service that is 3.8 expected forgeries at 24
+bits and P = 1.5 % at 32 -- every failure is counted on the bus (CTRL_COUNTERS2
+MacFailures), so such a campaign is visible long before.  24 bits would need a key
+lifetime of days; 32 bits costs one byte (~8 us per frame at 5 Mbit/s; the frames stay 12
+and 16 bytes).
 
 Pure: no bus, no clock; a failure window is told the time.
 """
