@@ -103,6 +103,20 @@ def test_check_loads_the_fd_keys_and_reads_the_reset_counter(tmp_path, capsys):
     line = next(ln for ln in out.splitlines() if ln.startswith("fd:"))
     assert "OK" in line and BENCH_NODE_KEY_KCVS["CTRL"] in line and "(bench keys)" in line
     assert "reset counter 0" in line
+    # the wire and load of the configured profile, not of the default one: the hash its
+    # IDENTITY frames carry on the fd bus, the load at the DBC's data-phase rate
+    from controller.enums import WireProfile
+    from controller.wire.busload import load, profile_bus, profile_frames
+    from controller.wire.profiles import profile_view
+    from controller.wire.wire_hash import wire_hash
+
+    wire = next(ln for ln in out.splitlines() if ln.startswith("wire:"))
+    assert f"wire hash {wire_hash(WireProfile.FD):08x} (profile fd)" in wire, wire
+    view = profile_view(WireProfile.FD)
+    nominal, worst = load(profile_frames(view), profile_bus(view))
+    busload = next(ln for ln in out.splitlines() if ln.startswith("busload:"))
+    assert f"{nominal * 100:.1f} % nominal, {worst * 100:.1f} % worst-case" in busload
+    assert "profile fd" in busload and "OK" in busload, busload
 
 
 def test_bench_keys_are_refused_off_the_bench(tmp_path, capsys):

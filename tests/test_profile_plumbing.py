@@ -125,3 +125,27 @@ def test_pointing_setpoint_is_authenticated_in_its_own_domain():
     gate2 = OperatorGate(bench_key())
     gate2.on_setpoint(bytes(other.data), dec.decode_sample(other))
     assert gate2.on_auth(bytes(auth.data), dec.decode_sample(auth), 0.0) is AuthReject.BAD_MAC
+
+
+def test_check_reports_the_configured_profiles_wire_hash_and_load(capsys):
+    """`check` on an inertial configuration: the hash its IDENTITY frames carry on that bus
+    and that profile's load (its AXIS_FB at 500 Hz, the rate frames), not the default
+    profile's, which an integrator comparing hashes with a third-party node would find
+    differ from every frame on the bus."""
+    from controller.cli import main as controller_main
+    from controller.wire.busload import compute_busload
+    from controller.wire.specs import load_database
+    from controller.wire.wire_hash import wire_hash
+
+    code = controller_main(["check", "--config", "emulator", "--offline",
+                            "--set", 'bus.wire_profile="inertial"',
+                            "--set", 'design.control.stabilization="inertial"'])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    lines = {ln.split(":", 1)[0]: ln for ln in out.splitlines() if ":" in ln}
+    inertial = wire_hash(WireProfile.INERTIAL)
+    assert inertial != wire_hash(WireProfile.RELATIVE)
+    assert f"wire hash {inertial:08x} (profile inertial)" in lines["wire"], lines["wire"]
+    load = compute_busload(load_database(), profile=WireProfile.INERTIAL)
+    assert f"{load.total_worst_case * 100:.1f} % worst-case" in lines["busload"]
+    assert "profile inertial" in lines["busload"], lines["busload"]

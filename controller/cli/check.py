@@ -105,7 +105,7 @@ def _do(args: argparse.Namespace) -> int:
     rep.line("config", "OK", "every key present and valid; effective values:")
     for line in effective_values(cfg):
         print(f"    {line}")
-    _wire(rep)
+    _wire(rep, cfg)
     _busload(rep, cfg)
     _poles(rep, cfg)
     _operator_key(rep, cfg)
@@ -123,9 +123,12 @@ def _do(args: argparse.Namespace) -> int:
     return 0
 
 
-def _wire(rep: Report) -> None:
-    version, label, digest = wire_identity()
-    rep.line("wire", "OK", f'DBC VERSION "{version}", {label} {digest}')
+def _wire(rep: Report, cfg) -> None:
+    """The DBC's version and the configured profile's wire hash (its IDENTITY frames')."""
+    profile = cfg.bus.profile
+    version, label, digest = wire_identity(profile)
+    rep.line("wire", "OK", f'DBC VERSION "{version}", {label} {digest} '
+                           f'(profile {profile.profile_name})')
 
 
 def _operator_key(rep: Report, cfg) -> None:
@@ -168,15 +171,27 @@ def _fd_keys(rep: Report, cfg) -> None:
 
 
 def _busload(rep: Report, cfg) -> None:
-    from controller.wire.busload import compute_busload
+    """The configured profile's load: a classical one at the configured bit rate and
+    period, the fd one at the DBC's data-phase rate and its 1 ms cycle (its frames have
+    two bit rates: `gimbal-hil busload --profile fd` gives the rest)."""
+    from controller.wire import busload
+    from controller.wire.profiles import profile_view
     from controller.wire.specs import load_database
 
-    load = compute_busload(load_database(), cfg.bus.bitrate_bit_s, cfg.loop.period_s)
-    text = (f"{load.total_nominal * 100:.1f} % nominal, {load.total_worst_case * 100:.1f} % "
-            f"worst-case stuffing at {load.bitrate} bit/s with a {cfg.loop.period_s * 1e3:g} ms "
-            f"period (budget {BUSLOAD_BUDGET * 100:.0f} %)")
-    status = ("FAIL" if load.total_worst_case > 1.0
-              else "WARN" if load.total_worst_case > BUSLOAD_BUDGET else "OK")
+    profile = cfg.bus.profile
+    view = profile_view(profile)
+    if view.is_fd:
+        nominal, worst = busload.load(busload.profile_frames(view), busload.profile_bus(view))
+        at = (f"1 Mbit/s arbitration, {view.data_bitrate_bit_s / 1e6:g} Mbit/s data phase, "
+              f"the profile's 1 ms cycle")
+    else:
+        load = busload.compute_busload(load_database(), cfg.bus.bitrate_bit_s,
+                                       cfg.loop.period_s, profile=profile)
+        nominal, worst = load.total_nominal, load.total_worst_case
+        at = f"{load.bitrate} bit/s with a {cfg.loop.period_s * 1e3:g} ms period"
+    text = (f"{nominal * 100:.1f} % nominal, {worst * 100:.1f} % worst-case stuffing at {at}, "
+            f"profile {profile.profile_name} (budget {BUSLOAD_BUDGET * 100:.0f} %)")
+    status = "FAIL" if worst > 1.0 else "WARN" if worst > BUSLOAD_BUDGET else "OK"
     rep.line("busload", status, text)
 
 

@@ -156,10 +156,11 @@ def make_laws(cfg):
     return {d: make_law(d, spec.model, spec.control) for d in Design}
 
 
-def wire_identity() -> tuple[str, str, str]:
-    """(DBC version, hash label, hex hash): the wire hash of the codec where it has one
-    (wire contract v2: SHA-256 over the canonical wire description), else the SHA-256 of
-    the DBC file itself, labelled as such."""
+def wire_identity(profile=None) -> tuple[str, str, str]:
+    """(DBC version, hash label, hex hash): the wire hash of ``profile`` (a WireProfile;
+    None: the default, relative), as the node's IDENTITY frames carry it on that profile's
+    bus, where the codec has one (wire contract v2: SHA-256 over the canonical wire
+    description), else the SHA-256 of the DBC file itself, labelled as such."""
     import hashlib
 
     from controller.wire import wire_hash as identity
@@ -168,7 +169,7 @@ def wire_identity() -> tuple[str, str, str]:
     version = str(load_database().version or "")
     wire_hash = getattr(identity, "wire_hash", None)
     if callable(wire_hash):
-        value = wire_hash()
+        value = wire_hash() if profile is None else wire_hash(profile)
         text = value.hex() if isinstance(value, bytes | bytearray) else f"{value:08x}" \
             if isinstance(value, int) else str(value)
         return version, "wire hash", text

@@ -199,7 +199,7 @@ def _run(args: argparse.Namespace, stop) -> int:
     setup_logging(cfg.logging.level)
     period = cfg.loop.period_s
     lockstep = args.lockstep
-    version, hash_label, digest = wire_identity()
+    version, hash_label, digest = wire_identity(cfg.bus.profile)
     log.info(kv("start", version=package_version(), config=path, dbc=version,
                 **{hash_label.replace(" ", "_").replace("-", "_").lower(): digest[:16]},
                 design=cfg.design.design.name, period_s=period,
