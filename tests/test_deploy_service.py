@@ -422,7 +422,7 @@ def test_documented_key_setup_as_the_service_user(service_user, tmp_path):
                                  check=True).stdout)
         assert line == (f"key:       FAIL {key}: user {user} (uid {uid}) cannot read the "
                         f"operator key file: it is root:root mode 0600; "
-                        f"install -m 0600 -o {user} {key}"), line
+                        f"chown {user} {key} && chmod 0600 {key}"), line
         run = [str(EXE), "run", "--config", str(cfg), "--duration", "0.01"]
         res = subprocess.run(_as_user_command(user, run), capture_output=True, text=True,
                              timeout=120)

@@ -6,7 +6,7 @@
 #
 #     G=239.74.163.2
 #     tools/netns-run.sh bash -c "gimbal-emulator -i udp_multicast -c $G & sleep 1;
-#         gimbal-controller -i udp_multicast -c $G --arm --duration 1 --json; wait"
+#         gimbal-controller run --config emulator -i udp_multicast -c $G --arm --duration 1 --json; wait"
 #
 # Inside the namespace: `lo` is up and `224.0.0.0/4` is routed to it (udp_multicast needs
 # both, and an IPv4 group such as 239.74.163.2: the default IPv6 group never delivers on

@@ -55,4 +55,4 @@ def unreadable_reason(path: str | os.PathLike[str]) -> str | None:
         return None
     return (f"{target}: user {me} cannot read the operator key file: it is "
             f"{_user(st.st_uid)}:{_group(st.st_gid)} mode {stat.S_IMODE(st.st_mode):04o}; "
-            f"install -m 0600 -o {_user(uid)} {target}")
+            f"chown {_user(uid)} {target} && chmod 0600 {target}")
