@@ -367,3 +367,30 @@ def test_a_bus_without_an_interface_says_which_option(tmp_path, capsys, monkeypa
     line = _err_line(capsys)
     assert line.endswith("(no interface given, and none in python-can's configuration: "
                          "-i/--interface, e.g. -i socketcan -c can0)"), line
+
+
+@pytest.mark.parametrize("command", ["plot", "margins"])
+def test_a_figure_the_disk_refuses_is_one_line_and_exit_2(command, tmp_path, capsys,
+                                                          monkeypatch):
+    """The disk refuses a figure (full: ENOSPC from the writer) in `plot -o` and
+    `margins --plot`: one line naming the file or directory and exit 2, as `run --log`
+    does, not a traceback (exit 1 means a bug); `plot` leaves no half-written file."""
+    import errno
+
+    import matplotlib.figure
+
+    log = tmp_path / "run.asc"
+    assert _exit(hil_main, ["run", "--duration", "0.05", "--log", str(log)]) == 0
+    capsys.readouterr()
+
+    def full(self, *args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", full)
+    argv = (["plot", str(log), "-o", str(tmp_path / "fig.png")] if command == "plot"
+            else ["margins", "--design", "ude", "--no-modes", "--plot", str(tmp_path)])
+    assert _exit(hil_main, argv) == 2
+    line = _err_line(capsys)
+    assert line.endswith("cannot be written (No space left on device)"), line
+    assert str(tmp_path) in line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.asc"]

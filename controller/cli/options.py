@@ -258,6 +258,10 @@ def save_figure(fig, path: Path, dpi: int) -> Path:
     try:
         fig.savefig(tmp, dpi=dpi, format=path.suffix.lstrip(".").lower())
         os.replace(tmp, path)
+    except OSError as err:  # a full disk, a size limit: one line, exit 2
+        from controller.errors import output_error
+
+        raise output_error(f"the figure {path}", err) from None
     finally:
         if tmp.exists():
             tmp.unlink()

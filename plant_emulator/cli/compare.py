@@ -18,6 +18,7 @@ from typing import Any
 
 from controller.cli.options import output_dir, require_bench
 from controller.enums import Design
+from controller.errors import output_error
 from controller.numbers import PROCESSES
 from controller.spec.scenario import load_scenario
 from controller.wire.specs import load_database
@@ -248,7 +249,10 @@ def _result(args, scenario, on_bus, results, on_done) -> dict[str, Any]:
             Task("fig2", figure2, (ref_traces[Design.UDE], args.out / "fig2.png")),
             Task("fig3", figure3, (list(traces.values()), args.out / "fig3.png")),
         ]
-        drawn = run_tasks(figures, resolve_jobs(args.jobs), args.stop, on_done=on_done)
+        try:
+            drawn = run_tasks(figures, resolve_jobs(args.jobs), args.stop, on_done=on_done)
+        except OSError as err:  # a full disk, a size limit: one line, exit 2
+            raise output_error(f"a figure in --out {args.out}", err) from None
         result["figures"] = [str(drawn["fig2"]), str(drawn["fig3"])]
     return result
 
