@@ -483,7 +483,10 @@ def test_run_under_a_fake_systemd(notify_socket, monkeypatch, capsys):
     emu_bus = can.Bus(interface="virtual", channel=channel)
     emu = EmulatorNode(emu_bus, scenario, EmulatorConfig(
         period_s=0.001, torque_limit_nm=scenario.control.torque_limit_nm))
-    thread = threading.Thread(target=emu.serve, args=(1.0,), daemon=True)
+    # the emulator's idle timeout runs from its start: 3 s, so that a loaded machine's
+    # slow start-up of the controller does not find it gone (the run would end in INIT:
+    # no drive answered, exit 4)
+    thread = threading.Thread(target=emu.serve, args=(3.0,), daemon=True)
     thread.start()
     got: list[str] = []
     done = threading.Event()

@@ -146,6 +146,7 @@ def test_exit_codes_are_distinct_and_in_the_help(capsys):
     assert len(set(codes)) == len(codes) and EXIT_CONFIG == 2
     assert exit_code("FAULT", None) == EXIT_FAULT
     assert exit_code("READY", None) == exit_code("ACTIVE", None) == EXIT_OK
+    assert exit_code("INIT", None) == EXIT_BUS  # no drive answered in the whole run
     assert exit_code("FAULT", 15) == 143  # a requested stop says so, whatever the state
     with pytest.raises(SystemExit):
         controller_main(["--help"])

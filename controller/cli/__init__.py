@@ -39,7 +39,8 @@ EXIT_CODES = (
     ("1", "internal error (a traceback: a bug)"),
     ("2", "configuration or usage error, the key or file named (not to be retried)"),
     ("3", "check failed (each FAIL line names what)"),
-    ("4", "bus not ready within watchdogs.bus_ready_timeout_s, or it failed"),
+    ("4", "bus not ready within watchdogs.bus_ready_timeout_s, or it failed; or the run "
+          "ended in INIT: no drive answered"),
     ("5", "the run ended in FAULT (the bits in the event=stop line)"),
     ("128+N", "stopped by signal N after the zero-torque cycle (143 SIGTERM, 130 SIGINT; "
               "141: the reader of stdout went away)"),

@@ -115,12 +115,13 @@ def stats_line(node) -> str:
 
 def exit_code(final_state: str, signum: int | None) -> int:
     """128 + N when stopped by signal N (a requested stop, whatever the state: its state
-    is in the event=stop line); else 5 for a run that ended in FAULT, 0 otherwise."""
-    from controller.cli import EXIT_FAULT, EXIT_OK, SIGNAL_BASE
+    is in the event=stop line); else 5 for a run that ended in FAULT, 4 for one that ended
+    in INIT (no drive answered: the bus or its peers failed), 0 otherwise."""
+    from controller.cli import EXIT_BUS, EXIT_FAULT, EXIT_OK, SIGNAL_BASE
 
     if signum is not None:
         return SIGNAL_BASE + signum
-    return EXIT_FAULT if final_state == "FAULT" else EXIT_OK
+    return {"FAULT": EXIT_FAULT, "INIT": EXIT_BUS}.get(final_state, EXIT_OK)
 
 
 def _open_bus(cfg, notifier):
@@ -293,6 +294,12 @@ def _run(args: argparse.Namespace, stop) -> int:
         "timing_us": stats.timing_us(),
     }
     code = exit_code(final_state.name, stop.signum)
+    if stop.signum is None and final_state.name == "INIT":
+        print(f"gimbal-controller: error: the run ended in INIT after {stats.cycles} cycles: "
+              f"no drive answered ({stats.frames_received} frames received"
+              + (f", {stats.lockstep_timeouts} lockstep waits ran out: is the emulator "
+                 f"started, and not gone after its idle timeout?"
+                 if stats.lockstep_timeouts else "") + ")", file=sys.stderr)
     if stop.signum is not None:
         print(f"gimbal-controller: stopped by {reason} after {stats.cycles} cycles",
               file=sys.stderr)

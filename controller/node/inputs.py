@@ -32,7 +32,7 @@ from controller.node.drive_watch import DriveWatch
 from controller.node.fd_link import FdLink, classical_feedback
 from controller.node.feedback import Feedback
 from controller.node.intrusion import Verdict
-from controller.node.lifecycle import ACTIVE, Lifecycle
+from controller.node.lifecycle import ACTIVE, INIT, Lifecycle
 from controller.node.loop_config import LoopConfig
 from controller.node.operator import OperatorEvent, OperatorGate
 from controller.node.outputs import OWN_IDS, Outputs
@@ -74,6 +74,11 @@ from controller.wire.verdicts import REFUSED, VERIFIED
 from controller.wire.wire_hash import identity_key, key_of, own_identity
 
 _TORQUE_ID = frame_id(TORQUE_CMD)
+LOCKSTEP_GIVE_UP = 3
+"""Lockstep waits in a row that ran out with no frame at all, before the loop is armed,
+after which a peer process is taken as absent (never started, or gone after its idle
+timeout) and no longer waited for: the run goes on to its end at once, in INIT, instead
+of lockstep_wait_s per cycle for ever (`run` then exits 4)."""
 _SYNCS = tuple(Sync(counter=c) for c in range(256))  # SYNC(k mod 256): immutable, built once
 # the IDs with an E2E alive counter: their accepted frame of the cycle is kept (duplicates)
 _PROTECTED_IDS = frozenset(fid for fid, spec in message_specs_by_id().items() if spec.protected)
@@ -146,6 +151,7 @@ class Inputs:
         self._free_running = config.input_policy == "free_running"
         self._identity_every = every_cycles(IDENTITY_CTRL, config.period_s)
         self._life = life
+        self._silent_waits = 0  # lockstep waits run out before any peer's frame (INIT)
         self._feedback = feedback
         self._operator = operator
         self._stats = stats
@@ -218,9 +224,9 @@ class Inputs:
         # lockstep against another process: one wall-clock bound for the whole wait, so
         # that other nodes' frames do not keep a dead peer's cycle waiting; once the
         # feedback has been lost for good (FAULT latched on it), cycles no longer wait
-        peer_lost = self._feedback.missed_in_row > self._config.max_hold_cycles and (
+        peer_lost = (self._feedback.missed_in_row > self._config.max_hold_cycles and (
             self._life.faults & ControllerFault.FEEDBACK_TIMEOUT
-        )
+        )) or self._silent_waits >= LOCKSTEP_GIVE_UP
         wall_deadline = time.monotonic() + (0.0 if peer_lost else self._config.lockstep_wait_s)
         free_running = self._free_running
         feedback = inputs.feedback
@@ -231,6 +237,8 @@ class Inputs:
             if msg is None:
                 if not (self.clock.realtime or peer_lost or self.peer_poll is not None):
                     self._stats.lockstep_timeouts += 1
+                    if self._life.state is INIT and self._stats.frames_received == 0:
+                        self._silent_waits += 1  # nothing from any peer yet
                 break
             self.handle(msg, k, inputs)
         if free_running:
