@@ -775,11 +775,12 @@ def test_controller_refuses_to_start_on_a_bad_key_and_opens_no_bus(tmp_path, rep
 
 
 def test_controller_starts_with_a_good_key_file(tmp_path, repo_root):
-    """The control: the same configuration with the key in order runs and logs the bus."""
+    """The control: the same configuration with the key in order runs and logs the bus
+    (no emulator on its channel: the run ends in INIT, no drive answered, exit 4)."""
     key = _key_copy(tmp_path)
     path = _write_config(tmp_path, repo_root, key_file=str(key), kcv=BENCH_KEY_KCV)
     done = _controller(path, "--duration", "0.01")
-    assert done.returncode == 0, done.stderr
+    assert done.returncode == 4 and "ended in INIT" in done.stderr, done.stderr
     assert f"event=operator_key kcv={BENCH_KEY_KCV} bench=True" in done.stderr
     assert (tmp_path / "bus.log").stat().st_size > 0
     sent = int(done.stdout.split("frames_sent=")[1].split()[0])

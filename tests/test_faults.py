@@ -743,3 +743,26 @@ def test_a_drive_status_the_bus_refused_is_sent_again_with_a_fresh_counter():
     assert states and states[0] is DriveState.DISABLED, states
     assert not any("DRIVE_STATUS" in name for name in run.controller.rejected), \
         run.controller.rejected
+
+
+def test_a_bench_node_that_raises_is_the_benchs_failure_not_the_controllers(
+        paper, monkeypatch):
+    """The emulator raising inside the controller's cycle (its poll runs there, in
+    lockstep): the controller's guard still ends that cycle in zero torque, but run_hil
+    raises PeerFailed with the emulator's exception as its cause, instead of returning a
+    run that blames the controller (INTERNAL_ERROR) for a failure of the bench."""
+    from plant_emulator.bench.fault_run import PeerFailed
+    from plant_emulator.plant.emulator import EmulatorNode
+
+    plain, raised = EmulatorNode.poll, []
+
+    def poll(self):
+        if self.cycle == 150 and not raised:
+            raised.append(True)
+            raise KeyError("the bench's own bug")
+        return plain(self)
+
+    monkeypatch.setattr(EmulatorNode, "poll", poll)
+    with pytest.raises(PeerFailed, match="not of the controller") as info:
+        run_hil(paper, Design.UDE, cycles=300)
+    assert isinstance(info.value.__cause__, KeyError)

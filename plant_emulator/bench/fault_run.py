@@ -49,8 +49,39 @@ def emulator_poll(emu: EmulatorNode, clock, plan: FaultPlan) -> Callable[[], boo
     """The controller's peer_poll: the emulator's poll, until a kill_emulator time."""
     kill_s = plan.kill_time_s("kill_emulator")
     if kill_s is None:
-        return emu.poll
-    return lambda: clock.now_s() < kill_s and emu.poll()
+        return guarded(emu.poll)
+    return guarded(lambda: clock.now_s() < kill_s and emu.poll())
+
+
+class PeerFailed(RuntimeError):
+    """A bench node polled inside the controller's cycle (the emulator, an attacker)
+    raised: a failure of the bench, which the controller's own guard would otherwise take
+    as its INTERNAL_ERROR (and a lockstep result would blame the controller for)."""
+
+
+def guarded(poll: Callable[[], bool]) -> Callable[[], bool]:
+    """``poll`` that keeps the first exception it raised (``.failed``), re-raised as it
+    goes (the controller's cycle still ends in its zero-torque guard)."""
+    failed: list[BaseException] = []
+
+    def call() -> bool:
+        try:
+            return poll()
+        except Exception as err:
+            if not failed:
+                failed.append(err)
+            raise
+
+    call.failed = failed  # type: ignore[attr-defined]
+    return call
+
+
+def raise_if_failed(poll) -> None:
+    """PeerFailed from the first exception a :func:`guarded` poll raised, if any."""
+    failed = getattr(poll, "failed", None)
+    if failed:
+        raise PeerFailed(f"a bench node raised in the controller's cycle: {failed[0]!r} "
+                         "(a failure of the bench, not of the controller)") from failed[0]
 
 
 def controller_cycles(plan: FaultPlan, period_s: float, cycles: int) -> int:

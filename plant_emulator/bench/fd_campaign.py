@@ -59,6 +59,7 @@ from plant_emulator.bench.attacks import (
     replayed_operator,
 )
 from plant_emulator.bench.attacks.plays import SentRecord
+from plant_emulator.bench.fault_run import guarded, raise_if_failed
 from plant_emulator.bench.fd_bench import FdBench
 from plant_emulator.bench.operator import BenchOperator, bench_key
 from plant_emulator.plant.emulator import EmulatorConfig, EmulatorNode
@@ -154,16 +155,18 @@ def play(scenario: Scenario, attacks, cycles: int, *, fd: FdBench | None = None,
         run.fd_counts.append(dict(node.fd.counts))
         operator.on_cycle(k)
 
+    peers = guarded(chain_polls(attacker.poll, emu.poll))
     node = ControllerNode(
         bus(prompt), laws, design, LoopConfig(period_s=period, wire_profile=fd_profile),
         LockstepClock(),
         supervision=SupervisionConfig.bench(scenario.control.torque_limit_nm, scenario.nominal),
-        operator=OperatorGate(bench_key()), peer_poll=chain_polls(attacker.poll, emu.poll),
-        on_cycle=on_cycle, fd=fd.link(period))
+        operator=OperatorGate(bench_key()), peer_poll=peers, on_cycle=on_cycle,
+        fd=fd.link(period))
     run.node = node
     operator.arm()
     try:
         node.run(cycles)
+        raise_if_failed(peers)  # an attack or the emulator raised: the bench's failure
     finally:
         for b in buses:
             b.shutdown()

@@ -286,7 +286,9 @@ def run_hil(
         finally:
             if alive == cycles:
                 node.shutdown()
-                peer_poll()
+                if not peer_poll.failed:  # a peer that raised is not run again
+                    peer_poll()
+        fault_run.raise_if_failed(peer_poll)
         fault_run.run_on_without_controller(emu, clock, loop.period_s, alive, cycles)
     finally:
         if realtime:

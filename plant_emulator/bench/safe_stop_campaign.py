@@ -292,7 +292,7 @@ def run_fault(scenario: Scenario, fault: CampaignFault, *, k0: int = K_INJECT,
     bus = fault_run.controller_bus(proxy, plan, period, clock)  # send errors on its frames
     node = ControllerNode(bus, laws, Design.UDE, LoopConfig(period_s=period), clock,
                           supervision=supervision, operator=OperatorGate(bench_key()),
-                          peer_poll=emu.poll, on_cycle=on_cycle)
+                          peer_poll=(peer := fault_run.guarded(emu.poll)), on_cycle=on_cycle)
     operator.arm()
     cycles = k0 + after_cycles
     kill_s = plan.kill_time_s("kill_controller")
@@ -305,6 +305,7 @@ def run_fault(scenario: Scenario, fault: CampaignFault, *, k0: int = K_INJECT,
                 score.cycle(k, None)
         else:
             node.run(cycles)
+        fault_run.raise_if_failed(peer)  # the emulator raised: the bench's failure
     finally:
         bus.shutdown()  # (the proxy under it too)
         emu.bus.shutdown()
