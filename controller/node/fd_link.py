@@ -10,7 +10,8 @@ watchdog stops them), and it cannot arm.  Then:
 * every received AXIS_FD_*, PLATFORM_RATES_FD and CASE_RATES_FD verified with its sender's
   key under FV = R << 40 | k' (k' rebuilt by the codec from the low bits the frame carries)
   and accepted only above the last FV of its ID.  A failure is a rejected frame (counted:
-  ``mac_failures``, ``replay_rejected``; an AXIS_FD marks the cycle's feedback rejected);
+  ``mac_failures``, ``replay_rejected``; an AXIS_FD also ``feedback_rejected``, its axis
+  held);
   :data:`~controller.wire.frame_mac.MAC_FAILURE_LIMIT` MAC failures within
   :data:`~controller.wire.frame_mac.MAC_FAILURE_WINDOW_S` latch MAC_FAILURE (FaultBits2,
   summarized as ControllerFault.COMMS: a controlled stop on the feedback that still

@@ -91,14 +91,13 @@ _NOT_TAKEN_AS_IS = frozenset({REFUSED.__class__, type(None), Rejection, AxisFeed
 
 
 class CycleInputs:
-    """What one cycle's frames brought: feedback of this cycle per axis, whether an
-    AXIS_FB was rejected by the codec, verified operator events."""
+    """What one cycle's frames brought: feedback of this cycle per axis (a rejected
+    AXIS_FB's axis has none: it is held), verified operator events."""
 
-    __slots__ = ("feedback", "bad", "events")
+    __slots__ = ("feedback", "events")
 
     def __init__(self) -> None:
         self.feedback: dict[Axis, AxisFeedback] = {}
-        self.bad = False  # an AXIS_FB of this cycle was rejected by the codec
         self.events: list[OperatorEvent] = []
 
 
@@ -500,7 +499,6 @@ def _rejected(node: Inputs, msg: can.Message, rejection: Rejection, inputs: Cycl
     is_feedback = bool(rejection.message_name) and rejection.message_name.startswith(
         ("AXIS_FB", "AXIS_FD"))
     if is_feedback:
-        inputs.bad = True
         counts["feedback_rejected"] += 1
         node._life.warnings |= ControllerWarning.FEEDBACK_REJECTED
         if check == "CRC":
@@ -511,12 +509,11 @@ def _rejected(node: Inputs, msg: can.Message, rejection: Rejection, inputs: Cycl
 
 def _mac_rejected(node: Inputs, msg: can.Message, fid: int, inputs: CycleInputs) -> None:
     """An fd frame whose MAC or freshness failed (counted by the FdLink); a rejected
-    AXIS_FD marks the cycle as a rejected AXIS_FB does."""
+    AXIS_FD is counted as a rejected AXIS_FB is (feedback_rejected), its axis held."""
     node._record_rx(msg)
     key = f"{node.fd.specs_by_id[fid].name}:MAC_OR_FRESHNESS"
     node._stats.rejected[key] = node._stats.rejected.get(key, 0) + 1
     if fid in _FEEDBACK_IDS:
-        inputs.bad = True
         node._counts["feedback_rejected"] += 1
     else:
         _sensor_rejected(node, node.fd.specs_by_id[fid].name)

@@ -114,6 +114,8 @@ ROWS: tuple[Row, ...] = (
         "counter in a cycle (DUPLICATE_FRAME); fd: MAC failures beyond the limit "
         "(MAC_FAILURE), the reset counter not persisted or no FRESHNESS_SYNC (FRESHNESS)", 1,
         Reaction.HOLD_ALL_SS1),
+    # BUS_OFF latches FEEDBACK_TIMEOUT (every axis) in the code (drive_watch: the wire has
+    # no bus-off bit), whose row ranks with this one: the same stop
     Row("BUS_OFF", "the CAN controller reports bus-off (an error frame with CAN_ERR_BUSOFF); "
         "it cannot send, the drives' command watchdog stops them", 1, Reaction.DRIVES_SS1,
         via_watchdog=True),
