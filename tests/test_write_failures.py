@@ -90,13 +90,14 @@ def test_hil_run_truth_on_a_full_disk_is_one_line_exit_2(tmp_path, capsys):
 
 def test_the_controller_goes_on_when_its_bus_log_fails(tmp_path, capsys):
     """Lockstep with no peer: every cycle waits its bound for inputs, commands zero torque
-    and goes on; the log fails at its first flush, the run does not."""
+    and goes on; the log fails at its first flush, the run does not (it ends in INIT: no
+    drive answered, exit 4)."""
     log = _full(tmp_path, "ctrl.asc")
     code = controller_main(["run", "--config", "emulator", "--lockstep", "--duration", "0.05",
                             "--set", "loop.lockstep_wait_s=0.0005", "--log", str(log)])
     restore_gc()
     out, err = capsys.readouterr()
-    assert code == 0, out + err
+    assert code == 4 and "ended in INIT" in err, out + err
     assert "Traceback" not in err, err
     failed = [ln for ln in err.splitlines() if "event=bus_log_failed" in ln]
     assert len(failed) == 1 and " ERROR " in failed[0] and "No space left on device" in failed[0]

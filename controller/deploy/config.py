@@ -465,8 +465,7 @@ def operator_key(cfg: DeploymentConfig):
 def fd_link(cfg: DeploymentConfig, period_s: float):
     """The controller's side of the fd profile (controller.node.fd_link.FdLink): [fd]'s six
     keys checked as the operator key is (errors name the file and node, never the key), and
-    its reset counter file read (required unless every key is a bench key: one key of its
-    own, any sender's, and a lost file would let that sender's recorded frames verify)."""
+    its reset counter file read (required unless all six are bench keys: any sender's)."""
     from controller.node.fd_link import FdLink
     from controller.wire.fd_freshness import ResetCounterFile
 

@@ -32,7 +32,7 @@ from controller.node.drive_watch import DriveWatch
 from controller.node.fd_link import FdLink, classical_feedback
 from controller.node.feedback import Feedback
 from controller.node.intrusion import Verdict
-from controller.node.lifecycle import ACTIVE, INIT, Lifecycle
+from controller.node.lifecycle import ACTIVE, Lifecycle
 from controller.node.loop_config import LoopConfig
 from controller.node.operator import OperatorEvent, OperatorGate
 from controller.node.outputs import OWN_IDS, Outputs
@@ -236,8 +236,7 @@ class Inputs:
             if msg is None:
                 if not (self.clock.realtime or peer_lost or self.peer_poll is not None):
                     self._stats.lockstep_timeouts += 1
-                    if self._life.state is INIT and self._stats.frames_received == 0:
-                        self._silent_waits += 1  # nothing from any peer yet
+                    self._silent_waits += not self._stats.frames_received  # (so: INIT)
                 break
             self.handle(msg, k, inputs)
         if free_running:
