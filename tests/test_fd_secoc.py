@@ -441,3 +441,31 @@ def test_a_sync_step_beyond_one_lost_frame_leaves_the_senders_without_freshness(
     nodes.on_sync(105)
     assert signed_k() == 105
     assert nodes.counts["not_signed"] == 3
+
+
+@pytest.mark.parametrize("late_periods", [2.5, 3.5])
+def test_a_tolerated_overrun_on_the_fd_profile_keeps_the_drives_fresh(paper, monkeypatch,
+                                                                       late_periods):
+    """One wake-up 2.5 or 3.5 periods late (2 or 3 cycles skipped, within max_hold_cycles):
+    the SYNC counter jumps by more than MAX_SYNC_STEP, which a sender takes as no cycle of
+    the controller's. The controller announces FRESHNESS_SYNC(k) before that SYNC(k), so the
+    drives keep their freshness and the run stays ACTIVE with no fault, as on the classical
+    profiles (without it: FEEDBACK_TIMEOUT and DRIVE_FAULT, the drives silent until the
+    next periodic FRESHNESS_SYNC)."""
+    import plant_emulator.bench.harness as harness
+    from controller.node.clock import LockstepClock
+
+    class Late(LockstepClock):
+        def sleep_until(self, deadline_s):
+            super().sleep_until(deadline_s)
+            if round(deadline_s / 0.001) == 600:
+                self._now_s = deadline_s + late_periods * 0.001
+                return late_periods * 0.001
+            return 0.0
+
+    monkeypatch.setattr(harness, "LockstepClock", Late)
+    run = run_hil(replace(paper, wire_profile=WireProfile.FD), Design.UDE, cycles=1000,
+                  fd=FdBench())
+    assert run.controller.missed_deadlines == int(late_periods)
+    assert run.final_state is LifecycleState.ACTIVE and run.fault_bits == 0
+    assert run.controller.rejected == {}
