@@ -399,9 +399,10 @@ def test_a_figure_the_disk_refuses_is_one_line_and_exit_2(command, tmp_path, cap
 
 def test_a_lockstep_run_whose_peer_never_answers_ends_at_once_with_exit_4(capsys):
     """`run --lockstep` on a channel where no emulator ever answers (not started, or gone
-    after its idle timeout): the loop waits lockstep_wait_s for the first
-    LOCKSTEP_GIVE_UP cycles only, not 2 s a cycle for ever, and the run, ended in INIT,
-    is one error line and exit 4 (0 would read as a run that went well)."""
+    after its idle timeout): the loop waits lockstep_wait_s a cycle for LOCKSTEP_GIVE_UP
+    cycles (a peer still starting), then the run ends there, not after --duration's cycles
+    at 2 s each; ended in INIT, it is one error line and exit 4 (0 would read as a run
+    that went well)."""
     import time
 
     from controller.cli import EXIT_BUS
@@ -410,11 +411,13 @@ def test_a_lockstep_run_whose_peer_never_answers_ends_at_once_with_exit_4(capsys
     start = time.monotonic()
     code = _exit(controller_main, ["run", "--config", "emulator", "-i", "virtual", "-c",
                                    f"nobody-answers-{os.getpid()}", "--lockstep",
-                                   "--duration", "0.2"])
+                                   "--lockstep-wait", "0.1", "--duration", "10"])
     elapsed = time.monotonic() - start
     _, err = capsys.readouterr()
     assert code == EXIT_BUS
     errors = [line for line in err.splitlines() if "error:" in line]
-    assert len(errors) == 1 and "ended in INIT after 200 cycles: no drive answered" in errors[0]
-    assert f"{LOCKSTEP_GIVE_UP} lockstep waits ran out" in errors[0], errors
-    assert elapsed < LOCKSTEP_GIVE_UP * 2.0 + 30.0  # 200 cycles at 2 s: 400 s before
+    assert len(errors) == 1, errors
+    assert f"ended in INIT after {LOCKSTEP_GIVE_UP} cycles: no drive answered" in errors[0]
+    assert f"{LOCKSTEP_GIVE_UP} lockstep waits ran out, the run stopped there" in errors[0]
+    assert "event=stop reason=no_peer" in err
+    assert elapsed < LOCKSTEP_GIVE_UP * 0.1 + 30.0  # 10000 cycles at 0.1 s: 1000 s before

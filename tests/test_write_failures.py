@@ -93,7 +93,7 @@ def test_the_controller_goes_on_when_its_bus_log_fails(tmp_path, capsys):
     and goes on; the log fails at its first flush, the run does not (it ends in INIT: no
     drive answered, exit 4)."""
     log = _full(tmp_path, "ctrl.asc")
-    code = controller_main(["run", "--config", "emulator", "--lockstep", "--duration", "0.05",
+    code = controller_main(["run", "--config", "emulator", "--lockstep", "--duration", "0.01",
                             "--set", "loop.lockstep_wait_s=0.0005", "--log", str(log)])
     restore_gc()
     out, err = capsys.readouterr()
@@ -101,8 +101,8 @@ def test_the_controller_goes_on_when_its_bus_log_fails(tmp_path, capsys):
     assert "Traceback" not in err, err
     failed = [ln for ln in err.splitlines() if "event=bus_log_failed" in ln]
     assert len(failed) == 1 and " ERROR " in failed[0] and "No space left on device" in failed[0]
-    assert re.search(r"event=stop reason=duration cycles=50 ", err), err
-    assert "cycles=50 " in out, out
+    assert re.search(r"event=stop reason=duration cycles=10 ", err), err  # < LOCKSTEP_GIVE_UP
+    assert "cycles=10 " in out, out
 
 
 def test_a_motion_file_refused_after_the_buses_opened_is_one_line(tmp_path):

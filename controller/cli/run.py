@@ -274,7 +274,8 @@ def _run(args: argparse.Namespace, stop) -> int:
             writer.stop()
         bus.shutdown()
         notifier.close()
-    reason = signal.Signals(stop.signum).name if stop.signum is not None else "duration"
+    reason = (signal.Signals(stop.signum).name if stop.signum is not None
+              else "no_peer" if stats.peer_absent else "duration")
     log.info(kv("stop", reason=reason, cycles=stats.cycles, state=final_state.name,
                 faults=f"0x{int(node.faults):02X}", missed_deadlines=stats.missed_deadlines,
                 input_misses=stats.input_misses))
@@ -295,11 +296,13 @@ def _run(args: argparse.Namespace, stop) -> int:
     }
     code = exit_code(final_state.name, stop.signum)
     if stop.signum is None and final_state.name == "INIT":
+        why = ("no drive answered" if not stats.frames_received else
+               f"the drives never made it READY ({stats.frames_received} frames received)")
         print(f"gimbal-controller: error: the run ended in INIT after {stats.cycles} cycles: "
-              f"no drive answered ({stats.frames_received} frames received"
-              + (f", {stats.lockstep_timeouts} lockstep waits ran out: is the emulator "
-                 f"started, and not gone after its idle timeout?"
-                 if stats.lockstep_timeouts else "") + ")", file=sys.stderr)
+              f"{why}" + (f" ({stats.lockstep_timeouts} lockstep waits ran out"
+                          + (", the run stopped there" if stats.peer_absent else "")
+                          + ": is the emulator started, and not gone after its idle "
+                          "timeout?)" if stats.lockstep_timeouts else ""), file=sys.stderr)
     if stop.signum is not None:
         print(f"gimbal-controller: stopped by {reason} after {stats.cycles} cycles",
               file=sys.stderr)

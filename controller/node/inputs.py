@@ -74,11 +74,12 @@ from controller.wire.verdicts import REFUSED, VERIFIED
 from controller.wire.wire_hash import identity_key, key_of, own_identity
 
 _TORQUE_ID = frame_id(TORQUE_CMD)
-LOCKSTEP_GIVE_UP = 3
-"""Lockstep waits in a row that ran out with no frame at all, before the loop is armed,
-after which a peer process is taken as absent (never started, or gone after its idle
-timeout) and no longer waited for: the run goes on to its end at once, in INIT, instead
-of lockstep_wait_s per cycle for ever (`run` then exits 4)."""
+LOCKSTEP_GIVE_UP = 15
+"""Lockstep waits that ran out before any peer's frame (30 s at the default
+lockstep_wait_s: a peer process still starting is waited for, one wait a cycle), after
+which the peer is taken as absent, never started or gone after its idle timeout, and the
+run ends there, in INIT (ControllerNode.run; `run` exits 4), instead of waiting
+lockstep_wait_s per cycle for as many cycles as --duration asks."""
 _SYNCS = tuple(Sync(counter=c) for c in range(256))  # SYNC(k mod 256): immutable, built once
 # the IDs with an E2E alive counter: their accepted frame of the cycle is kept (duplicates)
 _PROTECTED_IDS = frozenset(fid for fid, spec in message_specs_by_id().items() if spec.protected)
@@ -150,7 +151,7 @@ class Inputs:
         self._free_running = config.input_policy == "free_running"
         self._identity_every = every_cycles(IDENTITY_CTRL, config.period_s)
         self._life = life
-        self._silent_waits = 0  # lockstep waits run out before any peer's frame (INIT)
+        self.silent_waits = 0  # lockstep waits run out before any peer's frame (INIT)
         self._feedback = feedback
         self._operator = operator
         self._stats = stats
@@ -225,7 +226,7 @@ class Inputs:
         # feedback has been lost for good (FAULT latched on it), cycles no longer wait
         peer_lost = (self._feedback.missed_in_row > self._config.max_hold_cycles and (
             self._life.faults & ControllerFault.FEEDBACK_TIMEOUT
-        )) or self._silent_waits >= LOCKSTEP_GIVE_UP
+        ))
         wall_deadline = time.monotonic() + (0.0 if peer_lost else self._config.lockstep_wait_s)
         free_running = self._free_running
         feedback = inputs.feedback
@@ -236,7 +237,7 @@ class Inputs:
             if msg is None:
                 if not (self.clock.realtime or peer_lost or self.peer_poll is not None):
                     self._stats.lockstep_timeouts += 1
-                    self._silent_waits += not self._stats.frames_received  # (so: INIT)
+                    self.silent_waits += not self._stats.frames_received  # (so: INIT)
                 break
             self.handle(msg, k, inputs)
         if free_running:

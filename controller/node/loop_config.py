@@ -33,7 +33,8 @@ class LoopConfig:
     bound of a cycle's wait for its feedback, s (frames of other nodes do not extend it).
     Once the feedback has been missing for more than max_hold_cycles (FAULT,
     FEEDBACK_TIMEOUT), later cycles only poll, until feedback or a ClearFaults returns;
-    in INIT (no feedback yet: the peer may still be starting) every cycle waits.
+    in INIT (no feedback yet: the peer may still be starting) every cycle waits, until
+    LOCKSTEP_GIVE_UP waits have run out with no frame at all (controller.node.inputs).
     busy_poll: in real time, wait for input by polling the bus without blocking instead of
     sleeping in the OS (a process pinned to its own core answers ~2x sooner: the kernel's
     wake-up of a sleeping process is the larger part of a frame's latency on these VMs).

@@ -33,7 +33,7 @@ from controller.node.fd_link import FdLink
 from controller.node.feedback import Feedback
 from controller.node.following import FollowingTorque
 from controller.node.innovation import InnovationGate, gate_limits
-from controller.node.inputs import CycleInputs, Inputs
+from controller.node.inputs import LOCKSTEP_GIVE_UP, CycleInputs, Inputs
 from controller.node.lifecycle import ACTIVE, Lifecycle
 from controller.node.loop_config import LoopConfig
 from controller.node.operator import OperatorEvent, OperatorGate
@@ -251,9 +251,14 @@ class ControllerNode:
         if start is not None:
             start()  # t = 0 after all set-up: the first cycle is on time
         k = 0
+        inputs = self.inputs
+        watch_peer = not self._clock.realtime and inputs.peer_poll is None  # another process
         while k < cycles:
             if self.should_stop is not None and self.should_stop():
                 self.stats.stopped = True
+                break
+            if watch_peer and inputs.silent_waits >= LOCKSTEP_GIVE_UP:
+                self.stats.peer_absent = True  # no peer ever answered: the run ends here
                 break
             lateness = self._clock.sleep_until(k * period)
             if lateness >= period:

@@ -188,6 +188,7 @@ class CycleStats:
     unknown_frames: int = 0
     fault_cycles: FirstCycles = field(default_factory=FirstCycles)  # cycles that latched
     stopped: bool = False  # run() ended early: should_stop() (a stop signal) said so
+    peer_absent: bool = False  # run() ended early: no lockstep peer answered (INIT)
 
     def record_lateness(self, lateness_s: float) -> None:
         """The wake-up lateness of one cycle, s."""
