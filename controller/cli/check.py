@@ -180,10 +180,13 @@ def _busload(rep: Report, cfg) -> None:
 
     profile = cfg.bus.profile
     view = profile_view(profile)
+    other = None
     if view.is_fd:
         nominal, worst = busload.load(busload.profile_frames(view), busload.profile_bus(view))
         at = (f"1 Mbit/s arbitration, {view.data_bitrate_bit_s / 1e6:g} Mbit/s data phase, "
               f"the profile's 1 ms cycle")
+        if cfg.bus.bitrate_bit_s != 1_000_000 or abs(cfg.loop.period_s - 1e-3) > 1e-12:
+            other = "; the configured bit rate or period is not analysed for fd"
     else:
         load = busload.compute_busload(load_database(), cfg.bus.bitrate_bit_s,
                                        cfg.loop.period_s, profile=profile)
@@ -191,8 +194,9 @@ def _busload(rep: Report, cfg) -> None:
         at = f"{load.bitrate} bit/s with a {cfg.loop.period_s * 1e3:g} ms period"
     text = (f"{nominal * 100:.1f} % nominal, {worst * 100:.1f} % worst-case stuffing at {at}, "
             f"profile {profile.profile_name} (budget {BUSLOAD_BUDGET * 100:.0f} %)")
-    status = "FAIL" if worst > 1.0 else "WARN" if worst > BUSLOAD_BUDGET else "OK"
-    rep.line("busload", status, text)
+    status = ("FAIL" if worst > 1.0 else "WARN" if worst > BUSLOAD_BUDGET or other
+              else "OK")
+    rep.line("busload", status, text + (other or ""))
 
 
 def _poles(rep: Report, cfg) -> None:

@@ -67,6 +67,8 @@ def guarded(poll: Callable[[], bool]) -> Callable[[], bool]:
     def call() -> bool:
         try:
             return poll()
+        except can.CanError:  # the bus's error, which the controller counts and reads on
+            raise
         except Exception as err:
             if not failed:
                 failed.append(err)
