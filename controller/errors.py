@@ -21,7 +21,3 @@ class OutputError(GimbalError):
     """An output the command was asked for (a figure) could not be written: the disk
     refused it (full, over a size limit, an I/O error); names the file."""
 
-
-def output_error(what: str, err: OSError) -> OutputError:
-    """The one line of an OSError that kept ``what`` from being written."""
-    return OutputError(f"{what}: cannot be written ({err.strerror or err})")

@@ -146,6 +146,21 @@ def exit_on_refused_stdout(prog: str, err: OSError) -> int:
     return 2
 
 
+@contextmanager
+def written(what: str) -> Iterator[None]:
+    """A body that writes ``what`` (a figure): an OSError the disk raised (full, over a size
+    limit) becomes one OutputError line naming it, exit 2; stdout's own refusals and a
+    closed pipe stay theirs (:func:`run_guarded`)."""
+    try:
+        yield
+    except (StdoutRefused, BrokenPipeError):
+        raise
+    except OSError as err:
+        from controller.errors import OutputError
+
+        raise OutputError(f"{what}: cannot be written ({err.strerror or err})") from None
+
+
 def run_guarded(prog: str, body: Callable[[], int]) -> int:
     """body() with its stdout guarded: a reader gone away exits 141, a stdout that refuses
     the write (StdoutRefused) one line and 2; every other exception is body's."""
@@ -256,12 +271,9 @@ def save_figure(fig, path: Path, dpi: int) -> Path:
     half-written figure (and an older figure of that name as it was)."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
-        fig.savefig(tmp, dpi=dpi, format=path.suffix.lstrip(".").lower())
-        os.replace(tmp, path)
-    except OSError as err:  # a full disk, a size limit: one line, exit 2
-        from controller.errors import output_error
-
-        raise output_error(f"the figure {path}", err) from None
+        with written(f"the figure {path}"):
+            fig.savefig(tmp, dpi=dpi, format=path.suffix.lstrip(".").lower())
+            os.replace(tmp, path)
     finally:
         if tmp.exists():
             tmp.unlink()

@@ -16,9 +16,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from controller.cli.options import output_dir, require_bench
+from controller.cli.options import output_dir, require_bench, written
 from controller.enums import Design
-from controller.errors import output_error
 from controller.numbers import PROCESSES
 from controller.spec.scenario import load_scenario
 from controller.wire.specs import load_database
@@ -249,10 +248,8 @@ def _result(args, scenario, on_bus, results, on_done) -> dict[str, Any]:
             Task("fig2", figure2, (ref_traces[Design.UDE], args.out / "fig2.png")),
             Task("fig3", figure3, (list(traces.values()), args.out / "fig3.png")),
         ]
-        try:
+        with written(f"a figure in --out {args.out}"):
             drawn = run_tasks(figures, resolve_jobs(args.jobs), args.stop, on_done=on_done)
-        except OSError as err:  # a full disk, a size limit: one line, exit 2
-            raise output_error(f"a figure in --out {args.out}", err) from None
         result["figures"] = [str(drawn["fig2"]), str(drawn["fig3"])]
     return result
 

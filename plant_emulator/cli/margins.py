@@ -13,8 +13,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from controller.cli.options import output_dir
-from controller.errors import ConfigError, output_error
+from controller.cli.options import output_dir, written
+from controller.errors import ConfigError
 from controller.laws.design import DESIGN_NAMES
 from controller.numbers import DELAY_S, MAX_ENVELOPE_POINTS, Number, count
 from controller.spec.scenario import load_scenario
@@ -109,11 +109,9 @@ def _do_margins(args) -> int:
             print()
             print(format_modes(report, args.actuation_delay))
     if plot_sensitivities is not None:
-        try:
+        with written(f"a figure in --plot {args.plot}"):
             paths = list(plot_sensitivities(scenario, args.actuation_delay, designs,
                                             args.plot))
-        except OSError as err:  # a full disk, a size limit: one line, exit 2
-            raise output_error(f"a figure in --plot {args.plot}", err) from None
         for path in paths:
             print(f"wrote {path}")
     return 0

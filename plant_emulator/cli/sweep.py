@@ -9,8 +9,7 @@ import json
 import math
 from pathlib import Path
 
-from controller.cli.options import figure_path, require_bench
-from controller.errors import output_error
+from controller.cli.options import figure_path, require_bench, written
 from controller.laws.design import DESIGN_NAMES
 from controller.numbers import PROCESSES, RUN_S, SEED, Number, seconds
 from controller.spec.scenario import MAX_SAMPLE_PERIOD_S, load_scenario
@@ -123,10 +122,8 @@ def _do_sweep(args) -> int:
     )
     with progress(args, sweep_runs(spec), desc="sweep", unit="run") as shown:
         result = run_sweep(scenario, spec, on_done=shown.advance)
-    try:
+    with written(f"--png {args.png}"):
         result["figure"] = str(sweep_figure(result, args.png))
-    except OSError as err:  # a full disk, a size limit: one line, exit 2
-        raise output_error(f"--png {args.png}", err) from None
     if args.json:
         print(json.dumps(result, indent=2))
         return 0
