@@ -224,9 +224,9 @@ class Inputs:
         # lockstep against another process: one wall-clock bound for the whole wait, so
         # that other nodes' frames do not keep a dead peer's cycle waiting; once the
         # feedback has been lost for good (FAULT latched on it), cycles no longer wait
-        peer_lost = (self._feedback.missed_in_row > self._config.max_hold_cycles and (
+        peer_lost = self._feedback.missed_in_row > self._config.max_hold_cycles and (
             self._life.faults & ControllerFault.FEEDBACK_TIMEOUT
-        ))
+        )
         wall_deadline = time.monotonic() + (0.0 if peer_lost else self._config.lockstep_wait_s)
         free_running = self._free_running
         feedback = inputs.feedback

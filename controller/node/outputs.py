@@ -237,5 +237,9 @@ class Outputs:
 
     def status_now(self) -> None:
         """The next cycle sends CTRL_STATUS whatever its rate (followers resync the cycle
-        after missed deadlines)."""
+        after missed deadlines), and on the fd profile FRESHNESS_SYNC before its SYNC: the
+        SYNC counter jumps by the cycles skipped, which the fd senders follow only by
+        MAX_SYNC_STEP (controller.wire.fd_freshness)."""
         self._reported = None
+        if self.fd is not None:
+            self.fd.announced = False

@@ -42,7 +42,6 @@ from controller.node.stabilization import InertialSetup, Stabilization
 from controller.node.stats import CycleStats, format_timing_us  # noqa: F401 (re-exported)
 from controller.node.supervision_config import SupervisionConfig
 from controller.node.supervisor import Supervisor
-from controller.wire.fd_freshness import MAX_SYNC_STEP
 from controller.wire.fd_keys import check_fd_link
 from controller.wire.samples import ControllerFault, ControllerWarning, Sync
 from controller.wire.specs import COUNTER_GROUPS, COUNTER_GROUPS2, TORQUE_CMD, load_database
@@ -267,8 +266,6 @@ class ControllerNode:
                 self.counts["deadline_misses"] += skipped
                 life.warnings |= ControllerWarning.DEADLINE_MISSED
                 self.outputs.status_now()  # a CTRL_STATUS now: followers resync the cycle
-                if self.fd is not None and skipped >= MAX_SYNC_STEP:  # the SYNC counter
-                    self.fd.announced = False  # jumps: FRESHNESS_SYNC(k) before SYNC(k)
                 if skipped > self.config.max_hold_cycles and life.state is ACTIVE:
                     # torque held longer than any sample may be: the loop was not in control
                     life.fault(ControllerFault.OVERRUN)
