@@ -298,11 +298,12 @@ def _run(args: argparse.Namespace, stop) -> int:
     if stop.signum is None and final_state.name == "INIT":
         why = ("no drive answered" if not stats.frames_received else
                f"the drives never made it READY ({stats.frames_received} frames received)")
+        if stats.lockstep_timeouts:
+            stopped = ", the run stopped there" if stats.peer_absent else ""
+            why += (f" ({stats.lockstep_timeouts} lockstep waits ran out{stopped}: is the "
+                    f"emulator started, and not gone after its idle timeout?)")
         print(f"gimbal-controller: error: the run ended in INIT after {stats.cycles} cycles: "
-              f"{why}" + (f" ({stats.lockstep_timeouts} lockstep waits ran out"
-                          + (", the run stopped there" if stats.peer_absent else "")
-                          + ": is the emulator started, and not gone after its idle "
-                          "timeout?)" if stats.lockstep_timeouts else ""), file=sys.stderr)
+              f"{why}", file=sys.stderr)
     if stop.signum is not None:
         print(f"gimbal-controller: stopped by {reason} after {stats.cycles} cycles",
               file=sys.stderr)
