@@ -337,6 +337,7 @@ class EmulatorNode:
             self.stats.encode_errors += 1
             return False
         if self.fd is not None and not self.fd.sign(msg):
+            self.encoder.take_back(msg)  # never on the wire, as a refused send below
             return False  # no freshness to sign under (counted by the fd nodes)
         try:
             self.bus.send(msg)
