@@ -352,14 +352,9 @@ class EmulatorNode:
         return True
 
     # ------------------------------------------------------------------ own process
-    def serve(
-        self,
-        idle_timeout_s: float,
-        max_cycles: int | None = None,
-        now_s: Callable[[], float] = time.monotonic,
-        busy_poll: bool = False,
-        should_stop: Callable[[], bool] | None = None,
-    ) -> None:
+    def serve(self, idle_timeout_s: float, max_cycles: int | None = None,
+              now_s: Callable[[], float] = time.monotonic, busy_poll: bool = False,
+              should_stop: Callable[[], bool] | None = None) -> None:
         """Blocking service loop for a separate process, answering SYNCs until none came
         for idle_timeout_s (see plant_emulator.plant.serve.serve_lockstep)."""
         serve_lockstep(self, idle_timeout_s, max_cycles, now_s, busy_poll, should_stop)
